@@ -1,0 +1,470 @@
+"""The semantic checker: small rules with stable codes, all problems reported at once.
+
+Each rule is a function ``rule(ctx) -> Iterable[Diagnostic]`` listed in ``RULES``; ``check``
+runs every rule and sorts what they found. Rules see the tree through the shared ``walk``
+protocol and the ``Context`` indexes (who writes and who reads each key), never by re-parsing.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Callable, Iterable, Iterator
+
+from ..interpreter.bodies.spec import BodySpec
+from ..stdlib_atoms.contract import AtomType, ParamKind, ParamSpec
+from ..stdlib_atoms.registry import AtomRegistry
+from . import nodes as n
+from .diagnostics import ERROR, WARNING, Diagnostic, sort_key
+from .expressions import BUILTIN_NAMES, FUNCTIONS
+
+KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
+              "frozen": "in long-term memory: callable, never mutated"}
+#: metadata keys an evolved dump carries, with the Python type their value must have
+META_KEYS: dict[str, tuple[type, ...]] = {
+    "id": (str,), "parents": (tuple,), "generation": (int,), "op": (str,), "change": (str,),
+    "fitness": (dict,), "seed": (int,), "made_by": (str,), "note": (str,), "source": (str,),
+    "registers": (dict,),
+}
+MAX_ATOMS_PER_MOLECULE = 1000
+MAX_EXPR_NODES = 5000
+
+
+@dataclass(frozen=True)
+class Where:
+    """An atom and the molecule it stands in."""
+
+    molecule: n.Molecule
+    atom: n.Atom
+
+
+@dataclass
+class Context:
+    """A module under check, with indexes that several rules share."""
+
+    module: n.Module
+    registry: AtomRegistry
+    body: BodySpec
+    filename: str = "<string>"
+    found: list[Diagnostic] = field(default_factory=list)
+
+    def diag(self, code: str, message: str, node: n.Node | None, *, severity: str = ERROR,
+             help: str | None = None, notes: tuple[str, ...] = ()) -> Diagnostic:
+        span = node.span if node is not None else None
+        line, col = (span.line, span.col) if span else (1, 1)
+        end_line, end_col = (span.end_line, span.end_col) if span else (None, None)
+        return Diagnostic(code, message, line, col, end_line, end_col, severity, help,
+                          self.filename, notes)
+
+    def atoms(self) -> Iterator[Where]:
+        for mol in self.module.molecules:
+            for atom in mol.atoms:
+                yield Where(mol, atom)
+
+    def atom_type(self, atom: n.Atom) -> type[AtomType] | None:
+        return self.registry.get(atom.transfer.type_name)
+
+    @cached_property
+    def writers(self) -> dict[str, list[Where]]:
+        """Each key written in the module, with the atoms that write it."""
+        out: dict[str, list[Where]] = {}
+        for w in self.atoms():
+            for key in written_keys(w.atom, self.registry):
+                out.setdefault(self.body.resolve(key), []).append(w)
+        return out
+
+    @cached_property
+    def readers(self) -> set[str]:
+        keys = {self.body.resolve(s.key) for w in self.atoms() for i in w.atom.inputs
+                for s in i.sources}
+        keys |= {self.body.resolve(m.fitness.key) for m in self.module.molecules if m.fitness}
+        return keys
+
+    def readable(self, key: str) -> bool:
+        k = self.body.resolve(key)
+        return k in self.body.sensors or k in self.body.motors or k in self.writers
+
+    def known_keys(self) -> list[str]:
+        return [*self.body.sensors, *self.body.motors, *self.writers]
+
+
+def written_keys(atom: n.Atom, registry: AtomRegistry) -> list[str]:
+    """The keys an atom writes: its ``out`` lines and what its type writes implicitly."""
+    keys = [o.key for o in atom.outputs]
+    t = registry.get(atom.transfer.type_name)
+    if t is not None and isinstance(atom.transfer, n.TypedTransfer):
+        values = {p.name: v for p in atom.transfer.params
+                  if (spec := t.param(p.name)) is not None
+                  and (v := param_value(spec, p.value)[0]) is not None}
+        try:
+            keys.extend(t.implicit_writes(t.with_defaults(values)))
+        except Exception:  # a bad parameter is reported by the parameter rule
+            pass
+    return keys
+
+
+def param_value(spec: ParamSpec, lit: n.Literal) -> tuple[Any, str | None]:
+    """The Python value of ``lit`` for ``spec``, or None and why it is written wrongly."""
+    k = spec.kind
+    bare = {ParamKind.ENUM, ParamKind.JOINT}
+    if k in bare:
+        if isinstance(lit, n.String):
+            return None, f"expects a bare word, not a string: write {lit.value} without quotes"
+        if not isinstance(lit, n.Symbol):
+            return None, ("expects one of " + ", ".join(spec.choices)) if spec.choices \
+                else "expects a joint name"
+        return lit.value, None
+    if k is ParamKind.STR:
+        return (lit.value, None) if isinstance(lit, n.String) else (None, "expects a quoted string")
+    if k in (ParamKind.JOINTS, ParamKind.FLOATS, ParamKind.KEYS):
+        if not isinstance(lit, n.ListLit):
+            return None, "expects a list in [ ]"
+        item_type = {ParamKind.JOINTS: n.Symbol, ParamKind.FLOATS: n.Number,
+                     ParamKind.KEYS: n.String}[k]
+        for item in lit.items:
+            if not isinstance(item, item_type):
+                return None, {ParamKind.JOINTS: "expects a list of joint names",
+                              ParamKind.FLOATS: "expects a list of numbers",
+                              ParamKind.KEYS: 'expects a list of quoted keys'}[k]
+        return tuple(i.value for i in lit.items), None
+    if k in (ParamKind.FLOAT, ParamKind.INT):
+        if not isinstance(lit, n.Number):
+            return None, "expects a number" if k is ParamKind.FLOAT else "expects a whole number"
+        return lit.value, None
+    if k is ParamKind.BOOL:
+        return (lit.value, None) if isinstance(lit, n.Bool) else (None, "expects true or false")
+    return None, "has a kind the checker does not know"  # pragma: no cover
+
+
+def _suggest(word: str, candidates: Iterable[str]) -> str | None:
+    close = difflib.get_close_matches(word, list(candidates), n=1, cutoff=0.6)
+    return f"did you mean `{close[0]}`?" if close else None
+
+
+# ---------------------------------------------------------------- rules
+
+Rule = Callable[[Context], Iterable[Diagnostic]]
+RULES: list[Rule] = []
+
+
+def rule(fn: Rule) -> Rule:
+    RULES.append(fn)
+    return fn
+
+
+@rule
+def file_level(ctx: Context) -> Iterator[Diagnostic]:
+    if not ctx.module.molecules:
+        yield ctx.diag("E0011", "the file holds no actor or game molecule", None,
+                       help="start one with `actor NAME {` or `game NAME {`")
+    if ctx.module.version not in (None, n.LANGUAGE_VERSION):
+        yield ctx.diag("E0013", f"language version {ctx.module.version} is not supported; this "
+                       f"molc reads version {n.LANGUAGE_VERSION}", ctx.module,
+                       help=f"write `language {n.LANGUAGE_VERSION}`")
+    seen: dict[str, n.Molecule] = {}
+    for mol in ctx.module.molecules:
+        if mol.name in seen:
+            first = seen[mol.name].span
+            yield ctx.diag("E0107", f"molecule `{mol.name}` is defined twice", mol,
+                           notes=(f"first defined at {first.line}:{first.col}",) if first else ())
+        else:
+            seen[mol.name] = mol
+
+
+@rule
+def molecule_shape(ctx: Context) -> Iterator[Diagnostic]:
+    for mol in ctx.module.molecules:
+        for tag in mol.tags:
+            if tag not in KNOWN_TAGS:
+                yield ctx.diag("E0116", f"unknown tag `{tag}`", mol,
+                               help=_suggest(tag, KNOWN_TAGS) or
+                               "known tags: " + ", ".join(KNOWN_TAGS))
+        if mol.kind == "game" and mol.fitness is None:
+            yield ctx.diag("E0113", f"game `{mol.name}` has no fitness output", mol,
+                           help="end it with `fitness max <- KEY` (or `min`), KEY written by one "
+                           "of its atoms")
+        if mol.kind == "actor" and mol.fitness is not None:
+            yield ctx.diag("E0121", f"actor `{mol.name}` has a fitness line; only games score",
+                           mol.fitness, help="move the scoring atoms into a `game` molecule")
+        if len(mol.atoms) > MAX_ATOMS_PER_MOLECULE:
+            yield ctx.diag("E0014", f"molecule `{mol.name}` has {len(mol.atoms)} atoms; the limit "
+                           f"is {MAX_ATOMS_PER_MOLECULE}", mol)
+        seen: dict[str, n.Atom] = {}
+        for atom in mol.atoms:
+            if atom.name in seen:
+                first = seen[atom.name].span
+                yield ctx.diag("E0106", f"atom `{atom.name}` is defined twice in `{mol.name}`",
+                               atom, notes=(f"first defined at {first.line}:{first.col}",)
+                               if first else ())
+            else:
+                seen[atom.name] = atom
+        if mol.fitness is not None and not ctx.readable(mol.fitness.key):
+            yield ctx.diag("E0108", f"the fitness reads `{mol.fitness.key}`, which no atom writes",
+                           mol.fitness, help=_suggest(mol.fitness.key, ctx.writers))
+
+
+def _meta_problems(ctx: Context, entries: tuple[n.MetaEntry, ...]) -> Iterator[Diagnostic]:
+    seen = set()
+    for e in entries:
+        if e.key in seen:
+            yield ctx.diag("E0117", f"metadata `{e.key}` is given twice", e)
+        seen.add(e.key)
+        if e.key not in META_KEYS:
+            yield ctx.diag("W0204", f"unknown metadata key `{e.key}` (kept as it is)", e,
+                           severity=WARNING, help=_suggest(e.key, META_KEYS))
+            continue
+        value = n.from_literal(e.value)
+        if isinstance(e.value, n.Symbol) or not isinstance(value, META_KEYS[e.key]) or \
+                isinstance(value, bool):
+            kind = META_KEYS[e.key][0].__name__
+            words = {"str": "a quoted string", "int": "a whole number", "tuple": "a list",
+                     "dict": "a map {name = value, ...}"}
+            yield ctx.diag("E0117", f"metadata `{e.key}` must be {words[kind]}", e.value or e)
+        elif e.key == "parents" and not all(isinstance(p, str) for p in value):
+            yield ctx.diag("E0117", "metadata `parents` must list quoted ids", e.value)
+        elif e.key == "generation" and value < 0:
+            yield ctx.diag("E0117", "metadata `generation` cannot be negative", e.value)
+
+
+@rule
+def metadata(ctx: Context) -> Iterator[Diagnostic]:
+    for mol in ctx.module.molecules:
+        yield from _meta_problems(ctx, mol.meta)
+        for atom in mol.atoms:
+            yield from _meta_problems(ctx, atom.meta)
+
+
+@rule
+def atom_types_and_params(ctx: Context) -> Iterator[Diagnostic]:
+    for w in ctx.atoms():
+        atom, tr = w.atom, w.atom.transfer
+        t = ctx.atom_type(atom)
+        if t is None:
+            yield ctx.diag("E0101", f"unknown atom type `{tr.type_name}`", tr,
+                           help=_suggest(tr.type_name, ctx.registry.names())
+                           or "`molc atoms` lists the types")
+            continue
+        if w.molecule.kind not in t.roles:
+            yield ctx.diag("E0118", f"atom type `{t.name}` cannot stand in a {w.molecule.kind} "
+                           f"molecule", tr, help="it may be used in: " + ", ".join(sorted(t.roles)))
+        if not isinstance(tr, n.TypedTransfer):
+            continue
+        given: dict[str, n.Param] = {}
+        for p in tr.params:
+            if p.name in given:
+                yield ctx.diag("E0120", f"parameter `{p.name}` is given twice", p)
+                continue
+            given[p.name] = p
+            spec = t.param(p.name)
+            if spec is None:
+                names = [s.name for s in t.params]
+                yield ctx.diag("E0102", f"`{t.name}` has no parameter `{p.name}`", p,
+                               help=_suggest(p.name, names) or
+                               ("its parameters: " + ", ".join(names) if names else
+                                f"`{t.name}` takes no parameters"))
+                continue
+            value, problem = param_value(spec, p.value)
+            if problem is None:
+                problem = spec.problem(value, ctx.body.joints)
+                if problem is not None and spec.kind in (ParamKind.JOINT, ParamKind.JOINTS):
+                    bad = value if isinstance(value, str) else next(
+                        (j for j in value if j not in ctx.body.joints), None)
+                    yield ctx.diag("E0110", f"`{t.name}` parameter `{p.name}`: the "
+                                   f"{ctx.body.name} has no joint `{bad}`" if bad else
+                                   f"`{t.name}` parameter `{p.name}` {problem}", p.value,
+                                   help=_suggest(str(bad), ctx.body.joints) if bad else None)
+                    continue
+                if problem is not None:
+                    hint = _suggest(value, spec.choices) if spec.kind is ParamKind.ENUM else None
+                    yield ctx.diag("E0105", f"`{t.name}` parameter `{p.name}` {problem}", p.value,
+                                   help=hint or f"{p.name}: {spec.describe()}")
+                continue
+            help_ = None
+            if spec.kind is ParamKind.ENUM and isinstance(p.value, n.Symbol):
+                help_ = _suggest(p.value.value, spec.choices)
+            yield ctx.diag("E0104", f"`{t.name}` parameter `{p.name}` {problem}", p.value,
+                           help=help_ or f"{p.name}: {spec.describe()}")
+        for spec in t.params:
+            if spec.required and spec.name not in given:
+                yield ctx.diag("E0103", f"`{t.name}` needs parameter `{spec.name}`", tr,
+                               help=f"{spec.name}: {spec.doc or spec.describe()}")
+
+
+@rule
+def ports(ctx: Context) -> Iterator[Diagnostic]:
+    for w in ctx.atoms():
+        atom = w.atom
+        for kind, items in (("input", atom.inputs), ("output", atom.outputs),
+                            ("register", atom.registers)):
+            seen = set()
+            for item in items:
+                if item.name in seen:
+                    yield ctx.diag("E0120", f"{kind} `{item.name}` is given twice in atom "
+                                   f"`{atom.name}`", item)
+                seen.add(item.name)
+        t = ctx.atom_type(atom)
+        if t is None:
+            continue
+        if isinstance(atom.transfer, n.ExprTransfer):
+            if len(atom.outputs) != 1:
+                yield ctx.diag("E0115", f"expr atom `{atom.name}` must write exactly one output "
+                               f"(it has {len(atom.outputs)})", atom,
+                               help="add `out value -> KEY`" if not atom.outputs else
+                               "split it into one expr atom per output")
+            continue
+        declared_in = [p.name for p in t.inputs]
+        for i in atom.inputs:
+            if t.input(i.name) is None and not t.variadic_inputs:
+                yield ctx.diag("E0115", f"`{t.name}` has no input `{i.name}`", i,
+                               help=_suggest(i.name, declared_in) or
+                               ("its inputs: " + ", ".join(declared_in) if declared_in
+                                else f"`{t.name}` reads no inputs"))
+        for p in t.inputs:
+            if not p.optional and atom.input(p.name) is None:
+                yield ctx.diag("E0115", f"atom `{atom.name}` ({t.name}) needs input `{p.name}`",
+                               atom, help=f"add `in {p.name} <- KEY`")
+        declared_out = [p.name for p in t.outputs]
+        for o in atom.outputs:
+            if t.output(o.name) is None:
+                yield ctx.diag("E0115", f"`{t.name}` has no output `{o.name}`", o,
+                               help=_suggest(o.name, declared_out) or
+                               ("its outputs: " + ", ".join(declared_out) if declared_out
+                                else f"`{t.name}` writes no `out` keys"))
+        for r in atom.registers:
+            spec = t.register_spec(r.name)
+            if spec is None:
+                names = [x.name for x in t.registers]
+                yield ctx.diag("E0119", f"`{t.name}` has no register `{r.name}`", r,
+                               help=_suggest(r.name, names) or
+                               ("its registers: " + ", ".join(names) if names
+                                else f"`{t.name}` keeps no registers"))
+                continue
+            fake = ParamSpec(r.name, spec.kind)
+            _, problem = param_value(fake, r.value)
+            if problem:
+                yield ctx.diag("E0119", f"register `{r.name}` of `{t.name}` {problem}", r.value)
+
+
+@rule
+def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
+    body = ctx.body
+    for w in ctx.atoms():
+        atom = w.atom
+        for inp in atom.inputs:
+            strengths = [s.strength for s in inp.sources]
+            given = [s for s in strengths if s is not None]
+            if given and len(given) != len(strengths):
+                yield ctx.diag("E0114", f"input `{inp.name}` gives strengths to some competing "
+                               "sources but not to all", inp,
+                               help="write `@ STRENGTH` after every source, or after none")
+            elif any(not math.isfinite(s) or s < 0 for s in given):
+                bad = next(s for s in inp.sources if s.strength is not None and
+                           (not math.isfinite(s.strength) or s.strength < 0))
+                yield ctx.diag("E0114", f"strength {bad.strength} of source `{bad.key}` is "
+                               "negative", bad, help="strengths are non-negative weights")
+            elif given and sum(given) <= 0:
+                yield ctx.diag("E0114", f"the strengths of input `{inp.name}` add up to zero",
+                               inp, help="give at least one source a positive strength")
+            keys_seen = set()
+            for s in inp.sources:
+                if s.key in keys_seen:
+                    yield ctx.diag("W0205", f"source `{s.key}` is listed twice in input "
+                                   f"`{inp.name}`", s, severity=WARNING)
+                keys_seen.add(s.key)
+                if ctx.readable(s.key):
+                    continue
+                k = body.resolve(s.key)
+                if k.startswith("motor/"):
+                    yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", s,
+                                   help=_suggest(k, body.motors))
+                else:
+                    what = "is no sensor of the " + body.name if body.owns(k) else \
+                        f"no atom writes it and it is not a sensor of the {body.name}"
+                    yield ctx.diag("E0108", f"input `{inp.name}` reads `{s.key}`: {what}", s,
+                                   help=_suggest(s.key, ctx.known_keys()))
+        for out in atom.outputs:
+            k = body.resolve(out.key)
+            if k in body.sensors:
+                yield ctx.diag("E0109", f"atom `{atom.name}` writes to the sensor key `{out.key}`",
+                               out, help="sensor keys are written by the body only; write to a "
+                               "key of your own, e.g. `" + atom.name + "/" + out.name + "`")
+            elif k.startswith("motor/") and k not in body.motors:
+                yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", out,
+                               help=_suggest(k, body.motors))
+            elif body.owns(k) and k not in body.motors:
+                yield ctx.diag("E0109", f"`{out.key}` lies in the {body.name}'s sensor "
+                               "namespace", out, help="choose a key outside " +
+                               ", ".join(p for p in body.reserved_prefixes if p != "motor/"))
+    for key, ws in ctx.writers.items():
+        if len(ws) > 1:
+            names = ", ".join(f"{x.molecule.name}.{x.atom.name}" for x in ws)
+            for x in ws[1:]:
+                yield ctx.diag("W0203", f"`{key}` is written by several atoms ({names})", x.atom,
+                               severity=WARNING, help="competing writers make the key's "
+                               "provenance ambiguous; an A-type copy writes a new key instead")
+        if key not in ctx.readers and not body.owns(key):
+            for x in ws:
+                out = next((o for o in x.atom.outputs if body.resolve(o.key) == key), None)
+                yield ctx.diag("W0201", f"nothing reads `{key}`", out or x.atom, severity=WARNING)
+
+
+def _expr_names(ctx: Context, atom: n.Atom, e: n.Expr, what: str) -> Iterator[Diagnostic]:
+    scope = {i.name for i in atom.inputs} | {r.name for r in atom.registers} | set(BUILTIN_NAMES)
+    count = 0
+    for node in e.walk():
+        count += 1
+        if isinstance(node, n.Var) and node.name not in scope:
+            yield ctx.diag("E0111", f"unknown name `{node.name}` in the {what} of atom "
+                           f"`{atom.name}`", node, help=_suggest(node.name, scope) or
+                           f"names in scope: {', '.join(sorted(scope))}; bind an input with "
+                           f"`in {node.name} <- KEY`")
+        elif isinstance(node, n.Call):
+            f = FUNCTIONS.get(node.func)
+            if f is None:
+                yield ctx.diag("E0111", f"unknown function `{node.func}`", node,
+                               help=_suggest(node.func, FUNCTIONS) or
+                               "functions: " + ", ".join(sorted(FUNCTIONS)))
+            elif len(node.args) not in f.arities:
+                want = " or ".join(str(a) for a in f.arities)
+                yield ctx.diag("E0112", f"`{node.func}` takes {want} argument(s), not "
+                               f"{len(node.args)}", node, help=f"{node.func}: {f.doc}")
+    if count > MAX_EXPR_NODES:
+        yield ctx.diag("E0014", f"the {what} of atom `{atom.name}` has {count} nodes; the limit "
+                       f"is {MAX_EXPR_NODES}", atom)
+
+
+@rule
+def expressions(ctx: Context) -> Iterator[Diagnostic]:
+    for w in ctx.atoms():
+        atom = w.atom
+        used: set[str] = set()
+        if isinstance(atom.transfer, n.ExprTransfer):
+            yield from _expr_names(ctx, atom, atom.transfer.expr, "expression")
+            used |= {x.name for x in atom.transfer.expr.walk() if isinstance(x, n.Var)}
+        if atom.condition is not None:
+            yield from _expr_names(ctx, atom, atom.condition, "condition")
+            used |= {x.name for x in atom.condition.walk() if isinstance(x, n.Var)}
+        if isinstance(atom.transfer, n.ExprTransfer):
+            for i in atom.inputs:
+                if i.name not in used:
+                    yield ctx.diag("W0202", f"input `{i.name}` of atom `{atom.name}` is never "
+                                   "used", i, severity=WARNING)
+
+
+# ---------------------------------------------------------------- entry points
+
+def check(module: n.Module, registry: AtomRegistry | None = None, body: BodySpec | None = None,
+          filename: str = "<string>") -> list[Diagnostic]:
+    """Every problem in ``module``, errors and warnings, sorted by position."""
+    if registry is None:
+        from ..stdlib_atoms import standard_registry
+        registry = standard_registry()
+    if body is None:
+        from ..interpreter.bodies.nao_spec import nao_body_spec
+        body = nao_body_spec()
+    ctx = Context(module, registry, body, filename)
+    found: list[Diagnostic] = []
+    for r in RULES:
+        found.extend(r(ctx))
+    return sorted(found, key=sort_key)

@@ -1,0 +1,519 @@
+"""Text to syntax tree: Lark's LALR parser with positions, and errors in the language's words.
+
+Before Lark sees a file, cheap checks turn away what is not a molecule file at all (too large,
+not UTF-8, binary, nested beyond ``MAX_DEPTH``), so that no input can exhaust the machine or
+reach a recursion limit. Lark's exceptions are turned into :class:`Diagnostic` objects with
+labels for the common mistakes; no exception other than :class:`MolError` leaves ``parse``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+from functools import lru_cache
+from importlib import resources
+from typing import Any
+
+from lark import Lark, Token, Transformer, UnexpectedCharacters, UnexpectedInput, UnexpectedToken, v_args
+from lark.exceptions import VisitError
+
+from . import nodes as n
+from .diagnostics import Diagnostic, InternalError, MolError
+
+MAX_BYTES = 1 << 20          # 1 MiB: far beyond any hand-written or evolved molecule file
+MAX_DEPTH = 64               # brackets and braces open at once
+MAX_INT = 10 ** 15
+
+KEYWORDS = ("language", "actor", "game", "atom", "meta", "fitness", "expr",
+            "in", "out", "reg", "when", "max", "min")
+
+#: How terminals are spelt to the user in "expected ..." lists.
+TERMINAL_WORDS = {
+    "NAME": "a name",
+    "KEY": "a key (such as sense/LElbowRoll)",
+    "NUMBER": "a number",
+    "SIGNED_NUMBER": "a number",
+    "INT": "a whole number",
+    "STRING": 'a string ("...")',
+    "KIND": "`actor` or `game`",
+    "GOAL": "`max` or `min`",
+    "COMPARE": "a comparison (<, <=, ==, ...)",
+    "ADD_OP": "`+` or `-`",
+    "MUL_OP": "`*`, `/` or `%`",
+    "$END": "end of file",
+}
+
+
+@lru_cache(maxsize=1)
+def grammar_text() -> str:
+    return resources.files("molc.grammar").joinpath("molecule.lark").read_text(encoding="utf-8")
+
+
+@lru_cache(maxsize=1)
+def _lark() -> Lark:
+    return Lark(grammar_text(), parser="lalr", lexer="contextual", propagate_positions=True,
+                maybe_placeholders=True)
+
+
+def parse(source: str | bytes, filename: str = "<string>") -> n.Module:
+    """Parse ``.mol`` text (or raw bytes) into a :class:`Module`; raise :class:`MolError`."""
+    text = decode(source, filename)
+    _check_nesting(text, filename)
+    try:
+        tree = _lark().parse(text)
+    except UnexpectedInput as exc:
+        raise MolError([_syntax_diagnostic(exc, text, filename)], text) from None
+    builder = _Builder(filename)
+    try:
+        module = builder.transform(tree)
+    except VisitError as exc:
+        if isinstance(exc.orig_exc, _BuildProblem):
+            raise MolError([exc.orig_exc.diagnostic], text) from None
+        raise InternalError(f"building the tree of {filename} failed: {exc.orig_exc!r}") from exc
+    return _attach_comments(module, text)
+
+
+def parse_file(path: str) -> n.Module:
+    """Read and parse a file (``OSError`` if it cannot be read: a usage error, not a text one)."""
+    with open(path, "rb") as fh:
+        data = fh.read(MAX_BYTES + 1)
+    return parse(data, path)
+
+
+# ---------------------------------------------------------------- pre-checks
+
+def decode(source: str | bytes, filename: str) -> str:
+    """Bytes to text, refusing what is too large, not UTF-8, or binary."""
+    size = len(source) if isinstance(source, bytes) else len(source.encode("utf-8", "surrogatepass"))
+    if size > MAX_BYTES:
+        raise MolError([Diagnostic("E0009", f"file is {size:,} bytes; molecule files are limited "
+                                   f"to {MAX_BYTES:,} bytes", file=filename,
+                                   help="split the molecules across several files")])
+    if isinstance(source, bytes):
+        try:
+            text = source.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            line = source.count(b"\n", 0, exc.start) + 1
+            col = exc.start - (source.rfind(b"\n", 0, exc.start) + 1) + 1
+            byte = source[exc.start]
+            raise MolError([Diagnostic("E0007", f"byte 0x{byte:02x} is not valid UTF-8",
+                                       line, col, file=filename,
+                                       help="save the file as UTF-8")]) from None
+    else:
+        text = source
+    text = text.removeprefix("\ufeff")
+    bad = re.search(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]", text)
+    if bad:
+        line, col = _line_col(text, bad.start())
+        raise MolError([Diagnostic("E0008", f"control character U+{ord(bad.group()):04X}: this "
+                                   "looks like a binary file, not molecule text", line, col,
+                                   file=filename)], text)
+    return text
+
+
+def _line_col(text: str, offset: int) -> tuple[int, int]:
+    line = text.count("\n", 0, offset) + 1
+    return line, offset - (text.rfind("\n", 0, offset) + 1) + 1
+
+
+_SCAN = re.compile(r'"(?:[^"\\\n]|\\.)*"?|#[^\n]*|[()\[\]{}]')
+_OPENERS = re.compile(r"\b(atom|actor|game)\s+([A-Za-z_][A-Za-z0-9_]*)|\b(meta)\b")
+
+
+def _brackets(text: str):
+    """Yield (char, offset) for each bracket outside strings and comments."""
+    for m in _SCAN.finditer(text):
+        tok = m.group()
+        if tok[0] in "()[]{}":
+            yield tok, m.start()
+
+
+def _check_nesting(text: str, filename: str) -> None:
+    depth = 0
+    for ch, offset in _brackets(text):
+        if ch in "([{":
+            depth += 1
+            if depth > MAX_DEPTH:
+                line, col = _line_col(text, offset)
+                raise MolError([Diagnostic("E0010", f"brackets nested more than {MAX_DEPTH} deep",
+                                           line, col, file=filename,
+                                           help="split the expression into several atoms")], text)
+        elif depth:
+            depth -= 1
+
+
+def _open_blocks(text: str, upto: int) -> list[tuple[str, int]]:
+    """The ``{`` blocks still open at ``upto``, innermost last, each with a label."""
+    stack: list[tuple[str, int]] = []
+    last_close = 0
+    for ch, offset in _brackets(text[:upto]):
+        if ch == "{":
+            words = list(_OPENERS.finditer(text, last_close, offset))
+            if words:
+                w = words[-1]
+                label = "meta block" if w.group(3) else f"{w.group(1)} `{w.group(2)}`"
+            else:
+                label = "block"
+            stack.append((label, offset))
+            last_close = offset + 1
+        elif ch == "}":
+            if stack:
+                stack.pop()
+            last_close = offset + 1
+    return stack
+
+
+_STATEMENTS = (n.Molecule, n.MetaEntry, n.Atom, n.Input, n.Output, n.Register, n.Fitness)
+
+
+def _attach_comments(module: n.Module, text: str) -> n.Module:
+    """Give each comment to a statement: on its last line (trailing) or the next one (leading),
+    so that the printer can put it back and ``molc fmt`` keeps it."""
+    comments = [(m.start(), m.group()) for m in _SCAN.finditer(text) if m.group().startswith("#")]
+    if not comments:
+        return module
+    stmts = [x for x in module.walk() if isinstance(x, _STATEMENTS) and x.span is not None]
+    stmts.sort(key=lambda x: (x.span.line, x.span.col))
+    leading: dict[tuple, list[str]] = {}
+    trailing: dict[tuple, list[str]] = {}
+    footer: list[str] = []
+    for offset, comment in comments:
+        line, col = _line_col(text, offset)
+        comment = comment.rstrip()
+        ends_here = [x for x in stmts if x.span.end_line == line and x.span.end_col <= col]
+        if ends_here:
+            best = max(ends_here, key=lambda x: (x.span.end_col, -x.span.line, -x.span.col))
+            trailing.setdefault(_key(best), []).append(comment)
+            continue
+        after = next((x for x in stmts if (x.span.line, x.span.col) > (line, col)), None)
+        if after is None:
+            footer.append(comment)
+        else:
+            leading.setdefault(_key(after), []).append(comment)
+
+    def attach(node: n.Node) -> n.Node:
+        if isinstance(node, _STATEMENTS) and node.span is not None:
+            k = _key(node)
+            if k in leading or k in trailing:
+                return dataclasses.replace(node, comments=tuple(leading.get(k, ())),
+                                           trailing=tuple(trailing.get(k, ())))
+        return node
+
+    out = n.transform(module, attach)
+    return dataclasses.replace(out, footer=tuple(footer)) if footer else out
+
+
+def _key(node: n.Node) -> tuple:
+    return (type(node).__name__, node.span)
+
+
+# ---------------------------------------------------------------- syntax errors
+
+def _spell(term: str) -> str:
+    if term in TERMINAL_WORDS:
+        return TERMINAL_WORDS[term]
+    try:
+        pattern = _lark().get_terminal(term).pattern
+    except KeyError:
+        return term.lower()
+    return f"`{pattern.value}`" if pattern.type == "str" else term.lower()
+
+
+def _expected(terms: set[str]) -> list[str]:
+    words = sorted({_spell(t) for t in terms}, key=lambda w: (not w.startswith("`"), w))
+    return words
+
+
+def _token_words(tok: Token) -> str:
+    if tok.type == "$END":
+        return "end of file"
+    value = str(tok)
+    return f"`{value[:40]}`"
+
+
+def _previous_text(text: str, offset: int) -> str:
+    """The last significant characters before ``offset`` (comments and spaces skipped)."""
+    before = text[:offset]
+    lines = before.split("\n")
+    for line in reversed(lines):
+        code = re.sub(r'#[^\n"]*$', "", line).rstrip()
+        if code:
+            return code
+    return ""
+
+
+def _syntax_diagnostic(exc: UnexpectedInput, text: str, filename: str) -> Diagnostic:
+    if isinstance(exc, UnexpectedCharacters):
+        ch = text[exc.pos_in_stream] if exc.pos_in_stream < len(text) else ""
+        if ch == '"':
+            return Diagnostic("E0002", "unterminated string", exc.line, exc.column, file=filename,
+                              help='close the string with `"` on the same line')
+        allowed = _expected(set(exc.allowed or ()))
+        shown = repr(ch)[1:-1] if ch.isprintable() else f"U+{ord(ch):04X}"
+        return Diagnostic("E0002", f"unexpected character `{shown}`", exc.line, exc.column,
+                          exc.line, exc.column + 1, file=filename,
+                          help=("expected " + _or(allowed)) if allowed else None)
+    assert isinstance(exc, UnexpectedToken)
+    tok: Token = exc.token
+    expected = set(exc.expected or ())
+    if tok.type == "$END":
+        blocks = _open_blocks(text, len(text))
+        line, col = _line_col(text, len(text))
+        if blocks:
+            label, offset = blocks[-1]
+            bl, bc = _line_col(text, offset)
+            return Diagnostic("E0003", f"unclosed block: the {label} opened at {bl}:{bc} is never "
+                              "closed", bl, bc, bl, bc + 1, file=filename,
+                              help="add `}` to close it", notes=(f"the file ends at {line}:{col}",))
+        return Diagnostic("E0001", "the file ends too early; expected " + _or(_expected(expected)),
+                          line, col, file=filename)
+    line, col = tok.line or 1, tok.column or 1
+    end_col = (tok.end_column or col + 1) if tok.end_line == tok.line else col + 1
+    prev = _previous_text(text, tok.start_pos or 0)
+    if ("KEY" in expected) and prev.endswith(("<-", "->", "|")):
+        arrow = "|" if prev.endswith("|") else prev[-2:]
+        return Diagnostic("E0004", f"missing key after `{arrow}`", line, col, line, end_col,
+                          file=filename, help="write the working-memory key, e.g. "
+                          "`in angle <- sense/LElbowRoll` or `out value -> elbow/error`")
+    if prev.endswith(",") and str(tok) in ("]", ")", "}"):
+        cl, cc = _line_col(text, text.rfind(",", 0, tok.start_pos or 0))
+        return Diagnostic("E0005", f"trailing comma before `{tok}`", cl, cc, cl, cc + 1,
+                          file=filename, help="remove the comma")
+    keywords = [t for t in expected if _spell(t).startswith("`") and
+                _spell(t).strip("`").isalpha()]
+    words = [_spell(t).strip("`") for t in keywords]
+    if tok.type in ("NAME", "KEY", "KIND") or str(tok).isidentifier():
+        close = difflib.get_close_matches(str(tok), words, n=1, cutoff=0.6)
+        if close:
+            return Diagnostic("E0006", f"unknown keyword `{tok}`", line, col, line, end_col,
+                              file=filename, help=f"did you mean `{close[0]}`?")
+    blocks = _open_blocks(text, tok.start_pos or 0)
+    notes = (f"inside the {blocks[-1][0]}",) if blocks else ()
+    return Diagnostic("E0001", f"unexpected {_token_words(tok)}; expected " +
+                      _or(_expected(expected)), line, col, line, end_col, file=filename,
+                      notes=notes)
+
+
+def _or(words: list[str]) -> str:
+    if not words:
+        return "nothing more"
+    if len(words) == 1:
+        return words[0]
+    if len(words) > 8:
+        words = words[:8] + ["..."]
+    return ", ".join(words[:-1]) + " or " + words[-1]
+
+
+# ---------------------------------------------------------------- building the tree
+
+class _BuildProblem(Exception):
+    def __init__(self, diagnostic: Diagnostic) -> None:
+        self.diagnostic = diagnostic
+
+
+def _span(meta: Any) -> n.Span | None:
+    if getattr(meta, "empty", True):
+        return None
+    return n.Span(meta.line, meta.column, meta.end_line, meta.end_column)
+
+
+def _tspan(tok: Token) -> n.Span:
+    return n.Span(tok.line, tok.column, tok.end_line, tok.end_column)
+
+
+@v_args(meta=True)
+class _Builder(Transformer):
+    """Lark parse tree -> typed syntax tree, with spans."""
+
+    def __init__(self, filename: str) -> None:
+        super().__init__()
+        self.filename = filename
+
+    def _number(self, tok: Token, negate: bool = False) -> int | float:
+        s = str(tok)
+        try:
+            value: int | float = int(s) if re.fullmatch(r"[+-]?[0-9]+", s) else float(s)
+        except ValueError:  # pragma: no cover - the lexer admits only numbers
+            value = math.inf
+        if negate:
+            value = -value
+        if (isinstance(value, float) and not math.isfinite(value)) or \
+                (isinstance(value, int) and abs(value) > MAX_INT):
+            raise _BuildProblem(Diagnostic(
+                "E0012", f"number `{s}` is out of range", tok.line, tok.column, tok.end_line,
+                tok.end_column, file=self.filename,
+                help=f"numbers must be finite; whole numbers at most {MAX_INT:.0e}"))
+        return value
+
+    # structure
+    def start(self, meta, items):
+        version = n.LANGUAGE_VERSION
+        if items and isinstance(items[0], tuple) and items[0][0] == "header":
+            version = items[0][1]
+            items = items[1:]
+        return n.Module(tuple(items), version, span=_span(meta))
+
+    def header(self, meta, items):
+        return ("header", int(self._number(items[0])))
+
+    def molecule(self, meta, items):
+        kind, name, *rest = items
+        tags = tuple(str(x) for x in rest if isinstance(x, str))
+        atoms = tuple(x for x in rest if isinstance(x, n.Atom))
+        fits = [x for x in rest if isinstance(x, n.Fitness)]
+        metas = [x for x in rest if isinstance(x, tuple) and x and x[0] == "meta"]
+        meta_entries = tuple(e for m in metas for e in m[1])
+        if len(fits) > 1:
+            self._duplicate(fits[1].span, "a second `fitness` line", "a game has one fitness output")
+        return n.Molecule(str(kind), str(name), atoms, tags, fits[0] if fits else None,
+                          meta_entries, span=_span(meta))
+
+    def _duplicate(self, span: n.Span | None, what: str, why: str) -> None:
+        line, col = (span.line, span.col) if span else (1, 1)
+        raise _BuildProblem(Diagnostic("E0120", f"{what} in one block", line, col,
+                                       file=self.filename, help=why))
+
+    def tag(self, meta, items):
+        return str(items[0])
+
+    def meta(self, meta, items):
+        return ("meta", tuple(items))
+
+    def meta_entry(self, meta, items):
+        return n.MetaEntry(str(items[0]), items[1], span=_span(meta))
+
+    def fitness(self, meta, items):
+        return n.Fitness(str(items[0]), str(items[1]), span=_span(meta))
+
+    def atom(self, meta, items):
+        name, transfer, *body = items
+        ins = tuple(x for x in body if isinstance(x, n.Input))
+        outs = tuple(x for x in body if isinstance(x, n.Output))
+        regs = tuple(x for x in body if isinstance(x, n.Register))
+        conds = [x for x in body if isinstance(x, tuple) and x[0] == "when"]
+        metas = tuple(e for x in body if isinstance(x, tuple) and x[0] == "meta" for e in x[1])
+        if len(conds) > 1:
+            self._duplicate(conds[1][1].span, "a second `when` condition",
+                            "join the conditions with `and`")
+        return n.Atom(str(name), transfer, ins, outs, regs, conds[0][1] if conds else None,
+                      metas, span=_span(meta))
+
+    def typed_transfer(self, meta, items):
+        name, *params = items
+        return n.TypedTransfer(str(name), tuple(p for p in params if p is not None),
+                               span=_span(meta))
+
+    def expr_transfer(self, meta, items):
+        return n.ExprTransfer(items[0], span=_span(meta))
+
+    def param(self, meta, items):
+        return n.Param(str(items[0]), items[1], span=_span(meta))
+
+    def input(self, meta, items):
+        return n.Input(str(items[0]), tuple(items[1:]), span=_span(meta))
+
+    def source(self, meta, items):
+        key, strength = items[0], items[1] if len(items) > 1 else None
+        return n.Source(str(key), None if strength is None else float(strength.value),
+                        span=_span(meta))
+
+    def output(self, meta, items):
+        return n.Output(str(items[0]), str(items[1]), span=_span(meta))
+
+    def register(self, meta, items):
+        return n.Register(str(items[0]), items[1], span=_span(meta))
+
+    def condition(self, meta, items):
+        return ("when", items[0])
+
+    # literals
+    def signed_number(self, meta, items):
+        return n.Number(self._number(items[0]), span=_span(meta))
+
+    def string(self, meta, items):
+        raw = str(items[0])[1:-1]
+        value = re.sub(r'\\(["\\nt])', lambda m: {"n": "\n", "t": "\t"}.get(m.group(1), m.group(1)),
+                       raw)
+        return n.String(value, span=_span(meta))
+
+    def true(self, meta, items):
+        return n.Bool(True, span=_span(meta))
+
+    def false(self, meta, items):
+        return n.Bool(False, span=_span(meta))
+
+    def symbol(self, meta, items):
+        return n.Symbol(str(items[0]), span=_span(meta))
+
+    def list(self, meta, items):
+        return n.ListLit(tuple(x for x in items if x is not None), span=_span(meta))
+
+    def map(self, meta, items):
+        return n.MapLit(tuple(x for x in items if x is not None), span=_span(meta))
+
+    def map_entry(self, meta, items):
+        return (str(items[0]), items[1])
+
+    # expressions
+    def number(self, meta, items):
+        return n.Num(float(self._number(items[0])), span=_span(meta))
+
+    def var(self, meta, items):
+        return n.Var(str(items[0]), span=_span(meta))
+
+    def call(self, meta, items):
+        name, *args = items
+        return n.Call(str(name), tuple(a for a in args if a is not None), span=_span(meta))
+
+    def vector(self, meta, items):
+        return n.Vector(tuple(a for a in items if a is not None), span=_span(meta))
+
+    def index(self, meta, items):
+        return n.Index(items[0], items[1], span=_span(meta))
+
+    def neg(self, meta, items):
+        operand = items[0]
+        if isinstance(operand, n.Num):  # -2 is the number -2, not an operation on 2
+            return n.Num(-operand.value, span=_span(meta))
+        return n.Unary("-", operand, span=_span(meta))
+
+    def not_(self, meta, items):
+        return n.Unary("not", items[0], span=_span(meta))
+
+    def _chain(self, meta, items, op_of=None):
+        left = items[0]
+        i = 1
+        while i < len(items):
+            if op_of is None:
+                op, right = str(items[i]), items[i + 1]
+                i += 2
+            else:
+                op, right = op_of, items[i]
+                i += 1
+            left = n.Binary(op, left, right, span=_merge(left.span, right.span))
+        return left
+
+    def or_expr(self, meta, items):
+        return self._chain(meta, items, "or")
+
+    def and_expr(self, meta, items):
+        return self._chain(meta, items, "and")
+
+    def comparison(self, meta, items):
+        return self._chain(meta, items)
+
+    def sum(self, meta, items):
+        return self._chain(meta, items)
+
+    def product(self, meta, items):
+        return self._chain(meta, items)
+
+    def power(self, meta, items):
+        return n.Binary("**", items[0], items[1], span=_span(meta))
+
+
+def _merge(a: n.Span | None, b: n.Span | None) -> n.Span | None:
+    if a is None or b is None:
+        return a or b
+    return n.Span(a.line, a.col, b.end_line, b.end_col)

@@ -1,0 +1,380 @@
+"""The NAO H25 V5 in PyBullet: the project's main body.
+
+Configuration, chosen for speed and stated (DESIGN.md "What physics costs"):
+
+* one control tick = 10 ms (NAO's DCM cycle) = ``substeps`` calls of ``stepSimulation`` with
+  ``fixedTimeStep`` = 10 ms / ``substeps`` (default: 1 in ``mode="fixed"``, i.e. 100 Hz; 2 in ``mode="free"``,
+  i.e. 200 Hz: at 100 Hz the free robot does not hold its stance), ``solver_iterations`` = 10 (PyBullet's default 50
+  costs ~2x for no visible gain here);
+* ``mode="fixed"``: torso fixed in the air in front of the table, the 12 leg joints are *fixed*
+  joints in the URDF (14 DoF: head + arms), so stepping is cheap; ``mode="free"``: 26 revolute
+  joints, standing on a plane;
+* every revolute joint is under ``POSITION_CONTROL`` with ``maxVelocity`` = its URDF velocity
+  and ``force`` = its URDF effort, passed explicitly (PyBullet does not enforce URDF limits,
+  nao_facts §7); position control replaces PyBullet's default velocity motor on every joint, so
+  none is left running. ``RHipYawPitch`` gets the same target as ``LHipYawPitch`` (one physical
+  motor, nao_facts §1; PyBullet ignores ``<mimic>``, §7) — commanded identically rather than by
+  a gear constraint, which would be a velocity-level constraint needing drift correction;
+* no self-collision (the primitive shell overlaps at the joints; the robot collides with the
+  plane, table, balls and obstacle);
+* deterministic: ``reset(seed)`` rebuilds the world from scratch (about 10 ms), with
+  ``deterministicOverlappingPairs``; the seed only jitters the balls (``ball_jitter``).
+
+Sensor conventions (keys from :func:`nao_body_spec`):
+
+* ``sense/imu/angle`` = (roll, pitch, yaw) of the torso frame (PyBullet Euler, Z-Y-X), AngleY > 0
+  when leaning forward; ``sense/imu/gyro`` = torso angular velocity in the torso frame;
+  ``sense/imu/accel`` = specific force (acceleration minus gravity) at the accelerometer (nao_facts
+  §5 position) in the torso frame, finite-differenced over a tick: **+9.81 on z when upright and
+  still** (the convention of the ROS ``nao_lola`` message text; the sign on the real robot is not
+  settled by our sources, nao_facts §5);
+* ``sense/fsr/<Foot>`` = normal contact force on the foot ÷ 9.81 (kg, as ALMemory), each contact
+  shared bilinearly between the four cells (FSR positions from nao_facts §5);
+* ``sense/hand/{L,R}`` = world position of the ``l_gripper``/``r_gripper`` frame;
+  ``sense/com`` = mass-weighted mean of the link CoMs (world);
+* ``sense/fall`` = 1 (latched until reset) in free mode once the torso tilts more than 45° or the
+  torso frame drops below 0.18 m; always 0 in fixed mode;
+* ``vision/<obj>`` = pinhole projection of the object's centre through CameraTop (nao_facts §4
+  pose, 60.9° x 47.6° FOV), x right / y up in [-1, 1]; (0, 0) and ``visible`` 0 when outside
+  the field of view (no occlusion test on this fast path). ``vision/salient`` = the visible
+  ball nearest the image centre. :meth:`NaoBody.camera_image` renders the real picture and
+  :func:`salient_from_image` recovers the balls from it by colour.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from typing import Any, Mapping
+
+import numpy as np
+
+from .nao_spec import FSR_CELLS, nao_body_spec
+from .nao_urdf import frame_offset, merged_inertials, nao_urdf
+from .protocol import Readings, resolve_commands
+from .scene import BALL_COLOURS, Scene, build_scene
+from .vision import HFOV_DEG, VFOV_DEG, project, projection_matrix, salient_from_image
+
+GRAVITY = 9.81
+TICK = 0.01  # NAO DCM cycle (nao_facts / DESIGN.md "Time")
+#: Torso height when the soles touch the plane at the zero pose: l_sole is at z -0.33301 in the
+#: torso frame (nao_facts §5.1, derived FK); 0.5 mm clearance.
+STAND_HEIGHT = 0.33301 + 0.0005
+#: FSR cell positions (x, y) in the ankle frame, nao_facts §5 (doc 1-14 "FSRs"), order FSR_CELLS.
+FSR_XY = {
+    "LFoot": ((0.07025, 0.0299), (0.07025, -0.0231), (-0.03025, 0.0299), (-0.02965, -0.0191)),
+    "RFoot": ((0.07025, 0.0231), (0.07025, -0.0299), (-0.03025, 0.0191), (-0.02965, -0.0299)),
+}
+ACCEL_XYZ = (-0.008, 0.00606, 0.027)  # accelerometer in the torso frame, nao_facts §5
+FALL_TILT = math.radians(45.0)
+FALL_HEIGHT = 0.18
+STAND_POSE = "zero"
+
+
+class NaoBody:
+    """NAO H25 V5 in PyBullet behind the :class:`~molc.interpreter.bodies.protocol.Body` protocol.
+
+    Options: ``mode`` ("fixed" | "free"), ``gui`` (open the PyBullet GUI; needs a display),
+    ``scene`` ("table" | "none"), ``obstacle`` (a bar that stops the left forearm part-way through
+    LElbowRoll's range), ``substeps``, ``solver_iterations``, ``ball_jitter`` (m, seeded),
+    ``position_gain`` (PyBullet's servo gain; 0.3 holds the free-standing robot upright where
+    the default 0.1 lets it sag ~0.13 rad onto its toes), ``seed`` (for the first reset).
+    """
+
+    def __init__(self, mode: str = "fixed", gui: bool = False, scene: str = "table",
+                 obstacle: bool = False, substeps: int | None = None, solver_iterations: int = 10,
+                 ball_jitter: float = 0.01, position_gain: float = 0.3, seed: int = 0) -> None:
+        if mode not in ("fixed", "free"):
+            raise ValueError(f"NAO mode must be 'fixed' or 'free', got {mode!r}")
+        if scene not in ("table", "none"):
+            raise ValueError(f"NAO scene must be 'table' or 'none', got {scene!r}")
+        if substeps is None:
+            substeps = 1 if mode == "fixed" else 2
+        if substeps < 1 or solver_iterations < 1:
+            raise ValueError("substeps and solver_iterations must be >= 1")
+        import pybullet  # lazy: importing the bodies package must not load PyBullet
+        from pybullet_utils.bullet_client import BulletClient
+
+        if gui and os.name != "nt" and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            raise RuntimeError("NaoBody(gui=True) needs a display (DISPLAY is not set); "
+                               "use gui=False for headless runs")
+        self._p = pybullet
+        self._client: Any = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self.spec = nao_body_spec()
+        self.mode, self.scene_name, self.obstacle = mode, scene, bool(obstacle)
+        self.substeps, self.solver_iterations = int(substeps), int(solver_iterations)
+        self.ball_jitter = float(ball_jitter)
+        self.position_gain = float(position_gain)
+        self._urdf = nao_urdf(mode=mode, visuals=True)
+        self._facts = {j["name"]: j for j in nao_spec_joints()}
+        self._cam_link, self._cam_T = frame_offset("CameraTop_frame")
+        self._closed = False
+        self.reset(seed)
+
+    # -- world construction -------------------------------------------------------------------
+    def _build(self, rng: np.random.Generator) -> None:
+        c, p = self._client, self._p
+        c.resetSimulation()
+        c.setGravity(0.0, 0.0, -GRAVITY)
+        # Substeps are explicit stepSimulation calls: with PyBullet's numSubSteps the reported
+        # contact forces come out divided by the substep count (measured), which breaks the FSRs.
+        c.setPhysicsEngineParameter(fixedTimeStep=TICK / self.substeps,
+                                    numSolverIterations=self.solver_iterations,
+                                    deterministicOverlappingPairs=1)
+        fixed = self.mode == "fixed"
+        self._torso0 = np.array([0.0, 0.0, STAND_HEIGHT + (0.01 if fixed else 0.0)])
+        with tempfile.TemporaryDirectory(prefix="molc_nao_") as tmp:
+            path = os.path.join(tmp, "nao.urdf")
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(self._urdf)
+            self.robot = c.loadURDF(path, self._torso0.tolist(), [0, 0, 0, 1], useFixedBase=fixed,
+                                    flags=p.URDF_USE_INERTIA_FROM_FILE)
+        rid = self.robot
+        self._joint_index: dict[str, int] = {}
+        self._link_index: dict[str, int] = {}
+        self._revolute: list[str] = []
+        for i in range(c.getNumJoints(rid)):
+            info = c.getJointInfo(rid, i)
+            name, jtype, link = info[1].decode(), info[2], info[12].decode()
+            self._joint_index[name] = i
+            self._link_index[link] = i
+            if jtype == p.JOINT_REVOLUTE:
+                self._revolute.append(name)
+        self._rev_idx = [self._joint_index[n] for n in self._revolute]
+        n_links = c.getNumJoints(rid)
+        inertials = merged_inertials()  # URDF masses: a fixed base reports mass 0 in PyBullet
+        self._masses = np.array([inertials["torso"][0]] + [inertials[c.getJointInfo(rid, i)[12].decode()][0]
+                                                          for i in range(n_links)])
+        self.total_mass = float(self._masses.sum())
+        base_info = c.getDynamicsInfo(rid, -1)
+        self._base_inv = c.invertTransform(base_info[3], base_info[4])  # inertial -> link frame
+        # Start pose: the zero pose clipped to the limits (ElbowRoll excludes 0, nao_facts §7).
+        self._q0 = {n: float(np.clip(0.0, self._facts[n]["lower"], self._facts[n]["upper"]))
+                    for n in self._facts}
+        for n in self._revolute:
+            c.resetJointState(rid, self._joint_index[n], self._q0[n], 0.0)
+        self._targets: dict[str, float] = {f"motor/{n}": self._q0[n] for n in self.spec.joints}
+        for n in self._revolute:
+            self._apply(n, self._q0[n])
+        self.scene: Scene = build_scene(c, self._torso0, table=self.scene_name == "table",
+                                        obstacle=self.obstacle, rng=rng, jitter=self.ball_jitter)
+        self._ankles = {"LFoot": self._link_index["l_ankle"], "RFoot": self._link_index["r_ankle"]}
+        self._hands = {"L": self._link_index["l_gripper"], "R": self._link_index["r_gripper"]}
+        self._head = self._link_index[self._cam_link]
+        self._all_links = list(range(n_links))
+
+    def _apply(self, joint: str, target: float) -> None:
+        f = self._facts[joint]
+        self._client.setJointMotorControl2(
+            self.robot, self._joint_index[joint], self._p.POSITION_CONTROL, targetPosition=target,
+            maxVelocity=float(f["velocity"]), force=float(f["effort"]), positionGain=self.position_gain)
+
+    # -- protocol -----------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return self._ticks * TICK
+
+    @property
+    def commands(self) -> Mapping[str, float]:
+        return dict(self._targets)
+
+    def reset(self, seed: int) -> Readings:
+        """Rebuild robot and scene; ``seed`` jitters the ball positions. Returns the first readings."""
+        self._check_open()
+        self._build(np.random.default_rng(seed))
+        self._ticks = 0
+        self._fallen = False
+        self._acc_v = self._accel_point_velocity()[0]
+        self._acc = np.zeros(3)
+        return self.read()
+
+    def write(self, commands: Mapping[str, float]) -> None:
+        """Set joint targets (clipped to the JSON limits); unknown keys raise ``ValueError``.
+
+        ``motor/LHipYawPitch`` drives both hip yaw-pitch joints. In fixed mode leg commands are
+        recorded in :attr:`commands` but have no effect (the legs are rigid).
+        """
+        self._check_open()
+        for key, value in resolve_commands(self.spec, commands).items():
+            if self._targets.get(key) == value:
+                continue
+            self._targets[key] = value
+            joint = key[len("motor/"):]
+            if joint in self._joint_index and joint in self._revolute:
+                self._apply(joint, value)
+                if joint == "LHipYawPitch" and "RHipYawPitch" in self._revolute:
+                    self._apply("RHipYawPitch", value)
+
+    def step(self) -> None:
+        """One 10 ms control tick (``substeps`` physics steps), then the IMU and fall bookkeeping."""
+        self._check_open()
+        for _ in range(self.substeps):
+            self._client.stepSimulation()
+        self._ticks += 1
+        v, rot, pos = self._accel_point_velocity()
+        self._acc = (v - self._acc_v) / TICK
+        self._acc_v = v
+        if self.mode == "free" and not self._fallen:
+            if rot[2, 2] < math.cos(FALL_TILT) or pos[2] < FALL_HEIGHT:
+                self._fallen = True
+
+    def close(self) -> None:
+        """Disconnect the physics client; idempotent."""
+        if not self._closed:
+            self._closed = True
+            try:
+                self._client.disconnect()
+            except self._p.error:
+                pass
+
+    def __enter__(self) -> "NaoBody":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- sensing ------------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("this NaoBody is closed")
+
+    def torso_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position and 3x3 rotation of the torso (URDF link) frame."""
+        c = self._client
+        bpos, born = c.getBasePositionAndOrientation(self.robot)
+        pos, orn = c.multiplyTransforms(bpos, born, *self._base_inv)
+        return np.array(pos), np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
+
+    def _accel_point_velocity(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = self._client
+        com = np.array(c.getBasePositionAndOrientation(self.robot)[0])
+        lin, ang = c.getBaseVelocity(self.robot)
+        pos, rot = self.torso_pose()
+        p_acc = pos + rot @ np.array(ACCEL_XYZ)
+        return np.array(lin) + np.cross(ang, p_acc - com), rot, pos
+
+    def link_frame(self, link: str) -> tuple[np.ndarray, np.ndarray]:
+        """World position and rotation of a URDF link frame (``torso`` or any actuated child)."""
+        if link == "torso":
+            return self.torso_pose()
+        st = self._client.getLinkState(self.robot, self._link_index[link], computeForwardKinematics=1)
+        return np.array(st[4]), np.array(self._client.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """CameraTop world position and rotation (columns: forward x, left y, up z)."""
+        pos, rot = self.link_frame(self._cam_link)
+        return pos + rot @ self._cam_T[:3, 3], rot @ self._cam_T[:3, :3]
+
+    def object_positions(self) -> dict[str, np.ndarray]:
+        """World positions of the vision objects that exist (balls of the scene and both hands)."""
+        c = self._client
+        out = {name: np.array(c.getBasePositionAndOrientation(bid)[0]) for name, bid in self.scene.balls.items()}
+        for hand, idx in self._hands.items():
+            out[f"{hand}Hand"] = np.array(c.getLinkState(self.robot, idx, computeForwardKinematics=1)[4])
+        return out
+
+    def _fsr(self, foot: str) -> np.ndarray:
+        c = self._client
+        cells = np.zeros(4)
+        contacts = c.getContactPoints(bodyA=self.robot, linkIndexA=self._ankles[foot])
+        if not contacts:
+            return cells
+        st = c.getLinkState(self.robot, self._ankles[foot], computeForwardKinematics=1)
+        pos, rot = np.array(st[4]), np.array(c.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+        (xf, yl), (_, yr), (xr, _), _ = FSR_XY[foot]
+        for cp in contacts:
+            x, y, _ = rot.T @ (np.array(cp[5]) - pos)
+            s = min(max((x - xr) / (xf - xr), 0.0), 1.0)
+            t = min(max((y - yr) / (yl - yr), 0.0), 1.0)
+            f = cp[9] / GRAVITY
+            cells += f * np.array([s * t, s * (1 - t), (1 - s) * t, (1 - s) * (1 - t)])
+        return cells
+
+    def read(self) -> Readings:
+        """Every key of :func:`nao_body_spec`, from the current simulator state."""
+        self._check_open()
+        c, out = self._client, {}
+        states = c.getJointStates(self.robot, self._rev_idx)
+        measured = {n: st for n, st in zip(self._revolute, states)}
+        for n in self._facts:
+            st = measured.get(n)
+            out[f"sense/{n}"] = float(st[0]) if st else self._q0[n]
+            out[f"sense/{n}/velocity"] = float(st[1]) if st else 0.0
+        out["sense/time"] = self.time
+        links = c.getLinkStates(self.robot, self._all_links, computeForwardKinematics=1)
+        coms = np.array([c.getBasePositionAndOrientation(self.robot)[0]] + [s[0] for s in links])
+        out["sense/com"] = self._masses @ coms / self.total_mass
+        pos, rot = self.torso_pose()
+        roll = math.atan2(rot[2, 1], rot[2, 2])
+        pitch = -math.asin(max(-1.0, min(1.0, rot[2, 0])))
+        yaw = math.atan2(rot[1, 0], rot[0, 0])
+        gyro = rot.T @ np.array(c.getBaseVelocity(self.robot)[1])
+        accel = rot.T @ (self._acc + np.array([0.0, 0.0, GRAVITY]))
+        for key, vec in (("angle", np.array([roll, pitch, yaw])), ("accel", accel), ("gyro", gyro)):
+            out[f"sense/imu/{key}"] = vec
+            for axis, v in zip("xyz", vec):
+                out[f"sense/imu/{key}/{axis}"] = float(v)
+        for foot in ("LFoot", "RFoot"):
+            cells = self._fsr(foot)
+            out[f"sense/fsr/{foot}"] = cells
+            out[f"sense/fsr/{foot}/total"] = float(cells.sum())
+            for cell, v in zip(FSR_CELLS, cells):
+                out[f"sense/fsr/{foot}/{cell}"] = float(v)
+        out["sense/fall"] = 1.0 if self._fallen else 0.0
+        objects = {name: np.array(links[idx][4]) for name, idx in
+                   (("LHand", self._hands["L"]), ("RHand", self._hands["R"]))}
+        out["sense/hand/L"], out["sense/hand/R"] = objects["LHand"], objects["RHand"]
+        for name, bid in self.scene.balls.items():
+            objects[name] = np.array(c.getBasePositionAndOrientation(bid)[0])
+        out.update(self.vision(objects))
+        return out
+
+    def vision(self, objects: Mapping[str, np.ndarray] | None = None) -> Readings:
+        """``vision/*`` keys by projecting object centres through the top camera (fast path)."""
+        objects = self.object_positions() if objects is None else objects
+        cam_pos, cam_rot = self.camera_pose()
+        out: Readings = {}
+        best: tuple[float, str] | None = None
+        for name in ("red_ball", "blue_ball", "green_ball", "LHand", "RHand"):
+            uv, vis = (project(cam_pos, cam_rot, objects[name]) if name in objects
+                       else (np.zeros(2), False))
+            out[f"vision/{name}"] = uv
+            out[f"vision/{name}/visible"] = 1.0 if vis else 0.0
+            if vis and name in BALL_COLOURS:
+                d = float(uv @ uv)
+                if best is None or d < best[0]:
+                    best = (d, name)
+        out["vision/salient"] = np.array(out[f"vision/{best[1]}"]) if best else np.zeros(2)
+        out["vision/salient/visible"] = 1.0 if best else 0.0
+        return out
+
+    def camera_image(self, width: int = 320, height: int = 240) -> np.ndarray:
+        """RGB image (height x width x 3, uint8) from CameraTop, rendered with TinyRenderer.
+
+        The projection uses the real 60.9° x 47.6° field of view whatever the aspect ratio, so
+        pixel positions agree with the ``vision/*`` fast path.
+        """
+        self._check_open()
+        cam_pos, cam_rot = self.camera_pose()
+        view = self._client.computeViewMatrix(cam_pos.tolist(), (cam_pos + cam_rot[:, 0]).tolist(),
+                                              cam_rot[:, 2].tolist())
+        _, _, rgba, _, _ = self._client.getCameraImage(
+            width, height, viewMatrix=view, projectionMatrix=projection_matrix(),
+            shadow=0, renderer=self._p.ER_TINY_RENDERER, flags=self._p.ER_NO_SEGMENTATION_MASK)
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    def salient_from_image(self, rgb: np.ndarray) -> Readings:
+        """``vision/*`` ball keys recovered from a rendered image by colour thresholding."""
+        return salient_from_image(rgb)
+
+
+def nao_spec_joints() -> list[dict[str, Any]]:
+    """The 26 actuated joints of the facts file (name, limits, velocity, effort...)."""
+    from .nao_spec import load_nao_facts
+
+    facts = load_nao_facts()
+    names = set(facts["actuated_joint_names_naoqi_order"])
+    return [j for j in facts["joints"] if j["name"] in names]
+
+
+__all__ = ["NaoBody", "HFOV_DEG", "VFOV_DEG", "salient_from_image"]

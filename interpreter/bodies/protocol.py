@@ -1,0 +1,169 @@
+"""The one boundary between the interpreter and a robot: the :class:`Body` protocol.
+
+Like a Gymnasium environment, a body declares its key namespace up front (``spec``) and is
+driven by ``reset(seed)`` / ``write`` / ``step`` / ``read``. :func:`check_body` verifies the
+promises the interpreter relies on, so a new body (or a changed one) fails loudly and early.
+"""
+from __future__ import annotations
+
+from typing import Mapping, Protocol, Union, runtime_checkable
+
+import numpy as np
+
+from .spec import BodySpec
+
+Value = Union[float, np.ndarray]
+Readings = dict[str, Value]
+
+
+@runtime_checkable
+class Body(Protocol):
+    """A simulated (or real) robot seen through working-memory keys.
+
+    * ``reset(seed)`` rebuilds the world deterministically and returns the first readings;
+    * ``write(commands)`` sets motor targets (keys of ``spec.motors`` or their aliases), clipped
+      to the key's bounds; an unknown key or a non-finite value raises ``ValueError``;
+    * ``step()`` advances one control tick of ``spec.tick_seconds``;
+    * ``read()`` returns every key of ``spec.sensors`` with its declared shape, all finite;
+    * ``commands`` holds the clipped targets currently applied (canonical motor keys);
+    * ``close()`` releases the simulator and may be called more than once.
+    """
+
+    spec: BodySpec
+
+    @property
+    def time(self) -> float: ...
+
+    @property
+    def commands(self) -> Mapping[str, float]: ...
+
+    def reset(self, seed: int) -> Readings: ...
+
+    def read(self) -> Readings: ...
+
+    def write(self, commands: Mapping[str, float]) -> None: ...
+
+    def step(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+def resolve_commands(spec: BodySpec, commands: Mapping[str, float]) -> dict[str, float]:
+    """Canonical motor key -> clipped float target; the shared validation of ``Body.write``."""
+    out: dict[str, float] = {}
+    for key, value in commands.items():
+        canon = spec.resolve(key)
+        ks = spec.motors.get(canon)
+        if ks is None:
+            hint = ", ".join(sorted(spec.motors)[:6])
+            raise ValueError(f"{spec.name} body has no motor key {key!r} (motor keys look like: "
+                             f"{hint}, ...)")
+        v = float(value)
+        if not np.isfinite(v):
+            raise ValueError(f"motor command {key!r} must be finite, got {value!r}")
+        if ks.low is not None and v < ks.low:
+            v = ks.low
+        if ks.high is not None and v > ks.high:
+            v = ks.high
+        out[canon] = v
+    return out
+
+
+def _same(a: Readings, b: Readings) -> list[str]:
+    return [k for k in a if k not in b or not np.array_equal(np.asarray(a[k]), np.asarray(b[k]))]
+
+
+def _check_readings(spec: BodySpec, readings: Readings, where: str) -> list[str]:
+    problems = []
+    missing = sorted(set(spec.sensors) - set(readings))
+    extra = sorted(set(readings) - set(spec.sensors))
+    if missing:
+        problems.append(f"{where}: sensor keys missing from readings: {missing[:8]}")
+    if extra:
+        problems.append(f"{where}: readings have keys not in spec.sensors: {extra[:8]}")
+    for key, ks in spec.sensors.items():
+        if key not in readings:
+            continue
+        value = np.asarray(readings[key])
+        if value.shape != tuple(ks.shape):
+            problems.append(f"{where}: {key} has shape {value.shape}, spec says {ks.shape}")
+        elif not np.all(np.isfinite(value)):
+            problems.append(f"{where}: {key} is not finite: {value!r}")
+    return problems
+
+
+def check_body(body: Body, steps: int = 20, seed: int = 12345, close: bool = True) -> list[str]:
+    """Problems found in ``body`` (empty list: conforms). Closes the body at the end by default.
+
+    Checks: spec keys match ``read()`` keys and shapes, values finite; ``reset`` returns the
+    same namespace; ``reset(seed)`` is deterministic (same readings byte-for-byte after
+    ``steps`` ticks of the same commands); time advances by ``tick_seconds``; out-of-range
+    commands are clipped and unknown keys rejected with ``ValueError``; ``close`` is idempotent.
+    """
+    problems: list[str] = []
+    spec = body.spec
+    if not isinstance(spec, BodySpec):
+        return [f"body.spec is {type(spec).__name__}, expected BodySpec"]
+    if not spec.motors:
+        problems.append("spec declares no motor keys")
+
+    first = body.reset(seed)
+    problems += _check_readings(spec, first, "reset()")
+    problems += _check_readings(spec, body.read(), "read() after reset")
+    if abs(body.time) > 1e-12:
+        problems.append(f"time after reset is {body.time}, expected 0")
+
+    # Mid-range commands for every motor (the same sequence twice).
+    mid = {k: 0.5 * ((ks.low if ks.low is not None else -1.0) + (ks.high if ks.high is not None else 1.0))
+           for k, ks in spec.motors.items()}
+
+    def run() -> Readings:
+        body.reset(seed)
+        body.write(mid)
+        for _ in range(steps):
+            body.step()
+        return body.read()
+
+    a = run()
+    t_expected = steps * spec.tick_seconds
+    if abs(body.time - t_expected) > 1e-9:
+        problems.append(f"time after {steps} steps is {body.time}, expected {t_expected}")
+    problems += _check_readings(spec, a, f"read() after {steps} steps")
+    b = run()
+    diff = _same(a, b)
+    if diff:
+        problems.append(f"reset({seed}) is not deterministic: keys differ: {diff[:8]}")
+
+    # Clipping: far out of range both ways.
+    for key, ks in list(spec.motors.items())[:4]:
+        for value, bound in ((1e6, ks.high), (-1e6, ks.low)):
+            if bound is None:
+                continue
+            try:
+                body.write({key: value})
+            except Exception as exc:  # noqa: BLE001 - a checker reports, it does not crash
+                problems.append(f"write({key}={value}) raised {type(exc).__name__}: {exc}")
+                continue
+            got = body.commands.get(key)
+            if got is None or abs(got - bound) > 1e-12:
+                problems.append(f"write({key}={value}) not clipped to {bound}: commands has {got}")
+    body.step()
+    problems += _check_readings(spec, body.read(), "read() after extreme commands")
+
+    for bad in ({"motor/__no_such_joint__": 0.0}, {next(iter(spec.motors), "x"): float("nan")}):
+        try:
+            body.write(bad)
+        except ValueError:
+            pass
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f"write({bad}) raised {type(exc).__name__}, expected ValueError")
+        else:
+            problems.append(f"write({bad}) was accepted, expected ValueError")
+
+    if close:
+        try:
+            body.close()
+            body.close()
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f"close() is not idempotent: {type(exc).__name__}: {exc}")
+    return problems

@@ -1,0 +1,89 @@
+"""The NAO's world: ground plane, a table, three coloured balls, an optional elbow obstacle.
+
+Everything is placed relative to the torso's start position (``torso0``), in the torso frame at
+the zero pose (x forward, y left, z up), so the same scene fits the fixed and the free robot.
+
+* Table: its top 4.5 cm below the torso origin, from 12 cm in front of the torso (the toes
+  end at ~10 cm, nao_facts §5) to 42 cm; the arms at the zero pose pass 14 cm above it.
+* Balls (radius 3 cm, 50 g): on the table at torso-frame (x, y) listed in :data:`BALL_XY`, in
+  the left arm's reach (shoulder at (0, 0.098, 0.1), arm ~0.22 m long, nao_facts §2), and within
+  the top camera's view when the head pitches down (HeadPitch ≈ 0.4) and turns left a little.
+* Obstacle: a static vertical bar hanging in front of the left shoulder, at 10 cm from the left
+  elbow in the direction LElbowRoll = -0.75 rad; with the arm at the zero pose the forearm meets
+  it at LElbowRoll ≈ -0.45, so LElbowRoll targets beyond that are not reached.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .vision import BALL_RGB
+
+BALL_COLOURS = tuple(BALL_RGB)
+BALL_RADIUS = 0.03
+BALL_MASS = 0.05
+TABLE_TOP_Z = -0.045
+TABLE_X = (0.12, 0.42)
+TABLE_Y = (-0.25, 0.40)
+BALL_XY = {"red_ball": (0.19, 0.10), "blue_ball": (0.17, 0.20), "green_ball": (0.21, 0.01)}
+LEFT_ELBOW = (0.105, 0.113, 0.1)  # torso frame, zero pose (nao_facts §2 FK: 0 + 0.105, 0.098 + 0.015)
+OBSTACLE_ANGLE = -0.75
+OBSTACLE_DIST = 0.10
+OBSTACLE_HALF = (0.01, 0.01, 0.135)
+OBSTACLE_Z = 0.165  # bar from z = 0.03 to 0.30 in the torso frame
+
+
+@dataclass
+class Scene:
+    """Body ids of the things in the world (PyBullet unique ids in the body's own client)."""
+
+    plane: int
+    table: int | None = None
+    obstacle: int | None = None
+    balls: dict[str, int] = field(default_factory=dict)
+
+
+def obstacle_position() -> tuple[float, float, float]:
+    """Torso-frame centre of the obstacle bar."""
+    ex, ey, _ = LEFT_ELBOW
+    return (ex + OBSTACLE_DIST * float(np.cos(OBSTACLE_ANGLE)),
+            ey + OBSTACLE_DIST * float(np.sin(OBSTACLE_ANGLE)), OBSTACLE_Z)
+
+
+def build_scene(client: Any, torso0: np.ndarray, table: bool, obstacle: bool,
+                rng: np.random.Generator, jitter: float) -> Scene:
+    """Create the scene in ``client``; ball positions jitter uniformly by ±``jitter`` metres."""
+    p = client
+    import pybullet
+
+    plane_col = p.createCollisionShape(pybullet.GEOM_PLANE)
+    plane_vis = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=[5, 5, 0.001], rgbaColor=[0.55, 0.55, 0.58, 1])
+    scene = Scene(plane=p.createMultiBody(0, plane_col, plane_vis, [0, 0, 0]))
+    p.changeDynamics(scene.plane, -1, lateralFriction=1.0)
+    x0, y0, z0 = (float(v) for v in torso0)
+    if table:
+        top = z0 + TABLE_TOP_Z
+        half = [(TABLE_X[1] - TABLE_X[0]) / 2, (TABLE_Y[1] - TABLE_Y[0]) / 2, top / 2]
+        centre = [x0 + sum(TABLE_X) / 2, y0 + sum(TABLE_Y) / 2, top / 2]
+        col = p.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        vis = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[0.62, 0.48, 0.33, 1])
+        scene.table = p.createMultiBody(0, col, vis, centre)
+        p.changeDynamics(scene.table, -1, lateralFriction=0.8)
+        col = p.createCollisionShape(pybullet.GEOM_SPHERE, radius=BALL_RADIUS)
+        for name in BALL_COLOURS:
+            bx, by = BALL_XY[name]
+            dx, dy = rng.uniform(-jitter, jitter, 2) if jitter > 0 else (0.0, 0.0)
+            vis = p.createVisualShape(pybullet.GEOM_SPHERE, radius=BALL_RADIUS,
+                                      rgbaColor=[*BALL_RGB[name], 1])
+            bid = p.createMultiBody(BALL_MASS, col, vis, [x0 + bx + dx, y0 + by + dy, top + BALL_RADIUS])
+            p.changeDynamics(bid, -1, lateralFriction=0.8, rollingFriction=0.002, spinningFriction=0.002)
+            scene.balls[name] = bid
+    if obstacle:
+        ox, oy, oz = obstacle_position()
+        col = p.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(OBSTACLE_HALF))
+        vis = p.createVisualShape(pybullet.GEOM_BOX, halfExtents=list(OBSTACLE_HALF),
+                                  rgbaColor=[0.2, 0.2, 0.2, 1])
+        scene.obstacle = p.createMultiBody(0, col, vis, [x0 + ox, y0 + oy, z0 + oz])
+    return scene

@@ -1,0 +1,94 @@
+"""Value hygiene shared by the standard atoms: every input is coerced to a finite float or a 1-D
+float array, and every output is made finite before it leaves an atom.
+
+Atoms receive whatever working memory holds (NaN from a lost object track, inf from a division by
+zero in an expression atom); the contract is that they never raise for it and never emit it.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+#: the magnitude every output is clipped to
+BIG = 1e12
+
+
+def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
+    """``x`` as a finite float (0-d) or finite 1-D float array: NaN -> ``fallback``,
+    +-inf -> +-BIG. Anything that is not numeric becomes ``fallback``."""
+    if isinstance(x, float):
+        if x != x:
+            return float(fallback)
+        return min(BIG, max(-BIG, x))
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        return float(fallback)
+    if arr.ndim == 0:
+        v = float(arr)
+        if v != v:
+            return float(fallback)
+        return min(BIG, max(-BIG, v))
+    arr = np.nan_to_num(arr.ravel(), nan=fallback, posinf=BIG, neginf=-BIG)
+    return np.clip(arr, -BIG, BIG)
+
+
+def is_bad(x: Any) -> bool:
+    """Whether ``x`` holds any NaN or inf (or is not numeric at all)."""
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        return True
+    return bool(arr.size == 0 or not np.all(np.isfinite(arr)))
+
+
+def scalar(x: Any, fallback: float = 0.0) -> float:
+    """``x`` as one finite float; a vector gives its mean (a 1-element vector its element)."""
+    v = value(x, fallback)
+    if isinstance(v, float):
+        return v
+    if v.size == 0:
+        return float(fallback)
+    return float(v[0]) if v.size == 1 else float(np.mean(v))
+
+
+def vector(x: Any, fallback: float = 0.0) -> np.ndarray:
+    """``x`` as a finite 1-D float array (a scalar becomes a 1-element array)."""
+    v = value(x, fallback)
+    if isinstance(v, float):
+        return np.array([v])
+    return v
+
+
+def out(x: Any) -> float | np.ndarray:
+    """An output value made safe: finite, clipped to +-BIG, float or 1-D array."""
+    return value(x, 0.0)
+
+
+def shaped(v: np.ndarray, as_scalar: bool) -> float | np.ndarray:
+    """``v`` (1-D) as a float when ``as_scalar`` and it has one element, else a finite copy."""
+    v = np.clip(np.nan_to_num(np.asarray(v, dtype=float).ravel(), nan=0.0, posinf=BIG,
+                              neginf=-BIG), -BIG, BIG)
+    if as_scalar and v.size == 1:
+        return float(v[0])
+    return v
+
+
+def like(v: np.ndarray, template: Any) -> float | np.ndarray:
+    """``v`` shaped like ``template``: a float if the template was a scalar."""
+    return shaped(v, isinstance(template, float) or np.ndim(template) == 0)
+
+
+def ordered_extras(inputs: Mapping[str, Any], fixed: Sequence[str],
+                   order: Sequence[str] = ()) -> list[str]:
+    """Names of the variadic inputs (those not in ``fixed``): in the molecule's binding order
+    (``AtomContext.input_names``) when given, then any others sorted by name."""
+    seen = [n for n in order if n in inputs and n not in fixed]
+    rest = sorted(n for n in inputs if n not in fixed and n not in seen)
+    return seen + rest
+
+
+def seed_from(rng: np.random.Generator) -> int:
+    """A 31-bit seed drawn from ``rng`` for libraries that take an integer ``random_state``."""
+    return int(rng.integers(0, 2**31 - 1))

@@ -1,0 +1,326 @@
+"""The atom contract: what an atom type declares (for the checker and the mutators) and how it
+runs (for the interpreter).
+
+An atom is the paper's tuple {i, r, T, o, f}: an atom *type* supplies T, declares the inputs i it
+reads and the outputs o it writes (with shapes), its registers r, its typed parameters, and its
+*specific* mutation operator (paper, "Replication and Mutation of Actor Atoms"). The fitness f is
+runtime data kept by the interpreter.
+"""
+from __future__ import annotations
+
+import abc
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+
+Value = "float | np.ndarray"
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+#: Marks a parameter without a default: the molecule must give it.
+REQUIRED: Any = _Required()
+
+
+class ParamKind(str, enum.Enum):
+    """How a parameter is written in ``.mol`` text and validated."""
+
+    FLOAT = "float"      # 0.1, 3
+    INT = "int"          # 3
+    BOOL = "bool"        # true / false
+    STR = "str"          # "text"
+    ENUM = "enum"        # a bare word from ``choices``: goal=max
+    JOINT = "joint"      # a bare joint name of the body: joint=LElbowRoll
+    JOINTS = "joints"    # a list of joint names: joints=[LElbowRoll, LShoulderPitch]
+    FLOATS = "floats"    # a list of numbers: weights=[0.1, -0.2]
+    KEYS = "keys"        # a list of working-memory keys as strings: keys=["sense/HeadYaw"]
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """A typed parameter of an atom type, with its default and its valid range."""
+
+    name: str
+    kind: ParamKind
+    default: Any = REQUIRED
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] = ()
+    doc: str = ""
+    mutable: bool = True  # whether the default specific mutation may change it
+    min_len: int = 0      # for list kinds
+    max_len: int | None = None
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    def problem(self, value: Any, joints: Sequence[str] = ()) -> str | None:
+        """Why ``value`` (a Python value) is not valid for this parameter, or None."""
+        k = self.kind
+        if k is ParamKind.FLOAT:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                return "expects a number"
+            return self._range_problem(float(value))
+        if k is ParamKind.INT:
+            if isinstance(value, bool) or not isinstance(value, int):
+                return "expects a whole number"
+            return self._range_problem(value)
+        if k is ParamKind.BOOL:
+            return None if isinstance(value, bool) else "expects true or false"
+        if k is ParamKind.STR:
+            return None if isinstance(value, str) else "expects a quoted string"
+        if k is ParamKind.ENUM:
+            if not isinstance(value, str):
+                return f"expects one of {', '.join(self.choices)}"
+            return None if value in self.choices else f"expects one of {', '.join(self.choices)}"
+        if k is ParamKind.JOINT:
+            if not isinstance(value, str):
+                return "expects a joint name"
+            return None if value in joints else "names no joint of the body"
+        if k in (ParamKind.JOINTS, ParamKind.FLOATS, ParamKind.KEYS):
+            if not isinstance(value, tuple):
+                return "expects a list"
+            if len(value) < self.min_len:
+                return f"expects at least {self.min_len} item(s)"
+            if self.max_len is not None and len(value) > self.max_len:
+                return f"expects at most {self.max_len} item(s)"
+            for item in value:
+                if k is ParamKind.JOINTS and (not isinstance(item, str) or item not in joints):
+                    return f"item {item!r} names no joint of the body"
+                if k is ParamKind.FLOATS:
+                    if isinstance(item, bool) or not isinstance(item, (int, float)):
+                        return "expects a list of numbers"
+                    if (p := self._range_problem(float(item))) is not None:
+                        return p
+                if k is ParamKind.KEYS and not isinstance(item, str):
+                    return "expects a list of quoted keys"
+            if k is ParamKind.JOINTS and len(set(value)) != len(value):
+                return "lists a joint twice"
+            return None
+        return f"has an unknown kind {k}"  # pragma: no cover - guarded by the enum
+
+    def _range_problem(self, v: float) -> str | None:
+        if not math.isfinite(v):
+            return "must be finite"
+        if self.low is not None and v < self.low:
+            return f"must be at least {self.low:g}"
+        if self.high is not None and v > self.high:
+            return f"must be at most {self.high:g}"
+        return None
+
+    def describe(self) -> str:
+        parts = [self.kind.value]
+        if self.choices:
+            parts = ["|".join(self.choices)]
+        if self.low is not None or self.high is not None:
+            lo = "-inf" if self.low is None else f"{self.low:g}"
+            hi = "inf" if self.high is None else f"{self.high:g}"
+            parts.append(f"in [{lo}, {hi}]")
+        parts.append("required" if self.required else f"default {self.default!r}")
+        return ", ".join(parts)
+
+
+@dataclass(frozen=True)
+class PortSpec:
+    """A named input or output of an atom type. ``shape`` () is a scalar, (n,) a vector,
+    None any shape (e.g. the same shape as another port)."""
+
+    name: str
+    shape: tuple[int, ...] | None = ()
+    optional: bool = False
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class RegisterSpec:
+    """Internal state r of an atom type that ``reset`` restores and a dump may carry."""
+
+    name: str
+    kind: ParamKind = ParamKind.FLOATS
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Mutation:
+    """What a specific mutation did: new parameter values and a sentence for the lineage."""
+
+    params: Mapping[str, Any]
+    description: str
+
+
+@dataclass(frozen=True)
+class AtomContext:
+    """What an atom instance may know of its surroundings when built."""
+
+    joints: tuple[str, ...] = ()
+    joint_limits: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    tick_seconds: float = 0.01
+    input_names: tuple[str, ...] = ()   # as bound in the molecule (variadic atoms need them)
+    output_names: tuple[str, ...] = ()
+
+
+class AtomType(abc.ABC):
+    """Base class of every atom type. Subclasses declare the contract as class attributes and
+    implement :meth:`reset` and :meth:`step`.
+
+    Runtime protocol (used by the interpreter): an instance is built with validated parameters
+    (defaults filled in), a private ``numpy.random.Generator`` and an :class:`AtomContext`;
+    ``reset()`` clears learned state back to the initial registers; ``step(inputs, t)`` receives
+    the current value of every bound input (float or 1-D array) and returns the outputs to write
+    (a mapping port -> value), or None to write nothing this tick. Inputs may hold NaN or inf:
+    an atom must not raise for them and must not emit them.
+    """
+
+    #: the name used in ``.mol`` text: ``atom climb = hill_climber(...)``
+    name: ClassVar[str] = ""
+    params: ClassVar[tuple[ParamSpec, ...]] = ()
+    inputs: ClassVar[tuple[PortSpec, ...]] = ()
+    outputs: ClassVar[tuple[PortSpec, ...]] = ()
+    registers: ClassVar[tuple[RegisterSpec, ...]] = ()
+    #: extra input names beyond ``inputs`` are allowed (and passed to ``step``)
+    variadic_inputs: ClassVar[bool] = False
+    #: which molecule kinds may use the type: "actor", "game"
+    roles: ClassVar[frozenset[str]] = frozenset({"actor", "game"})
+    #: firing this atom ends the trial (the paper's "special termination atom")
+    ends_trial: ClassVar[bool] = False
+    #: the algorithm and its source, for ``molc atoms``
+    summary: ClassVar[str] = ""
+
+    def __init__(self, params: Mapping[str, Any], rng: np.random.Generator,
+                 context: AtomContext | None = None,
+                 registers: Mapping[str, Any] | None = None) -> None:
+        self.p = dict(params)
+        self.rng = rng
+        self.context = context or AtomContext()
+        self.initial_registers = dict(registers or {})
+        self.reset()
+
+    # -- declarations used by the checker -------------------------------------------------
+    @classmethod
+    def param(cls, name: str) -> ParamSpec | None:
+        return next((p for p in cls.params if p.name == name), None)
+
+    @classmethod
+    def input(cls, name: str) -> PortSpec | None:
+        return next((p for p in cls.inputs if p.name == name), None)
+
+    @classmethod
+    def output(cls, name: str) -> PortSpec | None:
+        return next((p for p in cls.outputs if p.name == name), None)
+
+    @classmethod
+    def register_spec(cls, name: str) -> RegisterSpec | None:
+        return next((r for r in cls.registers if r.name == name), None)
+
+    @classmethod
+    def with_defaults(cls, params: Mapping[str, Any]) -> dict[str, Any]:
+        out = {p.name: p.default for p in cls.params if not p.required}
+        out.update(params)
+        return out
+
+    @classmethod
+    def implicit_writes(cls, params: Mapping[str, Any]) -> tuple[str, ...]:
+        """Keys the atom writes without an ``out`` line (the motor atom's joint keys)."""
+        return ()
+
+    @classmethod
+    def documentation(cls) -> str:
+        return (cls.__doc__ or "").strip()
+
+    # -- the specific mutation ------------------------------------------------------------
+    @classmethod
+    def mutate(cls, params: Mapping[str, Any], rng: np.random.Generator,
+               joints: Sequence[str] = ()) -> Mutation:
+        """The type's specific mutation (paper, "Specific mutations are those explicitly encoded
+        within the atom function itself"). The default perturbs one mutable parameter: Gaussian
+        for numbers (10 % of the range or of the value), a flip for booleans, another choice for
+        enums and joints. Types override it where the paper names something more telling."""
+        full = cls.with_defaults(params)
+        candidates = [p for p in cls.params if p.mutable and p.kind is not ParamKind.STR
+                      and p.kind is not ParamKind.KEYS]
+        if not candidates:
+            return Mutation(dict(params), "no mutable parameter; unchanged")
+        spec = candidates[int(rng.integers(len(candidates)))]
+        new = dict(params)
+        old = full.get(spec.name)
+        value = perturb(spec, old, rng, joints)
+        new[spec.name] = value
+        return Mutation(new, f"{spec.name}: {_show(old)} -> {_show(value)}")
+
+    # -- runtime --------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Clear learned state back to the initial registers."""
+
+    @abc.abstractmethod
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
+        """Compute the outputs for this tick from the current inputs (see the class doc)."""
+
+    def state(self) -> dict[str, Any]:
+        """The registers as they are now (for dumps of learned state)."""
+        return {}
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, tuple):
+        return "[" + ", ".join(_show(x) for x in v) + "]"
+    return str(v)
+
+
+def _clip(spec: ParamSpec, v: float) -> float:
+    if spec.low is not None:
+        v = max(spec.low, v)
+    if spec.high is not None:
+        v = min(spec.high, v)
+    return v
+
+
+def perturb(spec: ParamSpec, old: Any, rng: np.random.Generator,
+            joints: Sequence[str] = ()) -> Any:
+    """One random step away from ``old`` that stays valid for ``spec``."""
+    k = spec.kind
+    if k is ParamKind.FLOAT:
+        base = float(old) if old is not REQUIRED and old is not None else 0.0
+        if spec.low is not None and spec.high is not None:
+            scale = 0.1 * (spec.high - spec.low)
+        else:
+            scale = 0.1 * abs(base) + 0.01
+        v = _clip(spec, base + float(rng.normal(0.0, scale)))
+        return float(round(v, 6)) if v != 0.0 else 0.0
+    if k is ParamKind.INT:
+        base = int(old) if isinstance(old, int) else int(spec.low or 0)
+        step = int(rng.choice([-1, 1]))
+        return int(_clip(spec, base + step)) if (spec.low is None or base + step >= spec.low) and (
+            spec.high is None or base + step <= spec.high) else int(_clip(spec, base - step))
+    if k is ParamKind.BOOL:
+        return not bool(old)
+    if k is ParamKind.ENUM:
+        others = [c for c in spec.choices if c != old] or list(spec.choices)
+        return others[int(rng.integers(len(others)))]
+    if k is ParamKind.JOINT:
+        others = [j for j in joints if j != old] or [old]
+        return others[int(rng.integers(len(others)))]
+    if k is ParamKind.JOINTS:
+        current = tuple(old or ())
+        free = [j for j in joints if j not in current]
+        if not current or not free:
+            return current
+        i = int(rng.integers(len(current)))
+        return current[:i] + (free[int(rng.integers(len(free)))],) + current[i + 1:]
+    if k is ParamKind.FLOATS:
+        items = list(old or ())
+        if not items:
+            return tuple(items)
+        i = int(rng.integers(len(items)))
+        scale = 0.1 * abs(items[i]) + 0.01
+        items[i] = float(round(_clip(spec, items[i] + float(rng.normal(0.0, scale))), 6))
+        return tuple(items)
+    return old
