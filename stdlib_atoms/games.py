@@ -1,43 +1,141 @@
-"""Game atoms."""
+"""Game atoms: quantities a game molecule rewards (Fernando & Vasas 2013, "Specific Examples of
+Intrinsic Motivation Games"): prediction error (Fig. 4's game, "the prediction error output of
+the second atom is maximized"), Oudeyer's learning progress, and Schmidhuber's compression
+progress. Combine them with ``accumulate`` to get a trial's fitness contribution.
+"""
 from __future__ import annotations
 
+import math
+from collections import deque
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from ._values import is_bad, scalar, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec
+from .plumbing import squared_difference
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 GAME = frozenset({"game"})
 
 
 class PredictionError(AtomType):
-    """Prediction error."""
+    """Squared prediction error sum((actual - predicted)^2) as a game quantity (Fig. 4's game;
+    accumulate it over the trial for a fitness). Vectors are compared over their common prefix."""
 
     name = "prediction_error"
     inputs = (PortSpec("actual", None), PortSpec("predicted", None))
-    outputs = (PortSpec("value", ()),)
+    outputs = (PortSpec("value", (), doc="squared error"),)
     roles = GAME
     summary = "squared prediction error (accumulable)"
 
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        return {"value": squared_difference(inputs.get("actual", 0.0),
+                                            inputs.get("predicted", 0.0))}
+
 
 class LearningProgress(AtomType):
-    """Learning progress."""
+    """Learning progress after Oudeyer, Kaplan & Hafner (2007, "Intrinsic motivation systems for
+    autonomous mental development", IEEE TEC 11(2)): the decrease of the mean prediction error
+    from the previous ``window`` errors to the latest ``window`` errors (positive when the
+    predictor is improving). Until 2*window errors are in, the available errors are split in
+    two halves; NaN errors are skipped."""
 
     name = "learning_progress"
-    params = (ParamSpec("window", I, 50, 2, 10000),)
-    inputs = (PortSpec("error", ()),)
-    outputs = (PortSpec("value", ()),)
+    params = (ParamSpec("window", I, 50, 2, 10000, doc="errors per window"),)
+    inputs = (PortSpec("error", (), doc="a prediction error, e.g. from prediction_error"),)
+    outputs = (PortSpec("value", (), doc="mean error (previous window) - mean error (latest)"),)
     roles = GAME
     summary = "decrease of mean prediction error between successive windows (Oudeyer et al. 2007)"
 
+    def reset(self) -> None:
+        self._errors: deque[float] = deque(maxlen=2 * int(self.p["window"]))
+        self._last = 0.0
+
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        raw = inputs.get("error", math.nan)
+        if not is_bad(raw):
+            self._errors.append(scalar(raw))
+            n = len(self._errors)
+            if n >= 2:
+                e = np.fromiter(self._errors, dtype=float, count=n)
+                half = n // 2
+                self._last = float(np.mean(e[:half]) - np.mean(e[n - half:]))
+        return {"value": self._last}
+
+
+def _compressor(name: str) -> Callable[[bytes], bytes]:
+    if name == "zlib":
+        import zlib
+        return lambda b: zlib.compress(b, 9)
+    if name == "bz2":
+        import bz2
+        return lambda b: bz2.compress(b, 9)
+    import lzma
+    return lambda b: lzma.compress(b, preset=6)
+
+
+#: how many past windows of the record the compressor conditions on (bounds the cost)
+HISTORY_WINDOWS = 8
+
 
 class CompressionProgress(AtomType):
-    """Compression progress."""
+    """Compression progress after Schmidhuber (2006, "Developmental robotics, optimal artificial
+    curiosity, creativity, music, and the fine arts", Connection Science 18(2)): the game records
+    the time series of x quantised into ``bins`` levels (per component, over the range seen so
+    far) and, at the end of each ``window``, measures the conditional compressed size of that
+    window given the recorded past (C(past + window) - C(past), with the past bounded to the
+    last 8 windows) with a real compressor (zlib, bz2 or lzma). The value is the previous
+    window's conditional size minus the latest's, in bytes: positive when the record is
+    becoming more compressible ("the first derivative of compressibility"). Held between
+    windows; 0 until two windows are in."""
 
     name = "compression_progress"
-    params = (ParamSpec("window", I, 100, 2, 100000), ParamSpec("bins", I, 16, 2, 256),
+    params = (ParamSpec("window", I, 100, 2, 100000, doc="samples per window"),
+              ParamSpec("bins", I, 16, 2, 256, doc="quantisation levels"),
               ParamSpec("compressor", E, "zlib", choices=("zlib", "bz2", "lzma")))
     inputs = (PortSpec("x", None),)
-    outputs = (PortSpec("value", ()),)
+    outputs = (PortSpec("value", (), doc="bytes saved by the latest window vs the previous"),)
     roles = GAME
     summary = "improvement in compressed size of the recorded series (Schmidhuber 2006)"
+
+    def reset(self) -> None:
+        w = int(self.p["window"])
+        self._record: deque[bytes] = deque(maxlen=(HISTORY_WINDOWS + 1) * w)
+        self._lo: np.ndarray | None = None
+        self._hi: np.ndarray | None = None
+        self._count = 0
+        self._prev_cost: int | None = None
+        self._last = 0.0
+        self._compress = _compressor(self.p["compressor"])
+
+    def _symbol(self, x: np.ndarray) -> bytes:
+        if self._lo is None or self._lo.size != x.size:
+            self._lo, self._hi = x.copy(), x.copy()
+            self._record.clear()
+            self._count, self._prev_cost = 0, None
+        self._lo = np.minimum(self._lo, x)
+        self._hi = np.maximum(self._hi, x)
+        bins = int(self.p["bins"])
+        width = np.where(self._hi > self._lo, self._hi - self._lo, 1.0)
+        cells = np.clip(np.floor((x - self._lo) / width * bins), 0, bins - 1)
+        return bytes(int(c) for c in cells)
+
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        raw = inputs.get("x", math.nan)
+        if is_bad(raw):
+            return {"value": self._last}
+        self._record.append(self._symbol(vector(raw)))
+        self._count += 1
+        w = int(self.p["window"])
+        if self._count % w == 0:
+            symbols = list(self._record)
+            past, latest = b"".join(symbols[:-w]), b"".join(symbols[-w:])
+            cost = len(self._compress(past + latest)) - (len(self._compress(past)) if past else 0)
+            if self._prev_cost is not None:
+                self._last = float(self._prev_cost - cost)
+            self._prev_cost = cost
+        return {"value": self._last}
 
 
 GAME_TYPES = (PredictionError, LearningProgress, CompressionProgress)

@@ -1,46 +1,244 @@
-"""Information-theoretic atoms."""
+"""Information-theoretic atoms over sliding windows: mutual information between two signals
+(Fig. 7: "the highest mutual information between the sensor and motor time windows"),
+predictive information of one signal, and Granger causality ("It is of course possible to have
+atoms with somewhat different information measures, for example predictive information may be
+used, or Granger causality", Fernando & Vasas 2013). All values are in nats.
+"""
 from __future__ import annotations
 
+import math
+from collections import deque
+from typing import Any, Mapping
+
+import numpy as np
+
+from ._values import is_bad, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
 
-class MutualInformation(AtomType):
-    """Mutual information."""
+def quantise(a: np.ndarray, bins: int) -> np.ndarray:
+    """Equal-width binning of each column of ``a`` (n x d) over its own [min, max] into ``bins``
+    cells, then one joint label per row (mixed radix). A constant column is one cell."""
+    a = np.asarray(a, dtype=float).reshape(len(a), -1)
+    lo, hi = a.min(axis=0), a.max(axis=0)
+    width = np.where(hi > lo, hi - lo, 1.0)
+    cells = np.clip(np.floor((a - lo) / width * bins), 0, bins - 1).astype(np.int64)
+    if cells.shape[1] == 1:
+        return cells[:, 0]
+    labels = np.zeros(len(a), dtype=np.int64)
+    for j in range(cells.shape[1]):
+        labels = labels * bins + cells[:, j]
+    return labels
+
+
+def discrete_mi(lx: np.ndarray, ly: np.ndarray) -> float:
+    """Plug-in mutual information (nats) of two label sequences: sum p(x,y) log p(x,y)/p(x)p(y),
+    the quantity ``sklearn.metrics.mutual_info_score`` computes."""
+    n = lx.size
+    if n == 0:
+        return 0.0
+    _, ix = np.unique(lx, return_inverse=True)
+    _, iy = np.unique(ly, return_inverse=True)
+    nx, ny = int(ix.max()) + 1, int(iy.max()) + 1
+    joint = np.bincount(ix * ny + iy, minlength=nx * ny).reshape(nx, ny).astype(float)
+    pxy = joint / n
+    px, py = pxy.sum(axis=1), pxy.sum(axis=0)
+    nz = pxy > 0
+    mi = float(np.sum(pxy[nz] * (np.log(pxy[nz]) - np.log(np.outer(px, py)[nz]))))
+    return max(0.0, mi)
+
+
+def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3) -> float:
+    """Kraskov-Stögbauer-Grassberger estimator 1 of I(X;Y) in nats (Kraskov et al. 2004, Phys.
+    Rev. E 69, 066138), with the max-norm in the joint space, each column scaled to unit variance
+    first (as ``sklearn.feature_selection.mutual_info_regression`` does); clipped at 0."""
+    from scipy.spatial import cKDTree
+    from scipy.special import digamma
+    x = np.asarray(x, dtype=float).reshape(len(x), -1)
+    y = np.asarray(y, dtype=float).reshape(len(y), -1)
+    n = len(x)
+    if n <= k + 1:
+        return 0.0
+
+    def unit(a: np.ndarray) -> np.ndarray:
+        sd = a.std(axis=0)
+        return a / np.where(sd > 0, sd, 1.0)
+
+    x, y = unit(x), unit(y)
+    xy = np.hstack([x, y])
+    d, _ = cKDTree(xy).query(xy, k=k + 1, p=np.inf)
+    eps = np.nextafter(d[:, -1], 0.0)
+    nx = cKDTree(x).query_ball_point(x, eps, p=np.inf, return_length=True) - 1
+    ny = cKDTree(y).query_ball_point(y, eps, p=np.inf, return_length=True) - 1
+    mi = digamma(n) + digamma(k) - np.mean(digamma(nx + 1)) - np.mean(digamma(ny + 1))
+    return max(0.0, float(mi)) if math.isfinite(mi) else 0.0
+
+
+class _Series(AtomType):
+    """Shared bookkeeping: samples with NaN/inf are skipped (the last value is repeated); a
+    change of input width restarts the window."""
+
+    def reset(self) -> None:
+        self._last = 0.0
+        self._width: tuple[int, ...] | None = None
+
+    def _widths_changed(self, *vs: np.ndarray) -> bool:
+        w = tuple(v.size for v in vs)
+        changed = self._width is not None and self._width != w
+        self._width = w
+        return changed
+
+
+class MutualInformation(_Series):
+    """Mutual information I(x[t-lag]; y[t]) over the last ``window`` sample pairs. ``binned``:
+    equal-width binning of each signal over its range in the window into ``bins`` cells (joint
+    cells for vectors), plug-in estimate (equal to ``sklearn.metrics.mutual_info_score`` of the
+    same labels). ``knn``: the KSG estimator with ``k`` neighbours (Kraskov et al. 2004). The
+    detector of sensorimotor contingencies of Fig. 7 (bind x to a motor key, y to a sensor key;
+    0 until 4 (binned) or k+2 (knn) pairs are in)."""
 
     name = "mutual_information"
     params = (
         ParamSpec("estimator", E, "binned", choices=("binned", "knn")),
-        ParamSpec("window", I, 100, 10, 10000),
-        ParamSpec("bins", I, 8, 2, 64),
-        ParamSpec("k", I, 3, 1, 20),
+        ParamSpec("window", I, 100, 10, 10000, doc="sample pairs"),
+        ParamSpec("bins", I, 8, 2, 64, doc="cells per signal (binned)"),
+        ParamSpec("k", I, 3, 1, 20, doc="neighbours (knn)"),
         ParamSpec("lag", I, 0, 0, 100, doc="x is taken lag ticks before y"),
     )
     inputs = (PortSpec("x", None), PortSpec("y", None))
     outputs = (PortSpec("value", (), doc="nats"),)
     summary = "mutual information I(x[t-lag]; y[t]) over a window (binned or KSG kNN)"
 
+    def reset(self) -> None:
+        super().reset()
+        self._xs: deque[np.ndarray] = deque(maxlen=int(self.p["lag"]) + 1)
+        self._pairs: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=int(self.p["window"]))
 
-class PredictiveInformation(AtomType):
-    """Predictive information."""
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        rx, ry = inputs.get("x", math.nan), inputs.get("y", math.nan)
+        if is_bad(rx) or is_bad(ry):
+            return {"value": self._last}
+        x, y = vector(rx), vector(ry)
+        if self._widths_changed(x, y):
+            self._xs.clear()
+            self._pairs.clear()
+        self._xs.append(x)
+        if len(self._xs) == self._xs.maxlen:
+            self._pairs.append((self._xs[0], y))
+        self._last = self.estimate()
+        return {"value": self._last}
+
+    def estimate(self) -> float:
+        """The current estimate over the window (nats)."""
+        n = len(self._pairs)
+        knn = self.p["estimator"] == "knn"
+        if n < (int(self.p["k"]) + 2 if knn else 4):
+            return 0.0
+        X = np.array([p[0] for p in self._pairs])
+        Y = np.array([p[1] for p in self._pairs])
+        with np.errstate(all="ignore"):
+            if knn:
+                return ksg_mi(X, Y, int(self.p["k"]))
+            return discrete_mi(quantise(X, int(self.p["bins"])), quantise(Y, int(self.p["bins"])))
+
+
+class PredictiveInformation(_Series):
+    """Predictive information I(x[t-lag]; x[t]) of one signal over the last ``window`` pairs
+    (Bialek, Nemenman & Tishby 2001; with lag 1 the one-step "predictive information" used for
+    self-organised robot behaviour by Ay et al. 2008): the signal is binned once over its range
+    in the window into ``bins`` cells (joint cells for vectors), plug-in estimate in nats."""
 
     name = "predictive_information"
-    params = (ParamSpec("window", I, 100, 10, 10000), ParamSpec("bins", I, 8, 2, 64),
-              ParamSpec("lag", I, 1, 1, 100))
+    params = (ParamSpec("window", I, 100, 10, 10000, doc="sample pairs"),
+              ParamSpec("bins", I, 8, 2, 64, doc="cells"),
+              ParamSpec("lag", I, 1, 1, 100, doc="ticks between past and future"))
     inputs = (PortSpec("x", None),)
     outputs = (PortSpec("value", (), doc="nats"),)
     summary = "predictive information I(x[t-lag]; x[t]) over a window (binned)"
 
+    def reset(self) -> None:
+        super().reset()
+        self._xs: deque[np.ndarray] = deque(maxlen=int(self.p["window"]) + int(self.p["lag"]))
 
-class Granger(AtomType):
-    """Granger causality."""
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        raw = inputs.get("x", math.nan)
+        if is_bad(raw):
+            return {"value": self._last}
+        x = vector(raw)
+        if self._widths_changed(x):
+            self._xs.clear()
+        self._xs.append(x)
+        lag = int(self.p["lag"])
+        if len(self._xs) < lag + 4:
+            self._last = 0.0
+        else:
+            labels = quantise(np.array(self._xs), int(self.p["bins"]))
+            self._last = discrete_mi(labels[:-lag], labels[lag:])
+        return {"value": self._last}
+
+
+class Granger(_Series):
+    """Granger causality from x to y over the last ``window`` samples in Geweke's (1982) form:
+    log(det Σ_restricted / det Σ_full), where Σ are the residual covariances of least-squares
+    vector autoregressions of y on its own past ``order`` values (restricted) and on the past of
+    both y and x (full), with intercepts. 0 when x's past does not help predict y; 0 until there
+    are enough samples to fit the full model."""
 
     name = "granger"
-    params = (ParamSpec("window", I, 100, 10, 10000), ParamSpec("order", I, 2, 1, 10))
-    inputs = (PortSpec("x", None), PortSpec("y", None))
-    outputs = (PortSpec("value", ()),)
+    params = (ParamSpec("window", I, 100, 10, 10000, doc="samples"),
+              ParamSpec("order", I, 2, 1, 10, doc="lags in each autoregression"))
+    inputs = (PortSpec("x", None, doc="the putative cause"), PortSpec("y", None, doc="the effect"))
+    outputs = (PortSpec("value", (), doc="nats (log ratio of residual variances), >= 0"),)
     summary = "Granger causality x -> y: log ratio of residual variances (Geweke 1982)"
+
+    def reset(self) -> None:
+        super().reset()
+        self._rows: deque[tuple[np.ndarray, np.ndarray]] = deque(
+            maxlen=int(self.p["window"]) + int(self.p["order"]))
+
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        rx, ry = inputs.get("x", math.nan), inputs.get("y", math.nan)
+        if is_bad(rx) or is_bad(ry):
+            return {"value": self._last}
+        x, y = vector(rx), vector(ry)
+        if self._widths_changed(x, y):
+            self._rows.clear()
+        self._rows.append((x, y))
+        with np.errstate(all="ignore"):
+            self._last = self.estimate()
+        return {"value": self._last}
+
+    def estimate(self) -> float:
+        """Geweke's measure over the current window (nats)."""
+        p = int(self.p["order"])
+        X = np.array([r[0] for r in self._rows])
+        Y = np.array([r[1] for r in self._rows])
+        n = len(Y) - p
+        dx, dy = X.shape[1], Y.shape[1]
+        if n < (dx + dy) * p + 3:
+            return 0.0
+        target = Y[p:]
+        ylags = np.hstack([Y[p - i:len(Y) - i] for i in range(1, p + 1)])
+        xlags = np.hstack([X[p - i:len(X) - i] for i in range(1, p + 1)])
+        ones = np.ones((n, 1))
+        restricted = np.hstack([ones, ylags])
+        full = np.hstack([ones, ylags, xlags])
+
+        def logdet_residual(A: np.ndarray) -> float:
+            coef, *_ = np.linalg.lstsq(A, target, rcond=None)
+            res = target - A @ coef
+            cov = np.atleast_2d(res.T @ res / n)
+            scale = float(np.trace(np.atleast_2d(target.T @ target / n))) + 1e-300
+            sign, ld = np.linalg.slogdet(cov + 1e-12 * scale * np.eye(dy))
+            return ld if sign > 0 else -700.0
+
+        try:
+            v = logdet_residual(restricted) - logdet_residual(full)
+        except np.linalg.LinAlgError:
+            return self._last
+        return max(0.0, float(v)) if math.isfinite(v) else 0.0
 
 
 INFORMATION_TYPES = (MutualInformation, PredictiveInformation, Granger)

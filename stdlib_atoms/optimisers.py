@@ -1,13 +1,60 @@
-"""Optimiser atoms."""
+"""Optimiser atoms: they treat one input as reward and search a parameter vector to maximise
+(or minimise) it online, one candidate per ``hold`` ticks. The paper's stochastic hill climber
+(Fig. 4 atom 3, Fig. 6's right route, Fig. 7's search over sensor-motor pairs), CMA-ES as a
+stronger drop-in, and tabular Q-learning for state-dependent actions.
+"""
 from __future__ import annotations
 
-from .contract import AtomType, ParamKind, ParamSpec, PortSpec, RegisterSpec
+import math
+import warnings
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from ._values import BIG, scalar, shaped, vector
+from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, RegisterSpec, _show,
+                       perturb)
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
 
+def _bounds(p: Mapping[str, Any]) -> tuple[float, float]:
+    lo, hi = float(p["low"]), float(p["high"])
+    return (lo, hi) if lo <= hi else (hi, lo)
+
+
+class _HeldReward:
+    """Averages the reward credited to the candidate emitted at the previous tick: the reward
+    read at tick k is the consequence of the parameters written at tick k-1 or earlier."""
+
+    def __init__(self) -> None:
+        self.total, self.n, self.emitted = 0.0, 0, False
+
+    def credit(self, reward: Any, sign: float) -> None:
+        r = scalar(reward, math.nan)
+        if self.emitted and math.isfinite(r):
+            self.total += sign * r
+            self.n += 1
+
+    def take(self) -> float:
+        mean = self.total / self.n
+        self.total, self.n = 0.0, 0
+        return mean
+
+
 class HillClimber(AtomType):
-    """Stochastic hill climber."""
+    """The paper's stochastic hill climber (Fig. 4, atom 3): "It tries to maximize reward by using
+    hill-climbing on a parameter vector. If reward increases, the system keeps the current
+    parameters and does further exploration, else the system reverts to the old parameters."
+    A (1+1) search: each candidate is written for ``hold`` ticks and scored by the mean reward
+    read over the ``hold`` ticks after it was first written; it replaces the best if its score is
+    higher (lower for goal=min), or anyway with probability ``p_worse`` (Fig. 4, mutant 3:
+    "probability of accepting a worse set of parameters"). Candidates are best + N(0, sigma^2)
+    clipped to [low, high]; with ``integer`` they are integers, best +- max(1, |round(N(0,
+    sigma^2))|) (for searching over indices, e.g. sensor-motor pairs, Fig. 7). The start point
+    is the ``params`` register, else uniform in [low, high] from the injected generator.
+    Specific mutation: sigma, p_worse, or flip the goal ("minimize rather than maximize").
+    """
 
     name = "hill_climber"
     params = (
@@ -26,17 +73,103 @@ class HillClimber(AtomType):
                  RegisterSpec("best", ParamKind.FLOATS, "the best parameters so far"))
     summary = "(1+1) stochastic hill climbing on a parameter vector, reward held over ticks"
 
+    @classmethod
+    def mutate(cls, params: Mapping[str, Any], rng: np.random.Generator,
+               joints: Sequence[str] = ()) -> Mutation:
+        full = cls.with_defaults(params)
+        r = float(rng.random())
+        if r < 0.3:
+            new_goal = "min" if full["goal"] == "max" else "max"
+            verb = "minimise" if new_goal == "min" else "maximise"
+            return Mutation({**params, "goal": new_goal},
+                            f"goal: {full['goal']} -> {new_goal} ({verb} the reward)")
+        if r < 0.65:
+            spec = cls.param("p_worse")
+            assert spec is not None
+            new = perturb(spec, full["p_worse"], rng, joints)
+            return Mutation({**params, "p_worse": new},
+                            f"p_worse: {_show(full['p_worse'])} -> {_show(new)}")
+        old = float(full["sigma"])
+        new_sigma = float(round(min(10.0, max(1e-4, old * math.exp(rng.normal(0.0, 0.5)))), 6))
+        return Mutation({**params, "sigma": new_sigma}, f"sigma: {_show(old)} -> {_show(new_sigma)}")
+
+    def reset(self) -> None:
+        size = int(self.p["size"])
+        lo, hi = _bounds(self.p)
+        init = self.initial_registers.get("params")
+        if init:
+            x = vector(init)
+            x = np.concatenate([x, np.full(max(0, size - x.size), x[-1])])[:size]
+        elif self.p["integer"]:
+            a, b = math.ceil(lo), math.floor(hi)
+            x = self.rng.integers(a, max(a, b) + 1, size).astype(float)
+        else:
+            x = self.rng.uniform(lo, hi, size)
+        self._best = self._project(x)
+        self._cand = self._best.copy()
+        self._best_r: float | None = None
+        self._held = _HeldReward()
+
+    def _project(self, x: np.ndarray) -> np.ndarray:
+        lo, hi = _bounds(self.p)
+        if self.p["integer"]:
+            a, b = math.ceil(lo), math.floor(hi)
+            return np.clip(np.round(x), a, max(a, b))
+        return np.clip(x, lo, hi)
+
+    def _propose(self) -> np.ndarray:
+        sigma = float(self.p["sigma"])
+        if not self.p["integer"]:
+            return self._project(self._best + self.rng.normal(0.0, sigma, self._best.size))
+        steps = np.round(self.rng.normal(0.0, sigma, self._best.size))
+        zero = steps == 0
+        steps[zero] = self.rng.choice([-1.0, 1.0], int(zero.sum()))
+        cand = self._project(self._best + steps)
+        stuck = cand == self._best
+        cand[stuck] = self._project(self._best - steps)[stuck]
+        return cand
+
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        sign = 1.0 if self.p["goal"] == "max" else -1.0
+        self._held.credit(inputs.get("reward", math.nan), sign)
+        if self._held.n >= int(self.p["hold"]):
+            score = self._held.take()
+            if self._best_r is None:
+                self._best_r = score
+            elif score > self._best_r or self.rng.random() < float(self.p["p_worse"]):
+                self._best, self._best_r = self._cand, score
+            self._cand = self._propose()
+        self._held.emitted = True
+        return {"params": shaped(self._cand, True)}
+
+    def state(self) -> dict[str, Any]:
+        return {"params": tuple(float(v) for v in self._cand),
+                "best": tuple(float(v) for v in self._best)}
+
+
+def _import_cma() -> Any:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import cma
+    return cma
+
 
 class CMAES(AtomType):
-    """CMA-ES."""
+    """Covariance matrix adaptation evolution strategy (Hansen & Ostermeier 2001; the ``cma``
+    package's ask/tell interface) as an online optimiser: each candidate of a generation is
+    written for ``hold`` ticks and scored by the mean reward read after it, then the generation
+    is told to CMA-ES. Bounds [low, high] by cma's boundary transformation; sampling uses the
+    injected generator (cma's ``randn`` option), never NumPy's global state. When CMA-ES meets a
+    stopping criterion it restarts from its best point. Starts from the ``mean`` register or the
+    centre of [low, high]."""
 
     name = "cmaes"
     params = (
         ParamSpec("sigma", F, 0.3, 1e-6, 100.0, doc="initial step size"),
-        ParamSpec("size", I, 2, 2, 64),
-        ParamSpec("popsize", I, 0, 0, 1000, doc="0 = CMA-ES default 4 + 3 ln n"),
+        ParamSpec("size", I, 2, 2, 64, doc="parameter vector length (CMA-ES needs >= 2)"),
+        ParamSpec("popsize", I, 0, 0, 1000, doc="0 = the CMA-ES default 4 + 3 ln n"),
         ParamSpec("goal", E, "max", choices=("max", "min")),
-        ParamSpec("hold", I, 10, 1, 10000),
+        ParamSpec("hold", I, 10, 1, 10000, doc="ticks each candidate is evaluated"),
         ParamSpec("low", F, -1.0),
         ParamSpec("high", F, 1.0),
     )
@@ -45,23 +178,142 @@ class CMAES(AtomType):
     registers = (RegisterSpec("mean", ParamKind.FLOATS, "initial / current distribution mean"),)
     summary = "CMA-ES (Hansen) ask/tell over a parameter vector, each candidate held for ticks"
 
+    def reset(self) -> None:
+        size = int(self.p["size"])
+        lo, hi = _bounds(self.p)
+        init = self.initial_registers.get("mean")
+        x0 = vector(init) if init else np.full(size, (lo + hi) / 2.0)
+        x0 = np.clip(np.concatenate([x0, np.full(max(0, size - x0.size), x0[-1])])[:size], lo, hi)
+        self._es: Any = None
+        self._x0 = x0
+        self._queue: list[np.ndarray] = []
+        self._scores: list[float] = []
+        self._i = 0
+        self._held = _HeldReward()
+        self._cand = x0.copy()
+
+    def _randn(self) -> Callable[..., np.ndarray]:
+        rng = self.rng
+        return lambda *shape: rng.standard_normal(shape)
+
+    def _start(self, x0: np.ndarray) -> None:
+        cma = _import_cma()
+        lo, hi = _bounds(self.p)
+        opts: dict[str, Any] = {"randn": self._randn(), "seed": float("nan"), "verbose": -9,
+                                "verb_disp": 0, "verb_log": 0, "verb_time": False}
+        if hi > lo:
+            opts["bounds"] = [lo, hi]
+        if int(self.p["popsize"]) > 0:
+            opts["popsize"] = int(self.p["popsize"])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self._es = cma.CMAEvolutionStrategy(list(x0), float(self.p["sigma"]), opts)
+            self._queue = [np.asarray(x, dtype=float) for x in self._es.ask()]
+        self._scores, self._i = [], 0
+        self._cand = self._queue[0]
+
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        if self._es is None:
+            self._start(self._x0)
+        sign = 1.0 if self.p["goal"] == "max" else -1.0
+        self._held.credit(inputs.get("reward", math.nan), sign)
+        if self._held.n >= int(self.p["hold"]):
+            self._scores.append(-self._held.take())  # cma minimises
+            self._i += 1
+            if self._i >= len(self._queue):
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    scores = [min(max(s, -BIG), BIG) for s in self._scores]
+                    self._es.tell(self._queue, scores)
+                    if self._es.stop():
+                        best = self._es.result.xbest
+                        self._start(np.asarray(best if best is not None else self._x0))
+                    else:
+                        self._queue = [np.asarray(x, dtype=float) for x in self._es.ask()]
+                        self._scores, self._i = [], 0
+            self._cand = self._queue[self._i]
+        self._held.emitted = True
+        return {"params": shaped(self._cand, False)}
+
+    def state(self) -> dict[str, Any]:
+        mean = self._x0 if self._es is None else np.asarray(self._es.mean)
+        return {"mean": tuple(float(v) for v in mean)}
+
+
+#: the most states a Q table stores (unseen states beyond it read as zeros)
+MAX_STATES = 100_000
+
 
 class QLearning(AtomType):
-    """Tabular Q-learning."""
+    """Tabular Q-learning (Watkins 1989; Sutton & Barto, ch. 6.5) over a state binned per
+    component into ``bins`` equal cells of [low, high]: on each tick the reward read is credited
+    to the previous (state, action): Q(s,a) += alpha (r + gamma max_a' Q(s',a') - Q(s,a)); the
+    next action is epsilon-greedy (ties broken at random from the injected generator). The
+    action index a in 0..actions-1 is written as -1 + 2a/(actions-1), ready for a motor atom."""
 
     name = "q_learning"
     params = (
-        ParamSpec("bins", I, 5, 2, 20),
+        ParamSpec("bins", I, 5, 2, 20, doc="cells per state component"),
         ParamSpec("actions", I, 3, 2, 16),
-        ParamSpec("alpha", F, 0.1, 0.0, 1.0),
-        ParamSpec("gamma", F, 0.9, 0.0, 1.0),
-        ParamSpec("epsilon", F, 0.1, 0.0, 1.0),
+        ParamSpec("alpha", F, 0.1, 0.0, 1.0, doc="learning rate"),
+        ParamSpec("gamma", F, 0.9, 0.0, 1.0, doc="discount"),
+        ParamSpec("epsilon", F, 0.1, 0.0, 1.0, doc="exploration probability"),
         ParamSpec("low", F, -1.0, doc="state range for binning"),
         ParamSpec("high", F, 1.0),
     )
     inputs = (PortSpec("state", None), PortSpec("reward", ()))
     outputs = (PortSpec("action", (), doc="action index mapped to [-1, 1]"),)
     summary = "tabular epsilon-greedy Q-learning (Watkins 1989) over a binned state"
+
+    def reset(self) -> None:
+        self._q: dict[tuple[int, ...], np.ndarray] = {}
+        self._prev: tuple[tuple[int, ...], int] | None = None
+        self._last_key: tuple[int, ...] | None = None
+
+    def _key(self, raw: Any) -> tuple[int, ...]:
+        x = vector(raw, math.nan)
+        lo, hi = _bounds(self.p)
+        bins = int(self.p["bins"])
+        width = (hi - lo) or 1.0
+        with np.errstate(invalid="ignore"):
+            cells = np.floor((np.clip(x, lo, hi) - lo) / width * bins)
+        cells = np.clip(cells, 0, bins - 1)
+        if not np.all(np.isfinite(cells)):
+            if self._last_key is not None and len(self._last_key) == x.size:
+                cells = np.where(np.isfinite(cells), cells, np.array(self._last_key, float))
+            cells = np.nan_to_num(cells, nan=bins // 2)
+        return tuple(int(c) for c in cells)
+
+    def _row(self, key: tuple[int, ...]) -> np.ndarray:
+        row = self._q.get(key)
+        if row is None:
+            row = np.zeros(int(self.p["actions"]))
+            if len(self._q) < MAX_STATES:
+                self._q[key] = row
+        return row
+
+    def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        key = self._key(inputs.get("state", math.nan))
+        self._last_key = key
+        row = self._row(key)
+        r = scalar(inputs.get("reward", math.nan), math.nan)
+        if self._prev is not None and math.isfinite(r):
+            ps, pa = self._prev
+            prow = self._row(ps)
+            target = r + float(self.p["gamma"]) * float(row.max())
+            prow[pa] += float(self.p["alpha"]) * (target - prow[pa])
+            prow[pa] = min(max(prow[pa], -BIG), BIG)
+        n = int(self.p["actions"])
+        if self.rng.random() < float(self.p["epsilon"]):
+            a = int(self.rng.integers(n))
+        else:
+            best = np.flatnonzero(row == row.max())
+            a = int(best[0]) if best.size == 1 else int(self.rng.choice(best))
+        self._prev = (key, a)
+        return {"action": -1.0 + 2.0 * a / (n - 1)}
+
+    def state(self) -> dict[str, Any]:
+        return {"states": len(self._q)}
 
 
 OPTIMISER_TYPES = (HillClimber, CMAES, QLearning)

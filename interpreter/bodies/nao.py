@@ -184,6 +184,7 @@ class NaoBody:
         self._build(np.random.default_rng(seed))
         self._ticks = 0
         self._fallen = False
+        self._push_force, self._push_ticks = np.zeros(3), 0
         self._acc_v = self._accel_point_velocity()[0]
         self._acc = np.zeros(3)
         return self.read()
@@ -209,7 +210,12 @@ class NaoBody:
         """One 10 ms control tick (``substeps`` physics steps), then the IMU and fall bookkeeping."""
         self._check_open()
         for _ in range(self.substeps):
+            if self._push_ticks > 0:
+                pos, _ = self.torso_pose()
+                self._client.applyExternalForce(self.robot, -1, self._push_force.tolist(), pos.tolist(),
+                                                self._p.WORLD_FRAME)
             self._client.stepSimulation()
+        self._push_ticks = max(0, self._push_ticks - 1)
         self._ticks += 1
         v, rot, pos = self._accel_point_velocity()
         self._acc = (v - self._acc_v) / TICK
@@ -217,6 +223,14 @@ class NaoBody:
         if self.mode == "free" and not self._fallen:
             if rot[2, 2] < math.cos(FALL_TILT) or pos[2] < FALL_HEIGHT:
                 self._fallen = True
+
+    def push(self, force: tuple[float, float, float], ticks: int = 1) -> None:
+        """Apply a world-frame force (N) at the torso origin during the next ``ticks`` ticks.
+
+        For perturbation experiments (and the fall test); deterministic like everything else.
+        """
+        self._push_force = np.asarray(force, dtype=float).reshape(3)
+        self._push_ticks = int(ticks)
 
     def close(self) -> None:
         """Disconnect the physics client; idempotent."""

@@ -1,0 +1,680 @@
+"""Variation operators on the syntax tree (paper, "Replication and Mutation of Actor Atoms",
+"Replication and Mutation of Game Atoms"; DESIGN.md, "Variation operators").
+
+Every operator takes a module and a ``numpy.random.Generator`` and returns a *new* module (trees
+are immutable), built so that it passes ``check`` and prints to text that re-parses to itself;
+the molecule it changed records the operator, the change, its parent id and its generation in
+``meta``. A-type operators copy one atom (the copy writes new keys; readers of the parent's keys,
+games included, get the copy's keys as competing sources), M-type ones duplicate a molecule.
+Reflex molecules may grow by copies but never lose what is innate; frozen ones never change.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from ..interpreter.bodies.spec import BodySpec
+from ..stdlib_atoms.contract import AtomType, ParamKind
+from ..stdlib_atoms.registry import AtomRegistry
+from . import nodes as n
+from .checker import param_value, written_keys
+from .expressions import ARITHMETIC_OPS, BUILTIN_NAMES, COMPARISON_OPS, FUNCTIONS, LOGIC_OPS
+from .printer import expr as expr_text
+
+KEYWORDS = frozenset("language actor game atom meta fitness expr in out reg when max min true "
+                     "false and or not".split())
+
+
+class NotApplicable(Exception):
+    """The operator has no site in this module (e.g. GP on a module without expressions)."""
+
+
+@dataclass(frozen=True)
+class Mutant:
+    module: n.Module
+    op: str
+    description: str
+    molecule: str
+
+
+@dataclass(frozen=True)
+class Env:
+    """What operators need to know beyond the tree: atom types and the body's keys."""
+
+    registry: AtomRegistry
+    body: BodySpec
+
+
+@dataclass(frozen=True)
+class Operator:
+    name: str
+    family: str  # "A-type", "M-type", "deletion"
+    doc: str
+    apply: Callable[[n.Module, np.random.Generator, Env], tuple[n.Module, str, str]]
+
+
+# ---------------------------------------------------------------- helpers
+
+def _pick(rng: np.random.Generator, items: Sequence):
+    if not items:
+        raise NotApplicable("nothing to choose from")
+    return items[int(rng.integers(len(items)))]
+
+
+def _all_keys(module: n.Module, env: Env) -> set[str]:
+    keys = set(env.body.sensors) | set(env.body.motors) | set(env.body.aliases)
+    for mol in module.molecules:
+        for atom in mol.atoms:
+            keys.update(written_keys(atom, env.registry))
+            keys.update(s.key for i in atom.inputs for s in i.sources)
+        if mol.fitness:
+            keys.add(mol.fitness.key)
+    return keys
+
+
+def _fresh(base: str, taken: set[str], tag: str) -> str:
+    stem = base
+    i = 1
+    while f"{stem}_{tag}{i}" in taken:
+        i += 1
+    name = f"{stem}_{tag}{i}"
+    taken.add(name)
+    return name
+
+
+def _written(module: n.Module, env: Env) -> set[str]:
+    return {env.body.resolve(k) for mol in module.molecules for atom in mol.atoms
+            for k in written_keys(atom, env.registry)}
+
+
+def _readable_keys(module: n.Module, env: Env, exclude: Iterable[str] = ()) -> list[str]:
+    keys = set(env.body.sensors) | set(env.body.motors) | _written(module, env)
+    return sorted(keys - set(exclude))
+
+
+def _sibling_key(key: str, module: n.Module, env: Env, rng: np.random.Generator,
+                 exclude: Iterable[str]) -> str:
+    """Another readable key, preferably of the same family (sensor for sensor, motor for motor:
+    the paper's "input from shoulder angle not elbow angle, or from foot motor")."""
+    exclude = set(exclude) | {key}
+    k = env.body.resolve(key)
+    if k in env.body.sensors and rng.random() < 0.7:
+        family = k.split("/")[0] + "/"
+        shaped = env.body.sensors[k].shape
+        pool = sorted(s for s, spec in env.body.sensors.items()
+                      if s.startswith(family) and spec.shape == shaped and s not in exclude)
+    elif k in env.body.motors and rng.random() < 0.7:
+        pool = sorted(m for m in env.body.motors if m not in exclude)
+    else:
+        pool = [x for x in _readable_keys(module, env, exclude)]
+    return _pick(rng, pool or _readable_keys(module, env, exclude))
+
+
+def _mutable_molecules(module: n.Module) -> list[n.Molecule]:
+    return [m for m in module.molecules if "frozen" not in m.tags]
+
+
+def _atom_sites(module: n.Module, pred: Callable[[n.Molecule, n.Atom], bool] = lambda m, a: True):
+    return [(m, a) for m in _mutable_molecules(module) for a in m.atoms if pred(m, a)]
+
+
+def _set_molecule(module: n.Module, old: n.Molecule, new: n.Molecule) -> n.Module:
+    return n.replace(module, molecules=tuple(new if m is old else m for m in module.molecules),
+                     span=module.span)
+
+
+def _lineage(mol: n.Molecule, op: str, change: str, rng: np.random.Generator) -> n.Molecule:
+    """Stamp ``mol`` as the child of its former self: new id, parent, generation, operator."""
+    old_id = n.meta_get(mol.meta, "id")
+    parent = old_id.value if isinstance(old_id, n.String) else mol.name
+    gen = n.meta_get(mol.meta, "generation")
+    generation = gen.value + 1 if isinstance(gen, n.Number) and isinstance(gen.value, int) else 1
+    meta = mol.meta
+    meta = n.meta_set(meta, "id", n.String(f"{mol.name}-{int(rng.integers(16 ** 6)):06x}"))
+    meta = n.meta_set(meta, "parents", n.ListLit((n.String(parent),)))
+    meta = n.meta_set(meta, "generation", n.Number(generation))
+    meta = n.meta_set(meta, "op", n.String(op))
+    meta = n.meta_set(meta, "change", n.String(change))
+    return n.replace(mol, meta=meta)
+
+
+def _wire_copy(module: n.Module, renames: dict[str, str]) -> n.Module:
+    """Every reader of a parent key also gets the copy's key as a competing source (games too:
+    "game atoms that observe the memory location of the parent actor atom must also be modified
+    to observe the memory location of the offspring")."""
+    if not renames:
+        return module
+
+    def add_sources(inp: n.Input) -> n.Input:
+        extra = []
+        for s in inp.sources:
+            new_key = renames.get(s.key)
+            if new_key and all(x.key != new_key for x in inp.sources):
+                extra.append(n.Source(new_key, s.strength))
+        return n.replace(inp, sources=inp.sources + tuple(extra)) if extra else inp
+
+    mols = []
+    for mol in module.molecules:
+        if "frozen" in mol.tags:
+            mols.append(mol)
+            continue
+        atoms = tuple(n.replace(a, inputs=tuple(add_sources(i) for i in a.inputs))
+                      if any(s.key in renames for i in a.inputs for s in i.sources) else a
+                      for a in mol.atoms)
+        mols.append(n.replace(mol, atoms=atoms) if atoms != mol.atoms else mol)
+    return n.replace(module, molecules=tuple(mols))
+
+
+def _copy_atom(module: n.Module, mol: n.Molecule, atom: n.Atom, env: Env, tag: str,
+               made_by: str) -> tuple[n.Atom, dict[str, str]]:
+    """A copy of ``atom`` with a fresh name and fresh output keys (not yet in the tree)."""
+    taken_keys = _all_keys(module, env)
+    names = {a.name for a in mol.atoms}
+    new_name = _fresh(atom.name, names, tag)
+    renames = {}
+    outs = []
+    for o in atom.outputs:
+        new_key = _fresh(o.key, taken_keys, tag)
+        renames[o.key] = new_key
+        outs.append(n.Output(o.name, new_key))
+    copy = n.Atom(new_name, atom.transfer, atom.inputs, tuple(outs), atom.registers,
+                  atom.condition, n.meta_set((), "made_by", n.String(made_by)))
+    return n.strip_spans(copy), renames
+
+
+def _insert_copy(module: n.Module, mol: n.Molecule, parent: n.Atom, copy: n.Atom,
+                 renames: dict[str, str]) -> tuple[n.Module, n.Molecule]:
+    atoms = []
+    for a in mol.atoms:
+        atoms.append(a)
+        if a is parent:
+            atoms.append(copy)
+    new_mol = n.replace(mol, atoms=tuple(atoms))
+    module = _set_molecule(module, mol, new_mol)
+    module = _wire_copy(module, renames)
+    return module, next(m for m in module.molecules if m.name == mol.name)
+
+
+def _finish(module: n.Module, mol_name: str, op: str, change: str,
+            rng: np.random.Generator) -> tuple[n.Module, str, str]:
+    mol = module.molecule(mol_name)
+    assert mol is not None
+    module = _set_molecule(module, mol, _lineage(mol, op, change, rng))
+    return n.normalize(n.strip_spans(module)), change, mol_name
+
+
+def literal_for(kind: ParamKind, value) -> n.Literal:
+    """A Python parameter value back as the literal its kind is written with."""
+    if kind in (ParamKind.ENUM, ParamKind.JOINT):
+        return n.Symbol(value)
+    if kind is ParamKind.STR:
+        return n.String(value)
+    if kind is ParamKind.JOINTS:
+        return n.ListLit(tuple(n.Symbol(v) for v in value))
+    if kind is ParamKind.KEYS:
+        return n.ListLit(tuple(n.String(v) for v in value))
+    if kind is ParamKind.FLOATS:
+        return n.ListLit(tuple(n.Number(float(v)) for v in value))
+    if kind is ParamKind.FLOAT:
+        return n.Number(float(value))
+    if kind is ParamKind.INT:
+        return n.Number(int(value))
+    if kind is ParamKind.BOOL:
+        return n.Bool(bool(value))
+    raise TypeError(kind)
+
+
+def _params_of(atom: n.Atom, t: type[AtomType]) -> dict:
+    assert isinstance(atom.transfer, n.TypedTransfer)
+    out = {}
+    for p in atom.transfer.params:
+        spec = t.param(p.name)
+        if spec is not None:
+            out[p.name] = param_value(spec, p.value)[0]
+    return out
+
+
+def _with_params(tr: n.TypedTransfer, t: type[AtomType], values: dict) -> n.TypedTransfer:
+    params = list(tr.params)
+    for name, value in values.items():
+        spec = t.param(name)
+        if spec is None:
+            continue
+        lit = literal_for(spec.kind, value)
+        i = next((k for k, p in enumerate(params) if p.name == name), None)
+        if i is None:
+            params.append(n.Param(name, lit))
+        elif params[i].value != lit:
+            params[i] = n.Param(name, lit)
+    return n.replace(tr, params=tuple(params))
+
+
+# ---------------------------------------------------------------- genetic programming on expressions
+
+def _scope(atom: n.Atom) -> list[str]:
+    return sorted({i.name for i in atom.inputs} | {r.name for r in atom.registers} | {"t"})
+
+
+def _paths(e: n.Expr, path: tuple[int, ...] = ()) -> list[tuple[tuple[int, ...], n.Expr]]:
+    out = [(path, e)]
+    for i, c in enumerate(_kids(e)):
+        out.extend(_paths(c, path + (i,)))
+    return out
+
+
+def _kids(e: n.Expr) -> list[n.Expr]:
+    if isinstance(e, n.Binary):
+        return [e.left, e.right]
+    if isinstance(e, n.Unary):
+        return [e.operand]
+    if isinstance(e, n.Index):
+        return [e.target, e.index]
+    if isinstance(e, (n.Call, n.Vector)):
+        return list(e.args if isinstance(e, n.Call) else e.items)
+    return []
+
+
+def _with_kids(e: n.Expr, kids: list[n.Expr]) -> n.Expr:
+    if isinstance(e, n.Binary):
+        return n.replace(e, left=kids[0], right=kids[1])
+    if isinstance(e, n.Unary):
+        return n.replace(e, operand=kids[0])
+    if isinstance(e, n.Index):
+        return n.replace(e, target=kids[0], index=kids[1])
+    if isinstance(e, n.Call):
+        return n.replace(e, args=tuple(kids))
+    if isinstance(e, n.Vector):
+        return n.replace(e, items=tuple(kids))
+    return e
+
+
+def _replace_at(e: n.Expr, path: tuple[int, ...], new: n.Expr) -> n.Expr:
+    if not path:
+        return new
+    kids = _kids(e)
+    kids[path[0]] = _replace_at(kids[path[0]], path[1:], new)
+    return _with_kids(e, kids)
+
+
+def random_expr(rng: np.random.Generator, names: Sequence[str], depth: int = 2) -> n.Expr:
+    """A small random expression over ``names`` (GP's "grow" initialisation)."""
+    if depth <= 0 or rng.random() < 0.3:
+        if names and rng.random() < 0.7:
+            return n.Var(_pick(rng, list(names)))
+        return n.Num(_round(float(rng.normal(0.0, 1.0))))
+    choice = rng.random()
+    if choice < 0.6:
+        op = _pick(rng, ARITHMETIC_OPS)
+        return n.Binary(op, random_expr(rng, names, depth - 1), random_expr(rng, names, depth - 1))
+    unary = [f for f, spec in FUNCTIONS.items() if 1 in spec.arities]
+    return n.Call(_pick(rng, sorted(unary)), (random_expr(rng, names, depth - 1),))
+
+
+def _round(v: float) -> float:
+    return float(f"{v:.4g}")
+
+
+def gp_point(e: n.Expr, scope: Sequence[str], rng: np.random.Generator) -> tuple[n.Expr, str]:
+    """Point mutation: one operator, function or variable for another of the same arity."""
+    sites = [(p, x) for p, x in _paths(e)
+             if isinstance(x, (n.Binary, n.Call)) or (isinstance(x, n.Var) and len(scope) > 1)]
+    path, node = _pick(rng, sites)
+    if isinstance(node, n.Binary):
+        group = next(g for g in (ARITHMETIC_OPS, COMPARISON_OPS, LOGIC_OPS) if node.op in g)
+        new: n.Expr = n.replace(node, op=_pick(rng, [o for o in group if o != node.op]))
+    elif isinstance(node, n.Call):
+        peers = sorted(f for f, spec in FUNCTIONS.items()
+                       if len(node.args) in spec.arities and f != node.func)
+        if not peers:
+            raise NotApplicable(f"no function like {node.func}")
+        new = n.replace(node, func=_pick(rng, peers))
+    else:
+        new = n.Var(_pick(rng, [s for s in scope if s != node.name]))
+    return _replace_at(e, path, new), f"point: `{expr_text(node)}` -> `{expr_text(new)}`"
+
+
+def gp_subtree(e: n.Expr, scope: Sequence[str], rng: np.random.Generator) -> tuple[n.Expr, str]:
+    """Subtree mutation: a random subtree replaced by a new random one."""
+    path, node = _pick(rng, _paths(e))
+    new = random_expr(rng, scope, depth=2)
+    return _replace_at(e, path, new), f"subtree: `{expr_text(node)}` -> `{expr_text(new)}`"
+
+
+def gp_constant(e: n.Expr, scope: Sequence[str], rng: np.random.Generator) -> tuple[n.Expr, str]:
+    """Constant perturbation: one number moved by a Gaussian step."""
+    sites = [(p, x) for p, x in _paths(e) if isinstance(x, n.Num)]
+    path, node = _pick(rng, sites)
+    value = _round(node.value + float(rng.normal(0.0, 0.1 * abs(node.value) + 0.1)))
+    new = n.Num(value)
+    return _replace_at(e, path, new), f"constant: {expr_text(node)} -> {expr_text(new)}"
+
+
+GP_OPS = {"gp_point": gp_point, "gp_subtree": gp_subtree, "gp_constant": gp_constant}
+
+
+# ---------------------------------------------------------------- A-type operators
+
+def _generic(atom: n.Atom, module: n.Module, env: Env, rng: np.random.Generator,
+             own_keys: Iterable[str]) -> tuple[n.Atom, str]:
+    """Generic mutation of a copy: the identity (or, where the type allows, the number) of its
+    inputs and of its optional outputs."""
+    t = env.registry.get(atom.transfer.type_name)
+    choices = []
+    if atom.inputs:
+        choices.append("rebind")
+    variadic = t is not None and (t.variadic_inputs or isinstance(atom.transfer, n.ExprTransfer))
+    if variadic:
+        choices.append("add_input")
+    used = set()
+    if isinstance(atom.transfer, n.ExprTransfer):
+        used = {x.name for x in atom.transfer.expr.walk() if isinstance(x, n.Var)}
+    if atom.condition is not None:
+        used |= {x.name for x in atom.condition.walk() if isinstance(x, n.Var)}
+    declared = {p.name: p for p in t.inputs} if t else {}
+    droppable = [i for i in atom.inputs if i.name not in used and
+                 (i.name not in declared or declared[i.name].optional)]
+    if droppable:
+        choices.append("drop_input")
+    if t is not None and isinstance(atom.transfer, n.TypedTransfer):
+        unbound = [p for p in t.outputs if p.optional and atom.output(p.name) is None]
+        if unbound:
+            choices.append("add_output")
+    if not choices:
+        raise NotApplicable(f"atom {atom.name} has no inputs or outputs to vary")
+    what = _pick(rng, choices)
+    own = set(own_keys)
+    if what == "rebind":
+        inp = _pick(rng, atom.inputs)
+        k = int(rng.integers(len(inp.sources)))
+        old = inp.sources[k]
+        key = _sibling_key(old.key, module, env, rng, own | {s.key for s in inp.sources})
+        sources = inp.sources[:k] + (n.Source(key, old.strength),) + inp.sources[k + 1:]
+        new_inp = n.replace(inp, sources=sources)
+        return (n.replace(atom, inputs=tuple(new_inp if i is inp else i for i in atom.inputs)),
+                f"input {inp.name}: {old.key} -> {key}")
+    if what == "add_input":
+        taken = {i.name for i in atom.inputs} | {r.name for r in atom.registers} | \
+            set(BUILTIN_NAMES) | KEYWORDS | set(declared)
+        name = _fresh("in", taken, "x") if "x" not in taken else _fresh("x", taken, "")
+        key = _pick(rng, _readable_keys(module, env, own))
+        new_inp = n.Input(name, (n.Source(key),))
+        return n.replace(atom, inputs=atom.inputs + (new_inp,)), f"new input {name} <- {key}"
+    if what == "drop_input":
+        inp = _pick(rng, droppable)
+        return (n.replace(atom, inputs=tuple(i for i in atom.inputs if i is not inp)),
+                f"dropped input {inp.name}")
+    port = _pick(rng, unbound)
+    taken_keys = _all_keys(module, env)
+    key = _fresh(f"{atom.name}/{port.name}", taken_keys, "o")
+    return (n.replace(atom, outputs=atom.outputs + (n.Output(port.name, key),)),
+            f"new output {port.name} -> {key}")
+
+
+def op_atom_copy(module: n.Module, rng: np.random.Generator, env: Env):
+    """A-type replication: copy an atom's whole tuple, with generic mutation of its inputs or
+    outputs; the copy writes new keys that the parent's readers get as competing sources."""
+    mol, atom = _pick(rng, _atom_sites(module))
+    copy, renames = _copy_atom(module, mol, atom, env, "c", f"atom_copy of {atom.name}")
+    copy, what = _generic(copy, module, env, rng, renames.values())
+    module, mol = _insert_copy(module, mol, atom, copy, renames)
+    return _finish(module, mol.name, "atom_copy",
+                   f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}", rng)
+
+
+def op_atom_specific(module: n.Module, rng: np.random.Generator, env: Env):
+    """A-type replication with the atom type's specific mutation on the copy (a hill climber's
+    step size, acceptance or direction; which joints a motor atom drives; GP for expressions)."""
+    mol, atom = _pick(rng, _atom_sites(module))
+    copy, renames = _copy_atom(module, mol, atom, env, "c", f"atom_specific of {atom.name}")
+    if isinstance(atom.transfer, n.ExprTransfer):
+        fn = GP_OPS[_pick(rng, sorted(GP_OPS))]
+        try:
+            new_expr, what = fn(atom.transfer.expr, _scope(atom), rng)
+        except NotApplicable:
+            new_expr, what = gp_subtree(atom.transfer.expr, _scope(atom), rng)
+        copy = n.replace(copy, transfer=n.ExprTransfer(new_expr))
+    else:
+        t = env.registry[atom.transfer.type_name]
+        result = t.mutate(_params_of(atom, t), rng, env.body.joints)
+        copy = n.replace(copy, transfer=_with_params(atom.transfer, t, dict(result.params)))
+        what = result.description
+    module, mol = _insert_copy(module, mol, atom, copy, renames)
+    return _finish(module, mol.name, "atom_specific",
+                   f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}", rng)
+
+
+def _gp_operator(name: str):
+    fn = GP_OPS[name]
+
+    def apply(module: n.Module, rng: np.random.Generator, env: Env):
+        sites = _atom_sites(module, lambda m, a: isinstance(a.transfer, n.ExprTransfer))
+        if name == "gp_constant":
+            sites = [(m, a) for m, a in sites if any(isinstance(x, n.Num)
+                                                     for x in a.transfer.expr.walk())]
+        if name == "gp_point":
+            sites = [(m, a) for m, a in sites if any(isinstance(x, (n.Binary, n.Call))
+                                                     for x in a.transfer.expr.walk())
+                     or len(_scope(a)) > 1]
+        mol, atom = _pick(rng, sites)
+        copy, renames = _copy_atom(module, mol, atom, env, "c", f"{name} of {atom.name}")
+        new_expr, what = fn(atom.transfer.expr, _scope(atom), rng)
+        copy = n.replace(copy, transfer=n.ExprTransfer(new_expr))
+        module, mol = _insert_copy(module, mol, atom, copy, renames)
+        return _finish(module, mol.name, name,
+                       f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}", rng)
+    apply.__doc__ = fn.__doc__
+    return apply
+
+
+def op_crossover(module: n.Module, rng: np.random.Generator, env: Env):
+    """A-type crossover (Fig. 3b): a copy of one atom that takes half its parameters from another
+    atom of the same type, or, for expressions, a subtree of the other's expression."""
+    sites = _atom_sites(module)
+    pairs = [(m, a, b) for m, a in sites for m2, b in
+             ((mm, bb) for mm in module.molecules for bb in mm.atoms)
+             if b is not a and a.transfer.type_name == b.transfer.type_name]
+    mol, a, b = _pick(rng, pairs)
+    copy, renames = _copy_atom(module, mol, a, env, "x", f"crossover of {a.name} and {b.name}")
+    if isinstance(a.transfer, n.ExprTransfer):
+        scope = _scope(a)
+        path, _ = _pick(rng, _paths(a.transfer.expr))
+        _, donor = _pick(rng, _paths(b.transfer.expr))
+        donor = n.transform(donor, lambda x: n.Var(_pick(rng, scope))
+                            if isinstance(x, n.Var) and x.name not in scope else x)
+        new_expr = _replace_at(a.transfer.expr, path, donor)
+        copy = n.replace(copy, transfer=n.ExprTransfer(new_expr))
+        what = f"took `{expr_text(donor)}` from {b.name}"
+    else:
+        t = env.registry[a.transfer.type_name]
+        pa, pb = _params_of(a, t), _params_of(b, t)
+        mixed = {k: (pb[k] if k in pb and rng.random() < 0.5 else v) for k, v in pa.items()}
+        mixed.update({k: v for k, v in pb.items() if k not in pa and rng.random() < 0.5})
+        copy = n.replace(copy, transfer=_with_params(a.transfer, t, mixed))
+        taken = sorted(k for k in mixed if k in pb and (k not in pa or mixed[k] == pb[k]))
+        what = f"parameters {', '.join(taken) or 'none'} from {b.name}"
+    module, mol = _insert_copy(module, mol, a, copy, renames)
+    return _finish(module, mol.name, "crossover",
+                   f"crossed atom {a.name} of {mol.name} with {b.name} as {copy.name}; {what}", rng)
+
+
+# ---------------------------------------------------------------- M-type: duplication and divergence
+
+def _diverge(mol: n.Molecule, module: n.Module, env: Env, rng: np.random.Generator,
+             internal: set[str]) -> tuple[n.Molecule, str]:
+    """One in-place change in a duplicated molecule: a parameter, an input, an expression, or,
+    for a game, the direction of its fitness ("minimise instead of maximise")."""
+    options = ["specific", "rebind"]
+    if mol.kind == "game":
+        options.append("goal")
+    kind = _pick(rng, options)
+    if kind == "goal" and mol.fitness is not None:
+        goal = "min" if mol.fitness.goal == "max" else "max"
+        return (n.replace(mol, fitness=n.replace(mol.fitness, goal=goal)),
+                f"fitness {mol.fitness.goal} -> {goal}")
+    atom = _pick(rng, mol.atoms)
+    if kind == "rebind" and atom.inputs:
+        new_atom, what = _generic(atom, module, env, rng, ())
+    elif isinstance(atom.transfer, n.ExprTransfer):
+        new_expr, what = gp_subtree(atom.transfer.expr, _scope(atom), rng)
+        new_atom = n.replace(atom, transfer=n.ExprTransfer(new_expr))
+    else:
+        t = env.registry[atom.transfer.type_name]
+        result = t.mutate(_params_of(atom, t), rng, env.body.joints)
+        new_atom = n.replace(atom, transfer=_with_params(atom.transfer, t, dict(result.params)))
+        what = result.description
+    atoms = tuple(new_atom if a is atom else a for a in mol.atoms)
+    return n.replace(mol, atoms=atoms), f"atom {atom.name}: {what}"
+
+
+def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env):
+    """M-type: duplicate a whole molecule to a disconnected place (every key its atoms write is
+    renamed), let the games that observe it observe the copy too, then diverge the copy."""
+    mol = _pick(rng, _mutable_molecules(module) or list(module.molecules))
+    taken_keys = _all_keys(module, env)
+    names = {m.name for m in module.molecules}
+    new_name = _fresh(mol.name, names, "d")
+    internal = {k for a in mol.atoms for k in (o.key for o in a.outputs)}
+    renames = {k: _fresh(k, taken_keys, "d") for k in sorted(internal)}
+
+    def rekey(node: n.Node) -> n.Node:
+        if isinstance(node, n.Source) and node.key in renames:
+            return n.replace(node, key=renames[node.key])
+        if isinstance(node, n.Output) and node.key in renames:
+            return n.replace(node, key=renames[node.key])
+        if isinstance(node, n.Fitness) and node.key in renames:
+            return n.replace(node, key=renames[node.key])
+        return node
+
+    copy = n.transform(n.strip_spans(mol), rekey)
+    parent_id = n.meta_get(mol.meta, "id")
+    copy = n.replace(copy, name=new_name, tags=tuple(t for t in copy.tags if t != "reflex"),
+                     meta=n.meta_set(copy.meta, "id", parent_id if isinstance(parent_id, n.String)
+                                     else n.String(mol.name)))
+    # what the original reads from itself stays inside the copy; readers elsewhere get both
+    others = _wire_copy(n.replace(module, molecules=tuple(m for m in module.molecules
+                                                          if m is not mol)), renames)
+    copy, what = _diverge(copy, n.replace(module, molecules=module.molecules + (copy,)), env, rng,
+                          set(renames.values()))
+    index = module.molecules.index(mol)
+    mols = list(others.molecules)
+    mols.insert(index, mol)
+    mols.insert(index + 1, copy)
+    out = n.replace(module, molecules=tuple(mols))
+    return _finish(out, new_name, "duplicate",
+                   f"duplicated molecule {mol.name} as {new_name} ({len(renames)} keys renamed); "
+                   f"diverged: {what}", rng)
+
+
+# ---------------------------------------------------------------- deletion
+
+def op_delete(module: n.Module, rng: np.random.Generator, env: Env):
+    """Deletion, so that molecules can shrink as well as grow: an atom (never an innate atom of
+    a reflex), a competing source, or a whole molecule that nothing else depends on."""
+    sites = []
+    for mol in _mutable_molecules(module):
+        for atom in mol.atoms:
+            innate = mol.reflex and n.meta_get(atom.meta, "made_by") is None
+            if not innate and len(mol.atoms) > 1 and _removable(module, env, [atom]):
+                sites.append(("atom", mol, atom, None))
+            for inp in atom.inputs:
+                if len(inp.sources) > 1:
+                    for s in inp.sources[1:] if mol.reflex else inp.sources:
+                        sites.append(("source", mol, atom, (inp, s)))
+        if not mol.reflex and len(module.molecules) > 1 and _removable(module, env, mol.atoms):
+            sites.append(("molecule", mol, None, None))
+    what, mol, atom, extra = _pick(rng, sites)
+    if what == "molecule":
+        others = tuple(m for m in module.molecules if m is not mol)
+        out = _drop_sources(n.replace(module, molecules=others), _keys_of(mol.atoms, env))
+        target = others[0].name
+        return _finish(out, target, "delete", f"deleted molecule {mol.name}", rng)
+    if what == "atom":
+        new_mol = n.replace(mol, atoms=tuple(a for a in mol.atoms if a is not atom))
+        out = _drop_sources(_set_molecule(module, mol, new_mol), _keys_of([atom], env))
+        return _finish(out, mol.name, "delete", f"deleted atom {atom.name} of {mol.name}", rng)
+    inp, s = extra
+    new_inp = n.replace(inp, sources=tuple(x for x in inp.sources if x is not s))
+    new_atom = n.replace(atom, inputs=tuple(new_inp if i is inp else i for i in atom.inputs))
+    new_mol = n.replace(mol, atoms=tuple(new_atom if a is atom else a for a in mol.atoms))
+    return _finish(_set_molecule(module, mol, new_mol), mol.name, "delete",
+                   f"deleted source {s.key} of input {inp.name} of atom {atom.name}", rng)
+
+
+def _keys_of(atoms: Iterable[n.Atom], env: Env) -> set[str]:
+    return {k for a in atoms for k in (o.key for o in a.outputs)}
+
+
+def _removable(module: n.Module, env: Env, atoms: Sequence[n.Atom]) -> bool:
+    """Whether removing ``atoms`` leaves every remaining read satisfied: each reader of their
+    keys keeps another readable source, and no fitness line loses its key."""
+    gone = {id(a) for a in atoms}
+    lost = _keys_of(atoms, env)
+    still = {env.body.resolve(k) for m in module.molecules for a in m.atoms if id(a) not in gone
+             for k in written_keys(a, env.registry)}
+    lost -= still
+    if not lost:
+        return True
+    readable = still | set(env.body.sensors) | set(env.body.motors)
+    for m in module.molecules:
+        if m.fitness and m.fitness.key in lost and not all(id(a) in gone for a in m.atoms):
+            return False
+        for a in m.atoms:
+            if id(a) in gone:
+                continue
+            for i in a.inputs:
+                if any(s.key in lost for s in i.sources):
+                    if "frozen" in m.tags or not any(env.body.resolve(s.key) in readable
+                                                     for s in i.sources):
+                        return False
+    return True
+
+
+def _drop_sources(module: n.Module, lost: set[str]) -> n.Module:
+    def fix(node: n.Node) -> n.Node:
+        if isinstance(node, n.Input) and any(s.key in lost for s in node.sources):
+            kept = tuple(s for s in node.sources if s.key not in lost)
+            return n.replace(node, sources=kept or node.sources)
+        return node
+    return n.transform(module, fix)
+
+
+# ---------------------------------------------------------------- the table
+
+OPERATORS: dict[str, Operator] = {op.name: op for op in (
+    Operator("atom_copy", "A-type", op_atom_copy.__doc__ or "", op_atom_copy),
+    Operator("atom_specific", "A-type", op_atom_specific.__doc__ or "", op_atom_specific),
+    Operator("gp_point", "A-type", gp_point.__doc__ or "", _gp_operator("gp_point")),
+    Operator("gp_subtree", "A-type", gp_subtree.__doc__ or "", _gp_operator("gp_subtree")),
+    Operator("gp_constant", "A-type", gp_constant.__doc__ or "", _gp_operator("gp_constant")),
+    Operator("crossover", "A-type", op_crossover.__doc__ or "", op_crossover),
+    Operator("duplicate", "M-type", op_duplicate.__doc__ or "", op_duplicate),
+    Operator("delete", "deletion", op_delete.__doc__ or "", op_delete),
+)}
+
+
+def mutate(module: n.Module, rng: np.random.Generator, op: str | None = None,
+           env: Env | None = None, attempts: int = 8) -> Mutant:
+    """One one-step mutant of ``module``. With ``op`` None an operator is drawn at random among
+    those that apply. Raises :class:`NotApplicable` when none (or not ``op``) applies."""
+    if env is None:
+        env = default_env()
+    if op is not None and op not in OPERATORS:
+        raise KeyError(op)
+    names = [op] if op else sorted(OPERATORS)
+    for _ in range(attempts):
+        name = names[int(rng.integers(len(names)))] if op is None else op
+        try:
+            new, description, molecule = OPERATORS[name].apply(module, rng, env)
+        except NotApplicable:
+            continue
+        return Mutant(new, name, description, molecule)
+    raise NotApplicable(f"no site for {'operator ' + op if op else 'any operator'} in this module")
+
+
+def default_env() -> Env:
+    from ..interpreter.bodies.nao_spec import nao_body_spec
+    from ..stdlib_atoms import standard_registry
+    return Env(standard_registry(), nao_body_spec())

@@ -1,0 +1,353 @@
+"""Bodies: protocol conformance, the NAO model against its facts, determinism, physics effects."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from molc.interpreter.bodies import (BODY_NAMES, check_body, export_urdf, get_body_spec, make_body,
+                                     nao_body_spec, planar_arm_spec)
+from molc.interpreter.bodies.nao_spec import load_nao_facts
+from molc.interpreter.bodies.vision import image_to_pixel
+
+FACTS = load_nao_facts()
+JOINTS = {j["name"]: j for j in FACTS["joints"]}
+NAOQI = FACTS["actuated_joint_names_naoqi_order"]
+
+
+@pytest.fixture
+def nao_fixed():
+    body = make_body("nao", mode="fixed")
+    yield body
+    body.close()
+
+
+@pytest.fixture
+def nao_free():
+    body = make_body("nao", mode="free")
+    yield body
+    body.close()
+
+
+# -- package boundary ------------------------------------------------------------------------
+
+def test_import_does_not_load_pybullet():
+    code = ("import sys, molc.interpreter.bodies as b; b.get_body_spec('nao'); b.make_body('arm');"
+            "b.export_urdf('free'); assert 'pybullet' not in sys.modules, 'pybullet imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_specs_and_unknown_names():
+    assert get_body_spec("nao") is nao_body_spec()
+    assert get_body_spec("arm") is planar_arm_spec()
+    assert set(BODY_NAMES) == {"nao", "arm"}
+    with pytest.raises(ValueError, match="unknown body"):
+        get_body_spec("r2d2")
+    with pytest.raises(ValueError, match="unknown body"):
+        make_body("r2d2")
+
+
+# -- conformance -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("options", [{}, {"obstacle": True}, {"noise": 0.01}])
+def test_arm_conforms(options):
+    assert check_body(make_body("arm", **options)) == []
+
+
+@pytest.mark.parametrize("mode", ["fixed", "free"])
+def test_nao_conforms(mode):
+    assert check_body(make_body("nao", mode=mode, obstacle=True)) == []
+
+
+def test_checker_reports_a_broken_body():
+    class Broken:
+        spec = planar_arm_spec()
+        time = 0.0
+        commands: dict = {}
+
+        def reset(self, seed):
+            return self.read()
+
+        def read(self):
+            return {"sense/Shoulder": float("nan")}
+
+        def write(self, commands):
+            pass
+
+        def step(self):
+            pass
+
+        def close(self):
+            raise RuntimeError("twice")
+
+    problems = check_body(Broken())
+    text = "\n".join(problems)
+    assert "missing" in text and "not finite" in text and "expected ValueError" in text
+    assert "not clipped" in text and "close() is not idempotent" in text
+
+
+# -- the arm ---------------------------------------------------------------------------------
+
+def test_arm_tracks_and_is_fast_enough_to_matter():
+    arm = make_body("arm")
+    arm.write({"motor/Shoulder": 0.5, "motor/Elbow": 1.0})
+    for _ in range(200):
+        arm.step()
+    r = arm.read()
+    assert r["sense/Shoulder"] == pytest.approx(0.5, abs=1e-6)
+    assert r["sense/Elbow"] == pytest.approx(1.0, abs=1e-6)
+    assert r["sense/time"] == pytest.approx(2.0)
+    # velocity limit: Shoulder at most 2 rad/s
+    arm.write({"motor/Shoulder": -2.0})
+    arm.step()
+    assert abs(arm.read()["sense/Shoulder/velocity"]) <= 2.0 + 1e-9
+
+
+def test_arm_obstacle_blocks_elbow():
+    free, blocked = make_body("arm"), make_body("arm", obstacle=True)
+    for b in (free, blocked):
+        b.write({"motor/Elbow": 2.2})
+        for _ in range(200):
+            b.step()
+    assert free.read()["sense/Elbow"] == pytest.approx(2.2, abs=1e-6)
+    assert blocked.read()["sense/Elbow"] == pytest.approx(1.2)
+    assert blocked.read()["sense/Elbow/velocity"] == 0.0
+
+
+def test_arm_camera_sees_ball_and_hand():
+    arm = make_body("arm")
+    seen = [arm.reset(s)["vision/ball/visible"] for s in range(20)]
+    assert sum(seen) >= 10  # the ball is usually in view; Pan finds the others
+    r = arm.reset(3)
+    assert r["vision/hand/visible"] == 1.0
+    assert np.all(np.abs(r["vision/hand"]) <= 1.0)
+    # pan right (clockwise seen from above): the hand moves left in the image
+    u0 = r["vision/hand"][0]
+    arm.write({"motor/Pan": -0.3})
+    for _ in range(50):
+        arm.step()
+    assert arm.read()["vision/hand"][0] < u0
+
+
+# -- the NAO URDF against the facts ------------------------------------------------------------
+
+@pytest.mark.parametrize("mode", ["free", "fixed"])
+def test_urdf_joints_limits_and_mass(mode):
+    root = ET.fromstring(export_urdf(mode))
+    joints = root.findall("joint")
+    assert [j.get("name") for j in joints] == NAOQI
+    revolute = [j for j in joints if j.get("type") == "revolute"]
+    assert len(revolute) == (26 if mode == "free" else 14)
+    for j in revolute:
+        f, lim = JOINTS[j.get("name")], j.find("limit")
+        assert float(lim.get("lower")) == f["lower"] and float(lim.get("upper")) == f["upper"]
+        assert float(lim.get("velocity")) == f["velocity"] and float(lim.get("effort")) == f["effort"]
+        assert [float(v) for v in j.find("axis").get("xyz").split()] == f["axis"]
+    links = root.findall("link")
+    assert all(l.find("inertial") is not None for l in links)  # nao_facts §7: else 1 kg each
+    mass = sum(float(l.find("inertial/mass").get("value")) for l in links)
+    assert mass == pytest.approx(FACTS["source"]["total_mass_kg"], rel=1e-6)
+    assert not any("Finger" in l.get("name") or "Thumb" in l.get("name") for l in links)
+
+
+def test_urdf_mass_as_pybullet_sees_it():
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
+
+    client = BulletClient(connection_mode=pybullet.DIRECT)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "nao.urdf")
+            with open(path, "w") as fh:
+                fh.write(export_urdf("free"))
+            rid = client.loadURDF(path, flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        n = client.getNumJoints(rid)
+        mass = sum(client.getDynamicsInfo(rid, i)[0] for i in range(-1, n))
+        names = [client.getJointInfo(rid, i)[1].decode() for i in range(n)]
+        limits = {client.getJointInfo(rid, i)[1].decode(): client.getJointInfo(rid, i)[8:12]
+                  for i in range(n)}
+    finally:
+        client.disconnect()
+    assert mass == pytest.approx(FACTS["source"]["total_mass_kg"], rel=1e-6)
+    assert names == NAOQI
+    for name, (lo, hi, effort, vel) in limits.items():
+        f = JOINTS[name]
+        assert (lo, hi, effort, vel) == pytest.approx((f["lower"], f["upper"], f["effort"], f["velocity"]))
+
+
+def test_nao_body_reports_the_model(nao_free):
+    assert nao_free.total_mass == pytest.approx(5.3054, rel=1e-6)
+    r = nao_free.read()
+    for name in NAOQI:
+        lo, hi = JOINTS[name]["lower"], JOINTS[name]["upper"]
+        assert lo - 1e-6 <= r[f"sense/{name}"] <= hi + 1e-6
+
+
+# -- determinism, clipping, coupling -----------------------------------------------------------
+
+def _run(body, seed, ticks=200):
+    body.reset(seed)
+    cmd = {"motor/LShoulderPitch": 0.6, "motor/LElbowRoll": -1.0, "motor/HeadYaw": 0.4,
+           "motor/LHand": 0.7, "motor/LHipYawPitch": -0.2}
+    for t in range(ticks):
+        if t == 50:
+            body.write(cmd)
+        body.step()
+    return body.read()
+
+
+@pytest.mark.parametrize("mode", ["fixed", "free"])
+def test_nao_deterministic_byte_for_byte(mode):
+    a_body = make_body("nao", mode=mode)
+    b_body = make_body("nao", mode=mode)
+    try:
+        a, b, c = _run(a_body, 7), _run(b_body, 7), _run(a_body, 7)
+        for key in a:
+            assert np.asarray(a[key]).tobytes() == np.asarray(b[key]).tobytes() == np.asarray(c[key]).tobytes(), key
+        balls7 = a_body.object_positions()["red_ball"]
+        _run(a_body, 8)  # another seed jitters the balls
+        assert not np.array_equal(balls7, a_body.object_positions()["red_ball"])
+    finally:
+        a_body.close()
+        b_body.close()
+
+
+def test_nao_clipping_unknown_keys_and_aliases(nao_fixed):
+    nao_fixed.write({"motor/LElbowRoll": 5.0, "motor/HeadPitch": -9.0})
+    assert nao_fixed.commands["motor/LElbowRoll"] == JOINTS["LElbowRoll"]["upper"]
+    assert nao_fixed.commands["motor/HeadPitch"] == JOINTS["HeadPitch"]["lower"]
+    for _ in range(100):
+        nao_fixed.step()
+    r = nao_fixed.read()
+    assert r["sense/HeadPitch"] == pytest.approx(JOINTS["HeadPitch"]["lower"], abs=0.01)
+    with pytest.raises(ValueError, match="no motor key"):
+        nao_fixed.write({"motor/RHipYawPitch": 0.1})  # coupled: commanded through LHipYawPitch
+    with pytest.raises(ValueError, match="no motor key"):
+        nao_fixed.write({"motor/Tail": 0.1})
+    nao_fixed.write({"Device/SubDeviceList/HeadYaw/Position/Actuator/Value": 0.5})
+    assert nao_fixed.commands["motor/HeadYaw"] == 0.5
+
+
+def test_nao_velocity_limit_is_enforced(nao_fixed):
+    nao_fixed.write({"motor/HeadYaw": 2.0})
+    speeds = []
+    for _ in range(30):
+        nao_fixed.step()
+        speeds.append(abs(nao_fixed.read()["sense/HeadYaw/velocity"]))
+    assert max(speeds) <= JOINTS["HeadYaw"]["velocity"] * 1.01
+    assert max(speeds) > 0.9 * JOINTS["HeadYaw"]["velocity"]
+
+
+def test_coupled_hip(nao_free):
+    nao_free.write({"motor/LHipYawPitch": -0.4})
+    for _ in range(60):
+        nao_free.step()
+    r = nao_free.read()
+    assert r["sense/LHipYawPitch"] == pytest.approx(-0.4, abs=0.03)
+    assert r["sense/RHipYawPitch"] == pytest.approx(r["sense/LHipYawPitch"], abs=0.02)
+
+
+# -- physics effects ---------------------------------------------------------------------------
+
+def _elbow_after(obstacle, target):
+    body = make_body("nao", mode="fixed", obstacle=obstacle)
+    try:
+        body.write({"motor/LElbowRoll": target})
+        for _ in range(100):
+            body.step()
+        return body.read()["sense/LElbowRoll"]
+    finally:
+        body.close()
+
+
+def test_obstacle_stops_left_elbow():
+    lo = JOINTS["LElbowRoll"]["lower"]
+    for target in (-0.9, -1.2, lo):
+        assert _elbow_after(False, target) == pytest.approx(target, abs=0.01)
+        blocked = _elbow_after(True, target)
+        assert blocked > target + 0.25, (target, blocked)
+    # short of the obstacle, it does not matter
+    assert _elbow_after(True, -0.3) == pytest.approx(-0.3, abs=0.01)
+
+
+def test_camera_projection_agrees_with_render(nao_fixed):
+    nao_fixed.write({"motor/HeadYaw": 0.3, "motor/HeadPitch": 0.45})
+    for _ in range(100):
+        nao_fixed.step()
+    fast = nao_fixed.read()
+    w, h = 320, 240
+    img = nao_fixed.camera_image(w, h)
+    assert img.shape == (h, w, 3) and img.dtype == np.uint8
+    seen = nao_fixed.salient_from_image(img)
+    assert fast["vision/red_ball/visible"] == seen["vision/red_ball/visible"] == 1.0
+    r_fast = np.array(image_to_pixel(fast["vision/red_ball"], h, w))
+    r_seen = np.array(image_to_pixel(seen["vision/red_ball"], h, w))
+    assert np.linalg.norm(r_fast - r_seen) < 3.0  # pixels
+    assert fast["vision/salient/visible"] == 1.0
+    assert fast["vision/LHand/visible"] in (0.0, 1.0)
+
+
+def test_free_standing_holds_then_falls(nao_free):
+    for _ in range(100):  # 1 s, no commands: the zero pose is held by the servos
+        nao_free.step()
+    r = nao_free.read()
+    assert r["sense/fall"] == 0.0
+    assert abs(r["sense/imu/angle/x"]) < 0.1 and abs(r["sense/imu/angle/y"]) < 0.1
+    weight = r["sense/fsr/LFoot/total"] + r["sense/fsr/RFoot/total"]
+    assert weight == pytest.approx(5.3054, rel=0.1)  # kg, as ALMemory's FSR keys
+    assert r["sense/imu/accel/z"] == pytest.approx(9.81, abs=1.0)  # convention: +g upright
+    assert r["sense/com"][2] == pytest.approx(0.30, abs=0.03)
+    nao_free.write({"motor/LHipPitch": -1.5, "motor/RHipPitch": -1.5})  # fold forward
+    for _ in range(300):
+        nao_free.step()
+    assert nao_free.read()["sense/fall"] == 1.0
+
+
+def test_push_makes_it_fall(nao_free):
+    nao_free.push((0.0, 80.0, 0.0), ticks=10)
+    fell = False
+    for _ in range(300):
+        nao_free.step()
+        fell = fell or nao_free.read()["sense/fall"] == 1.0
+    assert fell
+    nao_free.reset(0)
+    assert nao_free.read()["sense/fall"] == 0.0
+
+
+def test_gui_without_display_is_a_clear_error(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="display"):
+        make_body("nao", gui=True)
+
+
+def test_closed_body_refuses_work():
+    body = make_body("nao", mode="fixed", scene="none")
+    body.close()
+    body.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        body.step()
+
+
+def test_balls_are_within_left_arm_reach(nao_fixed):
+    """Inverse kinematics of the left arm alone brings the hand to the top of every ball."""
+    body, client = nao_fixed, nao_fixed._client
+    arm = ["LShoulderPitch", "LShoulderRoll", "LElbowYaw", "LElbowRoll", "LWristYaw"]
+    movable = body._revolute
+    lo = [JOINTS[n]["lower"] for n in movable]
+    hi = [JOINTS[n]["upper"] for n in movable]
+    for name in ("red_ball", "blue_ball", "green_ball"):
+        body.reset(0)
+        top = body.object_positions()[name] + np.array([0.0, 0.0, 0.035])
+        q = client.calculateInverseKinematics(
+            body.robot, body._hands["L"], top.tolist(), lowerLimits=lo, upperLimits=hi,
+            jointRanges=[h - l for l, h in zip(lo, hi)], restPoses=[0.0] * len(lo), maxNumIterations=200)
+        body.write({f"motor/{n}": v for n, v in zip(movable, q) if n in arm})
+        for _ in range(150):
+            body.step()
+        assert np.linalg.norm(body.read()["sense/hand/L"] - top) < 0.04, name
