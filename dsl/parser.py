@@ -15,14 +15,18 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
-from lark import Lark, Token, Transformer, UnexpectedCharacters, UnexpectedInput, UnexpectedToken, v_args
+from lark import Lark, Token, Transformer, Tree, UnexpectedCharacters, UnexpectedInput, UnexpectedToken, v_args
 from lark.exceptions import VisitError
+from lark.lark import PostLex
 
 from . import nodes as n
 from .diagnostics import Diagnostic, InternalError, MolError
 
 MAX_BYTES = 1 << 20          # 1 MiB: far beyond any hand-written or evolved molecule file
 MAX_DEPTH = 64               # brackets and braces open at once
+#: how deep the syntax tree may nest, counting operator chains (``not not x``, ``a ** b ** c``,
+#: ``a + b + ...``): the tree's consumers (printer, transformers, compiled expressions) recurse
+MAX_EXPR_DEPTH = 200
 MAX_INT = 10 ** 15
 
 KEYWORDS = ("language", "actor", "game", "atom", "meta", "fitness", "expr",
@@ -50,10 +54,37 @@ def grammar_text() -> str:
     return resources.files("molc.grammar").joinpath("molecule.lark").read_text(encoding="utf-8")
 
 
+class _GluedWord(Exception):
+    """A keyword lexed off the front of a longer word (``atomx``, ``actorfoo``, ``inx``)."""
+
+    def __init__(self, keyword: Token, rest: Token) -> None:
+        self.keyword = keyword
+        self.rest = rest
+
+
+_IDENT_CHARS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_")
+
+
+class _KeywordBoundary(PostLex):
+    """Lark matches a keyword without a word boundary where no name may stand (``atomx = ...``
+    would read as ``atom x = ...``): refuse a keyword token glued to the token after it."""
+
+    always_accept = ()
+
+    def process(self, stream):
+        prev = None
+        for tok in stream:
+            if (prev is not None and tok.start_pos == prev.end_pos and str(tok)[:1] in _IDENT_CHARS
+                    and prev.type not in ("NAME", "KEY") and str(prev).isalpha()):
+                raise _GluedWord(prev, tok)
+            prev = tok
+            yield tok
+
+
 @lru_cache(maxsize=1)
 def _lark() -> Lark:
     return Lark(grammar_text(), parser="lalr", lexer="contextual", propagate_positions=True,
-                maybe_placeholders=True)
+                maybe_placeholders=True, postlex=_KeywordBoundary())
 
 
 def parse(source: str | bytes, filename: str = "<string>") -> n.Module:
@@ -64,6 +95,10 @@ def parse(source: str | bytes, filename: str = "<string>") -> n.Module:
         tree = _lark().parse(text)
     except UnexpectedInput as exc:
         raise MolError([_syntax_diagnostic(exc, text, filename)], text) from None
+    except _GluedWord as exc:
+        raise MolError([_glued_diagnostic(text, exc.rest.start_pos, str(exc.keyword), filename)],
+                       text) from None
+    _check_tree_depth(tree, text, filename)
     builder = _Builder(filename)
     try:
         module = builder.transform(tree)
@@ -95,11 +130,14 @@ def decode(source: str | bytes, filename: str) -> str:
             text = source.decode("utf-8")
         except UnicodeDecodeError as exc:
             line = source.count(b"\n", 0, exc.start) + 1
-            col = exc.start - (source.rfind(b"\n", 0, exc.start) + 1) + 1
+            line_start = source.rfind(b"\n", 0, exc.start) + 1
+            # the bytes before exc.start decode, so the column counts characters, as Lark does
+            col = len(source[line_start:exc.start].decode("utf-8")) + 1
             byte = source[exc.start]
             raise MolError([Diagnostic("E0007", f"byte 0x{byte:02x} is not valid UTF-8",
-                                       line, col, file=filename,
-                                       help="save the file as UTF-8")]) from None
+                                       line, col, line, col + 1, file=filename,
+                                       help="save the file as UTF-8")],
+                           source.decode("utf-8", "replace")) from None
     else:
         text = source
     text = text.removeprefix("\ufeff")
@@ -141,6 +179,34 @@ def _check_nesting(text: str, filename: str) -> None:
                                            help="split the expression into several atoms")], text)
         elif depth:
             depth -= 1
+
+
+_CHAINS = frozenset({"or_expr", "and_expr", "comparison", "sum", "product"})
+
+
+def _check_tree_depth(tree: Tree, text: str, filename: str) -> None:
+    """Refuse a parse tree that would build a syntax tree nested beyond ``MAX_EXPR_DEPTH``
+    (operator chains build one level per operator), without recursing."""
+    depth: dict[int, int] = {}
+    stack: list[tuple[Tree, bool]] = [(tree, False)]
+    while stack:
+        node, done = stack.pop()
+        if not done:
+            stack.append((node, True))
+            stack.extend((c, False) for c in node.children if isinstance(c, Tree))
+            continue
+        kids = [depth.pop(id(c)) for c in node.children if isinstance(c, Tree)]
+        d = 1 + max(kids, default=0)
+        if node.data in _CHAINS:
+            d += sum(1 for c in node.children if not isinstance(c, Token)
+                     or c.type not in ("ADD_OP", "MUL_OP", "COMPARE")) - 1
+        if d > MAX_EXPR_DEPTH:
+            meta = node.meta
+            line, col = (meta.line, meta.column) if not getattr(meta, "empty", True) else (1, 1)
+            raise MolError([Diagnostic("E0010", f"expression nested more than {MAX_EXPR_DEPTH} "
+                                       "deep", line, col, file=filename,
+                                       help="split the expression into several atoms")], text)
+        depth[id(node)] = d
 
 
 def _open_blocks(text: str, upto: int) -> list[tuple[str, int]]:
@@ -280,9 +346,15 @@ def _syntax_diagnostic(exc: UnexpectedInput, text: str, filename: str) -> Diagno
         cl, cc = _line_col(text, text.rfind(",", 0, tok.start_pos or 0))
         return Diagnostic("E0005", f"trailing comma before `{tok}`", cl, cc, cl, cc + 1,
                           file=filename, help="remove the comma")
-    keywords = [t for t in expected if _spell(t).startswith("`") and
-                _spell(t).strip("`").isalpha()]
-    words = [_spell(t).strip("`") for t in keywords]
+    start = tok.start_pos or 0
+    if start > 0 and text[start - 1] in _IDENT_CHARS and str(tok)[:1] in _IDENT_CHARS:
+        word_start = start
+        while word_start > 0 and text[word_start - 1] in _IDENT_CHARS:
+            word_start -= 1
+        return _glued_diagnostic(text, start, text[word_start:start], filename)
+    words = [_spell(t).strip("`") for t in expected if _spell(t).startswith("`") and
+             _spell(t).strip("`").isalpha()]
+    words += [w for t, ws in _WORD_TERMINALS.items() if t in expected for w in ws]
     if tok.type in ("NAME", "KEY", "KIND") or str(tok).isidentifier():
         close = difflib.get_close_matches(str(tok), words, n=1, cutoff=0.6)
         if close:
@@ -290,9 +362,29 @@ def _syntax_diagnostic(exc: UnexpectedInput, text: str, filename: str) -> Diagno
                               file=filename, help=f"did you mean `{close[0]}`?")
     blocks = _open_blocks(text, tok.start_pos or 0)
     notes = (f"inside the {blocks[-1][0]}",) if blocks else ()
+    help_ = None
+    if tok.type == "COMPARE":
+        help_ = "comparisons do not chain: write `a < b and b < c`, or add parentheses"
     return Diagnostic("E0001", f"unexpected {_token_words(tok)}; expected " +
                       _or(_expected(expected)), line, col, line, end_col, file=filename,
-                      notes=notes)
+                      notes=notes, help=help_)
+
+
+#: terminals that stand for several keywords
+_WORD_TERMINALS = {"KIND": ("actor", "game"), "GOAL": ("max", "min")}
+
+
+def _glued_diagnostic(text: str, rest_start: int, keyword: str, filename: str) -> Diagnostic:
+    """E0006 for a word that begins with a keyword but goes on (``atomx``, ``maximum``)."""
+    start = rest_start - len(keyword)
+    end = rest_start
+    while end < len(text) and text[end] in _IDENT_CHARS:
+        end += 1
+    word = text[start:end]
+    line, col = _line_col(text, start)
+    return Diagnostic("E0006", f"unknown keyword `{word[:40]}`", line, col, line,
+                      col + len(word), file=filename,
+                      help=f"did you mean `{keyword}`? (a space must follow a keyword)")
 
 
 def _or(words: list[str]) -> str:

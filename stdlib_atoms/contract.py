@@ -9,6 +9,7 @@ runtime data kept by the interpreter.
 from __future__ import annotations
 
 import abc
+import inspect
 import enum
 import math
 from dataclasses import dataclass, field
@@ -232,7 +233,7 @@ class AtomType(abc.ABC):
 
     @classmethod
     def documentation(cls) -> str:
-        return (cls.__doc__ or "").strip()
+        return inspect.cleandoc(cls.__doc__ or "")
 
     # -- the specific mutation ------------------------------------------------------------
     @classmethod
@@ -293,7 +294,10 @@ def perturb(spec: ParamSpec, old: Any, rng: np.random.Generator,
             scale = 0.1 * (spec.high - spec.low)
         else:
             scale = 0.1 * abs(base) + 0.01
-        v = _clip(spec, base + float(rng.normal(0.0, scale)))
+        step = float(rng.normal(0.0, scale))
+        v = _clip(spec, base + step)
+        if v == base:  # stuck at a bound: step the other way, so the mutation changes something
+            v = _clip(spec, base - step)
         return float(round(v, 6)) if v != 0.0 else 0.0
     if k is ParamKind.INT:
         base = int(old) if isinstance(old, int) else int(spec.low or 0)

@@ -42,6 +42,7 @@ Sensor conventions (keys from :func:`nao_body_spec`):
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
@@ -53,7 +54,7 @@ from .nao_spec import FSR_CELLS, nao_body_spec
 from .nao_urdf import frame_offset, merged_inertials, nao_urdf
 from .protocol import Readings, resolve_commands
 from .scene import BALL_COLOURS, Scene, build_scene
-from .vision import HFOV_DEG, VFOV_DEG, project, projection_matrix, salient_from_image
+from .vision import HFOV_DEG, VFOV_DEG, project_many, projection_matrix, salient_from_image
 
 GRAVITY = 9.81
 TICK = 0.01  # NAO DCM cycle (nao_facts / DESIGN.md "Time")
@@ -68,7 +69,19 @@ FSR_XY = {
 ACCEL_XYZ = (-0.008, 0.00606, 0.027)  # accelerometer in the torso frame, nao_facts §5
 FALL_TILT = math.radians(45.0)
 FALL_HEIGHT = 0.18
-STAND_POSE = "zero"
+
+
+class _Bound:
+    """PyBullet functions bound to one client id, resolved once (``BulletClient.__getattr__``
+    builds a new partial on every call, a measurable share of a tick)."""
+
+    def __init__(self, pybullet: Any, client_id: int) -> None:
+        self._pb, self._cid = pybullet, client_id
+
+    def __getattr__(self, name: str) -> Any:
+        fn = functools.partial(getattr(self._pb, name), physicsClientId=self._cid)
+        setattr(self, name, fn)
+        return fn
 
 
 class NaoBody:
@@ -100,6 +113,7 @@ class NaoBody:
                                "use gui=False for headless runs")
         self._p = pybullet
         self._client: Any = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        self._pb: Any = _Bound(pybullet, self._client._client)
         self.spec = nao_body_spec()
         self.mode, self.scene_name, self.obstacle = mode, scene, bool(obstacle)
         self.substeps, self.solver_iterations = int(substeps), int(solver_iterations)
@@ -113,7 +127,7 @@ class NaoBody:
 
     # -- world construction -------------------------------------------------------------------
     def _build(self, rng: np.random.Generator) -> None:
-        c, p = self._client, self._p
+        c, p = self._pb, self._p
         c.resetSimulation()
         c.setGravity(0.0, 0.0, -GRAVITY)
         # Substeps are explicit stepSimulation calls: with PyBullet's numSubSteps the reported
@@ -147,7 +161,13 @@ class NaoBody:
                                                           for i in range(n_links)])
         self.total_mass = float(self._masses.sum())
         base_info = c.getDynamicsInfo(rid, -1)
-        self._base_inv = c.invertTransform(base_info[3], base_info[4])  # inertial -> link frame
+        # The base pose PyBullet reports is its inertial frame; precompute the torso link frame
+        # and the accelerometer point relative to it.
+        inv_p, inv_o = c.invertTransform(base_info[3], base_info[4])
+        self._base_inv = (inv_p, inv_o)
+        r_inv = np.array(c.getMatrixFromQuaternion(inv_o)).reshape(3, 3)
+        self._inv_p, self._r_inv = np.array(inv_p), r_inv
+        self._acc_in = np.array(inv_p) + r_inv @ np.array(ACCEL_XYZ)
         # Start pose: the zero pose clipped to the limits (ElbowRoll excludes 0, nao_facts §7).
         self._q0 = {n: float(np.clip(0.0, self._facts[n]["lower"], self._facts[n]["upper"]))
                     for n in self._facts}
@@ -165,7 +185,7 @@ class NaoBody:
 
     def _apply(self, joint: str, target: float) -> None:
         f = self._facts[joint]
-        self._client.setJointMotorControl2(
+        self._pb.setJointMotorControl2(
             self.robot, self._joint_index[joint], self._p.POSITION_CONTROL, targetPosition=target,
             maxVelocity=float(f["velocity"]), force=float(f["effort"]), positionGain=self.position_gain)
 
@@ -209,19 +229,24 @@ class NaoBody:
     def step(self) -> None:
         """One 10 ms control tick (``substeps`` physics steps), then the IMU and fall bookkeeping."""
         self._check_open()
+        pb = self._pb
         for _ in range(self.substeps):
             if self._push_ticks > 0:
                 pos, _ = self.torso_pose()
-                self._client.applyExternalForce(self.robot, -1, self._push_force.tolist(), pos.tolist(),
-                                                self._p.WORLD_FRAME)
-            self._client.stepSimulation()
+                pb.applyExternalForce(self.robot, -1, self._push_force.tolist(), pos.tolist(),
+                                      self._p.WORLD_FRAME)
+            pb.stepSimulation()
         self._push_ticks = max(0, self._push_ticks - 1)
         self._ticks += 1
-        v, rot, pos = self._accel_point_velocity()
+        if self.mode == "fixed":
+            return  # the torso does not move: accel = gravity, never falls
+        v, r_in, bpos = self._accel_point_velocity()
         self._acc = (v - self._acc_v) / TICK
         self._acc_v = v
-        if self.mode == "free" and not self._fallen:
-            if rot[2, 2] < math.cos(FALL_TILT) or pos[2] < FALL_HEIGHT:
+        if not self._fallen:
+            up_z = float(r_in[2] @ self._r_inv[:, 2])  # torso z axis, world z component
+            height = bpos[2] + float(r_in[2] @ self._inv_p)
+            if up_z < math.cos(FALL_TILT) or height < FALL_HEIGHT:
                 self._fallen = True
 
     def push(self, force: tuple[float, float, float], ticks: int = 1) -> None:
@@ -254,41 +279,47 @@ class NaoBody:
 
     def torso_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and 3x3 rotation of the torso (URDF link) frame."""
-        c = self._client
+        c = self._pb
         bpos, born = c.getBasePositionAndOrientation(self.robot)
-        pos, orn = c.multiplyTransforms(bpos, born, *self._base_inv)
-        return np.array(pos), np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        r_in = np.array(c.getMatrixFromQuaternion(born)).reshape(3, 3)
+        return np.array(bpos) + r_in @ self._inv_p, r_in @ self._r_inv
 
     def _accel_point_velocity(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        c = self._client
-        com = np.array(c.getBasePositionAndOrientation(self.robot)[0])
-        lin, ang = c.getBaseVelocity(self.robot)
-        pos, rot = self.torso_pose()
-        p_acc = pos + rot @ np.array(ACCEL_XYZ)
-        return np.array(lin) + np.cross(ang, p_acc - com), rot, pos
+        """World velocity of the accelerometer point, base rotation, base (CoM) position."""
+        c = self._pb
+        bpos, born = c.getBasePositionAndOrientation(self.robot)
+        (vx, vy, vz), (wx, wy, wz) = c.getBaseVelocity(self.robot)
+        r_in = np.array(c.getMatrixFromQuaternion(born)).reshape(3, 3)
+        rx, ry, rz = r_in @ self._acc_in
+        v = np.array([vx + wy * rz - wz * ry, vy + wz * rx - wx * rz, vz + wx * ry - wy * rx])
+        return v, r_in, bpos
 
     def link_frame(self, link: str) -> tuple[np.ndarray, np.ndarray]:
         """World position and rotation of a URDF link frame (``torso`` or any actuated child)."""
         if link == "torso":
             return self.torso_pose()
-        st = self._client.getLinkState(self.robot, self._link_index[link], computeForwardKinematics=1)
-        return np.array(st[4]), np.array(self._client.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+        st = self._pb.getLinkState(self.robot, self._link_index[link], computeForwardKinematics=1)
+        return np.array(st[4]), np.array(self._pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
 
-    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+    def camera_pose(self, head_state: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """CameraTop world position and rotation (columns: forward x, left y, up z)."""
-        pos, rot = self.link_frame(self._cam_link)
+        if head_state is None:
+            pos, rot = self.link_frame(self._cam_link)
+        else:
+            pos = np.array(head_state[4])
+            rot = np.array(self._pb.getMatrixFromQuaternion(head_state[5])).reshape(3, 3)
         return pos + rot @ self._cam_T[:3, 3], rot @ self._cam_T[:3, :3]
 
     def object_positions(self) -> dict[str, np.ndarray]:
         """World positions of the vision objects that exist (balls of the scene and both hands)."""
-        c = self._client
+        c = self._pb
         out = {name: np.array(c.getBasePositionAndOrientation(bid)[0]) for name, bid in self.scene.balls.items()}
         for hand, idx in self._hands.items():
             out[f"{hand}Hand"] = np.array(c.getLinkState(self.robot, idx, computeForwardKinematics=1)[4])
         return out
 
     def _fsr(self, foot: str) -> np.ndarray:
-        c = self._client
+        c = self._pb
         cells = np.zeros(4)
         contacts = c.getContactPoints(bodyA=self.robot, linkIndexA=self._ankles[foot])
         if not contacts:
@@ -307,7 +338,7 @@ class NaoBody:
     def read(self) -> Readings:
         """Every key of :func:`nao_body_spec`, from the current simulator state."""
         self._check_open()
-        c, out = self._client, {}
+        c, out = self._pb, {}
         states = c.getJointStates(self.robot, self._rev_idx)
         measured = {n: st for n, st in zip(self._revolute, states)}
         for n in self._facts:
@@ -340,18 +371,19 @@ class NaoBody:
         out["sense/hand/L"], out["sense/hand/R"] = objects["LHand"], objects["RHand"]
         for name, bid in self.scene.balls.items():
             objects[name] = np.array(c.getBasePositionAndOrientation(bid)[0])
-        out.update(self.vision(objects))
+        out.update(self.vision(objects, links[self._head]))
         return out
 
-    def vision(self, objects: Mapping[str, np.ndarray] | None = None) -> Readings:
+    def vision(self, objects: Mapping[str, np.ndarray] | None = None, head_state: Any = None) -> Readings:
         """``vision/*`` keys by projecting object centres through the top camera (fast path)."""
         objects = self.object_positions() if objects is None else objects
-        cam_pos, cam_rot = self.camera_pose()
+        cam_pos, cam_rot = self.camera_pose(head_state)
+        names = [n for n in ("red_ball", "blue_ball", "green_ball", "LHand", "RHand") if n in objects]
+        projected = dict(zip(names, project_many(cam_pos, cam_rot, np.array([objects[n] for n in names]))))
         out: Readings = {}
         best: tuple[float, str] | None = None
         for name in ("red_ball", "blue_ball", "green_ball", "LHand", "RHand"):
-            uv, vis = (project(cam_pos, cam_rot, objects[name]) if name in objects
-                       else (np.zeros(2), False))
+            uv, vis = projected.get(name, (np.zeros(2), False))
             out[f"vision/{name}"] = uv
             out[f"vision/{name}/visible"] = 1.0 if vis else 0.0
             if vis and name in BALL_COLOURS:
@@ -370,9 +402,9 @@ class NaoBody:
         """
         self._check_open()
         cam_pos, cam_rot = self.camera_pose()
-        view = self._client.computeViewMatrix(cam_pos.tolist(), (cam_pos + cam_rot[:, 0]).tolist(),
+        view = self._pb.computeViewMatrix(cam_pos.tolist(), (cam_pos + cam_rot[:, 0]).tolist(),
                                               cam_rot[:, 2].tolist())
-        _, _, rgba, _, _ = self._client.getCameraImage(
+        _, _, rgba, _, _ = self._pb.getCameraImage(
             width, height, viewMatrix=view, projectionMatrix=projection_matrix(),
             shadow=0, renderer=self._p.ER_TINY_RENDERER, flags=self._p.ER_NO_SEGMENTATION_MASK)
         return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()

@@ -37,6 +37,25 @@ def project(cam_pos: np.ndarray, cam_rot: np.ndarray, point: np.ndarray) -> tupl
     return np.array([u, v]), True
 
 
+def project_many(cam_pos: np.ndarray, cam_rot: np.ndarray,
+                 points: np.ndarray) -> list[tuple[np.ndarray, bool]]:
+    """:func:`project` for an (n, 3) array of points, in one matrix product."""
+    if len(points) == 0:
+        return []
+    d = (np.asarray(points, float) - cam_pos) @ cam_rot  # rows: camera-frame coordinates
+    out = []
+    for (x, y, z) in d.tolist():
+        if x <= NEAR:
+            out.append((np.zeros(2), False))
+            continue
+        u, v = -y / x / TAN_H, z / x / TAN_V
+        if abs(u) > 1.0 or abs(v) > 1.0:
+            out.append((np.zeros(2), False))
+        else:
+            out.append((np.array([u, v]), True))
+    return out
+
+
 def projection_matrix() -> list[float]:
     """OpenGL projection (column-major, as PyBullet wants) with the real H and V FOV."""
     a, b = (FAR + NEAR) / (NEAR - FAR), 2 * FAR * NEAR / (NEAR - FAR)

@@ -1,0 +1,3 @@
+from molc.cli import main
+
+main()

@@ -1,0 +1,343 @@
+"""The ``molc`` command line: check, fmt, mutants, atoms, body, run.
+
+Exit codes mean the same in every command: 0 success, 1 problems in the user's molecules (or
+``fmt --check`` found files to reformat), 2 a usage error (bad option, missing file, broken
+plug-in), 3 an internal error of molc itself (a bug: please report it).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import traceback
+from pathlib import Path
+from typing import Any, Sequence
+
+import click
+
+EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+
+
+def _echo_err(text: str) -> None:
+    click.echo(text, err=True)
+
+
+def _read(path: str) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError as exc:
+        raise click.UsageError(f"cannot read {path}: {exc.strerror}") from None
+
+
+def _body_spec(name: str):
+    from molc.interpreter.bodies import get_body_spec
+    try:
+        return get_body_spec(name)
+    except (KeyError, ValueError) as exc:
+        raise click.BadParameter(str(exc), param_hint="--body") from None
+
+
+def _registry():
+    from molc.stdlib_atoms import AtomRegistryError, standard_registry
+    try:
+        return standard_registry()
+    except AtomRegistryError as exc:
+        raise click.UsageError(str(exc)) from None
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(package_name="molc", prog_name="molc")
+def cli() -> None:
+    """molc: actor and game molecules of the Darwinian cognitive architecture (Fernando & Vasas
+    2013), checked, formatted, mutated and run on a simulated NAO.
+
+    \b
+    Typical session:
+      molc check molecules/*.mol           static check: syntax, atom types, params, keys, body
+      molc fmt -w my.mol                   rewrite a file in the canonical layout
+      molc mutants my.mol -n 10 --seed 1   the adjacent possible: ten one-step mutants
+      molc run molecules/reacting_to_resistance.mol   run on the NAO, fitness per game
+      molc atoms                           the atom catalogue
+
+    Exit codes: 0 ok, 1 problems in the molecules, 2 usage error, 3 internal error.
+    """
+
+
+# ---------------------------------------------------------------- check
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["text", "json"]), default="text",
+              show_default=True, help="json prints one object with every diagnostic.")
+@click.option("--body", default="nao", show_default=True,
+              help="Body whose sensor and motor keys the molecules use (nao, arm).")
+@click.option("--no-warnings", is_flag=True, help="Show errors only.")
+def check(files: Sequence[str], fmt: str, body: str, no_warnings: bool) -> None:
+    """Check molecule files: syntax, atom types and parameters, keys, the body's namespace.
+
+    Reports every problem at once, each as file:line:col with the source line, a caret and a
+    stable code (E0xxx errors, W0xxx warnings). Exits 1 if any file has an error.
+    """
+    from molc.api import check_source
+    spec = _body_spec(body)
+    registry = _registry()
+    results = []
+    for path in files:
+        data = _read(path)
+        diags, text = check_source(data, path, registry=registry, body=spec)
+        if no_warnings:
+            diags = [d for d in diags if d.is_error]
+        results.append((path, diags, text))
+    n_err = sum(d.is_error for _, ds, _ in results for d in ds)
+    n_warn = sum(not d.is_error for _, ds, _ in results for d in ds)
+    if fmt == "json":
+        click.echo(json.dumps({"files": [{"file": p, "diagnostics": [d.to_json() for d in ds]}
+                                         for p, ds, _ in results],
+                               "errors": n_err, "warnings": n_warn}, indent=2))
+    else:
+        for _, diags, text in results:
+            for d in diags:
+                click.echo(d.render(text))
+        _echo_err(f"checked {len(files)} file(s): {n_err} error(s), {n_warn} warning(s)")
+    sys.exit(EXIT_PROBLEMS if n_err else EXIT_OK)
+
+
+# ---------------------------------------------------------------- fmt
+
+@cli.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("-w", "--write", is_flag=True, help="Rewrite the files in place.")
+@click.option("--check", "check_only", is_flag=True,
+              help="Write nothing; exit 1 if a file is not in canonical form.")
+def fmt(files: Sequence[str], write: bool, check_only: bool) -> None:
+    """Print molecule files in the canonical layout (the one evolved dumps use).
+
+    Comments are kept. A file with a syntax error is reported and left untouched.
+    """
+    from molc.api import format_source
+    from molc.dsl.diagnostics import MolError
+    changed, failed = [], False
+    for path in files:
+        data = _read(path)
+        try:
+            text = format_source(data, path)
+        except MolError as exc:
+            for d in exc.diagnostics:
+                _echo_err(d.render(exc.source))
+            failed = True
+            continue
+        original = data.decode("utf-8", "replace")
+        if text != original:
+            changed.append(path)
+        if check_only:
+            continue
+        if write:
+            if text != original:
+                _atomic_write(path, text)
+        else:
+            click.echo(text, nl=False)
+    if check_only and changed:
+        for path in changed:
+            _echo_err(f"would reformat {path}")
+    if write and changed:
+        _echo_err(f"reformatted {len(changed)} file(s)")
+    sys.exit(EXIT_PROBLEMS if failed or (check_only and changed) else EXIT_OK)
+
+
+def _atomic_write(path: str, text: str) -> None:
+    """Write via a temporary file and rename, so an interrupted write loses nothing."""
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".molc-", suffix=".mol")
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------- mutants
+
+@cli.command()
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("-n", "count", type=click.IntRange(1, 100000), default=10, show_default=True,
+              help="How many one-step mutants.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Same seed, same mutants, byte for byte.")
+@click.option("--op", "op", default=None,
+              help="Use only this operator (see --list-ops); default: any that applies.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Write mutant-001.mol ... into this directory instead of stdout.")
+@click.option("--body", default="nao", show_default=True, help="Body of the molecules.")
+@click.option("--list-ops", is_flag=True, help="List the variation operators and exit.")
+def mutants(file: str, count: int, seed: int, op: str | None, out_dir: str | None, body: str,
+            list_ops: bool) -> None:
+    """Write N one-step mutants of FILE: the adjacent possible, as complete .mol files.
+
+    Each mutant is headed by comments naming the operator and what it changed, like the paper's
+    lists of one-step mutants (Fig. 4). Operators: A-type atom copy with generic mutation,
+    specific mutation, GP point/subtree/constant, crossover; M-type duplication; deletion.
+    """
+    from molc.api import load_module
+    from molc.dsl.diagnostics import MolError
+    from molc.dsl.mutate import OPERATORS, Env, NotApplicable, mutate
+    from molc.dsl.printer import print_module
+    import numpy as np
+    if list_ops:
+        for o in OPERATORS.values():
+            first = " ".join(o.doc.split())
+            click.echo(f"{o.name:14} {o.family:9} {first}")
+        return
+    if op is not None and op not in OPERATORS:
+        raise click.BadParameter(f"unknown operator {op!r}; choose from "
+                                 + ", ".join(OPERATORS), param_hint="--op")
+    try:
+        module, text = load_module(_read(file), file, registry=_registry(),
+                                   body=_body_spec(body), strict=True)
+    except MolError as exc:
+        for d in exc.diagnostics:
+            _echo_err(d.render(exc.source))
+        sys.exit(EXIT_PROBLEMS)
+    env = Env(_registry(), _body_spec(body))
+    children = np.random.SeedSequence(seed).spawn(count)
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+    width = max(3, len(str(count)))
+    for i, child in enumerate(children, start=1):
+        rng = np.random.Generator(np.random.PCG64(child))
+        try:
+            m = mutate(module, rng, op, env)
+        except NotApplicable as exc:
+            _echo_err(f"molc: {exc}")
+            sys.exit(EXIT_PROBLEMS)
+        head = (f"# mutant {i} of {count}: {os.path.basename(file)}, seed {seed}\n"
+                f"# operator: {m.op} ({OPERATORS[m.op].family})\n"
+                f"# change: {m.description}\n")
+        body_text = head + print_module(m.module)
+        name = f"mutant-{i:0{width}d}.mol"
+        if out_dir:
+            Path(out_dir, name).write_text(body_text, encoding="utf-8")
+        else:
+            click.echo(f"# ===== {name} =====")
+            click.echo(body_text)
+    if out_dir:
+        _echo_err(f"wrote {count} mutant(s) to {out_dir}")
+
+
+# ---------------------------------------------------------------- atoms
+
+@cli.command()
+@click.argument("names", nargs=-1)
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable catalogue.")
+def atoms(names: Sequence[str], as_json: bool) -> None:
+    """The atom catalogue: every type, its parameters, inputs, outputs and documentation."""
+    registry = _registry()
+    types = list(registry)
+    if names:
+        unknown = [x for x in names if x not in registry]
+        if unknown:
+            hints = {x: registry.suggest(x) for x in unknown}
+            raise click.UsageError("unknown atom type(s): " + ", ".join(
+                f"{x}" + (f" (did you mean {hints[x][0]}?)" if hints[x] else "") for x in unknown))
+        types = [registry[x] for x in names]
+    if as_json:
+        click.echo(json.dumps([_atom_json(t) for t in types], indent=2))
+        return
+    for t in types:
+        click.echo(_atom_text(t))
+
+
+def _port(p) -> dict[str, Any]:
+    return {"name": p.name, "shape": None if p.shape is None else list(p.shape),
+            "optional": p.optional, "doc": p.doc}
+
+
+def _atom_json(t) -> dict[str, Any]:
+    def default(v):
+        return None if v.__class__.__name__ == "_Required" else (list(v) if isinstance(v, tuple) else v)
+    return {
+        "name": t.name, "summary": t.summary, "doc": t.documentation(),
+        "roles": sorted(t.roles), "ends_trial": t.ends_trial, "variadic_inputs": t.variadic_inputs,
+        "params": [{"name": p.name, "kind": p.kind.value, "default": default(p.default),
+                    "required": p.required, "low": p.low, "high": p.high,
+                    "choices": list(p.choices), "doc": p.doc} for p in t.params],
+        "inputs": [_port(p) for p in t.inputs], "outputs": [_port(p) for p in t.outputs],
+        "registers": [{"name": r.name, "kind": r.kind.value, "doc": r.doc} for r in t.registers],
+        "module": t.__module__,
+    }
+
+
+def _shape(s) -> str:
+    return "any" if s is None else ("scalar" if s == () else f"vector{list(s)}")
+
+
+def _atom_text(t) -> str:
+    lines = [click.style(t.name, bold=True) + f"  ({', '.join(sorted(t.roles))})"
+             + ("  [ends the trial]" if t.ends_trial else "")]
+    if t.summary:
+        lines.append(f"  {t.summary}")
+    for p in t.params:
+        lines.append(f"  param  {p.name}: {p.describe()}" + (f"  {p.doc}" if p.doc else ""))
+    for p in t.inputs:
+        lines.append(f"  in     {p.name}: {_shape(p.shape)}" + (" (optional)" if p.optional else "")
+                     + (f"  {p.doc}" if p.doc else ""))
+    if t.variadic_inputs:
+        lines.append("  in     ...: any further named inputs")
+    for p in t.outputs:
+        lines.append(f"  out    {p.name}: {_shape(p.shape)}" + (" (optional)" if p.optional else "")
+                     + (f"  {p.doc}" if p.doc else ""))
+    for r in t.registers:
+        lines.append(f"  reg    {r.name}: {r.kind.value}" + (f"  {r.doc}" if r.doc else ""))
+    doc = t.documentation()
+    if doc:
+        lines.extend("  | " + line for line in doc.splitlines())
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- body
+
+@cli.command()
+@click.argument("name", default="nao")
+@click.option("--urdf", is_flag=True, help="Print the generated URDF of the body (NAO only).")
+@click.option("--mode", type=click.Choice(["fixed", "free"]), default="free", show_default=True,
+              help="With --urdf: fixed torso or free-standing model.")
+@click.option("--json", "as_json", is_flag=True, help="The key namespace as JSON.")
+def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
+    """A body's sensor and motor keys; with --urdf, the project's NAO model for other tools."""
+    spec = _body_spec(name)
+    if urdf:
+        if name != "nao":
+            raise click.UsageError("--urdf exists for the nao only")
+        from molc.interpreter.bodies import export_urdf
+        click.echo(export_urdf(mode), nl=False)
+        return
+    keys = [("sensor", k) for k in spec.sensors.values()] + [("motor", k) for k in spec.motors.values()]
+    if as_json:
+        click.echo(json.dumps({"name": spec.name, "doc": spec.doc, "tick_seconds": spec.tick_seconds,
+                               "joints": list(spec.joints), "aliases": dict(spec.aliases),
+                               "keys": [{"role": r, "key": k.key, "shape": list(k.shape),
+                                         "low": k.low, "high": k.high, "unit": k.unit,
+                                         "doc": k.doc} for r, k in keys]}, indent=2))
+        return
+    click.echo(f"{spec.name}: {spec.doc} (tick {spec.tick_seconds * 1000:g} ms)")
+    for role, k in keys:
+        rng = f" [{k.low:g}, {k.high:g}]" if k.low is not None and k.high is not None else ""
+        click.echo(f"  {role:6} {k.key:34} {_shape(k.shape):10} {k.unit}{rng}  {k.doc}")
+    click.echo(f"  ({len(spec.aliases)} ALMemory aliases, e.g. "
+               f"{next(iter(spec.aliases), '')})")
+
+
+# ---------------------------------------------------------------- entry point
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Console entry: run the CLI; turn an internal bug into exit 3 with a report."""
+    try:
+        cli.main(args=list(argv) if argv is not None else None, prog_name="molc",
+                 standalone_mode=True)
+    except SystemExit:
+        raise
+    except KeyboardInterrupt:
+        _echo_err("molc: interrupted")
+        sys.exit(130)
+    except Exception:  # a bug in molc, not in the user's input
+        _echo_err("molc: internal error (this is a bug in molc; please report it with the "
+                  "command and input)\n" + traceback.format_exc())
+        sys.exit(EXIT_INTERNAL)
