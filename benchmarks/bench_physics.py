@@ -13,10 +13,13 @@ Usage: ``python benchmarks/bench_physics.py --seconds 2 [--json]``.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import platform
+import sys
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from molc.interpreter.bodies import make_body
 
@@ -37,20 +40,25 @@ def _rate(fn: Callable[[], None], seconds: float) -> float:
 def bench_nao(mode: str, seconds: float) -> list[dict[str, Any]]:
     body = make_body("nao", mode=mode)
     try:
-        client, sub = body._client, body.substeps
+        sub = body.substeps
+        raw_step = body._pb.stepSimulation  # pybullet.stepSimulation bound to the body's client id
         # A moving arm so the solver has work (and the free robot keeps standing).
         body.write({"motor/LShoulderPitch": 0.5, "motor/LElbowRoll": -0.8, "motor/HeadYaw": 0.3})
+        # Every measurement starts from the same state: reset, then the same commands.
+        cmd = dict(body.commands)
         settings = (f"{100 * sub} Hz physics ({sub} substep{'s' if sub > 1 else ''}/10 ms tick), "
                     f"{body.solver_iterations} solver it., {len(body._revolute)} revolute joints")
         rows = []
-        bare = _rate(client.stepSimulation, seconds)  # physics steps per second
+        bare = _rate(raw_step, seconds)  # physics steps per second
         rows.append(dict(body=f"nao {mode}", what="bare stepSimulation", settings=settings,
                          steps_per_s=bare, ticks_per_s=bare / sub, realtime=bare / sub * 0.01))
         body.reset(0)
+        body.write(cmd)
         tick = _rate(body.step, seconds)
         rows.append(dict(body=f"nao {mode}", what="body.step()", settings=settings,
                          steps_per_s=tick * sub, ticks_per_s=tick, realtime=tick * 0.01))
         body.reset(0)
+        body.write(cmd)
 
         def step_read() -> None:
             body.step()
@@ -81,12 +89,27 @@ def bench_arm(seconds: float) -> list[dict[str, Any]]:
                  ticks_per_s=full, realtime=full * 0.01)]
 
 
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """PyBullet's C code prints to fd 1 when it connects; keep that out of --json output."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=2.0, help="wall time per measurement")
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args(argv)
-    rows = bench_nao("fixed", args.seconds) + bench_nao("free", args.seconds) + bench_arm(args.seconds)
+    with _quiet_stdout() if args.json else contextlib.nullcontext():
+        rows = bench_nao("fixed", args.seconds) + bench_nao("free", args.seconds) + bench_arm(args.seconds)
     if args.json:
         print(json.dumps({"python": platform.python_version(), "machine": platform.machine(),
                           "rows": rows}, indent=2))

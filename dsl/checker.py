@@ -18,6 +18,7 @@ from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
 from .diagnostics import ERROR, WARNING, Diagnostic, sort_key
 from .expressions import BUILTIN_NAMES, FUNCTIONS
+from .parser import MAX_EXPR_DEPTH as _parser_depth_limit
 
 KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
               "frozen": "in long-term memory: callable, never mutated"}
@@ -29,6 +30,8 @@ META_KEYS: dict[str, tuple[type, ...]] = {
 }
 MAX_ATOMS_PER_MOLECULE = 1000
 MAX_EXPR_NODES = 5000
+#: the parser's limit: deeper expressions would not read back (the printer and compiler recurse)
+MAX_EXPR_DEPTH = _parser_depth_limit
 
 
 @dataclass(frozen=True)
@@ -409,6 +412,16 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
                 yield ctx.diag("W0201", f"nothing reads `{key}`", out or x.atom, severity=WARNING)
 
 
+def expr_depth(e: n.Expr) -> int:
+    """How deep an expression nests (a leaf is 1), without recursing."""
+    deepest, stack = 0, [(e, 1)]
+    while stack:
+        node, d = stack.pop()
+        deepest = max(deepest, d)
+        stack.extend((c, d + 1) for c in node.children())
+    return deepest
+
+
 def _expr_names(ctx: Context, atom: n.Atom, e: n.Expr, what: str) -> Iterator[Diagnostic]:
     scope = {i.name for i in atom.inputs} | {r.name for r in atom.registers} | set(BUILTIN_NAMES)
     count = 0
@@ -429,6 +442,10 @@ def _expr_names(ctx: Context, atom: n.Atom, e: n.Expr, what: str) -> Iterator[Di
                 want = " or ".join(str(a) for a in f.arities)
                 yield ctx.diag("E0112", f"`{node.func}` takes {want} argument(s), not "
                                f"{len(node.args)}", node, help=f"{node.func}: {f.doc}")
+    deepest = expr_depth(e)
+    if deepest > MAX_EXPR_DEPTH:
+        yield ctx.diag("E0010", f"the {what} of atom `{atom.name}` is nested {deepest} deep; the "
+                       f"limit is {MAX_EXPR_DEPTH}", atom, help="split it into several atoms")
     if count > MAX_EXPR_NODES:
         yield ctx.diag("E0014", f"the {what} of atom `{atom.name}` has {count} nodes; the limit "
                        f"is {MAX_EXPR_NODES}", atom)

@@ -23,10 +23,12 @@ from . import nodes as n
 from .diagnostics import Diagnostic, InternalError, MolError
 
 MAX_BYTES = 1 << 20          # 1 MiB: far beyond any hand-written or evolved molecule file
-MAX_DEPTH = 64               # brackets and braces open at once
-#: how deep the syntax tree may nest, counting operator chains (``not not x``, ``a ** b ** c``,
-#: ``a + b + ...``): the tree's consumers (printer, transformers, compiled expressions) recurse
-MAX_EXPR_DEPTH = 200
+#: how deep an expression's tree may nest (``not not x``, ``a ** b ** c``, ``a + b + ...``):
+#: the tree's consumers (printer, ``transform``, ``==``, compiled expressions) recurse
+MAX_EXPR_DEPTH = 100
+#: brackets and braces open at once (a cheap guard before Lark); the printer opens at most one
+#: bracket per level of an expression, inside two braces, so every checked tree reads back
+MAX_DEPTH = 128
 MAX_INT = 10 ** 15
 
 KEYWORDS = ("language", "actor", "game", "atom", "meta", "fitness", "expr",
@@ -182,12 +184,17 @@ def _check_nesting(text: str, filename: str) -> None:
 
 
 _CHAINS = frozenset({"or_expr", "and_expr", "comparison", "sum", "product"})
+_OUTSIDE_EXPR = frozenset({"start", "header", "molecule", "tag", "meta", "meta_entry", "fitness",
+                           "atom", "typed_transfer", "expr_transfer", "param", "input", "source",
+                           "output", "register", "condition"})
 
 
 def _check_tree_depth(tree: Tree, text: str, filename: str) -> None:
-    """Refuse a parse tree that would build a syntax tree nested beyond ``MAX_EXPR_DEPTH``
-    (operator chains build one level per operator), without recursing."""
+    """Refuse an expression (or literal) whose syntax tree would nest beyond ``MAX_EXPR_DEPTH``,
+    measured as the checker measures the built tree (a leaf is 1; an operator chain
+    ``a + b + c`` builds one level per operator; ``-2`` is one number), without recursing."""
     depth: dict[int, int] = {}
+    numbers: set[int] = set()  # parse nodes that build a Num: `2`, `-2`, `- -2`
     stack: list[tuple[Tree, bool]] = [(tree, False)]
     while stack:
         node, done = stack.pop()
@@ -195,12 +202,21 @@ def _check_tree_depth(tree: Tree, text: str, filename: str) -> None:
             stack.append((node, True))
             stack.extend((c, False) for c in node.children if isinstance(c, Tree))
             continue
-        kids = [depth.pop(id(c)) for c in node.children if isinstance(c, Tree)]
-        d = 1 + max(kids, default=0)
-        if node.data in _CHAINS:
-            d += sum(1 for c in node.children if not isinstance(c, Token)
-                     or c.type not in ("ADD_OP", "MUL_OP", "COMPARE")) - 1
-        if d > MAX_EXPR_DEPTH:
+        if node.data in _CHAINS:  # left-deep: operand j > 0 hangs k - j levels below the top
+            operands = [depth.pop(id(c)) if isinstance(c, Tree) else 1 for c in node.children
+                        if not (isinstance(c, Token) and c.type in ("ADD_OP", "MUL_OP", "COMPARE"))]
+            k = len(operands)
+            d = max([k - 1 + operands[0]] + [k - j + operands[j] for j in range(1, k)])
+        elif node.data == "number" or (node.data == "neg" and id(node.children[0]) in numbers):
+            for c in node.children:
+                if isinstance(c, Tree):
+                    depth.pop(id(c), None)
+            numbers.add(id(node))
+            d = 1
+        else:
+            d = 1 + max((depth.pop(id(c)) for c in node.children if isinstance(c, Tree)),
+                        default=0)
+        if d > MAX_EXPR_DEPTH and node.data not in _OUTSIDE_EXPR:
             meta = node.meta
             line, col = (meta.line, meta.column) if not getattr(meta, "empty", True) else (1, 1)
             raise MolError([Diagnostic("E0010", f"expression nested more than {MAX_EXPR_DEPTH} "
@@ -244,9 +260,14 @@ def _attach_comments(module: n.Module, text: str) -> n.Module:
     leading: dict[tuple, list[str]] = {}
     trailing: dict[tuple, list[str]] = {}
     footer: list[str] = []
+    preamble: list[str] = []
+    header = re.search(r"(?m)^[ \t]*language\b", text)
     for offset, comment in comments:
         line, col = _line_col(text, offset)
         comment = comment.rstrip()
+        if header is not None and offset < header.start():
+            preamble.append(comment)
+            continue
         ends_here = [x for x in stmts if x.span.end_line == line and x.span.end_col <= col]
         if ends_here:
             best = max(ends_here, key=lambda x: (x.span.end_col, -x.span.line, -x.span.col))
@@ -267,7 +288,7 @@ def _attach_comments(module: n.Module, text: str) -> n.Module:
         return node
 
     out = n.transform(module, attach)
-    return dataclasses.replace(out, footer=tuple(footer)) if footer else out
+    return dataclasses.replace(out, footer=tuple(footer), comments=tuple(preamble))
 
 
 def _key(node: n.Node) -> tuple:

@@ -18,7 +18,7 @@ COMPARISONS = frozenset({"<", "<=", ">", ">=", "==", "!="})
 
 
 def print_module(module: n.Module) -> str:
-    out: list[str] = []
+    out: list[str] = list(module.comments)
     if module.version is not None:
         out.append(f"language {module.version}")
     for mol in module.molecules:

@@ -167,7 +167,8 @@ class CMAES(AtomType):
     params = (
         ParamSpec("sigma", F, 0.3, 1e-6, 100.0, doc="initial step size"),
         ParamSpec("size", I, 2, 2, 64, doc="parameter vector length (CMA-ES needs >= 2)"),
-        ParamSpec("popsize", I, 0, 0, 1000, doc="0 = the CMA-ES default 4 + 3 ln n"),
+        ParamSpec("popsize", I, 0, 0, 1000,
+                  doc="0 = the CMA-ES default 4 + 3 ln n; values below 2 count as 2"),
         ParamSpec("goal", E, "max", choices=("max", "min")),
         ParamSpec("hold", I, 10, 1, 10000, doc="ticks each candidate is evaluated"),
         ParamSpec("low", F, -1.0),
@@ -204,7 +205,7 @@ class CMAES(AtomType):
         if hi > lo:
             opts["bounds"] = [lo, hi]
         if int(self.p["popsize"]) > 0:
-            opts["popsize"] = int(self.p["popsize"])
+            opts["popsize"] = max(2, int(self.p["popsize"]))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             self._es = cma.CMAEvolutionStrategy(list(x0), float(self.p["sigma"]), opts)

@@ -6,7 +6,7 @@ Configuration, chosen for speed and stated (DESIGN.md "What physics costs"):
   ``fixedTimeStep`` = 10 ms / ``substeps`` (default: 1 in ``mode="fixed"``, i.e. 100 Hz; 2 in ``mode="free"``,
   i.e. 200 Hz: at 100 Hz the free robot does not hold its stance), ``solver_iterations`` = 10 (PyBullet's default 50
   costs ~2x for no visible gain here);
-* ``mode="fixed"``: torso fixed in the air in front of the table, the 12 leg joints are *fixed*
+* ``mode="fixed"``: torso fixed in the air (soles 1 cm above the plane) in front of the table, the 12 leg joints are *fixed*
   joints in the URDF (14 DoF: head + arms), so stepping is cheap; ``mode="free"``: 26 revolute
   joints, standing on a plane;
 * every revolute joint is under ``POSITION_CONTROL`` with ``maxVelocity`` = its URDF velocity

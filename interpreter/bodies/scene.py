@@ -8,7 +8,7 @@ the zero pose (x forward, y left, z up), so the same scene fits the fixed and th
   zero pose pass 7.5 cm above it. Lower tables put the balls below the top camera's view: its
   lowest ray is ~54° below horizontal even with HeadPitch at its 0.51 rad limit (nao_facts §2, §4).
 * Balls (radius 3 cm, 50 g): on the table at torso-frame (x, y) listed in :data:`BALL_XY`,
-  0.20–0.23 m from the left shoulder (shoulder at (0, 0.098, 0.1); shoulder to gripper frame is
+  0.21–0.23 m from the left shoulder (shoulder at (0, 0.098, 0.1); shoulder to gripper frame is
   0.22 m plus ~3 cm of fingers, nao_facts §2), visible to the top camera with HeadPitch ≈ 0.45
   and a HeadYaw towards them.
 * Obstacle: two static vertical bars standing on the table. The *stop* stands 8 cm from the left
