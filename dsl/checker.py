@@ -224,7 +224,7 @@ def _meta_problems(ctx: Context, entries: tuple[n.MetaEntry, ...]) -> Iterator[D
             words = {"str": "a quoted string", "int": "a whole number", "tuple": "a list",
                      "dict": "a map {name = value, ...}"}
             yield ctx.diag("E0117", f"metadata `{e.key}` must be {words[kind]}", e.value or e)
-        elif e.key == "parents" and not all(isinstance(p, str) for p in value):
+        elif e.key == "parents" and not all(isinstance(p, n.String) for p in e.value.items):
             yield ctx.diag("E0117", "metadata `parents` must list quoted ids", e.value)
         elif e.key == "generation" and value < 0:
             yield ctx.diag("E0117", "metadata `generation` cannot be negative", e.value)

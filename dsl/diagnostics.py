@@ -80,7 +80,9 @@ class Diagnostic:
         """``file:line:col: error[CODE]: message``, the source line, a caret, and help."""
         head = f"{self.file}:{self.line}:{self.col}: {self.severity}[{self.code}]: {self.message}"
         out = [head]
-        lines = source.splitlines() if source else []
+        # lines end at \n only, as the lexer counts them (splitlines would also split at
+        # \r, \x0c, U+2028, ... and shift every line after)
+        lines = [x.removesuffix("\r") for x in source.split("\n")] if source else []
         if 1 <= self.line <= len(lines):
             text = lines[self.line - 1].expandtabs(1)
             if len(text) > 200:  # keep a window around the caret on very long lines

@@ -198,12 +198,12 @@ def _insert_copy(module: n.Module, mol: n.Molecule, parent: n.Atom, copy: n.Atom
     return module, next(m for m in module.molecules if m.name == mol.name)
 
 
-def _finish(module: n.Module, mol_name: str, op: str, change: str,
+def _finish(module: n.Module, mol_name: str | None, op: str, change: str,
             rng: np.random.Generator) -> tuple[n.Module, str, str]:
-    mol = module.molecule(mol_name)
-    assert mol is not None
-    module = _set_molecule(module, mol, _lineage(mol, op, change, rng))
-    return n.normalize(n.strip_spans(module)), change, mol_name
+    mol = module.molecule(mol_name) if mol_name else None
+    if mol is not None:
+        module = _set_molecule(module, mol, _lineage(mol, op, change, rng))
+    return n.normalize(n.strip_spans(module)), change, mol_name or ""
 
 
 def literal_for(kind: ParamKind, value) -> n.Literal:
@@ -589,8 +589,11 @@ def op_delete(module: n.Module, rng: np.random.Generator, env: Env):
     if what == "molecule":
         others = tuple(m for m in module.molecules if m is not mol)
         out = _drop_sources(n.replace(module, molecules=others), _keys_of(mol.atoms, env))
-        target = others[0].name
-        return _finish(out, target, "delete", f"deleted molecule {mol.name}", rng)
+        # the lineage goes on a molecule that remains (one that lost a source, if any)
+        changed = [m for m, was in zip(out.molecules, others) if m != was and "frozen" not in m.tags]
+        target = (changed or _mutable_molecules(out) or [None])[0]
+        return _finish(out, target.name if target else None, "delete",
+                       f"deleted molecule {mol.name}", rng)
     if what == "atom":
         new_mol = n.replace(mol, atoms=tuple(a for a in mol.atoms if a is not atom))
         out = _drop_sources(_set_molecule(module, mol, new_mol), _keys_of([atom], env))

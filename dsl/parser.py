@@ -324,7 +324,8 @@ def _previous_text(text: str, offset: int) -> str:
     before = text[:offset]
     lines = before.split("\n")
     for line in reversed(lines):
-        code = re.sub(r'#[^\n"]*$', "", line).rstrip()
+        comment = next((m for m in _SCAN.finditer(line) if m.group().startswith("#")), None)
+        code = (line if comment is None else line[:comment.start()]).rstrip()
         if code:
             return code
     return ""

@@ -46,11 +46,14 @@ class HillClimber(AtomType):
     """The paper's stochastic hill climber (Fig. 4, atom 3): "It tries to maximize reward by using
     hill-climbing on a parameter vector. If reward increases, the system keeps the current
     parameters and does further exploration, else the system reverts to the old parameters."
-    A (1+1) search: each candidate is written for ``hold`` ticks and scored by the mean reward
-    read over the ``hold`` ticks after it was first written; it replaces the best if its score is
-    higher (lower for goal=min), or anyway with probability ``p_worse`` (Fig. 4, mutant 3:
-    "probability of accepting a worse set of parameters"). Candidates are best + N(0, sigma^2)
-    clipped to [low, high]; with ``integer`` they are integers, best +- max(1, |round(N(0,
+    Each set of parameters is written for ``hold`` ticks and scored by the mean reward read over
+    the ``hold`` ticks after it was first written. A candidate replaces the incumbent if its score
+    is higher than the incumbent's (lower for goal=min), or anyway with probability ``p_worse``
+    (Fig. 4, mutant 3: "probability of accepting a worse set of parameters"); otherwise the
+    climber reverts to the incumbent, which is scored afresh before the next candidate, so that
+    "reward increases" is always judged against a recent measurement (the reward of a learning
+    loop such as Fig. 4's is non-stationary). Candidates are incumbent + N(0, sigma^2) clipped
+    to [low, high]; with ``integer`` they are integers, incumbent +- max(1, |round(N(0,
     sigma^2))|) (for searching over indices, e.g. sensor-motor pairs, Fig. 7). The start point
     is the ``params`` register, else uniform in [low, high] from the injected generator.
     Specific mutation: sigma, p_worse, or flip the goal ("minimize rather than maximize").
@@ -108,6 +111,7 @@ class HillClimber(AtomType):
         self._best = self._project(x)
         self._cand = self._best.copy()
         self._best_r: float | None = None
+        self._trying = False  # False: scoring the incumbent; True: scoring a candidate
         self._held = _HeldReward()
 
     def _project(self, x: np.ndarray) -> np.ndarray:
@@ -134,11 +138,15 @@ class HillClimber(AtomType):
         self._held.credit(inputs.get("reward", math.nan), sign)
         if self._held.n >= int(self.p["hold"]):
             score = self._held.take()
-            if self._best_r is None:
+            if not self._trying:
                 self._best_r = score
-            elif score > self._best_r or self.rng.random() < float(self.p["p_worse"]):
+                self._cand, self._trying = self._propose(), True
+            elif (self._best_r is None or score > self._best_r
+                  or self.rng.random() < float(self.p["p_worse"])):
                 self._best, self._best_r = self._cand, score
-            self._cand = self._propose()
+                self._cand = self._propose()
+            else:  # revert to the old parameters and score them again
+                self._cand, self._trying = self._best.copy(), False
         self._held.emitted = True
         return {"params": shaped(self._cand, True)}
 
