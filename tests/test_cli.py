@@ -129,3 +129,10 @@ def test_console_script_never_shows_a_traceback_for_bad_input(tmp_path: Path) ->
     assert proc.returncode == 1
     assert "Traceback" not in proc.stdout + proc.stderr
     assert "error[E0007]" in proc.stdout
+
+
+def test_the_readme_example_checks_clean() -> None:
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("## The language by example", 1)[1].split("```", 2)[1]
+    diags, _ = check_source(block, "README.md")
+    assert diags == [], [d.render(block) for d in diags]
