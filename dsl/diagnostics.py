@@ -84,7 +84,10 @@ class Diagnostic:
         # \r, \x0c, U+2028, ... and shift every line after)
         lines = [x.removesuffix("\r") for x in source.split("\n")] if source else []
         if 1 <= self.line <= len(lines):
-            text = lines[self.line - 1].expandtabs(1)
+            # one visible character for each: a tab, a control byte (E0008) or an escape
+            # sequence must neither shift the caret nor reach the terminal
+            text = "".join(c if c.isprintable() else " " if c == "\t" else "\ufffd"
+                           for c in lines[self.line - 1])
             if len(text) > 200:  # keep a window around the caret on very long lines
                 start = max(0, self.col - 80)
                 text, col = text[start:start + 160], self.col - start

@@ -364,6 +364,14 @@ def _syntax_diagnostic(exc: UnexpectedInput, text: str, filename: str) -> Diagno
         return Diagnostic("E0004", f"missing key after `{arrow}`", line, col, line, end_col,
                           file=filename, help="write the working-memory key, e.g. "
                           "`in angle <- sense/LElbowRoll` or `out value -> elbow/error`")
+    # `in x <-` with the key forgotten: the keyword on the next line was read as the key
+    swallowed = _KEYWORD_AS_KEY.search(text, 0, tok.start_pos or 0)
+    if swallowed and "KEY" not in expected:
+        kl, kc = _line_col(text, swallowed.start(3))
+        return Diagnostic("E0004", f"missing key after `{swallowed.group(1)}`", kl, kc, kl,
+                          kc + len(swallowed.group(3)), file=filename,
+                          help=f"`{swallowed.group(3)}` is a keyword, so it cannot be the key; "
+                          "write the working-memory key, e.g. `in angle <- sense/LElbowRoll`")
     if prev.endswith(",") and str(tok) in ("]", ")", "}"):
         cl, cc = _line_col(text, text.rfind(",", 0, tok.start_pos or 0))
         return Diagnostic("E0005", f"trailing comma before `{tok}`", cl, cc, cl, cc + 1,
@@ -391,6 +399,9 @@ def _syntax_diagnostic(exc: UnexpectedInput, text: str, filename: str) -> Diagno
                       _or(_expected(expected)), line, col, line, end_col, file=filename,
                       notes=notes, help=help_)
 
+
+_KEYWORD_AS_KEY = re.compile(r"(<-|->|\|)((?:\s|#[^\n]*)*)(in|out|reg|when|meta|fitness|atom)"
+                             r"[ \t]*\Z")
 
 #: terminals that stand for several keywords
 _WORD_TERMINALS = {"KIND": ("actor", "game"), "GOAL": ("max", "min")}

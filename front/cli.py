@@ -341,3 +341,98 @@ def main(argv: Sequence[str] | None = None) -> None:
         _echo_err("molc: internal error (this is a bug in molc; please report it with the "
                   "command and input)\n" + traceback.format_exc())
         sys.exit(EXIT_INTERNAL)
+
+
+# ---------------------------------------------------------------- run
+
+@cli.command()
+@click.argument("file", required=False, type=click.Path(dir_okay=False))
+@click.option("--body", "body_name", default="nao", show_default=True, help="nao or arm.")
+@click.option("--seconds", default=10.0, show_default=True, type=click.FloatRange(0, 3600),
+              help="Maximum seconds of simulated time per trial.")
+@click.option("--trials", default=1, show_default=True, type=click.IntRange(1, 100000))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--gui", is_flag=True, help="Open the PyBullet GUI (NAO; needs a display).")
+@click.option("--trace", "trace_path", type=click.Path(dir_okay=False),
+              help="Write per-tick JSON lines (keys written, values, writers) to this file.")
+@click.option("--json", "as_json", is_flag=True, help="Print the results as one JSON object.")
+@click.option("--obstacle/--no-obstacle", default=True, show_default=True,
+              help="Put the obstacle in the way of the arm.")
+@click.option("--mode", type=click.Choice(["fixed", "free"]), default="fixed", show_default=True,
+              help="NAO base: fixed torso or free-standing.")
+def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int, gui: bool,
+        trace_path: str | None, as_json: bool, obstacle: bool, mode: str) -> None:
+    """Run the molecules of FILE on a simulated body and print fitness per actor per game.
+
+    Without FILE, runs the packaged reacting_to_resistance.mol (paper, Fig. 4). Exits 1 if the
+    file has errors (shown as diagnostics).
+    """
+    from molc.dsl.diagnostics import MolError
+    from molc.api import load_module
+    from molc.interpreter.bodies import make_body
+    from molc.interpreter.compiler import CompileError, compile_module
+    from molc.interpreter.runtime import Runner
+
+    spec = _body_spec(body_name)
+    registry = _registry()
+    if file is None:
+        from importlib import resources
+        path = "reacting_to_resistance.mol"
+        data = resources.files("molc.molecules").joinpath(path).read_bytes()
+    else:
+        path, data = file, _read(file)
+    try:
+        module, text = load_module(data, path, registry=registry, body=spec)
+    except MolError as exc:
+        for d in exc.diagnostics:
+            _echo_err(d.render(exc.source))
+        _echo_err(f"{path}: {sum(d.is_error for d in exc.diagnostics)} error(s); not run")
+        sys.exit(EXIT_PROBLEMS)
+    try:
+        program = compile_module(module, registry, spec, seed=seed)
+    except CompileError as exc:
+        _echo_err(f"{path}: {exc}")
+        sys.exit(EXIT_PROBLEMS)
+    if not program.initiators:
+        _echo_err(f"{path}: no actor atom reads only body keys, so no trial can start "
+                  "(an initiator reads only sensor or motor keys)")
+        sys.exit(EXIT_PROBLEMS)
+    opts: dict[str, Any] = {"obstacle": obstacle, "seed": seed}
+    if body_name == "nao":
+        opts.update(mode=mode, gui=gui)
+    body = make_body(body_name, **opts)
+    trace = open(trace_path, "w", encoding="utf-8") if trace_path else None
+    ticks_total = trials * int(round(seconds / spec.tick_seconds))
+    from rich.console import Console
+    from rich.progress import Progress
+    console = Console(stderr=True)
+    show = console.is_terminal and not as_json
+    try:
+        with Progress(console=console, disable=not show, transient=True) as progress:
+            task = progress.add_task("running", total=ticks_total)
+            runner = Runner(program, body, seed=seed, trace=trace,
+                            progress=lambda k: progress.advance(task, k))
+            runner.run(trials, seconds)
+    finally:
+        body.close()
+        if trace is not None:
+            trace.close()
+    table = runner.fitness_table()
+    games = [g.name for g in program.games]
+    if as_json:
+        click.echo(json.dumps({"file": path, "body": body_name, "seed": seed,
+                               "fitness": table, "trials": [t.to_json() for t in runner.trials],
+                               "faults": [f.to_json() for f in runner.faults]}, indent=2))
+    else:
+        for f in runner.faults:
+            _echo_err(f"{path}:{f}")
+        from rich.table import Table
+        t = Table(title=f"mean fitness over {trials} trial(s) of {seconds:g} s on {body_name}")
+        t.add_column("actor")
+        for g in games:
+            t.add_column(g, justify="right")
+        for mol in [m.name for m in module.molecules if m.kind == "actor"]:
+            row = table.get(mol, {})
+            t.add_row(mol, *[f"{row[g]:.6g}" if g in row else "-" for g in games])
+        Console().print(t)
+    sys.exit(EXIT_OK)

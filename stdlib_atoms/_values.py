@@ -92,3 +92,46 @@ def ordered_extras(inputs: Mapping[str, Any], fixed: Sequence[str],
 def seed_from(rng: np.random.Generator) -> int:
     """A 31-bit seed drawn from ``rng`` for libraries that take an integer ``random_state``."""
     return int(rng.integers(0, 2**31 - 1))
+
+
+class Ring:
+    """A fixed-capacity ring buffer of equal-width float rows, read back oldest-first as one
+    array without per-row Python work (the sliding windows of the estimator atoms)."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = max(1, int(capacity))
+        self._data: np.ndarray | None = None
+        self._next = 0
+        self.count = 0
+
+    @property
+    def width(self) -> int | None:
+        return None if self._data is None else self._data.shape[1]
+
+    def clear(self) -> None:
+        self._data, self._next, self.count = None, 0, 0
+
+    def append(self, row: np.ndarray) -> None:
+        row = np.asarray(row, dtype=float).ravel()
+        if self._data is None or self._data.shape[1] != row.size:
+            self._data = np.zeros((self.capacity, row.size))
+            self._next, self.count = 0, 0
+        self._data[self._next] = row
+        self._next = (self._next + 1) % self.capacity
+        self.count = min(self.count + 1, self.capacity)
+
+    def __len__(self) -> int:
+        return self.count
+
+    def last(self, back: int = 0) -> np.ndarray:
+        """The row ``back`` places before the newest (0 = the newest)."""
+        assert self._data is not None and back < self.count
+        return self._data[(self._next - 1 - back) % self.capacity]
+
+    def array(self) -> np.ndarray:
+        """All rows, oldest first, as a (count, width) array (a copy)."""
+        if self._data is None:
+            return np.zeros((0, 0))
+        if self.count < self.capacity:
+            return self._data[:self.count].copy()
+        return np.concatenate([self._data[self._next:], self._data[:self._next]])

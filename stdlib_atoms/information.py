@@ -7,12 +7,11 @@ used, or Granger causality", Fernando & Vasas 2013). All values are in nats.
 from __future__ import annotations
 
 import math
-from collections import deque
 from typing import Any, Mapping
 
 import numpy as np
 
-from ._values import is_bad, vector
+from ._values import Ring, is_bad, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
@@ -39,8 +38,13 @@ def discrete_mi(lx: np.ndarray, ly: np.ndarray) -> float:
     n = lx.size
     if n == 0:
         return 0.0
-    _, ix = np.unique(lx, return_inverse=True)
-    _, iy = np.unique(ly, return_inverse=True)
+
+    def compact(labels: np.ndarray) -> np.ndarray:
+        if labels.max() < 4 * n + 64:  # small label space: use the labels as they are
+            return labels - labels.min()
+        return np.unique(labels, return_inverse=True)[1]
+
+    ix, iy = compact(lx), compact(ly)
     nx, ny = int(ix.max()) + 1, int(iy.max()) + 1
     joint = np.bincount(ix * ny + iy, minlength=nx * ny).reshape(nx, ny).astype(float)
     pxy = joint / n
@@ -69,9 +73,19 @@ def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3) -> float:
     x, y = unit(x), unit(y)
     xy = np.hstack([x, y])
     d, _ = cKDTree(xy).query(xy, k=k + 1, p=np.inf)
-    eps = np.nextafter(d[:, -1], 0.0)
-    nx = cKDTree(x).query_ball_point(x, eps, p=np.inf, return_length=True) - 1
-    ny = cKDTree(y).query_ball_point(y, eps, p=np.inf, return_length=True) - 1
+    eps = d[:, -1]
+
+    def within(a: np.ndarray) -> np.ndarray:
+        """How many other points lie strictly closer than eps (max-norm) in the marginal."""
+        if a.shape[1] == 1:  # sorted search: O(n log n) without a tree
+            v = a[:, 0]
+            srt = np.sort(v)
+            return (np.searchsorted(srt, v + eps, side="left")
+                    - np.searchsorted(srt, v - eps, side="right") - 1)
+        return cKDTree(a).query_ball_point(a, np.nextafter(eps, 0.0), p=np.inf,
+                                            return_length=True) - 1
+
+    nx, ny = within(x), within(y)
     mi = digamma(n) + digamma(k) - np.mean(digamma(nx + 1)) - np.mean(digamma(ny + 1))
     return max(0.0, float(mi)) if math.isfinite(mi) else 0.0
 
@@ -113,8 +127,9 @@ class MutualInformation(_Series):
 
     def reset(self) -> None:
         super().reset()
-        self._xs: deque[np.ndarray] = deque(maxlen=int(self.p["lag"]) + 1)
-        self._pairs: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=int(self.p["window"]))
+        self._xs = Ring(int(self.p["lag"]) + 1)
+        self._px = Ring(int(self.p["window"]))
+        self._py = Ring(int(self.p["window"]))
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         rx, ry = inputs.get("x", math.nan), inputs.get("y", math.nan)
@@ -123,21 +138,22 @@ class MutualInformation(_Series):
         x, y = vector(rx), vector(ry)
         if self._widths_changed(x, y):
             self._xs.clear()
-            self._pairs.clear()
+            self._px.clear()
+            self._py.clear()
         self._xs.append(x)
-        if len(self._xs) == self._xs.maxlen:
-            self._pairs.append((self._xs[0], y))
+        if len(self._xs) == self._xs.capacity:
+            self._px.append(self._xs.last(self._xs.capacity - 1))
+            self._py.append(y)
         self._last = self.estimate()
         return {"value": self._last}
 
     def estimate(self) -> float:
         """The current estimate over the window (nats)."""
-        n = len(self._pairs)
+        n = len(self._py)
         knn = self.p["estimator"] == "knn"
         if n < (int(self.p["k"]) + 2 if knn else 4):
             return 0.0
-        X = np.array([p[0] for p in self._pairs])
-        Y = np.array([p[1] for p in self._pairs])
+        X, Y = self._px.array(), self._py.array()
         with np.errstate(all="ignore"):
             if knn:
                 return ksg_mi(X, Y, int(self.p["k"]))
@@ -160,7 +176,7 @@ class PredictiveInformation(_Series):
 
     def reset(self) -> None:
         super().reset()
-        self._xs: deque[np.ndarray] = deque(maxlen=int(self.p["window"]) + int(self.p["lag"]))
+        self._xs = Ring(int(self.p["window"]) + int(self.p["lag"]))
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         raw = inputs.get("x", math.nan)
@@ -174,7 +190,7 @@ class PredictiveInformation(_Series):
         if len(self._xs) < lag + 4:
             self._last = 0.0
         else:
-            labels = quantise(np.array(self._xs), int(self.p["bins"]))
+            labels = quantise(self._xs.array(), int(self.p["bins"]))
             self._last = discrete_mi(labels[:-lag], labels[lag:])
         return {"value": self._last}
 
@@ -195,8 +211,8 @@ class Granger(_Series):
 
     def reset(self) -> None:
         super().reset()
-        self._rows: deque[tuple[np.ndarray, np.ndarray]] = deque(
-            maxlen=int(self.p["window"]) + int(self.p["order"]))
+        size = int(self.p["window"]) + int(self.p["order"])
+        self._xr, self._yr = Ring(size), Ring(size)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         rx, ry = inputs.get("x", math.nan), inputs.get("y", math.nan)
@@ -204,8 +220,10 @@ class Granger(_Series):
             return {"value": self._last}
         x, y = vector(rx), vector(ry)
         if self._widths_changed(x, y):
-            self._rows.clear()
-        self._rows.append((x, y))
+            self._xr.clear()
+            self._yr.clear()
+        self._xr.append(x)
+        self._yr.append(y)
         with np.errstate(all="ignore"):
             self._last = self.estimate()
         return {"value": self._last}
@@ -213,8 +231,7 @@ class Granger(_Series):
     def estimate(self) -> float:
         """Geweke's measure over the current window (nats)."""
         p = int(self.p["order"])
-        X = np.array([r[0] for r in self._rows])
-        Y = np.array([r[1] for r in self._rows])
+        X, Y = self._xr.array(), self._yr.array()
         n = len(Y) - p
         dx, dy = X.shape[1], Y.shape[1]
         if n < (dx + dy) * p + 3:

@@ -69,7 +69,8 @@ def _match(old: np.ndarray, new: np.ndarray) -> np.ndarray:
 class KMeans(_Window):
     """Online k-means: scikit-learn's ``MiniBatchKMeans.partial_fit`` (Sculley 2010) applied to
     the whole bounded buffer of the last ``window`` samples every ``batch`` ticks (k-means++
-    initialisation on the first fit, ``random_state`` from the injected generator), so that the
+    initialisation on the first fit, made once max(k, batch) samples are in; ``random_state``
+    from the injected generator), so that the
     centres track k-means on the recent window. Outputs the nearest centre's index as ``label``
     (0 before the first fit) and that centre as ``centre``. Specific mutation: the default (k,
     window or batch by one step)."""
@@ -85,7 +86,9 @@ class KMeans(_Window):
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
         k = int(self.p["k"])
-        if len(self._buf) >= k and (self._model is None or self._since >= int(self.p["batch"])):
+        first = max(k, min(int(self.p["batch"]), int(self.p["window"])))
+        due = self._since >= int(self.p["batch"])
+        if len(self._buf) >= first and (due or self._model is None):
             from sklearn.cluster import MiniBatchKMeans
             if self._model is None:
                 self._model = MiniBatchKMeans(n_clusters=k, random_state=seed_from(self.rng),
@@ -134,8 +137,9 @@ class PCA(_Window):
             self._since = 0
         if self._model is None or not hasattr(self._model, "components_"):
             return {"value": shaped(np.zeros(c), True)}
+        m = self._model
         with np.errstate(all="ignore"):
-            y = self._model.transform(x[None, :])[0]
+            y = (x - m.mean_) @ m.components_.T
         return {"value": shaped(y, True)}
 
     def components(self) -> np.ndarray | None:
@@ -208,9 +212,11 @@ class ICA(_Window):
 class GaussianMixture(_Window):
     """Gaussian mixture model fitted by expectation-maximisation (Dempster, Laird & Rubin 1977;
     scikit-learn's ``GaussianMixture``, full covariances, seeded) on the last ``window`` samples
-    every ``every`` ticks (first fit once max(2k, 10) samples are in), warm-started from the
-    previous fit, components matched to the previous means (Hungarian method) so labels stay
-    stable. Outputs the most probable component as ``label`` and log p(x) as ``loglik``."""
+    every ``every`` ticks (first fit once min(window, max(10k, 20)) samples are in),
+    warm-started from the previous fit, components matched to the previous means (Hungarian
+    method) so labels stay stable. Outputs the most probable component as ``label`` and log p(x)
+    as ``loglik`` (computed from the fitted weights, means and Cholesky factors of the
+    precisions, without sklearn's per-call overhead)."""
 
     name = "gaussian_mixture"
     params = (ParamSpec("k", I, 2, 1, 16, doc="components"),
@@ -231,18 +237,28 @@ class GaussianMixture(_Window):
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
         k = int(self.p["k"])
-        enough = len(self._buf) >= max(2 * k, 10)
+        enough = len(self._buf) >= min(int(self.p["window"]), max(10 * k, 20))
         if enough and (self._model is None or self._since >= int(self.p["every"])):
             self._refit(k)
             self._since = 0
         if self._model is None:
             return {"label": 0.0, "loglik": 0.0}
         with np.errstate(all="ignore"):
-            probs = self._model.predict_proba(x[None, :])[0]
-            ll = float(self._model.score_samples(x[None, :])[0])
+            joint = self._log_joint(x)
+            top = float(np.max(joint))
+            ll = top + math.log(float(np.sum(np.exp(joint - top))))
         assert self._order is not None
-        label = int(np.argmax(probs[self._order]))
-        return {"label": float(label), "loglik": ll if math.isfinite(ll) else -1e12}
+        label = int(np.argmax(joint[self._order]))
+        return {"label": float(label), "loglik": max(ll, -1e12) if math.isfinite(ll) else -1e12}
+
+    def _log_joint(self, x: np.ndarray) -> np.ndarray:
+        """log w_k + log N(x; mu_k, Sigma_k) for each fitted component k."""
+        m = self._model
+        chol = m.precisions_cholesky_  # (k, d, d): Sigma_k^-1 = L L^T
+        d = x.size
+        z = np.einsum("kd,kde->ke", x[None, :] - m.means_, chol)
+        logdet = np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
+        return np.log(m.weights_) - 0.5 * (d * math.log(2 * math.pi) + np.sum(z * z, axis=1)) + logdet
 
     def _refit(self, k: int) -> None:
         from sklearn.mixture import GaussianMixture as SkGMM

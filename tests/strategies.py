@@ -39,12 +39,14 @@ _REST = string.ascii_letters + string.digits + "_"
 
 # ---------------------------------------------------------------- names, keys, numbers
 
+@lru_cache(maxsize=None)
 def names(max_size: int = 10) -> st.SearchStrategy[str]:
     """A NAME of the grammar that is no keyword."""
     return st.builds(lambda a, b: a + b, st.sampled_from(_FIRST),
                      st.text(_REST, max_size=max_size - 1)).filter(lambda s: s not in KEYWORDS)
 
 
+@lru_cache(maxsize=None)
 def keys() -> st.SearchStrategy[str]:
     """A working-memory KEY: ``name(/segment)*``, ALMemory style."""
     segment = st.text(_REST, min_size=1, max_size=8)
@@ -61,6 +63,7 @@ def ints() -> st.SearchStrategy[int]:
     return st.one_of(st.integers(-1000, 1000), st.integers(-MAX_INT, MAX_INT))
 
 
+@lru_cache(maxsize=None)
 def strings() -> st.SearchStrategy[str]:
     """Text for a quoted string: anything but control characters other than \\n and \\t
     (which the printer escapes) and lone surrogates."""
@@ -70,6 +73,7 @@ def strings() -> st.SearchStrategy[str]:
 
 # ---------------------------------------------------------------- literals
 
+@lru_cache(maxsize=None)
 def literals(max_leaves: int = 8) -> st.SearchStrategy[n.Literal]:
     """Parameter, register and metadata values: every literal kind, lists and nested maps."""
     leaves = st.one_of(
@@ -94,6 +98,7 @@ def literals(max_leaves: int = 8) -> st.SearchStrategy[n.Literal]:
 _BINARY = ("+", "-", "*", "/", "%", "**", "<", "<=", ">", ">=", "==", "!=", "and", "or")
 
 
+@lru_cache(maxsize=None)
 def exprs(variables: st.SearchStrategy[str] | None = None, *, any_call: bool = True,
           valid_calls: bool = False, max_leaves: int = 12,
           numbers: st.SearchStrategy[float] | None = None) -> st.SearchStrategy[n.Expr]:
@@ -132,10 +137,12 @@ def exprs(variables: st.SearchStrategy[str] | None = None, *, any_call: bool = T
 
 # ---------------------------------------------------------------- syntactically valid trees
 
+@lru_cache(maxsize=None)
 def meta_entries(max_size: int = 3) -> st.SearchStrategy[tuple[n.MetaEntry, ...]]:
     return st.lists(st.builds(n.MetaEntry, names(), literals()), max_size=max_size).map(tuple)
 
 
+@lru_cache(maxsize=None)
 def sources() -> st.SearchStrategy[tuple[n.Source, ...]]:
     """One source, or competing sources with strengths on all, some or none."""
     strength = st.one_of(st.none(), finite_floats(), st.floats(0.0, 1.0))
@@ -258,6 +265,27 @@ def valid_meta(draw, max_size: int = 3) -> tuple[n.MetaEntry, ...]:
     return tuple(n.MetaEntry(k, draw(values[k])) for k in chosen)
 
 
+def _in_scope(template: n.Expr, scope_names: list[str]) -> n.Expr:
+    """Rename the placeholder variables ``_0``, ``_1``, ... of a template into ``scope_names``."""
+    def rename(x: n.Node) -> n.Node:
+        if isinstance(x, n.Var):
+            return n.Var(scope_names[int(x.name[1:]) % len(scope_names)])
+        return x
+    return n.transform(template, rename)
+
+
+@lru_cache(maxsize=None)
+def _templates(max_leaves: int) -> st.SearchStrategy[n.Expr]:
+    return exprs(st.integers(0, 7).map(lambda i: f"_{i}"), valid_calls=True,
+                 max_leaves=max_leaves)
+
+
+def valid_exprs(scope_names: list[str], max_leaves: int = 10) -> st.SearchStrategy[n.Expr]:
+    """Expressions the checker accepts in a scope: names from ``scope_names``, known functions
+    at a valid arity."""
+    return _templates(max_leaves).map(lambda e: _in_scope(e, list(scope_names)))
+
+
 class _Scope:
     """What a molecule under construction may read, and which keys are taken."""
 
@@ -320,8 +348,7 @@ def _valid_typed_atom(draw, t, name: str, scope: _Scope) -> n.Atom:
     names_in = [i.name for i in inputs]
     condition = None
     if names_in and draw(st.integers(0, 3)) == 0:
-        condition = draw(exprs(st.sampled_from(names_in + sorted(BUILTIN_NAMES)),
-                               valid_calls=True, max_leaves=6))
+        condition = draw(valid_exprs(names_in + sorted(BUILTIN_NAMES), 6))
     return n.Atom(name, n.TypedTransfer(t.name, tuple(params)), tuple(inputs), tuple(outputs),
                   tuple(registers), condition, draw(valid_meta(2)))
 
@@ -335,10 +362,10 @@ def _valid_expr_atom(draw, name: str, scope: _Scope) -> n.Atom:
         reg = draw(names(6).filter(lambda s: s not in in_names))
         registers = (n.Register(reg, n.Number(draw(st.floats(-10, 10)))),)
     scope_names = in_names + [r.name for r in registers] + sorted(BUILTIN_NAMES)
-    e = draw(exprs(st.sampled_from(scope_names), valid_calls=True, max_leaves=10))
+    e = draw(valid_exprs(scope_names, 10))
     condition = None
     if draw(st.integers(0, 3)) == 0:
-        condition = draw(exprs(st.sampled_from(scope_names), valid_calls=True, max_leaves=5))
+        condition = draw(valid_exprs(scope_names, 5))
     out = (n.Output("value", scope.fresh_key(draw, name)),)
     return n.Atom(name, n.ExprTransfer(e), inputs, out, registers, condition, draw(valid_meta(1)))
 
@@ -394,7 +421,7 @@ def depth_ok(e: n.Expr) -> bool:
     return expr_depth(e) <= MAX_EXPR_DEPTH
 
 
-__all__ = ["KEYWORDS", "names", "keys", "finite_floats", "ints", "strings", "literals", "exprs",
+__all__ = ["KEYWORDS", "names", "keys", "finite_floats", "ints", "strings", "literals", "exprs", "valid_exprs",
            "meta_entries", "sources", "atoms", "molecules", "modules", "param_literals",
            "valid_meta", "valid_molecule", "valid_modules", "depth_ok"]
 

@@ -51,7 +51,7 @@ def test_every_operator_is_closed_on_the_innate_molecules(path: Path, op: str, e
     assert applied in (0, 40)
 
 
-@settings(max_examples=60, deadline=None, derandomize=True,
+@settings(max_examples=250, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(path=st.sampled_from(MOLECULES), seed=st.integers(0, 2 ** 32 - 1),
        steps=st.integers(1, 12))

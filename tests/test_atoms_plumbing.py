@@ -1,0 +1,137 @@
+"""Behaviour of the plumbing and game atoms: each op and mode does what its documentation says."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from molc.stdlib_atoms import standard_registry
+from molc.stdlib_atoms.contract import AtomContext, AtomType
+
+R = standard_registry(plugins=False)
+
+
+def atom(name: str, seed: int = 0, context: AtomContext | None = None, **params) -> AtomType:
+    cls = R[name]
+    return cls(cls.with_defaults(params), np.random.default_rng(seed), context)
+
+
+def last(a: AtomType, xs, key: str = "x", dt: float = 0.01):
+    out = None
+    for i, x in enumerate(xs):
+        out = a.step({key: x}, dt * i)
+    return out
+
+
+@pytest.mark.parametrize("op,expected", [
+    ("sum", 10.0), ("mean", 2.0), ("min", 0.0), ("max", 4.0), ("last", 2.0),
+    ("delta", 2.0), ("variance", 2.0), ("path", 6.0),
+])
+def test_accumulate_scalar_ops(op: str, expected: float) -> None:
+    assert last(atom("accumulate", op=op), [0.0, 1.0, 4.0, 3.0, 2.0])["value"] == pytest.approx(expected)
+
+
+def test_accumulate_rate_window_seconds_and_vectors() -> None:
+    assert last(atom("accumulate", op="rate"), [0.0, 1.0, 2.0], dt=0.5)["value"] == pytest.approx(2.0)
+    assert last(atom("accumulate", op="sum", window=2), [5.0, 1.0, 2.0])["value"] == 3.0
+    assert last(atom("accumulate", op="max", window=2), [5.0, 1.0, 2.0])["value"] == 2.0
+    # only the first 0.02 s count: samples at t = 0, 0.01
+    assert last(atom("accumulate", op="sum", seconds=0.02), [1.0, 1.0, 1.0, 1.0])["value"] == 2.0
+    # the centre of gravity's path and displacement
+    cog = [np.array([0.0, 0.0]), np.array([3.0, 4.0]), np.array([3.0, 0.0])]
+    assert last(atom("accumulate", op="path"), cog)["value"] == pytest.approx(9.0)
+    assert last(atom("accumulate", op="delta"), cog)["value"] == pytest.approx(3.0)
+    assert np.allclose(last(atom("accumulate", op="mean"), cog)["value"], [2.0, 4.0 / 3])
+    # NaN samples are skipped
+    assert last(atom("accumulate", op="sum"), [1.0, math.nan, 2.0])["value"] == 3.0
+
+
+def test_sensor_modes() -> None:
+    assert last(atom("sensor", mode="scale", scale=2.0, offset=1.0), [3.0])["value"] == 7.0
+    assert last(atom("sensor"), [1.5, math.nan])["value"] == 1.5  # raw holds over NaN
+    rng = np.random.default_rng(0)
+    xs = rng.normal(5.0, 3.0, 2000)
+    z = atom("sensor", mode="zscore")
+    outs = [z.step({"x": x}, 0.0)["value"] for x in xs]
+    assert np.mean(outs[1000:]) == pytest.approx(0.0, abs=0.1)
+    assert np.std(outs[1000:]) == pytest.approx(1.0, abs=0.1)
+
+
+def test_motor_maps_normalised_commands_onto_joint_limits() -> None:
+    ctx = AtomContext(joint_limits={"HeadYaw": (-2.0, 2.0), "HeadPitch": (-0.6, 0.5)})
+    m = atom("motor", context=ctx, joints=("HeadYaw", "HeadPitch"))
+    assert m.step({"command": np.array([1.0, -1.0])}, 0) == {"motor/HeadYaw": 2.0,
+                                                             "motor/HeadPitch": -0.6}
+    assert m.step({"command": 0.0}, 0) == pytest.approx({"motor/HeadYaw": 0.0,
+                                                         "motor/HeadPitch": -0.05})
+    assert m.step({"command": 7.0}, 0) == {"motor/HeadYaw": 2.0, "motor/HeadPitch": 0.5}
+    held = m.step({"command": math.nan}, 0)
+    assert held == {"motor/HeadYaw": 2.0, "motor/HeadPitch": 0.5}
+    a = atom("motor", context=ctx, joints=("HeadPitch",), mode="absolute", gain=2.0)
+    assert a.step({"command": 0.1}, 0) == {"motor/HeadPitch": pytest.approx(0.2)}
+    assert a.step({"command": 1.0}, 0) == {"motor/HeadPitch": 0.5}
+    assert R["motor"].implicit_writes({"joints": ("HeadYaw",)}) == ("motor/HeadYaw",)
+    assert R["motor"].roles == frozenset({"actor"})
+
+
+def test_oscillator_shapes() -> None:
+    sine = atom("oscillator", frequency=1.0, amplitude=2.0, offset=0.5)
+    assert sine.step({"t": 0.25}, 0)["value"] == pytest.approx(2.5)
+    sq = atom("oscillator", shape="square", frequency=1.0)
+    assert sq.step({"t": 0.75}, 0)["value"] == -1.0
+    tri = atom("oscillator", shape="triangle", frequency=1.0)
+    assert tri.step({"t": 0.125}, 0)["value"] == pytest.approx(0.5)
+    wave = atom("oscillator", size=4, frequency=1.0).step({"t": 0.0}, 0)["value"]
+    assert np.allclose(wave, [0.0, 1.0, 0.0, -1.0], atol=1e-12)
+    noise = atom("oscillator", shape="noise", frequency=10.0)
+    vals = [noise.step({"t": 0.01 * i}, 0)["value"] for i in range(100)]
+    assert len(set(vals)) == 10 and all(-1 <= v <= 1 for v in vals)  # held for 0.1 s each
+
+
+def test_delay_threshold_gate_select_terminate_constant() -> None:
+    d = atom("delay", ticks=2)
+    assert [d.step({"x": float(i)}, 0) for i in range(4)] == [
+        None, None, {"value": 0.0}, {"value": 1.0}]
+    th = atom("threshold", level=0.5, direction="below")
+    assert np.array_equal(th.step({"x": np.array([0.2, 0.9])}, 0)["value"], [1.0, 0.0])
+    g = atom("gate")
+    assert g.step({"x": 3.0, "open": 0.0}, 0) is None
+    assert g.step({"x": 3.0, "open": 1.0}, 0) == {"value": 3.0}
+    ctx = AtomContext(input_names=("index", "sensor_a", "sensor_b", "sensor_c"))
+    s = atom("select", context=ctx)
+    inputs = {"sensor_a": 1.0, "sensor_b": 2.0, "sensor_c": 3.0}
+    assert s.step({"index": 2.0, **inputs}, 0) == {"value": 3.0, "chosen": 2.0}
+    assert s.step({"index": 9.0, **inputs}, 0)["chosen"] == 2.0
+    assert atom("select", context=ctx, mode="argmax").step(inputs, 0)["value"] == 3.0
+    term = atom("terminate", after=1.0)
+    assert term.step({}, 0.5) is None and not term.fired
+    assert term.step({}, 1.0) == {} and term.fired
+    assert atom("terminate").step({"signal": 1.0}, 0.0) == {}
+    assert R["terminate"].ends_trial
+    assert np.array_equal(atom("constant", value=(1.0, 2.0)).step({}, 0)["value"], [1.0, 2.0])
+    assert atom("constant", value=(0.5,)).step({}, 0) == {"value": 0.5}
+    assert atom("squared_error").step({"actual": np.array([1.0, 2.0]),
+                                       "predicted": np.array([0.0, 0.0])}, 0) == {"value": 5.0}
+
+
+def test_learning_progress_is_positive_while_error_falls() -> None:
+    lp = atom("learning_progress", window=20)
+    falling = [lp.step({"error": 1.0 / (1 + 0.1 * i)}, 0)["value"] for i in range(100)]
+    assert falling[-1] > 0
+    flat = atom("learning_progress", window=20)
+    assert last(flat, [0.3] * 100, key="error")["value"] == 0.0
+    assert R["learning_progress"].roles == frozenset({"game"})
+
+
+@pytest.mark.parametrize("compressor", ["zlib", "bz2", "lzma"])
+def test_compression_progress_rewards_a_series_becoming_regular(compressor: str) -> None:
+    rng = np.random.default_rng(0)
+    noisy = list(rng.uniform(-1, 1, 300))
+    regular = [math.sin(0.3 * i) for i in range(300)]
+    cp = atom("compression_progress", window=100, bins=16, compressor=compressor)
+    outs = [cp.step({"x": x}, 0)["value"] for x in noisy + regular]
+    assert outs[399] > 10  # the first regular window compresses much better than the noise
+    stay = atom("compression_progress", window=100, compressor=compressor)
+    noise_outs = [stay.step({"x": x}, 0)["value"] for x in rng.uniform(-1, 1, 600)]
+    assert abs(noise_outs[-1]) < outs[399]
