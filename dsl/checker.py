@@ -249,8 +249,9 @@ def atom_types_and_params(ctx: Context) -> Iterator[Diagnostic]:
                            or "`molc atoms` lists the types")
             continue
         if w.molecule.kind not in t.roles:
-            yield ctx.diag("E0118", f"atom type `{t.name}` cannot stand in a {w.molecule.kind} "
-                           f"molecule", tr, help="it may be used in: " + ", ".join(sorted(t.roles)))
+            article = "an" if w.molecule.kind[:1] in "aeiou" else "a"
+            yield ctx.diag("E0118", f"atom type `{t.name}` cannot stand in {article} "
+                           f"{w.molecule.kind} molecule", tr, help="it may be used in: " + ", ".join(sorted(t.roles)))
         if not isinstance(tr, n.TypedTransfer):
             continue
         given: dict[str, n.Param] = {}
@@ -382,7 +383,7 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
                     yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", s,
                                    help=_suggest(k, body.motors))
                 else:
-                    what = "is no sensor of the " + body.name if body.owns(k) else \
+                    what = "it is no sensor of the " + body.name if body.owns(k) else \
                         f"no atom writes it and it is not a sensor of the {body.name}"
                     yield ctx.diag("E0108", f"input `{inp.name}` reads `{s.key}`: {what}", s,
                                    help=_suggest(s.key, ctx.known_keys()))

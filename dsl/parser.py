@@ -7,9 +7,11 @@ labels for the common mistakes; no exception other than :class:`MolError` leaves
 """
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import difflib
 import math
+import os
 import re
 from functools import lru_cache
 from importlib import resources
@@ -115,18 +117,24 @@ def parse_file(path: str) -> n.Module:
     """Read and parse a file (``OSError`` if it cannot be read: a usage error, not a text one)."""
     with open(path, "rb") as fh:
         data = fh.read(MAX_BYTES + 1)
+        if len(data) > MAX_BYTES:  # report the file's size, not how much of it was read
+            raise _too_large(os.fstat(fh.fileno()).st_size, path)
     return parse(data, path)
 
 
 # ---------------------------------------------------------------- pre-checks
 
+def _too_large(size: int, filename: str) -> MolError:
+    return MolError([Diagnostic("E0009", f"file is {size:,} bytes; molecule files are limited "
+                                f"to {MAX_BYTES:,} bytes", file=filename,
+                                help="split the molecules across several files")])
+
+
 def decode(source: str | bytes, filename: str) -> str:
     """Bytes to text, refusing what is too large, not UTF-8, or binary."""
     size = len(source) if isinstance(source, bytes) else len(source.encode("utf-8", "surrogatepass"))
     if size > MAX_BYTES:
-        raise MolError([Diagnostic("E0009", f"file is {size:,} bytes; molecule files are limited "
-                                   f"to {MAX_BYTES:,} bytes", file=filename,
-                                   help="split the molecules across several files")])
+        raise _too_large(size, filename)
     if isinstance(source, bytes):
         try:
             text = source.decode("utf-8")
@@ -257,23 +265,31 @@ def _attach_comments(module: n.Module, text: str) -> n.Module:
         return module
     stmts = [x for x in module.walk() if isinstance(x, _STATEMENTS) and x.span is not None]
     stmts.sort(key=lambda x: (x.span.line, x.span.col))
+    # indexes, so that attaching is O(comments * log statements), not their product
+    starts = [(x.span.line, x.span.col) for x in stmts]
+    by_end_line: dict[int, list[n.Node]] = {}
+    for x in stmts:
+        by_end_line.setdefault(x.span.end_line, []).append(x)
+    line_starts = [0] + [m.end() for m in re.finditer("\n", text)]
     leading: dict[tuple, list[str]] = {}
     trailing: dict[tuple, list[str]] = {}
     footer: list[str] = []
     preamble: list[str] = []
     header = re.search(r"(?m)^[ \t]*language\b", text)
     for offset, comment in comments:
-        line, col = _line_col(text, offset)
+        line = bisect.bisect_right(line_starts, offset)
+        col = offset - line_starts[line - 1] + 1
         comment = comment.rstrip()
         if header is not None and offset < header.start():
             preamble.append(comment)
             continue
-        ends_here = [x for x in stmts if x.span.end_line == line and x.span.end_col <= col]
+        ends_here = [x for x in by_end_line.get(line, ()) if x.span.end_col <= col]
         if ends_here:
             best = max(ends_here, key=lambda x: (x.span.end_col, -x.span.line, -x.span.col))
             trailing.setdefault(_key(best), []).append(comment)
             continue
-        after = next((x for x in stmts if (x.span.line, x.span.col) > (line, col)), None)
+        i = bisect.bisect_right(starts, (line, col))
+        after = stmts[i] if i < len(stmts) else None
         if after is None:
             footer.append(comment)
         else:

@@ -6,6 +6,7 @@ zero in an expression atom); the contract is that they never raise for it and ne
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -21,6 +22,9 @@ def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
         if x != x:
             return float(fallback)
         return min(BIG, max(-BIG, x))
+    if type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64 and x.size:
+        if float(np.abs(x).max()) <= BIG:  # finite and in range: the common case, no copy
+            return x
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError):
@@ -36,6 +40,8 @@ def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
 
 def is_bad(x: Any) -> bool:
     """Whether ``x`` holds any NaN or inf (or is not numeric at all)."""
+    if isinstance(x, float):
+        return not math.isfinite(x)
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError):

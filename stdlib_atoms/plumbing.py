@@ -103,13 +103,11 @@ class Sensor(AtomType):
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("x", math.nan)
         tmpl = value(raw)
-        x = vector(raw, math.nan) if not is_bad(raw) else None
-        if x is None:
-            if self._last is None:
-                x = np.nan_to_num(vector(raw, 0.0))
-            else:
-                x = self._last.copy() if self._last.shape == vector(raw).shape else self._last
-        x = np.clip(np.nan_to_num(x, nan=0.0), -BIG, BIG)
+        x = vector(raw, math.nan)
+        if not np.all(np.isfinite(x)):  # hold the last finite value of each component
+            prev = self._last if self._last is not None and self._last.size == x.size else 0.0
+            x = np.where(np.isfinite(x), x, prev)
+        x = np.clip(np.nan_to_num(x, nan=0.0, posinf=BIG, neginf=-BIG), -BIG, BIG)  # a copy
         self._last = x
         mode = self.p["mode"]
         if mode == "raw":
@@ -331,7 +329,7 @@ class Accumulate(AtomType):
         raw = inputs.get("x", math.nan)
         if is_bad(raw):
             return {"value": self._result()} if self._n > 0 else None
-        x = vector(raw)
+        x = vector(raw).copy()
         self._scalar = not isinstance(value(raw), np.ndarray)
         if self._dim != x.size:
             self._restart(x)
@@ -409,7 +407,7 @@ class Delay(AtomType):
         v = value(raw)
         if is_bad(raw) and self._buf:
             v = self._buf[-1]
-        self._buf.append(v)
+        self._buf.append(v.copy() if isinstance(v, np.ndarray) else v)
         if len(self._buf) <= int(self.p["ticks"]):
             return None
         return {"value": self._buf[0]}

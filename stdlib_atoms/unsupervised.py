@@ -44,6 +44,7 @@ class _Window(AtomType):
             self._buf.clear()
             self._model, self._dim, self._since = None, x.size, 0
             self._restart()
+        x = x.copy()
         self._buf.append(x)
         self._since += 1
         return x

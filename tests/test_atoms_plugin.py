@@ -6,8 +6,6 @@ builds with its own standard-library PEP 517 backend), and uninstalls it afterwa
 """
 from __future__ import annotations
 
-import importlib
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -17,28 +15,6 @@ import pytest
 
 from molc.stdlib_atoms import standard_registry
 from molc.stdlib_atoms.registry import AtomRegistry, AtomRegistryError
-
-PLUGIN = Path(__file__).parent / "plugin_pkg"
-DIST = "molc-example-plugin"
-
-
-def _pip(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "pip", *args], capture_output=True, text=True)
-
-
-@pytest.fixture(scope="session")
-def installed_plugin(tmp_path_factory: pytest.TempPathFactory):
-    src = tmp_path_factory.mktemp("plugin") / "plugin_pkg"
-    shutil.copytree(PLUGIN, src)
-    done = _pip("install", "--no-deps", "--no-build-isolation", "--no-index", "--quiet", str(src))
-    if done.returncode != 0:
-        pytest.fail(f"installing the example plug-in failed:\n{done.stdout}\n{done.stderr}")
-    importlib.invalidate_caches()
-    yield DIST
-    _pip("uninstall", "--yes", "--quiet", DIST)
-    importlib.invalidate_caches()
-    sys.modules.pop("molc_example_plugin", None)
-
 
 def test_standard_registry_loads_the_installed_plugin(installed_plugin: str) -> None:
     registry = standard_registry()
@@ -71,3 +47,29 @@ def test_a_plugin_that_fails_to_load_is_an_error_not_dropped(monkeypatch) -> Non
     monkeypatch.setattr(metadata, "entry_points", lambda group: [Broken()])
     with pytest.raises(AtomRegistryError, match="broken"):
         AtomRegistry().load_entry_points()
+
+
+def test_a_mol_file_uses_the_plugin_type(installed_plugin: str, tmp_path: Path) -> None:
+    """The checker, the CLI and the interpreter all see the plug-in's type."""
+    from click.testing import CliRunner
+
+    from molc.api import check_source
+    from molc.cli import cli
+    from molc.interpreter.bodies import get_body_spec
+    arm = get_body_spec("arm")
+    source = ("language 1\n\nactor gain_elbow {\n"
+              "  atom g = clipped_gain(gain=3.0, limit=0.5) {\n"
+              "    in x <- sense/Elbow\n    out value -> arm/target\n  }\n"
+              "  atom drive = motor(joints=[Elbow]) {\n    in command <- arm/target\n  }\n}\n")
+    diags, _ = check_source(source, "plugin.mol", body=arm)
+    assert diags == [], [d.render(source) for d in diags]
+    f = tmp_path / "plugin.mol"
+    f.write_text(source)
+    runner = CliRunner()
+    assert runner.invoke(cli, ["check", "--body", "arm", str(f)]).exit_code == 0
+    result = runner.invoke(cli, ["run", str(f), "--body", "arm", "--seconds", "0.5", "--json"])
+    assert result.exit_code == 0, result.output
+    # without the plug-in the same file is an unknown atom type
+    diags, _ = check_source(source, "plugin.mol", registry=standard_registry(plugins=False),
+                            body=arm)
+    assert [d.code for d in diags] == ["E0101"]
