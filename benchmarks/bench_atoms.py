@@ -71,6 +71,30 @@ def bench(cls: type[AtomType], steps: int) -> float:
     return (time.perf_counter() - t0) / steps * 1e6
 
 
+def bare_physics_us(steps: int) -> dict[str, float]:
+    """Microseconds of one 10 ms control tick of bare PyBullet stepping of the project's NAO,
+    measured in the same run as the atoms (fixed torso: 1 step at 100 Hz; free-standing: 2
+    steps at 200 Hz), so the atoms' costs can be read against physics."""
+    import contextlib
+    import io
+    import time
+
+    from molc.interpreter.bodies import make_body
+    out = {}
+    for mode, substeps in (("nao fixed", 1), ("nao free", 2)):
+        with contextlib.redirect_stdout(io.StringIO()):
+            body = make_body("nao", mode=mode.split()[1])
+            body.reset(0)
+        step = body._pb.stepSimulation
+        start = time.perf_counter()
+        for _ in range(steps):
+            for _ in range(substeps):
+                step()
+        out[mode] = round((time.perf_counter() - start) / steps * 1e6, 1)
+        body.close()
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000, help="steps timed per type")
@@ -80,14 +104,18 @@ def main(argv: list[str] | None = None) -> int:
     registry = standard_registry(plugins=False)
     wanted = [n for n in args.only.split(",") if n] or registry.names()
     results = {name: round(bench(registry[name], args.steps), 2) for name in wanted}
+    physics = bare_physics_us(args.steps)
     meta = {"steps": args.steps, "python": sys.version.split()[0], "numpy": np.__version__,
             "machine": platform.machine(), "processor": platform.processor() or "unknown"}
     if args.json:
-        print(json.dumps({"unit": "us/step", "meta": meta, "results": results}, indent=2))
+        print(json.dumps({"unit": "us/step", "meta": meta, "results": results,
+                          "bare_physics_us_per_tick": physics}, indent=2))
     else:
         print(f"{'atom type':<24}{'us/step':>10}")
         for name, us in sorted(results.items(), key=lambda kv: kv[1]):
             print(f"{name:<24}{us:>10.1f}")
+        for name, us in physics.items():
+            print(f"{'[bare PyBullet] ' + name:<24}{us:>10.1f}")
         print(f"({args.steps} steps each; python {meta['python']}, numpy {meta['numpy']})")
     return 0
 

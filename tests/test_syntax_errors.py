@@ -55,10 +55,14 @@ def assert_rendered(d: Diagnostic, source: str | None, name: str) -> None:
     src_lines = source.split("\n") if source else []
     if 1 <= d.line <= len(src_lines):
         gutter = f"{d.line:>5} | "
-        assert lines[1] == gutter + visible(src_lines[d.line - 1].removesuffix("\r")), text
+        shown, col = visible(src_lines[d.line - 1].removesuffix("\r")), d.col
+        if len(shown) > 200:  # a long line is shown as a window around the column
+            start = max(0, col - 80)
+            shown, col = shown[start:start + 160], col - start
+        assert lines[1] == gutter + shown, text
         caret = lines[2]
         assert caret.startswith(" " * (len(gutter) - 2) + "| "), text
-        assert caret.index("^") == len(gutter) + d.col - 1, text
+        assert caret.index("^") == len(gutter) + col - 1, text
 
 
 def check_entry(name: str, want: dict, diags: list[Diagnostic], source: str | None,
