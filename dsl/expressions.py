@@ -119,7 +119,8 @@ def _mod(a: Value, b: Value) -> Value:
         b = np.asarray(b, dtype=float)
         small = np.abs(b) < _EPS
         return np.where(small, 0.0, np.fmod(np.asarray(a, dtype=float), np.where(small, 1.0, b)))
-    return 0.0 if abs(b) < _EPS else math.fmod(a, b)
+    # np.fmod, not math.fmod: fmod(inf, b) is NaN (made 0 by `finite`), not a ValueError
+    return 0.0 if abs(b) < _EPS else float(np.fmod(a, b))
 
 
 def _pow(a: Value, b: Value) -> Value:
@@ -154,9 +155,9 @@ def _index(v: Value, i: Value) -> Value:
         return float(a)
     if a.size == 0:
         return 0.0
-    k = int(np.clip(np.rint(finite(float(np.asarray(i, dtype=float).ravel()[0]
-                                            if isinstance(i, np.ndarray) and np.size(i) else i))),
-                    0, a.size - 1))
+    if isinstance(i, np.ndarray):  # a vector index: its first item (an empty one: 0)
+        i = float(i.ravel()[0]) if i.size else 0.0
+    k = int(np.clip(np.rint(finite(float(i))), 0, a.size - 1))
     return float(a[k])
 
 
@@ -185,9 +186,29 @@ _BINARY_FUNCS: dict[str, Callable[[Value, Value], Value]] = {
     "min": lambda a, b: np.minimum(*_pair(a, b)), "max": lambda a, b: np.maximum(*_pair(a, b)),
     "dot": _dot, "dist": _dist, "atan2": lambda a, b: np.arctan2(*_pair(a, b)),
 }
+def _align(*vs: Value) -> tuple[Any, ...]:
+    """Like :func:`_pair` for any number of operands: vectors of unequal length (other than
+    length one, which broadcasts) are cut to the shortest."""
+    sizes = {v.size for v in vs if isinstance(v, np.ndarray) and v.size != 1}
+    if len(sizes) < 2:
+        return vs
+    k = min(sizes)
+    return tuple(v[:k] if isinstance(v, np.ndarray) and v.size != 1 else v for v in vs)
+
+
+def _clip(x: Value, lo: Value, hi: Value) -> Value:
+    x, lo, hi = _align(x, lo, hi)
+    return np.clip(x, np.minimum(lo, hi), np.maximum(lo, hi))
+
+
+def _select(c: Value, a: Value, b: Value) -> Value:
+    c, a, b = _align(c, a, b)
+    return np.where(np.asarray(c) != 0, a, b)
+
+
 _TERNARY_FUNCS: dict[str, Callable[[Value, Value, Value], Value]] = {
-    "clip": lambda x, lo, hi: np.clip(x, np.minimum(lo, hi), np.maximum(lo, hi)),
-    "select": lambda c, a, b: np.where(np.asarray(c) != 0, a, b),
+    "clip": _clip,
+    "select": _select,
 }
 _BINOPS: dict[str, Callable[[Value, Value], Value]] = {
     "+": lambda a, b: np.add(*_pair(a, b)), "-": lambda a, b: np.subtract(*_pair(a, b)),
