@@ -141,17 +141,24 @@ def main(argv: list[str] | None = None) -> int:
     results = [measure(f"generated ({args.lines} lines)", generated_text(args.lines, args.seed),
                        args.repeat)]
     innate = sorted((ROOT / "molecules").glob("*.mol"))
-    if innate:
-        text = "\n".join(p.read_text("utf-8") for p in innate)
+    per_file = []
+    for p in innate:
         try:
-            results.append(measure(f"molecules/*.mol ({len(innate)} files)", text, args.repeat))
+            per_file.append(measure(f"molecules/{p.name}", p.read_text("utf-8"), args.repeat))
         except Exception as exc:  # a molecule file that does not parse is reported, not fatal
-            results.append({"input": "molecules/*.mol", "error": str(exc)})
-        for p in innate:
-            try:
-                results.append(measure(f"molecules/{p.name}", p.read_text("utf-8"), args.repeat))
-            except Exception as exc:
-                results.append({"input": f"molecules/{p.name}", "error": str(exc)})
+            per_file.append({"input": f"molecules/{p.name}", "error": str(exc)})
+    ok = [r for r in per_file if "error" not in r]
+    if ok:  # the innate set as a whole: total lines over the total of each file's best time
+        total = {"input": f"molecules/*.mol ({len(ok)} files)",
+                 "lines": sum(r["lines"] for r in ok), "bytes": sum(r["bytes"] for r in ok),
+                 "molecules": sum(r["molecules"] for r in ok),
+                 "atoms": sum(r["atoms"] for r in ok), "errors": sum(r["errors"] for r in ok),
+                 "warnings": sum(r["warnings"] for r in ok)}
+        for key in ("parse", "check", "parse_check", "print"):
+            total[f"{key}_s"] = sum(r[f"{key}_s"] for r in ok)
+            total[f"{key}_lines_per_s"] = total["lines"] / total[f"{key}_s"]
+        results.append(total)
+    results.extend(per_file)
     report = {"benchmark": "molc language front end (parse + check)", "repeat": args.repeat,
               "python": platform.python_version(), "machine": platform.machine(),
               "results": results}
