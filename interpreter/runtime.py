@@ -142,6 +142,12 @@ class Runner:
         self.atom_scores: dict[tuple[str, str], list[float]] = {}
         self.trials: list[TrialResult] = []
         self._oja_log: list[tuple[int, int, int]] = []
+        # only the sensor keys some atom reads are read from the body and written to memory
+        # each tick: a NAO read of every key costs more than its physics step
+        read = {s for a in program.atoms for ci in a.inputs for s in ci.slots}
+        self._sensor_slots = [(k, s) for k, s in program.sensor_slots if s in read]
+        self._sensor_keys = [k for k, _ in self._sensor_slots]
+        self._competing = any(len(ci.slots) > 1 for a in program.atoms for ci in a.inputs)
 
     # ------------------------------------------------------------- public
     def run(self, trials: int, seconds: float) -> list[TrialResult]:
@@ -196,8 +202,7 @@ class Runner:
             if not holds(a.condition(cenv)):
                 return False, None
         try:
-            with np.errstate(all="ignore"):
-                out = a.instance.step(env, t)
+            out = a.instance.step(env, t)  # run_trial holds np.errstate(all="ignore")
         except Exception as exc:  # noqa: BLE001 - a broken atom is reported, the run goes on
             self._fault(a, tick, f"step raised {type(exc).__name__}: {exc}")
             return False, None
@@ -206,12 +211,15 @@ class Runner:
                 if not _finite(v):
                     self._fault(a, tick, f"emitted a non-finite value on `{port}`: {v!r}")
                     return False, None
-            for port in out:
-                if port not in a.out_slots and port not in ("value",):
-                    pass
         return True, out
 
     def run_trial(self, seconds: float) -> TrialResult:
+        """One trial (see the module doc). Floating-point warnings are silenced once for the
+        whole trial, not per atom: atoms must contain NaN and overflow themselves."""
+        with np.errstate(all="ignore"):
+            return self._run_trial(seconds)
+
+    def _run_trial(self, seconds: float) -> TrialResult:
         p, mem, body = self.p, self.mem, self.body
         trial = len(self.trials)
         readings = body.reset(self.seed + trial)
@@ -239,13 +247,14 @@ class Runner:
         ended_by = "time"
         activations = 0
         tick = 0
-        sensor_slots = p.sensor_slots
+        sensor_slots = self._sensor_slots
+        sensor_keys = self._sensor_keys
         readers = p.readers
         motor_slots = p.motor_slots
         trace = self.trace
         for tick in range(ticks):
             t = body.time
-            readings = body.read()
+            readings = body.read(sensor_keys)
             mem.write_slots(((s, readings[k]) for k, s in sensor_slots), body_w, tick)
             writes: list | None = [] if trace is not None else None
             fired = [False] * n_atoms
@@ -323,10 +332,11 @@ class Runner:
             if motors:
                 body.write(motors)
             body.step()
-            total = self._game_total()
-            if self._oja_log:
-                self._oja(total - last_total)
-            last_total = total
+            if self._competing:  # path evolution needs the game-score change of the tick
+                total = self._game_total()
+                if self._oja_log:
+                    self._oja(total - last_total)
+                last_total = total
             if trace is not None:
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
                                         "writes": writes}) + "\n")

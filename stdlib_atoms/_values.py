@@ -74,6 +74,9 @@ def out(x: Any) -> float | np.ndarray:
 
 def shaped(v: np.ndarray, as_scalar: bool) -> float | np.ndarray:
     """``v`` (1-D) as a float when ``as_scalar`` and it has one element, else a finite copy."""
+    if as_scalar and getattr(v, "size", 0) == 1:  # the per-tick common case: no array work
+        x = float(v.reshape(-1)[0]) if isinstance(v, np.ndarray) else float(v)
+        return 0.0 if x != x else min(BIG, max(-BIG, x))
     v = np.clip(np.nan_to_num(np.asarray(v, dtype=float).ravel(), nan=0.0, posinf=BIG,
                               neginf=-BIG), -BIG, BIG)
     if as_scalar and v.size == 1:

@@ -67,8 +67,7 @@ class Expr(AtomType):
         env = dict(self._vars)
         env.update({k: value(v) for k, v in inputs.items()})
         try:
-            with np.errstate(all="ignore"):
-                result = self.evaluate(env)
+            result = self.evaluate(env)  # molc.dsl's compiled expressions silence FP warnings
         except (ArithmeticError, ValueError, TypeError):
             result = self._last
         v = self._last if is_bad(result) else out(result)
@@ -345,17 +344,24 @@ class Accumulate(AtomType):
             self._n = len(self._buf)
             return
         self._n += 1
+        op = self.p["op"]  # only the statistic the op reports is kept (a per-tick cost)
         if self._first is None:
             self._first, self._t_first = x, t
-        else:
-            self._path += float(np.linalg.norm(x - self._prev))
+        elif op == "path":
+            step = x - self._prev
+            self._path += abs(float(step[0])) if step.size == 1 else float(np.linalg.norm(step))
         self._prev, self._t_last = x, t
-        self._sum = self._sum + x
-        d = x - self._mean
-        self._mean = self._mean + d / self._n
-        self._m2 = self._m2 + d * (x - self._mean)
-        self._min = np.minimum(self._min, x)
-        self._max = np.maximum(self._max, x)
+        if op == "sum":
+            self._sum = self._sum + x
+        elif op in ("mean", "variance"):
+            d = x - self._mean
+            self._mean = self._mean + d / self._n
+            if op == "variance":
+                self._m2 = self._m2 + d * (x - self._mean)
+        elif op == "min":
+            self._min = np.minimum(self._min, x)
+        elif op == "max":
+            self._max = np.maximum(self._max, x)
 
     def _result(self) -> float | np.ndarray:
         op = self.p["op"]

@@ -46,7 +46,7 @@ import functools
 import math
 import os
 import tempfile
-from typing import Any, Mapping
+from typing import Any, Collection, Mapping
 
 import numpy as np
 
@@ -335,43 +335,56 @@ class NaoBody:
             cells += f * np.array([s * t, s * (1 - t), (1 - s) * t, (1 - s) * (1 - t)])
         return cells
 
-    def read(self) -> Readings:
-        """Every key of :func:`nao_body_spec`, from the current simulator state."""
+    def read(self, keys: Collection[str] | None = None) -> Readings:
+        """Every key of :func:`nao_body_spec` (or, with ``keys``, at least those), from the
+        current simulator state. Asking only for what a program reads is the interpreter's fast
+        path: joint angles cost one query, the link-state query behind the centre of mass, the
+        hands and the camera is paid only when one of those is wanted."""
         self._check_open()
         c, out = self._pb, {}
-        states = c.getJointStates(self.robot, self._rev_idx)
-        measured = {n: st for n, st in zip(self._revolute, states)}
-        for n in self._facts:
-            st = measured.get(n)
-            out[f"sense/{n}"] = float(st[0]) if st else self._q0[n]
-            out[f"sense/{n}/velocity"] = float(st[1]) if st else 0.0
+        want = _Groups(keys)
+        if want.joints:
+            states = c.getJointStates(self.robot, self._rev_idx)
+            measured = {n: st for n, st in zip(self._revolute, states)}
+            for n in self._facts:
+                st = measured.get(n)
+                out[f"sense/{n}"] = float(st[0]) if st else self._q0[n]
+                out[f"sense/{n}/velocity"] = float(st[1]) if st else 0.0
         out["sense/time"] = self.time
-        links = c.getLinkStates(self.robot, self._all_links, computeForwardKinematics=1)
-        coms = np.array([c.getBasePositionAndOrientation(self.robot)[0]] + [s[0] for s in links])
-        out["sense/com"] = self._masses @ coms / self.total_mass
-        pos, rot = self.torso_pose()
-        roll = math.atan2(rot[2, 1], rot[2, 2])
-        pitch = -math.asin(max(-1.0, min(1.0, rot[2, 0])))
-        yaw = math.atan2(rot[1, 0], rot[0, 0])
-        gyro = rot.T @ np.array(c.getBaseVelocity(self.robot)[1])
-        accel = rot.T @ (self._acc + np.array([0.0, 0.0, GRAVITY]))
-        for key, vec in (("angle", np.array([roll, pitch, yaw])), ("accel", accel), ("gyro", gyro)):
-            out[f"sense/imu/{key}"] = vec
-            for axis, v in zip("xyz", vec):
-                out[f"sense/imu/{key}/{axis}"] = float(v)
-        for foot in ("LFoot", "RFoot"):
-            cells = self._fsr(foot)
-            out[f"sense/fsr/{foot}"] = cells
-            out[f"sense/fsr/{foot}/total"] = float(cells.sum())
-            for cell, v in zip(FSR_CELLS, cells):
-                out[f"sense/fsr/{foot}/{cell}"] = float(v)
+        links = None
+        if want.links:
+            links = c.getLinkStates(self.robot, self._all_links, computeForwardKinematics=1)
+        if want.com:
+            coms = np.array([c.getBasePositionAndOrientation(self.robot)[0]] + [s[0] for s in links])
+            out["sense/com"] = self._masses @ coms / self.total_mass
+        if want.imu:
+            pos, rot = self.torso_pose()
+            roll = math.atan2(rot[2, 1], rot[2, 2])
+            pitch = -math.asin(max(-1.0, min(1.0, rot[2, 0])))
+            yaw = math.atan2(rot[1, 0], rot[0, 0])
+            gyro = rot.T @ np.array(c.getBaseVelocity(self.robot)[1])
+            accel = rot.T @ (self._acc + np.array([0.0, 0.0, GRAVITY]))
+            for key, vec in (("angle", np.array([roll, pitch, yaw])), ("accel", accel),
+                             ("gyro", gyro)):
+                out[f"sense/imu/{key}"] = vec
+                for axis, v in zip("xyz", vec):
+                    out[f"sense/imu/{key}/{axis}"] = float(v)
+        if want.fsr:
+            for foot in ("LFoot", "RFoot"):
+                cells = self._fsr(foot)
+                out[f"sense/fsr/{foot}"] = cells
+                out[f"sense/fsr/{foot}/total"] = float(cells.sum())
+                for cell, v in zip(FSR_CELLS, cells):
+                    out[f"sense/fsr/{foot}/{cell}"] = float(v)
         out["sense/fall"] = 1.0 if self._fallen else 0.0
-        objects = {name: np.array(links[idx][4]) for name, idx in
-                   (("LHand", self._hands["L"]), ("RHand", self._hands["R"]))}
-        out["sense/hand/L"], out["sense/hand/R"] = objects["LHand"], objects["RHand"]
-        for name, bid in self.scene.balls.items():
-            objects[name] = np.array(c.getBasePositionAndOrientation(bid)[0])
-        out.update(self.vision(objects, links[self._head]))
+        if want.hands or want.vision:
+            objects = {name: np.array(links[idx][4]) for name, idx in
+                       (("LHand", self._hands["L"]), ("RHand", self._hands["R"]))}
+            out["sense/hand/L"], out["sense/hand/R"] = objects["LHand"], objects["RHand"]
+            if want.vision:
+                for name, bid in self.scene.balls.items():
+                    objects[name] = np.array(c.getBasePositionAndOrientation(bid)[0])
+                out.update(self.vision(objects, links[self._head]))
         return out
 
     def vision(self, objects: Mapping[str, np.ndarray] | None = None, head_state: Any = None) -> Readings:
@@ -424,3 +437,22 @@ def nao_spec_joints() -> list[dict[str, Any]]:
 
 
 __all__ = ["NaoBody", "HFOV_DEG", "VFOV_DEG", "salient_from_image"]
+
+
+class _Groups:
+    """Which families of sensor keys a read must compute (all of them when ``keys`` is None)."""
+
+    __slots__ = ("joints", "com", "imu", "fsr", "hands", "vision", "links")
+
+    def __init__(self, keys: Collection[str] | None) -> None:
+        if keys is None:
+            self.joints = self.com = self.imu = self.fsr = self.hands = self.vision = True
+        else:
+            roots = {k.split("/")[1] if k.startswith("sense/") else k.split("/")[0] for k in keys}
+            self.com = "com" in roots
+            self.imu = "imu" in roots
+            self.fsr = "fsr" in roots
+            self.hands = "hand" in roots
+            self.vision = "vision" in roots
+            self.joints = bool(roots - {"com", "imu", "fsr", "hand", "vision", "time", "fall"})
+        self.links = self.com or self.hands or self.vision

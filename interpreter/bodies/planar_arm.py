@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Mapping
+from typing import Collection, Mapping
 
 import numpy as np
 
@@ -165,8 +165,9 @@ class PlanarArmBody:
             return 0.0, 0.0, False
         return u, w, True
 
-    def read(self) -> Readings:
-        """All sensor keys of :func:`planar_arm_spec` (noise, if any, on joint angles only)."""
+    def read(self, keys: Collection[str] | None = None) -> Readings:
+        """All sensor keys of :func:`planar_arm_spec` (noise, if any, on joint angles only);
+        ``keys`` is accepted for the protocol's sake: everything here is cheap."""
         out: Readings = {}
         names = ("Shoulder", "Elbow", "Pan")
         noise = self._rng.normal(0.0, self.noise, 3) if self.noise > 0 else (0.0, 0.0, 0.0)

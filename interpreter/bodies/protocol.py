@@ -6,7 +6,7 @@ promises the interpreter relies on, so a new body (or a changed one) fails loudl
 """
 from __future__ import annotations
 
-from typing import Mapping, Protocol, Union, runtime_checkable
+from typing import Collection, Mapping, Protocol, Union, runtime_checkable
 
 import numpy as np
 
@@ -39,7 +39,8 @@ class Body(Protocol):
 
     def reset(self, seed: int) -> Readings: ...
 
-    def read(self) -> Readings: ...
+    def read(self, keys: Collection[str] | None = None) -> Readings:
+        """Sensor readings: every key of the spec, or (with ``keys``) at least those keys."""
 
     def write(self, commands: Mapping[str, float]) -> None: ...
 
@@ -117,14 +118,25 @@ def check_body(body: Body, steps: int = 20, seed: int = 12345, close: bool = Tru
     mid = {k: 0.5 * ((ks.low if ks.low is not None else -1.0) + (ks.high if ks.high is not None else 1.0))
            for k, ks in spec.motors.items()}
 
-    def run() -> Readings:
+    def run(keys: list[str] | None = None) -> Readings:
         body.reset(seed)
         body.write(mid)
         for _ in range(steps):
             body.step()
-        return body.read()
+        return body.read() if keys is None else body.read(keys)
 
     a = run()
+    for subset in (["sense/time"], sorted(spec.sensors)[:3], sorted(spec.sensors)[-3:]):
+        try:
+            part = run(subset)
+        except Exception as exc:  # noqa: BLE001 - the checker reports, it does not crash
+            problems.append(f"read(keys) raised {type(exc).__name__}: {exc}")
+            break
+        missing = [k for k in subset if k not in part]
+        if missing:
+            problems.append(f"read({subset}) lacks {missing}")
+        elif _same({k: part[k] for k in subset}, {k: a[k] for k in subset}):
+            problems.append(f"read({subset}) disagrees with a full read()")
     t_expected = steps * spec.tick_seconds
     if abs(body.time - t_expected) > 1e-9:
         problems.append(f"time after {steps} steps is {body.time}, expected {t_expected}")
