@@ -360,8 +360,11 @@ def main(argv: Sequence[str] | None = None) -> None:
               help="Put the obstacle in the way of the arm.")
 @click.option("--mode", type=click.Choice(["fixed", "free"]), default="fixed", show_default=True,
               help="NAO base: fixed torso or free-standing.")
+@click.option("--vision", type=click.Choice(["projection", "render"]), default="projection",
+              show_default=True, help="NAO camera: project object centres (fast) or find the "
+              "balls in a rendered image (realistic, slower).")
 def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int, gui: bool,
-        trace_path: str | None, as_json: bool, obstacle: bool, mode: str) -> None:
+        trace_path: str | None, as_json: bool, obstacle: bool, mode: str, vision: str) -> None:
     """Run the molecules of FILE on a simulated body and print fitness per actor per game.
 
     Without FILE, runs the packaged reacting_to_resistance.mol (paper, Fig. 4). Exits 1 if the
@@ -399,7 +402,7 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
         sys.exit(EXIT_PROBLEMS)
     opts: dict[str, Any] = {"obstacle": obstacle, "seed": seed}
     if body_name == "nao":
-        opts.update(mode=mode, gui=gui)
+        opts.update(mode=mode, gui=gui, vision=vision)
     body = make_body(body_name, **opts)
     trace = open(trace_path, "w", encoding="utf-8") if trace_path else None
     ticks_total = trials * int(round(seconds / spec.tick_seconds))

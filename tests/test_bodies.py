@@ -351,3 +351,23 @@ def test_balls_are_within_left_arm_reach(nao_fixed):
         for _ in range(150):
             body.step()
         assert np.linalg.norm(body.read()["sense/hand/L"] - top) < 0.04, name
+
+
+def test_rendered_vision_agrees_with_projection_for_the_visible_ball() -> None:
+    """vision="render" finds the balls in a rendered top-camera image; where the red ball is in
+    plain view the two paths agree to a few pixels of the 160 x 120 image."""
+    from molc.interpreter.bodies import make_body
+    proj = make_body("nao", mode="fixed", seed=3)
+    rend = make_body("nao", mode="fixed", seed=3, vision="render")
+    try:
+        for body in (proj, rend):
+            body.write({"motor/HeadYaw": 0.3, "motor/HeadPitch": 0.45})
+            for _ in range(100):
+                body.step()
+        a, b = proj.read(["vision/red_ball"]), rend.read(["vision/red_ball"])
+        assert a["vision/red_ball/visible"] == 1.0 and b["vision/red_ball/visible"] == 1.0
+        # 2/160 of the image width is one pixel in normalised coordinates
+        assert np.max(np.abs(a["vision/red_ball"] - b["vision/red_ball"])) < 4 * 2 / 120
+    finally:
+        proj.close()
+        rend.close()

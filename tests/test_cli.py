@@ -136,3 +136,12 @@ def test_the_readme_example_checks_clean() -> None:
     block = readme.split("## The language by example", 1)[1].split("```", 2)[1]
     diags, _ = check_source(block, "README.md")
     assert diags == [], [d.render(block) for d in diags]
+
+
+def test_run_json_stdout_is_pure_json() -> None:
+    """PyBullet prints from C when it connects; `molc run --json` must still be parseable."""
+    proc = subprocess.run([sys.executable, "-m", "molc", "run", "--json", "--seconds", "0.5"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert data["body"] == "nao"

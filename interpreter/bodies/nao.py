@@ -42,11 +42,13 @@ Sensor conventions (keys from :func:`nao_body_spec`):
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
+import sys
 import tempfile
-from typing import Any, Collection, Mapping
+from typing import Any, Collection, Iterator, Mapping
 
 import numpy as np
 
@@ -71,6 +73,25 @@ FALL_TILT = math.radians(45.0)
 FALL_HEIGHT = 0.18
 
 
+@contextlib.contextmanager
+def _c_stdout_silenced() -> Iterator[None]:
+    """Send file descriptor 1 to /dev/null for the duration (C-level prints included)."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (captured, closed)
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
 class _Bound:
     """PyBullet functions bound to one client id, resolved once (``BulletClient.__getattr__``
     builds a new partial on every call, a measurable share of a tick)."""
@@ -91,16 +112,23 @@ class NaoBody:
     ``scene`` ("table" | "none"), ``obstacle`` (a bar that stops the left forearm part-way through
     LElbowRoll's range), ``substeps``, ``solver_iterations``, ``ball_jitter`` (m, seeded),
     ``position_gain`` (PyBullet's servo gain; 0.3 holds the free-standing robot upright where
-    the default 0.1 lets it sag ~0.13 rad onto its toes), ``seed`` (for the first reset).
+    the default 0.1 lets it sag ~0.13 rad onto its toes), ``seed`` (for the first reset),
+    ``vision`` ("projection": object centres projected through the top camera, fast;
+    "render": the balls found by colour in a rendered 160 x 120 top-camera image (NAOqi's
+    kQQVGA), realistic: occlusion and the image's pixels count; the hands stay projected).
     """
 
     def __init__(self, mode: str = "fixed", gui: bool = False, scene: str = "table",
                  obstacle: bool = False, substeps: int | None = None, solver_iterations: int = 10,
-                 ball_jitter: float = 0.01, position_gain: float = 0.3, seed: int = 0) -> None:
+                 ball_jitter: float = 0.01, position_gain: float = 0.3, seed: int = 0,
+                 vision: str = "projection") -> None:
         if mode not in ("fixed", "free"):
             raise ValueError(f"NAO mode must be 'fixed' or 'free', got {mode!r}")
         if scene not in ("table", "none"):
             raise ValueError(f"NAO scene must be 'table' or 'none', got {scene!r}")
+        if vision not in ("projection", "render"):
+            raise ValueError(f"NAO vision must be 'projection' or 'render', got {vision!r}")
+        self.vision_mode = vision
         if substeps is None:
             substeps = 1 if mode == "fixed" else 2
         if substeps < 1 or solver_iterations < 1:
@@ -112,7 +140,8 @@ class NaoBody:
             raise RuntimeError("NaoBody(gui=True) needs a display (DISPLAY is not set); "
                                "use gui=False for headless runs")
         self._p = pybullet
-        self._client: Any = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        with _c_stdout_silenced():  # PyBullet prints "argv[0]=" from C, which breaks --json
+            self._client: Any = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self._pb: Any = _Bound(pybullet, self._client._client)
         self.spec = nao_body_spec()
         self.mode, self.scene_name, self.obstacle = mode, scene, bool(obstacle)
@@ -385,6 +414,8 @@ class NaoBody:
                 for name, bid in self.scene.balls.items():
                     objects[name] = np.array(c.getBasePositionAndOrientation(bid)[0])
                 out.update(self.vision(objects, links[self._head]))
+                if self.vision_mode == "render":
+                    out.update(self.salient_from_image(self.camera_image(160, 120)))
         return out
 
     def vision(self, objects: Mapping[str, np.ndarray] | None = None, head_state: Any = None) -> Readings:
@@ -436,9 +467,6 @@ def nao_spec_joints() -> list[dict[str, Any]]:
     return [j for j in facts["joints"] if j["name"] in names]
 
 
-__all__ = ["NaoBody", "HFOV_DEG", "VFOV_DEG", "salient_from_image"]
-
-
 class _Groups:
     """Which families of sensor keys a read must compute (all of them when ``keys`` is None)."""
 
@@ -456,3 +484,6 @@ class _Groups:
             self.vision = "vision" in roots
             self.joints = bool(roots - {"com", "imu", "fsr", "hand", "vision", "time", "fall"})
         self.links = self.com or self.hands or self.vision
+
+
+__all__ = ["NaoBody", "HFOV_DEG", "VFOV_DEG", "salient_from_image"]
