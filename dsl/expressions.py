@@ -124,6 +124,13 @@ def _mod(a: Value, b: Value) -> Value:
 
 
 def _pow(a: Value, b: Value) -> Value:
+    if type(a) is float and type(b) is float:  # scalars: plain Python, same protection
+        try:
+            mag = abs(a) ** b
+        except (OverflowError, ZeroDivisionError):
+            mag = math.inf
+        odd = math.isfinite(b) and b == int(b) and int(b) % 2 == 1
+        return -mag if a < 0 and odd else mag
     a, b = _pair(a, b)
     a_ = np.asarray(a, dtype=float)
     b_ = np.asarray(b, dtype=float)
@@ -210,9 +217,20 @@ _TERNARY_FUNCS: dict[str, Callable[[Value, Value, Value], Value]] = {
     "clip": _clip,
     "select": _select,
 }
+def _scalar_fast(py: Callable[[float, float], Any], vec: Callable[..., Any]) -> Callable:
+    """``py`` on two Python floats (the per-tick common case: no array round trip), the NumPy
+    ``vec`` on anything else; both give the same value for floats."""
+    def op(a: Value, b: Value) -> Value:
+        if type(a) is float and type(b) is float:
+            return py(a, b)
+        return vec(*_pair(a, b))
+    return op
+
+
 _BINOPS: dict[str, Callable[[Value, Value], Value]] = {
-    "+": lambda a, b: np.add(*_pair(a, b)), "-": lambda a, b: np.subtract(*_pair(a, b)),
-    "*": lambda a, b: np.multiply(*_pair(a, b)), "/": _div, "%": _mod, "**": _pow,
+    "+": _scalar_fast(lambda a, b: a + b, np.add),
+    "-": _scalar_fast(lambda a, b: a - b, np.subtract),
+    "*": _scalar_fast(lambda a, b: a * b, np.multiply), "/": _div, "%": _mod, "**": _pow,
     "<": lambda a, b: np.less(*_pair(a, b)) * 1.0, "<=": lambda a, b: np.less_equal(*_pair(a, b)) * 1.0,
     ">": lambda a, b: np.greater(*_pair(a, b)) * 1.0,
     ">=": lambda a, b: np.greater_equal(*_pair(a, b)) * 1.0,

@@ -49,18 +49,24 @@ class LearningProgress(AtomType):
     summary = "decrease of mean prediction error between successive windows (Oudeyer et al. 2007)"
 
     def reset(self) -> None:
-        self._errors: deque[float] = deque(maxlen=2 * int(self.p["window"]))
+        # the last 2 * window errors in a list trimmed now and then (cheaper than a deque
+        # copied to an array every tick); means by math.fsum, so a flat error gives exactly 0
+        self._vals: list[float] = []
         self._last = 0.0
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         raw = inputs.get("error", math.nan)
         if not is_bad(raw):
-            self._errors.append(scalar(raw))
-            n = len(self._errors)
+            span = 2 * int(self.p["window"])
+            self._vals.append(scalar(raw))
+            if len(self._vals) > 2 * span:
+                del self._vals[:-span]
+            end = len(self._vals)
+            n = min(end, span)
             if n >= 2:
-                e = np.fromiter(self._errors, dtype=float, count=n)
-                half = n // 2
-                self._last = float(np.mean(e[:half]) - np.mean(e[n - half:]))
+                half, start, v = n // 2, end - n, self._vals
+                self._last = (math.fsum(v[start:start + half])
+                              - math.fsum(v[end - half:end])) / half
         return {"value": self._last}
 
 

@@ -176,30 +176,40 @@ class Motor(AtomType):
     def reset(self) -> None:
         self._joints = tuple(self.p["joints"])
         lims = [self.context.joint_limits.get(j, (-1.0, 1.0)) for j in self._joints]
-        self._lo = np.array([float(min(a, b)) for a, b in lims])
-        self._hi = np.array([float(max(a, b)) for a, b in lims])
-        self._last = (self._lo + self._hi) / 2.0
+        self._lo = [float(min(a, b)) for a, b in lims]
+        self._hi = [float(max(a, b)) for a, b in lims]
+        self._last = [(lo + hi) / 2.0 for lo, hi in zip(self._lo, self._hi)]
         self._keys = tuple(f"motor/{j}" for j in self._joints)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
+        # plain Python over a handful of joints: this runs every tick of every motor atom
         n = len(self._joints)
-        c = vector(inputs.get("command", math.nan), math.nan)
-        if c.size == 1:
-            c = np.full(n, c[0])
-        elif c.size < n:
-            c = np.concatenate([c, np.full(n - c.size, math.nan)])
+        raw = inputs.get("command", math.nan)
+        if isinstance(raw, float):
+            cmds = [raw] * n
         else:
-            c = c[:n]
+            c = vector(raw, math.nan)
+            cmds = [float(c[0])] * n if c.size == 1 else \
+                [float(x) for x in c[:n]] + [math.nan] * max(0, n - c.size)
         g = float(self.p["gain"])
-        if self.p["mode"] == "normalised":
-            u = np.clip(g * c, -1.0, 1.0)
-            target = self._lo + (u + 1.0) * 0.5 * (self._hi - self._lo)
-        else:
-            target = g * c
-        target = np.clip(target, self._lo, self._hi)
-        target = np.where(np.isfinite(target), target, self._last)
-        self._last = target
-        return {k: float(v) for k, v in zip(self._keys, target)}
+        normalised = self.p["mode"] == "normalised"
+        out: dict[str, float] = {}
+        for i, key in enumerate(self._keys):
+            c = cmds[i]
+            if c != c:  # NaN holds the last target
+                out[key] = self._last[i]
+                continue
+            c = min(BIG, max(-BIG, c))
+            lo, hi = self._lo[i], self._hi[i]
+            if normalised:
+                u = min(1.0, max(-1.0, g * c))
+                target = lo + (u + 1.0) * 0.5 * (hi - lo)
+            else:
+                target = g * c
+            target = min(hi, max(lo, target))
+            self._last[i] = target
+            out[key] = target
+        return out
 
     def state(self) -> dict[str, Any]:
         return {"targets": tuple(float(v) for v in self._last)}
