@@ -1,6 +1,7 @@
 """Interpreter overhead over bare physics, side by side in one run: the same simulated time as
-bare PyBullet stepping of the project's NAO, as body.read()+step(), and under the interpreter
-running the reacting-to-resistance molecule and its games; and the toy arm body likewise.
+bare PyBullet stepping of the project's NAO, as body.read(the keys the program reads)+step(),
+and under the interpreter running the reacting-to-resistance molecule and its games; on the
+fixed-torso and the free-standing NAO, and on the toy arm body likewise.
 
     python benchmarks/bench_interpreter.py [--seconds 5] [--json]
 """
@@ -43,9 +44,11 @@ def measure(body_name: str, sim_seconds: float, **opts) -> dict[str, float]:
         raw = body._pb.stepSimulation
         out["bare stepSimulation"] = timed(lambda: [raw() for _ in range(ticks * substeps)])
         body.reset(0)
-    out["body read+step"] = timed(lambda: [(body.read(), body.step()) for _ in range(ticks)])
     program = compile_module(module, registry, spec, seed=0)
     runner = Runner(program, body, seed=0)
+    keys = runner.sensor_keys
+    out["body read(used keys)+step"] = timed(lambda: [(body.read(keys), body.step())
+                                                      for _ in range(ticks)])
     out["interpreter (molc run)"] = timed(lambda: runner.run(1, sim_seconds))
     body.close()
     return {k: sim_seconds / v for k, v in out.items()}  # simulated seconds per wall second
@@ -56,15 +59,16 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per measurement")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    results = {"nao fixed (100 Hz, obstacle)": measure("nao", args.seconds, mode="fixed",
-                                                       obstacle=True),
+    results = {"nao fixed (14 joints, 100 Hz, obstacle)": measure("nao", args.seconds,
+                                                                  mode="fixed", obstacle=True),
+               "nao free (26 joints, 200 Hz)": measure("nao", args.seconds, mode="free"),
                "arm": measure("arm", args.seconds)}
     if args.json:
         print(json.dumps({"unit": "simulated seconds per wall second", "results": results},
                          indent=2))
         return
     for body, rows in results.items():
-        base = rows.get("bare stepSimulation", rows["body read+step"])
+        base = rows.get("bare stepSimulation", rows["body read(used keys)+step"])
         print(body)
         for k, v in rows.items():
             print(f"  {k:26} x{v:8.1f} real time   cost x{base / v:5.2f} of the first row")

@@ -165,6 +165,11 @@ class Runner:
         return {m: {g: (float(np.mean(v)) if v else NAN) for g, v in gs.items()}
                 for m, gs in out.items()}
 
+    @property
+    def sensor_keys(self) -> list[str]:
+        """The body keys the program reads, the only ones read from the body each tick."""
+        return list(self._sensor_keys)
+
     def stable(self, atom_id: str, game: str, **kw: Any) -> bool:
         return stably_approximated(self.atom_scores.get((atom_id, game), []), **kw)
 
