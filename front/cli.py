@@ -354,7 +354,8 @@ def main(argv: Sequence[str] | None = None) -> None:
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--gui", is_flag=True, help="Open the PyBullet GUI (NAO; needs a display).")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False),
-              help="Write per-tick JSON lines (keys written, values, writers) to this file.")
+              help="Write per-tick JSON lines to this file: the sensor keys the molecules "
+              "read, and every key written with its value and writer atom.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as one JSON object.")
 @click.option("--obstacle/--no-obstacle", default=True, show_default=True,
               help="Put the obstacle in the way of the arm.")

@@ -343,8 +343,9 @@ class Runner:
                     self._oja(total - last_total)
                 last_total = total
             if trace is not None:
+                sensed = {k: _jsonable(readings[k]) for k in sensor_keys}
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
-                                        "writes": writes}) + "\n")
+                                        "sensors": sensed, "writes": writes}) + "\n")
             if self.progress is not None and tick % 50 == 49:
                 self.progress(50)
             if end is not None:
