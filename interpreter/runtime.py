@@ -204,6 +204,7 @@ class Runner:
         if a.condition is not None:
             cenv = dict(a.registers)
             cenv.update(env)
+            cenv.setdefault("t", t)  # the built-in name of the language
             if not holds(a.condition(cenv)):
                 return False, None
         try:

@@ -66,6 +66,7 @@ class Expr(AtomType):
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         env = dict(self._vars)
         env.update({k: value(v) for k, v in inputs.items()})
+        env.setdefault("t", float(t))  # the built-in name; an input or register may shadow it
         try:
             result = self.evaluate(env)  # molc.dsl's compiled expressions silence FP warnings
         except (ArithmeticError, ValueError, TypeError):

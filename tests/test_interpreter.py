@@ -161,7 +161,7 @@ def test_compiler_binds_every_atom(path):
 
 def test_compiler_initiators_and_rngs():
     prog = _program((ROOT / "molecules/reacting_to_resistance.mol").read_text(), body="nao")
-    assert [prog.atoms[i].id for i in prog.initiators] == ["reacting_to_resistance.model"]
+    assert [prog.atoms[i].id for i in prog.initiators] == ["reacting_to_resistance.angle"]
     climb = prog.atom("reacting_to_resistance.climb")
     again = _program((ROOT / "molecules/reacting_to_resistance.mol").read_text(), body="nao")
     assert np.array_equal(climb.instance.state()["params"],
@@ -308,3 +308,24 @@ def test_cli_run_default_molecule_on_nao():
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
     assert math.isfinite(out["fitness"]["reacting_to_resistance"]["elbow_surprise"])
+
+
+def test_builtin_t_is_the_trial_time_in_expressions_and_conditions() -> None:
+    from molc.api import load_module
+    from molc.interpreter.bodies import get_body_spec, make_body
+    from molc.interpreter.compiler import compile_module
+    from molc.interpreter.runtime import Runner
+    from molc.stdlib_atoms import standard_registry
+    src = ("actor clock {\n  atom now = expr t {\n    in x <- sense/Elbow\n"
+           "    out value -> clock/t\n    when t >= 0.2\n  }\n}\n"
+           "game g {\n  atom last = accumulate(op=last) {\n    in x <- clock/t\n"
+           "    out value -> g/last\n  }\n  fitness max <- g/last\n}\n")
+    registry, spec = standard_registry(plugins=False), get_body_spec("arm")
+    module, _ = load_module(src, registry=registry, body=spec)
+    body = make_body("arm")
+    try:
+        runner = Runner(compile_module(module, registry, spec), body)
+        result = runner.run_trial(0.5)
+    finally:
+        body.close()
+    assert result.scores["g"] == pytest.approx(0.49, abs=0.011)
