@@ -109,7 +109,7 @@ def _sibling_key(key: str, module: n.Module, env: Env, rng: np.random.Generator,
     elif k in env.body.motors and rng.random() < 0.7:
         pool = sorted(m for m in env.body.motors if m not in exclude)
     else:
-        pool = [x for x in _readable_keys(module, env, exclude)]
+        pool = _readable_keys(module, env, exclude)
     return _pick(rng, pool or _readable_keys(module, env, exclude))
 
 
@@ -424,23 +424,28 @@ def op_atom_copy(module: n.Module, rng: np.random.Generator, env: Env):
                    f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}", rng)
 
 
-def op_atom_specific(module: n.Module, rng: np.random.Generator, env: Env):
-    """A-type replication with the atom type's specific mutation on the copy (a hill climber's
-    step size, acceptance or direction; which joints a motor atom drives; GP for expressions)."""
-    mol, atom = _pick(rng, _atom_sites(module))
-    copy, renames = _copy_atom(module, mol, atom, env, "c", f"atom_specific of {atom.name}")
+def _specific(atom: n.Atom, env: Env, rng: np.random.Generator) -> tuple[n.Transfer, str]:
+    """The atom's transfer after its type's specific mutation: a GP operator for an expression
+    (subtree replacement when the one drawn has no site), the type's own operator otherwise."""
     if isinstance(atom.transfer, n.ExprTransfer):
         fn = GP_OPS[_pick(rng, sorted(GP_OPS))]
         try:
             new_expr, what = fn(atom.transfer.expr, _scope(atom), rng)
         except NotApplicable:
             new_expr, what = gp_subtree(atom.transfer.expr, _scope(atom), rng)
-        copy = n.replace(copy, transfer=n.ExprTransfer(new_expr))
-    else:
-        t = env.registry[atom.transfer.type_name]
-        result = t.mutate(_params_of(atom, t), rng, env.body.joints)
-        copy = n.replace(copy, transfer=_with_params(atom.transfer, t, dict(result.params)))
-        what = result.description
+        return n.ExprTransfer(new_expr), what
+    t = env.registry[atom.transfer.type_name]
+    result = t.mutate(_params_of(atom, t), rng, env.body.joints)
+    return _with_params(atom.transfer, t, dict(result.params)), result.description
+
+
+def op_atom_specific(module: n.Module, rng: np.random.Generator, env: Env):
+    """A-type replication with the atom type's specific mutation on the copy (a hill climber's
+    step size, acceptance or direction; which joints a motor atom drives; GP for expressions)."""
+    mol, atom = _pick(rng, _atom_sites(module))
+    copy, renames = _copy_atom(module, mol, atom, env, "c", f"atom_specific of {atom.name}")
+    transfer, what = _specific(atom, env, rng)
+    copy = n.replace(copy, transfer=transfer)
     module, mol = _insert_copy(module, mol, atom, copy, renames)
     return _finish(module, mol.name, "atom_specific",
                    f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}", rng)
@@ -502,8 +507,8 @@ def op_crossover(module: n.Module, rng: np.random.Generator, env: Env):
 
 # ---------------------------------------------------------------- M-type: duplication and divergence
 
-def _diverge(mol: n.Molecule, module: n.Module, env: Env, rng: np.random.Generator,
-             internal: set[str]) -> tuple[n.Molecule, str]:
+def _diverge(mol: n.Molecule, module: n.Module, env: Env,
+             rng: np.random.Generator) -> tuple[n.Molecule, str]:
     """One in-place change in a duplicated molecule: a parameter, an input, an expression, or,
     for a game, the direction of its fitness ("minimise instead of maximise")."""
     options = ["specific", "rebind"]
@@ -517,14 +522,9 @@ def _diverge(mol: n.Molecule, module: n.Module, env: Env, rng: np.random.Generat
     atom = _pick(rng, mol.atoms)
     if kind == "rebind" and atom.inputs:
         new_atom, what = _generic(atom, module, env, rng, ())
-    elif isinstance(atom.transfer, n.ExprTransfer):
-        new_expr, what = gp_subtree(atom.transfer.expr, _scope(atom), rng)
-        new_atom = n.replace(atom, transfer=n.ExprTransfer(new_expr))
     else:
-        t = env.registry[atom.transfer.type_name]
-        result = t.mutate(_params_of(atom, t), rng, env.body.joints)
-        new_atom = n.replace(atom, transfer=_with_params(atom.transfer, t, dict(result.params)))
-        what = result.description
+        transfer, what = _specific(atom, env, rng)
+        new_atom = n.replace(atom, transfer=transfer)
     atoms = tuple(new_atom if a is atom else a for a in mol.atoms)
     return n.replace(mol, atoms=atoms), f"atom {atom.name}: {what}"
 
@@ -556,8 +556,7 @@ def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env):
     # what the original reads from itself stays inside the copy; readers elsewhere get both
     others = _wire_copy(n.replace(module, molecules=tuple(m for m in module.molecules
                                                           if m is not mol)), renames)
-    copy, what = _diverge(copy, n.replace(module, molecules=module.molecules + (copy,)), env, rng,
-                          set(renames.values()))
+    copy, what = _diverge(copy, n.replace(module, molecules=module.molecules + (copy,)), env, rng)
     index = module.molecules.index(mol)
     mols = list(others.molecules)
     mols.insert(index, mol)
