@@ -10,7 +10,6 @@ Reflex molecules may grow by copies but never lose what is innate; frozen ones n
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 

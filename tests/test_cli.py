@@ -17,7 +17,7 @@ ROOT = Path(__file__).parent.parent
 MOLECULES = sorted((ROOT / "molecules").glob("*.mol"))
 
 
-def run(*args: str) -> "click.testing.Result":
+def run(*args: str):
     return CliRunner().invoke(cli, list(args), catch_exceptions=False)
 
 

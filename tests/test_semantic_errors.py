@@ -3,7 +3,6 @@ with one defect, pinned by expected.json: the full set of codes, the position of
 the code the file is named after, the did-you-mean help), plus the limits generated here."""
 from __future__ import annotations
 
-import json
 import re
 import sys
 from pathlib import Path

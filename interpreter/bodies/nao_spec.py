@@ -62,7 +62,7 @@ def nao_body_spec() -> BodySpec:
     add("sense/imu/angle", (3,), "torso AngleX, AngleY, AngleZ (on-board fusion)", "rad")
     add("sense/imu/accel", (3,), "accelerometer X, Y, Z in the torso frame (gravity included)", "m/s^2")
     add("sense/imu/gyro", (3,), "gyrometer X, Y, Z in the torso frame", "rad/s")
-    for axis, i in zip("XYZ", range(3)):
+    for axis in "XYZ":
         for fam, key in (("Angle", "angle"), ("Accelerometer", "accel"), ("Gyroscope", "gyro")):
             aliases[f"{dev}/InertialSensor/{fam}{axis}/Sensor/Value"] = f"sense/imu/{key}/{axis.lower()}"
             add(f"sense/imu/{key}/{axis.lower()}", (), f"{fam}{axis} of the inertial unit")
