@@ -371,3 +371,24 @@ def test_rendered_vision_agrees_with_projection_for_the_visible_ball() -> None:
     finally:
         proj.close()
         rend.close()
+
+
+def test_fixed_balls_stay_put_and_start_pose_is_applied() -> None:
+    from molc.interpreter.bodies import make_body
+    body = make_body("nao", mode="fixed", balls="fixed", start_pose={"LShoulderPitch": 1.2},
+                     seed=1)
+    try:
+        before = body.object_positions()["red_ball"].copy()
+        assert body.read(["sense/LShoulderPitch"])["sense/LShoulderPitch"] == \
+            pytest.approx(1.2, abs=1e-6)
+        # sweep the arm through the balls' place
+        body.write({"motor/LShoulderPitch": -0.2, "motor/LShoulderRoll": 0.3})
+        for _ in range(150):
+            body.step()
+        assert np.allclose(body.object_positions()["red_ball"], before, atol=1e-9)
+    finally:
+        body.close()
+    with pytest.raises(ValueError):
+        make_body("nao", balls="glued")
+    with pytest.raises(ValueError):
+        make_body("nao", start_pose={"LElbowRol": 0.0})

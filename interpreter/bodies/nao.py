@@ -115,13 +115,17 @@ class NaoBody:
     the default 0.1 lets it sag ~0.13 rad onto its toes), ``seed`` (for the first reset),
     ``vision`` ("projection": object centres projected through the top camera, fast;
     "render": the balls found by colour in a rendered 160 x 120 top-camera image (NAOqi's
-    kQQVGA), realistic: occlusion and the image's pixels count; the hands stay projected).
+    kQQVGA), realistic: occlusion and the image's pixels count; the hands stay projected),
+    ``balls`` ("loose": 50 g balls a touch can push away; "fixed": balls mounted in place, a
+    reaching target that stays put), ``start_pose`` (joint -> angle at reset, clipped to the
+    limits; the others start at the zero pose).
     """
 
     def __init__(self, mode: str = "fixed", gui: bool = False, scene: str = "table",
                  obstacle: bool = False, substeps: int | None = None, solver_iterations: int = 10,
                  ball_jitter: float = 0.01, position_gain: float = 0.3, seed: int = 0,
-                 vision: str = "projection") -> None:
+                 vision: str = "projection", balls: str = "loose",
+                 start_pose: Mapping[str, float] | None = None) -> None:
         if mode not in ("fixed", "free"):
             raise ValueError(f"NAO mode must be 'fixed' or 'free', got {mode!r}")
         if scene not in ("table", "none"):
@@ -129,6 +133,10 @@ class NaoBody:
         if vision not in ("projection", "render"):
             raise ValueError(f"NAO vision must be 'projection' or 'render', got {vision!r}")
         self.vision_mode = vision
+        if balls not in ("loose", "fixed"):
+            raise ValueError(f"NAO balls must be 'loose' or 'fixed', got {balls!r}")
+        self.balls = balls
+        self.start_pose = dict(start_pose or {})
         if substeps is None:
             substeps = 1 if mode == "fixed" else 2
         if substeps < 1 or solver_iterations < 1:
@@ -150,6 +158,9 @@ class NaoBody:
         self.position_gain = float(position_gain)
         self._urdf = nao_urdf(mode=mode, visuals=True)
         self._facts = {j["name"]: j for j in nao_spec_joints()}
+        unknown = sorted(set(self.start_pose) - set(self._facts))
+        if unknown:
+            raise ValueError(f"start_pose names no NAO joint: {', '.join(unknown)}")
         self._cam_link, self._cam_T = frame_offset("CameraTop_frame")
         self._closed = False
         self.reset(seed)
@@ -198,15 +209,16 @@ class NaoBody:
         self._inv_p, self._r_inv = np.array(inv_p), r_inv
         self._acc_in = np.array(inv_p) + r_inv @ np.array(ACCEL_XYZ)
         # Start pose: the zero pose clipped to the limits (ElbowRoll excludes 0, nao_facts §7).
-        self._q0 = {n: float(np.clip(0.0, self._facts[n]["lower"], self._facts[n]["upper"]))
-                    for n in self._facts}
+        self._q0 = {n: float(np.clip(self.start_pose.get(n, 0.0), self._facts[n]["lower"],
+                                     self._facts[n]["upper"])) for n in self._facts}
         for n in self._revolute:
             c.resetJointState(rid, self._joint_index[n], self._q0[n], 0.0)
         self._targets: dict[str, float] = {f"motor/{n}": self._q0[n] for n in self.spec.joints}
         for n in self._revolute:
             self._apply(n, self._q0[n])
         self.scene: Scene = build_scene(c, self._torso0, table=self.scene_name == "table",
-                                        obstacle=self.obstacle, rng=rng, jitter=self.ball_jitter)
+                                        obstacle=self.obstacle, rng=rng, jitter=self.ball_jitter,
+                                        fixed_balls=self.balls == "fixed")
         self._ankles = {"LFoot": self._link_index["l_ankle"], "RFoot": self._link_index["r_ankle"]}
         self._hands = {"L": self._link_index["l_gripper"], "R": self._link_index["r_gripper"]}
         self._head = self._link_index[self._cam_link]

@@ -63,8 +63,9 @@ def obstacle_positions() -> tuple[tuple[float, float, float], tuple[float, float
 
 
 def build_scene(client: Any, torso0: np.ndarray, table: bool, obstacle: bool,
-                rng: np.random.Generator, jitter: float) -> Scene:
-    """Create the scene in ``client``; ball positions jitter uniformly by ±``jitter`` metres."""
+                rng: np.random.Generator, jitter: float, fixed_balls: bool = False) -> Scene:
+    """Create the scene in ``client``; ball positions jitter uniformly by ±``jitter`` metres.
+    With ``fixed_balls`` the balls are static bodies (mass 0): touched, they stay put."""
     p = client
     import pybullet
 
@@ -87,7 +88,8 @@ def build_scene(client: Any, torso0: np.ndarray, table: bool, obstacle: bool,
             dx, dy = rng.uniform(-jitter, jitter, 2) if jitter > 0 else (0.0, 0.0)
             vis = p.createVisualShape(pybullet.GEOM_SPHERE, radius=BALL_RADIUS,
                                       rgbaColor=[*BALL_RGB[name], 1])
-            bid = p.createMultiBody(BALL_MASS, col, vis, [x0 + bx + dx, y0 + by + dy, top + BALL_RADIUS])
+            bid = p.createMultiBody(0.0 if fixed_balls else BALL_MASS, col, vis,
+                                    [x0 + bx + dx, y0 + by + dy, top + BALL_RADIUS])
             p.changeDynamics(bid, -1, lateralFriction=0.8, rollingFriction=0.002, spinningFriction=0.002)
             scene.balls[name] = bid
     if obstacle:
