@@ -14,13 +14,24 @@ Semantics chosen (where the paper leaves room):
   trigger). Propagation is breadth first from the initiators; every atom fires at most once per
   tick and the tick's activations are capped (``4 × number of atoms``), so a cycle circulates
   one loop per tick and never hangs a tick.
-* **Competing sources**: an input with several sources takes the value of the source with the
-  highest strength among those written so far (ties: source order); NaN if none was written.
-* **Path evolution** (Oja's rule, reward-modulated): after each tick, for every input with
-  several sources of an atom that fired, with x the one-hot vector of the source used and
-  y = w·x, ``w += eta * r * y * (x - y * w)``, where r = tanh of the change this tick of the sum
-  over games of their signed fitness values (negated for ``min``), i.e. the molecule's game
-  score change; strengths are then clipped to >= 1e-6 and normalised to sum 1.
+* **Competing sources** (paper, "Replication and Mutation of Actor Atoms": the routes of a
+  bypass "compete for control"): an actor atom's input with several sources reads *one* of
+  them, chosen at random with probability proportional to its strength among the sources
+  written so far (the Runner's own generator, seeded from ``seed``: same seed, same choices),
+  and holds that choice for an *episode* of ``episode`` ticks (or until the trial ends), so
+  that each route acts long enough to show what it does; NaN while no source was written.
+  Game atoms read their strongest written source (ties: source order) and do not learn.
+* **Path evolution** (Oja's rule, reward-modulated; Fernando, Vasas et al. 2011): at the end of
+  an episode in which the atom fired, the reward R "obtained by the downstream atom" is the
+  change over the episode of the sum over games of their signed fitness values (negated for
+  ``min``; games whose fitness was not yet written at the episode's start are left out), i.e.
+  how much the molecule's game score improved while that route was in control. With a running
+  baseline b and scale s per input (exponential means, rate 0.2, of R and of |R - b|: the
+  reward is centred and scale-free whatever the game's units), r = tanh((R - b) / s), x the
+  one-hot vector of the route used and y = w·x: ``w += eta * r * y * (x - y * w)``; strengths
+  are then clipped to >= ``min_strength`` (a weak route is still tried now and then) and
+  normalised to sum 1. :meth:`Runner.strengths` reads them; :attr:`Runner.path_episodes`
+  records every episode (trial, atom, input, source key, ticks, R).
 * **Games**: every game atom steps every tick (module order) after the actors, on memory. At the
   trial's end a game's score is its fitness key's value (negated for ``min``). It is credited to
   the actor atoms responsible for the keys the game observed: the writers of those keys seen in
@@ -124,14 +135,17 @@ def _jsonable(v: Any) -> Any:
 class Runner:
     """Runs trials of a :class:`Program` on a :class:`Body`, keeping the fitness books."""
 
-    def __init__(self, program: Program, body: Body, seed: int = 0, eta: float = 0.05,
+    def __init__(self, program: Program, body: Body, seed: int = 0, eta: float = 0.1,
                  max_activations: int | None = None, trace: TextIO | None = None,
-                 progress: Callable[[int], None] | None = None) -> None:
+                 progress: Callable[[int], None] | None = None, episode: int = 50,
+                 min_strength: float = 0.02) -> None:
         self.p = program
         self.body = body
         self.mem = program.memory
         self.seed = seed
         self.eta = eta
+        self.episode = max(1, int(episode))
+        self.min_strength = float(min_strength)
         self.max_activations = max_activations or 4 * max(1, len(program.atoms))
         self.trace = trace
         self.progress = progress
@@ -141,7 +155,15 @@ class Runner:
         #: (actor atom id, game) -> per-trial scores
         self.atom_scores: dict[tuple[str, str], list[float]] = {}
         self.trials: list[TrialResult] = []
-        self._oja_log: list[tuple[int, int, int]] = []
+        # path evolution: the Runner's own stream (a spawn key no atom of the compiler uses)
+        self._rng = np.random.default_rng(np.random.SeedSequence(abs(int(seed)),
+                                                                 spawn_key=(0x9A7E, 0)))
+        #: (atom index, input index) -> [source used, game scores at its start, ticks, fired]
+        self._episodes: dict[tuple[int, int], list[Any]] = {}
+        self._baselines: dict[tuple[int, int], list[float]] = {}  # -> [b, s]
+        self._scores_now: list[float] = []
+        #: one row per closed episode: (trial, atom id, input, source key, ticks, reward R)
+        self.path_episodes: list[tuple[int, str, str, str, int, float]] = []
         # only the sensor keys some atom reads are read from the body and written to memory
         # each tick: a NAO read of every key costs more than its physics step
         read = {s for a in program.atoms for ci in a.inputs for s in ci.slots}
@@ -165,6 +187,13 @@ class Runner:
         return {m: {g: (float(np.mean(v)) if v else NAN) for g, v in gs.items()}
                 for m, gs in out.items()}
 
+    def strengths(self, atom_id: str) -> dict[str, dict[str, float]]:
+        """The current strengths of the competing sources of ``atom_id``'s inputs (path
+        evolution): input name -> {source key: strength}; inputs with one source are left out."""
+        a = self.p.atom(atom_id)
+        return {ci.name: {k: float(w) for k, w in zip(ci.keys, ci.strengths)}
+                for ci in a.inputs if len(ci.slots) > 1}
+
     @property
     def sensor_keys(self) -> list[str]:
         """The body keys the program reads, the only ones read from the body each tick."""
@@ -180,7 +209,7 @@ class Runner:
         self.faults.append(AtomFault(a.molecule, a.name, s.line if s else None,
                                      s.col if s else None, tick, message))
 
-    def _inputs(self, a: CompiledAtom, chosen: list[int] | None) -> dict[str, Any]:
+    def _inputs(self, a: CompiledAtom, learn: bool) -> dict[str, Any]:
         mem = self.mem
         env: dict[str, Any] = {}
         for k, ci in enumerate(a.inputs):
@@ -189,18 +218,31 @@ class Runner:
                 v = mem.read_slot(slots[0])
                 env[ci.name] = NAN if v is None else v
                 continue
-            best, best_w = -1, -1.0
-            for j, s in enumerate(slots):
-                if mem.slot_written(s) and ci.strengths[j] > best_w:
-                    best, best_w = j, float(ci.strengths[j])
-            env[ci.name] = NAN if best < 0 else mem.read_slot(slots[best])
-            if chosen is not None and best >= 0:
-                self._oja_log.append((a.index, k, best))
+            if not learn:  # game atoms: the strongest written source
+                best, best_w = -1, -1.0
+                for j, s in enumerate(slots):
+                    if mem.slot_written(s) and ci.strengths[j] > best_w:
+                        best, best_w = j, float(ci.strengths[j])
+                env[ci.name] = NAN if best < 0 else mem.read_slot(slots[best])
+                continue
+            ep = self._episodes.get((a.index, k))
+            if ep is None or not mem.slot_written(slots[ep[0]]):
+                written = [j for j, s in enumerate(slots) if mem.slot_written(s)]
+                if not written:
+                    env[ci.name] = NAN
+                    continue
+                w = np.array([ci.strengths[j] for j in written], dtype=float)
+                j = written[int(self._rng.choice(len(written), p=w / w.sum()))] \
+                    if len(written) > 1 else written[0]
+                ep = [j, list(self._scores_now), 0, False]
+                self._episodes[(a.index, k)] = ep
+            ep[3] = True
+            env[ci.name] = mem.read_slot(slots[ep[0]])
         return env
 
     def _fire(self, a: CompiledAtom, tick: int, t: float, writes: list | None) -> tuple[bool, Any]:
         """Step atom ``a``; returns (fired, outputs mapping or None)."""
-        env = self._inputs(a, [] if a.kind == "actor" else None)
+        env = self._inputs(a, a.kind == "actor")
         if a.condition is not None:
             cenv = dict(a.registers)
             cenv.update(env)
@@ -249,7 +291,8 @@ class Runner:
         n_atoms = len(p.atoms)
         pending = [False] * n_atoms
         motor_writers: set[str] = set()
-        last_total = self._game_total()
+        self._episodes.clear()
+        self._scores_now = self._game_scores()
         ended_by = "time"
         activations = 0
         tick = 0
@@ -277,7 +320,6 @@ class Runner:
             next_pending = [False] * n_atoms
             motors: dict[str, float] = {}
             budget = self.max_activations
-            self._oja_log.clear()
             end = None
             while queue and budget > 0:
                 i = queue.popleft()
@@ -338,11 +380,13 @@ class Runner:
             if motors:
                 body.write(motors)
             body.step()
-            if self._competing:  # path evolution needs the game-score change of the tick
-                total = self._game_total()
-                if self._oja_log:
-                    self._oja(total - last_total)
-                last_total = total
+            if self._competing and self._episodes:  # path evolution (module doc)
+                self._scores_now = self._game_scores()
+                for key in list(self._episodes):
+                    ep = self._episodes[key]
+                    ep[2] += 1
+                    if ep[2] >= self.episode:
+                        self._close_episode(key, trial)
             if trace is not None:
                 sensed = {k: _jsonable(readings[k]) for k in sensor_keys}
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
@@ -353,6 +397,10 @@ class Runner:
                 ended_by = end
                 break
         done = tick + 1 if ticks else 0
+        if self._competing:
+            self._scores_now = self._game_scores()
+            for key in list(self._episodes):
+                self._close_episode(key, trial)
         if self.progress is not None:
             self.progress(done % 50 if ended_by == "time" else ticks - (done - done % 50))
         scores: dict[str, float] = {}
@@ -380,30 +428,48 @@ class Runner:
         return result
 
     # ------------------------------------------------------------- helpers
-    def _game_total(self) -> float:
-        total = 0.0
+    def _game_scores(self) -> list[float]:
+        """Each game's signed fitness value now (NaN while unwritten or not finite)."""
+        out = []
         for g in self.p.games:
             v = self.mem.read_slot(g.fitness_slot)
-            if v is None:
-                continue
-            x = float(np.mean(v))
-            if math.isfinite(x):
-                total += -x if g.goal == "min" else x
-        return total
+            x = NAN
+            if v is not None:
+                try:
+                    x = float(np.mean(v))
+                except (TypeError, ValueError):
+                    x = NAN
+            out.append(-x if g.goal == "min" else x)
+        return out
 
-    def _oja(self, delta: float) -> None:
-        r = math.tanh(delta)
+    def _close_episode(self, key: tuple[int, int], trial: int) -> None:
+        """End the episode of competing input ``key``; Oja's rule on its strengths."""
+        j, start, ticks, fired = self._episodes.pop(key)
+        if not fired or ticks == 0:
+            return
+        R = sum(b - a for a, b in zip(start, self._scores_now)
+                if math.isfinite(a) and math.isfinite(b))
+        ai, k = key
+        ci = self.p.atoms[ai].inputs[k]
+        self.path_episodes.append((trial, self.p.atoms[ai].id, ci.name, ci.keys[j], ticks,
+                                   float(R)))
+        st = self._baselines.get(key)  # [baseline, scale]
+        if st is None:  # the first episode only sets the baseline and the scale
+            self._baselines[key] = [float(R), abs(float(R))]
+            return
+        b, s = st
+        dev = R - b
+        r = math.tanh(dev / s) if s > 1e-12 else 0.0
+        st[0], st[1] = b + 0.2 * dev, s + 0.2 * (abs(dev) - s)
         if r == 0.0:
             return
-        for ai, k, j in self._oja_log:
-            ci = self.p.atoms[ai].inputs[k]
-            w = ci.strengths
-            x = np.zeros_like(w)
-            x[j] = 1.0
-            y = float(w @ x)
-            w = w + self.eta * r * y * (x - y * w)
-            w = np.maximum(w, 1e-6)
-            ci.strengths = w / w.sum()
+        w = ci.strengths
+        x = np.zeros_like(w)
+        x[j] = 1.0
+        y = float(w @ x)
+        w = w + self.eta * r * y * (x - y * w)
+        w = np.maximum(w, self.min_strength)
+        ci.strengths = w / w.sum()
 
     def _responsible(self, observed: list[int], motor_writers: set[str]) -> list[str]:
         p, mem = self.p, self.mem

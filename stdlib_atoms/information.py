@@ -17,13 +17,17 @@ from .contract import AtomType, ParamKind, ParamSpec, PortSpec
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
 
-def quantise(a: np.ndarray, bins: int) -> np.ndarray:
+def quantise(a: np.ndarray, bins: int, resolution: float = 0.0) -> np.ndarray:
     """Equal-width binning of each column of ``a`` (n x d) over its own [min, max] into ``bins``
-    cells, then one joint label per row (mixed radix). A constant column is one cell."""
+    cells, then one joint label per row (mixed radix). A constant column is one cell. With
+    ``resolution`` > 0 no cell is narrower than ``resolution`` (the signal's units, e.g. a joint
+    encoder's step): a column that varies by less than that within the window is one cell, so
+    numerical noise (a still joint jittering by 1e-10 rad) is not binned into information."""
     a = np.asarray(a, dtype=float).reshape(len(a), -1)
     lo, hi = a.min(axis=0), a.max(axis=0)
-    width = np.where(hi > lo, hi - lo, 1.0)
-    cells = np.clip(np.floor((a - lo) / width * bins), 0, bins - 1).astype(np.int64)
+    cell = np.maximum((hi - lo) / bins, resolution)
+    cell = np.where(cell > 0, cell, 1.0)
+    cells = np.clip(np.floor((a - lo) / cell), 0, bins - 1).astype(np.int64)
     if cells.shape[1] == 1:
         return cells[:, 0]
     labels = np.zeros(len(a), dtype=np.int64)
@@ -46,12 +50,14 @@ def discrete_mi(lx: np.ndarray, ly: np.ndarray) -> float:
 
     ix, iy = compact(lx), compact(ly)
     nx, ny = int(ix.max()) + 1, int(iy.max()) + 1
+    if nx == 1 or ny == 1:  # a constant sequence shares no information (exactly, not ~1e-18)
+        return 0.0
     joint = np.bincount(ix * ny + iy, minlength=nx * ny).reshape(nx, ny).astype(float)
     pxy = joint / n
     px, py = pxy.sum(axis=1), pxy.sum(axis=0)
     nz = pxy > 0
     mi = float(np.sum(pxy[nz] * (np.log(pxy[nz]) - np.log(np.outer(px, py)[nz]))))
-    return max(0.0, mi)
+    return mi if mi > 1e-12 else 0.0  # rounding of exactly independent labels reads as 0
 
 
 def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3) -> float:
@@ -109,7 +115,8 @@ class MutualInformation(_Series):
     """Mutual information I(x[t-lag]; y[t]) over the last ``window`` sample pairs. ``binned``:
     equal-width binning of each signal over its range in the window into ``bins`` cells (joint
     cells for vectors), plug-in estimate (equal to ``sklearn.metrics.mutual_info_score`` of the
-    same labels). ``knn``: the KSG estimator with ``k`` neighbours (Kraskov et al. 2004). The
+    same labels); ``resolution`` > 0 makes no cell narrower than that (see :func:`quantise`).
+    ``knn``: the KSG estimator with ``k`` neighbours (Kraskov et al. 2004). The
     detector of sensorimotor contingencies of Fig. 7 (bind x to a motor key, y to a sensor key;
     0 until 4 (binned) or k+2 (knn) pairs are in)."""
 
@@ -120,6 +127,8 @@ class MutualInformation(_Series):
         ParamSpec("bins", I, 8, 2, 64, doc="cells per signal (binned)"),
         ParamSpec("k", I, 3, 1, 20, doc="neighbours (knn)"),
         ParamSpec("lag", I, 0, 0, 100, doc="x is taken lag ticks before y"),
+        ParamSpec("resolution", F, 0.0, 0.0, 1e6,
+                  doc="smallest bin width, signal units (binned); 0 = none"),
     )
     inputs = (PortSpec("x", None), PortSpec("y", None))
     outputs = (PortSpec("value", (), doc="nats"),)
@@ -157,7 +166,8 @@ class MutualInformation(_Series):
         with np.errstate(all="ignore"):
             if knn:
                 return ksg_mi(X, Y, int(self.p["k"]))
-            return discrete_mi(quantise(X, int(self.p["bins"])), quantise(Y, int(self.p["bins"])))
+            bins, res = int(self.p["bins"]), float(self.p.get("resolution", 0.0))
+            return discrete_mi(quantise(X, bins, res), quantise(Y, bins, res))
 
 
 class PredictiveInformation(_Series):

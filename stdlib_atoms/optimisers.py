@@ -27,12 +27,16 @@ class _HeldReward:
     """Averages the reward credited to the candidate emitted at the previous tick: the reward
     read at tick k is the consequence of the parameters written at tick k-1 or earlier."""
 
-    def __init__(self) -> None:
+    def __init__(self, skip: int = 0) -> None:
         self.total, self.n, self.emitted = 0.0, 0, False
+        self.skip = skip  # finite rewards still to be ignored (settling after a change)
 
     def credit(self, reward: Any, sign: float) -> None:
         r = scalar(reward, math.nan)
         if self.emitted and math.isfinite(r):
+            if self.skip > 0:
+                self.skip -= 1
+                return
             self.total += sign * r
             self.n += 1
 
@@ -56,6 +60,11 @@ class HillClimber(AtomType):
     to [low, high]; with ``integer`` they are integers, incumbent +- max(1, |round(N(0,
     sigma^2))|) (for searching over indices, e.g. sensor-motor pairs, Fig. 7). The start point
     is the ``params`` register, else uniform in [low, high] from the injected generator.
+    ``settle`` > 0 ignores the rewards of the first ``settle`` ticks of every evaluation (a plant
+    or a windowed measure that still reflects the previous parameters, e.g. Fig. 7's mutual
+    information over a time window after the pair changed). ``accept_ties`` accepts a candidate
+    that scores exactly as well as the incumbent (neutral drift, as in the (1+1) EA), so the
+    climber can cross a plateau such as the many sensor-motor pairs with zero information.
     Specific mutation: sigma, p_worse, or flip the goal ("minimize rather than maximize").
     """
 
@@ -69,6 +78,8 @@ class HillClimber(AtomType):
         ParamSpec("high", F, 1.0),
         ParamSpec("hold", I, 10, 1, 10000, doc="ticks each candidate is evaluated"),
         ParamSpec("integer", B, False, doc="search integers in [low, high]"),
+        ParamSpec("settle", I, 0, 0, 10000, doc="ticks of each evaluation not scored"),
+        ParamSpec("accept_ties", B, False, doc="accept a candidate scoring as well as the best"),
     )
     inputs = (PortSpec("reward", ()),)
     outputs = (PortSpec("params", None, doc="scalar for size 1, else a vector of size"),)
@@ -112,7 +123,7 @@ class HillClimber(AtomType):
         self._cand = self._best.copy()
         self._best_r: float | None = None
         self._trying = False  # False: scoring the incumbent; True: scoring a candidate
-        self._held = _HeldReward()
+        self._held = _HeldReward(int(self.p.get("settle", 0)))
 
     def _project(self, x: np.ndarray) -> np.ndarray:
         lo, hi = _bounds(self.p)
@@ -138,10 +149,12 @@ class HillClimber(AtomType):
         self._held.credit(inputs.get("reward", math.nan), sign)
         if self._held.n >= int(self.p["hold"]):
             score = self._held.take()
+            self._held.skip = int(self.p.get("settle", 0))
             if not self._trying:
                 self._best_r = score
                 self._cand, self._trying = self._propose(), True
             elif (self._best_r is None or score > self._best_r
+                  or (self.p.get("accept_ties", False) and score == self._best_r)
                   or self.rng.random() < float(self.p["p_worse"])):
                 self._best, self._best_r = self._cand, score
                 self._cand = self._propose()
