@@ -100,6 +100,8 @@ def _truth(v: Value) -> Value:
 
 def holds(v: Value) -> bool:
     """Whether a condition's value holds: every element nonzero (NaN never holds)."""
+    if type(v) is float:  # the common case, every tick of every conditioned atom
+        return v != 0.0 and v == v
     a = np.asarray(v, dtype=float)
     return bool(a.size) and bool(np.all((a != 0) & ~np.isnan(a)))
 

@@ -102,6 +102,15 @@ class Sensor(AtomType):
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("x", math.nan)
+        mode = self.p["mode"]
+        if type(raw) is float and mode != "zscore":  # a scalar reading: plain Python, per tick
+            if raw != raw:
+                prev = self._last
+                raw = float(prev[0]) if prev is not None and prev.size == 1 else 0.0
+            x = min(BIG, max(-BIG, raw))
+            self._last = np.array([x])
+            return {"value": x if mode == "raw" else min(BIG, max(
+                -BIG, self.p["scale"] * x + self.p["offset"]))}
         tmpl = value(raw)
         x = vector(raw, math.nan)
         if not np.all(np.isfinite(x)):  # hold the last finite value of each component
@@ -109,7 +118,6 @@ class Sensor(AtomType):
             x = np.where(np.isfinite(x), x, prev)
         x = np.clip(np.nan_to_num(x, nan=0.0, posinf=BIG, neginf=-BIG), -BIG, BIG)  # a copy
         self._last = x
-        mode = self.p["mode"]
         if mode == "raw":
             y = x
         elif mode == "scale":
