@@ -364,8 +364,15 @@ def main(argv: Sequence[str] | None = None) -> None:
 @click.option("--vision", type=click.Choice(["projection", "render"]), default="projection",
               show_default=True, help="NAO camera: project object centres (fast) or find the "
               "balls in a rendered image (realistic, slower).")
+@click.option("--balls", type=click.Choice(["loose", "fixed"]), default="loose", show_default=True,
+              help="NAO balls: loose 50 g balls a touch can push away, or fixed in place (a "
+              "reaching target that stays put).")
+@click.option("--start-pose", "start_pose", default="", metavar="JOINT=ANGLE,...",
+              help="NAO joint angles (rad) at every reset, e.g. "
+              "'LShoulderPitch=-0.2,LShoulderRoll=0.3'; the other joints start at zero.")
 def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int, gui: bool,
-        trace_path: str | None, as_json: bool, obstacle: bool, mode: str, vision: str) -> None:
+        trace_path: str | None, as_json: bool, obstacle: bool, mode: str, vision: str,
+        balls: str = "loose", start_pose: str = "") -> None:
     """Run the molecules of FILE on a simulated body and print fitness per actor per game.
 
     Without FILE, runs the packaged reacting_to_resistance.mol (paper, Fig. 4). Exits 1 if the
@@ -403,8 +410,14 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
         sys.exit(EXIT_PROBLEMS)
     opts: dict[str, Any] = {"obstacle": obstacle, "seed": seed}
     if body_name == "nao":
-        opts.update(mode=mode, gui=gui, vision=vision)
-    body = make_body(body_name, **opts)
+        opts.update(mode=mode, gui=gui, vision=vision, balls=balls)
+        if start_pose.strip():
+            opts["start_pose"] = _start_pose(start_pose)
+    try:
+        body = make_body(body_name, **opts)
+    except ValueError as exc:  # e.g. a start pose naming no NAO joint
+        _echo_err(f"molc run: {exc}")
+        sys.exit(EXIT_USAGE)
     trace = open(trace_path, "w", encoding="utf-8") if trace_path else None
     ticks_total = trials * int(round(seconds / spec.tick_seconds))
     from rich.console import Console
@@ -440,3 +453,19 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
             t.add_row(mol, *[f"{row[g]:.6g}" if g in row else "-" for g in games])
         Console().print(t)
     sys.exit(EXIT_OK)
+
+
+def _start_pose(text: str) -> dict[str, float]:
+    """``--start-pose`` 'Joint=angle,...' as a mapping; a malformed entry is a usage error."""
+    pose: dict[str, float] = {}
+    for item in (x.strip() for x in text.replace(";", ",").split(",")):
+        if not item:
+            continue
+        name, eq, value = item.partition("=")
+        try:
+            if not eq or not name.strip():
+                raise ValueError
+            pose[name.strip()] = float(value)
+        except ValueError:
+            raise click.BadParameter(f"{item!r} is not JOINT=ANGLE", param_hint="--start-pose")
+    return pose

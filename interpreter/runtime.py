@@ -30,7 +30,8 @@ Semantics chosen (where the paper leaves room):
   reward is centred and scale-free whatever the game's units), r = tanh((R - b) / s), x the
   one-hot vector of the route used and y = w·x: ``w += eta * r * y * (x - y * w)``; strengths
   are then clipped to >= ``min_strength`` (a weak route is still tried now and then) and
-  normalised to sum 1. :meth:`Runner.strengths` reads them; :attr:`Runner.path_episodes`
+  normalised to sum 1 (``eta`` 0: path evolution off, the strengths stay as written, a route
+  of strength 0 is never drawn). :meth:`Runner.strengths` reads them; :attr:`Runner.path_episodes`
   records every episode (trial, atom, input, source key, ticks, R).
 * **Games**: every game atom steps every tick (module order) after the actors, on memory. At the
   trial's end a game's score is its fitness key's value (negated for ``min``). It is credited to
@@ -461,7 +462,7 @@ class Runner:
         dev = R - b
         r = math.tanh(dev / s) if s > 1e-12 else 0.0
         st[0], st[1] = b + 0.2 * dev, s + 0.2 * (abs(dev) - s)
-        if r == 0.0:
+        if r == 0.0 or self.eta == 0.0:  # eta 0: path evolution off, strengths as written
             return
         w = ci.strengths
         x = np.zeros_like(w)
