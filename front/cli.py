@@ -325,24 +325,6 @@ def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
                f"{next(iter(spec.aliases), '')})")
 
 
-# ---------------------------------------------------------------- entry point
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """Console entry: run the CLI; turn an internal bug into exit 3 with a report."""
-    try:
-        cli.main(args=list(argv) if argv is not None else None, prog_name="molc",
-                 standalone_mode=True)
-    except SystemExit:
-        raise
-    except KeyboardInterrupt:
-        _echo_err("molc: interrupted")
-        sys.exit(130)
-    except Exception:  # a bug in molc, not in the user's input
-        _echo_err("molc: internal error (this is a bug in molc; please report it with the "
-                  "command and input)\n" + traceback.format_exc())
-        sys.exit(EXIT_INTERNAL)
-
-
 # ---------------------------------------------------------------- run
 
 @cli.command()
@@ -469,3 +451,21 @@ def _start_pose(text: str) -> dict[str, float]:
         except ValueError:
             raise click.BadParameter(f"{item!r} is not JOINT=ANGLE", param_hint="--start-pose")
     return pose
+
+
+# ---------------------------------------------------------------- entry point
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Console entry: run the CLI; turn an internal bug into exit 3 with a report."""
+    try:
+        cli.main(args=list(argv) if argv is not None else None, prog_name="molc",
+                 standalone_mode=True)
+    except SystemExit:
+        raise
+    except KeyboardInterrupt:
+        _echo_err("molc: interrupted")
+        sys.exit(130)
+    except Exception:  # a bug in molc, not in the user's input
+        _echo_err("molc: internal error (this is a bug in molc; please report it with the "
+                  "command and input)\n" + traceback.format_exc())
+        sys.exit(EXIT_INTERNAL)
