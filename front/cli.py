@@ -449,7 +449,8 @@ def _start_pose(text: str) -> dict[str, float]:
                 raise ValueError
             pose[name.strip()] = float(value)
         except ValueError:
-            raise click.BadParameter(f"{item!r} is not JOINT=ANGLE", param_hint="--start-pose")
+            raise click.BadParameter(f"{item!r} is not JOINT=ANGLE",
+                                     param_hint="--start-pose") from None
     return pose
 
 
