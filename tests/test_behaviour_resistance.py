@@ -1,7 +1,7 @@
-"""Issue 4's acceptance for two of the paper's behaviours, measured on the simulated NAO with
-fixed seeds against controls (Fernando & Vasas 2013, Fig. 4 "Reacting to resistance" and Fig. 6
-"Visual reaching"). The packaged molecules are run as they ship; the controls are the same
-molecule text with one parameter changed or the obstacle removed."""
+"""Reacting to resistance (Fernando & Vasas 2013, Fig. 4), measured on the simulated NAO with
+fixed seeds against controls. The packaged molecule is run as it ships; the controls are the
+same molecule text with one parameter changed or the obstacle removed. (Fig. 6 is in
+test_behaviour_reaching.py.)"""
 from __future__ import annotations
 
 from pathlib import Path
