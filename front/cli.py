@@ -189,14 +189,14 @@ def mutants(file: str, count: int, seed: int, op: str | None, out_dir: str | Non
     if op is not None and op not in OPERATORS:
         raise click.BadParameter(f"unknown operator {op!r}; choose from "
                                  + ", ".join(OPERATORS), param_hint="--op")
+    env = Env(_registry(), _body_spec(body))
     try:
-        module, text = load_module(_read(file), file, registry=_registry(),
-                                   body=_body_spec(body), strict=True)
+        module, text = load_module(_read(file), file, registry=env.registry, body=env.body,
+                                   strict=True)
     except MolError as exc:
         for d in exc.diagnostics:
             _echo_err(d.render(exc.source))
         sys.exit(EXIT_PROBLEMS)
-    env = Env(_registry(), _body_spec(body))
     children = np.random.SeedSequence(seed).spawn(count)
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)

@@ -241,7 +241,7 @@ class Runner:
             env[ci.name] = mem.read_slot(slots[ep[0]])
         return env
 
-    def _fire(self, a: CompiledAtom, tick: int, t: float, writes: list | None) -> tuple[bool, Any]:
+    def _fire(self, a: CompiledAtom, tick: int, t: float) -> tuple[bool, Any]:
         """Step atom ``a``; returns (fired, outputs mapping or None)."""
         env = self._inputs(a, a.kind == "actor")
         if a.condition is not None:
@@ -271,7 +271,7 @@ class Runner:
     def _run_trial(self, seconds: float) -> TrialResult:
         p, mem, body = self.p, self.mem, self.body
         trial = len(self.trials)
-        readings = body.reset(self.seed + trial)
+        body.reset(self.seed + trial)
         mem.clear()
         mem.clear_provenance()
         for gi in (i for g in p.games for i in g.atoms):
@@ -282,6 +282,7 @@ class Runner:
             if live else None
         molecule = p.atoms[chosen].molecule if chosen is not None else None
         starters = [i for i in live if p.atoms[i].molecule == molecule]
+        is_starter = set(starters)
         for i in starters:
             self.activation_counts[i] += 1
         ticks = int(round(seconds / p.spec.tick_seconds))
@@ -330,7 +331,7 @@ class Runner:
                 if fired[i] or self.disabled[i]:
                     continue
                 budget -= 1
-                ok, out = self._fire(a, tick, t, writes)
+                ok, out = self._fire(a, tick, t)
                 if not ok:
                     continue
                 fired[i] = True
@@ -351,7 +352,7 @@ class Runner:
                         motors[mk] = float(v)
                         motor_writers.add(a.id)
                     for r in readers.get(s, ()):
-                        if self.disabled[r] or r in starters:
+                        if self.disabled[r] or r in is_starter:
                             continue
                         if fired[r]:
                             next_pending[r] = True
@@ -365,7 +366,7 @@ class Runner:
                     ga = p.atoms[gi]
                     if self.disabled[gi]:
                         continue
-                    ok, out = self._fire(ga, tick, t, writes)
+                    ok, out = self._fire(ga, tick, t)
                     if not ok or not out:
                         if ok and ga.ends_trial and out is not None:
                             end = ga.id
