@@ -392,3 +392,256 @@ def test_fixed_balls_stay_put_and_start_pose_is_applied() -> None:
         make_body("nao", balls="glued")
     with pytest.raises(ValueError):
         make_body("nao", start_pose={"LElbowRol": 0.0})
+
+
+# -- the per-program sensor reader -------------------------------------------------------------
+
+def _bits(value):
+    """What the reader promises: the same Python type, dtype, shape and bytes as read()."""
+    a = np.asarray(value)
+    return type(value), a.dtype.str, a.shape, a.tobytes()
+
+
+def _assert_reader_is_read(body, keys, ticks=5, seed=3):
+    """reader(keys)() == [read(keys)[k] ...] bitwise, ticking, and across a reset made after the
+    reader was built (the NAO's read has no side effects, so the two can be interleaved)."""
+    spec = body.spec
+    canon = [spec.resolve(k) for k in keys]
+    reader = body.reader(keys)
+
+    def same():
+        got, ref = reader(), body.read(canon)
+        assert isinstance(got, list) and len(got) == len(keys)
+        assert [_bits(v) for v in got] == [_bits(ref[k]) for k in canon], keys
+
+    body.write({"motor/LElbowRoll": -1.0, "motor/HeadYaw": 0.3, "motor/HeadPitch": 0.45,
+                "motor/LShoulderPitch": 0.4, "motor/LHipYawPitch": -0.2})
+    same()
+    for _ in range(ticks):
+        body.step()
+        same()
+    body.reset(seed)
+    same()
+    body.write({"motor/LElbowRoll": -0.5})
+    for _ in range(ticks):
+        body.step()
+        same()
+
+
+NAO_SUBSETS = [
+    ["sense/LElbowRoll"],
+    ["sense/LElbowRoll", "sense/time"],
+    ["sense/time", "sense/fall"],
+    ["sense/LElbowRoll/velocity", "sense/HeadYaw", "sense/LElbowRoll", "sense/fall", "sense/time"],
+    ["sense/LKneePitch", "sense/LKneePitch/velocity", "sense/RHipYawPitch"],  # rigid in fixed mode
+    ["Device/SubDeviceList/LElbowRoll/Position/Sensor/Value", "sense/LElbowRoll", "sense/LElbowRoll"],
+    ["sense/imu/angle", "sense/HeadYaw", "sense/imu/accel/z", "sense/fsr/LFoot/total", "sense/com"],
+    ["sense/hand/L", "sense/time", "sense/hand/R"],
+]
+VISION_SUBSETS = [
+    ["vision/red_ball", "vision/red_ball/visible", "sense/HeadYaw", "vision/salient"],
+    ["sense/LElbowRoll", "vision/LHand/visible", "vision/LHand", "sense/imu/gyro", "sense/time"],
+]
+
+
+@pytest.mark.parametrize("mode", ["fixed", "free"])
+@pytest.mark.parametrize("vision", [False, True])
+def test_nao_reader_is_read(mode, vision):
+    body = make_body("nao", mode=mode, obstacle=True)
+    try:
+        for keys in VISION_SUBSETS if vision else NAO_SUBSETS:
+            _assert_reader_is_read(body, keys)
+        _assert_reader_is_read(body, sorted(body.spec.sensors), ticks=2)  # every key at once
+    finally:
+        body.close()
+
+
+def test_nao_reader_with_rendered_vision():
+    body = make_body("nao", mode="fixed", vision="render", seed=3)
+    try:
+        _assert_reader_is_read(body, VISION_SUBSETS[0], ticks=2)
+    finally:
+        body.close()
+
+
+def test_nao_reader_values_are_plain():
+    """Joint angles stay Python floats (not numpy scalars); arrays are arrays."""
+    with make_body("nao", mode="fixed") as body:
+        angle, t, com = body.reader(["sense/LElbowRoll", "sense/time", "sense/com"])()
+        assert type(angle) is float and type(t) is float and t == 0.0
+        assert isinstance(com, np.ndarray) and com.shape == (3,)
+        body.step()
+        assert body.reader(["sense/time"])() == [0.01]
+
+
+def test_nao_reader_survives_a_rebuilt_world():
+    """The reader looks its body and joint ids up again after each world build (reset), so it
+    stays right even when a rebuilt world numbers its bodies differently."""
+    with make_body("nao", mode="fixed") as body:
+        keys = ["sense/LElbowRoll", "sense/HeadYaw"]
+        reader = body.reader(keys)
+        body.write({"motor/LElbowRoll": -1.0})
+        for _ in range(30):
+            body.step()
+        before, robot = reader(), body.robot
+        load = body._pb.loadURDF  # from now on an extra body comes first: the robot's id moves
+        body._pb.loadURDF = lambda *a, **kw: (body._pb.createMultiBody(0.1), load(*a, **kw))[1]
+        body.reset(0)
+        assert body.robot != robot
+        after = reader()
+        assert after != before and after == [body.read(keys)[k] for k in keys]
+        _assert_reader_is_read(body, keys + ["sense/hand/L"], ticks=2)
+
+
+@pytest.mark.parametrize("keys", [["sense/Tail"], ["motor/LElbowRoll"], ["sense/time", "vision/cat"]])
+def test_reader_rejects_unknown_keys_when_built(nao_fixed, keys):
+    from molc.interpreter.bodies.protocol import sensor_reader
+
+    for make in (nao_fixed.reader, make_body("arm").reader,
+                 lambda k: sensor_reader(_FakeBody(), k)):
+        with pytest.raises(ValueError, match="no sensor key"):
+            make(keys)
+
+
+def test_reader_after_close_raises_like_read():
+    body = make_body("nao", mode="fixed", scene="none")
+    reader = body.reader(["sense/LElbowRoll", "sense/time"])
+    reader()
+    body.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        body.read(["sense/LElbowRoll"])
+    with pytest.raises(RuntimeError, match="closed"):
+        reader()
+    arm = make_body("arm")  # nothing to release: read and reader both keep working
+    arm_reader = arm.reader(["sense/Elbow"])
+    arm.close()
+    assert arm_reader() == [arm.read()["sense/Elbow"]]
+
+
+ARM_SUBSETS = [["sense/Elbow"], ["sense/Elbow", "sense/time"],
+               ["vision/ball", "vision/hand/visible", "sense/hand", "vision/hand", "sense/Pan/velocity"],
+               ["vision/ball/visible", "sense/Shoulder", "sense/Shoulder"],
+               sorted(planar_arm_spec().sensors)]
+
+
+@pytest.mark.parametrize("options", [{}, {"obstacle": True}, {"noise": 0.01}])
+def test_arm_reader_is_read(options):
+    """Two arms on the same seed, one read through read(), one through the reader: the same run
+    bitwise, noise included (the reader draws it as read does)."""
+    for keys in ARM_SUBSETS:
+        a, b = make_body("arm", seed=5, **options), make_body("arm", seed=5, **options)
+        reader = b.reader(keys)
+        got, want = [], []
+        for t in range(60):
+            if t in (0, 20):
+                cmd = {"motor/Elbow": 2.2 - t / 20, "motor/Pan": -0.3 + t / 40, "motor/Shoulder": 0.4}
+                a.write(cmd)
+                b.write(cmd)
+            if t == 40:
+                a.reset(9)
+                b.reset(9)
+            got.append([_bits(v) for v in reader()])
+            ref = a.read(keys)  # once per tick, as the reader: each read draws the noise
+            want.append([_bits(ref[k]) for k in keys])
+            a.step()
+            b.step()
+        assert got == want, keys
+
+
+class _FakeBody:
+    """A body without ``reader``: a counter and a constant vector."""
+
+    spec = planar_arm_spec()
+
+    def __init__(self):
+        self.reads = []
+        self.ticks = 0
+
+    def read(self, keys=None):
+        self.reads.append(list(keys))
+        return {"sense/time": self.ticks * 0.01, "sense/hand": np.array([1.0, 2.0]),
+                "sense/Elbow": 0.3, "sense/Shoulder": 0.0}
+
+    def step(self):
+        self.ticks += 1
+
+
+def test_sensor_reader_falls_back_to_read():
+    from molc.interpreter.bodies.protocol import sensor_reader
+
+    fake = _FakeBody()
+    reader = sensor_reader(fake, ["sense/time", "sense/hand"])
+    assert fake.reads == []  # nothing read until called
+    t0, hand = reader()
+    fake.step()
+    assert reader()[0] == 0.01 and t0 == 0.0
+    assert np.array_equal(hand, [1.0, 2.0])
+    assert fake.reads == [["sense/time", "sense/hand"]] * 2
+
+
+def test_sensor_reader_uses_the_bodys_reader_but_not_a_wrappers_inner_one():
+    """A wrapper that overrides read and hands the rest on (the behaviour tests' recorders)
+    must still see every read: the inner body's reader would bypass it."""
+    from molc.interpreter.bodies.protocol import sensor_reader
+
+    class Recorder:
+        def __init__(self, body):
+            self.body, self.log = body, []
+
+        def read(self, keys=None):
+            self.log.append(keys)
+            return self.body.read(keys)
+
+        def __getattr__(self, name):
+            return getattr(self.body, name)
+
+    arm = make_body("arm")
+    calls = []
+    arm.read = lambda keys=None, _read=arm.read: calls.append(keys) or _read(keys)
+    sensor_reader(arm, ["sense/Elbow"])()
+    assert calls == []  # the body's own reader: read is not called
+    rec = Recorder(arm)
+    assert sensor_reader(rec, ["sense/Elbow"])() == [arm.read()["sense/Elbow"]]
+    assert rec.log == [["sense/Elbow"]]
+
+
+def test_checker_reports_a_reader_that_disagrees():
+    from molc.interpreter.bodies import PlanarArmBody
+
+    class Stale(PlanarArmBody):
+        def reader(self, keys):
+            first = self.read(keys)  # frozen at construction: wrong after a step
+            return lambda: [first[self.spec.resolve(k)] for k in keys]
+
+    class Numpy(PlanarArmBody):
+        def reader(self, keys):
+            inner = super().reader(keys)
+            return lambda: [np.float64(v) if isinstance(v, float) else v for v in inner()]
+
+    class Lenient(PlanarArmBody):
+        def reader(self, keys):
+            return lambda: [self.read()[k] for k in keys if k in self.spec.sensors]
+
+    assert any("disagrees bitwise" in p for p in check_body(Stale()))
+    assert any("disagrees bitwise" in p for p in check_body(Numpy()))
+    text = "\n".join(check_body(Lenient()))
+    assert "unknown key" in text
+
+
+def test_step_with_a_push_pending_then_without():
+    """The lean step: a push of n ticks is the same as n one-tick pushes, then plain stepping."""
+    force = (0.0, 40.0, 0.0)
+    runs = []
+    for how in ("none", "three ticks", "one tick thrice"):
+        with make_body("nao", mode="free", scene="none") as body:
+            if how == "three ticks":
+                body.push(force, ticks=3)
+            for t in range(10):
+                if how == "one tick thrice" and t < 3:
+                    body.push(force, ticks=1)
+                body.step()
+            assert body._push_ticks == 0
+            runs.append(body.read(["sense/imu/angle", "sense/com"]))
+    assert not np.array_equal(runs[0]["sense/com"], runs[1]["sense/com"])
+    for key in runs[1]:
+        assert _bits(runs[1][key]) == _bits(runs[2][key]), key

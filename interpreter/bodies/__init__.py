@@ -9,7 +9,7 @@ from typing import Any, Callable
 
 from .nao_spec import nao_body_spec
 from .planar_arm import PlanarArmBody, planar_arm_spec
-from .protocol import Body, check_body
+from .protocol import Body, check_body, sensor_reader
 from .spec import BodySpec, KeySpec
 
 BODY_NAMES = ("nao", "arm")
@@ -44,4 +44,5 @@ def export_urdf(mode: str = "free") -> str:
 
 
 __all__ = ["BODY_NAMES", "Body", "BodySpec", "KeySpec", "PlanarArmBody", "check_body",
-           "export_urdf", "get_body_spec", "make_body", "nao_body_spec", "planar_arm_spec"]
+           "export_urdf", "get_body_spec", "make_body", "nao_body_spec", "planar_arm_spec",
+           "sensor_reader"]

@@ -48,13 +48,13 @@ import math
 import os
 import sys
 import tempfile
-from typing import Any, Collection, Iterator, Mapping
+from typing import Any, Callable, Collection, Iterator, Mapping, Sequence
 
 import numpy as np
 
 from .nao_spec import FSR_CELLS, nao_body_spec
 from .nao_urdf import frame_offset, merged_inertials, nao_urdf
-from .protocol import Readings, resolve_commands
+from .protocol import Readings, Value, resolve_commands, sensor_keys
 from .scene import BALL_COLOURS, Scene, build_scene
 from .vision import HFOV_DEG, VFOV_DEG, project_many, projection_matrix, salient_from_image
 
@@ -151,9 +151,14 @@ class NaoBody:
         with _c_stdout_silenced():  # PyBullet prints "argv[0]=" from C, which breaks --json
             self._client: Any = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         self._pb: Any = _Bound(pybullet, self._client._client)
+        # The client lives as long as the body (reset rebuilds the world inside it), so the
+        # bound stepSimulation can be resolved once.
+        self._step_sim: Callable[[], Any] = self._pb.stepSimulation
         self.spec = nao_body_spec()
         self.mode, self.scene_name, self.obstacle = mode, scene, bool(obstacle)
         self.substeps, self.solver_iterations = int(substeps), int(solver_iterations)
+        self._substeps = range(self.substeps)
+        self._fixed = mode == "fixed"
         self.ball_jitter = float(ball_jitter)
         self.position_gain = float(position_gain)
         self._urdf = nao_urdf(mode=mode, visuals=True)
@@ -163,11 +168,13 @@ class NaoBody:
             raise ValueError(f"start_pose names no NAO joint: {', '.join(unknown)}")
         self._cam_link, self._cam_T = frame_offset("CameraTop_frame")
         self._closed = False
+        self._builds = 0  # worlds built so far: readers re-resolve body and joint ids on change
         self.reset(seed)
 
     # -- world construction -------------------------------------------------------------------
     def _build(self, rng: np.random.Generator) -> None:
         c, p = self._pb, self._p
+        self._builds += 1
         c.resetSimulation()
         c.setGravity(0.0, 0.0, -GRAVITY)
         # Substeps are explicit stepSimulation calls: with PyBullet's numSubSteps the reported
@@ -268,18 +275,21 @@ class NaoBody:
                     self._apply("RHipYawPitch", value)
 
     def step(self) -> None:
-        """One 10 ms control tick (``substeps`` physics steps), then the IMU and fall bookkeeping."""
-        self._check_open()
-        pb = self._pb
-        for _ in range(self.substeps):
-            if self._push_ticks > 0:
-                pos, _ = self.torso_pose()
-                pb.applyExternalForce(self.robot, -1, self._push_force.tolist(), pos.tolist(),
-                                      self._p.WORLD_FRAME)
-            pb.stepSimulation()
-        self._push_ticks = max(0, self._push_ticks - 1)
+        """One 10 ms control tick (``substeps`` physics steps), then the IMU and fall bookkeeping.
+
+        The interpreter calls this every tick, so the common case (no push pending) is only the
+        bare ``stepSimulation`` calls plus a counter: a fixed-torso tick costs ~70 µs of physics.
+        """
+        if self._closed:
+            self._check_open()
+        if self._push_ticks > 0:
+            self._step_pushed()
+        else:
+            step_sim = self._step_sim
+            for _ in self._substeps:
+                step_sim()
         self._ticks += 1
-        if self.mode == "fixed":
+        if self._fixed:
             return  # the torso does not move: accel = gravity, never falls
         v, r_in, bpos = self._accel_point_velocity()
         self._acc = (v - self._acc_v) / TICK
@@ -290,13 +300,23 @@ class NaoBody:
             if up_z < math.cos(FALL_TILT) or height < FALL_HEIGHT:
                 self._fallen = True
 
+    def _step_pushed(self) -> None:
+        """The physics steps of a tick with a push pending: the force before every substep."""
+        pb = self._pb
+        for _ in self._substeps:
+            pos, _ = self.torso_pose()
+            pb.applyExternalForce(self.robot, -1, self._push_force.tolist(), pos.tolist(),
+                                  self._p.WORLD_FRAME)
+            self._step_sim()
+        self._push_ticks -= 1
+
     def push(self, force: tuple[float, float, float], ticks: int = 1) -> None:
         """Apply a world-frame force (N) at the torso origin during the next ``ticks`` ticks.
 
         For perturbation experiments (and the fall test); deterministic like everything else.
         """
         self._push_force = np.asarray(force, dtype=float).reshape(3)
-        self._push_ticks = int(ticks)
+        self._push_ticks = max(0, int(ticks))
 
     def close(self) -> None:
         """Disconnect the physics client; idempotent."""
@@ -429,6 +449,84 @@ class NaoBody:
                 if self.vision_mode == "render":
                     out.update(self.salient_from_image(self.camera_image(160, 120)))
         return out
+
+    def reader(self, keys: Sequence[str]) -> Callable[[], list[Value]]:
+        """A function returning the current values of exactly ``keys``, in order, bitwise equal to
+        ``[read(keys)[k] for k in keys]`` (aliases resolved; an unknown key raises ``ValueError``
+        here, not per call).
+
+        The interpreter reads the same keys every tick, and ``read`` pays ~13 µs for one joint
+        (all joint states and a ~50-entry dict): the reader asks PyBullet only for the wanted
+        joints (one ``getJointState(s)`` call), ``sense/time`` and ``sense/fall`` cost nothing,
+        and every other key (IMU, FSRs, CoM, hands, vision) is computed by one ``read`` of just
+        those keys per call. It stays valid across ``reset`` (body and joint ids are looked up
+        again after a rebuild) and raises like ``read`` once the body is closed.
+        """
+        canon = sensor_keys(self.spec, keys)
+        compiled: list[Any] = [None, None]  # [the world it was built for, its function]
+
+        def read_keys() -> list[Value]:
+            if self._closed:
+                self._check_open()
+            if compiled[0] != self._builds:
+                compiled[0], compiled[1] = self._builds, self._compile_reader(canon)
+            return compiled[1]()
+
+        return read_keys
+
+    def _compile_reader(self, canon: Sequence[str]) -> Callable[[], list[Value]]:
+        """The reader's function for the current world (robot id and joint indices baked in)."""
+        rid, pb = self.robot, self._pb
+        revolute = set(self._revolute)
+        plan: list[tuple[str, Any, int]] = []  # (kind, joint index / constant / key, column)
+        wanted: list[int] = []  # PyBullet indices of the revolute joints read, in query order
+        slow: list[str] = []  # keys left to read(): IMU, FSRs, CoM, hands, vision
+        for key in canon:
+            name = key[len("sense/"):] if key.startswith("sense/") else ""
+            col = 0  # getJointState's column: 0 angle, 1 velocity
+            if name.endswith("/velocity"):
+                name, col = name[:-len("/velocity")], 1
+            if key in ("sense/time", "sense/fall"):
+                plan.append((key, None, 0))
+            elif name in revolute:
+                j = self._joint_index[name]
+                if j not in wanted:
+                    wanted.append(j)
+                plan.append(("joint", wanted.index(j), col))
+            elif name in self._facts:  # a leg joint made rigid in fixed mode: read's constants
+                plan.append(("const", self._q0[name] if col == 0 else 0.0, 0))
+            else:
+                slow.append(key)
+                plan.append(("slow", key, 0))
+        # One joint: getJointState's own tuple; several: getJointStates' tuple of tuples.
+        single = len(wanted) == 1
+        getters: list[Callable[[Any, Any], Value]] = []
+        for kind, what, col in plan:
+            if kind == "sense/time":
+                getters.append(lambda s, r: self._ticks * TICK)  # == self.time
+            elif kind == "sense/fall":
+                getters.append(lambda s, r: 1.0 if self._fallen else 0.0)
+            elif kind == "joint" and single:
+                getters.append(lambda s, r, c=col: s[c])
+            elif kind == "joint":
+                getters.append(lambda s, r, i=what, c=col: s[i][c])
+            elif kind == "const":
+                getters.append(lambda s, r, v=what: v)
+            else:
+                getters.append(lambda s, r, k=what: r[k])
+        query = pb.getJointState if single else pb.getJointStates
+        arg: Any = wanted[0] if single else wanted
+        read = self.read
+
+        def run() -> list[Value]:
+            s = query(rid, arg) if wanted else None
+            r = read(slow) if slow else None
+            out: list[Value] = []
+            for g in getters:  # a loop, not a comprehension: cheaper per call on 3.11
+                out.append(g(s, r))
+            return out
+
+        return run
 
     def vision(self, objects: Mapping[str, np.ndarray] | None = None, head_state: Any = None) -> Readings:
         """``vision/*`` keys by projecting object centres through the top camera (fast path)."""

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Collection, Mapping
+from typing import Callable, Collection, Mapping, Sequence
 
 import numpy as np
 
-from .protocol import Readings, resolve_commands
+from .protocol import Readings, Value, resolve_commands, sensor_keys
 from .spec import BodySpec, KeySpec
 
 #: name, lower, upper (rad), max velocity (rad/s), initial angle
@@ -182,6 +182,54 @@ class PlanarArmBody:
             out[f"vision/{obj}"] = np.array([u, w])
             out[f"vision/{obj}/visible"] = 1.0 if vis else 0.0
         return out
+
+    def reader(self, keys: Sequence[str]) -> Callable[[], list[Value]]:
+        """A function returning the current values of exactly ``keys``, in order, bitwise equal to
+        ``[read(keys)[k] for k in keys]``; an unknown key raises ``ValueError`` here.
+
+        ``read`` builds every key; the reader computes the hand and the projections only when
+        wanted. It draws the joint noise exactly as ``read`` does (three normals per call when
+        ``noise`` > 0, whatever the keys), so a run is the same with either. Like ``read`` it
+        keeps working after ``close`` (there is nothing to release) and across ``reset``.
+        """
+        names = [j[0] for j in ARM_JOINTS]
+        plan: list[tuple[str, int | str]] = []  # (what, joint index or vision object) per key
+        for key in sensor_keys(self.spec, keys):
+            if key in ("sense/time", "sense/hand"):
+                plan.append((key, 0))
+            elif key.startswith("vision/"):
+                obj, _, visible = key[len("vision/"):].partition("/")
+                plan.append(("visible" if visible else "image", obj))
+            else:
+                name, _, velocity = key[len("sense/"):].partition("/")
+                plan.append(("velocity" if velocity else "angle", names.index(name)))
+        objects = {obj for what, obj in plan if what in ("image", "visible")}
+        need_hand = "hand" in objects or ("sense/hand", 0) in plan
+        zero = (0.0, 0.0, 0.0)
+
+        def read_keys() -> list[Value]:
+            noise = self._rng.normal(0.0, self.noise, 3) if self.noise > 0 else zero
+            hx, hy = self.hand() if need_hand else (0.0, 0.0)
+            seen = {obj: self.project(*(self._ball if obj == "ball" else (hx, hy)))
+                    for obj in objects}
+            out: list[Value] = []
+            for what, arg in plan:
+                if what == "angle":
+                    out.append(float(self._q[arg] + noise[arg]))  # type: ignore[index]
+                elif what == "velocity":
+                    out.append(float(self._v[arg]))  # type: ignore[index]
+                elif what == "sense/time":
+                    out.append(self.time)
+                elif what == "sense/hand":
+                    out.append(np.array([hx, hy]))
+                elif what == "visible":
+                    out.append(1.0 if seen[arg][2] else 0.0)  # type: ignore[index]
+                else:
+                    u, w, _ = seen[arg]  # type: ignore[index]
+                    out.append(np.array([u, w]))
+            return out
+
+        return read_keys
 
     def close(self) -> None:
         """Nothing to release; idempotent."""

@@ -6,7 +6,7 @@ promises the interpreter relies on, so a new body (or a changed one) fails loudl
 """
 from __future__ import annotations
 
-from typing import Collection, Mapping, Protocol, Union, runtime_checkable
+from typing import Any, Callable, Collection, Mapping, Protocol, Sequence, Union, runtime_checkable
 
 import numpy as np
 
@@ -27,6 +27,14 @@ class Body(Protocol):
     * ``read()`` returns every key of ``spec.sensors`` with its declared shape, all finite;
     * ``commands`` holds the clipped targets currently applied (canonical motor keys);
     * ``close()`` releases the simulator and may be called more than once.
+
+    Optional fast path: ``reader(keys) -> Callable[[], list[Value]]``, built once for the keys a
+    program reads, returns on each call the current values of exactly ``keys`` (aliases
+    resolved), in order, bitwise equal to ``[read(keys)[k] for k in keys]`` at that moment (same
+    types; a noisy body draws its noise as ``read`` would, so a run is the same with either).
+    An unknown key raises ``ValueError`` when the reader is built; the reader stays valid across
+    ``reset`` and, once the body is closed, raises what ``read`` raises. The interpreter goes
+    through :func:`sensor_reader`, which falls back to ``read`` for a body without one.
     """
 
     spec: BodySpec
@@ -70,6 +78,38 @@ def resolve_commands(spec: BodySpec, commands: Mapping[str, float]) -> dict[str,
     return out
 
 
+def sensor_keys(spec: BodySpec, keys: Sequence[str]) -> list[str]:
+    """The canonical sensor keys for ``keys`` (aliases resolved); ``ValueError`` names the unknown."""
+    canon = [spec.resolve(k) for k in keys]
+    unknown = [k for k, c in zip(keys, canon) if c not in spec.sensors]
+    if unknown:
+        hint = ", ".join(sorted(spec.sensors)[:6])
+        raise ValueError(f"{spec.name} body has no sensor key {', '.join(map(repr, unknown))} "
+                         f"(sensor keys look like: {hint}, ...)")
+    return canon
+
+
+def sensor_reader(body: Body, keys: Sequence[str]) -> Callable[[], list[Value]]:
+    """A function giving the current values of ``keys`` in order: the interpreter's per-tick read.
+
+    Uses ``body.reader(keys)`` when the body has one (see :class:`Body`), else reads through
+    ``body.read(keys)``. A wrapper that overrides ``read`` but hands other attributes on to an
+    inner body (``__getattr__``) would expose the inner body's reader and so bypass its own
+    ``read``: a reader bound to another object than ``body`` is therefore not used.
+    """
+    make = getattr(body, "reader", None)
+    if callable(make) and getattr(make, "__self__", body) is body:
+        return make(keys)
+    canon = sensor_keys(body.spec, keys)
+    read = body.read
+
+    def read_keys() -> list[Value]:
+        readings = read(canon)
+        return [readings[k] for k in canon]
+
+    return read_keys
+
+
 def _same(a: Readings, b: Readings) -> list[str]:
     return [k for k in a if k not in b or not np.array_equal(np.asarray(a[k]), np.asarray(b[k]))]
 
@@ -93,13 +133,86 @@ def _check_readings(spec: BodySpec, readings: Readings, where: str) -> list[str]
     return problems
 
 
+def _bits(value: Any) -> tuple[Any, ...]:
+    """What "bitwise equal" compares: the Python type, dtype, shape and bytes of a reading."""
+    a = np.asarray(value)
+    return type(value), a.dtype.str, a.shape, a.tobytes()
+
+
+def _check_reader(body: Body, seed: int, commands: Mapping[str, float], steps: int = 3) -> list[str]:
+    """``sensor_reader`` (so ``body.reader``, if any) against ``read`` on the same run, for a few
+    key subsets, over ``steps`` ticks and across two resets made after the reader was built.
+    Runs are compared rather than interleaved calls, since a noisy body draws noise per read."""
+    spec = body.spec
+    sensors = sorted(spec.sensors)
+    subsets: list[list[str]] = [["sense/time"], sensors[:3], sensors[-3:],
+                                sensors[::max(1, len(sensors) // 5)], sensors[::-1]]
+    alias = next(((a, k) for a, k in spec.aliases.items() if k in spec.sensors), None)
+    if alias is not None:
+        subsets.append([alias[0], "sense/time", alias[1]])
+    problems: list[str] = []
+
+    def run(get: Callable[[], list[Value]]) -> list[list[Value]]:
+        out = []
+        body.reset(seed)
+        body.write(commands)
+        out.append(get())
+        for _ in range(steps):
+            body.step()
+            out.append(get())
+        body.reset(seed + 1)
+        out.append(get())
+        body.step()
+        out.append(get())
+        return out
+
+    for keys in subsets:
+        canon = [spec.resolve(k) for k in keys]
+        try:
+            fast = run(sensor_reader(body, keys))
+            slow = run(lambda: [r[k] for r in (body.read(canon),) for k in canon])
+        except Exception as exc:  # noqa: BLE001 - the checker reports, it does not crash
+            problems.append(f"reader({keys[:4]}...) raised {type(exc).__name__}: {exc}")
+            break
+        for n, (got, want) in enumerate(zip(fast, slow)):
+            if not isinstance(got, list) or len(got) != len(keys):
+                what = f"a list of {len(got)}" if isinstance(got, list) else type(got).__name__
+                problems.append(f"reader({keys[:4]}...) call {n} returned {what}, expected a "
+                                f"list of {len(keys)}")
+                break
+            bad = [k for k, a, b in zip(keys, got, want) if _bits(a) != _bits(b)]
+            if bad:
+                problems.append(f"reader disagrees bitwise with read() at call {n} (reset, "
+                                f"{steps} steps, reset, step) on {bad[:4]}")
+                break
+    try:
+        sensor_reader(body, ["sense/__no_such_key__"])
+    except ValueError:
+        pass
+    except Exception as exc:  # noqa: BLE001
+        problems.append(f"reader(unknown key) raised {type(exc).__name__}, expected ValueError")
+    else:
+        problems.append("reader(unknown key) was accepted, expected ValueError at construction")
+    return problems
+
+
+def _raised(fn: Callable[[], Any]) -> type[BaseException] | None:
+    try:
+        fn()
+    except Exception as exc:  # noqa: BLE001
+        return type(exc)
+    return None
+
+
 def check_body(body: Body, steps: int = 20, seed: int = 12345, close: bool = True) -> list[str]:
     """Problems found in ``body`` (empty list: conforms). Closes the body at the end by default.
 
     Checks: spec keys match ``read()`` keys and shapes, values finite; ``reset`` returns the
     same namespace; ``reset(seed)`` is deterministic (same readings byte-for-byte after
     ``steps`` ticks of the same commands); time advances by ``tick_seconds``; out-of-range
-    commands are clipped and unknown keys rejected with ``ValueError``; ``close`` is idempotent.
+    commands are clipped and unknown keys rejected with ``ValueError``; ``close`` is idempotent;
+    :func:`sensor_reader` (the body's ``reader``, if any) agrees bitwise with ``read`` across
+    steps and resets, rejects unknown keys when built, and after ``close`` raises as ``read`` does.
     """
     problems: list[str] = []
     spec = body.spec
@@ -145,6 +258,7 @@ def check_body(body: Body, steps: int = 20, seed: int = 12345, close: bool = Tru
     diff = _same(a, b)
     if diff:
         problems.append(f"reset({seed}) is not deterministic: keys differ: {diff[:8]}")
+    problems += _check_reader(body, seed, mid)
 
     # Clipping: far out of range both ways.
     for key, ks in list(spec.motors.items())[:4]:
@@ -174,8 +288,20 @@ def check_body(body: Body, steps: int = 20, seed: int = 12345, close: bool = Tru
 
     if close:
         try:
+            after_close: Callable[[], list[Value]] | None = sensor_reader(body, ["sense/time"])
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f"reader(['sense/time']) raised {type(exc).__name__}: {exc}")
+            after_close = None
+        try:
             body.close()
             body.close()
         except Exception as exc:  # noqa: BLE001
             problems.append(f"close() is not idempotent: {type(exc).__name__}: {exc}")
+        if after_close is not None:
+            by_read = _raised(lambda: body.read(["sense/time"]))
+            by_reader = _raised(after_close)
+            if by_read is not by_reader:
+                name = by_reader.__name__ if by_reader else "nothing"
+                problems.append(f"after close() the reader raised {name}, read() raised "
+                                f"{by_read.__name__ if by_read else 'nothing'}")
     return problems
