@@ -11,8 +11,10 @@ thread (a simulated DCM has no notification thread pool).
 ALMemory device paths (``Device/SubDeviceList/<J>/Position/Sensor/Value``) are aliases resolved
 through the body's :class:`~molc.interpreter.bodies.spec.BodySpec`, so both names reach one slot.
 
-Fast path for the interpreter's tick loop: :meth:`slot` maps a key to an int once (at compile
-time); :meth:`write_slot` / :meth:`read_slot` then index plain lists, with no string hashing.
+Fast paths for the interpreter's tick loop: :meth:`slot` maps a key to an int once (at compile
+time); :meth:`write_slot` / :meth:`read_slot` then index plain lists, with no string hashing;
+and :meth:`tick_lists` hands the loop the lists themselves, which it writes while holding
+:attr:`lock` (one acquisition per tick instead of one per write).
 """
 from __future__ import annotations
 
@@ -141,6 +143,25 @@ class WorkingMemory:
             return self.slot_writers(s) if s is not None else set()
 
     # ------------------------------------------------------------- fast path
+    @property
+    def lock(self) -> threading.RLock:
+        """The lock every public method holds; :meth:`tick_lists` writers hold it too."""
+        return self._lock
+
+    def tick_lists(self) -> tuple[list[Any], list[int], list[int], list[set[int] | None],
+                                  list[list[Callable[[str, Any], None]] | None]]:
+        """The slot lists (values, last writer id, tick, writer ids seen, subscribers) for a
+        writer that updates them directly, as :meth:`write_slot` does, while holding
+        :attr:`lock`, and calls the subscribers after releasing it (:meth:`notify`). Valid
+        until the next :meth:`clear` or :meth:`clear_provenance`, which replace them."""
+        return self._values, self._writer, self._tick, self._seen, self._subs
+
+    def notify(self, written: Iterable[tuple[int, Any]]) -> None:
+        """Run the subscribers of the (slot, value) writes made through :meth:`tick_lists`."""
+        for s, value in written:
+            for cb in list(self._subs[s] or ()):
+                cb(self._names[s], value)
+
     def write_slot(self, s: int, value: Any, wid: int, tick: int) -> None:
         with self._lock:
             self._values[s] = value

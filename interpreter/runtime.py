@@ -48,18 +48,18 @@ from __future__ import annotations
 
 import json
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable, TextIO
 
 import numpy as np
 
 from ..dsl.expressions import holds
-from .bodies.protocol import Body
+from .bodies.protocol import Body, sensor_reader
 from .compiler import CompiledAtom, Program
 from .memory import BODY
 
 NAN = math.nan
+_SKIP = object()  # an atom that did not fire (its condition failed, or it faulted)
 
 
 @dataclass(frozen=True)
@@ -123,6 +123,15 @@ def _finite(v: Any) -> bool:
         return bool(np.all(np.isfinite(np.asarray(v, dtype=float))))
     except (TypeError, ValueError):
         return False
+
+
+def _saw(seen: list[set[int] | None], s: int, wid: int) -> None:
+    """Record ``wid`` among the writers seen of slot ``s`` (memory's provenance)."""
+    got = seen[s]
+    if got is None:
+        seen[s] = {wid}
+    else:
+        got.add(wid)
 
 
 def _jsonable(v: Any) -> Any:
@@ -241,26 +250,45 @@ class Runner:
             env[ci.name] = mem.read_slot(slots[ep[0]])
         return env
 
-    def _fire(self, a: CompiledAtom, tick: int, t: float) -> tuple[bool, Any]:
-        """Step atom ``a``; returns (fired, outputs mapping or None)."""
-        env = self._inputs(a, a.kind == "actor")
-        if a.condition is not None:
-            cenv = dict(a.registers)
-            cenv.update(env)
-            cenv.setdefault("t", t)  # the built-in name of the language
-            if not holds(a.condition(cenv)):
-                return False, None
+    def _plan(self, a: CompiledAtom) -> tuple:
+        """What the tick loop needs of atom ``a``, looked up once per trial: (atom, bound step,
+        single-source inputs as (name, slot) or None when an input competes, condition,
+        registers, port -> (slot, motor key or None, readers))."""
+        p = self.p
+        simple = None if any(len(ci.slots) > 1 for ci in a.inputs) else \
+            tuple((ci.name, ci.slots[0]) for ci in a.inputs)
+        outs = {port: (s, p.motor_slots.get(s), tuple(p.readers.get(s, ())))
+                for port, s in a.out_slots.items()}
+        return a, a.instance.step, simple, a.condition, dict(a.registers), outs
+
+    def _fire(self, plan: tuple, values: list[Any], tick: int, t: float) -> Any:
+        """Step the atom of ``plan``; its outputs mapping (or None), or ``_SKIP`` if it did
+        not fire (condition false, or a fault)."""
+        a, step, simple, cond, registers, _ = plan
+        if simple is not None:
+            env: dict[str, Any] = {}
+            for name, s in simple:
+                v = values[s]
+                env[name] = NAN if v is None else v
+        else:
+            env = self._inputs(a, a.kind == "actor")
+        if cond is not None:
+            cenv = {**registers, **env} if registers else env.copy()
+            if "t" not in cenv:  # the built-in name of the language
+                cenv["t"] = t
+            if not holds(cond(cenv)):
+                return _SKIP
         try:
-            out = a.instance.step(env, t)  # run_trial holds np.errstate(all="ignore")
+            out = step(env, t)  # run_trial holds np.errstate(all="ignore")
         except Exception as exc:  # noqa: BLE001 - a broken atom is reported, the run goes on
             self._fault(a, tick, f"step raised {type(exc).__name__}: {exc}")
-            return False, None
+            return _SKIP
         if out:
             for port, v in out.items():
-                if not _finite(v):
+                if not (v - v == 0.0 if type(v) is float else _finite(v)):
                     self._fault(a, tick, f"emitted a non-finite value on `{port}`: {v!r}")
-                    return False, None
-        return True, out
+                    return _SKIP
+        return out
 
     def run_trial(self, seconds: float) -> TrialResult:
         """One trial (see the module doc). Floating-point warnings are silenced once for the
@@ -291,6 +319,8 @@ class Runner:
         mem.write_slots(((s, commands[k]) for s, k in p.motor_slots.items() if k in commands),
                         body_w, -1)
         n_atoms = len(p.atoms)
+        plans = [self._plan(a) for a in p.atoms]
+        game_plans = [plans[i] for g in p.games for i in g.atoms]
         pending = [False] * n_atoms
         motor_writers: set[str] = set()
         self._episodes.clear()
@@ -298,87 +328,116 @@ class Runner:
         ended_by = "time"
         activations = 0
         tick = 0
-        sensor_slots = self._sensor_slots
+        # the tick loop writes memory's lists directly, under its lock (see WorkingMemory)
+        lock = mem.lock
+        values, last_writer, last_tick, seen, subs = mem.tick_lists()
+        sensor_slots = [s for _, s in self._sensor_slots]
         sensor_keys = self._sensor_keys
-        readers = p.readers
-        motor_slots = p.motor_slots
-        trace = self.trace
+        read = sensor_reader(body, sensor_keys)
+        disabled, fire, trace = self.disabled, self._fire, self.trace
         for tick in range(ticks):
             t = body.time
-            readings = body.read(sensor_keys)
-            mem.write_slots(((s, readings[k]) for k, s in sensor_slots), body_w, tick)
+            readings = read()
+            notify: list[tuple[int, Any]] = []
             writes: list | None = [] if trace is not None else None
-            fired = [False] * n_atoms
-            queued = [False] * n_atoms
-            queue: deque[int] = deque()
-            for i in starters:
-                if not self.disabled[i]:
-                    queue.append(i)
-                    queued[i] = True
-            for i in range(n_atoms):
-                if pending[i] and not queued[i]:
-                    queue.append(i)
-                    queued[i] = True
-            next_pending = [False] * n_atoms
             motors: dict[str, float] = {}
-            budget = self.max_activations
             end = None
-            while queue and budget > 0:
-                i = queue.popleft()
-                a = p.atoms[i]
-                queued[i] = False
-                pending[i] = False
-                if fired[i] or self.disabled[i]:
-                    continue
-                budget -= 1
-                ok, out = self._fire(a, tick, t)
-                if not ok:
-                    continue
-                fired[i] = True
-                activations += 1
-                if a.ends_trial and out is not None:
-                    end = a.id
-                if not out:
-                    continue
-                for port, v in out.items():
-                    s = a.out_slots.get(port)
-                    if s is None:
+            with lock:
+                for s, v in zip(sensor_slots, readings):
+                    values[s] = v
+                    if last_writer[s] != body_w:
+                        _saw(seen, s, body_w)
+                        last_writer[s] = body_w
+                    last_tick[s] = tick
+                    if subs[s]:
+                        notify.append((s, v))
+                fired = [False] * n_atoms
+                queued = [False] * n_atoms
+                queue = [i for i in starters if not disabled[i]]
+                for i in queue:
+                    queued[i] = True
+                if any(pending):
+                    for i in range(n_atoms):
+                        if pending[i] and not queued[i]:
+                            queue.append(i)
+                            queued[i] = True
+                next_pending = [False] * n_atoms
+                budget = self.max_activations
+                head = 0
+                while head < len(queue) and budget > 0:
+                    i = queue[head]
+                    head += 1
+                    queued[i] = False
+                    if fired[i] or disabled[i]:
                         continue
-                    mem.write_slot(s, v, a.writer, tick)
-                    if writes is not None:
-                        writes.append([mem.key_of(s), _jsonable(v), a.id])
-                    mk = motor_slots.get(s)
-                    if mk is not None:
-                        motors[mk] = float(v)
-                        motor_writers.add(a.id)
-                    for r in readers.get(s, ()):
-                        if self.disabled[r] or r in is_starter:
-                            continue
-                        if fired[r]:
-                            next_pending[r] = True
-                        elif not queued[r]:
-                            queue.append(r)
-                            queued[r] = True
-            pending = next_pending
-            # the games observe memory
-            for g in p.games:
-                for gi in g.atoms:
-                    ga = p.atoms[gi]
-                    if self.disabled[gi]:
+                    budget -= 1
+                    plan = plans[i]
+                    out = fire(plan, values, tick, t)
+                    if out is _SKIP:
                         continue
-                    ok, out = self._fire(ga, tick, t)
-                    if not ok or not out:
-                        if ok and ga.ends_trial and out is not None:
-                            end = ga.id
+                    fired[i] = True
+                    activations += 1
+                    a = plan[0]
+                    if a.ends_trial and out is not None:
+                        end = a.id
+                    if not out:
                         continue
-                    if ga.ends_trial:
-                        end = ga.id
+                    wid, outs = a.writer, plan[5]
                     for port, v in out.items():
-                        s = ga.out_slots.get(port)
-                        if s is not None:
-                            mem.write_slot(s, v, ga.writer, tick)
-                            if writes is not None:
-                                writes.append([mem.key_of(s), _jsonable(v), ga.id])
+                        o = outs.get(port)
+                        if o is None:
+                            continue
+                        s, motor_key, readers = o
+                        values[s] = v
+                        if last_writer[s] != wid:
+                            _saw(seen, s, wid)
+                            last_writer[s] = wid
+                        last_tick[s] = tick
+                        if subs[s]:
+                            notify.append((s, v))
+                        if writes is not None:
+                            writes.append([mem.key_of(s), _jsonable(v), a.id])
+                        if motor_key is not None:
+                            motors[motor_key] = float(v)
+                            motor_writers.add(a.id)
+                        for r in readers:
+                            if disabled[r] or r in is_starter:
+                                continue
+                            if fired[r]:
+                                next_pending[r] = True
+                            elif not queued[r]:
+                                queue.append(r)
+                                queued[r] = True
+                pending = next_pending
+                # the games observe memory
+                for plan in game_plans:
+                    ga = plan[0]
+                    if disabled[ga.index]:
+                        continue
+                    out = fire(plan, values, tick, t)
+                    if out is _SKIP:
+                        continue
+                    if ga.ends_trial and out is not None:
+                        end = ga.id
+                    if not out:
+                        continue
+                    wid, outs = ga.writer, plan[5]
+                    for port, v in out.items():
+                        o = outs.get(port)
+                        if o is None:
+                            continue
+                        s = o[0]
+                        values[s] = v
+                        if last_writer[s] != wid:
+                            _saw(seen, s, wid)
+                            last_writer[s] = wid
+                        last_tick[s] = tick
+                        if subs[s]:
+                            notify.append((s, v))
+                        if writes is not None:
+                            writes.append([mem.key_of(s), _jsonable(v), ga.id])
+            if notify:
+                mem.notify(notify)
             if motors:
                 body.write(motors)
             body.step()
@@ -390,7 +449,7 @@ class Runner:
                     if ep[2] >= self.episode:
                         self._close_episode(key, trial)
             if trace is not None:
-                sensed = {k: _jsonable(readings[k]) for k in sensor_keys}
+                sensed = {k: _jsonable(v) for k, v in zip(sensor_keys, readings)}
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
                                         "sensors": sensed, "writes": writes}) + "\n")
             if self.progress is not None and tick % 50 == 49:
