@@ -1,15 +1,25 @@
 """The expression language's functions and its safe evaluator.
 
 Expressions in ``expr`` atoms and activation conditions are compiled to nested Python closures
-over NumPy: no ``eval``, no attribute access, no way out of the table below. Every operation is
-*protected* in the manner of genetic programming (Koza 1992): division by zero yields 1, ``log``
-and ``sqrt`` act on ``|x|`` (``log 0`` = 0), powers and ``exp`` cannot overflow, and every result
-is made finite (NaN -> 0, overflow -> ±``BIG``). So a mutant expression can be wrong, never fatal.
+over NumPy: no attribute access, no way out of the table below. Every operation is *protected* in
+the manner of genetic programming (Koza 1992): division by zero yields 1, ``log`` and ``sqrt`` act
+on ``|x|`` (``log 0`` = 0), powers and ``exp`` cannot overflow, and every result is made finite
+(NaN -> 0, overflow -> ±``BIG``). So a mutant expression can be wrong, never fatal.
+
+For the per-tick common case, every name holding a Python float, each expression also gets a
+*scalar fast path*: Python source that this module writes from the syntax tree and compiles with
+``compile``/``exec``, without builtins. Nothing of the molecule's text is evaluated as code: a name
+appears only as the ``repr`` of a string in ``env.get(...)``, a number only as the ``repr`` of a
+float (or a named constant for inf and NaN), and operators and functions only as Python operators
+or calls of this module's helpers. Its values are the NumPy path's, bit for bit (``exp``, ``log``,
+``tanh``, ``sigmoid``, ``sin``, ``cos`` and ``atan2`` are ``math``'s and may differ in the last
+place); whenever a name holds anything else (an array, an int, ``np.float64``) the NumPy path runs.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -131,8 +141,8 @@ def _pow(a: Value, b: Value) -> Value:
             mag = abs(a) ** b
         except (OverflowError, ZeroDivisionError):
             mag = math.inf
-        odd = math.isfinite(b) and b == int(b) and int(b) % 2 == 1
-        return -mag if a < 0 and odd else mag
+        odd = a < 0 and math.isfinite(b) and b == int(b) and int(b) % 2 == 1
+        return -mag if odd else mag
     a, b = _pair(a, b)
     a_ = np.asarray(a, dtype=float)
     b_ = np.asarray(b, dtype=float)
@@ -251,13 +261,19 @@ def compile_expr(e: n.Expr) -> Compiled:
     """Compile ``e`` to a function of an environment (name -> value) returning a finite value.
 
     Unknown names evaluate to 0 (an input not yet written); the checker rejects names that are
-    not in scope, so this only happens at run time before a first write."""
+    not in scope, so this only happens at run time before a first write. The function's ``fast``
+    is the scalar fast path it tries first (None if ``e`` has none, e.g. it holds a vector)."""
     inner = _compile(e)
-    constants = {"pi": math.pi}
+    fast = _fast_path(e)
 
     def run(env: Env) -> Value:
+        if fast is not None:
+            v = fast(env)
+            if v is not _NOT_FLOAT:
+                return v
         with np.errstate(all="ignore"):
-            return finite(inner(_Scope(env, constants)))
+            return finite(inner(_Scope(env, _CONSTANTS)))
+    run.fast = fast  # type: ignore[attr-defined]
     return run
 
 
@@ -313,6 +329,173 @@ def _compile(e: n.Expr) -> Callable[[_Scope], Value]:
         f3, a0, a1, a2 = _TERNARY_FUNCS[e.func], args[0], args[1], args[2]
         return lambda s: f3(a0(s), a1(s), a2(s))
     raise ExpressionError(f"not an expression: {type(e).__name__}")
+
+
+# ---------------------------------------------------------------- the scalar fast path
+
+_CONSTANTS: dict[str, float] = {"pi": math.pi}
+_NOT_FLOAT = object()  # a fast path's answer when a name holds no Python float
+_LOG_BIG = math.log(BIG)
+
+
+def _exp_f(x: float) -> float:
+    """``_exp`` of a float: the same clip (NaN stays NaN), then ``math.exp``."""
+    return math.exp(-745.0 if x < -745.0 else _LOG_BIG if x > _LOG_BIG else x)
+
+
+def _pow_np(a: float, b: float) -> float:
+    """``_pow`` where the NumPy path gives it a NumPy operand: the array branch, whose np.power may
+    differ from ``**`` by an ulp and which signs an infinite power of a negative base as odd."""
+    with np.errstate(all="ignore"):
+        return _pow(np.float64(a), b)
+
+
+def _clip_f(x: float, lo: float, hi: float) -> float:
+    """``_clip`` of floats: NaN anywhere gives NaN, and a bound is taken only when strictly
+    passed (which decides the sign of a zero result), as np.clip does."""
+    lo, hi = (lo if lo < hi or lo != lo else hi), (lo if lo > hi or lo != lo else hi)
+    if x != x or lo != lo:  # a NaN bound made both NaN
+        return math.nan
+    x = lo if x < lo else x
+    return hi if x > hi else x
+
+
+#: all the generated code can name: it runs with no builtins
+_HELPERS: dict[str, Any] = {
+    "_NO": _NOT_FLOAT, "_INF": math.inf, "_NAN": math.nan, "_type": type, "_float": float,
+    "_abs": abs, "_sqrt": math.sqrt, "_log": math.log, "_tanh": math.tanh, "_sin": math.sin,
+    "_cos": math.cos, "_atan2": math.atan2, "_fmod": math.fmod, "_exp": _exp_f, "_pow": _pow,
+    "_pow_np": _pow_np, "_clip": _clip_f,
+}
+_E = repr(_EPS)
+_COMPARE = "1.0 if {0} %s {1} else 0.0"
+_POW = "_pow({0}, {1})"
+# Each operation as a Python expression of its operands' locals {0} {1} {2}, and the type its
+# value has on the NumPy path when its operands' widest type there is a Python float, a NumPy
+# scalar, a 0-d array (f < s < a): `**` must take the branch of `_pow` that the NumPy path
+# takes. (`_div` by a tiny divisor gives the Python float 1.0 whatever the operands; as a base
+# or an exponent 1.0 powers the same in both branches.)
+_FAST_UNARY: dict[str, tuple[str, str]] = {
+    "-": ("-{0}", "sss"), "not": ("0.0 if {0} != 0.0 else 1.0", "ffs"),  # truth is != 0
+}
+_FAST_BINARY: dict[str, tuple[str, str]] = {
+    "+": ("{0} + {1}", "fss"), "-": ("{0} - {1}", "fss"), "*": ("{0} * {1}", "fss"),
+    "/": (f"1.0 if -{_E} < {{1}} < {_E} else {{0}} / {{1}}", "fsa"),
+    # np.fmod: math.fmod(inf, b) raises where np.fmod gives NaN
+    "%": (f"0.0 if -{_E} < {{1}} < {_E} else _fmod({{0}}, {{1}}) if -_INF < {{0}} < _INF else _NAN",
+          "ffa"),
+    "**": (_POW, "fff"),
+    **{op: (_COMPARE % op, "sss") for op in COMPARISON_OPS},
+    "and": ("1.0 if {0} != 0.0 and {1} != 0.0 else 0.0", "sss"),  # NaN holds
+    "or": ("1.0 if {0} != 0.0 or {1} != 0.0 else 0.0", "sss"),
+}
+_FAST_CALLS: dict[tuple[str, int], tuple[str, str]] = {
+    ("abs", 1): ("_abs({0})", "sss"), ("sqrt", 1): ("_sqrt(_abs({0}))", "sss"),
+    ("exp", 1): ("_exp({0})", "sss"), ("tanh", 1): ("_tanh({0})", "sss"),
+    ("log", 1): (f"0.0 if -{_E} < {{0}} < {_E} else _log(_abs({{0}}))", "aaa"),
+    ("sigmoid", 1): ("1.0 / (1.0 + _exp(-{0}))", "sss"),
+    ("sin", 1): ("_sin({0}) if -_INF < {0} < _INF else _NAN", "sss"),  # math.sin(inf) raises
+    ("cos", 1): ("_cos({0}) if -_INF < {0} < _INF else _NAN", "sss"),
+    ("sign", 1): ("1.0 if {0} > 0.0 else -1.0 if {0} < 0.0 else 0.0 if {0} == 0.0 else {0}",
+                  "sss"),
+    # reductions of a scalar: np.sum adds to +0.0 (sum(-0.0) is 0.0), np.linalg.norm is sqrt(x.x)
+    ("min", 1): ("{0}", "fff"), ("max", 1): ("{0}", "fff"),
+    ("sum", 1): ("{0} + 0.0", "fff"), ("mean", 1): ("{0} + 0.0", "fff"),
+    ("norm", 1): ("_sqrt({0} * {0})", "fff"), ("dot", 2): ("{0} * {1} + 0.0", "fff"),
+    ("dist", 2): ("_sqrt(({0} - {1}) * ({0} - {1}))", "fff"),
+    # np.minimum/np.maximum: NaN wins, and of equal values (0.0, -0.0) the second
+    ("min", 2): ("{0} if {0} < {1} or {0} != {0} else {1}", "sss"),
+    ("max", 2): ("{0} if {0} > {1} or {0} != {0} else {1}", "sss"),
+    ("atan2", 2): ("_atan2({0}, {1})", "sss"), ("clip", 3): ("_clip({0}, {1}, {2})", "sss"),
+    ("select", 3): ("{1} if {0} != 0.0 else {2}", "aaa"),
+}
+_TYPES = "fsa"
+
+
+class _NoFastPath(Exception):
+    """The expression has no scalar meaning (it builds a vector)."""
+
+
+class _Writer:
+    """The lines of one fast path: each name read once at the top, then a local per node."""
+
+    def __init__(self) -> None:
+        self.head: list[str] = []
+        self.body: list[str] = []
+        self.locals: dict[str, str] = {}
+
+    def var(self, name: str) -> str:
+        if type(name) is not str:
+            raise _NoFastPath
+        if name not in self.locals:
+            v = self.locals[name] = f"v{len(self.locals)}"
+            self.head += [f"{v} = env.get({name!r})",
+                          f"if {v} is None: {v} = {_literal(_CONSTANTS.get(name, 0.0))}",
+                          f"if _type({v}) is not _float: return _NO"]
+        return self.locals[name]
+
+    def emit(self, template: str, operands: list[str]) -> str:
+        t = f"t{len(self.body)}"
+        self.body.append(f"{t} = " + template.format(*operands))
+        return t
+
+
+def _literal(x: float) -> str:
+    """A float as Python source that reads back as exactly it."""
+    if x != x:
+        return "_NAN"
+    if math.isinf(x):
+        return "_INF" if x > 0 else "(-_INF)"
+    return f"({x!r})"
+
+
+def _write(e: n.Expr, w: _Writer) -> tuple[str, str]:
+    """The local (or literal) holding ``e``'s value, and the type of the NumPy path's value."""
+    if isinstance(e, n.Num):
+        return _literal(float(e.value)), "f"
+    if isinstance(e, n.Var):
+        return w.var(e.name), "f"
+    if isinstance(e, n.Index):  # `_index` of a scalar is the scalar, whatever the index
+        return _write(e.target, w)[0], "f"
+    if isinstance(e, n.Unary):
+        template, types = _FAST_UNARY[e.op]
+        args: tuple[n.Expr, ...] = (e.operand,)
+    elif isinstance(e, n.Binary):
+        template, types = _FAST_BINARY[e.op]
+        args = (e.left, e.right)
+    elif isinstance(e, n.Call):
+        template, types = _FAST_CALLS[e.func, len(e.args)]
+        args = e.args
+    else:
+        raise _NoFastPath  # a vector
+    written = [_write(x, w) for x in args]
+    widest = max((t for _, t in written), key=_TYPES.index)
+    if template == _POW and widest != "f":
+        template = "_pow_np({0}, {1})"
+    return w.emit(template, [x for x, _ in written]), types[_TYPES.index(widest)]
+
+
+def _fast_path(e: n.Expr) -> Callable[[Env], Any] | None:
+    """The scalar fast path of ``e``: its value, made finite, when every name it reads holds a
+    Python float (or nothing); ``_NOT_FLOAT`` otherwise. None if ``e`` has no scalar meaning."""
+    w = _Writer()
+    try:
+        result, _ = _write(e, w)
+    except _NoFastPath:
+        return None
+    big = repr(BIG)
+    lines = ["def fast(env):", *("    " + line for line in w.head + w.body),
+             f"    r = {result}",  # `finite`, inline
+             f"    return 0.0 if r != r else {big} if r > {big} else -{big} if r < -{big} else r"]
+    return _build("\n".join(lines))
+
+
+@lru_cache(maxsize=4096)
+def _build(source: str) -> Callable[[Env], Any]:
+    """Compile generated source (GP populations share many expressions, hence the cache)."""
+    namespace: dict[str, Any] = {"__builtins__": {}, **_HELPERS}
+    exec(compile(source, "<molc fast path>", "exec"), namespace)
+    return namespace["fast"]
 
 
 def evaluate(e: n.Expr, env: Env | None = None) -> Value:

@@ -1,9 +1,14 @@
 """The safe expression evaluator: protected operations (Koza-style), finiteness whatever the
 inputs, vectors, clamped indexing, every function at every arity, Python's precedence on the
-shared subset, and a property: any expression over bound names evaluates to a finite value."""
+shared subset, and a property: any expression over bound names evaluates to a finite value. The
+scalar fast path gives the NumPy path's values (bit for bit, but for `math`'s transcendental
+functions) and never raises."""
 from __future__ import annotations
 
+import itertools
 import math
+import re
+import struct
 import sys
 from pathlib import Path
 
@@ -13,7 +18,9 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from molc.dsl import nodes as n
-from molc.dsl.expressions import BIG, FUNCTIONS, ExpressionError, compile_expr, evaluate, holds
+from molc.dsl.expressions import (_CONSTANTS, _NOT_FLOAT, BIG, BINARY_OPS, FUNCTIONS,
+                                  ExpressionError, _compile, _Scope, _write, _Writer, compile_expr,
+                                  evaluate, finite, holds)
 from molc.dsl.parser import parse
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -283,3 +290,115 @@ def test_evaluation_is_deterministic_and_pure(e):
     assert same(a, b) or (np.size(a) == np.size(b) == 0)
     for k in env:  # the environment is not written to
         assert np.array_equal(np.asarray(env[k]), np.asarray(copy[k]), equal_nan=True)
+
+
+# ---------------------------------------------------------------- the scalar fast path
+
+#: functions where the fast path uses `math`, which may differ from NumPy by an ulp
+INEXACT = {"exp", "log", "tanh", "sigmoid", "sin", "cos", "atan2"}
+EDGES = [0.0, -0.0, 5e-324, -1e-13, 1e-12, -1.5, 2.0, 3.0, 1e308, -1e308, INF, -INF, NAN]
+OPERATIONS = ([f"a0 {op} a1" for op in BINARY_OPS] + ["-a0", "not a0", "a0[a1]"]
+              + [f"{f.name}({', '.join(f'a{i}' for i in range(k))})" for f in FUNCTIONS.values()
+                 for k in f.arities])
+
+
+def numpy_path(e: n.Expr, env):
+    """What a compiled expression computes when its fast path declines."""
+    with np.errstate(all="ignore"):
+        return finite(_compile(e)(_Scope(env, _CONSTANTS)))
+
+
+def bits(x: float) -> bytes:
+    return struct.pack("<d", x)
+
+
+def assert_fast_agrees(e: n.Expr, env) -> None:
+    """The fast path gives a float, bit for bit the NumPy path's (within 1e-12 where `math`)."""
+    got, want = compile_expr(e).fast(env), numpy_path(e, env)
+    assert type(got) is float and type(want) is float, (e, env, got, want)
+    if any(isinstance(x, n.Call) and x.func in INEXACT for x in e.walk()):
+        assert got == want or math.isclose(got, want, rel_tol=1e-12), (e, env, got, want)
+    else:
+        assert bits(got) == bits(want), (e, env, got, want)
+
+
+@pytest.mark.parametrize("text", OPERATIONS)
+def test_fast_path_of_every_operation_on_edge_values(text):
+    arity = len(set(re.findall(r"a\d", text)))
+    e = E(text)
+    for values in itertools.product(EDGES, repeat=arity):
+        assert_fast_agrees(e, {f"a{i}": v for i, v in enumerate(values)})
+
+
+@pytest.mark.parametrize("text", OPERATIONS)
+def test_fast_path_knows_which_powers_the_numpy_path_takes(text):
+    """`_pow` has a float branch and an array branch (np.power, and an infinite power of a
+    negative base signed as an odd one): the fast path takes the one the NumPy path would,
+    whether the operands are Python floats or NumPy values (here, negated names)."""
+    negated = re.sub(r"a(\d)", r"(-b\1)", text)
+    for base in (text, negated):
+        for e in (E(f"({base}) ** w"), E(f"w ** ({base})")):
+            for a0, w in itertools.product(EDGES, [INF, -INF, 0.5, 3.0, -1.5]):
+                env = {"a0": a0, "a1": 2.0, "a2": -1.5, "w": w}
+                env.update({f"b{i}": -env[f"a{i}"] for i in range(3)})
+                assert_fast_agrees(e, env)
+
+
+FORMS = {"f": "x", "s": "(-x)", "a": "select(1, x, x)"}  # a Python float, NumPy scalar, 0-d array
+
+
+@pytest.mark.parametrize("text", OPERATIONS)
+def test_fast_path_tracks_the_types_of_the_numpy_path(text):
+    """Which branch of `_pow` the NumPy path takes depends on its operands' types: the fast path
+    tracks them for every operation, whatever its operands' types."""
+    arity = len(set(re.findall(r"a\d", text)))
+    for types in itertools.product(FORMS, repeat=arity):
+        e = E(re.sub(r"a(\d)", lambda m: FORMS[types[int(m.group(1))]], text))
+        value = _compile(e)(_Scope({"x": 2.0}, _CONSTANTS))
+        actual = "f" if type(value) is float else "s" if type(value) is np.float64 else "a"
+        assert actual != "a" or value.shape == ()
+        assert _write(e, _Writer())[1] == actual, (text, types)
+
+
+FAST_VALUES = st.one_of(st.sampled_from(EDGES), st.floats(allow_nan=True, allow_infinity=True))
+
+
+@settings(PROPERTY, max_examples=500)
+@given(S.exprs(st.sampled_from(NAMES + ["t", "pi", "unbound"]), valid_calls=True,
+               max_leaves=16), st.fixed_dictionaries({k: FAST_VALUES for k in NAMES}))
+def test_fast_path_agrees_with_the_numpy_path(e, env):
+    if compile_expr(e).fast is None:  # only a vector has no scalar meaning
+        assert any(isinstance(x, n.Vector) for x in e.walk())
+    else:
+        assert_fast_agrees(e, env)
+
+
+def test_float_names_take_the_fast_path_anything_else_the_numpy_path():
+    run = compile_expr(E("(time * 100 + 0.5) % 20 < 1"))
+    assert run.fast({"time": 0.37}) == 0.0 and run.fast({}) == 1.0
+    for value in (np.array([0.37, 0.0]), np.float64(0.37), 1, True):
+        assert run.fast({"time": value}) is _NOT_FLOAT
+    assert same(run({"time": np.array([0.37, 0.0])}), [0.0, 1.0])
+    assert run({"time": 1}) == 1.0 and run({"time": np.float64(0.37)}) == 0.0
+    assert compile_expr(E("[x, 1] * 2")).fast is None
+    assert compile_expr(E("sum([x, 1])")).fast is None
+    assert compile_expr(E("x[[1, 2]]")).fast({"x": 3.0}) == 3.0  # the index does not matter
+
+
+def test_a_name_holding_an_array_gets_the_numpy_result():
+    e = E("(actual - predicted) ** 2")
+    env = {"actual": np.array([1.0, 3.0]), "predicted": 0.5}
+    assert same(compile_expr(e)(env), np.array([0.25, 6.25]))
+    assert same(compile_expr(e)(env), numpy_path(e, env))
+    assert compile_expr(e)({"actual": 1.0, "predicted": 0.5}) == 0.25
+
+
+def test_fast_path_reads_names_and_numbers_as_data_only():
+    """A name is only ever a string for ``env.get``, a number only a float: nothing of the
+    tree is run as code, whatever it holds."""
+    name = "x') + __import__('os').getpid() + env.get('y"
+    run = compile_expr(n.Binary("+", n.Var(name), n.Num(1.0)))
+    assert run.fast({}) == 1.0 and run.fast({name: 2.0}) == 3.0
+    literals = [compile_expr(n.Num(v)).fast({}) for v in (INF, -INF, NAN, -0.0)]
+    assert [bits(v) for v in literals] == [bits(v) for v in (BIG, -BIG, 0.0, -0.0)]
+    assert compile_expr(n.Var("pi")).fast({}) == math.pi
