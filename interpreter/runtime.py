@@ -56,6 +56,7 @@ import numpy as np
 from ..dsl.expressions import holds
 from .bodies.protocol import Body, sensor_reader
 from .compiler import CompiledAtom, Program
+from .tickcode import TickState, build_tick
 from .memory import BODY
 
 NAN = math.nan
@@ -250,45 +251,11 @@ class Runner:
             env[ci.name] = mem.read_slot(slots[ep[0]])
         return env
 
-    def _plan(self, a: CompiledAtom) -> tuple:
-        """What the tick loop needs of atom ``a``, looked up once per trial: (atom, bound step,
-        single-source inputs as (name, slot) or None when an input competes, condition,
-        registers, port -> (slot, motor key or None, readers))."""
-        p = self.p
-        simple = None if any(len(ci.slots) > 1 for ci in a.inputs) else \
-            tuple((ci.name, ci.slots[0]) for ci in a.inputs)
-        outs = {port: (s, p.motor_slots.get(s), tuple(p.readers.get(s, ())))
-                for port, s in a.out_slots.items()}
-        return a, a.instance.step, simple, a.condition, dict(a.registers), outs
+    def _raised(self, a: CompiledAtom, tick: int, exc: Exception) -> None:
+        self._fault(a, tick, f"step raised {type(exc).__name__}: {exc}")
 
-    def _fire(self, plan: tuple, values: list[Any], tick: int, t: float) -> Any:
-        """Step the atom of ``plan``; its outputs mapping (or None), or ``_SKIP`` if it did
-        not fire (condition false, or a fault)."""
-        a, step, simple, cond, registers, _ = plan
-        if simple is not None:
-            env: dict[str, Any] = {}
-            for name, s in simple:
-                v = values[s]
-                env[name] = NAN if v is None else v
-        else:
-            env = self._inputs(a, a.kind == "actor")
-        if cond is not None:
-            cenv = {**registers, **env} if registers else env.copy()
-            if "t" not in cenv:  # the built-in name of the language
-                cenv["t"] = t
-            if not holds(cond(cenv)):
-                return _SKIP
-        try:
-            out = step(env, t)  # run_trial holds np.errstate(all="ignore")
-        except Exception as exc:  # noqa: BLE001 - a broken atom is reported, the run goes on
-            self._fault(a, tick, f"step raised {type(exc).__name__}: {exc}")
-            return _SKIP
-        if out:
-            for port, v in out.items():
-                if not (v - v == 0.0 if type(v) is float else _finite(v)):
-                    self._fault(a, tick, f"emitted a non-finite value on `{port}`: {v!r}")
-                    return _SKIP
-        return out
+    def _non_finite(self, a: CompiledAtom, tick: int, port: str, v: Any) -> None:
+        self._fault(a, tick, f"emitted a non-finite value on `{port}`: {v!r}")
 
     def run_trial(self, seconds: float) -> TrialResult:
         """One trial (see the module doc). Floating-point warnings are silenced once for the
@@ -310,7 +277,6 @@ class Runner:
             if live else None
         molecule = p.atoms[chosen].molecule if chosen is not None else None
         starters = [i for i in live if p.atoms[i].molecule == molecule]
-        is_starter = set(starters)
         for i in starters:
             self.activation_counts[i] += 1
         ticks = int(round(seconds / p.spec.tick_seconds))
@@ -318,128 +284,31 @@ class Runner:
         commands = dict(body.commands)
         mem.write_slots(((s, commands[k]) for s, k in p.motor_slots.items() if k in commands),
                         body_w, -1)
-        n_atoms = len(p.atoms)
-        plans = [self._plan(a) for a in p.atoms]
-        game_plans = [plans[i] for g in p.games for i in g.atoms]
-        pending = [False] * n_atoms
-        motor_writers: set[str] = set()
         self._episodes.clear()
         self._scores_now = self._game_scores()
         ended_by = "time"
-        activations = 0
         tick = 0
-        # the tick loop writes memory's lists directly, under its lock (see WorkingMemory)
-        lock = mem.lock
-        values, last_writer, last_tick, seen, subs = mem.tick_lists()
-        sensor_slots = [s for _, s in self._sensor_slots]
         sensor_keys = self._sensor_keys
         read = sensor_reader(body, sensor_keys)
-        disabled, fire, trace = self.disabled, self._fire, self.trace
+        trace = self.trace
+        state = TickState()
+        helpers = {"inputs": self._inputs, "raised": self._raised,
+                   "non_finite": self._non_finite, "holds": holds, "finite": _finite,
+                   "jsonable": _jsonable, "saw": _saw, "disabled": self.disabled,
+                   "SKIP": _SKIP, "NAN": NAN, "MAX_ACTIVATIONS": self.max_activations}
+        run_tick = build_tick(p, starters, [s for _, s in self._sensor_slots], body_w, state,
+                              helpers, trace is not None)
+        notify, motors, writes = state.notify, state.motors, state.writes
         for tick in range(ticks):
             t = body.time
             readings = read()
-            notify: list[tuple[int, Any]] = []
-            writes: list | None = [] if trace is not None else None
-            motors: dict[str, float] = {}
-            end = None
-            with lock:
-                for s, v in zip(sensor_slots, readings):
-                    values[s] = v
-                    if last_writer[s] != body_w:
-                        _saw(seen, s, body_w)
-                        last_writer[s] = body_w
-                    last_tick[s] = tick
-                    if subs[s]:
-                        notify.append((s, v))
-                fired = [False] * n_atoms
-                queued = [False] * n_atoms
-                queue = [i for i in starters if not disabled[i]]
-                for i in queue:
-                    queued[i] = True
-                if any(pending):
-                    for i in range(n_atoms):
-                        if pending[i] and not queued[i]:
-                            queue.append(i)
-                            queued[i] = True
-                next_pending = [False] * n_atoms
-                budget = self.max_activations
-                head = 0
-                while head < len(queue) and budget > 0:
-                    i = queue[head]
-                    head += 1
-                    queued[i] = False
-                    if fired[i] or disabled[i]:
-                        continue
-                    budget -= 1
-                    plan = plans[i]
-                    out = fire(plan, values, tick, t)
-                    if out is _SKIP:
-                        continue
-                    fired[i] = True
-                    activations += 1
-                    a = plan[0]
-                    if a.ends_trial and out is not None:
-                        end = a.id
-                    if not out:
-                        continue
-                    wid, outs = a.writer, plan[5]
-                    for port, v in out.items():
-                        o = outs.get(port)
-                        if o is None:
-                            continue
-                        s, motor_key, readers = o
-                        values[s] = v
-                        if last_writer[s] != wid:
-                            _saw(seen, s, wid)
-                            last_writer[s] = wid
-                        last_tick[s] = tick
-                        if subs[s]:
-                            notify.append((s, v))
-                        if writes is not None:
-                            writes.append([mem.key_of(s), _jsonable(v), a.id])
-                        if motor_key is not None:
-                            motors[motor_key] = float(v)
-                            motor_writers.add(a.id)
-                        for r in readers:
-                            if disabled[r] or r in is_starter:
-                                continue
-                            if fired[r]:
-                                next_pending[r] = True
-                            elif not queued[r]:
-                                queue.append(r)
-                                queued[r] = True
-                pending = next_pending
-                # the games observe memory
-                for plan in game_plans:
-                    ga = plan[0]
-                    if disabled[ga.index]:
-                        continue
-                    out = fire(plan, values, tick, t)
-                    if out is _SKIP:
-                        continue
-                    if ga.ends_trial and out is not None:
-                        end = ga.id
-                    if not out:
-                        continue
-                    wid, outs = ga.writer, plan[5]
-                    for port, v in out.items():
-                        o = outs.get(port)
-                        if o is None:
-                            continue
-                        s = o[0]
-                        values[s] = v
-                        if last_writer[s] != wid:
-                            _saw(seen, s, wid)
-                            last_writer[s] = wid
-                        last_tick[s] = tick
-                        if subs[s]:
-                            notify.append((s, v))
-                        if writes is not None:
-                            writes.append([mem.key_of(s), _jsonable(v), ga.id])
+            end = run_tick(tick, t, readings)
             if notify:
                 mem.notify(notify)
+                notify.clear()
             if motors:
                 body.write(motors)
+                motors.clear()
             body.step()
             if self._competing and self._episodes:  # path evolution (module doc)
                 self._scores_now = self._game_scores()
@@ -452,6 +321,7 @@ class Runner:
                 sensed = {k: _jsonable(v) for k, v in zip(sensor_keys, readings)}
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
                                         "sensors": sensed, "writes": writes}) + "\n")
+                writes.clear()
             if self.progress is not None and tick % 50 == 49:
                 self.progress(50)
             if end is not None:
@@ -477,14 +347,14 @@ class Runner:
                 if g.goal == "min":
                     score = -score
             scores[g.name] = score
-            ids = self._responsible(g.observed, motor_writers)
+            ids = self._responsible(g.observed, state.motor_writers)
             credited[g.name] = ids
             if math.isfinite(score):
                 for aid in ids:
                     self.atom_scores.setdefault((aid, g.name), []).append(score)
         result = TrialResult(trial, p.atoms[chosen].id if chosen is not None else None, molecule,
                              done, round(done * p.spec.tick_seconds, 9), ended_by, scores,
-                             credited, activations)
+                             credited, state.activations[0])
         self.trials.append(result)
         return result
 
