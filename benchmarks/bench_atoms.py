@@ -1,13 +1,16 @@
 """Per-step cost of every standard atom type, in microseconds per ``step`` call.
 
 Each type runs with its default parameters (the motor on two NAO joints) on seeded, well-shaped,
-time-varying inputs: scalars for scalar ports, 3-vectors for ports of any shape. Atoms that fit
-periodically (kmeans, pca, ica, gaussian_mixture, compression_progress, cmaes) are timed over
-enough steps that the refits are included: the figure is the amortised cost per tick.
+time-varying inputs: scalars for scalar ports, 3-vectors for ports of any shape (with
+``--scalar``, Python floats there too: the per-tick common case of one joint, one sensor).
+Atoms that fit periodically (kmeans, pca, ica, gaussian_mixture, compression_progress, cmaes)
+are timed over enough steps that the refits are included: the figure is the amortised cost per
+tick.
 
     python benchmarks/bench_atoms.py            # a table
     python benchmarks/bench_atoms.py --json     # machine-readable
     python benchmarks/bench_atoms.py --steps 5000 --only hill_climber,forward_model
+    python benchmarks/bench_atoms.py --scalar --only accumulate,sensor,motor,forward_model
 """
 from __future__ import annotations
 
@@ -27,7 +30,8 @@ JOINTS = ("HeadYaw", "HeadPitch")
 LIMITS = {"HeadYaw": (-2.0857, 2.0857), "HeadPitch": (-0.6720, 0.5149)}
 
 
-def _inputs(cls: type[AtomType], n: int, seed: int = 0) -> list[dict[str, Any]]:
+def _inputs(cls: type[AtomType], n: int, seed: int = 0,
+            scalar: bool = False) -> list[dict[str, Any]]:
     rng = np.random.default_rng(seed)
     ports = list(cls.inputs)
     if cls.variadic_inputs:
@@ -44,7 +48,7 @@ def _inputs(cls: type[AtomType], n: int, seed: int = 0) -> list[dict[str, Any]]:
                 row[p.name] = 0.0
             elif p.name == "index":
                 row[p.name] = float(i % 2)
-            elif p.shape == ():
+            elif p.shape == () or scalar:
                 row[p.name] = float(rng.normal())
             else:
                 row[p.name] = rng.normal(size=3) + np.sin(0.05 * i)
@@ -52,14 +56,14 @@ def _inputs(cls: type[AtomType], n: int, seed: int = 0) -> list[dict[str, Any]]:
     return rows
 
 
-def bench(cls: type[AtomType], steps: int) -> float:
+def bench(cls: type[AtomType], steps: int, scalar: bool = False) -> float:
     """Mean microseconds per step over ``steps`` steps (after a short warm-up on a twin)."""
     params = cls.with_defaults({"joints": JOINTS} if cls.param("joints") else {})
     names = tuple(p.name for p in cls.inputs) + (("aux",) if cls.variadic_inputs else ())
     ctx = AtomContext(joints=JOINTS, joint_limits=LIMITS, input_names=names,
                       output_names=tuple(p.name for p in cls.outputs))
     kw = {"evaluate": lambda env: env["aux"] * 2.0} if cls.name == "expr" else {}
-    rows = _inputs(cls, steps)
+    rows = _inputs(cls, steps, scalar=scalar)
     warm = cls(params, np.random.default_rng(1), ctx, **kw)  # imports, caches
     for i, r in enumerate(rows[:50]):
         warm.step(r, 0.01 * i)
@@ -100,12 +104,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=2000, help="steps timed per type")
     ap.add_argument("--only", default="", help="comma-separated type names")
     ap.add_argument("--json", action="store_true", help="print JSON")
+    ap.add_argument("--scalar", action="store_true",
+                    help="floats, not 3-vectors, for the ports of any shape")
     args = ap.parse_args(argv)
     registry = standard_registry(plugins=False)
     wanted = [n for n in args.only.split(",") if n] or registry.names()
-    results = {name: round(bench(registry[name], args.steps), 2) for name in wanted}
+    results = {name: round(bench(registry[name], args.steps, args.scalar), 2) for name in wanted}
     physics = bare_physics_us(args.steps)
-    meta = {"steps": args.steps, "python": sys.version.split()[0], "numpy": np.__version__,
+    meta = {"steps": args.steps, "scalar": args.scalar, "python": sys.version.split()[0], "numpy": np.__version__,
             "machine": platform.machine(), "processor": platform.processor() or "unknown"}
     if args.json:
         print(json.dumps({"unit": "us/step", "meta": meta, "results": results,

@@ -19,6 +19,8 @@ def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
     """``x`` as a finite float (0-d) or finite 1-D float array: NaN -> ``fallback``,
     +-inf -> +-BIG. Anything that is not numeric becomes ``fallback``."""
     if isinstance(x, float):
+        if -BIG < x < BIG:  # the common case (min(BIG, max(-BIG, x)) would return x)
+            return x
         if x != x:
             return float(fallback)
         return min(BIG, max(-BIG, x))
@@ -72,11 +74,18 @@ def out(x: Any) -> float | np.ndarray:
     return value(x, 0.0)
 
 
+def clipped(x: float) -> float:
+    """A float output made safe exactly as :func:`shaped` makes a 1-element array: NaN -> 0,
+    clipped to +-BIG."""
+    if -BIG < x < BIG:
+        return x
+    return 0.0 if x != x else min(BIG, max(-BIG, x))
+
+
 def shaped(v: np.ndarray, as_scalar: bool) -> float | np.ndarray:
     """``v`` (1-D) as a float when ``as_scalar`` and it has one element, else a finite copy."""
     if as_scalar and getattr(v, "size", 0) == 1:  # the per-tick common case: no array work
-        x = float(v.reshape(-1)[0]) if isinstance(v, np.ndarray) else float(v)
-        return 0.0 if x != x else min(BIG, max(-BIG, x))
+        return clipped(float(v.reshape(-1)[0]) if isinstance(v, np.ndarray) else float(v))
     v = np.clip(np.nan_to_num(np.asarray(v, dtype=float).ravel(), nan=0.0, posinf=BIG,
                               neginf=-BIG), -BIG, BIG)
     if as_scalar and v.size == 1:
@@ -144,3 +153,34 @@ class Ring:
         if self.count < self.capacity:
             return self._data[:self.count].copy()
         return np.concatenate([self._data[self._next:], self._data[:self._next]])
+
+
+class FloatWindow:
+    """The last ``capacity`` floats, read back oldest-first as one contiguous array without a
+    copy (appended along a buffer twice as long, moved back to its start when it is full). A
+    NumPy reduction of the view gives bit for bit what it gives on the same window stacked from
+    1-element arrays (the same pairwise summation), at a fraction of the cost."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = max(1, int(capacity))
+        self._data = np.zeros(2 * self.capacity)
+        self._end = 0
+        self.count = 0
+
+    def clear(self) -> None:
+        self._end = self.count = 0
+
+    def append(self, x: float) -> None:
+        end, data = self._end, self._data
+        if end == data.size:
+            keep = self.capacity - 1
+            data[:keep] = data[end - keep:end]
+            end = keep
+        data[end] = x
+        self._end = end + 1
+        if self.count < self.capacity:
+            self.count += 1
+
+    def view(self) -> np.ndarray:
+        """The window, oldest first (a view: valid until the next append)."""
+        return self._data[self._end - self.count:self._end]

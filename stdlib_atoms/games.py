@@ -11,7 +11,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from ._values import is_bad, scalar, vector
+from ._values import BIG, is_bad, scalar, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec
 from .plumbing import squared_difference
 
@@ -49,25 +49,71 @@ class LearningProgress(AtomType):
     summary = "decrease of mean prediction error between successive windows (Oudeyer et al. 2007)"
 
     def reset(self) -> None:
-        # the last 2 * window errors in a list trimmed now and then (cheaper than a deque
-        # copied to an array every tick); means by math.fsum, so a flat error gives exactly 0
-        self._vals: list[float] = []
+        self._span = 2 * int(self.p["window"])
+        self._sums = ExactSums(self._span)
         self._last = 0.0
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         raw = inputs.get("error", math.nan)
-        if not is_bad(raw):
-            span = 2 * int(self.p["window"])
-            self._vals.append(scalar(raw))
-            if len(self._vals) > 2 * span:
-                del self._vals[:-span]
-            end = len(self._vals)
-            n = min(end, span)
-            if n >= 2:
-                half, start, v = n // 2, end - n, self._vals
-                self._last = (math.fsum(v[start:start + half])
-                              - math.fsum(v[end - half:end])) / half
+        if type(raw) is float and -BIG <= raw <= BIG:  # the common case: a finite float
+            x = raw
+        elif is_bad(raw):
+            return {"value": self._last}
+        else:
+            x = float(scalar(raw))
+        sums = self._sums
+        sums.append(x)
+        end = sums.count
+        n = end if end < self._span else self._span
+        if n >= 2:
+            half, start = n // 2, end - n
+            self._last = (sums.fsum(start, start + half) - sums.fsum(end - half, end)) / half
         return {"value": self._last}
+
+
+class ExactSums:
+    """Sums over runs of the latest floats appended, each rounded exactly as ``math.fsum``
+    rounds them (so a flat error gives exactly 0), in O(1) per sum rather than O(run): exact
+    prefix sums of the values as integers scaled by 2**E (every float is an integer multiple of
+    2**-1074), read back by int-to-float conversion, which is correctly rounded like fsum."""
+
+    #: while E is at most this, x * 2.0**E neither overflows nor, read back, underflows
+    FAST_E = 960
+
+    def __init__(self, keep: int) -> None:
+        self._keep = max(1, keep)  # how many of the latest values stay summable
+        self._p = [0]  # _p[i]: 2**E times the sum of the first i values kept
+        self.count = 0  # values kept
+        self._e = 0
+        self._scale = 1.0  # 2.0**E, or NaN once E > FAST_E (every value takes the exact path)
+
+    def append(self, x: float) -> None:
+        f = x * self._scale  # exact: a power of two
+        if f.is_integer():
+            v = int(f)
+        else:  # x needs a finer scale: rescale the prefix sums (rare once the values settle)
+            num, den = x.as_integer_ratio()
+            k = den.bit_length() - 1
+            if k > self._e:
+                self._p = [q << (k - self._e) for q in self._p]
+                self._e = k
+                self._scale = math.ldexp(1.0, k) if k <= self.FAST_E else math.nan
+            v = num << (self._e - k)
+        p = self._p
+        p.append(p[-1] + v)
+        self.count += 1
+        if self.count > 2 * self._keep:
+            del p[:-(self._keep + 1)]
+            self.count = self._keep
+
+    def fsum(self, i: int, j: int) -> float:
+        """``math.fsum`` of the values i..j-1 (0 = the oldest kept)."""
+        s = self._p[j] - self._p[i]
+        if not s:
+            return 0.0
+        e = self._e
+        # float(s) rounds correctly; the scaling is exact while the result is not subnormal
+        return math.ldexp(float(s), -e) if e <= self.FAST_E else s / (1 << e)
 
 
 def _compressor(name: str) -> Callable[[bytes], bytes]:

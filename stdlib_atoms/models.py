@@ -12,7 +12,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from ._values import BIG, is_bad, like, ordered_extras, shaped, value, vector
+from ._values import BIG, clipped, is_bad, ordered_extras, shaped, value, vector
 from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, RegisterSpec, _show,
                        perturb)
 
@@ -29,6 +29,12 @@ def _fit(v: np.ndarray, n: int) -> np.ndarray:
     if v.size >= n:
         return v[:n].copy()
     return np.concatenate([v, np.zeros(n - v.size)])
+
+
+def _finite(a: np.ndarray) -> bool:
+    """Whether every element of ``a`` is finite: its sum is unless one is not (or the finite
+    elements overflow the sum, which the exact test then settles), at less cost."""
+    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
 
 
 class ForwardModel(AtomType):
@@ -87,17 +93,29 @@ class ForwardModel(AtomType):
         self._W: np.ndarray | None = None
         self._P: np.ndarray | None = None
         self._phi: np.ndarray | None = None
+        self._pred: np.ndarray | None = None  # W @ phi, as the last step computed it
         self._state_last: np.ndarray | None = None
         self._init_w = vector(self.initial_registers["weights"]) \
             if self.initial_registers.get("weights") else None
 
     def _regressors(self, inputs: Mapping[str, Any], s: np.ndarray) -> np.ndarray:
-        parts = [s]
-        if "command" in inputs:
-            parts.append(vector(inputs["command"]))
-        for n in ordered_extras(inputs, ("state", "command"), self.context.input_names):
-            parts.append(vector(inputs[n]))
-        if self.p["bias"]:
+        values = [inputs["command"]] if "command" in inputs else []
+        if len(inputs) > len(values) + ("state" in inputs):  # extra regressors
+            values += [inputs[n] for n in
+                       ordered_extras(inputs, ("state", "command"), self.context.input_names)]
+        bias = self.p["bias"]
+        if s.size == 1:  # scalars make the array concatenate would make of 1-element arrays
+            x = [float(s[0])]
+            for v in values:
+                if not (type(v) is float and -BIG < v < BIG):
+                    break
+                x.append(v)
+            else:
+                if bias:
+                    x.append(1.0)
+                return np.array(x)
+        parts = [s, *(vector(v) for v in values)]
+        if bias:
             parts.append(np.ones(1))
         return np.concatenate(parts)
 
@@ -109,12 +127,19 @@ class ForwardModel(AtomType):
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("state", math.nan)
-        tmpl = value(raw)
-        s = vector(raw, math.nan)
-        if not np.all(np.isfinite(s)):
-            if self._state_last is not None and self._state_last.size == s.size:
-                s = np.where(np.isfinite(s), s, self._state_last)
-            s = np.nan_to_num(s, nan=0.0, posinf=BIG, neginf=-BIG)
+        if type(raw) is float:  # a scalar state: no array work to sanitise it
+            as_scalar = True
+            if raw != raw:  # hold the last state
+                prev = self._state_last
+                raw = float(prev[0]) if prev is not None and prev.size == 1 else 0.0
+            s = np.array([raw if -BIG < raw < BIG else min(BIG, max(-BIG, raw))])
+        else:
+            as_scalar = not isinstance(value(raw), np.ndarray)
+            s = vector(raw, math.nan)
+            if not np.all(np.isfinite(s)):
+                if self._state_last is not None and self._state_last.size == s.size:
+                    s = np.where(np.isfinite(s), s, self._state_last)
+                s = np.nan_to_num(s, nan=0.0, posinf=BIG, neginf=-BIG)
         self._state_last = s
         phi = self._regressors(inputs, s)
         m, n = s.size, phi.size
@@ -123,33 +148,40 @@ class ForwardModel(AtomType):
             self._phi = None
         assert self._W is not None and self._P is not None
         err = 0.0
-        if self._phi is not None:
-            with np.errstate(all="ignore"):
-                e = s - self._W @ self._phi
-                err = float(e @ e)
-                self._learn(self._phi, e)
-            if not (np.all(np.isfinite(self._W)) and np.all(np.isfinite(self._P))):
-                self._start(m, n)
-            if not math.isfinite(err):
-                err = BIG
-        self._phi = phi
         with np.errstate(all="ignore"):
+            learned = self._phi is not None
+            if learned:
+                e = s - self._pred  # the prediction of the last step: W @ phi[t-1], unchanged
+                err = float(e[0]) * float(e[0]) if m == 1 else float(e @ e)  # e @ e, bit for bit
+                self._learn(self._phi, e)
+                if not math.isfinite(err):
+                    err = BIG
             pred = self._W @ phi
-        return {"prediction": like(pred, tmpl), "error": min(err, BIG)}
+            # a finite prediction from finite regressors proves W finite (inf and NaN spread)
+            if learned and not (((math.isfinite(pred[0]) if m == 1 else _finite(pred))
+                                 or _finite(self._W))
+                                and (self.p["algorithm"] == "lms" or _finite(self._P))):
+                self._start(m, n)  # lms never changes P
+                pred = self._W @ phi
+        self._phi, self._pred = phi, pred
+        if as_scalar and m == 1:
+            return {"prediction": clipped(float(pred[0])), "error": BIG if BIG < err else err}
+        return {"prediction": shaped(pred, as_scalar), "error": min(err, BIG)}
 
     def _learn(self, phi: np.ndarray, e: np.ndarray) -> None:
+        # x[:, None] * y is np.outer(x, y) without its overhead, element for element
         assert self._W is not None and self._P is not None
         if self.p["algorithm"] == "lms":
-            self._W += float(self.p["rate"]) * np.outer(e, phi) / (1e-6 + phi @ phi)
+            self._W += float(self.p["rate"]) * (e[:, None] * phi) / (1e-6 + phi @ phi)
             return
         lam = float(self.p["forgetting"])
         P = self._P
         Pphi = P @ phi
         k = Pphi / (lam + phi @ Pphi)
-        self._W += np.outer(e, k)
-        P = (P - np.outer(k, Pphi)) / lam
+        self._W += e[:, None] * k
+        P = (P - k[:, None] * Pphi) / lam
         P = 0.5 * (P + P.T)
-        tr = float(np.trace(P))
+        tr = float(P.trace())
         if tr > RLS_MAX_TRACE:
             P *= RLS_MAX_TRACE / tr
         self._P = P

@@ -11,7 +11,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ._values import BIG, scalar, shaped, vector
+from ._values import BIG, clipped, scalar, shaped, vector
 from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, RegisterSpec, _show,
                        perturb)
 
@@ -32,7 +32,7 @@ class _HeldReward:
         self.skip = skip  # finite rewards still to be ignored (settling after a change)
 
     def credit(self, reward: Any, sign: float) -> None:
-        r = scalar(reward, math.nan)
+        r = reward if type(reward) is float and -BIG < reward < BIG else scalar(reward, math.nan)
         if self.emitted and math.isfinite(r):
             if self.skip > 0:
                 self.skip -= 1
@@ -109,7 +109,8 @@ class HillClimber(AtomType):
 
     def reset(self) -> None:
         size = int(self.p["size"])
-        lo, hi = _bounds(self.p)
+        lo, hi = self._lo, self._hi = _bounds(self.p)
+        self._sigma, self._integer = float(self.p["sigma"]), bool(self.p["integer"])
         init = self.initial_registers.get("params")
         if init:
             x = vector(init)
@@ -120,21 +121,32 @@ class HillClimber(AtomType):
         else:
             x = self.rng.uniform(lo, hi, size)
         self._best = self._project(x)
-        self._cand = self._best.copy()
+        self._set_candidate(self._best.copy())
         self._best_r: float | None = None
         self._trying = False  # False: scoring the incumbent; True: scoring a candidate
-        self._held = _HeldReward(int(self.p.get("settle", 0)))
+        self._sign = 1.0 if self.p["goal"] == "max" else -1.0
+        self._hold, self._settle = int(self.p["hold"]), int(self.p.get("settle", 0))
+        self._ties, self._p_worse = self.p.get("accept_ties", False), float(self.p["p_worse"])
+        self._held = _HeldReward(self._settle)
+
+    def _set_candidate(self, cand: np.ndarray) -> None:
+        """The parameters written from now on; the output is made once here, not every tick."""
+        self._cand = cand
+        self._out = clipped(float(cand[0])) if cand.size == 1 else shaped(cand, True)
 
     def _project(self, x: np.ndarray) -> np.ndarray:
-        lo, hi = _bounds(self.p)
-        if self.p["integer"]:
+        lo, hi = self._lo, self._hi
+        if self._integer:
             a, b = math.ceil(lo), math.floor(hi)
             return np.clip(np.round(x), a, max(a, b))
         return np.clip(x, lo, hi)
 
     def _propose(self) -> np.ndarray:
-        sigma = float(self.p["sigma"])
-        if not self.p["integer"]:
+        sigma = self._sigma
+        if not self._integer:
+            if self._best.size == 1:  # one scalar draw: the same number as a draw of size 1
+                x = float(self._best[0]) + self.rng.normal(0.0, sigma)
+                return np.array([x]) if self._lo < x < self._hi else self._project(np.array([x]))
             return self._project(self._best + self.rng.normal(0.0, sigma, self._best.size))
         steps = np.round(self.rng.normal(0.0, sigma, self._best.size))
         zero = steps == 0
@@ -145,23 +157,26 @@ class HillClimber(AtomType):
         return cand
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
-        sign = 1.0 if self.p["goal"] == "max" else -1.0
-        self._held.credit(inputs.get("reward", math.nan), sign)
-        if self._held.n >= int(self.p["hold"]):
-            score = self._held.take()
-            self._held.skip = int(self.p.get("settle", 0))
+        held = self._held
+        held.credit(inputs.get("reward", math.nan), self._sign)
+        if held.n >= self._hold:
+            score = held.take()
+            held.skip = self._settle
             if not self._trying:
                 self._best_r = score
-                self._cand, self._trying = self._propose(), True
+                self._set_candidate(self._propose())
+                self._trying = True
             elif (self._best_r is None or score > self._best_r
-                  or (self.p.get("accept_ties", False) and score == self._best_r)
-                  or self.rng.random() < float(self.p["p_worse"])):
+                  or (self._ties and score == self._best_r)
+                  or self.rng.random() < self._p_worse):
                 self._best, self._best_r = self._cand, score
-                self._cand = self._propose()
+                self._set_candidate(self._propose())
             else:  # revert to the old parameters and score them again
-                self._cand, self._trying = self._best.copy(), False
-        self._held.emitted = True
-        return {"params": shaped(self._cand, True)}
+                self._set_candidate(self._best.copy())
+                self._trying = False
+        held.emitted = True
+        out = self._out
+        return {"params": out if type(out) is float else out.copy()}
 
     def state(self) -> dict[str, Any]:
         return {"params": tuple(float(v) for v in self._cand),

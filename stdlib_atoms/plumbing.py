@@ -14,7 +14,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ._values import BIG, is_bad, like, ordered_extras, out, scalar, shaped, value, vector
+from ._values import (BIG, FloatWindow, clipped, is_bad, like, ordered_extras, out, scalar,
+                      shaped, value, vector)
 from .contract import AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec, _show, perturb
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
@@ -64,16 +65,19 @@ class Expr(AtomType):
         self._names = tuple(names)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
-        env = dict(self._vars)
-        env.update({k: value(v) for k, v in inputs.items()})
-        env.setdefault("t", float(t))  # the built-in name; an input or register may shadow it
+        env = dict(self._vars)  # registers, then the inputs (an input shadows a register)
+        for k, v in inputs.items():  # a finite float passes as it is: value() would return it
+            env[k] = v if type(v) is float and -BIG < v < BIG else value(v)
+        if "t" not in env:  # the built-in name; an input or register may shadow it
+            env["t"] = float(t)
         try:
             result = self.evaluate(env)  # molc.dsl's compiled expressions silence FP warnings
         except (ArithmeticError, ValueError, TypeError):
             result = self._last
-        v = self._last if is_bad(result) else out(result)
-        self._last = v
-        return {n: v for n in self._names}
+        if not (type(result) is float and -BIG < result < BIG):  # else out() would return it
+            result = self._last if is_bad(result) else out(result)
+        self._last = result
+        return dict.fromkeys(self._names, result)
 
     def state(self) -> dict[str, Any]:
         return dict(self._vars)
@@ -95,45 +99,71 @@ class Sensor(AtomType):
     summary = "pass-through / affine / online z-score (Welford) normalisation of a sensor"
 
     def reset(self) -> None:
-        self._last: np.ndarray | None = None
+        self._mode = self.p["mode"]
+        # the last reading, the mean and M2: floats for 1-wide readings (the per-tick common
+        # case; float arithmetic is NumPy's on 1-element arrays, bit for bit), else arrays
+        self._last: float | np.ndarray | None = None
         self._n = 0
-        self._mean: np.ndarray | None = None
-        self._m2: np.ndarray | None = None
+        self._mean: float | np.ndarray | None = None
+        self._m2: float | np.ndarray | None = None
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("x", math.nan)
-        mode = self.p["mode"]
-        if type(raw) is float and mode != "zscore":  # a scalar reading: plain Python, per tick
-            if raw != raw:
+        if type(raw) is float:  # a scalar reading: plain Python, per tick
+            if raw != raw:  # hold the last value
                 prev = self._last
-                raw = float(prev[0]) if prev is not None and prev.size == 1 else 0.0
-            x = min(BIG, max(-BIG, raw))
-            self._last = np.array([x])
-            return {"value": x if mode == "raw" else min(BIG, max(
-                -BIG, self.p["scale"] * x + self.p["offset"]))}
+                raw = prev if isinstance(prev, float) else 0.0
+            # min(BIG, max(-BIG, x)) is spelt `x if -BIG < x < BIG else ...`: the builtins cost
+            x = self._last = raw if -BIG < raw < BIG else min(BIG, max(-BIG, raw))
+            if self._mode == "raw":
+                return {"value": x}
+            y = self._normalise(x)
+            return {"value": y if -BIG < y < BIG else clipped(y)}
         tmpl = value(raw)
-        x = vector(raw, math.nan)
-        if not np.all(np.isfinite(x)):  # hold the last finite value of each component
-            prev = self._last if self._last is not None and self._last.size == x.size else 0.0
-            x = np.where(np.isfinite(x), x, prev)
-        x = np.clip(np.nan_to_num(x, nan=0.0, posinf=BIG, neginf=-BIG), -BIG, BIG)  # a copy
-        self._last = x
+        v = vector(raw, math.nan)
+        if not np.all(np.isfinite(v)):  # hold the last finite value of each component
+            prev = self._last
+            if v.size == 1:
+                prev = prev if isinstance(prev, float) else 0.0
+            elif not (isinstance(prev, np.ndarray) and prev.size == v.size):
+                prev = 0.0
+            v = np.where(np.isfinite(v), v, prev)
+        v = np.clip(np.nan_to_num(v, nan=0.0, posinf=BIG, neginf=-BIG), -BIG, BIG)  # a copy
+        as_scalar = not isinstance(tmpl, np.ndarray)
+        if v.size != 1:
+            self._last = v
+            return {"value": shaped(self._normalise(v), as_scalar)}
+        x = self._last = float(v[0])
+        y = clipped(self._normalise(x))  # as shaped() makes a 1-element array
+        return {"value": y if as_scalar else np.array([y])}
+
+    def _normalise(self, x: float | np.ndarray) -> float | np.ndarray:
+        """x by the mode, elementwise; zscore by Welford's online mean and variance."""
+        mode = self._mode
         if mode == "raw":
-            y = x
-        elif mode == "scale":
-            y = self.p["scale"] * x + self.p["offset"]
+            return x
+        p = self.p
+        if mode == "scale":
+            return p["scale"] * x + p["offset"]
+        one = type(x) is float
+        mean = self._mean
+        if one:
+            if type(mean) is not float:
+                self._n, mean, self._m2 = 0, 0.0, 0.0
+        elif not (isinstance(mean, np.ndarray) and mean.shape == x.shape):
+            self._n, mean, self._m2 = 0, np.zeros_like(x), np.zeros_like(x)
+        n = self._n = self._n + 1
+        d = x - mean
+        mean = self._mean = mean + d / n
+        m2 = self._m2 = self._m2 + d * (x - mean)
+        var = m2 / (n - 1 if n > 1 else 1)
+        if one:  # np.sqrt gives NaN below 0 where math.sqrt raises; NaN makes z 0
+            std = math.sqrt(var) if var >= 0.0 else math.nan
+            z = (x - mean) / std if std > 1e-12 else 0.0
         else:
-            if self._mean is None or self._mean.shape != x.shape:
-                self._n, self._mean, self._m2 = 0, np.zeros_like(x), np.zeros_like(x)
-            self._n += 1
-            d = x - self._mean
-            self._mean = self._mean + d / self._n
-            self._m2 = self._m2 + d * (x - self._mean)
-            var = self._m2 / max(self._n - 1, 1)
             std = np.sqrt(var)
-            z = np.where(std > 1e-12, (x - self._mean) / np.where(std > 1e-12, std, 1.0), 0.0)
-            y = self.p["scale"] * z + self.p["offset"]
-        return {"value": like(y, tmpl)}
+            z = np.where(std > 1e-12, (x - mean) / np.where(std > 1e-12, std, 1.0), 0.0)
+        return p["scale"] * z + p["offset"]
 
     def state(self) -> dict[str, Any]:
         return {"n": self._n}
@@ -189,19 +219,35 @@ class Motor(AtomType):
         self._hi = [float(max(a, b)) for a, b in lims]
         self._last = [(lo + hi) / 2.0 for lo, hi in zip(self._lo, self._hi)]
         self._keys = tuple(f"motor/{j}" for j in self._joints)
+        self._gain = float(self.p["gain"])
+        self._normalised = self.p["mode"] == "normalised"
+        self._ranges = [(lo, hi, hi - lo) for lo, hi in zip(self._lo, self._hi)]
+        self._joint_ranges = [(k, *r) for k, r in zip(self._keys, self._ranges)]
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         # plain Python over a handful of joints: this runs every tick of every motor atom
-        n = len(self._joints)
         raw = inputs.get("command", math.nan)
+        if type(raw) is float:  # one command for every joint: the loop below, its share once
+            if raw != raw:  # NaN holds the last targets
+                return dict(zip(self._keys, self._last))
+            # min(hi, max(lo, x)) is spelt `x if lo < x < hi else ...`: the builtins cost more
+            gc = self._gain * (raw if -BIG < raw < BIG else min(BIG, max(-BIG, raw)))
+            normalised = self._normalised
+            share = ((gc if -1.0 < gc < 1.0 else min(1.0, max(-1.0, gc))) + 1.0) * 0.5 \
+                if normalised else 0.0  # (u + 1) * 0.5 of the loop below
+            out, last = {}, self._last
+            for i, (key, lo, hi, span) in enumerate(self._joint_ranges):
+                x = lo + share * span if normalised else gc
+                last[i] = out[key] = x if lo < x < hi else min(hi, max(lo, x))
+            return out
+        n = len(self._joints)
         if isinstance(raw, float):
             cmds = [raw] * n
         else:
             c = vector(raw, math.nan)
             cmds = [float(c[0])] * n if c.size == 1 else \
                 [float(x) for x in c[:n]] + [math.nan] * max(0, n - c.size)
-        g = float(self.p["gain"])
-        normalised = self.p["mode"] == "normalised"
+        g = self._gain
         out: dict[str, float] = {}
         for i, key in enumerate(self._keys):
             c = cmds[i]
@@ -209,10 +255,10 @@ class Motor(AtomType):
                 out[key] = self._last[i]
                 continue
             c = min(BIG, max(-BIG, c))
-            lo, hi = self._lo[i], self._hi[i]
-            if normalised:
+            lo, hi, span = self._ranges[i]
+            if self._normalised:
                 u = min(1.0, max(-1.0, g * c))
-                target = lo + (u + 1.0) * 0.5 * (hi - lo)
+                target = lo + (u + 1.0) * 0.5 * span
             else:
                 target = g * c
             target = min(hi, max(lo, target))
@@ -311,6 +357,8 @@ class Accumulate(AtomType):
     summary = "sum/mean/min/max/variance/delta/rate/path/last over the trial or a window"
 
     def reset(self) -> None:
+        self._op, self._w = self.p["op"], int(self.p["window"])
+        self._secs = float(self.p["seconds"])
         self._t0: float | None = None
         self._dim: int | None = None
         self._scalar = True
@@ -319,17 +367,28 @@ class Accumulate(AtomType):
         self._first = self._prev = None
         self._path = 0.0
         self._t_first = self._t_last = 0.0
-        w = int(self.p["window"])
-        self._buf: deque[np.ndarray] = deque(maxlen=w) if w > 0 else deque()
+        w = self._w
+        self._buf: deque[float | np.ndarray] = deque(maxlen=w) if w > 0 else deque()
         self._times: deque[float] = deque(maxlen=w) if w > 0 else deque()
         self._steps: deque[float] = deque(maxlen=max(w - 1, 1)) if w > 0 else deque()
+        # a 1-wide window reduced by NumPy (sum/mean/min/max/variance), built when first needed
+        self._window: FloatWindow | None = None
         self._frozen: float | np.ndarray | None = None
 
-    def _restart(self, x: np.ndarray) -> None:
-        d = x.size
+    def _restart(self, d: int) -> None:
+        """Forget everything and accumulate ``d``-wide samples. Width 1 (a scalar stream, or
+        1-element arrays) is kept in Python floats: the per-tick common case, and IEEE float
+        arithmetic gives bit for bit what NumPy gives on 1-element arrays."""
         self._dim, self._n, self._path = d, 0, 0.0
-        self._sum, self._mean, self._m2 = np.zeros(d), np.zeros(d), np.zeros(d)
-        self._min, self._max = np.full(d, np.inf), np.full(d, -np.inf)
+        if d == 1:
+            self._sum = self._mean = self._m2 = 0.0
+            self._min, self._max = math.inf, -math.inf
+            if self._w > 0 and self._op in _STATS:
+                self._window = self._window or FloatWindow(self._w)
+                self._window.clear()
+        else:
+            self._sum, self._mean, self._m2 = np.zeros(d), np.zeros(d), np.zeros(d)
+            self._min, self._max = np.full(d, np.inf), np.full(d, -np.inf)
         self._first = self._prev = None
         self._buf.clear()
         self._times.clear()
@@ -339,36 +398,50 @@ class Accumulate(AtomType):
         t = float(t) if math.isfinite(t) else self._t_last
         if self._t0 is None:
             self._t0 = t
-        secs = float(self.p["seconds"])
-        if secs > 0.0 and t - self._t0 >= secs and self._n > 0:
+        if self._secs > 0.0 and t - self._t0 >= self._secs and self._n > 0:
             if self._frozen is None:
                 self._frozen = self._result()
             return {"value": self._frozen}
         raw = inputs.get("x", math.nan)
-        if is_bad(raw):
-            return {"value": self._result()} if self._n > 0 else None
-        x = vector(raw).copy()
-        self._scalar = not isinstance(value(raw), np.ndarray)
-        if self._dim != x.size:
-            self._restart(x)
+        x: float | np.ndarray
+        if type(raw) is float and -BIG <= raw <= BIG:  # the common case: no array at all
+            x, self._scalar = raw, True
+            if self._dim != 1:
+                self._restart(1)
+        else:
+            if is_bad(raw):
+                return {"value": self._result()} if self._n > 0 else None
+            v = value(raw)
+            self._scalar = not isinstance(v, np.ndarray)
+            size = 1 if self._scalar else v.size
+            if self._dim != size:
+                self._restart(size)
+            x = float(v if self._scalar else v[0]) if size == 1 else v.copy()
         self._add(x, t)
         return {"value": self._result()}
 
-    def _add(self, x: np.ndarray, t: float) -> None:
-        if int(self.p["window"]) > 0:
-            if self._buf:
-                self._steps.append(float(np.linalg.norm(x - self._buf[-1])))
+    def _add(self, x: float | np.ndarray, t: float) -> None:
+        one = self._dim == 1  # x is a float
+        if self._w > 0:  # the window keeps the samples, their times and steps as the op needs
+            op = self._op
+            if op == "path" and self._buf:
+                d = x - self._buf[-1]
+                # sqrt(d*d) is np.linalg.norm of a 1-element array, bit for bit
+                self._steps.append(math.sqrt(d * d) if one else float(np.linalg.norm(d)))
             self._buf.append(x)
-            self._times.append(t)
+            if op == "rate":
+                self._times.append(t)
+            if self._window is not None and one:
+                self._window.append(x)
             self._n = len(self._buf)
             return
         self._n += 1
-        op = self.p["op"]  # only the statistic the op reports is kept (a per-tick cost)
+        op = self._op  # only the statistic the op reports is kept (a per-tick cost)
         if self._first is None:
             self._first, self._t_first = x, t
         elif op == "path":
             step = x - self._prev
-            self._path += abs(float(step[0])) if step.size == 1 else float(np.linalg.norm(step))
+            self._path += abs(step) if one else float(np.linalg.norm(step))
         self._prev, self._t_last = x, t
         if op == "sum":
             self._sum = self._sum + x
@@ -377,42 +450,79 @@ class Accumulate(AtomType):
             self._mean = self._mean + d / self._n
             if op == "variance":
                 self._m2 = self._m2 + d * (x - self._mean)
-        elif op == "min":
-            self._min = np.minimum(self._min, x)
+        elif op == "min":  # np.minimum's choice between equal values (0.0, -0.0): the second
+            m = self._min
+            self._min = (m if m < x else x) if one else np.minimum(m, x)
         elif op == "max":
-            self._max = np.maximum(self._max, x)
+            m = self._max
+            self._max = (m if m > x else x) if one else np.maximum(m, x)
 
     def _result(self) -> float | np.ndarray:
-        op = self.p["op"]
-        if int(self.p["window"]) > 0:
-            arr = np.array(self._buf)
-            first, last = arr[0], arr[-1]
-            dt = self._times[-1] - self._times[0]
-            path = float(sum(self._steps)) if len(arr) > 1 else 0.0
-            stats = {"sum": lambda: arr.sum(axis=0), "mean": lambda: arr.mean(axis=0),
-                     "min": lambda: arr.min(axis=0), "max": lambda: arr.max(axis=0),
-                     "variance": lambda: arr.var(axis=0, ddof=0)}
+        op = self._op
+        if op in _STATS:
+            v = self._stat()
+        elif op == "last":
+            v = self._buf[-1] if self._w > 0 else self._prev
         else:
-            first, last = self._first, self._prev
-            dt = self._t_last - self._t_first
-            path = self._path
-            stats = {"sum": lambda: self._sum, "mean": lambda: self._mean,
-                     "min": lambda: self._min, "max": lambda: self._max,
-                     "variance": lambda: self._m2 / self._n}
-        if op in stats:
-            return shaped(stats[op](), self._scalar)
-        if op == "last":
-            return shaped(last, self._scalar)
+            return self._motion()
+        if self._dim != 1:
+            return shaped(v, self._scalar)
+        if not -BIG < v < BIG:
+            v = clipped(v)  # what shaped() does to a 1-element array
+        return v if self._scalar else np.array([v])
+
+    def _stat(self) -> float | np.ndarray:
+        """The elementwise statistic of the op (sum, mean, min, max or variance)."""
+        op = self._op
+        if self._w == 0:
+            if op == "sum":
+                return self._sum
+            if op == "mean":
+                return self._mean
+            if op == "variance":
+                return self._m2 / self._n
+            return self._min if op == "min" else self._max
+        if self._dim != 1:
+            arr = np.array(self._buf)
+            if op == "variance":
+                return arr.var(axis=0, ddof=0)
+            return getattr(arr, op)(axis=0)
+        assert self._window is not None
+        v = self._window.view()  # the reductions ndarray.sum/mean/... make of the (n, 1) stack
+        if op == "min":
+            return float(np.minimum.reduce(v))
+        if op == "max":
+            return float(np.maximum.reduce(v))
+        total = float(np.add.reduce(v))
+        if op == "sum":
+            return total
+        mean = total / len(v)
+        if op == "mean":
+            return mean
+        dev = v - mean  # ndarray.var: the squared deviations from the mean, summed, over n
+        np.square(dev, out=dev)
+        return float(np.add.reduce(dev)) / len(v)
+
+    def _motion(self) -> float:
+        """delta, rate or path: a float whatever the width."""
+        op, w = self._op, self._w
+        if op == "path":
+            return out(float(sum(self._steps)) if self._n > 1 else 0.0) if w > 0 else \
+                out(self._path)
+        first, last = (self._buf[0], self._buf[-1]) if w > 0 else (self._first, self._prev)
         diff = last - first
-        delta = float(diff[0]) if diff.size == 1 else float(np.linalg.norm(diff))
+        delta = diff if self._dim == 1 else float(np.linalg.norm(diff))
         if op == "delta":
             return out(delta)
-        if op == "rate":
-            return out(delta / dt) if dt > 0 else 0.0
-        return out(path)
+        dt = self._times[-1] - self._times[0] if w > 0 else self._t_last - self._t_first
+        return out(delta / dt) if dt > 0 else 0.0
 
     def state(self) -> dict[str, Any]:
         return {"n": self._n}
+
+
+#: the ops of ``accumulate`` that are an elementwise statistic of the samples
+_STATS = frozenset({"sum", "mean", "min", "max", "variance"})
 
 
 class Delay(AtomType):

@@ -211,6 +211,37 @@ def test_nan_and_inf_inputs_are_contained(cls: type[AtomType]) -> None:
     check_finite([make(cls, np.random.default_rng(9)).step({}, 0.0)])
 
 
+def bits(v: Any) -> bytes:
+    return np.asarray(v, dtype=float).ravel().tobytes()
+
+
+@pytest.mark.parametrize("cls", TYPES, ids=ids)
+def test_a_float_gives_what_a_one_element_array_gives(cls: type[AtomType]) -> None:
+    """Atoms take a plain float (the per-tick common case) by a fast path of their own: it must
+    give bit for bit the numbers the array path gives for the same value as a 1-element array
+    (floats where the array path gives arrays), and draw the same random numbers."""
+    rng = np.random.default_rng(12)
+    special = BAD + [0.0, -0.0, 1e12, 5e-324]
+    floats = []
+    for inp in input_stream(cls, 150, seed=13):
+        row = {k: float(v[0]) if isinstance(v, np.ndarray) else v for k, v in inp.items()}
+        for k in row:
+            if rng.random() < 0.15:
+                row[k] = special[int(rng.integers(len(special)))]
+        floats.append(row)
+    arrays = [{k: np.array([v]) for k, v in row.items()} for row in floats]
+    a, b = make(cls, np.random.default_rng(14)), make(cls, np.random.default_rng(14))
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for i, (f, arr) in enumerate(zip(floats, arrays)):
+            x, y = a.step(f, 0.01 * i), b.step(arr, 0.01 * i)
+            assert (x is None) == (y is None), i
+            if x is not None:
+                assert set(x) == set(y), i
+                assert all(bits(x[k]) == bits(y[k]) for k in x), (i, x, y)
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+
+
 @pytest.mark.parametrize("cls", TYPES, ids=ids)
 def test_specific_mutation_gives_valid_params(cls: type[AtomType]) -> None:
     rng = np.random.default_rng(10)

@@ -135,3 +135,132 @@ def test_compression_progress_rewards_a_series_becoming_regular(compressor: str)
     stay = atom("compression_progress", window=100, compressor=compressor)
     noise_outs = [stay.step({"x": x}, 0)["value"] for x in rng.uniform(-1, 1, 600)]
     assert abs(noise_outs[-1]) < outs[399]
+
+
+# -- the scalar fast paths give the array path's numbers, bit for bit -------------------------
+
+def bits(v) -> bytes:
+    return np.asarray(v, dtype=float).ravel().tobytes()
+
+
+def awkward_floats(n: int, seed: int) -> list[float]:
+    """Repeats, signed zeros, wide magnitudes, subnormals and values beyond 1e12."""
+    rng = np.random.default_rng(seed)
+    special = [0.0, -0.0, 1.0, -1.0, 1e12, -1e12, 1e300, 5e-324, -1e-310, 2.0 ** -60]
+    xs = []
+    for _ in range(n):
+        r = rng.random()
+        xs.append(special[int(rng.integers(len(special)))] if r < 0.2 else
+                  float(rng.integers(-2, 3)) if r < 0.35 else
+                  float(rng.normal() * 10.0 ** rng.integers(-6, 7)))
+    return xs
+
+
+def accumulate_on_arrays(op: str, window: int, xs: list[float]) -> list[float]:
+    """The statistic ops of accumulate as defined on 1-element NumPy arrays: the running sum,
+    Welford's mean and variance and np.minimum/np.maximum, or ndarray's reductions (pairwise
+    summation) over the window stacked as an (n, 1) array; clipped to +-1e12."""
+    outs, buf = [], []
+    s, mean, m2 = np.zeros(1), np.zeros(1), np.zeros(1)
+    lo, hi = np.full(1, np.inf), np.full(1, -np.inf)
+    for x in xs:
+        x = np.array([min(1e12, max(-1e12, x))])
+        buf.append(x)
+        if window:
+            arr = np.array(buf[-window:])
+            v = arr.var(axis=0) if op == "variance" else getattr(arr, op)(axis=0)
+        else:
+            n = len(buf)
+            s = s + x
+            d = x - mean
+            mean = mean + d / n
+            m2 = m2 + d * (x - mean)
+            lo, hi = np.minimum(lo, x), np.maximum(hi, x)
+            v = {"sum": s, "mean": mean, "variance": m2 / n, "min": lo, "max": hi}[op]
+        outs.append(min(1e12, max(-1e12, float(v[0]))))  # outputs are clipped
+    return outs
+
+
+@pytest.mark.parametrize("window", [0, 1, 3, 8, 9, 50, 130])
+@pytest.mark.parametrize("op", ["sum", "mean", "min", "max", "variance"])
+def test_accumulate_on_floats_is_numpy_on_one_element_arrays(op: str, window: int) -> None:
+    rng = np.random.default_rng(window)
+    signed_zeros = [[0.0, -0.0, 1.0][i] for i in rng.integers(0, 3, 300)]  # min/max ties
+    for xs in (awkward_floats(400, seed=window), signed_zeros):
+        acc = atom("accumulate", op=op, window=window)
+        outs = [acc.step({"x": x}, 0.01 * i)["value"] for i, x in enumerate(xs)]
+        assert all(type(v) is float for v in outs)
+        assert [bits(v) for v in outs] == [bits(v) for v in accumulate_on_arrays(op, window, xs)]
+
+
+@pytest.mark.parametrize("window", [0, 4])
+@pytest.mark.parametrize("op", ["sum", "mean", "min", "max", "delta", "variance", "rate",
+                                "path", "last"])
+def test_accumulate_keeps_the_input_shape_and_restarts_when_it_changes(op: str,
+                                                                       window: int) -> None:
+    """Floats give floats, 1-element arrays give 1-element arrays, the same numbers; a width
+    change restarts the statistic, so a stream that switches from scalars to vectors and back
+    ends as a fresh atom given only its last stretch would."""
+    xs = awkward_floats(60, seed=1)
+    rows = [{"x": x} for x in xs[:30]] + [{"x": np.array([x, -x, 2.0])} for x in xs[30:45]] \
+        + [{"x": x} for x in xs[45:]]
+    mixed = atom("accumulate", op=op, window=window)
+    outs = [mixed.step(r, 0.01 * i) for i, r in enumerate(rows)]
+    fresh = atom("accumulate", op=op, window=window)
+    tail = [fresh.step(r, 0.01 * (45 + i)) for i, r in enumerate(rows[45:])]
+    assert [bits(o["value"]) for o in outs[45:]] == [bits(o["value"]) for o in tail]
+    assert all(np.ndim(o["value"]) == (op not in ("delta", "rate", "path")) for o in outs[30:45])
+    as_arrays = atom("accumulate", op=op, window=window)
+    arr = [as_arrays.step({"x": np.array([x])}, 0.01 * i)["value"] for i, x in enumerate(xs)]
+    floats = atom("accumulate", op=op, window=window)
+    flt = [floats.step({"x": x}, 0.01 * i)["value"] for i, x in enumerate(xs)]
+    scalar_op = op in ("delta", "rate", "path")
+    assert all(isinstance(v, float) for v in flt)
+    assert all(isinstance(v, float if scalar_op else np.ndarray) for v in arr)
+    assert [bits(v) for v in flt] == [bits(v) for v in arr]
+
+
+def test_sensor_zscore_on_floats_is_welford_on_one_element_arrays() -> None:
+    xs = awkward_floats(300, seed=5)
+    z = atom("sensor", mode="zscore", scale=2.0, offset=-1.0)
+    outs = [z.step({"x": x}, 0.0)["value"] for x in xs]
+    n, mean, m2, ref = 0, np.zeros(1), np.zeros(1), []
+    for x in xs:
+        x = np.array([min(1e12, max(-1e12, x))])
+        n += 1
+        d = x - mean
+        mean = mean + d / n
+        m2 = m2 + d * (x - mean)
+        std = np.sqrt(m2 / max(n - 1, 1))
+        zz = np.where(std > 1e-12, (x - mean) / np.where(std > 1e-12, std, 1.0), 0.0)
+        ref.append(float((2.0 * zz - 1.0)[0]))
+    assert all(type(v) is float for v in outs)
+    assert [bits(v) for v in outs] == [bits(v) for v in ref]
+
+
+def test_learning_progress_is_the_fsum_of_its_windows() -> None:
+    xs = awkward_floats(500, seed=7)
+    lp = atom("learning_progress", window=20)
+    outs = [lp.step({"error": x}, 0.0)["value"] for x in xs]
+    ref, vals = [], []
+    for x in xs:
+        vals.append(min(1e12, max(-1e12, x)))
+        n = min(len(vals), 40)
+        half = n // 2
+        ref.append((math.fsum(vals[-n:][:half]) - math.fsum(vals[-half:])) / half if n >= 2
+                   else 0.0)
+    assert [bits(v) for v in outs] == [bits(v) for v in ref]
+
+
+def test_exact_sums_round_as_fsum_does() -> None:
+    from molc.stdlib_atoms.games import ExactSums
+    rng = np.random.default_rng(8)
+    # half-way cases, cancellation, subnormals and wide magnitudes
+    xs = awkward_floats(3000, seed=9) + [1.0, 2.0 ** -53, 2.0 ** -53, -1.0, 2.0 ** -1074] * 20
+    sums, kept = ExactSums(50), []
+    for x in xs:
+        sums.append(x)
+        kept = (kept + [x])[-sums.count:]
+        j = int(rng.integers(0, sums.count + 1))
+        i = int(rng.integers(0, j + 1))
+        assert bits(sums.fsum(i, j)) == bits(math.fsum(kept[i:j])), (i, j, kept[i:j])
