@@ -157,16 +157,21 @@ class ForwardModel(AtomType):
                 if not math.isfinite(err):
                     err = BIG
             pred = self._W @ phi
-            # a finite prediction from finite regressors proves W finite (inf and NaN spread)
-            if learned and not (((math.isfinite(pred[0]) if m == 1 else _finite(pred))
-                                 or _finite(self._W))
-                                and (self.p["algorithm"] == "lms" or _finite(self._P))):
-                self._start(m, n)  # lms never changes P
+            if learned and self._diverged(pred):
+                self._start(m, n)
                 pred = self._W @ phi
         self._phi, self._pred = phi, pred
         if as_scalar and m == 1:
             return {"prediction": clipped(float(pred[0])), "error": BIG if BIG < err else err}
         return {"prediction": shaped(pred, as_scalar), "error": min(err, BIG)}
+
+    def _diverged(self, pred: np.ndarray) -> bool:
+        """Whether learning left W or P non-finite. A finite prediction W @ phi from finite
+        regressors proves W finite (inf and NaN spread through the product): the cheap test
+        first. lms never changes P."""
+        w_finite = (math.isfinite(pred[0]) if pred.size == 1 else _finite(pred)) \
+            or _finite(self._W)
+        return not (w_finite and (self.p["algorithm"] == "lms" or _finite(self._P)))
 
     def _learn(self, phi: np.ndarray, e: np.ndarray) -> None:
         # x[:, None] * y is np.outer(x, y) without its overhead, element for element

@@ -507,8 +507,9 @@ class Accumulate(AtomType):
         """delta, rate or path: a float whatever the width."""
         op, w = self._op, self._w
         if op == "path":
-            return out(float(sum(self._steps)) if self._n > 1 else 0.0) if w > 0 else \
-                out(self._path)
+            if w == 0:
+                return out(self._path)
+            return out(float(sum(self._steps))) if self._n > 1 else 0.0
         first, last = (self._buf[0], self._buf[-1]) if w > 0 else (self._first, self._prev)
         diff = last - first
         delta = diff if self._dim == 1 else float(np.linalg.norm(diff))
