@@ -46,6 +46,11 @@ class _HeldReward:
         return mean
 
 
+def _copy(v: float | np.ndarray) -> float | np.ndarray:
+    """A candidate of its own: arrays are copied, floats need not be."""
+    return v.copy() if isinstance(v, np.ndarray) else v
+
+
 class HillClimber(AtomType):
     """The paper's stochastic hill climber (Fig. 4, atom 3): "It tries to maximize reward by using
     hill-climbing on a parameter vector. If reward increases, the system keeps the current
@@ -121,7 +126,9 @@ class HillClimber(AtomType):
         else:
             x = self.rng.uniform(lo, hi, size)
         self._best = self._project(x)
-        self._set_candidate(self._best.copy())
+        if size == 1 and not self._integer:  # one real parameter: kept as a float
+            self._best = float(self._best[0])
+        self._set_candidate(_copy(self._best))
         self._best_r: float | None = None
         self._trying = False  # False: scoring the incumbent; True: scoring a candidate
         self._sign = 1.0 if self.p["goal"] == "max" else -1.0
@@ -129,10 +136,10 @@ class HillClimber(AtomType):
         self._ties, self._p_worse = self.p.get("accept_ties", False), float(self.p["p_worse"])
         self._held = _HeldReward(self._settle)
 
-    def _set_candidate(self, cand: np.ndarray) -> None:
+    def _set_candidate(self, cand: float | np.ndarray) -> None:
         """The parameters written from now on; the output is made once here, not every tick."""
         self._cand = cand
-        self._out = clipped(float(cand[0])) if cand.size == 1 else shaped(cand, True)
+        self._out = clipped(cand) if isinstance(cand, float) else shaped(cand, True)
 
     def _project(self, x: np.ndarray) -> np.ndarray:
         lo, hi = self._lo, self._hi
@@ -143,10 +150,10 @@ class HillClimber(AtomType):
 
     def _propose(self) -> np.ndarray:
         sigma = self._sigma
+        if isinstance(self._best, float):  # one draw: the number a draw of size 1 gives
+            x = self._best + self.rng.normal(0.0, sigma)
+            return x if self._lo < x < self._hi else float(self._project(np.array([x]))[0])
         if not self._integer:
-            if self._best.size == 1:  # one scalar draw: the same number as a draw of size 1
-                x = float(self._best[0]) + self.rng.normal(0.0, sigma)
-                return np.array([x]) if self._lo < x < self._hi else self._project(np.array([x]))
             return self._project(self._best + self.rng.normal(0.0, sigma, self._best.size))
         steps = np.round(self.rng.normal(0.0, sigma, self._best.size))
         zero = steps == 0
@@ -172,15 +179,15 @@ class HillClimber(AtomType):
                 self._best, self._best_r = self._cand, score
                 self._set_candidate(self._propose())
             else:  # revert to the old parameters and score them again
-                self._set_candidate(self._best.copy())
+                self._set_candidate(_copy(self._best))
                 self._trying = False
         held.emitted = True
         out = self._out
         return {"params": out if type(out) is float else out.copy()}
 
     def state(self) -> dict[str, Any]:
-        return {"params": tuple(float(v) for v in self._cand),
-                "best": tuple(float(v) for v in self._best)}
+        return {"params": tuple(float(v) for v in np.ravel(self._cand)),
+                "best": tuple(float(v) for v in np.ravel(self._best))}
 
 
 def _import_cma() -> Any:
