@@ -48,31 +48,39 @@ def _lines_write(slot: int, wid: int, v: str, pad: str) -> list[str]:
 def _atom_source(a: CompiledAtom, p: Program, starters: set[int], trace: bool) -> list[str]:
     i = a.index
     out = [f"def f{i}(tick, t):"]
+    names = [ci.name for ci in a.inputs]
     if all(len(ci.slots) == 1 for ci in a.inputs):
-        names = []
         for k, ci in enumerate(a.inputs):
             out += [f"    x{k} = values[{ci.slots[0]}]",
                     f"    if x{k} is None:",
                     f"        x{k} = NAN"]
-            names.append(f"{ci.name!r}: x{k}")
-        out.append("    env = {" + ", ".join(names) + "}")
+        env = "{" + ", ".join(f"{name!r}: x{k}" for k, name in enumerate(names)) + "}"
     else:  # a competing input: drawn by strength, held per episode (Runner._inputs)
-        out.append(f"    env = inputs(A[{i}], {a.kind == 'actor'})")
+        out.append(f"    env = inputs(A{i}, {a.kind == 'actor'})")
+        env = "env"
     if a.condition is not None:
-        # registers, then the inputs, over the built-in `t` (unless one of them is named t)
-        regs = f"**REGS[{i}], " if a.registers else ""
-        out += [f"    if not holds(COND[{i}]({{'t': t, {regs}**env}})):",
+        # registers, then the inputs, over the built-in `t`; when the condition fails (the
+        # common case of a gated atom) only its own environment is built
+        if env != "env" and not a.registers and "t" not in names:
+            cenv = env[:-1] + (", " if names else "") + "'t': t}"
+        else:
+            regs = f"**REGS{i}, " if a.registers else ""
+            cenv = f"{{'t': t, {regs}**{env}}}"
+        out += [f"    c = COND{i}({cenv})",
+                "    if not (c != 0.0 and c == c if type(c) is float else holds(c)):",
                 "        return SKIP"]
+    if env != "env":
+        out.append(f"    env = {env}")
     out += ["    try:",
-            f"        out = STEP[{i}](env, t)",
+            f"        out = STEP{i}(env, t)",
             "    except Exception as exc:",
-            f"        raised(A[{i}], tick, exc)",
+            f"        raised(A{i}, tick, exc)",
             "        return SKIP",
             "    if not out:",
             "        return out",
             "    for port, v in out.items():",
             "        if not (v - v == 0.0 if type(v) is float else finite(v)):",
-            f"            non_finite(A[{i}], tick, port, v)",
+            f"            non_finite(A{i}, tick, port, v)",
             "            return SKIP"]
     if a.out_slots:
         out.append("    for port, v in out.items():")
@@ -181,11 +189,12 @@ def build_tick(p: Program, starters: list[int], sensor_slots: list[int], body_wr
         "seen": seen, "subs": subs, "notify": state.notify, "motors": state.motors,
         "writes": state.writes, "motor_writers": state.motor_writers,
         "activations": state.activations,
-        "A": p.atoms, "STEP": [a.instance.step for a in p.atoms],
-        "COND": [a.condition for a in p.atoms], "REGS": [dict(a.registers) for a in p.atoms],
-        "ENDS": [a.ends_trial for a in p.atoms],
+        "A": p.atoms, "ENDS": [a.ends_trial for a in p.atoms],
         "fired_at": [-1] * n, "queued_at": [-1] * n, "pending_at": [-1] * n,
         "queue": [], "pending": [], "next_pending": [], **helpers}
+    for a in p.atoms:  # per-atom names: a global lookup is cheaper than a subscript
+        ns.update({f"A{a.index}": a, f"STEP{a.index}": a.instance.step,
+                   f"COND{a.index}": a.condition, f"REGS{a.index}": dict(a.registers)})
     exec(_code(tick_source(p, starters, sensor_slots, body_writer, trace)), ns)
     ns["FIRE"] = [ns[f"f{i}"] for i in range(n)]
     return ns["tick"]
