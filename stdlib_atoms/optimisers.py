@@ -148,7 +148,7 @@ class HillClimber(AtomType):
             return np.clip(np.round(x), a, max(a, b))
         return np.clip(x, lo, hi)
 
-    def _propose(self) -> np.ndarray:
+    def _propose(self) -> float | np.ndarray:
         sigma = self._sigma
         if isinstance(self._best, float):  # one draw: the number a draw of size 1 gives
             x = self._best + self.rng.normal(0.0, sigma)
