@@ -367,6 +367,8 @@ _HELPERS: dict[str, Any] = {
     "_cos": math.cos, "_atan2": math.atan2, "_fmod": math.fmod, "_exp": _exp_f, "_pow": _pow,
     "_pow_np": _pow_np, "_clip": _clip_f,
 }
+#: the namespace :func:`scalar_source`'s code needs (every name starts with an underscore)
+SCALAR_HELPERS = _HELPERS
 _E = repr(_EPS)
 _COMPARE = "1.0 if {0} %s {1} else 0.0"
 _POW = "_pow({0}, {1})"
@@ -417,16 +419,21 @@ class _NoFastPath(Exception):
 
 
 class _Writer:
-    """The lines of one fast path: each name read once at the top, then a local per node."""
+    """The lines of one fast path: each name read once at the top, then a local per node. With
+    ``bind`` (name -> a local of the caller's code holding a float) nothing is read: a bound
+    name is its local, any other name its constant (or 0.0), as ``env.get`` would find it."""
 
-    def __init__(self) -> None:
+    def __init__(self, prefix: str = "", bind: Mapping[str, str] | None = None) -> None:
         self.head: list[str] = []
         self.body: list[str] = []
         self.locals: dict[str, str] = {}
+        self.prefix, self.bind = prefix, bind
 
     def var(self, name: str) -> str:
         if type(name) is not str:
             raise _NoFastPath
+        if self.bind is not None:
+            return self.bind.get(name) or _literal(_CONSTANTS.get(name, 0.0))
         if name not in self.locals:
             v = self.locals[name] = f"v{len(self.locals)}"
             self.head += [f"{v} = env.get({name!r})",
@@ -435,7 +442,7 @@ class _Writer:
         return self.locals[name]
 
     def emit(self, template: str, operands: list[str]) -> str:
-        t = f"t{len(self.body)}"
+        t = f"{self.prefix}t{len(self.body)}"
         self.body.append(f"{t} = " + template.format(*operands))
         return t
 
@@ -475,6 +482,29 @@ def _write(e: n.Expr, w: _Writer) -> tuple[str, str]:
     return w.emit(template, [x for x, _ in written]), types[_TYPES.index(widest)]
 
 
+def _finite_source(x: str) -> str:
+    """``finite`` of the float local ``x``, as a Python expression."""
+    big = repr(BIG)
+    return f"0.0 if {x} != {x} else {big} if {x} > {big} else -{big} if {x} < -{big} else {x}"
+
+
+def scalar_source(e: n.Expr, bind: Mapping[str, str], prefix: str
+                  ) -> tuple[list[str], str] | None:
+    """For code generators (the interpreter inlines activation conditions in its tick code):
+    lines of Python computing ``e``, made finite, from the Python floats in the locals that
+    ``bind`` names (expression name -> local; other names read as constants or 0.0), and the
+    local that holds the result; temporaries start with ``prefix``; the code needs
+    :data:`SCALAR_HELPERS` in its namespace. It equals ``compile_expr(e)`` on those floats.
+    None if ``e`` has no scalar form (it builds a vector)."""
+    w = _Writer(prefix, bind)
+    try:
+        result, _ = _write(e, w)
+    except _NoFastPath:
+        return None
+    r = f"{prefix}r"
+    return [*w.body, f"{r} = {result}", f"{r} = {_finite_source(r)}"], r
+
+
 def _fast_path(e: n.Expr) -> Callable[[Env], Any] | None:
     """The scalar fast path of ``e``: its value, made finite, when every name it reads holds a
     Python float (or nothing); ``_NOT_FLOAT`` otherwise. None if ``e`` has no scalar meaning."""
@@ -483,10 +513,8 @@ def _fast_path(e: n.Expr) -> Callable[[Env], Any] | None:
         result, _ = _write(e, w)
     except _NoFastPath:
         return None
-    big = repr(BIG)
     lines = ["def fast(env):", *("    " + line for line in w.head + w.body),
-             f"    r = {result}",  # `finite`, inline
-             f"    return 0.0 if r != r else {big} if r > {big} else -{big} if r < -{big} else r"]
+             f"    r = {result}", f"    return {_finite_source('r')}"]
     return _build("\n".join(lines))
 
 

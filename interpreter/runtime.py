@@ -56,7 +56,7 @@ import numpy as np
 from ..dsl.expressions import holds
 from .bodies.protocol import Body, sensor_reader
 from .compiler import CompiledAtom, Program
-from .tickcode import TickState, build_tick
+from .tickcode import TickState, build_trial
 from .memory import BODY
 
 NAN = math.nan
@@ -149,7 +149,7 @@ class Runner:
     def __init__(self, program: Program, body: Body, seed: int = 0, eta: float = 0.1,
                  max_activations: int | None = None, trace: TextIO | None = None,
                  progress: Callable[[int], None] | None = None, episode: int = 50,
-                 min_strength: float = 0.02) -> None:
+                 min_strength: float = 0.02, engine: str = "auto") -> None:
         self.p = program
         self.body = body
         self.mem = program.memory
@@ -160,6 +160,10 @@ class Runner:
         self.max_activations = max_activations or 4 * max(1, len(program.atoms))
         self.trace = trace
         self.progress = progress
+        if engine not in ("auto", "c", "python"):
+            raise ValueError(f"engine must be auto, c or python, not {engine!r}")
+        #: the tick engine: "c" (molc.interpreter._engine), "python" (generated code), "auto"
+        self.engine = engine
         self.disabled = [False] * len(program.atoms)
         self.faults: list[AtomFault] = []
         self.activation_counts = {i: 0 for i in program.initiators}
@@ -251,6 +255,18 @@ class Runner:
             env[ci.name] = mem.read_slot(slots[ep[0]])
         return env
 
+    def _path_tick(self, trial: int) -> None:
+        """Path evolution's per-tick bookkeeping (module doc): episodes that reach their
+        length end, and Oja's rule runs on their strengths."""
+        if not self._episodes:
+            return
+        self._scores_now = self._game_scores()
+        for key in list(self._episodes):
+            ep = self._episodes[key]
+            ep[2] += 1
+            if ep[2] >= self.episode:
+                self._close_episode(key, trial)
+
     def _raised(self, a: CompiledAtom, tick: int, exc: Exception) -> None:
         self._fault(a, tick, f"step raised {type(exc).__name__}: {exc}")
 
@@ -289,44 +305,26 @@ class Runner:
         ended_by = "time"
         tick = 0
         sensor_keys = self._sensor_keys
-        read = sensor_reader(body, sensor_keys)
         trace = self.trace
         state = TickState()
-        helpers = {"inputs": self._inputs, "raised": self._raised,
+        helpers = {"body": body, "read": sensor_reader(body, sensor_keys),
+                   "inputs": self._inputs, "raised": self._raised,
                    "non_finite": self._non_finite, "holds": holds, "finite": _finite,
                    "jsonable": _jsonable, "saw": _saw, "disabled": self.disabled,
-                   "SKIP": _SKIP, "NAN": NAN, "MAX_ACTIVATIONS": self.max_activations}
-        run_tick = build_tick(p, starters, [s for _, s in self._sensor_slots], body_w, state,
-                              helpers, trace is not None)
-        notify, motors, writes = state.notify, state.motors, state.writes
-        for tick in range(ticks):
-            t = body.time
-            readings = read()
-            end = run_tick(tick, t, readings)
-            if notify:
-                mem.notify(notify)
-                notify.clear()
-            if motors:
-                body.write(motors)
-                motors.clear()
-            body.step()
-            if self._competing and self._episodes:  # path evolution (module doc)
-                self._scores_now = self._game_scores()
-                for key in list(self._episodes):
-                    ep = self._episodes[key]
-                    ep[2] += 1
-                    if ep[2] >= self.episode:
-                        self._close_episode(key, trial)
-            if trace is not None:
+                   "SKIP": _SKIP, "NAN": NAN, "MAX_ACTIVATIONS": self.max_activations,
+                   "path_tick": lambda: self._path_tick(trial), "progress": self.progress}
+        if trace is not None:
+            def trace_tick(tick: int, t: float, readings: list[Any]) -> None:
                 sensed = {k: _jsonable(v) for k, v in zip(sensor_keys, readings)}
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
-                                        "sensors": sensed, "writes": writes}) + "\n")
-                writes.clear()
-            if self.progress is not None and tick % 50 == 49:
-                self.progress(50)
-            if end is not None:
-                ended_by = end
-                break
+                                        "sensors": sensed, "writes": state.writes}) + "\n")
+            helpers["trace_tick"] = trace_tick
+        run = build_trial(p, starters, [s for _, s in self._sensor_slots], body_w, state,
+                          helpers, trace is not None, self._competing, self.progress is not None,
+                          self.engine)
+        tick, end = run(ticks)
+        if end is not None:
+            ended_by = end
         done = tick + 1 if ticks else 0
         if self._competing:
             self._scores_now = self._game_scores()

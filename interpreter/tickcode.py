@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Callable
 
+from ..dsl.expressions import SCALAR_HELPERS, names_used, scalar_source
 from .compiler import CompiledAtom, Program
 
 
@@ -45,20 +46,86 @@ def _lines_write(slot: int, wid: int, v: str, pad: str) -> list[str]:
             f"{pad}    notify.append(({slot}, {v}))"]
 
 
-def _atom_source(a: CompiledAtom, p: Program, starters: set[int], trace: bool) -> list[str]:
+def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[str, list[str]] | None:
+    """The condition of ``a`` as inline code over its input locals (``x0``...) and ``t`` when
+    those it reads hold Python floats: (the guard testing that, the lines setting ``c``), or
+    None (a vector expression, or one reading a register)."""
+    cond = a.node.condition
+    bind = {"t": "t", **{name: f"x{k}" for k, name in enumerate(names)}}
+    used = names_used(cond)
+    if used & (set(a.registers) - set(names)):
+        return None
+    src = scalar_source(cond, bind, "c")
+    if src is None:
+        return None
+    lines, result = src
+    floats = sorted({bind[x] for x in used if x in bind})
+    guard = " and ".join(f"type({v}) is float" for v in floats) or "True"
+    return guard, [*lines, f"c = {result}"]
+
+
+def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
+                pad: str) -> list[str]:
+    """Fire atom ``a``, leaving in ``out`` its outputs mapping (or None), or SKIP if it did not
+    fire: gather its inputs, test its condition, step it, check every output is finite, write
+    them with their provenance, trigger their readers."""
     i = a.index
-    out = [f"def f{i}(tick, t):"]
+    out: list[str] = []
     names = [ci.name for ci in a.inputs]
     if all(len(ci.slots) == 1 for ci in a.inputs):
         for k, ci in enumerate(a.inputs):
-            out += [f"    x{k} = values[{ci.slots[0]}]",
-                    f"    if x{k} is None:",
-                    f"        x{k} = NAN"]
+            out += [f"x{k} = values[{ci.slots[0]}]",
+                    f"if x{k} is None:",
+                    f"    x{k} = NAN"]
         env = "{" + ", ".join(f"{name!r}: x{k}" for k, name in enumerate(names)) + "}"
     else:  # a competing input: drawn by strength, held per episode (Runner._inputs)
-        out.append(f"    env = inputs(A{i}, {a.kind == 'actor'})")
+        out.append(f"env = inputs(A{i}, {a.kind == 'actor'})")
         env = "env"
-    if a.condition is not None:
+    body: list[str] = []  # what runs when the condition holds
+    if env != "env":
+        body.append(f"env = {env}")
+    body += ["try:",
+             f"    out = STEP{i}(env, t)",
+             "except Exception as exc:",
+             f"    raised(A{i}, tick, exc)",
+             "    out = SKIP",
+             "if out and out is not SKIP:",
+             "    for port, v in out.items():",
+             "        if not (v - v == 0.0 if type(v) is float else finite(v)):",
+             f"            non_finite(A{i}, tick, port, v)",
+             "            out = SKIP",
+             "            break"]
+    if a.out_slots:
+        body += ["    else:",
+                 "        for port, v in out.items():"]
+    first = True
+    for port, s in a.out_slots.items():
+        body.append(f"            {'if' if first else 'elif'} port == {port!r}:")
+        first = False
+        w = "                "
+        body += _lines_write(s, a.writer, "v", w)
+        if trace:
+            body.append(f"{w}writes.append([{p.memory.key_of(s)!r}, jsonable(v), {a.id!r}])")
+        if a.kind != "actor":
+            continue
+        motor = p.motor_slots.get(s)
+        if motor is not None:
+            body += [f"{w}motors[{motor!r}] = float(v)",
+                     f"{w}motor_writers.add({a.id!r})"]
+        for r in p.readers.get(s, ()):
+            if r in starters:
+                continue
+            body += [f"{w}if not disabled[{r}]:",
+                     f"{w}    if fired_at[{r}] == tick:",
+                     f"{w}        if pending_at[{r}] != tick + 1:",
+                     f"{w}            pending_at[{r}] = tick + 1",
+                     f"{w}            next_pending.append({r})",
+                     f"{w}    elif queued_at[{r}] != tick:",
+                     f"{w}        queue.append({r})",
+                     f"{w}        queued_at[{r}] = tick"]
+    if a.condition is None:
+        out += body
+    else:
         # registers, then the inputs, over the built-in `t`; when the condition fails (the
         # common case of a gated atom) only its own environment is built
         if env != "env" and not a.registers and "t" not in names:
@@ -66,135 +133,204 @@ def _atom_source(a: CompiledAtom, p: Program, starters: set[int], trace: bool) -
         else:
             regs = f"**REGS{i}, " if a.registers else ""
             cenv = f"{{'t': t, {regs}**{env}}}"
-        out += [f"    c = COND{i}({cenv})",
-                "    if not (c != 0.0 and c == c if type(c) is float else holds(c)):",
-                "        return SKIP"]
-    if env != "env":
-        out.append(f"    env = {env}")
-    out += ["    try:",
-            f"        out = STEP{i}(env, t)",
-            "    except Exception as exc:",
-            f"        raised(A{i}, tick, exc)",
-            "        return SKIP",
-            "    if not out:",
-            "        return out",
-            "    for port, v in out.items():",
-            "        if not (v - v == 0.0 if type(v) is float else finite(v)):",
-            f"            non_finite(A{i}, tick, port, v)",
-            "            return SKIP"]
-    if a.out_slots:
-        out.append("    for port, v in out.items():")
-    first = True
-    for port, s in a.out_slots.items():
-        out.append(f"        {'if' if first else 'elif'} port == {port!r}:")
-        first = False
-        out += _lines_write(s, a.writer, "v", "            ")
-        if trace:
-            out.append(f"            writes.append([{p.memory.key_of(s)!r}, jsonable(v), "
-                       f"{a.id!r}])")
-        if a.kind != "actor":
-            continue
-        motor = p.motor_slots.get(s)
-        if motor is not None:
-            out += [f"            motors[{motor!r}] = float(v)",
-                    f"            motor_writers.add({a.id!r})"]
-        for r in p.readers.get(s, ()):
-            if r in starters:
-                continue
-            out += [f"            if not disabled[{r}]:",
-                    f"                if fired_at[{r}] == tick:",
-                    f"                    if pending_at[{r}] != tick + 1:",
-                    f"                        pending_at[{r}] = tick + 1",
-                    f"                        next_pending.append({r})",
-                    f"                elif queued_at[{r}] != tick:",
-                    f"                    queue.append({r})",
-                    f"                    queued_at[{r}] = tick"]
-    out.append("    return out")
-    return out
+        call = f"COND{i}({cenv})"
+        inline = _inline_condition(a, names) if env != "env" else None
+        if inline is None:
+            out.append(f"c = {call}")
+        else:
+            guard, lines = inline
+            out += [f"if {guard}:", *("    " + line for line in lines), "else:", f"    c = {call}"]
+        out += ["if not (c != 0.0 and c == c if type(c) is float else holds(c)):",
+                "    out = SKIP",
+                "else:", *("    " + line for line in body)]
+    return [pad + line for line in out]
 
 
-def tick_source(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
-                trace: bool) -> str:
-    """The source of ``tick(tick, t, readings) -> the id of the atom ending the trial, or
-    None`` and of its per-atom functions, for one trial with these starters."""
+def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
+                 trace: bool, episodes: bool, progress: bool, engine: bool = False) -> str:
+    """The source of ``run(ticks) -> (the last tick, the id of the atom that ended the trial or
+    None)``: the trial's tick loop, with these starters (fired first, inline, every tick), and
+    the calls for tracing, path-evolution episodes and progress only when wanted. With
+    ``engine``, each tick's propagation is one call of the C engine instead."""
     starter_set = set(starters)
     lines: list[str] = []
-    for a in p.atoms:
-        lines += _atom_source(a, p, starter_set, trace)
-    lines += ["def tick(tick, t, readings):",
+    if engine:
+        lines += ["def run(ticks):",
+                  "    tick = 0",
+                  "    end = None",
+                  "    for tick in range(ticks):",
+                  "        t = body.time",
+                  "        readings = read()",
+                  "        with lock:",
+                  "            end = engine_tick(tick, t, readings)"]
+        return "\n".join(lines + _tick_tail(trace, episodes, progress, engine)) + "\n"
+    for a in p.atoms:  # what the breadth-first propagation calls
+        if a.kind == "actor" and a.index not in starter_set:
+            lines += [f"def f{a.index}(tick, t):",
+                      *_atom_block(a, p, starter_set, trace, "    "), "    return out"]
+    fire = ", ".join(f"f{a.index}" if a.kind == "actor" and a.index not in starter_set
+                     else "None" for a in p.atoms)
+    lines += [f"FIRE = [{fire}]",
+              "def run(ticks):",
+              "    tick = 0",
               "    end = None",
-              "    with lock:"]
+              "    for tick in range(ticks):",
+              "        t = body.time",
+              "        readings = read()",
+              "        with lock:"]
+    pad = "            "
     for k, s in enumerate(sensor_slots):
-        lines += _lines_write(s, body_writer, f"readings[{k}]", "        ")
-    lines += ["        queue.clear()"]
+        lines += _lines_write(s, body_writer, f"readings[{k}]", pad)
+    # the queue: atoms triggered last tick after they had fired (index order), then the
+    # readers of what the starters write, in the order written
+    lines += [f"{pad}queue.clear()",
+              f"{pad}if pending:",
+              f"{pad}    for i in sorted(pending):",
+              f"{pad}        queue.append(i)",
+              f"{pad}        queued_at[i] = tick",
+              f"{pad}    pending.clear()",
+              f"{pad}budget = MAX_ACTIVATIONS"]
     for i in starters:
-        lines += [f"        if not disabled[{i}]:",
-                  f"            queue.append({i})",
-                  f"            queued_at[{i}] = tick"]
-    lines += ["        if pending:",  # triggered last tick after they had fired: index order
-              "            for i in sorted(pending):",
-              "                if queued_at[i] != tick:",
-              "                    queue.append(i)",
-              "                    queued_at[i] = tick",
-              "            pending.clear()",
-              "        head = 0",
-              "        budget = MAX_ACTIVATIONS",
-              "        while head < len(queue) and budget > 0:",
-              "            i = queue[head]",
-              "            head += 1",
-              "            queued_at[i] = -1",
-              "            if fired_at[i] == tick or disabled[i]:",
-              "                continue",
-              "            budget -= 1",
-              "            out = FIRE[i](tick, t)",
-              "            if out is SKIP:",
-              "                continue",
-              "            fired_at[i] = tick",
-              "            activations[0] += 1",
-              "            if ENDS[i] and out is not None:",
-              "                end = A[i].id",
-              "        pending.extend(next_pending)",
-              "        next_pending.clear()",
-              "        # the games observe memory"]
+        a = p.atoms[i]
+        lines += [f"{pad}if not disabled[{i}] and budget > 0:",
+                  f"{pad}    budget -= 1",
+                  *_atom_block(a, p, starter_set, trace, pad + "    "),
+                  f"{pad}    if out is not SKIP:",
+                  f"{pad}        activations[0] += 1"]
+        if a.ends_trial:
+            lines += [f"{pad}        if out is not None:",
+                      f"{pad}            end = {a.id!r}"]
+    lines += [f"{pad}head = 0",
+              f"{pad}while head < len(queue) and budget > 0:",
+              f"{pad}    i = queue[head]",
+              f"{pad}    head += 1",
+              f"{pad}    queued_at[i] = -1",
+              f"{pad}    if fired_at[i] == tick or disabled[i]:",
+              f"{pad}        continue",
+              f"{pad}    budget -= 1",
+              f"{pad}    out = FIRE[i](tick, t)",
+              f"{pad}    if out is SKIP:",
+              f"{pad}        continue",
+              f"{pad}    fired_at[i] = tick",
+              f"{pad}    activations[0] += 1",
+              f"{pad}    if ENDS[i] and out is not None:",
+              f"{pad}        end = A[i].id",
+              f"{pad}if next_pending:",
+              f"{pad}    pending.extend(next_pending)",
+              f"{pad}    next_pending.clear()",
+              f"{pad}# the games observe memory"]
     for g in p.games:
         for gi in g.atoms:
             ga = p.atoms[gi]
-            lines += [f"        if not disabled[{gi}]:",
-                      f"            out = f{gi}(tick, t)"]
+            lines += [f"{pad}if not disabled[{gi}]:",
+                      *_atom_block(ga, p, starter_set, trace, pad + "    ")]
             if ga.ends_trial:
-                lines += ["            if out is not SKIP and out is not None:",
-                          f"                end = {ga.id!r}"]
-    lines.append("    return end")
-    return "\n".join(lines) + "\n"
+                lines += [f"{pad}    if out is not SKIP and out is not None:",
+                          f"{pad}        end = {ga.id!r}"]
+    return "\n".join(lines + _tick_tail(trace, episodes, progress, engine)) + "\n"
+
+
+def _tick_tail(trace: bool, episodes: bool, progress: bool, engine: bool) -> list[str]:
+    """After the propagation: subscribers, motors, physics, and the optional bookkeeping."""
+    pad = "        "
+    lines = [f"{pad}if notify:",
+             f"{pad}    mem_notify(notify)",
+             f"{pad}    notify.clear()",
+             f"{pad}if motors:",
+             f"{pad}    body_write(motors)",
+             f"{pad}    motors.clear()",
+             f"{pad}body_step()"]
+    if episodes:
+        lines.append(f"{pad}path_tick()")
+    if trace:
+        lines += [f"{pad}trace_tick(tick, t, readings)",
+                  f"{pad}writes.clear()"]
+    if progress:
+        lines += [f"{pad}if tick % 50 == 49:",
+                  f"{pad}    progress(50)"]
+    lines += [f"{pad}if end is not None:",
+              f"{pad}    break"]
+    if engine:
+        lines.append("    activations[0] = ENGINE.activations")
+    return lines + ["    return tick, end"]
 
 
 @lru_cache(maxsize=256)
 def _code(source: str) -> Any:
-    return compile(source, "<molc tick>", "exec")
+    return compile(source, "<molc trial>", "exec")
 
 
-def build_tick(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
-               state: TickState, helpers: dict[str, Any], trace: bool
-               ) -> Callable[[int, float, list[Any]], str | None]:
-    """Compile (cached by source) and bind the tick function of one trial. ``helpers`` gives
-    the Runner's callbacks: ``inputs``, ``raised``, ``non_finite``, ``holds``, ``finite``,
-    ``jsonable``, ``saw``, ``disabled``, ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``."""
+def c_engine() -> Any:
+    """The C engine's type, or None where the optional extension was not built."""
+    try:
+        from ._engine import Engine
+    except ImportError:
+        return None
+    return Engine
+
+
+def _engine_spec(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
+                 state: TickState, helpers: dict[str, Any], trace: bool) -> dict[str, Any]:
+    """What the C engine is built from: memory's lists, the Runner's callbacks, and per atom
+    its inputs (None: competing, gathered by ``inputs``), outputs and readers."""
+    values, last_writer, last_tick, seen, subs = p.memory.tick_lists()
+    starter_set = set(starters)
+
+    def atom(a: CompiledAtom) -> dict[str, Any]:
+        actor = a.kind == "actor"
+        simple = all(len(ci.slots) == 1 for ci in a.inputs)
+        return {"atom": a, "id": a.id, "step": a.instance.step, "cond": a.condition,
+                "regs": dict(a.registers) or None, "writer": a.writer, "actor": actor,
+                "ends": a.ends_trial,
+                "inputs": [(ci.name, ci.slots[0]) for ci in a.inputs] if simple else None,
+                "outputs": [(port, p.memory.key_of(s), s, p.motor_slots.get(s) if actor else None,
+                             tuple(r for r in p.readers.get(s, ()) if r not in starter_set)
+                             if actor else ()) for port, s in a.out_slots.items()]}
+    return {"values": values, "last_writer": last_writer, "last_tick": last_tick, "seen": seen,
+            "subs": subs, "notify": state.notify, "motors": state.motors,
+            "motor_writers": state.motor_writers, "writes": state.writes if trace else None,
+            "body_writer": body_writer, "sensor_slots": sensor_slots, "starters": starters,
+            "games": [gi for g in p.games for gi in g.atoms], "atoms": [atom(a) for a in p.atoms],
+            **{k: helpers[k] for k in ("disabled", "saw", "raised", "non_finite", "holds",
+                                       "finite", "inputs", "jsonable")},
+            "max_activations": helpers["MAX_ACTIVATIONS"]}
+
+
+def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
+                state: TickState, helpers: dict[str, Any], trace: bool, episodes: bool,
+                progress: bool, engine: str = "auto") -> Callable[[int], tuple[int, str | None]]:
+    """Compile (cached by source) and bind the tick loop of one trial. ``helpers`` gives the
+    Runner's objects and callbacks: ``body``, ``read``, ``inputs``, ``raised``, ``non_finite``,
+    ``holds``, ``finite``, ``jsonable``, ``saw``, ``disabled``, ``SKIP``, ``NAN``,
+    ``MAX_ACTIVATIONS``, and as wanted ``path_tick``, ``trace_tick``, ``progress``.
+    ``engine``: "c" (the C engine; an error if it was not built), "python" (generated code), or
+    "auto" (C where built)."""
     mem = p.memory
     values, last_writer, last_tick, seen, subs = mem.tick_lists()
     n = len(p.atoms)
+    body = helpers["body"]
     ns: dict[str, Any] = {
         "__builtins__": {"len": len, "sorted": sorted, "float": float, "type": type,
-                         "Exception": Exception},
+                         "range": range, "Exception": Exception},
         "lock": mem.lock, "values": values, "last_writer": last_writer, "last_tick": last_tick,
         "seen": seen, "subs": subs, "notify": state.notify, "motors": state.motors,
         "writes": state.writes, "motor_writers": state.motor_writers,
-        "activations": state.activations,
+        "activations": state.activations, "mem_notify": mem.notify,
+        "body_write": body.write, "body_step": body.step,
         "A": p.atoms, "ENDS": [a.ends_trial for a in p.atoms],
         "fired_at": [-1] * n, "queued_at": [-1] * n, "pending_at": [-1] * n,
-        "queue": [], "pending": [], "next_pending": [], **helpers}
+        "queue": [], "pending": [], "next_pending": [], **SCALAR_HELPERS, **helpers}
     for a in p.atoms:  # per-atom names: a global lookup is cheaper than a subscript
         ns.update({f"A{a.index}": a, f"STEP{a.index}": a.instance.step,
                    f"COND{a.index}": a.condition, f"REGS{a.index}": dict(a.registers)})
-    exec(_code(tick_source(p, starters, sensor_slots, body_writer, trace)), ns)
-    ns["FIRE"] = [ns[f"f{i}"] for i in range(n)]
-    return ns["tick"]
+    Engine = c_engine() if engine in ("auto", "c") else None
+    if engine == "c" and Engine is None:
+        raise RuntimeError("the C engine (molc.interpreter._engine) was not built")
+    if Engine is not None:
+        ns["ENGINE"] = Engine(_engine_spec(p, starters, sensor_slots, body_writer, state,
+                                           helpers, trace))
+        ns["engine_tick"] = ns["ENGINE"].tick
+    source = trial_source(p, starters, sensor_slots, body_writer, trace, episodes, progress,
+                          Engine is not None)
+    exec(_code(source), ns)
+    return ns["run"]
