@@ -4,6 +4,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import threading
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from molc.interpreter.bodies import get_body_spec, make_body
 from molc.interpreter.compiler import compile_module
 from molc.interpreter.memory import WorkingMemory
 from molc.interpreter.runtime import Runner, stably_approximated
+from molc.interpreter.tickcode import c_engine
 from molc.stdlib_atoms import AtomType, PortSpec, standard_registry
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -329,3 +331,101 @@ def test_builtin_t_is_the_trial_time_in_expressions_and_conditions() -> None:
     finally:
         body.close()
     assert result.scores["g"] == pytest.approx(0.49, abs=0.011)
+
+
+class Raiser(AtomType):
+    """Raises from its second step on (a broken plug-in)."""
+
+    name = "raiser"
+    inputs = (PortSpec("x", ()),)
+    outputs = (PortSpec("value", ()),)
+
+    def reset(self) -> None:
+        self.n = 0
+
+    def step(self, inputs, t):
+        self.n += 1
+        if self.n >= 2:
+            raise ZeroDivisionError("broken on purpose")
+        return {"value": 1.0}
+
+
+FAULTY_ARM_MOL = ARM_MOL.replace("}\ngame", """  atom bad = nan_maker() {
+    in x <- w/err
+    out value -> w/bad
+  }
+  atom broken = raiser() {
+    in x <- w/err
+    out value -> w/broken
+  }
+  atom gated = expr x * 2 {
+    in x <- w/err
+    in mix <- w/err @ 2 | w/bad @ 1
+    out value -> w/gated
+    when t > 0.05 and x >= 0
+  }
+  atom stop = terminate(after=0.4) {
+    in signal <- w/gated
+  }
+}
+game""", 1)
+
+#: (file or text, body, body options, seconds, trials, Runner options)
+ENGINE_CASES = {
+    "reacting": ("reacting_to_resistance.mol", "nao", {"mode": "fixed", "obstacle": True},
+                 1.5, 2, {}),
+    "orienting": ("orienting_to_objects.mol", "nao", {}, 1.0, 2, {}),
+    "reaching": ("visual_reaching.mol", "nao", {"balls": "fixed"}, 1.0, 2, {"episode": 10}),
+    "information": ("mutual_information.mol", "nao", {}, 1.0, 2, {}),
+    "faults on the arm": (FAULTY_ARM_MOL, "arm", {}, 0.6, 2, {}),
+}
+
+
+def _engine_run(case, engine, trace):
+    source, body_name, opts, seconds, trials, kw = ENGINE_CASES[case]
+    text = (ROOT / "molecules" / source).read_text() if source.endswith(".mol") else source
+    registry = standard_registry()
+    registry.register(NanMaker)
+    registry.register(Raiser)
+    prog = _program(text, body=body_name, registry=registry)
+    body = make_body(body_name, **opts)
+    buf = io.StringIO() if trace else None
+    try:
+        r = Runner(prog, body, seed=3, trace=buf, engine=engine, **kw)
+        r.run(trials, seconds)
+    finally:
+        body.close()
+    competing = {a.id: r.strengths(a.id) for a in prog.atoms if r.strengths(a.id)}
+    return (buf.getvalue() if trace else None, [t.to_json() for t in r.trials],
+            [str(f) for f in r.faults], r.path_episodes, competing, r.atom_scores)
+
+
+@pytest.mark.skipif(c_engine() is None, reason="the optional C engine was not built here")
+@pytest.mark.parametrize("case", sorted(ENGINE_CASES))
+def test_c_and_python_engines_agree(case):
+    """The C engine and the generated Python loop: the same trials, faults, path evolution and
+    trace, byte for byte, with and without tracing."""
+    for trace in (True, False):
+        c, py = _engine_run(case, "c", trace), _engine_run(case, "python", trace)
+        assert c == py
+    if case == "reaching":
+        assert c[3] and c[4]  # path evolution ran: episodes closed on competing inputs
+    if case == "faults on the arm":
+        faults = c[2]
+        assert any("non-finite" in f for f in faults)
+        assert any("ZeroDivisionError: broken on purpose" in f for f in faults)
+        assert all(t["ended_by"] == "wiggle.stop" for t in c[1])
+
+
+def test_c_engine_is_built_where_required():
+    """CI sets MOLC_REQUIRE_C_ENGINE: there the optional extension must have been built."""
+    if os.environ.get("MOLC_REQUIRE_C_ENGINE"):
+        assert c_engine() is not None
+
+
+def test_engine_option_is_checked():
+    prog = _program(ARM_MOL)
+    body = make_body("arm")
+    with pytest.raises(ValueError, match="engine"):
+        Runner(prog, body, engine="fortran")
+    body.close()
