@@ -288,6 +288,62 @@ static int report(PyObject *fn, PyObject *a, PyObject *tick, PyObject *x, PyObje
     return 0;
 }
 
+/* The next (port, value) of a dict (walked in place) or of a list of item pairs. */
+static int next_item(PyObject *items, Py_ssize_t *pos, Py_ssize_t *k, PyObject **port,
+                     PyObject **v) {
+    if (PyDict_CheckExact(items)) return PyDict_Next(items, pos, port, v);
+    if (*k >= PyList_GET_SIZE(items)) return 0;
+    PyObject *pair = PyList_GET_ITEM(items, (*k)++);
+    *port = PyTuple_GET_ITEM(pair, 0);
+    *v = PyTuple_GET_ITEM(pair, 1);
+    return 1;
+}
+
+/* Write one output of atom a (if it is bound to a key): memory, trace, motors, readers. */
+static int emit(Engine *e, Atom *a, PyObject *port, PyObject *v, PyObject *tick, long tick_n) {
+    Output *o = NULL;
+    for (Py_ssize_t j = 0; j < a->n_outputs; j++) {
+        int eq = PyObject_RichCompareBool(port, a->outputs[j].port, Py_EQ);
+        if (eq < 0) return -1;
+        if (eq) { o = &a->outputs[j]; break; }
+    }
+    if (!o) return 0;
+    if (write_slot(e, o->slot, v, a->writer, a->writer_id, tick) < 0) return -1;
+    if (e->writes) {
+        PyObject *j = PyObject_CallOneArg(e->jsonable, v);
+        PyObject *row = j ? PyList_New(3) : NULL;
+        if (!row) { Py_XDECREF(j); return -1; }
+        PyList_SET_ITEM(row, 0, keep(o->key));
+        PyList_SET_ITEM(row, 1, j);
+        PyList_SET_ITEM(row, 2, keep(a->id));
+        int r = PyList_Append(e->writes, row);
+        Py_DECREF(row);
+        if (r < 0) return -1;
+    }
+    if (!a->actor) return 0;
+    if (o->motor_key) {
+        PyObject *f = PyNumber_Float(v);
+        int bad = !f || PyDict_SetItem(e->motors, o->motor_key, f) < 0 ||
+                  PySet_Add(e->motor_writers, a->id) < 0;
+        Py_XDECREF(f);
+        if (bad) return -1;
+    }
+    for (Py_ssize_t k = 0; k < o->n_readers; k++) {
+        Py_ssize_t r = o->readers[k];
+        if (is_disabled(e, r)) continue;
+        if (e->fired_at[r] == tick_n) {
+            if (e->pending_at[r] != tick_n + 1) {
+                e->pending_at[r] = tick_n + 1;
+                e->next_pending[e->n_next++] = r;
+            }
+        } else if (e->queued_at[r] != tick_n) {
+            if (push(e, r) < 0) return -1;
+            e->queued_at[r] = tick_n;
+        }
+    }
+    return 0;
+}
+
 /* Fire atom i: -1 error, 0 did not fire, 1 fired with no outputs mapping, 2 fired with one */
 static int fire(Engine *e, Py_ssize_t i, PyObject *tick, PyObject *t, long tick_n) {
     Atom *a = &e->atoms[i];
@@ -326,7 +382,8 @@ static int fire(Engine *e, Py_ssize_t i, PyObject *tick, PyObject *t, long tick_
         if (holds < 0) goto done;
         if (!holds) { rc = 0; goto done; }
     }
-    out = PyObject_CallFunctionObjArgs(a->step, env, t, NULL);
+    PyObject *argv[2] = {env, t};
+    out = PyObject_Vectorcall(a->step, argv, 2, NULL);
     if (!out) {
         if (!PyErr_ExceptionMatches(PyExc_Exception)) goto done;  /* KeyboardInterrupt... */
         PyObject *type, *value, *tb;
@@ -341,70 +398,24 @@ static int fire(Engine *e, Py_ssize_t i, PyObject *tick, PyObject *t, long tick_
     int truthy = PyObject_IsTrue(out);
     if (truthy < 0) goto done;
     if (truthy) {
-        PyObject *items = PyMapping_Items(out);
+        /* a dict is walked in place; another mapping through a list of its items */
+        PyObject *items = PyDict_CheckExact(out) ? keep(out) : PyMapping_Items(out);
         if (!items) goto done;
-        Py_ssize_t n = PyList_GET_SIZE(items);
-        for (Py_ssize_t k = 0; k < n; k++) {  /* every output finite, or none is written */
-            PyObject *pv = PyList_GET_ITEM(items, k);
-            PyObject *v = PyTuple_GET_ITEM(pv, 1);
+        PyObject *port, *v;
+        Py_ssize_t pos = 0, k = 0;
+        while (next_item(items, &pos, &k, &port, &v)) {  /* all finite, or none is written */
             int ok = finite_value(e, v);
             if (ok < 0) { Py_DECREF(items); goto done; }
             if (!ok) {
-                int r = report(e->non_finite, a->atom, tick, PyTuple_GET_ITEM(pv, 0), v);
+                int r = report(e->non_finite, a->atom, tick, port, v);
                 Py_DECREF(items);
                 rc = r < 0 ? -1 : 0;
                 goto done;
             }
         }
-        for (Py_ssize_t k = 0; k < n; k++) {
-            PyObject *pv = PyList_GET_ITEM(items, k);
-            PyObject *port = PyTuple_GET_ITEM(pv, 0), *v = PyTuple_GET_ITEM(pv, 1);
-            Output *o = NULL;
-            for (Py_ssize_t j = 0; j < a->n_outputs; j++) {
-                int eq = PyObject_RichCompareBool(port, a->outputs[j].port, Py_EQ);
-                if (eq < 0) { Py_DECREF(items); goto done; }
-                if (eq) { o = &a->outputs[j]; break; }
-            }
-            if (!o) continue;
-            if (write_slot(e, o->slot, v, a->writer, a->writer_id, tick) < 0) {
-                Py_DECREF(items);
-                goto done;
-            }
-            if (e->writes) {
-                PyObject *j = PyObject_CallOneArg(e->jsonable, v);
-                PyObject *row = j ? PyList_New(3) : NULL;
-                if (!row) { Py_XDECREF(j); Py_DECREF(items); goto done; }
-                PyList_SET_ITEM(row, 0, keep(o->key));
-                PyList_SET_ITEM(row, 1, j);
-                PyList_SET_ITEM(row, 2, keep(a->id));
-                int r = PyList_Append(e->writes, row);
-                Py_DECREF(row);
-                if (r < 0) { Py_DECREF(items); goto done; }
-            }
-            if (!a->actor) continue;
-            if (o->motor_key) {
-                PyObject *f = PyNumber_Float(v);
-                if (!f || PyDict_SetItem(e->motors, o->motor_key, f) < 0 ||
-                    PySet_Add(e->motor_writers, a->id) < 0) {
-                    Py_XDECREF(f);
-                    Py_DECREF(items);
-                    goto done;
-                }
-                Py_DECREF(f);
-            }
-            for (Py_ssize_t k2 = 0; k2 < o->n_readers; k2++) {
-                Py_ssize_t r = o->readers[k2];
-                if (is_disabled(e, r)) continue;
-                if (e->fired_at[r] == tick_n) {
-                    if (e->pending_at[r] != tick_n + 1) {
-                        e->pending_at[r] = tick_n + 1;
-                        e->next_pending[e->n_next++] = r;
-                    }
-                } else if (e->queued_at[r] != tick_n) {
-                    if (push(e, r) < 0) { Py_DECREF(items); goto done; }
-                    e->queued_at[r] = tick_n;
-                }
-            }
+        pos = 0, k = 0;
+        while (next_item(items, &pos, &k, &port, &v)) {
+            if (emit(e, a, port, v, tick, tick_n) < 0) { Py_DECREF(items); goto done; }
         }
         Py_DECREF(items);
     }
@@ -420,10 +431,9 @@ static int cmp_index(const void *x, const void *y) {
     return (a > b) - (a < b);
 }
 
-/* tick(tick, t, readings) -> the id of the atom that ended the trial, or None */
-static PyObject *Engine_tick(Engine *e, PyObject *args) {
-    PyObject *tick, *t, *readings;
-    if (!PyArg_ParseTuple(args, "O!OO", &PyLong_Type, &tick, &t, &readings)) return NULL;
+/* One tick's propagation: a new reference to the id of the atom that ended the trial, or to
+ * None; NULL on error. The caller holds memory's lock. */
+static PyObject *tick_once(Engine *e, PyObject *tick, PyObject *t, PyObject *readings) {
     long n = PyLong_AsLong(tick);
     PyObject *end = Py_None;
     PyObject *fast = PySequence_Fast(readings, "readings must be a sequence");
@@ -487,6 +497,89 @@ static PyObject *Engine_tick(Engine *e, PyObject *args) {
     return keep(end);
 }
 
+/* tick(tick, t, readings) -> the id of the atom that ended the trial, or None */
+static PyObject *Engine_tick(Engine *e, PyObject *args) {
+    PyObject *tick, *t, *readings;
+    if (!PyArg_ParseTuple(args, "O!OO", &PyLong_Type, &tick, &t, &readings)) return NULL;
+    return tick_once(e, tick, t, readings);
+}
+
+static int call0(PyObject *fn) {
+    PyObject *r = PyObject_CallNoArgs(fn);
+    if (!r) return -1;
+    Py_DECREF(r);
+    return 0;
+}
+
+/* run(ticks, body, read, lock, notify_subscribers, trace_tick, path_tick, progress)
+ *   -> (the last tick, the id of the atom that ended the trial or None)
+ * The whole trial loop of tickcode.trial_source: read the sensors, propagate under memory's
+ * lock, run the subscribers, send the motor commands, step the body, then the optional
+ * bookkeeping (each None when not wanted). */
+static PyObject *Engine_run(Engine *e, PyObject *args) {
+    Py_ssize_t ticks;
+    PyObject *body, *read, *lock, *notify_fn, *trace_tick, *path_tick, *progress;
+    if (!PyArg_ParseTuple(args, "nOOOOOOO", &ticks, &body, &read, &lock, &notify_fn,
+                          &trace_tick, &path_tick, &progress))
+        return NULL;
+    PyObject *step = PyObject_GetAttrString(body, "step");
+    PyObject *bwrite = PyObject_GetAttrString(body, "write");
+    PyObject *acquire = PyObject_GetAttrString(lock, "acquire");
+    PyObject *release = PyObject_GetAttrString(lock, "release");
+    PyObject *time_name = PyUnicode_InternFromString("time");
+    PyObject *fifty = PyLong_FromLong(50);
+    PyObject *end = NULL, *result = NULL;
+    Py_ssize_t tick = 0;
+    if (!step || !bwrite || !acquire || !release || !time_name || !fifty) goto fail;
+    for (tick = 0; tick < ticks; tick++) {
+        PyObject *tick_obj = PyLong_FromSsize_t(tick);
+        PyObject *t = tick_obj ? PyObject_GetAttr(body, time_name) : NULL;
+        PyObject *readings = t ? PyObject_CallNoArgs(read) : NULL;
+        if (!readings || call0(acquire) < 0) {
+            Py_XDECREF(tick_obj); Py_XDECREF(t); Py_XDECREF(readings);
+            goto fail;
+        }
+        Py_XDECREF(end);
+        end = tick_once(e, tick_obj, t, readings);
+        if (call0(release) < 0) Py_CLEAR(end);
+        int ok = end != NULL;
+        if (ok && PyList_GET_SIZE(e->notify)) {
+            PyObject *r = PyObject_CallOneArg(notify_fn, e->notify);
+            ok = r && PyList_SetSlice(e->notify, 0, PyList_GET_SIZE(e->notify), NULL) == 0;
+            Py_XDECREF(r);
+        }
+        if (ok && PyDict_GET_SIZE(e->motors)) {
+            PyObject *r = PyObject_CallOneArg(bwrite, e->motors);
+            ok = r != NULL;
+            Py_XDECREF(r);
+            PyDict_Clear(e->motors);
+        }
+        ok = ok && call0(step) == 0;
+        if (ok && path_tick != Py_None) ok = call0(path_tick) == 0;
+        if (ok && trace_tick != Py_None) {
+            PyObject *r = PyObject_CallFunctionObjArgs(trace_tick, tick_obj, t, readings, NULL);
+            ok = r && (!e->writes ||
+                       PyList_SetSlice(e->writes, 0, PyList_GET_SIZE(e->writes), NULL) == 0);
+            Py_XDECREF(r);
+        }
+        if (ok && progress != Py_None && tick % 50 == 49) {
+            PyObject *r = PyObject_CallOneArg(progress, fifty);
+            ok = r != NULL;
+            Py_XDECREF(r);
+        }
+        Py_DECREF(tick_obj); Py_DECREF(t); Py_DECREF(readings);
+        if (!ok) goto fail;
+        if (end != Py_None) break;
+    }
+    if (tick == ticks && ticks > 0) tick = ticks - 1;  /* as Python's for loop leaves it */
+    if (ticks <= 0) tick = 0;
+    result = Py_BuildValue("(nO)", tick, end ? end : Py_None);
+fail:
+    Py_XDECREF(end); Py_XDECREF(step); Py_XDECREF(bwrite); Py_XDECREF(acquire);
+    Py_XDECREF(release); Py_XDECREF(time_name); Py_XDECREF(fifty);
+    return result;
+}
+
 static PyObject *Engine_get_activations(Engine *e, void *closure) {
     return PyLong_FromLong(e->activations);
 }
@@ -494,6 +587,9 @@ static PyObject *Engine_get_activations(Engine *e, void *closure) {
 static PyMethodDef Engine_methods[] = {
     {"tick", (PyCFunction)Engine_tick, METH_VARARGS,
      "tick(tick, t, readings) -> the id of the atom that ended the trial, or None"},
+    {"run", (PyCFunction)Engine_run, METH_VARARGS,
+     "run(ticks, body, read, lock, notify_subscribers, trace_tick, path_tick, progress) -> "
+     "(the last tick, the id of the atom that ended the trial or None)"},
     {NULL, NULL, 0, NULL}};
 
 static PyGetSetDef Engine_getset[] = {

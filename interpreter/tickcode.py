@@ -147,23 +147,13 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
 
 
 def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
-                 trace: bool, episodes: bool, progress: bool, engine: bool = False) -> str:
+                 trace: bool, episodes: bool, progress: bool) -> str:
     """The source of ``run(ticks) -> (the last tick, the id of the atom that ended the trial or
     None)``: the trial's tick loop, with these starters (fired first, inline, every tick), and
-    the calls for tracing, path-evolution episodes and progress only when wanted. With
-    ``engine``, each tick's propagation is one call of the C engine instead."""
+    the calls for tracing, path-evolution episodes and progress only when wanted (the C
+    engine's ``run`` is the same loop)."""
     starter_set = set(starters)
     lines: list[str] = []
-    if engine:
-        lines += ["def run(ticks):",
-                  "    tick = 0",
-                  "    end = None",
-                  "    for tick in range(ticks):",
-                  "        t = body.time",
-                  "        readings = read()",
-                  "        with lock:",
-                  "            end = engine_tick(tick, t, readings)"]
-        return "\n".join(lines + _tick_tail(trace, episodes, progress, engine)) + "\n"
     for a in p.atoms:  # what the breadth-first propagation calls
         if a.kind == "actor" and a.index not in starter_set:
             lines += [f"def f{a.index}(tick, t):",
@@ -227,19 +217,14 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
             if ga.ends_trial:
                 lines += [f"{pad}    if out is not SKIP and out is not None:",
                           f"{pad}        end = {ga.id!r}"]
-    return "\n".join(lines + _tick_tail(trace, episodes, progress, engine)) + "\n"
-
-
-def _tick_tail(trace: bool, episodes: bool, progress: bool, engine: bool) -> list[str]:
-    """After the propagation: subscribers, motors, physics, and the optional bookkeeping."""
     pad = "        "
-    lines = [f"{pad}if notify:",
-             f"{pad}    mem_notify(notify)",
-             f"{pad}    notify.clear()",
-             f"{pad}if motors:",
-             f"{pad}    body_write(motors)",
-             f"{pad}    motors.clear()",
-             f"{pad}body_step()"]
+    lines += [f"{pad}if notify:",
+              f"{pad}    mem_notify(notify)",
+              f"{pad}    notify.clear()",
+              f"{pad}if motors:",
+              f"{pad}    body_write(motors)",
+              f"{pad}    motors.clear()",
+              f"{pad}body_step()"]
     if episodes:
         lines.append(f"{pad}path_tick()")
     if trace:
@@ -249,10 +234,9 @@ def _tick_tail(trace: bool, episodes: bool, progress: bool, engine: bool) -> lis
         lines += [f"{pad}if tick % 50 == 49:",
                   f"{pad}    progress(50)"]
     lines += [f"{pad}if end is not None:",
-              f"{pad}    break"]
-    if engine:
-        lines.append("    activations[0] = ENGINE.activations")
-    return lines + ["    return tick, end"]
+              f"{pad}    break",
+              "    return tick, end"]
+    return "\n".join(lines) + "\n"
 
 
 @lru_cache(maxsize=256)
@@ -306,9 +290,25 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
     ``engine``: "c" (the C engine; an error if it was not built), "python" (generated code), or
     "auto" (C where built)."""
     mem = p.memory
+    body = helpers["body"]
+    Engine = c_engine() if engine in ("auto", "c") else None
+    if engine == "c" and Engine is None:
+        raise RuntimeError("the C engine (molc.interpreter._engine) was not built")
+    if Engine is not None:
+        core = Engine(_engine_spec(p, starters, sensor_slots, body_writer, state, helpers,
+                                   trace))
+        optional = [helpers["trace_tick"] if trace else None,
+                    helpers["path_tick"] if episodes else None,
+                    helpers["progress"] if progress else None]
+
+        def run(ticks: int) -> tuple[int, str | None]:
+            try:
+                return core.run(ticks, body, helpers["read"], mem.lock, mem.notify, *optional)
+            finally:
+                state.activations[0] = core.activations
+        return run
     values, last_writer, last_tick, seen, subs = mem.tick_lists()
     n = len(p.atoms)
-    body = helpers["body"]
     ns: dict[str, Any] = {
         "__builtins__": {"len": len, "sorted": sorted, "float": float, "type": type,
                          "range": range, "Exception": Exception},
@@ -323,14 +323,6 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
     for a in p.atoms:  # per-atom names: a global lookup is cheaper than a subscript
         ns.update({f"A{a.index}": a, f"STEP{a.index}": a.instance.step,
                    f"COND{a.index}": a.condition, f"REGS{a.index}": dict(a.registers)})
-    Engine = c_engine() if engine in ("auto", "c") else None
-    if engine == "c" and Engine is None:
-        raise RuntimeError("the C engine (molc.interpreter._engine) was not built")
-    if Engine is not None:
-        ns["ENGINE"] = Engine(_engine_spec(p, starters, sensor_slots, body_writer, state,
-                                           helpers, trace))
-        ns["engine_tick"] = ns["ENGINE"].tick
-    source = trial_source(p, starters, sensor_slots, body_writer, trace, episodes, progress,
-                          Engine is not None)
-    exec(_code(source), ns)
+    exec(_code(trial_source(p, starters, sensor_slots, body_writer, trace, episodes, progress)),
+         ns)
     return ns["run"]
