@@ -498,34 +498,36 @@ class NaoBody:
             else:
                 slow.append(key)
                 plan.append(("slow", key, 0))
-        # One joint: getJointState's own tuple; several: getJointStates' tuple of tuples.
+        # One joint: getJointState's own tuple; several: getJointStates' tuple of tuples. The
+        # reading is one list display, generated from the plan (the interpreter calls it every
+        # tick): each key is the same expression `read` uses, so the values are bitwise equal.
         single = len(wanted) == 1
-        getters: list[Callable[[Any, Any], Value]] = []
+        items: list[str] = []
+        consts: dict[str, Any] = {}
         for kind, what, col in plan:
             if kind == "sense/time":
-                getters.append(lambda s, r: self._ticks * TICK)  # == self.time
+                items.append("body._ticks * TICK")  # == self.time
             elif kind == "sense/fall":
-                getters.append(lambda s, r: 1.0 if self._fallen else 0.0)
-            elif kind == "joint" and single:
-                getters.append(lambda s, r, c=col: s[c])
+                items.append("(1.0 if body._fallen else 0.0)")
             elif kind == "joint":
-                getters.append(lambda s, r, i=what, c=col: s[i][c])
+                items.append(f"s[{col}]" if single else f"s[{what}][{col}]")
             elif kind == "const":
-                getters.append(lambda s, r, v=what: v)
+                consts[f"c{len(consts)}"] = what
+                items.append(f"c{len(consts) - 1}")
             else:
-                getters.append(lambda s, r, k=what: r[k])
-        query = pb.getJointState if single else pb.getJointStates
-        arg: Any = wanted[0] if single else wanted
-        read = self.read
-
-        def run() -> list[Value]:
-            s = query(rid, arg) if wanted else None
-            r = read(slow) if slow else None
-            out: list[Value] = []
-            for g in getters:  # a loop, not a comprehension: cheaper per call on 3.11
-                out.append(g(s, r))
-            return out
-
+                items.append(f"r[{what!r}]")
+        lines = ["def run():"]
+        if wanted:
+            lines.append("    s = query(rid, arg)")
+        if slow:
+            lines.append("    r = read(slow)")
+        lines.append("    return [" + ", ".join(items) + "]")
+        ns: dict[str, Any] = {"__builtins__": {}, "body": self, "TICK": TICK, "rid": rid,
+                              "query": pb.getJointState if single else pb.getJointStates,
+                              "arg": wanted[0] if single else wanted, "read": self.read,
+                              "slow": slow, **consts}
+        exec(compile("\n".join(lines) + "\n", "<molc nao reader>", "exec"), ns)
+        run: Callable[[], list[Value]] = ns["run"]
         return run
 
     def vision(self, objects: Mapping[str, np.ndarray] | None = None, head_state: Any = None) -> Readings:
