@@ -1,7 +1,7 @@
 """Interpreter overhead over bare physics, side by side in one run, on the same motion.
 
-For each body, the reacting-to-resistance molecule and its two games run once under the
-interpreter while the motor commands it sends are recorded. Then, in alternation (``--repeats``
+For each body, the reacting-to-resistance molecule and its game run once under the interpreter
+while the motor commands it sends are recorded. Then, in alternation (``--repeats``
 rounds, the best of each row kept: this machine is shared and noisy):
 
 * ``bare physics``: PyBullet's ``stepSimulation`` alone, replaying the recorded commands at the
@@ -10,7 +10,9 @@ rounds, the best of each row kept: this machine is shared and noisy):
 * ``body reader+step``: the same replay through the body's API, reading the keys the program
   reads (``sensor_reader``) and stepping with ``body.step()``;
 * ``interpreter``: ``molc run``'s Runner on a freshly compiled program with the same seed, so it
-  sends the same commands.
+  sends the same commands: with the molecule's own game (the paper's), with both games of its
+  file, and with the generated Python tick loop instead of the C engine (what runs where the
+  optional extension was not built).
 
 Every row is timed from tick 50 to the end of the trial: the trial's body reset (a rebuild of
 the PyBullet world, reported on its own) and setup are not per-tick costs.
@@ -38,11 +40,14 @@ SKIP = 50  # ticks not timed at the start of each trial (as the Runner's progres
 #: the molecule with its game (the paper's: "the prediction error ... is maximized"), and with
 #: both games of its file (the second, learning progress, is ours)
 GAMES = ("elbow_surprise",)
-WORKLOADS = {"interpreter, its game": GAMES,
-             "interpreter, 2 games": ("elbow_surprise", "elbow_learning_progress")}
+#: label -> (games, tick engine: the C engine, or the generated Python loop it replaces where
+#: no C compiler built it)
+WORKLOADS = {"interpreter, its game": (GAMES, "auto"),
+             "interpreter, 2 games": (("elbow_surprise", "elbow_learning_progress"), "auto"),
+             "its game, Python engine": (GAMES, "python")}
 
 
-def _runner(body_name: str, body: Any, games: tuple[str, ...]) -> Runner:
+def _runner(body_name: str, body: Any, games: tuple[str, ...], engine: str = "auto") -> Runner:
     """The reacting-to-resistance molecule with the named games of its file."""
     registry = standard_registry(plugins=False)
     spec = get_body_spec(body_name)
@@ -52,7 +57,7 @@ def _runner(body_name: str, body: Any, games: tuple[str, ...]) -> Runner:
     module, _ = load_module(text, registry=registry, body=spec)
     module = dataclasses.replace(module, molecules=tuple(
         m for m in module.molecules if m.kind == "actor" or m.name in games))
-    return Runner(compile_module(module, registry, spec, seed=0), body, seed=0)
+    return Runner(compile_module(module, registry, spec, seed=0), body, seed=0, engine=engine)
 
 
 def _record(body_name: str, body: Any, seconds: float,
@@ -70,8 +75,9 @@ def _record(body_name: str, body: Any, seconds: float,
     return sent
 
 
-def _interpreter(body_name: str, body: Any, seconds: float, games: tuple[str, ...]) -> float:
-    runner = _runner(body_name, body, games)
+def _interpreter(body_name: str, body: Any, seconds: float, games: tuple[str, ...],
+                 engine: str = "auto") -> float:
+    runner = _runner(body_name, body, games, engine)
     stamps: list[float] = []
     runner.progress = lambda n: stamps.append(time.perf_counter())
     runner.run(1, seconds)
@@ -114,8 +120,9 @@ def measure(body_name: str, seconds: float, repeats: int, **opts: Any) -> dict[s
         if body_name == "nao":
             rows.setdefault("bare physics", []).append(_replay(body, ticks, sent, bare, None))
         rows.setdefault("body reader+step", []).append(_replay(body, ticks, sent, body.step, read))
-        for label, games in WORKLOADS.items():
-            rows.setdefault(label, []).append(_interpreter(body_name, body, seconds, games))
+        for label, (games, engine) in WORKLOADS.items():
+            rows.setdefault(label, []).append(_interpreter(body_name, body, seconds, games,
+                                                           engine))
     t0 = time.perf_counter()
     body.reset(0)
     reset_ms = (time.perf_counter() - t0) * 1e3
