@@ -6,12 +6,14 @@
  * step every game atom. Firing an atom: gather its inputs into a dict (NaN for an unwritten
  * slot), test its condition ({t, **registers, **inputs}), call its step, check every output is
  * finite, write the outputs with their provenance, note motor commands, trigger the readers.
- * The rules are those of molc.interpreter.runtime's module doc; tickcode.trial_source is the
- * same loop in Python, and the tests compare both, trace byte for byte.
+ * Engine.run is the whole trial loop (sensors, propagation under memory's lock, subscribers,
+ * motors, physics, optional bookkeeping). The rules are those of molc.interpreter.runtime's
+ * module doc; tickcode.trial_source is the same loop as generated Python, and the tests
+ * compare both, trace byte for byte.
  *
  * Everything the engine touches is a Python object it was given (memory's lists, the Runner's
  * callbacks), so faults, subscriptions and provenance go through the same Python code as in
- * the fallback. The caller holds memory's lock around tick(). */
+ * the fallback. */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
@@ -497,13 +499,6 @@ static PyObject *tick_once(Engine *e, PyObject *tick, PyObject *t, PyObject *rea
     return keep(end);
 }
 
-/* tick(tick, t, readings) -> the id of the atom that ended the trial, or None */
-static PyObject *Engine_tick(Engine *e, PyObject *args) {
-    PyObject *tick, *t, *readings;
-    if (!PyArg_ParseTuple(args, "O!OO", &PyLong_Type, &tick, &t, &readings)) return NULL;
-    return tick_once(e, tick, t, readings);
-}
-
 static int call0(PyObject *fn) {
     PyObject *r = PyObject_CallNoArgs(fn);
     if (!r) return -1;
@@ -585,8 +580,6 @@ static PyObject *Engine_get_activations(Engine *e, void *closure) {
 }
 
 static PyMethodDef Engine_methods[] = {
-    {"tick", (PyCFunction)Engine_tick, METH_VARARGS,
-     "tick(tick, t, readings) -> the id of the atom that ended the trial, or None"},
     {"run", (PyCFunction)Engine_run, METH_VARARGS,
      "run(ticks, body, read, lock, notify_subscribers, trace_tick, path_tick, progress) -> "
      "(the last tick, the id of the atom that ended the trial or None)"},

@@ -1,19 +1,24 @@
-"""The tick loop of one trial, generated as Python source from the compiled program.
+"""The tick loop of one trial, specialised to the compiled program: in C, or as generated Python.
 
 The interpreter must cost little beside the physics it drives (a fixed-torso NAO tick is ~80 µs
 of PyBullet), and a generic loop pays per atom for what never changes during a trial: which
 slots an atom reads, which ports it writes, who reads them, whether it has a condition, is a
-motor writer, ends the trial. So the Runner writes, per trial, one function per atom (``f3``:
-gather its inputs, test its condition, step it, check and write its outputs, trigger the
-readers) and one ``tick`` function (write the sensor readings, propagate activation breadth
-first, step the games), with every slot, writer id and reader as a literal, and compiles them.
+motor writer, ends the trial. So, per trial, either
 
-What is generated is only our own code: slot numbers and writer ids are ints, ports, names
-and keys enter as ``repr`` string literals, and everything else (the atoms, their compiled
-conditions, memory's lists) is an object in the namespace of the ``exec``; nothing of a
-molecule's text is compiled. The semantics are exactly those of the module doc of
-:mod:`.runtime` (its tests and the byte-for-byte trace comparisons hold them); the per-tick
-flags are tick stamps (``fired_at[i] == tick``) rather than lists rebuilt every tick.
+* the C engine (``interpreter/_engine.c``, an optional extension built at install) is given the
+  program as plain tables (:func:`_engine_spec`) and runs the whole trial loop, or
+* :func:`trial_source` writes the same loop as Python, one function per actor atom (gather its
+  inputs, test its condition, step it, check and write its outputs, trigger the readers) and a
+  ``run`` with the starters and the games inline, every slot, writer id and reader a literal,
+  conditions over floats inlined as arithmetic; it is compiled once per distinct source.
+
+What is generated is only our own code: slot numbers and writer ids are ints, ports, names and
+keys enter as ``repr`` string literals, the conditions' arithmetic comes from
+:func:`molc.dsl.expressions.scalar_source`, and everything else (the atoms, memory's lists, the
+Runner's callbacks) is an object in the namespace of the ``exec``. The semantics are exactly
+those of the module doc of :mod:`.runtime`; the per-tick flags are tick stamps
+(``fired_at[i] == tick``), not lists rebuilt every tick. The tests hold the two engines to the
+same traces, byte for byte.
 """
 from __future__ import annotations
 

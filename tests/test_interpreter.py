@@ -429,3 +429,13 @@ def test_engine_option_is_checked():
     with pytest.raises(ValueError, match="engine"):
         Runner(prog, body, engine="fortran")
     body.close()
+
+
+def test_cli_run_engine_option(tmp_path):
+    good = tmp_path / "arm.mol"
+    good.write_text(ARM_MOL)
+    engines = ("python", "c") if c_engine() is not None else ("python",)
+    outs = [CliRunner().invoke(cli, ["run", str(good), "--body", "arm", "--seconds", "0.3",
+                                     "--json", "--engine", e]) for e in engines]
+    assert all(o.exit_code == 0 for o in outs), [o.output for o in outs]
+    assert len({o.output for o in outs}) == 1
