@@ -135,7 +135,15 @@ def _mod(a: Value, b: Value) -> Value:
     return 0.0 if abs(b) < _EPS else float(np.fmod(a, b))
 
 
+def _scalar_like(v: Value) -> bool:
+    return isinstance(v, (int, np.generic)) or isinstance(v, np.ndarray) and v.ndim == 0
+
+
 def _pow(a: Value, b: Value) -> Value:
+    if type(a) is not float and _scalar_like(a):  # a NumPy scalar powers as a float does
+        a = float(a)
+    if type(b) is not float and _scalar_like(b):
+        b = float(b)
     if type(a) is float and type(b) is float:  # scalars: plain Python, same protection
         try:
             mag = abs(a) ** b
@@ -343,13 +351,6 @@ def _exp_f(x: float) -> float:
     return math.exp(-745.0 if x < -745.0 else _LOG_BIG if x > _LOG_BIG else x)
 
 
-def _pow_np(a: float, b: float) -> float:
-    """``_pow`` where the NumPy path gives it a NumPy operand: the array branch, whose np.power may
-    differ from ``**`` by an ulp and which signs an infinite power of a negative base as odd."""
-    with np.errstate(all="ignore"):
-        return _pow(np.float64(a), b)
-
-
 def _clip_f(x: float, lo: float, hi: float) -> float:
     """``_clip`` of floats: NaN anywhere gives NaN, and a bound is taken only when strictly
     passed (which decides the sign of a zero result), as np.clip does."""
@@ -365,53 +366,45 @@ _HELPERS: dict[str, Any] = {
     "_NO": _NOT_FLOAT, "_INF": math.inf, "_NAN": math.nan, "_type": type, "_float": float,
     "_abs": abs, "_sqrt": math.sqrt, "_log": math.log, "_tanh": math.tanh, "_sin": math.sin,
     "_cos": math.cos, "_atan2": math.atan2, "_fmod": math.fmod, "_exp": _exp_f, "_pow": _pow,
-    "_pow_np": _pow_np, "_clip": _clip_f,
+    "_clip": _clip_f,
 }
 #: the namespace :func:`scalar_source`'s code needs (every name starts with an underscore)
 SCALAR_HELPERS = _HELPERS
 _E = repr(_EPS)
 _COMPARE = "1.0 if {0} %s {1} else 0.0"
-_POW = "_pow({0}, {1})"
-# Each operation as a Python expression of its operands' locals {0} {1} {2}, and the type its
-# value has on the NumPy path when its operands' widest type there is a Python float, a NumPy
-# scalar, a 0-d array (f < s < a): `**` must take the branch of `_pow` that the NumPy path
-# takes. (`_div` by a tiny divisor gives the Python float 1.0 whatever the operands; as a base
-# or an exponent 1.0 powers the same in both branches.)
-_FAST_UNARY: dict[str, tuple[str, str]] = {
-    "-": ("-{0}", "sss"), "not": ("0.0 if {0} != 0.0 else 1.0", "ffs"),  # truth is != 0
+# Each operation as a Python expression of its operands' locals {0} {1} {2}
+_FAST_UNARY: dict[str, str] = {
+    "-": "-{0}", "not": "0.0 if {0} != 0.0 else 1.0",  # truth is != 0
 }
-_FAST_BINARY: dict[str, tuple[str, str]] = {
-    "+": ("{0} + {1}", "fss"), "-": ("{0} - {1}", "fss"), "*": ("{0} * {1}", "fss"),
-    "/": (f"1.0 if -{_E} < {{1}} < {_E} else {{0}} / {{1}}", "fsa"),
+_FAST_BINARY: dict[str, str] = {
+    "+": "{0} + {1}", "-": "{0} - {1}", "*": "{0} * {1}",
+    "/": f"1.0 if -{_E} < {{1}} < {_E} else {{0}} / {{1}}",
     # np.fmod: math.fmod(inf, b) raises where np.fmod gives NaN
-    "%": (f"0.0 if -{_E} < {{1}} < {_E} else _fmod({{0}}, {{1}}) if -_INF < {{0}} < _INF else _NAN",
-          "ffa"),
-    "**": (_POW, "fff"),
-    **{op: (_COMPARE % op, "sss") for op in COMPARISON_OPS},
-    "and": ("1.0 if {0} != 0.0 and {1} != 0.0 else 0.0", "sss"),  # NaN holds
-    "or": ("1.0 if {0} != 0.0 or {1} != 0.0 else 0.0", "sss"),
+    "%": f"0.0 if -{_E} < {{1}} < {_E} else _fmod({{0}}, {{1}}) if -_INF < {{0}} < _INF else _NAN",
+    "**": "_pow({0}, {1})",
+    **{op: _COMPARE % op for op in COMPARISON_OPS},
+    "and": "1.0 if {0} != 0.0 and {1} != 0.0 else 0.0",  # NaN holds
+    "or": "1.0 if {0} != 0.0 or {1} != 0.0 else 0.0",
 }
-_FAST_CALLS: dict[tuple[str, int], tuple[str, str]] = {
-    ("abs", 1): ("_abs({0})", "sss"), ("sqrt", 1): ("_sqrt(_abs({0}))", "sss"),
-    ("exp", 1): ("_exp({0})", "sss"), ("tanh", 1): ("_tanh({0})", "sss"),
-    ("log", 1): (f"0.0 if -{_E} < {{0}} < {_E} else _log(_abs({{0}}))", "aaa"),
-    ("sigmoid", 1): ("1.0 / (1.0 + _exp(-{0}))", "sss"),
-    ("sin", 1): ("_sin({0}) if -_INF < {0} < _INF else _NAN", "sss"),  # math.sin(inf) raises
-    ("cos", 1): ("_cos({0}) if -_INF < {0} < _INF else _NAN", "sss"),
-    ("sign", 1): ("1.0 if {0} > 0.0 else -1.0 if {0} < 0.0 else 0.0 if {0} == 0.0 else {0}",
-                  "sss"),
+_FAST_CALLS: dict[tuple[str, int], str] = {
+    ("abs", 1): "_abs({0})", ("sqrt", 1): "_sqrt(_abs({0}))",
+    ("exp", 1): "_exp({0})", ("tanh", 1): "_tanh({0})",
+    ("log", 1): f"0.0 if -{_E} < {{0}} < {_E} else _log(_abs({{0}}))",
+    ("sigmoid", 1): "1.0 / (1.0 + _exp(-{0}))",
+    ("sin", 1): "_sin({0}) if -_INF < {0} < _INF else _NAN",  # math.sin(inf) raises
+    ("cos", 1): "_cos({0}) if -_INF < {0} < _INF else _NAN",
+    ("sign", 1): "1.0 if {0} > 0.0 else -1.0 if {0} < 0.0 else 0.0 if {0} == 0.0 else {0}",
     # reductions of a scalar: np.sum adds to +0.0 (sum(-0.0) is 0.0), np.linalg.norm is sqrt(x.x)
-    ("min", 1): ("{0}", "fff"), ("max", 1): ("{0}", "fff"),
-    ("sum", 1): ("{0} + 0.0", "fff"), ("mean", 1): ("{0} + 0.0", "fff"),
-    ("norm", 1): ("_sqrt({0} * {0})", "fff"), ("dot", 2): ("{0} * {1} + 0.0", "fff"),
-    ("dist", 2): ("_sqrt(({0} - {1}) * ({0} - {1}))", "fff"),
+    ("min", 1): "{0}", ("max", 1): "{0}",
+    ("sum", 1): "{0} + 0.0", ("mean", 1): "{0} + 0.0",
+    ("norm", 1): "_sqrt({0} * {0})", ("dot", 2): "{0} * {1} + 0.0",
+    ("dist", 2): "_sqrt(({0} - {1}) * ({0} - {1}))",
     # np.minimum/np.maximum: NaN wins, and of equal values (0.0, -0.0) the second
-    ("min", 2): ("{0} if {0} < {1} or {0} != {0} else {1}", "sss"),
-    ("max", 2): ("{0} if {0} > {1} or {0} != {0} else {1}", "sss"),
-    ("atan2", 2): ("_atan2({0}, {1})", "sss"), ("clip", 3): ("_clip({0}, {1}, {2})", "sss"),
-    ("select", 3): ("{1} if {0} != 0.0 else {2}", "aaa"),
+    ("min", 2): "{0} if {0} < {1} or {0} != {0} else {1}",
+    ("max", 2): "{0} if {0} > {1} or {0} != {0} else {1}",
+    ("atan2", 2): "_atan2({0}, {1})", ("clip", 3): "_clip({0}, {1}, {2})",
+    ("select", 3): "{1} if {0} != 0.0 else {2}",
 }
-_TYPES = "fsa"
 
 
 class _NoFastPath(Exception):
@@ -456,30 +449,23 @@ def _literal(x: float) -> str:
     return f"({x!r})"
 
 
-def _write(e: n.Expr, w: _Writer) -> tuple[str, str]:
-    """The local (or literal) holding ``e``'s value, and the type of the NumPy path's value."""
+def _write(e: n.Expr, w: _Writer) -> str:
+    """The local (or literal) holding ``e``'s value."""
     if isinstance(e, n.Num):
-        return _literal(float(e.value)), "f"
+        return _literal(float(e.value))
     if isinstance(e, n.Var):
-        return w.var(e.name), "f"
+        return w.var(e.name)
     if isinstance(e, n.Index):  # `_index` of a scalar is the scalar, whatever the index
-        return _write(e.target, w)[0], "f"
+        return _write(e.target, w)
     if isinstance(e, n.Unary):
-        template, types = _FAST_UNARY[e.op]
-        args: tuple[n.Expr, ...] = (e.operand,)
+        template, args = _FAST_UNARY[e.op], (e.operand,)
     elif isinstance(e, n.Binary):
-        template, types = _FAST_BINARY[e.op]
-        args = (e.left, e.right)
+        template, args = _FAST_BINARY[e.op], (e.left, e.right)
     elif isinstance(e, n.Call):
-        template, types = _FAST_CALLS[e.func, len(e.args)]
-        args = e.args
+        template, args = _FAST_CALLS[e.func, len(e.args)], tuple(e.args)
     else:
         raise _NoFastPath  # a vector
-    written = [_write(x, w) for x in args]
-    widest = max((t for _, t in written), key=_TYPES.index)
-    if template == _POW and widest != "f":
-        template = "_pow_np({0}, {1})"
-    return w.emit(template, [x for x, _ in written]), types[_TYPES.index(widest)]
+    return w.emit(template, [_write(x, w) for x in args])
 
 
 def _finite_source(x: str) -> str:
@@ -498,7 +484,7 @@ def scalar_source(e: n.Expr, bind: Mapping[str, str], prefix: str
     None if ``e`` has no scalar form (it builds a vector)."""
     w = _Writer(prefix, bind)
     try:
-        result, _ = _write(e, w)
+        result = _write(e, w)
     except _NoFastPath:
         return None
     r = f"{prefix}r"
@@ -510,7 +496,7 @@ def _fast_path(e: n.Expr) -> Callable[[Env], Any] | None:
     Python float (or nothing); ``_NOT_FLOAT`` otherwise. None if ``e`` has no scalar meaning."""
     w = _Writer()
     try:
-        result, _ = _write(e, w)
+        result = _write(e, w)
     except _NoFastPath:
         return None
     lines = ["def fast(env):", *("    " + line for line in w.head + w.body),

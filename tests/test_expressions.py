@@ -19,8 +19,8 @@ from hypothesis import strategies as st
 
 from molc.dsl import nodes as n
 from molc.dsl.expressions import (_CONSTANTS, _NOT_FLOAT, BIG, BINARY_OPS, FUNCTIONS,
-                                  ExpressionError, _compile, _Scope, _write, _Writer, compile_expr,
-                                  evaluate, finite, holds)
+                                  SCALAR_HELPERS, ExpressionError, _compile, _pow, _Scope,
+                                  compile_expr, evaluate, finite, holds, scalar_source)
 from molc.dsl.parser import parse
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -331,10 +331,10 @@ def test_fast_path_of_every_operation_on_edge_values(text):
 
 
 @pytest.mark.parametrize("text", OPERATIONS)
-def test_fast_path_knows_which_powers_the_numpy_path_takes(text):
-    """`_pow` has a float branch and an array branch (np.power, and an infinite power of a
-    negative base signed as an odd one): the fast path takes the one the NumPy path would,
-    whether the operands are Python floats or NumPy values (here, negated names)."""
+def test_powers_agree_whatever_the_operands_types(text):
+    """`**` of NumPy scalars and 0-d arrays (negated names, `select`) powers as Python floats do
+    (np.power may differ by an ulp, and signed an infinite power of a negative base as odd):
+    the fast path and the NumPy path agree, with the operands in any of those forms."""
     negated = re.sub(r"a(\d)", r"(-b\1)", text)
     for base in (text, negated):
         for e in (E(f"({base}) ** w"), E(f"w ** ({base})")):
@@ -344,20 +344,12 @@ def test_fast_path_knows_which_powers_the_numpy_path_takes(text):
                 assert_fast_agrees(e, env)
 
 
-FORMS = {"f": "x", "s": "(-x)", "a": "select(1, x, x)"}  # a Python float, NumPy scalar, 0-d array
-
-
-@pytest.mark.parametrize("text", OPERATIONS)
-def test_fast_path_tracks_the_types_of_the_numpy_path(text):
-    """Which branch of `_pow` the NumPy path takes depends on its operands' types: the fast path
-    tracks them for every operation, whatever its operands' types."""
-    arity = len(set(re.findall(r"a\d", text)))
-    for types in itertools.product(FORMS, repeat=arity):
-        e = E(re.sub(r"a(\d)", lambda m: FORMS[types[int(m.group(1))]], text))
-        value = _compile(e)(_Scope({"x": 2.0}, _CONSTANTS))
-        actual = "f" if type(value) is float else "s" if type(value) is np.float64 else "a"
-        assert actual != "a" or value.shape == ()
-        assert _write(e, _Writer())[1] == actual, (text, types)
+def test_pow_of_a_numpy_scalar_is_the_pow_of_its_float():
+    for a, b in itertools.product([-2.0, -0.5, 0.0, 3.0, INF], [INF, -INF, 2.0, 0.5, 1e308]):
+        want = _pow(a, b)
+        for form in (np.float64(a), np.array(a)):
+            got = _pow(form, b)
+            assert type(got) is float and bits(got) == bits(want), (a, b)
 
 
 FAST_VALUES = st.one_of(st.sampled_from(EDGES), st.floats(allow_nan=True, allow_infinity=True))
@@ -402,3 +394,20 @@ def test_fast_path_reads_names_and_numbers_as_data_only():
     literals = [compile_expr(n.Num(v)).fast({}) for v in (INF, -INF, NAN, -0.0)]
     assert [bits(v) for v in literals] == [bits(v) for v in (BIG, -BIG, 0.0, -0.0)]
     assert compile_expr(n.Var("pi")).fast({}) == math.pi
+
+
+@settings(PROPERTY, max_examples=300)
+@given(S.exprs(st.sampled_from(NAMES + ["t", "pi", "unbound"]), valid_calls=True,
+               max_leaves=16), st.fixed_dictionaries({k: FAST_VALUES for k in NAMES}))
+def test_scalar_source_computes_what_compile_expr_does(e, env):
+    """The code generators' form (the interpreter inlines conditions with it): bound names are
+    the caller's locals, the rest constants or 0."""
+    src = scalar_source(e, {k: f"local_{k}" for k in NAMES}, "q")
+    if src is None:
+        assert any(isinstance(x, n.Vector) for x in e.walk())
+        return
+    lines, result = src
+    scope = {f"local_{k}": v for k, v in env.items()}
+    exec("\n".join(lines), {"__builtins__": {}, **SCALAR_HELPERS}, scope)
+    got, want = scope[result], compile_expr(e)(env)
+    assert bits(got) == bits(want) or math.isclose(got, want, rel_tol=1e-12), (e, env)
