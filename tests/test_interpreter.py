@@ -333,15 +333,10 @@ def test_builtin_t_is_the_trial_time_in_expressions_and_conditions() -> None:
     assert result.scores["g"] == pytest.approx(0.49, abs=0.011)
 
 
-class Raiser(AtomType):
+class Raiser(NanMaker):
     """Raises from its second step on (a broken plug-in)."""
 
     name = "raiser"
-    inputs = (PortSpec("x", ()),)
-    outputs = (PortSpec("value", ()),)
-
-    def reset(self) -> None:
-        self.n = 0
 
     def step(self, inputs, t):
         self.n += 1
