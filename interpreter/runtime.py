@@ -43,6 +43,9 @@ Semantics chosen (where the paper leaves room):
   is reset with ``seed + trial``.
 * **Faults**: an atom whose step raises or emits a non-finite value is reported (molecule, atom,
   line:col) and disabled for the rest of the run; the run goes on.
+
+The tick loop that carries out these rules is specialised to the program once per trial, in C
+or as generated Python (:mod:`.tickcode`); this module keeps the books around it.
 """
 from __future__ import annotations
 
@@ -56,8 +59,8 @@ import numpy as np
 from ..dsl.expressions import holds
 from .bodies.protocol import Body, sensor_reader
 from .compiler import CompiledAtom, Program
-from .tickcode import TickState, build_trial
 from .memory import BODY
+from .tickcode import TickState, build_trial
 
 NAN = math.nan
 _SKIP = object()  # an atom that did not fire (its condition failed, or it faulted)
@@ -303,7 +306,6 @@ class Runner:
         self._episodes.clear()
         self._scores_now = self._game_scores()
         ended_by = "time"
-        tick = 0
         sensor_keys = self._sensor_keys
         trace = self.trace
         state = TickState()
