@@ -104,11 +104,20 @@ class _Series(AtomType):
         self._last = 0.0
         self._width: tuple[int, ...] | None = None
 
-    def _widths_changed(self, *vs: np.ndarray) -> bool:
+    def _samples(self, inputs: Mapping[str, Any], names: tuple[str, ...],
+                 rings: tuple[Ring, ...]) -> list[np.ndarray] | None:
+        """The inputs ``names`` as vectors, or None if any holds NaN/inf (the sample is
+        skipped); a change of their widths first empties ``rings``."""
+        raw = [inputs.get(name, math.nan) for name in names]
+        if any(is_bad(r) for r in raw):
+            return None
+        vs = [vector(r) for r in raw]
         w = tuple(v.size for v in vs)
-        changed = self._width is not None and self._width != w
+        if self._width is not None and self._width != w:
+            for ring in rings:
+                ring.clear()
         self._width = w
-        return changed
+        return vs
 
 
 class MutualInformation(_Series):
@@ -141,14 +150,10 @@ class MutualInformation(_Series):
         self._py = Ring(int(self.p["window"]))
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
-        rx, ry = inputs.get("x", math.nan), inputs.get("y", math.nan)
-        if is_bad(rx) or is_bad(ry):
+        got = self._samples(inputs, ("x", "y"), (self._xs, self._px, self._py))
+        if got is None:
             return {"value": self._last}
-        x, y = vector(rx), vector(ry)
-        if self._widths_changed(x, y):
-            self._xs.clear()
-            self._px.clear()
-            self._py.clear()
+        x, y = got
         self._xs.append(x)
         if len(self._xs) == self._xs.capacity:
             self._px.append(self._xs.last(self._xs.capacity - 1))
@@ -189,12 +194,10 @@ class PredictiveInformation(_Series):
         self._xs = Ring(int(self.p["window"]) + int(self.p["lag"]))
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
-        raw = inputs.get("x", math.nan)
-        if is_bad(raw):
+        got = self._samples(inputs, ("x",), (self._xs,))
+        if got is None:
             return {"value": self._last}
-        x = vector(raw)
-        if self._widths_changed(x):
-            self._xs.clear()
+        x, = got
         self._xs.append(x)
         lag = int(self.p["lag"])
         if len(self._xs) < lag + 4:
@@ -225,13 +228,10 @@ class Granger(_Series):
         self._xr, self._yr = Ring(size), Ring(size)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
-        rx, ry = inputs.get("x", math.nan), inputs.get("y", math.nan)
-        if is_bad(rx) or is_bad(ry):
+        got = self._samples(inputs, ("x", "y"), (self._xr, self._yr))
+        if got is None:
             return {"value": self._last}
-        x, y = vector(rx), vector(ry)
-        if self._widths_changed(x, y):
-            self._xr.clear()
-            self._yr.clear()
+        x, y = got
         self._xr.append(x)
         self._yr.append(y)
         with np.errstate(all="ignore"):
