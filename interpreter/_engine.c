@@ -47,7 +47,7 @@ typedef struct {
     PyObject *saw, *raised, *non_finite, *holds, *finite, *inputs, *jsonable;
     PyObject *nan, *t_name, *body_writer;
     Py_ssize_t *sensor_slots, n_sensors, *starters, n_starters, *games, n_games;
-    long max_activations, activations;
+    long max_activations, activations, body_writer_id;
     long *fired_at, *queued_at, *pending_at;
     Py_ssize_t *queue, queue_cap, queue_len;
     Py_ssize_t *pending, n_pending, *next_pending, n_next;
@@ -193,6 +193,7 @@ static int Engine_init(Engine *e, PyObject *args, PyObject *kw) {
     e->t_name = PyUnicode_InternFromString("t");
     if (!(v = item(spec, "body_writer"))) return -1;
     e->body_writer = keep(v);
+    e->body_writer_id = PyLong_AsLong(v);
     if (!(v = item(spec, "max_activations"))) return -1;
     e->max_activations = PyLong_AsLong(v);
     if (!(v = item(spec, "sensor_slots")) || !(e->sensor_slots = int_array(v, &e->n_sensors)))
@@ -447,7 +448,7 @@ static PyObject *tick_once(Engine *e, PyObject *tick, PyObject *t, PyObject *rea
     }
     for (Py_ssize_t k = 0; k < e->n_sensors; k++) {
         if (write_slot(e, e->sensor_slots[k], PySequence_Fast_GET_ITEM(fast, k), e->body_writer,
-                  PyLong_AsLong(e->body_writer), tick) < 0) {
+                       e->body_writer_id, tick) < 0) {
             Py_DECREF(fast);
             return NULL;
         }
