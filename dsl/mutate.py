@@ -7,9 +7,20 @@ the molecule it changed records the operator, the change, its parent id and its 
 ``meta``. A-type operators copy one atom (the copy writes new keys; readers of the parent's keys,
 games included, get the copy's keys as competing sources), M-type ones duplicate a molecule.
 Reflex molecules may grow by copies but never lose what is innate; frozen ones never change.
+
+Targeted variation: :func:`mutate` takes the ``molecule`` (and, for the operators that act on an
+atom, the ``atom``) to act on; without them the site is drawn at random. A molecule's id is
+derived from its lineage and content (BLAKE2b of the parent's id, the operator and the printed
+molecule), so the same parent varied the same way has the same id in every run and process.
+Fresh names keep one counter suffix whatever the depth of the lineage (a copy of ``x_c1`` is
+``x_c2``, not ``x_c1_c1``). A mutant is never beyond what ``check`` accepts for size
+(:data:`MAX_MUTANT_BYTES` printed, and the E0014 limits): the operator refuses with
+:class:`TooLarge` instead.
 """
 from __future__ import annotations
 
+import hashlib
+import re
 from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 
@@ -19,16 +30,39 @@ from ..interpreter.bodies.spec import BodySpec
 from ..stdlib_atoms.contract import AtomType, ParamKind
 from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
-from .checker import param_value, written_keys
+from .checker import (MAX_ATOMS_PER_MOLECULE, MAX_EXPR_DEPTH, MAX_EXPR_NODES, expr_depth,
+                      param_value, written_keys)
 from .expressions import ARITHMETIC_OPS, BUILTIN_NAMES, COMPARISON_OPS, FUNCTIONS, LOGIC_OPS
+from .parser import MAX_BYTES
 from .printer import expr as expr_text
+from .printer import print_molecule, print_module
 
 KEYWORDS = frozenset("language actor game atom meta fitness expr in out reg when max min true "
                      "false and or not".split())
 
 
+#: The largest printed mutant an operator makes: 7/8 of the file limit (E0009), leaving room for
+#: the comment lines ``molc mutants`` heads a mutant with and the learned registers of a dump.
+MAX_MUTANT_BYTES = MAX_BYTES - MAX_BYTES // 8
+
+
 class NotApplicable(Exception):
     """The operator has no site in this module (e.g. GP on a module without expressions)."""
+
+
+class TooLarge(NotApplicable):
+    """The mutant would be beyond a size limit of the language (the printed file, atoms per
+    molecule, expression size or depth), so the operator refused it; the module is unchanged.
+    A subclass of :class:`NotApplicable`: a caller that skips inapplicable operators skips these
+    too (with ``op`` None, :func:`mutate` tries another operator, e.g. a deletion)."""
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where an operator acts: a molecule name, and an atom name in it (None: drawn at random)."""
+
+    molecule: str | None = None
+    atom: str | None = None
 
 
 @dataclass(frozen=True)
@@ -52,7 +86,7 @@ class Operator:
     name: str
     family: str  # "A-type", "M-type", "deletion"
     doc: str
-    apply: Callable[[n.Module, np.random.Generator, Env], tuple[n.Module, str, str]]
+    apply: Callable[[n.Module, np.random.Generator, Env, Target], tuple[n.Module, str, str]]
 
 
 # ---------------------------------------------------------------- helpers
@@ -74,8 +108,15 @@ def _all_keys(module: n.Module, env: Env) -> set[str]:
     return keys
 
 
+_SUFFIX = re.compile(r"(?:_[cdxo][0-9]+)+$")
+
+
 def _fresh(base: str, taken: set[str], tag: str) -> str:
-    stem = base
+    """A name not in ``taken``: ``base`` without the suffixes operators add, then ``_{tag}N``
+    with the first free N (so names do not grow with the depth of a lineage)."""
+    stem = _SUFFIX.sub("", base) if tag else base
+    if not stem or stem.endswith("/"):
+        stem = base
     i = 1
     while f"{stem}_{tag}{i}" in taken:
         i += 1
@@ -112,12 +153,15 @@ def _sibling_key(key: str, module: n.Module, env: Env, rng: np.random.Generator,
     return _pick(rng, pool or _readable_keys(module, env, exclude))
 
 
-def _mutable_molecules(module: n.Module) -> list[n.Molecule]:
-    return [m for m in module.molecules if "frozen" not in m.tags]
+def _mutable_molecules(module: n.Module, target: Target = Target()) -> list[n.Molecule]:
+    return [m for m in module.molecules if "frozen" not in m.tags
+            and (target.molecule is None or m.name == target.molecule)]
 
 
-def _atom_sites(module: n.Module, pred: Callable[[n.Molecule, n.Atom], bool] = lambda m, a: True):
-    return [(m, a) for m in _mutable_molecules(module) for a in m.atoms if pred(m, a)]
+def _atom_sites(module: n.Module, pred: Callable[[n.Molecule, n.Atom], bool] = lambda m, a: True,
+                target: Target = Target()):
+    return [(m, a) for m in _mutable_molecules(module, target) for a in m.atoms
+            if (target.atom is None or a.name == target.atom) and pred(m, a)]
 
 
 def _set_molecule(module: n.Module, old: n.Molecule, new: n.Molecule) -> n.Module:
@@ -125,19 +169,31 @@ def _set_molecule(module: n.Module, old: n.Molecule, new: n.Molecule) -> n.Modul
                      span=module.span)
 
 
-def _lineage(mol: n.Molecule, op: str, change: str, rng: np.random.Generator) -> n.Molecule:
+def molecule_id(mol: n.Molecule, parent: str, op: str) -> str:
+    """A molecule's id from its lineage and content: its name and 64 bits of BLAKE2b over the
+    parent's id, the operator and the printed molecule without its id (same lineage, same
+    content, same id, in every process; a collision is as likely as in any 64-bit hash)."""
+    content = print_molecule(n.replace(mol, meta=tuple(e for e in mol.meta if e.key != "id")))
+    h = hashlib.blake2b(digest_size=8)
+    for part in (parent, op, content):
+        h.update(part.encode("utf-8"))
+        h.update(b"\0")
+    return f"{mol.name}-{h.hexdigest()}"
+
+
+def _lineage(mol: n.Molecule, op: str, change: str) -> n.Molecule:
     """Stamp ``mol`` as the child of its former self: new id, parent, generation, operator."""
     old_id = n.meta_get(mol.meta, "id")
     parent = old_id.value if isinstance(old_id, n.String) else mol.name
     gen = n.meta_get(mol.meta, "generation")
     generation = gen.value + 1 if isinstance(gen, n.Number) and isinstance(gen.value, int) else 1
     meta = mol.meta
-    meta = n.meta_set(meta, "id", n.String(f"{mol.name}-{int(rng.integers(16 ** 6)):06x}"))
     meta = n.meta_set(meta, "parents", n.ListLit((n.String(parent),)))
     meta = n.meta_set(meta, "generation", n.Number(generation))
     meta = n.meta_set(meta, "op", n.String(op))
     meta = n.meta_set(meta, "change", n.String(change))
-    return n.replace(mol, meta=meta)
+    mol = n.replace(mol, meta=meta)
+    return n.replace(mol, meta=n.meta_set(meta, "id", n.String(molecule_id(mol, parent, op))))
 
 
 def _wire_copy(module: n.Module, renames: dict[str, str]) -> n.Module:
@@ -197,12 +253,29 @@ def _insert_copy(module: n.Module, mol: n.Molecule, parent: n.Atom, copy: n.Atom
     return module, next(m for m in module.molecules if m.name == mol.name)
 
 
-def _finish(module: n.Module, mol_name: str | None, op: str, change: str,
-            rng: np.random.Generator) -> tuple[n.Module, str, str]:
-    mol = module.molecule(mol_name) if mol_name else None
-    if mol is not None:
-        module = _set_molecule(module, mol, _lineage(mol, op, change, rng))
-    return n.normalize(n.strip_spans(module)), change, mol_name or ""
+def _finish(module: n.Module, mol_name: str | None, op: str,
+            change: str) -> tuple[n.Module, str, str]:
+    """What an operator returns: the new tree, the change, the molecule that carries the
+    lineage (``mutate`` makes the tree canonical, then stamps that molecule)."""
+    return module, change, mol_name or ""
+
+
+def _clean(x: n.Node) -> n.Node:
+    if isinstance(x, n.Unary) and x.op == "-" and isinstance(x.operand, n.Num):
+        return n.Num(-x.operand.value)
+    return x if x.span is None else n.replace(x)
+
+
+def _canonical(module: n.Module, parent: n.Module) -> n.Module:
+    """``module`` without spans and with negated numbers folded (so that it prints and re-parses
+    to itself: :func:`n.strip_spans` and :func:`n.normalize` in one pass that keeps clean
+    subtrees as they are). A molecule the operator left as it was in ``parent`` and that has no
+    span (an operator's own output, canonical already) is not walked at all: a lineage pays for
+    what changed, not for the whole file at every step (a hand-built tree should be
+    :func:`n.normalize` d)."""
+    kept = {id(m) for m in parent.molecules if m.span is None}
+    mols = tuple(m if id(m) in kept else n.transform(m, _clean) for m in module.molecules)
+    return n.replace(n.transform(n.replace(module, molecules=()), _clean), molecules=mols)
 
 
 def literal_for(kind: ParamKind, value) -> n.Literal:
@@ -412,15 +485,16 @@ def _generic(atom: n.Atom, module: n.Module, env: Env, rng: np.random.Generator,
             f"new output {port.name} -> {key}")
 
 
-def op_atom_copy(module: n.Module, rng: np.random.Generator, env: Env):
+def op_atom_copy(module: n.Module, rng: np.random.Generator, env: Env,
+                 target: Target = Target()):
     """A-type replication: copy an atom's whole tuple, with generic mutation of its inputs or
     outputs; the copy writes new keys that the parent's readers get as competing sources."""
-    mol, atom = _pick(rng, _atom_sites(module))
+    mol, atom = _pick(rng, _atom_sites(module, target=target))
     copy, renames = _copy_atom(module, mol, atom, env, "c", f"atom_copy of {atom.name}")
     copy, what = _generic(copy, module, env, rng, renames.values())
     module, mol = _insert_copy(module, mol, atom, copy, renames)
     return _finish(module, mol.name, "atom_copy",
-                   f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}", rng)
+                   f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}")
 
 
 def _specific(atom: n.Atom, env: Env, rng: np.random.Generator) -> tuple[n.Transfer, str]:
@@ -438,23 +512,24 @@ def _specific(atom: n.Atom, env: Env, rng: np.random.Generator) -> tuple[n.Trans
     return _with_params(atom.transfer, t, dict(result.params)), result.description
 
 
-def op_atom_specific(module: n.Module, rng: np.random.Generator, env: Env):
+def op_atom_specific(module: n.Module, rng: np.random.Generator, env: Env,
+                     target: Target = Target()):
     """A-type replication with the atom type's specific mutation on the copy (a hill climber's
     step size, acceptance or direction; which joints a motor atom drives; GP for expressions)."""
-    mol, atom = _pick(rng, _atom_sites(module))
+    mol, atom = _pick(rng, _atom_sites(module, target=target))
     copy, renames = _copy_atom(module, mol, atom, env, "c", f"atom_specific of {atom.name}")
     transfer, what = _specific(atom, env, rng)
     copy = n.replace(copy, transfer=transfer)
     module, mol = _insert_copy(module, mol, atom, copy, renames)
     return _finish(module, mol.name, "atom_specific",
-                   f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}", rng)
+                   f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}")
 
 
 def _gp_operator(name: str):
     fn = GP_OPS[name]
 
-    def apply(module: n.Module, rng: np.random.Generator, env: Env):
-        sites = _atom_sites(module, lambda m, a: isinstance(a.transfer, n.ExprTransfer))
+    def apply(module: n.Module, rng: np.random.Generator, env: Env, target: Target = Target()):
+        sites = _atom_sites(module, lambda m, a: isinstance(a.transfer, n.ExprTransfer), target)
         if name == "gp_constant":
             sites = [(m, a) for m, a in sites if any(isinstance(x, n.Num)
                                                      for x in a.transfer.expr.walk())]
@@ -468,15 +543,16 @@ def _gp_operator(name: str):
         copy = n.replace(copy, transfer=n.ExprTransfer(new_expr))
         module, mol = _insert_copy(module, mol, atom, copy, renames)
         return _finish(module, mol.name, name,
-                       f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}", rng)
+                       f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}")
     apply.__doc__ = fn.__doc__
     return apply
 
 
-def op_crossover(module: n.Module, rng: np.random.Generator, env: Env):
+def op_crossover(module: n.Module, rng: np.random.Generator, env: Env,
+                 target: Target = Target()):
     """A-type crossover (Fig. 3b): a copy of one atom that takes half its parameters from another
     atom of the same type, or, for expressions, a subtree of the other's expression."""
-    sites = _atom_sites(module)
+    sites = _atom_sites(module, target=target)
     pairs = [(m, a, b) for m, a in sites for m2, b in
              ((mm, bb) for mm in module.molecules for bb in mm.atoms)
              if b is not a and a.transfer.type_name == b.transfer.type_name]
@@ -501,7 +577,7 @@ def op_crossover(module: n.Module, rng: np.random.Generator, env: Env):
         what = f"parameters {', '.join(taken) or 'none'} from {b.name}"
     module, mol = _insert_copy(module, mol, a, copy, renames)
     return _finish(module, mol.name, "crossover",
-                   f"crossed atom {a.name} of {mol.name} with {b.name} as {copy.name}; {what}", rng)
+                   f"crossed atom {a.name} of {mol.name} with {b.name} as {copy.name}; {what}")
 
 
 # ---------------------------------------------------------------- M-type: duplication and divergence
@@ -528,10 +604,14 @@ def _diverge(mol: n.Molecule, module: n.Module, env: Env,
     return n.replace(mol, atoms=atoms), f"atom {atom.name}: {what}"
 
 
-def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env):
+def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env,
+                 target: Target = Target()):
     """M-type: duplicate a whole molecule to a disconnected place (every key its atoms write is
     renamed), let the games that observe it observe the copy too, then diverge the copy."""
-    mol = _pick(rng, _mutable_molecules(module) or list(module.molecules))
+    if target.molecule is None:
+        mol = _pick(rng, _mutable_molecules(module) or list(module.molecules))
+    else:  # as when every molecule is frozen: a frozen one may be copied (it never changes)
+        mol = _pick(rng, [m for m in module.molecules if m.name == target.molecule])
     taken_keys = _all_keys(module, env)
     names = {m.name for m in module.molecules}
     new_name = _fresh(mol.name, names, "d")
@@ -563,17 +643,20 @@ def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env):
     out = n.replace(module, molecules=tuple(mols))
     return _finish(out, new_name, "duplicate",
                    f"duplicated molecule {mol.name} as {new_name} ({len(renames)} keys renamed); "
-                   f"diverged: {what}", rng)
+                   f"diverged: {what}")
 
 
 # ---------------------------------------------------------------- deletion
 
-def op_delete(module: n.Module, rng: np.random.Generator, env: Env):
+def op_delete(module: n.Module, rng: np.random.Generator, env: Env,
+              target: Target = Target()):
     """Deletion, so that molecules can shrink as well as grow: an atom (never an innate atom of
     a reflex), a competing source, or a whole molecule that nothing else depends on."""
     sites = []
-    for mol in _mutable_molecules(module):
+    for mol in _mutable_molecules(module, target):
         for atom in mol.atoms:
+            if target.atom is not None and atom.name != target.atom:
+                continue
             innate = mol.reflex and n.meta_get(atom.meta, "made_by") is None
             if not innate and len(mol.atoms) > 1 and _removable(module, env, [atom]):
                 sites.append(("atom", mol, atom, None))
@@ -581,7 +664,8 @@ def op_delete(module: n.Module, rng: np.random.Generator, env: Env):
                 if len(inp.sources) > 1:
                     for s in inp.sources[1:] if mol.reflex else inp.sources:
                         sites.append(("source", mol, atom, (inp, s)))
-        if not mol.reflex and len(module.molecules) > 1 and _removable(module, env, mol.atoms):
+        if (target.atom is None and not mol.reflex and len(module.molecules) > 1
+                and _removable(module, env, mol.atoms)):
             sites.append(("molecule", mol, None, None))
     what, mol, atom, extra = _pick(rng, sites)
     if what == "molecule":
@@ -591,17 +675,17 @@ def op_delete(module: n.Module, rng: np.random.Generator, env: Env):
         changed = [m for m, was in zip(out.molecules, others) if m != was and "frozen" not in m.tags]
         target = (changed or _mutable_molecules(out) or [None])[0]
         return _finish(out, target.name if target else None, "delete",
-                       f"deleted molecule {mol.name}", rng)
+                       f"deleted molecule {mol.name}")
     if what == "atom":
         new_mol = n.replace(mol, atoms=tuple(a for a in mol.atoms if a is not atom))
         out = _drop_sources(_set_molecule(module, mol, new_mol), _keys_of([atom], env))
-        return _finish(out, mol.name, "delete", f"deleted atom {atom.name} of {mol.name}", rng)
+        return _finish(out, mol.name, "delete", f"deleted atom {atom.name} of {mol.name}")
     inp, s = extra
     new_inp = n.replace(inp, sources=tuple(x for x in inp.sources if x is not s))
     new_atom = n.replace(atom, inputs=tuple(new_inp if i is inp else i for i in atom.inputs))
     new_mol = n.replace(mol, atoms=tuple(new_atom if a is atom else a for a in mol.atoms))
     return _finish(_set_molecule(module, mol, new_mol), mol.name, "delete",
-                   f"deleted source {s.key} of input {inp.name} of atom {atom.name}", rng)
+                   f"deleted source {s.key} of input {inp.name} of atom {atom.name}")
 
 
 def _keys_of(atoms: Iterable[n.Atom], env: Env) -> set[str]:
@@ -657,22 +741,86 @@ OPERATORS: dict[str, Operator] = {op.name: op for op in (
 
 
 def mutate(module: n.Module, rng: np.random.Generator, op: str | None = None,
-           env: Env | None = None, attempts: int = 8) -> Mutant:
+           env: Env | None = None, attempts: int = 8, molecule: str | None = None,
+           atom: str | None = None) -> Mutant:
     """One one-step mutant of ``module``. With ``op`` None an operator is drawn at random among
-    those that apply. Raises :class:`NotApplicable` when none (or not ``op``) applies."""
+    those that apply. ``molecule`` (a name) and ``atom`` (an atom name in it, or ``"mol.atom"``)
+    say where to act; None draws the site at random. Raises :class:`NotApplicable` when none (or
+    not ``op``) applies there, :class:`TooLarge` (a kind of NotApplicable) when every mutant
+    tried would be beyond the size limits, ``KeyError`` for an unknown operator, molecule or
+    atom."""
     if env is None:
         env = default_env()
     if op is not None and op not in OPERATORS:
         raise KeyError(op)
+    target = _target(module, molecule, atom)
     names = [op] if op else sorted(OPERATORS)
+    too_large: TooLarge | None = None
     for _ in range(attempts):
         name = names[int(rng.integers(len(names)))] if op is None else op
         try:
-            new, description, molecule = OPERATORS[name].apply(module, rng, env)
+            new, description, changed = OPERATORS[name].apply(module, rng, env, target)
+            new = _canonical(new, module)
+            if changed:
+                new = _set_molecule(new, new.molecule(changed),
+                                    _lineage(new.molecule(changed), name, description))
+            _refuse_oversize(new, name, module)
+        except TooLarge as exc:
+            too_large = exc
+            continue
         except NotApplicable:
             continue
-        return Mutant(new, name, description, molecule)
-    raise NotApplicable(f"no site for {'operator ' + op if op else 'any operator'} in this module")
+        return Mutant(new, name, description, changed)
+    if too_large is not None:
+        raise too_large
+    where = f" in molecule {target.molecule}" if target.molecule else ""
+    where += f" at atom {target.atom}" if target.atom else ""
+    raise NotApplicable(f"no site for {'operator ' + op if op else 'any operator'}{where} in this "
+                        "module")
+
+
+def _target(module: n.Module, molecule: str | None, atom: str | None) -> Target:
+    """The checked :class:`Target` (an unknown molecule or atom is a ``KeyError``)."""
+    if atom is not None and molecule is None and "." in atom:
+        molecule, atom = atom.split(".", 1)
+    if molecule is not None and module.molecule(molecule) is None:
+        raise KeyError(f"no molecule {molecule!r} in this module")
+    if atom is not None:
+        owners = [m.name for m in module.molecules if m.atom(atom) is not None
+                  and (molecule is None or m.name == molecule)]
+        if not owners:
+            raise KeyError(f"no atom {atom!r}" + (f" in molecule {molecule!r}" if molecule else ""))
+        if len(owners) > 1:
+            raise KeyError(f"atom {atom!r} is in several molecules ({', '.join(owners)}); "
+                           "name the molecule")
+        molecule = owners[0]
+    return Target(molecule, atom)
+
+
+def _refuse_oversize(module: n.Module, op: str, parent: n.Module) -> None:
+    """Raise :class:`TooLarge` if ``check`` would refuse ``module`` for its size (E0009, E0014,
+    E0010) or its printed text would pass :data:`MAX_MUTANT_BYTES` (molecules the operator left
+    as they were in ``parent`` are not measured again)."""
+    for mol in module.molecules:
+        if any(mol is p for p in parent.molecules):
+            continue
+        if len(mol.atoms) > MAX_ATOMS_PER_MOLECULE:
+            raise TooLarge(f"{op}: molecule {mol.name} would have {len(mol.atoms)} atoms (limit "
+                           f"{MAX_ATOMS_PER_MOLECULE})")
+        for a in mol.atoms:
+            exprs = [a.condition] if a.condition is not None else []
+            if isinstance(a.transfer, n.ExprTransfer):
+                exprs.append(a.transfer.expr)
+            for e in exprs:
+                size = sum(1 for _ in e.walk())
+                if size > MAX_EXPR_NODES or expr_depth(e) > MAX_EXPR_DEPTH:
+                    raise TooLarge(f"{op}: an expression of atom {a.name} of {mol.name} would "
+                                   f"have {size} nodes, {expr_depth(e)} deep (limits "
+                                   f"{MAX_EXPR_NODES}, {MAX_EXPR_DEPTH})")
+    size = len(print_module(module).encode("utf-8"))
+    if size > MAX_MUTANT_BYTES:
+        raise TooLarge(f"{op}: the mutant would print to {size:,} bytes (operators stop at "
+                       f"{MAX_MUTANT_BYTES:,}; files are limited to {MAX_BYTES:,})")
 
 
 def default_env() -> Env:

@@ -2,6 +2,7 @@
 determinism, and the paper's semantics of each operator."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,9 @@ from hypothesis import strategies as st
 
 from molc.dsl import nodes as n
 from molc.dsl.checker import check
-from molc.dsl.mutate import OPERATORS, Env, NotApplicable, mutate
+from molc.dsl import mutate as mutate_module
+from molc.dsl.checker import MAX_ATOMS_PER_MOLECULE
+from molc.dsl.mutate import OPERATORS, Env, NotApplicable, TooLarge, molecule_id, mutate
 from molc.dsl.parser import parse
 from molc.dsl.printer import print_module
 from molc.interpreter.bodies.nao_spec import nao_body_spec
@@ -166,3 +169,166 @@ def test_frozen_molecules_are_never_changed(env: Env) -> None:
 def test_unknown_operator_is_a_key_error(env: Env) -> None:
     with pytest.raises(KeyError):
         mutate(_fig4(env), np.random.default_rng(0), "no_such_op", env)
+
+
+# ---------------------------------------------------------------- targeted variation (issue 8)
+
+@pytest.mark.parametrize("op", ["atom_copy", "atom_specific", "gp_point", "gp_subtree",
+                                "gp_constant", "delete"])
+def test_an_operator_acts_on_the_molecule_and_atom_it_is_given(op: str, env: Env) -> None:
+    module = _fig4(env)
+    atom, molecule = "error", "reacting_to_resistance"
+    if op == "delete":  # a bypass to delete (no atom of Fig. 4 can go alone)
+        module = mutate(module, np.random.default_rng(0), "atom_copy", env, atom="climb").module
+        atom = "climb_c1"
+    for seed in range(15):
+        m = mutate(module, np.random.default_rng(seed), op, env, molecule=molecule, atom=atom)
+        assert m.op == op and m.molecule == molecule
+        # no other molecule changed, beyond readers of a copied key getting the copy's key
+        for before in module.molecules:
+            if before.name != molecule:
+                after = m.module.molecule(before.name)
+                assert after.meta == before.meta
+                assert [a.name for a in after.atoms] == [a.name for a in before.atoms]
+                assert [a.transfer for a in after.atoms] == [a.transfer for a in before.atoms]
+        assert f"atom {atom}" in m.description or f"of atom {atom}" in m.description \
+            or f"copied atom {atom} " in m.description, m.description
+        _closed(m.module, env)
+
+
+def test_duplicate_and_crossover_take_a_molecule(env: Env) -> None:
+    module = _fig4(env)
+    m = mutate(module, np.random.default_rng(0), "duplicate", env, molecule="elbow_surprise")
+    assert m.molecule == "elbow_surprise_d1"
+    assert m.module.molecule("elbow_surprise_d1") is not None
+    m = mutate(module, np.random.default_rng(0), "crossover", env, atom="elbow_learning_progress.total")
+    assert "crossed atom total of elbow_learning_progress with total" in m.description
+    _closed(m.module, env)
+
+
+def test_a_target_without_a_site_or_unknown_is_refused(env: Env) -> None:
+    module = _fig4(env)
+    with pytest.raises(NotApplicable):  # the climber has no expression
+        mutate(module, np.random.default_rng(0), "gp_point", env,
+               molecule="reacting_to_resistance", atom="climb")
+    with pytest.raises(KeyError):
+        mutate(module, np.random.default_rng(0), None, env, molecule="nope")
+    with pytest.raises(KeyError):  # `total` is in both games
+        mutate(module, np.random.default_rng(0), None, env, atom="total")
+    with pytest.raises(KeyError):
+        mutate(module, np.random.default_rng(0), None, env, molecule="elbow_surprise", atom="x")
+
+
+def test_without_a_target_the_site_is_random(env: Env) -> None:
+    module = _fig4(env)
+    sites = {mutate(module, np.random.default_rng(s), "atom_copy", env).description.split(";")[0]
+             for s in range(40)}
+    assert len(sites) >= 4
+
+
+# ---------------------------------------------------------------- ids and names (issue 8)
+
+def test_molecule_ids_come_from_lineage_and_content(env: Env) -> None:
+    module = _fig4(env)
+    a = mutate(module, np.random.default_rng(4), "atom_copy", env)
+    b = mutate(module, np.random.default_rng(4), "atom_copy", env)
+    mol = a.module.molecule(a.molecule)
+    ident = n.meta_get(mol.meta, "id").value
+    assert re.fullmatch(rf"{a.molecule}-[0-9a-f]{{16}}", ident)
+    assert n.meta_get(b.module.molecule(b.molecule).meta, "id").value == ident
+    # the id is the hash of parent, operator and the printed molecule: recomputed, it agrees
+    assert molecule_id(mol, a.molecule, "atom_copy") == ident
+    # a different change of the same parent has another id, and the child's child names it
+    kids = [mutate(module, np.random.default_rng(s), "atom_copy", env,
+                   molecule="reacting_to_resistance") for s in range(30)]
+    ids = {n.meta_get(k.module.molecule(k.molecule).meta, "id").value for k in kids}
+    assert len(ids) == len({print_module(k.module) for k in kids}) > 5
+    c = mutate(a.module, np.random.default_rng(1), "atom_copy", env, molecule=a.molecule)
+    child = c.module.molecule(a.molecule)
+    assert n.meta_get(child.meta, "parents") == n.ListLit((n.String(ident),))
+    assert n.meta_get(child.meta, "generation") == n.Number(2)
+
+
+def test_fresh_names_do_not_grow_with_lineage_depth(env: Env) -> None:
+    module = _fig4(env)
+    name = "elbow_learning_progress"
+    for depth in range(1, 6):
+        m = mutate(module, np.random.default_rng(depth), "duplicate", env, molecule=name)
+        name = m.molecule
+        assert name == f"elbow_learning_progress_d{depth}"
+        module = m.module
+    keys = {o.key for mol in module.molecules for a in mol.atoms for o in a.outputs}
+    assert "elbow_learning_progress/progress_d5" in keys
+    assert not any("_d1_d" in k for k in keys), sorted(keys)
+    atom = "error"
+    for depth in range(1, 6):
+        m = mutate(module, np.random.default_rng(depth), "atom_copy", env,
+                   molecule="reacting_to_resistance", atom=atom)
+        module = m.module
+        atom = m.description.split(" as ")[1].split(";")[0]
+        assert atom == f"error_c{depth}"
+    assert "elbow/error_c5" in {o.key for a in module.molecule("reacting_to_resistance").atoms
+                                for o in a.outputs}
+
+
+# ---------------------------------------------------------------- size limits (issue 14, item 7)
+
+def _lineage(module: n.Module, env: Env, steps: int, seed: int) -> tuple[n.Module, int]:
+    """``steps`` successive mutants (a refused step keeps the parent); how many were refused."""
+    rng = np.random.default_rng(seed)
+    refused = 0
+    for _ in range(steps):
+        try:
+            module = mutate(module, rng, None, env).module
+        except TooLarge:
+            refused += 1
+        assert len(print_module(module).encode()) <= mutate_module.MAX_MUTANT_BYTES
+    return module, refused
+
+
+@pytest.mark.slow
+def test_a_long_lineage_stays_under_the_file_limit(env: Env, monkeypatch) -> None:
+    """300 successive mutants against a budget the lineage reaches early (the real one is the
+    same code path, 7/8 of E0009's 1 MiB): every mutant fits, checks and round-trips."""
+    monkeypatch.setattr(mutate_module, "MAX_MUTANT_BYTES", 6_000)
+    module, refused = _lineage(_fig4(env), env, 320, seed=11)
+    assert refused > 0  # the budget was reached and held
+    _closed(module, env)
+
+
+def test_no_operator_writes_a_file_check_refuses_for_its_size(env: Env) -> None:
+    # a valid module just under the operators' budget: any duplicate would pass it (built as
+    # trees: parsing 900 KB of text is slow)
+    values = ", ".join(f"{i / 7:.6f}" for i in range(2000))
+    small = parse("language 1\nactor big {\n" + "\n".join(
+        f"  atom a{i} = constant(value=[{values}]) {{ in trigger <- sense/time "
+        f"out value -> big/a{i} }}" for i in range(4)) + "\n}\n"
+        "game g { atom t = accumulate(op=sum) { in x <- big0/a0 out value -> g/t } "
+        "fitness max <- g/t }\n")
+    big, game = small.molecules
+
+    def molecule(k: int) -> n.Molecule:
+        return n.replace(big, name=f"big{k}", atoms=tuple(
+            n.replace(a, outputs=(n.replace(a.outputs[0], key=f"big{k}/{a.name}"),))
+            for a in big.atoms))
+    one = len(print_module(n.replace(small, molecules=(molecule(0),))).encode())
+    count = mutate_module.MAX_MUTANT_BYTES // one
+    module = n.replace(small, molecules=tuple(map(molecule, range(count))) + (game,))
+    size = len(print_module(module).encode())
+    assert mutate_module.MAX_MUTANT_BYTES - one < size <= mutate_module.MAX_MUTANT_BYTES
+    assert not [d for d in check(module, env.registry, env.body) if d.is_error]
+    with pytest.raises(TooLarge, match="bytes"):
+        mutate(module, np.random.default_rng(0), "duplicate", env, molecule="big3")
+    # with no operator named, a refused one gives way to one that fits (a deletion or a copy)
+    m = mutate(module, np.random.default_rng(0), None, env, attempts=50)
+    assert len(print_module(m.module).encode()) <= mutate_module.MAX_MUTANT_BYTES
+
+
+def test_no_operator_makes_a_molecule_of_too_many_atoms(env: Env) -> None:
+    atoms = "\n".join(f"  atom a{i} = constant(value=1.0) {{ in trigger <- sense/time "
+                      f"out value -> m/a{i} }}" for i in range(MAX_ATOMS_PER_MOLECULE))
+    module = parse(f"language 1\nactor m {{\n{atoms}\n}}\n"
+                   "game g { atom t = accumulate(op=sum) { in x <- m/a0 out value -> g/t } "
+                   "fitness max <- g/t }\n")
+    with pytest.raises(TooLarge, match="atoms"):
+        mutate(module, np.random.default_rng(0), "atom_copy", env, molecule="m")
