@@ -2,8 +2,9 @@
 
 Each atom is bound to its registry type and built with its parameters (``param_value`` of the
 checker, then ``with_defaults``), its initial registers, an :class:`AtomContext` from the body
-and a private generator: child ``k`` of ``numpy.random.SeedSequence(seed).spawn(n_atoms)`` for
-the k-th atom of the module in source order. ``expr`` atoms get ``evaluate=compile_expr(...)``;
+and a private generator on the seed tree's stream ``("atom", molecule, atom)`` (:mod:`.seeds`):
+keyed by names, not by position, so adding or deleting an atom leaves every other atom's
+random numbers unchanged. ``expr`` atoms get ``evaluate=compile_expr(...)``;
 conditions are compiled with ``compile_expr``. Every key is resolved to a working-memory slot
 (aliases through the body spec), so the tick loop never hashes a string.
 
@@ -23,6 +24,7 @@ from ..dsl.checker import param_value
 from ..dsl.expressions import compile_expr
 from ..stdlib_atoms.contract import AtomContext, AtomType
 from ..stdlib_atoms.registry import AtomRegistry
+from . import seeds
 from .bodies.spec import BodySpec
 from .memory import WorkingMemory
 
@@ -122,7 +124,6 @@ def compile_module(module: n.Module, registry: AtomRegistry, spec: BodySpec, see
     """The runtime graph of ``module`` (assumed checked) on a body with ``spec``."""
     mem = memory or WorkingMemory(spec)
     all_atoms = [(m, a) for m in module.molecules for a in m.atoms]
-    children = np.random.SeedSequence(seed).spawn(len(all_atoms))
     joint_limits = {}
     for j in spec.joints:
         ks = spec.motors.get(spec.motor_key(j))
@@ -130,7 +131,7 @@ def compile_module(module: n.Module, registry: AtomRegistry, spec: BodySpec, see
             joint_limits[j] = (float(ks.low), float(ks.high))
     body_keys = set(spec.sensors) | set(spec.motors)
     atoms: list[CompiledAtom] = []
-    for index, ((mol, atom), child) in enumerate(zip(all_atoms, children)):
+    for index, (mol, atom) in enumerate(all_atoms):
         where = f"{mol.name}.{atom.name}"
         cls = registry.get(atom.transfer.type_name)
         if cls is None:
@@ -141,7 +142,7 @@ def compile_module(module: n.Module, registry: AtomRegistry, spec: BodySpec, see
                           tick_seconds=spec.tick_seconds,
                           input_names=tuple(i.name for i in atom.inputs),
                           output_names=tuple(o.name for o in atom.outputs))
-        rng = np.random.default_rng(child)
+        rng = seeds.generator(seeds.stream(seed, "atom", mol.name, atom.name))
         try:
             if isinstance(atom.transfer, n.ExprTransfer):
                 inst = cls(params, rng, ctx, registers, evaluate=compile_expr(atom.transfer.expr))

@@ -39,8 +39,11 @@ Semantics chosen (where the paper leaves room):
   the trial, followed upstream through their inputs' writers; a body key's responsible atoms
   are the actor atoms that wrote motor commands in the trial.
 * **Learning across trials**: actor atoms keep their learned state across trials (they are the
-  same individuals, still learning); game atoms are reset at the start of every trial. The body
-  is reset with ``seed + trial``.
+  same individuals, still learning); game atoms are reset at the start of every trial.
+* **Seeds** (:mod:`.seeds`, one tree per run): each atom's generator is the stream
+  ``("atom", molecule, atom)`` (:mod:`.compiler`), the body of trial k is reset with an int
+  drawn from ``("body", "trial", k)`` (:func:`body_seed`; so run s trial 1 is not run s+1
+  trial 0), path evolution draws from ``("path",)``.
 * **Faults**: an atom whose step raises or emits a non-finite value is reported (molecule, atom,
   line:col) and disabled for the rest of the run; the run goes on.
 
@@ -57,6 +60,7 @@ from typing import Any, Callable, TextIO
 import numpy as np
 
 from ..dsl.expressions import holds
+from . import seeds
 from .bodies.protocol import Body, sensor_reader
 from .compiler import CompiledAtom, Program
 from .memory import BODY
@@ -102,6 +106,13 @@ class TrialResult:
                 "ticks": self.ticks, "seconds": self.seconds, "ended_by": self.ended_by,
                 "scores": self.scores, "credited": self.credited,
                 "activations": self.activations}
+
+
+def body_seed(seed: int, trial: int) -> int:
+    """The int the body of trial ``trial`` of a run seeded ``seed`` is reset with: 63 bits of
+    the stream ``("body", "trial", trial)`` of the run's seed tree."""
+    word = seeds.stream(seed, "body", "trial", trial).generate_state(1, np.uint64)[0]
+    return int(word) >> 1
 
 
 def stably_approximated(scores: list[float], n_min: int = 3, rel_sem: float = 0.1,
@@ -173,9 +184,8 @@ class Runner:
         #: (actor atom id, game) -> per-trial scores
         self.atom_scores: dict[tuple[str, str], list[float]] = {}
         self.trials: list[TrialResult] = []
-        # path evolution: the Runner's own stream (a spawn key no atom of the compiler uses)
-        self._rng = np.random.default_rng(np.random.SeedSequence(abs(int(seed)),
-                                                                 spawn_key=(0x9A7E, 0)))
+        # path evolution: the Runner's own stream of the run's seed tree
+        self._rng = seeds.generator(seeds.stream(seed, "path"))
         #: (atom index, input index) -> [source used, game scores at its start, ticks, fired]
         self._episodes: dict[tuple[int, int], list[Any]] = {}
         self._baselines: dict[tuple[int, int], list[float]] = {}  # -> [b, s]
@@ -285,7 +295,7 @@ class Runner:
     def _run_trial(self, seconds: float) -> TrialResult:
         p, mem, body = self.p, self.mem, self.body
         trial = len(self.trials)
-        body.reset(self.seed + trial)
+        body.reset(body_seed(self.seed, trial))
         mem.clear()
         mem.clear_provenance()
         for gi in (i for g in p.games for i in g.atoms):

@@ -217,6 +217,39 @@ def test_nao_deterministic_byte_for_byte(mode):
         b_body.close()
 
 
+def _trace(body, seed, ticks=120):
+    """Every reading of every tick of a run that presses the left forearm into the obstacle."""
+    body.reset(seed)
+    out = []
+    for t in range(ticks):
+        if t % 40 == 0:
+            body.write({"motor/LElbowRoll": -1.5 + 0.01 * t, "motor/LShoulderPitch": 0.3 - 0.005 * t,
+                        "motor/HeadPitch": 0.4, "motor/LHipYawPitch": -0.1})
+        body.step()
+        out.append({k: np.asarray(v).tobytes() for k, v in body.read().items()})
+    return out
+
+
+@pytest.mark.parametrize("mode", ["fixed", "free"])
+def test_nao_reset_restores_a_fresh_world(mode):
+    """A reset restores the saved world instead of rebuilding it: the run after a restore, in a
+    world that already ran (contacts with the bar, the table, the floor), is the run of a freshly
+    built body reset with the same seed, reading for reading."""
+    used = make_body("nao", mode=mode, obstacle=True, seed=1)
+    fresh = make_body("nao", mode=mode, obstacle=True, seed=5)
+    try:
+        _trace(used, 3)
+        after_restore = _trace(used, 5)
+        assert after_restore == _trace(fresh, 5)
+        assert after_restore == _trace(used, 5)
+        assert after_restore != _trace(used, 6)  # the seed still jitters the balls
+        used.rebuild(5)
+        assert _trace(used, 5) == after_restore
+    finally:
+        used.close()
+        fresh.close()
+
+
 def test_nao_clipping_unknown_keys_and_aliases(nao_fixed):
     nao_fixed.write({"motor/LElbowRoll": 5.0, "motor/HeadPitch": -9.0})
     assert nao_fixed.commands["motor/LElbowRoll"] == JOINTS["LElbowRoll"]["upper"]
@@ -475,8 +508,8 @@ def test_nao_reader_values_are_plain():
 
 
 def test_nao_reader_survives_a_rebuilt_world():
-    """The reader looks its body and joint ids up again after each world build (reset), so it
-    stays right even when a rebuilt world numbers its bodies differently."""
+    """The reader looks its body and joint ids up again after each world build (rebuild), so
+    it stays right even when a rebuilt world numbers its bodies differently."""
     with make_body("nao", mode="fixed") as body:
         keys = ["sense/LElbowRoll", "sense/HeadYaw"]
         reader = body.reader(keys)
@@ -486,7 +519,7 @@ def test_nao_reader_survives_a_rebuilt_world():
         before, robot = reader(), body.robot
         load = body._pb.loadURDF  # from now on an extra body comes first: the robot's id moves
         body._pb.loadURDF = lambda *a, **kw: (body._pb.createMultiBody(0.1), load(*a, **kw))[1]
-        body.reset(0)
+        body.rebuild(0)
         assert body.robot != robot
         after = reader()
         assert after != before and after == [body.read(keys)[k] for k in keys]

@@ -17,8 +17,11 @@ Configuration, chosen for speed and stated (DESIGN.md "What physics costs"):
   a gear constraint, which would be a velocity-level constraint needing drift correction;
 * no self-collision (the primitive shell overlaps at the joints; the robot collides with the
   plane, table, balls and obstacle);
-* deterministic: ``reset(seed)`` rebuilds the world from scratch (about 10 ms), with
-  ``deterministicOverlappingPairs``; the seed only jitters the balls (``ball_jitter``).
+* deterministic: the world is built once (with ``deterministicOverlappingPairs``) and its
+  state saved; ``reset(seed)`` restores it (PyBullet ``restoreState``, well under 1 ms where a
+  rebuild costs ~10 ms), applies the start pose's motor targets again (motor settings are not
+  part of a saved state) and puts the balls where ``seed`` jitters them (``ball_jitter``): the
+  same run as in a freshly built world, bit for bit (tested).
 
 Sensor conventions (keys from :func:`nao_body_spec`):
 
@@ -55,7 +58,7 @@ import numpy as np
 from .nao_spec import FSR_CELLS, nao_body_spec
 from .nao_urdf import frame_offset, merged_inertials, nao_urdf
 from .protocol import Readings, Value, resolve_commands, sensor_keys
-from .scene import BALL_COLOURS, Scene, build_scene
+from .scene import BALL_COLOURS, BALL_RADIUS, BALL_XY, TABLE_TOP_Z, Scene, build_scene
 from .vision import HFOV_DEG, VFOV_DEG, project_many, projection_matrix, salient_from_image
 
 GRAVITY = 9.81
@@ -169,10 +172,12 @@ class NaoBody:
         self._cam_link, self._cam_T = frame_offset("CameraTop_frame")
         self._closed = False
         self._builds = 0  # worlds built so far: readers re-resolve body and joint ids on change
+        self._saved: int | None = None  # the saved state of the world as built, see reset
         self.reset(seed)
 
     # -- world construction -------------------------------------------------------------------
-    def _build(self, rng: np.random.Generator) -> None:
+    def _build(self) -> None:
+        """Build robot and scene from scratch, the balls at their nominal places."""
         c, p = self._pb, self._p
         self._builds += 1
         c.resetSimulation()
@@ -224,12 +229,39 @@ class NaoBody:
         for n in self._revolute:
             self._apply(n, self._q0[n])
         self.scene: Scene = build_scene(c, self._torso0, table=self.scene_name == "table",
-                                        obstacle=self.obstacle, rng=rng, jitter=self.ball_jitter,
+                                        obstacle=self.obstacle, rng=np.random.default_rng(0),
+                                        jitter=0.0,
                                         fixed_balls=self.balls == "fixed")
         self._ankles = {"LFoot": self._link_index["l_ankle"], "RFoot": self._link_index["r_ankle"]}
         self._hands = {"L": self._link_index["l_gripper"], "R": self._link_index["r_gripper"]}
         self._head = self._link_index[self._cam_link]
         self._all_links = list(range(n_links))
+
+    def rebuild(self, seed: int) -> Readings:
+        """Build the world from scratch, save it, and reset: for a world changed in a way a
+        restore does not undo (bodies added through the client). Readers follow the new ids."""
+        self._check_open()
+        self._saved = None
+        return self.reset(seed)
+
+    def _restore(self, rng: np.random.Generator) -> None:
+        """The saved world, its start pose's targets, and the balls jittered by ``rng`` (drawn
+        as a build at jittered places would: per ball in colour order, dx then dy)."""
+        c = self._pb
+        c.restoreState(self._saved)
+        self._targets = {f"motor/{n}": self._q0[n] for n in self.spec.joints}
+        for n in self._revolute:
+            self._apply(n, self._q0[n])
+        x0, y0, z0 = (float(v) for v in self._torso0)
+        jitter = self.ball_jitter
+        for name in BALL_COLOURS:
+            bid = self.scene.balls.get(name)
+            if bid is None:
+                continue
+            bx, by = BALL_XY[name]
+            dx, dy = rng.uniform(-jitter, jitter, 2) if jitter > 0 else (0.0, 0.0)
+            c.resetBasePositionAndOrientation(
+                bid, [x0 + bx + dx, y0 + by + dy, z0 + TABLE_TOP_Z + BALL_RADIUS], [0, 0, 0, 1])
 
     def _apply(self, joint: str, target: float) -> None:
         f = self._facts[joint]
@@ -247,9 +279,13 @@ class NaoBody:
         return dict(self._targets)
 
     def reset(self, seed: int) -> Readings:
-        """Rebuild robot and scene; ``seed`` jitters the ball positions. Returns the first readings."""
+        """Back to the world as built (restored, see the module doc); ``seed`` jitters the ball
+        positions. Returns the first readings."""
         self._check_open()
-        self._build(np.random.default_rng(seed))
+        if self._saved is None:
+            self._build()
+            self._saved = self._pb.saveState()
+        self._restore(np.random.default_rng(seed))
         self._ticks = 0
         self._fallen = False
         self._push_force, self._push_ticks = np.zeros(3), 0
