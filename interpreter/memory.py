@@ -88,6 +88,12 @@ class WorkingMemory:
     def key_of(self, slot: int) -> str:
         return self._names[slot]
 
+    def layout(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The key of every slot (slot order) and every writer name (id order): a memory
+        that creates them in these orders numbers them the same."""
+        with self._lock:
+            return tuple(self._names), tuple(self._writer_names)
+
     # ------------------------------------------------------------- public, string-keyed
     def insert(self, key: str, value: Any, writer: str = BODY, tick: int = -1) -> None:
         """``insertData``: create or overwrite ``key``, recording the writer and tick."""

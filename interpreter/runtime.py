@@ -23,9 +23,11 @@ Semantics chosen (where the paper leaves room):
   Game atoms read their strongest written source (ties: source order) and do not learn.
 * **Path evolution** (Oja's rule, reward-modulated; Fernando, Vasas et al. 2011): at the end of
   an episode in which the atom fired, the reward R "obtained by the downstream atom" is the
-  change over the episode of the sum over games of their signed fitness values (negated for
-  ``min``; games whose fitness was not yet written at the episode's start are left out), i.e.
-  how much the molecule's game score improved while that route was in control. With a running
+  change over the episode of the sum of the signed fitness values (negated for ``min``; games
+  whose fitness was not yet written at the episode's start are left out) of the games that
+  observe the atom's molecule (:mod:`.compiler`, "Observers"; not every game of the program:
+  in a population a route is not rewarded by unrelated games), i.e. how much the molecule's
+  game score improved while that route was in control. With a running
   baseline b and scale s per input (exponential means, rate 0.2, of R and of |R - b|: the
   reward is centred and scale-free whatever the game's units), r = tanh((R - b) / s), x the
   one-hot vector of the route used and y = w·x: ``w += eta * r * y * (x - y * w)``; strengths
@@ -33,13 +35,19 @@ Semantics chosen (where the paper leaves room):
   normalised to sum 1 (``eta`` 0: path evolution off, the strengths stay as written, a route
   of strength 0 is never drawn). :meth:`Runner.strengths` reads them; :attr:`Runner.path_episodes`
   records every episode (trial, atom, input, source key, ticks, R).
-* **Games**: every game atom steps every tick (module order) after the actors, on memory. At the
+* **Games**: the games that can observe the trial's molecule (:mod:`.compiler`, "Observers":
+  static reachability from its writes over the key graph, body keys counted) step every tick
+  (module order) after the actors, on memory; the others cannot see anything written in the
+  trial, do not step, and are left out of the trial's scores and credits, so a trial costs
+  what its molecule and its games cost, not what the whole population does. At the
   trial's end a game's score is its fitness key's value (negated for ``min``). It is credited to
   the actor atoms responsible for the keys the game observed: the writers of those keys seen in
   the trial, followed upstream through their inputs' writers; a body key's responsible atoms
   are the actor atoms that wrote motor commands in the trial.
 * **Learning across trials**: actor atoms keep their learned state across trials (they are the
-  same individuals, still learning); game atoms are reset at the start of every trial.
+  same individuals, still learning); game atoms are reset at the start of every trial they
+  step in. All of this per-run state (memory, instances, strengths) is the Runner's
+  :class:`~.compiler.LiveProgram`; the :class:`~.compiler.Program` is never changed by a run.
 * **Seeds** (:mod:`.seeds`, one tree per run): each atom's generator is the stream
   ``("atom", molecule, atom)`` (:mod:`.compiler`), the body of trial k is reset with an int
   drawn from ``("body", "trial", k)`` (:func:`body_seed`; so run s trial 1 is not run s+1
@@ -55,14 +63,16 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, TextIO
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, TextIO
 
 import numpy as np
 
 from ..dsl.expressions import holds
 from . import seeds
 from .bodies.protocol import Body, sensor_reader
-from .compiler import CompiledAtom, Program
+from ..stdlib_atoms.contract import AtomType
+from .compiler import LiveAtom, Program
 from .memory import BODY
 from .tickcode import TickState, build_trial
 
@@ -160,14 +170,20 @@ def _jsonable(v: Any) -> Any:
 class Runner:
     """Runs trials of a :class:`Program` on a :class:`Body`, keeping the fitness books."""
 
-    def __init__(self, program: Program, body: Body, seed: int = 0, eta: float = 0.1,
+    def __init__(self, program: Program, body: Body, seed: int | None = None, eta: float = 0.1,
                  max_activations: int | None = None, trace: TextIO | None = None,
                  progress: Callable[[int], None] | None = None, episode: int = 50,
                  min_strength: float = 0.02, engine: str = "auto") -> None:
-        self.p = program
+        #: the immutable program graph, and this run's state on it (memory, instances,
+        #: strengths): ``seed`` (default: the program's) is the root of the run's seed tree
+        self.program = program
+        self.seed = program.seed if seed is None else seed
+        self.p = program.bind(self.seed)
         self.body = body
-        self.mem = program.memory
-        self.seed = seed
+        self.mem = self.p.memory
+        #: atom id -> its live instance (learned state included)
+        self.instances: Mapping[str, AtomType] = MappingProxyType(
+            {a.id: a.instance for a in self.p.atoms})
         self.eta = eta
         self.episode = max(1, int(episode))
         self.min_strength = float(min_strength)
@@ -179,13 +195,17 @@ class Runner:
         #: the tick engine: "c" (molc.interpreter._engine), "python" (generated code), "auto"
         self.engine = engine
         self.disabled = [False] * len(program.atoms)
+        self._index = {a.id: a.index for a in self.p.atoms}
+        self._actor_ids = {self.p.atoms[i].id: i for i in program.actors}
+        self._trial_games: list[int] = []  # indexes into program.games of the trial's games
+        self._reward_games: dict[int, list[int]] = {}  # atom -> positions in _trial_games
         self.faults: list[AtomFault] = []
         self.activation_counts = {i: 0 for i in program.initiators}
         #: (actor atom id, game) -> per-trial scores
         self.atom_scores: dict[tuple[str, str], list[float]] = {}
         self.trials: list[TrialResult] = []
         # path evolution: the Runner's own stream of the run's seed tree
-        self._rng = seeds.generator(seeds.stream(seed, "path"))
+        self._rng = seeds.generator(seeds.stream(self.seed, "path"))
         #: (atom index, input index) -> [source used, game scores at its start, ticks, fired]
         self._episodes: dict[tuple[int, int], list[Any]] = {}
         self._baselines: dict[tuple[int, int], list[float]] = {}  # -> [b, s]
@@ -210,7 +230,7 @@ class Runner:
         for tr in self.trials:
             for game, ids in tr.credited.items():
                 score = tr.scores.get(game, NAN)
-                for mol in sorted({self.p.atom(i).molecule for i in ids}):
+                for mol in sorted({self.p.atoms[self._index[i]].molecule for i in ids}):
                     out.setdefault(mol, {}).setdefault(game, []).append(score)
         return {m: {g: (float(np.mean(v)) if v else NAN) for g, v in gs.items()}
                 for m, gs in out.items()}
@@ -231,13 +251,13 @@ class Runner:
         return stably_approximated(self.atom_scores.get((atom_id, game), []), **kw)
 
     # ------------------------------------------------------------- a trial
-    def _fault(self, a: CompiledAtom, tick: int, message: str) -> None:
+    def _fault(self, a: LiveAtom, tick: int, message: str) -> None:
         self.disabled[a.index] = True
         s = a.node.span
         self.faults.append(AtomFault(a.molecule, a.name, s.line if s else None,
                                      s.col if s else None, tick, message))
 
-    def _inputs(self, a: CompiledAtom, learn: bool) -> dict[str, Any]:
+    def _inputs(self, a: LiveAtom, learn: bool) -> dict[str, Any]:
         mem = self.mem
         env: dict[str, Any] = {}
         for k, ci in enumerate(a.inputs):
@@ -280,10 +300,10 @@ class Runner:
             if ep[2] >= self.episode:
                 self._close_episode(key, trial)
 
-    def _raised(self, a: CompiledAtom, tick: int, exc: Exception) -> None:
+    def _raised(self, a: LiveAtom, tick: int, exc: Exception) -> None:
         self._fault(a, tick, f"step raised {type(exc).__name__}: {exc}")
 
-    def _non_finite(self, a: CompiledAtom, tick: int, port: str, v: Any) -> None:
+    def _non_finite(self, a: LiveAtom, tick: int, port: str, v: Any) -> None:
         self._fault(a, tick, f"emitted a non-finite value on `{port}`: {v!r}")
 
     def run_trial(self, seconds: float) -> TrialResult:
@@ -298,13 +318,16 @@ class Runner:
         body.reset(body_seed(self.seed, trial))
         mem.clear()
         mem.clear_provenance()
-        for gi in (i for g in p.games for i in g.atoms):
-            p.atoms[gi].instance.reset()
-        # the trial's initiator and its molecule
+        # the trial's initiator, its molecule, and the games that can observe it
         live = [i for i in p.initiators if not self.disabled[i]]
         chosen = min(live, key=lambda i: (self.activation_counts[i], p.initiators.index(i))) \
             if live else None
         molecule = p.atoms[chosen].molecule if chosen is not None else None
+        self._trial_games = list(p.observers[molecule])
+        games = tuple(p.games[k] for k in self._trial_games)
+        self._reward_games = {}
+        for gi in (i for g in games for i in g.atoms):
+            p.atoms[gi].instance.reset()
         starters = [i for i in live if p.atoms[i].molecule == molecule]
         for i in starters:
             self.activation_counts[i] += 1
@@ -331,7 +354,7 @@ class Runner:
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
                                         "sensors": sensed, "writes": state.writes}) + "\n")
             helpers["trace_tick"] = trace_tick
-        run = build_trial(p, starters, [s for _, s in self._sensor_slots], body_w, state,
+        run = build_trial(p.with_games(games), starters, [s for _, s in self._sensor_slots], body_w, state,
                           helpers, trace is not None, self._competing, self.progress is not None,
                           self.engine)
         tick, end = run(ticks)
@@ -346,7 +369,7 @@ class Runner:
             self.progress(done % 50 if ended_by == "time" else ticks - (done - done % 50))
         scores: dict[str, float] = {}
         credited: dict[str, list[str]] = {}
-        for g in p.games:
+        for g in games:
             v, w, _ = mem.slot_entry(g.fitness_slot)
             score = NAN
             if v is not None and w >= 0:
@@ -370,9 +393,10 @@ class Runner:
 
     # ------------------------------------------------------------- helpers
     def _game_scores(self) -> list[float]:
-        """Each game's signed fitness value now (NaN while unwritten or not finite)."""
+        """Each of the trial's games' signed fitness value now (NaN while unwritten or not
+        finite), in the order of ``_trial_games``."""
         out = []
-        for g in self.p.games:
+        for g in (self.p.games[k] for k in self._trial_games):
             v = self.mem.read_slot(g.fitness_slot)
             x = NAN
             if v is not None:
@@ -388,9 +412,15 @@ class Runner:
         j, start, ticks, fired = self._episodes.pop(key)
         if not fired or ticks == 0:
             return
-        R = sum(b - a for a, b in zip(start, self._scores_now)
-                if math.isfinite(a) and math.isfinite(b))
         ai, k = key
+        mine = self._reward_games.get(ai)
+        if mine is None:  # the trial's games that observe the atom's molecule
+            observers = set(self.p.observers.get(self.p.atoms[ai].molecule, ()))
+            mine = self._reward_games[ai] = [pos for pos, gi in enumerate(self._trial_games)
+                                             if gi in observers]
+        now = self._scores_now
+        R = sum(now[pos] - start[pos] for pos in mine
+                if math.isfinite(start[pos]) and math.isfinite(now[pos]))
         ci = self.p.atoms[ai].inputs[k]
         self.path_episodes.append((trial, self.p.atoms[ai].id, ci.name, ci.keys[j], ticks,
                                    float(R)))
@@ -414,7 +444,7 @@ class Runner:
 
     def _responsible(self, observed: list[int], motor_writers: set[str]) -> list[str]:
         p, mem = self.p, self.mem
-        actor_ids = {p.atoms[i].id: i for i in p.actors}
+        actor_ids = self._actor_ids
         found: list[str] = []
         seen_slots: set[int] = set()
         stack = list(observed)

@@ -150,10 +150,11 @@ def test_compiler_binds_every_atom(path):
     module, _ = load_module(path.read_bytes(), str(path), registry, spec)
     prog = compile_module(module, registry, spec, seed=3)
     assert len(prog.atoms) == sum(len(m.atoms) for m in module.molecules)
-    for a in prog.atoms:
-        assert isinstance(a.instance, registry[a.type_name])
+    live = prog.bind()
+    for a, la in zip(prog.atoms, live.atoms):
+        assert a.cls is registry[a.type_name] and isinstance(la.instance, a.cls)
         assert len(a.inputs) == len(a.node.inputs)
-        for ci in a.inputs:
+        for ci in la.inputs:
             assert len(ci.slots) == len(ci.node.sources)
             assert abs(ci.strengths.sum() - 1.0) < 1e-9 and (ci.strengths > 0).all()
     assert len(prog.games) == sum(m.kind == "game" for m in module.molecules)
@@ -164,10 +165,10 @@ def test_compiler_binds_every_atom(path):
 def test_compiler_initiators_and_rngs():
     prog = _program((ROOT / "molecules/reacting_to_resistance.mol").read_text(), body="nao")
     assert [prog.atoms[i].id for i in prog.initiators] == ["reacting_to_resistance.angle"]
-    climb = prog.atom("reacting_to_resistance.climb")
+    climb = prog.bind().atom("reacting_to_resistance.climb")
     again = _program((ROOT / "molecules/reacting_to_resistance.mol").read_text(), body="nao")
     assert np.array_equal(climb.instance.state()["params"],
-                          again.atom("reacting_to_resistance.climb").instance.state()["params"])
+                          again.bind().atom("reacting_to_resistance.climb").instance.state()["params"])
 
 
 # ---------------------------------------------------------------- runtime
