@@ -18,6 +18,8 @@ Every row is timed from tick 50 to the end of the trial: the trial's body reset 
 the PyBullet world, reported on its own) and setup are not per-tick costs.
 
     python benchmarks/bench_interpreter.py [--seconds 10] [--repeats 3] [--json]
+    python benchmarks/bench_interpreter.py --population   # per tick against 1..64 molecules
+    python benchmarks/bench_interpreter.py --reset        # the NAO's trial reset: restore, rebuild
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ import dataclasses
 import contextlib
 import io
 import json
+import math
 import time
 from importlib import resources
 from typing import Any, Callable
@@ -134,12 +137,123 @@ def measure(body_name: str, seconds: float, repeats: int, **opts: Any) -> dict[s
             "reset ms": reset_ms, "commands sent": sum(len(c) for c in sent.values())}
 
 
+def population(k: int, seed: int = 0) -> Any:
+    """The Fig. 4 file grown by the ``duplicate`` operator until it has ``k`` actor molecules
+    (the games the operator duplicates on the way included), compiled for the fixed NAO. The
+    operator lets the games that observe a molecule observe its copy too, so here every game
+    observes (nearly) every molecule: no game can be skipped."""
+    import numpy as np
+
+    from molc.dsl.mutate import mutate
+
+    registry = standard_registry(plugins=False)
+    spec = get_body_spec("nao")
+    text = resources.files("molc.molecules").joinpath("reacting_to_resistance.mol").read_text()
+    module, _ = load_module(text, registry=registry, body=spec)
+    rng = np.random.default_rng(seed)
+    while sum(m.kind == "actor" for m in module.molecules) < k:
+        module = mutate(module, rng, op="duplicate").module
+    return compile_module(module, registry, spec, seed=0)
+
+
+def own_games(k: int) -> Any:
+    """``k`` copies of the Fig. 4 file in one file, each molecule with its own two games (its
+    names and keys suffixed): the population of independent individuals that game skipping is
+    for (a trial steps only its molecule's games)."""
+    registry = standard_registry(plugins=False)
+    spec = get_body_spec("nao")
+    text = resources.files("molc.molecules").joinpath("reacting_to_resistance.mol").read_text()
+    head, body = text.split("language 1\n", 1)
+    parts = [head + "language 1\n", body]
+    for i in range(1, k):
+        copy = body
+        for name in ("elbow_learning_progress", "elbow_surprise", "reacting_to_resistance"):
+            copy = copy.replace(name, f"{name}_{i}")
+        parts.append(copy.replace("elbow/", f"elbow{i}/"))
+    module, _ = load_module("".join(parts), registry=registry, body=spec)
+    return compile_module(module, registry, spec, seed=0)
+
+
+def measure_population(build: Callable[[int], Any], sizes: tuple[int, ...], seconds: float,
+                       trials: int, repeats: int, skip: bool = True) -> dict[str, Any]:
+    """Per-tick cost of a trial against the number of molecules in the file (fixed NAO with
+    the obstacle, same run): each row runs ``trials`` trials (so as many different molecules)
+    and keeps, over ``repeats`` rounds, the best mean per-tick time from tick 50 to the end.
+    ``skip`` False: every game steps in every trial (what the runtime did before)."""
+    programs = {k: build(k) for k in sizes}
+    if not skip:
+        programs = {k: dataclasses.replace(p, observers={m: tuple(range(len(p.games)))
+                                                         for m in p.observers})
+                    for k, p in programs.items()}
+    with contextlib.redirect_stdout(io.StringIO()):
+        body = make_body("nao", mode="fixed", obstacle=True)
+    ticks = int(round(seconds / 0.01))
+    best: dict[int, float] = {}
+    for _ in range(repeats):
+        for k, program in programs.items():
+            runner = Runner(program, body, seed=0)
+            per_tick = []
+            for _trial in range(trials):
+                stamps: list[float] = []
+                runner.progress = lambda n: stamps.append(time.perf_counter()) if n == 50 else None
+                runner.run_trial(seconds)
+                per_tick.append((stamps[-1] - stamps[0]) / (50 * (len(stamps) - 1)))
+            best[k] = min(best.get(k, math.inf), sum(per_tick) / len(per_tick))
+    body.close()
+    def stepped(p: Any) -> float:  # games stepped per trial, on average over the molecules
+        return sum(len(v) for m, v in p.observers.items() if m is not None) / \
+            max(1, len(p.observers) - 1)
+    return {str(k): {"atoms": len(programs[k].atoms), "games": len(programs[k].games),
+                     "games stepped": round(stepped(programs[k]), 1),
+                     "us per tick": best[k] * 1e6, "x one molecule": best[k] / best[sizes[0]]}
+            for k in sizes} | {"ticks per trial": ticks}
+
+
+def measure_reset(repeats: int) -> dict[str, dict[str, float]]:
+    """A trial's body reset on the NAO: restoring the saved world (what ``reset`` does) against
+    rebuilding it from scratch (``rebuild``, what every reset did before), interleaved; the
+    median of ``repeats`` of each, in ms."""
+    out = {}
+    for mode in ("fixed", "free"):
+        with contextlib.redirect_stdout(io.StringIO()):
+            body = make_body("nao", mode=mode, obstacle=True)
+        times: dict[str, list[float]] = {"restore (reset)": [], "rebuild": []}
+        for i in range(repeats):
+            for label, fn in (("restore (reset)", body.reset), ("rebuild", body.rebuild)):
+                body.write({"motor/LElbowRoll": -0.3})
+                for _ in range(20):
+                    body.step()
+                t0 = time.perf_counter()
+                fn(i)
+                times[label].append((time.perf_counter() - t0) * 1e3)
+        body.close()
+        out[f"nao {mode}"] = {k: sorted(v)[len(v) // 2] for k, v in times.items()}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per trial")
     ap.add_argument("--repeats", type=int, default=3, help="rounds; the best of each row is kept")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--population", action="store_true",
+                    help="only the per-tick cost against 1..64 molecules (2 s trials)")
+    ap.add_argument("--reset", action="store_true", help="only the NAO's trial reset time")
     args = ap.parse_args()
+    if args.population or args.reset:
+        extra: dict[str, Any] = {}
+        if args.reset:
+            extra["reset ms (median)"] = measure_reset(max(20, 10 * args.repeats))
+        if args.population:
+            sizes = (1, 4, 16, 32, 64)
+            extra["molecules with their own games"] = measure_population(
+                own_games, sizes, 2.0, 4, args.repeats)
+            extra["their own games, no game skipped"] = measure_population(
+                own_games, (1, 64), 2.0, 4, args.repeats, skip=False)
+            extra["molecules made by duplicate"] = measure_population(
+                population, sizes, 2.0, 4, args.repeats)
+        print(json.dumps(extra, indent=2))
+        return
     results = {
         "nao fixed (14 joints, 100 Hz, obstacle)": measure("nao", args.seconds, args.repeats,
                                                            mode="fixed", obstacle=True),

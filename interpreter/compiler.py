@@ -125,6 +125,9 @@ class Program:
     writer_names: tuple[str, ...]  # memory's writer names, in id order
     #: actor molecule (None: a trial without one) -> indexes into ``games`` of its observers
     observers: Mapping[str | None, tuple[int, ...]] = field(default_factory=dict)
+    #: actor molecule -> the slots that may be written in its trials (no other is: a source
+    #: outside this set is never a candidate of a competing input in them)
+    visible: Mapping[str | None, frozenset[int]] = field(default_factory=dict)
 
     def atom(self, atom_id: str) -> CompiledAtom:
         return next(a for a in self.atoms if a.id == atom_id)
@@ -286,19 +289,20 @@ def compile_module(module: n.Module, registry: AtomRegistry, spec: BodySpec, see
     motor_slots = {mem.slot(k): k for k in spec.motors}
     body_slots = frozenset(s for _, s in sensor_slots) | frozenset(motor_slots)
     frozen_readers = {s: tuple(r) for s, r in readers.items()}
-    observers = {m: _observers(atoms, games, frozen_readers, body_slots, m)
-                 for m in [None, *dict.fromkeys(atoms[i].molecule for i in actors)]}
+    reach = {m: _reach(atoms, games, frozen_readers, body_slots, m)
+             for m in [None, *dict.fromkeys(atoms[i].molecule for i in actors)]}
     slot_keys, writer_names = mem.layout()
     return Program(module, spec, registry, tuple(atoms), actors, tuple(games),
                    tuple(a.index for a in atoms if a.initiator), frozen_readers, sensor_slots,
-                   motor_slots, body_slots, seed, slot_keys, writer_names, observers)
+                   motor_slots, body_slots, seed, slot_keys, writer_names,
+                   {m: r[0] for m, r in reach.items()}, {m: r[1] for m, r in reach.items()})
 
 
-def _observers(atoms: list[CompiledAtom], games: list[CompiledGame],
-               readers: Mapping[int, tuple[int, ...]], body_slots: frozenset[int],
-               molecule: str | None) -> tuple[int, ...]:
+def _reach(atoms: list[CompiledAtom], games: list[CompiledGame],
+           readers: Mapping[int, tuple[int, ...]], body_slots: frozenset[int],
+           molecule: str | None) -> tuple[tuple[int, ...], frozenset[int]]:
     """The indexes of the games that can observe a trial of actor molecule ``molecule`` (the
-    static key graph, module doc)."""
+    static key graph, module doc), and the slots that may be written in it."""
     fired = {a.index for a in atoms if a.molecule == molecule and a.kind == "actor"}
     written: set[int] = set()  # slots an actor atom may write in the trial (they trigger)
     stack = list(fired)
@@ -323,4 +327,4 @@ def _observers(atoms: list[CompiledAtom], games: list[CompiledGame],
             active.append(gi)
             grown = True
             visible |= {s for i in g.atoms for s in atoms[i].out_slots.values()}
-    return tuple(sorted(active))
+    return tuple(sorted(active)), frozenset(visible)

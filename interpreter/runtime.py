@@ -199,6 +199,19 @@ class Runner:
         self._actor_ids = {self.p.atoms[i].id: i for i in program.actors}
         self._trial_games: list[int] = []  # indexes into program.games of the trial's games
         self._reward_games: dict[int, list[int]] = {}  # atom -> positions in _trial_games
+        self._visible: frozenset[int] = frozenset()  # slots the trial may write
+        self._plans: dict[int, list[tuple[str, int, Any]]] = {}  # atom -> its inputs' plan
+        self._read, self._written = self.mem.read_slot, self.mem.slot_written
+        self._scores_fresh = False
+        actor_written = {s for i in program.actors for s in program.atoms[i].out_slots.values()}
+        self._lazy_scores = not any(g.fitness_slot in actor_written or
+                                    g.fitness_slot in program.body_slots for g in program.games)
+        #: positions in _trial_games of the games some route's reward reads (the only scores
+        #: path evolution computes each tick)
+        self._scored: list[int] = []
+        #: molecules with an actor atom that has a competing input (routes path evolution moves)
+        self._routed = {program.atoms[i].molecule for i in program.actors
+                        if any(len(ci.slots) > 1 for ci in program.atoms[i].inputs)}
         self.faults: list[AtomFault] = []
         self.activation_counts = {i: 0 for i in program.initiators}
         #: (actor atom id, game) -> per-trial scores
@@ -258,42 +271,72 @@ class Runner:
                                      s.col if s else None, tick, message))
 
     def _inputs(self, a: LiveAtom, learn: bool) -> dict[str, Any]:
-        mem = self.mem
+        """The environment of an atom with a competing input (module doc, "Competing
+        sources"), by a plan made once per trial: only the sources the trial may write are
+        candidates (the others stay unwritten), a game's in the order it prefers them."""
+        plan = self._plans.get(a.index)
+        if plan is None:
+            plan = self._plans[a.index] = self._plan(a, learn)
+        read, written = self._read, self._written
         env: dict[str, Any] = {}
-        for k, ci in enumerate(a.inputs):
-            slots = ci.slots
-            if len(slots) == 1:
-                v = mem.read_slot(slots[0])
-                env[ci.name] = NAN if v is None else v
-                continue
-            if not learn:  # game atoms: the strongest written source
-                best, best_w = -1, -1.0
-                for j, s in enumerate(slots):
-                    if mem.slot_written(s) and ci.strengths[j] > best_w:
-                        best, best_w = j, float(ci.strengths[j])
-                env[ci.name] = NAN if best < 0 else mem.read_slot(slots[best])
-                continue
-            ep = self._episodes.get((a.index, k))
-            if ep is None or not mem.slot_written(slots[ep[0]]):
-                written = [j for j, s in enumerate(slots) if mem.slot_written(s)]
-                if not written:
-                    env[ci.name] = NAN
-                    continue
-                w = np.array([ci.strengths[j] for j in written], dtype=float)
-                j = written[int(self._rng.choice(len(written), p=w / w.sum()))] \
-                    if len(written) > 1 else written[0]
-                ep = [j, list(self._scores_now), 0, False]
-                self._episodes[(a.index, k)] = ep
-            ep[3] = True
-            env[ci.name] = mem.read_slot(slots[ep[0]])
+        for name, kind, what in plan:
+            if kind == 0:  # one source
+                v = read(what)
+                env[name] = NAN if v is None else v
+            elif kind == 1:  # a game's: the strongest written source
+                env[name] = next((read(s) for s in what if written(s)), NAN)
+            else:  # an actor's: drawn by strength, held for an episode
+                env[name] = self._route(a, *what)
         return env
+
+    def _plan(self, a: LiveAtom, learn: bool) -> list[tuple[str, int, Any]]:
+        plan: list[tuple[str, int, Any]] = []
+        for k, ci in enumerate(a.inputs):
+            if len(ci.slots) == 1:
+                plan.append((ci.name, 0, ci.slots[0]))
+                continue
+            candidates = [j for j, s in enumerate(ci.slots) if s in self._visible]
+            if learn:
+                plan.append((ci.name, 2, (k, candidates)))
+            else:  # strength first, then source order (game strengths do not move)
+                order = sorted(candidates, key=lambda j: (-float(ci.strengths[j]), j))
+                plan.append((ci.name, 1, [ci.slots[j] for j in order]))
+        return plan
+
+    def _route(self, a: LiveAtom, k: int, candidates: list[int]) -> Any:
+        """The value of competing input ``k`` of actor atom ``a`` through this episode's route."""
+        ci, written = a.inputs[k], self._written
+        slots = ci.slots
+        ep = self._episodes.get((a.index, k))
+        if ep is None or not written(slots[ep[0]]):
+            live = [j for j in candidates if written(slots[j])]
+            if not live:
+                return NAN
+            w = np.array([ci.strengths[j] for j in live], dtype=float)
+            j = live[int(self._rng.choice(len(live), p=w / w.sum()))] \
+                if len(live) > 1 else live[0]
+            ep = [j, list(self._now()), 0, False]
+            self._episodes[(a.index, k)] = ep
+        ep[3] = True
+        return self._read(slots[ep[0]])
+
+    def _now(self) -> list[float]:
+        """The game scores as they stand (computed when first asked for since the last tick)."""
+        if not self._scores_fresh:
+            self._scores_now = self._game_scores()
+            self._scores_fresh = True
+        return self._scores_now
 
     def _path_tick(self, trial: int) -> None:
         """Path evolution's per-tick bookkeeping (module doc): episodes that reach their
-        length end, and Oja's rule runs on their strengths."""
+        length end, and Oja's rule runs on their strengths. The scores are read only when an
+        episode starts or ends, unless an actor atom or the body can write a fitness key (then
+        every tick, as their value between two ticks could differ from the tick's end)."""
         if not self._episodes:
             return
-        self._scores_now = self._game_scores()
+        self._scores_fresh = False
+        if not self._lazy_scores:
+            self._now()
         for key in list(self._episodes):
             ep = self._episodes[key]
             ep[2] += 1
@@ -326,6 +369,10 @@ class Runner:
         self._trial_games = list(p.observers[molecule])
         games = tuple(p.games[k] for k in self._trial_games)
         self._reward_games = {}
+        self._visible = p.visible[molecule]
+        self._plans = {}
+        routed_observers = {g for m in self._routed for g in p.observers[m]}
+        self._scored = [pos for pos, g in enumerate(self._trial_games) if g in routed_observers]
         for gi in (i for g in games for i in g.atoms):
             p.atoms[gi].instance.reset()
         starters = [i for i in live if p.atoms[i].molecule == molecule]
@@ -337,7 +384,7 @@ class Runner:
         mem.write_slots(((s, commands[k]) for s, k in p.motor_slots.items() if k in commands),
                         body_w, -1)
         self._episodes.clear()
-        self._scores_now = self._game_scores()
+        self._scores_now, self._scores_fresh = self._game_scores(), True
         ended_by = "time"
         sensor_keys = self._sensor_keys
         trace = self.trace
@@ -362,7 +409,7 @@ class Runner:
             ended_by = end
         done = tick + 1 if ticks else 0
         if self._competing:
-            self._scores_now = self._game_scores()
+            self._scores_now, self._scores_fresh = self._game_scores(), True
             for key in list(self._episodes):
                 self._close_episode(key, trial)
         if self.progress is not None:
@@ -393,10 +440,12 @@ class Runner:
 
     # ------------------------------------------------------------- helpers
     def _game_scores(self) -> list[float]:
-        """Each of the trial's games' signed fitness value now (NaN while unwritten or not
-        finite), in the order of ``_trial_games``."""
-        out = []
-        for g in (self.p.games[k] for k in self._trial_games):
+        """The trial's games' signed fitness values now, in the order of ``_trial_games``
+        (NaN while unwritten or not finite, and for the games no route's reward reads)."""
+        out = [NAN] * len(self._trial_games)
+        games = self.p.games
+        for pos in self._scored:
+            g = games[self._trial_games[pos]]
             v = self.mem.read_slot(g.fitness_slot)
             x = NAN
             if v is not None:
@@ -404,7 +453,7 @@ class Runner:
                     x = float(np.mean(v))
                 except (TypeError, ValueError):
                     x = NAN
-            out.append(-x if g.goal == "min" else x)
+            out[pos] = -x if g.goal == "min" else x
         return out
 
     def _close_episode(self, key: tuple[int, int], trial: int) -> None:
@@ -418,7 +467,7 @@ class Runner:
             observers = set(self.p.observers.get(self.p.atoms[ai].molecule, ()))
             mine = self._reward_games[ai] = [pos for pos, gi in enumerate(self._trial_games)
                                              if gi in observers]
-        now = self._scores_now
+        now = self._now()
         R = sum(now[pos] - start[pos] for pos in mine
                 if math.isfinite(start[pos]) and math.isfinite(now[pos]))
         ci = self.p.atoms[ai].inputs[k]

@@ -237,3 +237,21 @@ def test_program_bind_gives_independent_runs(seed):
     assert a.memory is not b.memory
     assert a.atom("reacting_to_resistance.climb").instance is not \
         b.atom("reacting_to_resistance.climb").instance
+
+
+def test_scores_read_lazily_give_the_episodes_of_scores_read_every_tick():
+    """Path evolution reads the game scores only when an episode starts or ends: the same
+    rewards as reading them at the end of every tick."""
+    p = _program(ROUTES + G_M, body="arm")
+    runs = []
+    for lazy in (True, False):
+        b = make_body("arm")
+        try:
+            r = Runner(p, b, seed=3, episode=7)
+            assert r._lazy_scores
+            r._lazy_scores = lazy
+            r.run(3, 1.0)
+        finally:
+            b.close()
+        runs.append(r.path_episodes)
+    assert runs[0] == runs[1] and len(runs[0]) > 10
