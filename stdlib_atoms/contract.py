@@ -9,6 +9,7 @@ runtime data kept by the interpreter.
 from __future__ import annotations
 
 import abc
+import copy
 import inspect
 import enum
 import math
@@ -263,9 +264,78 @@ class AtomType(abc.ABC):
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         """Compute the outputs for this tick from the current inputs (see the class doc)."""
 
-    def state(self) -> dict[str, Any]:
-        """The registers as they are now (for dumps of learned state)."""
+    # -- learned state ----------------------------------------------------------------------
+    #: instance attributes that are configuration, not state: set by the constructor or
+    #: rebuilt by ``reset`` from the params alone, left out of :meth:`get_state` (closures that
+    #: do not pickle go here). ``rng`` is handled apart: its bit-generator state is taken.
+    CONFIG_ATTRS: ClassVar[frozenset[str]] = frozenset(
+        {"p", "rng", "context", "initial_registers", "evaluate"})
+    #: per-type additions to :attr:`CONFIG_ATTRS`
+    config_attrs: ClassVar[tuple[str, ...]] = ()
+
+    def _state_names(self) -> list[str]:
+        skip = self.CONFIG_ATTRS | frozenset(self.config_attrs)
+        return [k for k in vars(self) if k not in skip]
+
+    def get_state(self) -> dict[str, Any]:
+        """The atom's full state: every instance attribute that is not configuration (learned
+        parameters, buffers and windows, optimiser internals, counters) as a deep copy, and
+        its generator's bit-generator state. The value pickles and shares nothing with the
+        live atom; references to the atom's own generator inside it (e.g. an optimiser library
+        sampling from it) are kept as a placeholder and rebound by :meth:`set_state`. Taking
+        it does not change the atom."""
+        memo: dict[int, Any] = {id(self.rng): OWN_GENERATOR}
+        attrs = {k: copy.deepcopy(getattr(self, k), memo) for k in self._state_names()}
+        return {"type": self.name, "attrs": attrs,
+                "rng": copy.deepcopy(self.rng.bit_generator.state)}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        """Set a state taken by :meth:`get_state` (on this atom or on another of the same type
+        and params): the atom then continues exactly as the one it was taken from. The state
+        is copied, so it may be set on several atoms."""
+        if not isinstance(state, Mapping) or state.get("type") != self.name or \
+                not isinstance(state.get("attrs"), Mapping):
+            got = state.get("type") if isinstance(state, Mapping) else type(state).__name__
+            raise ValueError(f"not a state of a `{self.name}` atom (got {got!r})")
+        memo: dict[int, Any] = {id(OWN_GENERATOR): self.rng}
+        attrs = {k: copy.deepcopy(v, memo) for k, v in state["attrs"].items()}
+        for k in self._state_names():
+            if k not in attrs:
+                delattr(self, k)
+        for k, v in attrs.items():
+            setattr(self, k, v)
+        self.rng.bit_generator.state = copy.deepcopy(state["rng"])
+
+    def learned_registers(self) -> dict[str, Any]:
+        """What defines the individual, as values for ``reg`` lines of ``.mol`` text: numbers
+        and lists of numbers, under names declared in :attr:`registers`, which the
+        constructor reads back so that a new atom built with them behaves as this one has
+        learned to. Transient working state (e.g. a window of raw samples, the last command
+        held over NaN) has no place here; :meth:`get_state` carries it. Before the first step
+        an atom returns the registers it was given. The default: no learned registers."""
         return {}
+
+
+class _OwnGenerator:
+    """Stands, inside a taken state, for the atom's own generator (a singleton, also after a
+    pickle round trip)."""
+
+    def __reduce__(self) -> str:
+        return "OWN_GENERATOR"
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Any:
+        return memo.get(id(self), self)
+
+    def __repr__(self) -> str:
+        return "OWN_GENERATOR"
+
+
+OWN_GENERATOR = _OwnGenerator()
+
+
+def floats(v: Any) -> tuple[float, ...]:
+    """A number or an array as a flat tuple of Python floats (a register value)."""
+    return tuple(float(x) for x in np.ravel(v))
 
 
 def _show(v: Any) -> str:

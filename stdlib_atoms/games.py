@@ -150,6 +150,7 @@ class CompressionProgress(AtomType):
     outputs = (PortSpec("value", (), doc="bytes saved by the latest window vs the previous"),)
     roles = GAME
     summary = "improvement in compressed size of the recorded series (Schmidhuber 2006)"
+    config_attrs = ("_compress",)  # a closure made from the params by reset
 
     def reset(self) -> None:
         w = int(self.p["window"])

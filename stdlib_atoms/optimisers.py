@@ -197,6 +197,17 @@ def _import_cma() -> Any:
     return cma
 
 
+class _StandardNormal:
+    """cma's ``randn`` option drawing from the atom's generator: an object rather than a
+    closure, so that CMA-ES's internals pickle with the atom's state."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def __call__(self, *shape: int) -> np.ndarray:
+        return self.rng.standard_normal(shape)
+
+
 class CMAES(AtomType):
     """Covariance matrix adaptation evolution strategy (Hansen & Ostermeier 2001; the ``cma``
     package's ask/tell interface) as an online optimiser: each candidate of a generation is
@@ -237,8 +248,7 @@ class CMAES(AtomType):
         self._cand = x0.copy()
 
     def _randn(self) -> Callable[..., np.ndarray]:
-        rng = self.rng
-        return lambda *shape: rng.standard_normal(shape)
+        return _StandardNormal(self.rng)
 
     def _start(self, x0: np.ndarray) -> None:
         cma = _import_cma()

@@ -1,0 +1,146 @@
+"""Learned state is part of the individual (issue 8, point 5): for every registered atom type,
+``set_state(get_state())`` continues exactly as if never interrupted (also across a pickle
+round trip and onto an atom built with another seed), taking a state does not perturb the run,
+and ``learned_registers()`` are values that print, parse and check as the type's registers and
+that a new atom built with them reads back."""
+from __future__ import annotations
+
+import pickle
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from molc.dsl import nodes as n
+from molc.dsl.checker import check
+from molc.dsl.parser import parse
+from molc.dsl.printer import print_module
+from molc.stdlib_atoms.contract import AtomType
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import test_atoms as T  # noqa: E402  (the registry, fixtures and sample inputs of the contract)
+
+TYPES, ids = T.TYPES, T.ids
+#: steps before the state is taken, and after: enough for the windowed atoms to fit (FAST)
+BEFORE, AFTER = 70, 50
+#: further params of some types, so that their other algorithms are covered too
+VARIANTS = [("sensor", {"mode": "zscore"}), ("forward_model", {"algorithm": "lms"}),
+            ("hill_climber", {"integer": True, "low": 0.0, "high": 5.0, "size": 2}),
+            ("hill_climber", {"size": 3, "p_worse": 0.3}),
+            ("oscillator", {"shape": "noise", "size": 2}), ("accumulate", {"op": "path"}),
+            ("accumulate", {"op": "variance", "window": 7}), ("select", {"mode": "argmax"}),
+            ("mutual_information", {"estimator": "knn"})]
+CASES = [pytest.param(cls, {}, id=cls.name) for cls in TYPES] + [
+    pytest.param(T.REGISTRY[name], extra, id=name + "-" + "-".join(map(str, extra.values())))
+    for name, extra in VARIANTS]
+
+
+def _make(cls: type[AtomType], extra: dict, seed: int) -> AtomType:
+    return T.make(cls, np.random.default_rng(seed), {**T.params_for(cls), **extra})
+
+
+def _stream(cls: type[AtomType], n: int, seed: int) -> list[dict]:
+    """Sample inputs in which every seventh step holds NaN (the atoms' hold-last-value
+    state is then exercised too)."""
+    stream = T.input_stream(cls, n, seed=seed)
+    for i in range(3, n, 7):
+        for k in list(stream[i])[:1]:
+            stream[i][k] = float("nan")
+    return stream
+
+
+def _run_split(cls: type[AtomType], extra: dict, seed: int) -> tuple[AtomType, list]:
+    """An atom run for BEFORE steps, and the inputs that follow."""
+    stream = _stream(cls, BEFORE + AFTER, seed)
+    atom = _make(cls, extra, seed + 100)
+    T.run(atom, stream[:BEFORE])
+    return atom, stream[BEFORE:]
+
+
+def _same_runs(a: list, b: list) -> bool:
+    return len(a) == len(b) and all(T.same(x, y) for x, y in zip(a, b))
+
+
+@pytest.mark.parametrize(("cls", "extra"), CASES)
+def test_set_state_continues_exactly(cls: type[AtomType], extra: dict) -> None:
+    atom, rest = _run_split(cls, extra, seed=11)
+    state = pickle.loads(pickle.dumps(atom.get_state()))
+    restored = _make(cls, extra, 999)  # another seed: the state carries its generator's
+    T.run(restored, _stream(cls, 5, seed=12))  # and some history of its own, overwritten
+    restored.set_state(state)
+    a = T.run(atom, rest, t0=BEFORE)
+    b = T.run(restored, rest, t0=BEFORE)
+    assert _same_runs(a, b)
+    assert T.same(atom.learned_registers() or None, restored.learned_registers() or None)
+
+
+@pytest.mark.parametrize(("cls", "extra"), CASES)
+def test_taking_a_state_does_not_perturb_the_run(cls: type[AtomType], extra: dict) -> None:
+    stream = _stream(cls, BEFORE + AFTER, seed=13)
+    plain = T.run(_make(cls, extra, 14), stream)
+    watched = _make(cls, extra, 14)
+    outs = []
+    for i, inp in enumerate(stream):
+        watched.get_state()
+        outs.append(watched.step(inp, 0.01 * i))
+    assert _same_runs(plain, outs)
+
+
+@pytest.mark.parametrize(("cls", "extra"), CASES)
+def test_a_taken_state_is_independent_of_the_atom(cls: type[AtomType], extra: dict) -> None:
+    atom, rest = _run_split(cls, extra, seed=15)
+    state = atom.get_state()
+    frozen = pickle.dumps(state)
+    T.run(atom, rest, t0=BEFORE)  # the atom goes on learning; the state must not follow it
+    assert pickle.dumps(state) == frozen
+    one, two = _make(cls, extra, 1), _make(cls, extra, 2)
+    one.set_state(state)
+    T.run(one, rest, t0=BEFORE)  # setting a state copies it: a second atom starts from it too
+    two.set_state(state)
+    assert pickle.dumps(state) == frozen
+    again = _make(cls, extra, 3)
+    again.set_state(pickle.loads(frozen))
+    assert _same_runs(T.run(two, rest, t0=BEFORE), T.run(again, rest, t0=BEFORE))
+
+
+def test_a_state_of_another_type_is_refused() -> None:
+    sensor = T.make(T.REGISTRY["sensor"], np.random.default_rng(0))
+    delay = T.make(T.REGISTRY["delay"], np.random.default_rng(0))
+    with pytest.raises(ValueError, match="not a state of a `delay` atom"):
+        delay.set_state(sensor.get_state())
+    with pytest.raises(ValueError):
+        delay.set_state({"weights": [1.0]})
+
+
+# ---------------------------------------------------------------- registers in text
+
+def _module_with_registers(cls: type[AtomType], params: dict, regs: dict) -> n.Module:
+    """A one-atom molecule of ``cls`` with ``params``, holding ``regs`` as ``reg`` lines."""
+    params = tuple(n.Param(k, n.to_literal(v)) for k, v in params.items())
+    transfer: n.Transfer = n.ExprTransfer(n.Num(1.0)) if cls.name == "expr" else \
+        n.TypedTransfer(cls.name, params)
+    atom = n.Atom("a", transfer, outputs=(n.Output("value", "a/value"),) if cls.name == "expr"
+                  else (), registers=tuple(n.Register(k, n.to_literal(v)) for k, v in regs.items()))
+    kind = "game" if "actor" not in cls.roles else "actor"
+    return n.Module((n.Molecule(kind, "m", (atom,)),))
+
+
+@pytest.mark.parametrize(("cls", "extra"), CASES)
+def test_learned_registers_print_parse_check_and_read_back(cls: type[AtomType],
+                                                          extra: dict) -> None:
+    atom, _ = _run_split(cls, extra, seed=17)
+    regs = atom.learned_registers()
+    for name, v in regs.items():
+        assert cls.name == "expr" or cls.register_spec(name) is not None, name
+        flat = np.asarray(v, dtype=float)  # numbers and lists of numbers only
+        assert np.all(np.isfinite(flat))
+    module = _module_with_registers(cls, atom.p, regs)
+    back = parse(print_module(module))
+    assert back == module
+    about_registers = [d for d in check(back) if d.code in ("E0119", "E0104", "E0105")]
+    assert about_registers == []
+    given = {r.name: n.from_literal(r.value) for r in back.molecules[0].atoms[0].registers}
+    kw = {"evaluate": T.evaluate} if cls.name == "expr" else {}
+    fresh = cls(atom.p, np.random.default_rng(5), T.context_for(cls), given, **kw)
+    assert T.same(fresh.learned_registers() or None, regs or None)  # read back, unchanged
