@@ -14,7 +14,7 @@ import numpy as np
 
 from ._values import BIG, clipped, is_bad, ordered_extras, shaped, value, vector
 from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, RegisterSpec, _show,
-                       perturb)
+                       floats, perturb)
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -63,7 +63,9 @@ class ForwardModel(AtomType):
               PortSpec("command", None, optional=True, doc="the motor command sent"))
     outputs = (PortSpec("prediction", None, doc="predicted state at the next step"),
                PortSpec("error", (), optional=True, doc="squared error of the last prediction"))
-    registers = (RegisterSpec("weights", ParamKind.FLOATS, "regression weights, row-major"),)
+    registers = (RegisterSpec("weights", ParamKind.FLOATS, "regression weights, row-major"),
+                 RegisterSpec("covariance", ParamKind.FLOATS,
+                              "rls: the inverse correlation matrix P, row-major"))
     variadic_inputs = True
     summary = "online RLS/NLMS forward model: state[t+1] ~ W (state, command, extras)[t]"
 
@@ -97,6 +99,8 @@ class ForwardModel(AtomType):
         self._state_last: np.ndarray | None = None
         self._init_w = vector(self.initial_registers["weights"]) \
             if self.initial_registers.get("weights") else None
+        self._init_p = vector(self.initial_registers["covariance"]) \
+            if self.initial_registers.get("covariance") else None
 
     def _regressors(self, inputs: Mapping[str, Any], s: np.ndarray) -> np.ndarray:
         values = [inputs["command"]] if "command" in inputs else []
@@ -120,10 +124,12 @@ class ForwardModel(AtomType):
         return np.concatenate(parts)
 
     def _start(self, m: int, n: int) -> None:
-        W = np.zeros((m, n))
+        W, P = np.zeros((m, n)), np.eye(n) / RLS_DELTA
         if self._init_w is not None and self._init_w.size == m * n:
             W = self._init_w.reshape(m, n).copy()
-        self._W, self._P = W, np.eye(n) / RLS_DELTA
+            if self._init_p is not None and self._init_p.size == n * n:
+                P = self._init_p.reshape(n, n).copy()
+        self._W, self._P = W, P
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("state", math.nan)
@@ -191,9 +197,19 @@ class ForwardModel(AtomType):
             P *= RLS_MAX_TRACE / tr
         self._P = P
 
-    def state(self) -> dict[str, Any]:
-        w = () if self._W is None else tuple(float(v) for v in self._W.ravel())
-        return {"weights": w}
+    def learned_registers(self) -> dict[str, Any]:
+        """The weights and, for rls, the covariance P (the learning rate of each direction).
+        The regressors and prediction of the last step are transient: a model built from
+        these registers predicts at once but first learns at its second step."""
+        if self._W is None:  # not yet run: the registers it was given
+            out = {"weights": floats(self._init_w)} if self._init_w is not None else {}
+            if out and self._init_p is not None:
+                out["covariance"] = floats(self._init_p)
+            return out
+        out = {"weights": floats(self._W)}
+        if self.p["algorithm"] == "rls" and self._P is not None:
+            out["covariance"] = floats(self._P)
+        return out
 
 
 #: DLS damping mu in J^T (J J^T + mu I)^-1 (Wampler 1986; Nakamura & Hanafusa 1986)
@@ -276,9 +292,10 @@ class InverseModel(AtomType):
             delta *= MAX_STEP / norm
         return {"command": shaped(q + delta + noise, True)}
 
-    def state(self) -> dict[str, Any]:
-        j = () if self._J is None else tuple(float(v) for v in self._J.ravel())
-        return {"jacobian": j}
+    def learned_registers(self) -> dict[str, Any]:
+        """The learned Jacobian; the last transition (sensor and position) is transient."""
+        j = self._J if self._J is not None else self._init_j
+        return {} if j is None else {"jacobian": floats(j)}
 
 
 _ACTIVATIONS = {
@@ -296,7 +313,7 @@ class Network(AtomType):
 
     Weights are genotype: the ``weights`` param holds them row-major as (W1, b1, W2, b2). When it
     is empty (or the wrong length for the input width met at the first step) the missing weights
-    are drawn from the injected generator (W ~ N(0, 1/fan_in), b = 0); ``state()['weights']``
+    are drawn from the injected generator (W ~ N(0, 1/fan_in), b = 0); ``learned_registers()['weights']``
     returns the weights in use, so a dump can fix them in the molecule. A ``weights`` register
     overrides the param.
     """
@@ -370,9 +387,10 @@ class Network(AtomType):
             y = self._W2 @ act(self._W1 @ x + self._b1) + self._b2
         return {"value": shaped(y, True)}
 
-    def state(self) -> dict[str, Any]:
+    def learned_registers(self) -> dict[str, Any]:
+        """The weights in use (drawn at the first step when not given)."""
         w = self._w if self._w is not None else self._given
-        return {"weights": tuple(float(v) for v in w)}
+        return {"weights": floats(w)} if w.size else {}
 
 
 MODEL_TYPES = (ForwardModel, InverseModel, Network)

@@ -13,7 +13,7 @@ import numpy as np
 
 from ._values import BIG, clipped, scalar, shaped, vector
 from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, RegisterSpec, _show,
-                       perturb)
+                       floats, perturb)
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -64,7 +64,8 @@ class HillClimber(AtomType):
     loop such as Fig. 4's is non-stationary). Candidates are incumbent + N(0, sigma^2) clipped
     to [low, high]; with ``integer`` they are integers, incumbent +- max(1, |round(N(0,
     sigma^2))|) (for searching over indices, e.g. sensor-motor pairs, Fig. 7). The start point
-    is the ``params`` register, else uniform in [low, high] from the injected generator.
+    is the ``best`` register (the incumbent a dump carries), else the ``params`` register, else
+    uniform in [low, high] from the injected generator.
     ``settle`` > 0 ignores the rewards of the first ``settle`` ticks of every evaluation (a plant
     or a windowed measure that still reflects the previous parameters, e.g. Fig. 7's mutual
     information over a time window after the pair changed). ``accept_ties`` accepts a candidate
@@ -88,8 +89,9 @@ class HillClimber(AtomType):
     )
     inputs = (PortSpec("reward", ()),)
     outputs = (PortSpec("params", None, doc="scalar for size 1, else a vector of size"),)
-    registers = (RegisterSpec("params", ParamKind.FLOATS, "the candidate being evaluated"),
-                 RegisterSpec("best", ParamKind.FLOATS, "the best parameters so far"))
+    registers = (RegisterSpec("params", ParamKind.FLOATS, "the start point"),
+                 RegisterSpec("best", ParamKind.FLOATS, "the incumbent: the best parameters so "
+                              "far (a start point that overrides params)"))
     summary = "(1+1) stochastic hill climbing on a parameter vector, reward held over ticks"
 
     @classmethod
@@ -116,7 +118,7 @@ class HillClimber(AtomType):
         size = int(self.p["size"])
         lo, hi = self._lo, self._hi = _bounds(self.p)
         self._sigma, self._integer = float(self.p["sigma"]), bool(self.p["integer"])
-        init = self.initial_registers.get("params")
+        init = self.initial_registers.get("best") or self.initial_registers.get("params")
         if init:
             x = vector(init)
             x = np.concatenate([x, np.full(max(0, size - x.size), x[-1])])[:size]
@@ -185,9 +187,16 @@ class HillClimber(AtomType):
         out = self._out
         return {"params": out if type(out) is float else out.copy()}
 
-    def state(self) -> dict[str, Any]:
-        return {"params": tuple(float(v) for v in np.ravel(self._cand)),
-                "best": tuple(float(v) for v in np.ravel(self._best))}
+    def learned_registers(self) -> dict[str, Any]:
+        """The incumbent. The candidate under evaluation and its partial reward are transient:
+        a climber built from this register starts by scoring the incumbent afresh, as it does
+        after every rejected candidate. (The step size is the ``sigma`` param: it does not
+        adapt.)"""
+        return {"best": floats(self._best)}
+
+    def candidate(self) -> tuple[float, ...]:
+        """The parameters being written now (the incumbent, or a candidate under test)."""
+        return floats(self._cand)
 
 
 def _import_cma() -> Any:
@@ -215,7 +224,10 @@ class CMAES(AtomType):
     is told to CMA-ES. Bounds [low, high] by cma's boundary transformation; sampling uses the
     injected generator (cma's ``randn`` option), never NumPy's global state. When CMA-ES meets a
     stopping criterion it restarts from its best point. Starts from the ``mean`` register or the
-    centre of [low, high]."""
+    centre of [low, high], with the step size of the ``step`` register or ``sigma``. The
+    covariance matrix, evolution paths and the generation under test are transient (carried by
+    ``get_state``, not by text): CMA-ES built from the registers starts a new run at the learned
+    mean and step size, with an isotropic covariance."""
 
     name = "cmaes"
     params = (
@@ -230,7 +242,8 @@ class CMAES(AtomType):
     )
     inputs = (PortSpec("reward", ()),)
     outputs = (PortSpec("params", None, doc="a vector of size"),)
-    registers = (RegisterSpec("mean", ParamKind.FLOATS, "initial / current distribution mean"),)
+    registers = (RegisterSpec("mean", ParamKind.FLOATS, "initial / current distribution mean"),
+                 RegisterSpec("step", ParamKind.FLOAT, "initial / current overall step size"))
     summary = "CMA-ES (Hansen) ask/tell over a parameter vector, each candidate held for ticks"
 
     def reset(self) -> None:
@@ -241,6 +254,9 @@ class CMAES(AtomType):
         x0 = np.clip(np.concatenate([x0, np.full(max(0, size - x0.size), x0[-1])])[:size], lo, hi)
         self._es: Any = None
         self._x0 = x0
+        step = self.initial_registers.get("step")
+        self._sigma0 = float(step) if isinstance(step, (int, float)) and not \
+            isinstance(step, bool) and 0.0 < step < math.inf else float(self.p["sigma"])
         self._queue: list[np.ndarray] = []
         self._scores: list[float] = []
         self._i = 0
@@ -261,7 +277,7 @@ class CMAES(AtomType):
             opts["popsize"] = max(2, int(self.p["popsize"]))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            self._es = cma.CMAEvolutionStrategy(list(x0), float(self.p["sigma"]), opts)
+            self._es = cma.CMAEvolutionStrategy(list(x0), self._sigma0, opts)
             self._queue = [np.asarray(x, dtype=float) for x in self._es.ask()]
         self._scores, self._i = [], 0
         self._cand = self._queue[0]
@@ -289,9 +305,11 @@ class CMAES(AtomType):
         self._held.emitted = True
         return {"params": shaped(self._cand, False)}
 
-    def state(self) -> dict[str, Any]:
-        mean = self._x0 if self._es is None else np.asarray(self._es.mean)
-        return {"mean": tuple(float(v) for v in mean)}
+    def learned_registers(self) -> dict[str, Any]:
+        """The distribution's mean and overall step size."""
+        if self._es is None:
+            return {"mean": floats(self._x0), "step": self._sigma0}
+        return {"mean": floats(self._es.mean), "step": float(self._es.sigma)}
 
 
 #: the most states a Q table stores (unseen states beyond it read as zeros)
@@ -303,7 +321,11 @@ class QLearning(AtomType):
     component into ``bins`` equal cells of [low, high]: on each tick the reward read is credited
     to the previous (state, action): Q(s,a) += alpha (r + gamma max_a' Q(s',a') - Q(s,a)); the
     next action is epsilon-greedy (ties broken at random from the injected generator). The
-    action index a in 0..actions-1 is written as -1 + 2a/(actions-1), ready for a motor atom."""
+    action index a in 0..actions-1 is written as -1 + 2a/(actions-1), ready for a motor atom.
+    The Q table is carried by two registers: ``states`` lists the cells of each visited state
+    (one number per state component) and ``values`` its Q values (``actions`` per state), in
+    the order the states were first visited. The last (state, action), awaiting its reward, is
+    transient."""
 
     name = "q_learning"
     params = (
@@ -317,12 +339,29 @@ class QLearning(AtomType):
     )
     inputs = (PortSpec("state", None), PortSpec("reward", ()))
     outputs = (PortSpec("action", (), doc="action index mapped to [-1, 1]"),)
+    registers = (RegisterSpec("states", ParamKind.FLOATS, "cells of the visited states, flat"),
+                 RegisterSpec("values", ParamKind.FLOATS, "their Q values, actions per state"))
     summary = "tabular epsilon-greedy Q-learning (Watkins 1989) over a binned state"
 
     def reset(self) -> None:
         self._q: dict[tuple[int, ...], np.ndarray] = {}
         self._prev: tuple[tuple[int, ...], int] | None = None
         self._last_key: tuple[int, ...] | None = None
+        self._read_table()
+
+    def _read_table(self) -> None:
+        """The Q table of the ``states`` and ``values`` registers, when they agree in size."""
+        cells = self.initial_registers.get("states") or ()
+        values = self.initial_registers.get("values") or ()
+        n, bins = int(self.p["actions"]), int(self.p["bins"])
+        rows = len(values) // n
+        if not rows or len(values) != rows * n or len(cells) % rows or not len(cells):
+            return
+        d = len(cells) // rows
+        for i in range(min(rows, MAX_STATES)):
+            key = tuple(int(min(max(c, 0), bins - 1)) for c in cells[i * d:(i + 1) * d])
+            row = np.array(values[i * n:(i + 1) * n], dtype=float)
+            self._q[key] = np.clip(np.nan_to_num(row), -BIG, BIG)
 
     def _key(self, raw: Any) -> tuple[int, ...]:
         x = vector(raw, math.nan)
@@ -366,8 +405,14 @@ class QLearning(AtomType):
         self._prev = (key, a)
         return {"action": -1.0 + 2.0 * a / (n - 1)}
 
-    def state(self) -> dict[str, Any]:
-        return {"states": len(self._q)}
+    def learned_registers(self) -> dict[str, Any]:
+        """The Q table (see the class doc)."""
+        if not self._q:
+            return {}
+        d = len(self._last_key if self._last_key is not None else next(iter(self._q)))
+        keys = [key for key in self._q if len(key) == d]  # states of the current width
+        return {"states": tuple(float(c) for key in keys for c in key),
+                "values": tuple(float(v) for key in keys for v in self._q[key])}
 
 
 OPTIMISER_TYPES = (HillClimber, CMAES, QLearning)

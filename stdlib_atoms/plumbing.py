@@ -16,7 +16,8 @@ import numpy as np
 
 from ._values import (BIG, FloatWindow, clipped, is_bad, like, ordered_extras, out, scalar,
                       shaped, value, vector)
-from .contract import AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec, _show, perturb
+from .contract import (AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
+                       RegisterSpec, _show, floats, perturb)
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -79,8 +80,10 @@ class Expr(AtomType):
         self._last = result
         return dict.fromkeys(self._names, result)
 
-    def state(self) -> dict[str, Any]:
-        return dict(self._vars)
+    def learned_registers(self) -> dict[str, Any]:
+        """The registers the expression reads: it never changes them (its last value, held
+        when the expression fails, is transient)."""
+        return {k: v if isinstance(v, float) else floats(v) for k, v in self._vars.items()}
 
 
 class Sensor(AtomType):
@@ -96,6 +99,9 @@ class Sensor(AtomType):
     )
     inputs = (PortSpec("x", None, doc="a sensor key (scalar or vector)"),)
     outputs = (PortSpec("value", None, doc="same shape as x"),)
+    registers = (RegisterSpec("count", ParamKind.INT, "zscore: readings seen"),
+                 RegisterSpec("mean", ParamKind.FLOATS, "zscore: running mean per component"),
+                 RegisterSpec("m2", ParamKind.FLOATS, "zscore: running sum of squared deviations"))
     summary = "pass-through / affine / online z-score (Welford) normalisation of a sensor"
 
     def reset(self) -> None:
@@ -106,6 +112,19 @@ class Sensor(AtomType):
         self._n = 0
         self._mean: float | np.ndarray | None = None
         self._m2: float | np.ndarray | None = None
+        self._read_statistics()
+
+    def _read_statistics(self) -> None:
+        """Welford's statistics from the registers (all three, of one width), if given."""
+        r = self.initial_registers
+        count, mean, m2 = r.get("count"), r.get("mean"), r.get("m2")
+        if not (isinstance(count, int) and count > 0 and mean and m2 and len(mean) == len(m2)):
+            return
+        self._n = count
+        if len(mean) == 1:
+            self._mean, self._m2 = float(mean[0]), float(m2[0])
+        else:
+            self._mean, self._m2 = vector(mean), vector(m2)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("x", math.nan)
@@ -165,8 +184,12 @@ class Sensor(AtomType):
             z = np.where(std > 1e-12, (x - mean) / np.where(std > 1e-12, std, 1.0), 0.0)
         return p["scale"] * z + p["offset"]
 
-    def state(self) -> dict[str, Any]:
-        return {"n": self._n}
+    def learned_registers(self) -> dict[str, Any]:
+        """zscore: the running statistics (count, mean, m2); the last reading, held over NaN,
+        is transient. Other modes learn nothing."""
+        if self._mode != "zscore" or self._n == 0 or self._mean is None:
+            return {}
+        return {"count": self._n, "mean": floats(self._mean), "m2": floats(self._m2)}
 
 
 class Motor(AtomType):
@@ -266,8 +289,6 @@ class Motor(AtomType):
             out[key] = target
         return out
 
-    def state(self) -> dict[str, Any]:
-        return {"targets": tuple(float(v) for v in self._last)}
 
 
 class Constant(AtomType):
@@ -518,10 +539,6 @@ class Accumulate(AtomType):
         dt = self._times[-1] - self._times[0] if w > 0 else self._t_last - self._t_first
         return out(delta / dt) if dt > 0 else 0.0
 
-    def state(self) -> dict[str, Any]:
-        return {"n": self._n}
-
-
 #: the ops of ``accumulate`` that are an elementwise statistic of the samples
 _STATS = frozenset({"sum", "mean", "min", "max", "variance"})
 
@@ -651,8 +668,6 @@ class Select(AtomType):
             self._chosen = int(np.argmax(scores))
         return {"value": value(inputs[names[self._chosen]]), "chosen": float(self._chosen)}
 
-    def state(self) -> dict[str, Any]:
-        return {"chosen": self._chosen}
 
 
 class SquaredError(AtomType):

@@ -15,7 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._values import is_bad, seed_from, shaped, vector
-from .contract import AtomType, ParamKind, ParamSpec, PortSpec
+from .contract import AtomType, ParamKind, ParamSpec, PortSpec, RegisterSpec, floats
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -23,7 +23,9 @@ F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 class _Window(AtomType):
     """Shared bookkeeping: a bounded buffer of the last ``window`` finite input vectors (NaN
     components hold the previous sample's value) and a count of samples since the last fit.
-    A change of input width restarts the buffer."""
+    A change of input width restarts the buffer. The buffer is transient working state (raw
+    samples have no place in text): a model restored from its registers refits on a buffer it
+    fills afresh."""
 
     inputs = (PortSpec("x", None, doc="a vector (or scalar) sample"),)
 
@@ -56,6 +58,13 @@ class _Window(AtomType):
         """The buffered samples as an (n, dim) array."""
         return np.array(self._buf)
 
+    def _registered(self, *names: str) -> list[np.ndarray] | None:
+        """The registers ``names`` as arrays, or None unless every one is given non-empty."""
+        got = [self.initial_registers.get(name) for name in names]
+        if not all(isinstance(g, (tuple, list)) and len(g) for g in got):
+            return None
+        return [np.array(g, dtype=float) for g in got]
+
 
 
 
@@ -73,8 +82,9 @@ class KMeans(_Window):
     initialisation on the first fit, made once max(k, batch) samples are in; ``random_state``
     from the injected generator), so that the
     centres track k-means on the recent window. Outputs the nearest centre's index as ``label``
-    (0 before the first fit) and that centre as ``centre``. Specific mutation: the default (k,
-    window or batch by one step)."""
+    (0 before the first fit) and that centre as ``centre``. The ``centres`` register (k x dim,
+    row-major) gives the centres to start from: they label samples at once and initialise the
+    first fit. Specific mutation: the default (k, window or batch by one step)."""
 
     name = "kmeans"
     params = (ParamSpec("k", I, 3, 1, 32, doc="clusters"),
@@ -82,7 +92,20 @@ class KMeans(_Window):
               ParamSpec("batch", I, 20, 1, 10000, doc="ticks between partial fits"))
     outputs = (PortSpec("label", (), doc="index of the nearest centre"),
                PortSpec("centre", None, optional=True, doc="the nearest centre"))
+    registers = (RegisterSpec("centres", ParamKind.FLOATS, "cluster centres, k x dim row-major"),)
     summary = "online k-means (MiniBatchKMeans.partial_fit over a sliding window)"
+
+    def reset(self) -> None:
+        super().reset()
+        self._start: np.ndarray | None = None  # centres from the register, until the first fit
+        got = self._registered("centres")
+        k = int(self.p["k"])
+        if got is not None and got[0].size % k == 0 and np.all(np.isfinite(got[0])):
+            self._start = got[0].reshape(k, -1)
+            self._dim = self._start.shape[1]
+
+    def _restart(self) -> None:
+        self._start = None
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
@@ -92,38 +115,75 @@ class KMeans(_Window):
         if len(self._buf) >= first and (due or self._model is None):
             from sklearn.cluster import MiniBatchKMeans
             if self._model is None:
+                init: Any = "k-means++" if self._start is None else self._start
                 self._model = MiniBatchKMeans(n_clusters=k, random_state=seed_from(self.rng),
-                                              n_init=3, batch_size=max(k, 64))
+                                              n_init=3 if self._start is None else 1,
+                                              batch_size=max(k, 64), init=init)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 self._model.partial_fit(self.data())
             self._since = 0
-        if self._model is None:
+        if self._model is None and self._start is None:
             return {"label": 0.0, "centre": shaped(x, True)}
-        centres = self._model.cluster_centers_
+        centres = self._model.cluster_centers_ if self._model is not None else self._start
         i = int(np.argmin(np.sum((centres - x) ** 2, axis=1)))
         return {"label": float(i), "centre": shaped(centres[i], True)}
 
     def centres(self) -> np.ndarray | None:
         """The current cluster centres (k x dim), or None before the first fit."""
-        return None if self._model is None else np.array(self._model.cluster_centers_)
+        if self._model is None:
+            return None if self._start is None else self._start.copy()
+        return np.array(self._model.cluster_centers_)
 
-    def state(self) -> dict[str, Any]:
+    def learned_registers(self) -> dict[str, Any]:
+        """The centres (the per-centre counts that set MiniBatchKMeans's step are transient)."""
         c = self.centres()
-        return {"centres": () if c is None else tuple(float(v) for v in c.ravel())}
+        return {} if c is None else {"centres": floats(c)}
 
 
 class PCA(_Window):
     """Online principal component analysis: scikit-learn's ``IncrementalPCA`` (Ross et al. 2008)
     updated with ``partial_fit`` on each full window of ``window`` new samples (the first fit once
     ``window`` samples are in); outputs the projection of x on the leading ``components``
-    (clamped to the input width), zeros before the first fit."""
+    (clamped to the input width), zeros before the first fit. The registers carry the fitted
+    model (mean, components, per-feature variance, singular values, samples seen), so a PCA
+    built from them projects at once and goes on updating the same model."""
 
     name = "pca"
     params = (ParamSpec("components", I, 1, 1, 16),
               ParamSpec("window", I, 200, 10, 10000, doc="samples per partial fit"))
     outputs = (PortSpec("value", None, doc="projection (scalar for 1 component)"),)
+    registers = (RegisterSpec("mean", ParamKind.FLOATS, "per-feature mean"),
+                 RegisterSpec("components", ParamKind.FLOATS, "principal axes, row-major"),
+                 RegisterSpec("variance", ParamKind.FLOATS, "per-feature variance"),
+                 RegisterSpec("singular_values", ParamKind.FLOATS, "one per component"),
+                 RegisterSpec("samples", ParamKind.INT, "samples seen"))
     summary = "incremental PCA (IncrementalPCA.partial_fit on each window)"
+
+    def reset(self) -> None:
+        super().reset()
+        got = self._registered("mean", "components", "variance", "singular_values")
+        seen = self.initial_registers.get("samples")
+        if got is None or not isinstance(seen, int) or isinstance(seen, bool) or seen < 1:
+            return
+        mean, comps, var, sv = got
+        d, c = mean.size, sv.size
+        if comps.size != c * d or var.size != d or c > d or \
+                not all(np.all(np.isfinite(a)) for a in got):
+            return
+        from sklearn.decomposition import IncrementalPCA
+        m = IncrementalPCA(n_components=c)
+        m.mean_, m.components_, m.var_, m.singular_values_ = mean, comps.reshape(c, d), var, sv
+        m.n_samples_seen_, m.n_components_, m.n_features_in_ = seen, c, d
+        self._model, self._dim = m, d
+
+    def learned_registers(self) -> dict[str, Any]:
+        m = self._model
+        if m is None or not hasattr(m, "components_"):
+            return {}
+        return {"mean": floats(m.mean_), "components": floats(m.components_),
+                "variance": floats(m.var_), "singular_values": floats(m.singular_values_),
+                "samples": int(m.n_samples_seen_)}
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
@@ -154,13 +214,16 @@ class ICA(_Window):
     ``every`` ticks (first fit once the window is full), seeded from the injected generator.
     Successive fits are matched to the previous one by absolute correlation of the unmixing rows
     (Hungarian method) and sign-aligned, so each output keeps tracking the same source. Outputs
-    the estimated sources for x (zeros before the first fit)."""
+    the estimated sources for x (zeros before the first fit). The ``unmixing`` (components x
+    dim, row-major) and ``mean`` registers give the fit to start from."""
 
     name = "ica"
     params = (ParamSpec("components", I, 2, 1, 16),
               ParamSpec("window", I, 200, 10, 10000, doc="samples fitted"),
               ParamSpec("every", I, 50, 1, 10000, doc="ticks between refits"))
     outputs = (PortSpec("value", None, doc="estimated sources (scalar for 1 component)"),)
+    registers = (RegisterSpec("unmixing", ParamKind.FLOATS, "components x dim, row-major"),
+                 RegisterSpec("mean", ParamKind.FLOATS, "the mean removed before unmixing"))
     summary = "FastICA refitted on a sliding window, sources kept in a consistent order/sign"
 
     def _restart(self) -> None:
@@ -170,6 +233,16 @@ class ICA(_Window):
     def reset(self) -> None:
         super().reset()
         self._restart()
+        got = self._registered("unmixing", "mean")
+        if got is not None and got[0].size % got[1].size == 0 and \
+                np.all(np.isfinite(got[0])) and np.all(np.isfinite(got[1])):
+            self._W, self._mean = got[0].reshape(-1, got[1].size), got[1]
+            self._dim = got[1].size
+
+    def learned_registers(self) -> dict[str, Any]:
+        if self._W is None or self._mean is None:
+            return {}
+        return {"unmixing": floats(self._W), "mean": floats(self._mean)}
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
@@ -217,7 +290,9 @@ class GaussianMixture(_Window):
     warm-started from the previous fit, components matched to the previous means (Hungarian
     method) so labels stay stable. Outputs the most probable component as ``label`` and log p(x)
     as ``loglik`` (computed from the fitted weights, means and Cholesky factors of the
-    precisions, without sklearn's per-call overhead)."""
+    precisions, without sklearn's per-call overhead). The ``weights``, ``means`` (k x dim) and
+    ``covariances`` (k x dim x dim) registers give the mixture to start from (labels at once,
+    and the warm start of the first refit)."""
 
     name = "gaussian_mixture"
     params = (ParamSpec("k", I, 2, 1, 16, doc="components"),
@@ -225,6 +300,9 @@ class GaussianMixture(_Window):
               ParamSpec("every", I, 50, 1, 10000, doc="ticks between refits"))
     outputs = (PortSpec("label", (), doc="most probable component"),
                PortSpec("loglik", (), optional=True, doc="log density of x under the mixture"))
+    registers = (RegisterSpec("weights", ParamKind.FLOATS, "mixing weights, one per component"),
+                 RegisterSpec("means", ParamKind.FLOATS, "component means, k x dim row-major"),
+                 RegisterSpec("covariances", ParamKind.FLOATS, "k x dim x dim, row-major"))
     summary = "Gaussian mixture (EM) refitted on a sliding window, stable labels"
 
     def _restart(self) -> None:
@@ -234,6 +312,47 @@ class GaussianMixture(_Window):
     def reset(self) -> None:
         super().reset()
         self._restart()
+        got = self._registered("weights", "means", "covariances")
+        k = int(self.p["k"])
+        if got is None or got[0].size != k or got[1].size % k or np.any(got[0] <= 0.0) or \
+                not all(np.all(np.isfinite(a)) for a in got):
+            return
+        d = got[1].size // k
+        if got[2].size != k * d * d:
+            return
+        self._model = self._mixture(got[0], got[1].reshape(k, d), got[2].reshape(k, d, d))
+        if self._model is not None:
+            self._dim, self._order, self._means = d, np.arange(k), self._model.means_
+
+    def _mixture(self, weights: np.ndarray, means: np.ndarray,
+                 covs: np.ndarray) -> Any:
+        """A fitted, warm-startable sklearn mixture with these parameters (None when a
+        covariance is not positive definite)."""
+        from sklearn.mixture import GaussianMixture as SkGMM
+        k, d = means.shape
+        try:
+            chol = np.linalg.cholesky(covs)
+        except np.linalg.LinAlgError:
+            return None
+        eye = np.eye(d)
+        prec_chol = np.stack([np.linalg.solve(c, eye).T for c in chol])  # as sklearn computes
+        # warm-started, the mixture never initialises: its seed is never used (no draw here)
+        model = SkGMM(n_components=k, covariance_type="full", reg_covar=1e-6, random_state=0,
+                      warm_start=True, max_iter=100)
+        model.weights_, model.means_, model.covariances_ = weights, means, covs
+        model.precisions_cholesky_ = prec_chol
+        model.precisions_ = prec_chol @ np.transpose(prec_chol, (0, 2, 1))
+        model.converged_, model.n_iter_, model.lower_bound_ = True, 0, -np.inf
+        model.n_features_in_ = d
+        return model
+
+    def learned_registers(self) -> dict[str, Any]:
+        """The mixture, its components in label order."""
+        m, o = self._model, self._order
+        if m is None or o is None:
+            return {}
+        return {"weights": floats(m.weights_[o]), "means": floats(m.means_[o]),
+                "covariances": floats(m.covariances_[o])}
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)

@@ -46,7 +46,11 @@ def _stream(cls: type[AtomType], n: int, seed: int) -> list[dict]:
     stream = T.input_stream(cls, n, seed=seed)
     for i in range(3, n, 7):
         for k in list(stream[i])[:1]:
-            stream[i][k] = float("nan")
+            v = stream[i][k]
+            if isinstance(v, np.ndarray):  # one component lost: the width stays
+                v = v.copy()
+                v[0] = np.nan
+            stream[i][k] = v if isinstance(v, np.ndarray) else float("nan")
     return stream
 
 
@@ -144,3 +148,108 @@ def test_learned_registers_print_parse_check_and_read_back(cls: type[AtomType],
     kw = {"evaluate": T.evaluate} if cls.name == "expr" else {}
     fresh = cls(atom.p, np.random.default_rng(5), T.context_for(cls), given, **kw)
     assert T.same(fresh.learned_registers() or None, regs or None)  # read back, unchanged
+
+
+# ---------------------------------------------------------------- what the registers restore
+
+def _from_registers(atom: AtomType, seed: int = 5) -> AtomType:
+    """A new atom of the same type and params, built with ``atom``'s learned registers."""
+    cls = type(atom)
+    kw = {"evaluate": T.evaluate} if cls.name == "expr" else {}
+    return cls(atom.p, np.random.default_rng(seed), T.context_for(cls),
+               atom.learned_registers(), **kw)
+
+
+@pytest.mark.parametrize(("name", "extra", "exact"), [
+    ("network", {}, AFTER), ("sensor", {"mode": "zscore"}, AFTER),
+    # the windowed learners until their next refit, which sees a buffer filled afresh
+    ("kmeans", {}, 1), ("pca", {}, 1), ("ica", {}, 1), ("gaussian_mixture", {}, 1)])
+def test_registers_restore_what_was_learned(name: str, extra: dict, exact: int) -> None:
+    cls = T.REGISTRY[name]
+    stream = T.input_stream(cls, BEFORE + AFTER, seed=21)
+    atom = _make(cls, extra, 22)
+    T.run(atom, stream[:BEFORE])
+    assert atom.learned_registers()
+    restored = _from_registers(atom)
+    a = T.run(atom, stream[BEFORE:BEFORE + exact], t0=BEFORE)
+    b = T.run(restored, stream[BEFORE:BEFORE + exact], t0=BEFORE)
+    assert _same_runs(a, b)
+    untrained = T.run(_make(cls, extra, 23), stream[BEFORE:BEFORE + exact], t0=BEFORE)
+    assert not _same_runs(a, untrained)  # so the registers carried something
+
+
+def test_a_forward_model_from_its_registers_predicts_at_once() -> None:
+    cls = T.REGISTRY["forward_model"]
+    rng = np.random.default_rng(0)
+    A = np.array([[0.9, 0.2], [-0.1, 0.8]])
+    B = np.array([0.5, -0.3])
+
+    def steps(model: AtomType, n: int, s: np.ndarray) -> list[float]:
+        errors = []
+        for _ in range(n):
+            u = float(rng.normal())
+            out = model.step({"state": s, "command": u}, 0.0)
+            s = A @ s + B * u + 0.01 * rng.normal(size=2)
+            errors.append(float(np.sum((out["prediction"] - s) ** 2)))
+        return errors
+
+    learnt = T.make(cls, np.random.default_rng(1))
+    steps(learnt, 300, np.zeros(2))
+    regs = learnt.learned_registers()
+    assert len(regs["weights"]) == 2 * 4 and len(regs["covariance"]) == 4 * 4
+    restored, fresh = _from_registers(learnt), T.make(cls, np.random.default_rng(1))
+    s0 = np.array([0.3, -0.2])
+    assert np.mean(steps(restored, 5, s0)) < 0.01 * np.mean(steps(fresh, 5, s0))
+
+
+def test_a_hill_climber_from_its_registers_starts_at_the_incumbent() -> None:
+    cls = T.REGISTRY["hill_climber"]
+    climber = T.make(cls, np.random.default_rng(3), cls.with_defaults({"size": 3, "hold": 1}))
+    target = np.array([0.5, -0.25, 0.1])
+    x = climber.step({}, 0.0)["params"]
+    for i in range(300):
+        x = climber.step({"reward": -float(np.sum((x - target) ** 2))}, 0.01 * i)["params"]
+    best = climber.learned_registers()["best"]
+    assert np.allclose(best, target, atol=0.1)
+    again = _from_registers(climber)
+    assert tuple(again.step({}, 0.0)["params"]) == best
+    # an older molecule's `params` register is still a start point; `best` overrides it
+    start = cls(climber.p, np.random.default_rng(4), registers={"params": (0.1, 0.2, 0.3)})
+    assert start.candidate() == (0.1, 0.2, 0.3)
+    both = cls(climber.p, np.random.default_rng(4),
+               registers={"params": (0.1, 0.2, 0.3), "best": best})
+    assert both.candidate() == best
+
+
+def test_a_q_table_from_its_registers_acts_greedily_the_same() -> None:
+    cls = T.REGISTRY["q_learning"]
+    params = cls.with_defaults({"epsilon": 0.3, "actions": 4, "bins": 4})
+    agent = T.make(cls, np.random.default_rng(8), params)
+    rng = np.random.default_rng(9)
+    for i in range(500):
+        s = rng.uniform(-1, 1, 2)
+        agent.step({"state": s, "reward": float(-abs(s[0]))}, 0.01 * i)
+    regs = agent.learned_registers()
+    assert len(regs["values"]) == 4 * len(regs["states"]) // 2 > 0
+    greedy = cls(dict(params, epsilon=0.0), np.random.default_rng(1), registers=regs)
+    original = cls(dict(params, epsilon=0.0), np.random.default_rng(1))
+    original.set_state(agent.get_state())
+    original.p["epsilon"] = 0.0  # the same table, without exploration
+    assert T.same(greedy.learned_registers(), regs)
+    probes = [{"state": rng.uniform(-1, 1, 2), "reward": float("nan")} for _ in range(40)]
+    assert _same_runs(T.run(greedy, probes), T.run(original, probes))
+
+
+def test_cmaes_from_its_registers_resumes_at_the_learned_mean_and_step() -> None:
+    cls = T.REGISTRY["cmaes"]
+    params = cls.with_defaults({"size": 3, "hold": 1, "goal": "min"})
+    es = T.make(cls, np.random.default_rng(0), params)
+    target = np.array([0.3, -0.5, 0.1])
+    x = es.step({}, 0.0)["params"]
+    for i in range(600):
+        x = es.step({"reward": float(np.sum((x - target) ** 2))}, 0.01 * i)["params"]
+    regs = es.learned_registers()
+    assert np.allclose(regs["mean"], target, atol=0.05) and regs["step"] < params["sigma"]
+    again = _from_registers(es)
+    candidates = np.array([again.step({"reward": 0.0}, 0.0)["params"] for _ in range(30)])
+    assert np.all(np.abs(candidates - target) < 10 * regs["step"] + 0.05)

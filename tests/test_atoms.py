@@ -161,7 +161,7 @@ def test_step_gives_well_shaped_finite_outputs(cls: type[AtomType]) -> None:
         assert hasattr(atom, "fired")
     elif any(not p.optional for p in cls.outputs) or cls.implicit_writes(atom.p):
         assert written, "never wrote an output"
-    assert isinstance(atom.state(), dict)
+    assert isinstance(atom.learned_registers(), dict)
 
 
 @pytest.mark.parametrize("cls", TYPES, ids=ids)
@@ -285,7 +285,7 @@ def test_network_mutation_is_gaussian_on_every_weight() -> None:
     cls = REGISTRY["network"]
     atom = make(cls, np.random.default_rng(0), cls.with_defaults({"hidden": 4}))
     atom.step({"a": 0.5, "b": np.array([0.1, -0.2])}, 0.0)
-    w = atom.state()["weights"]
+    w = atom.learned_registers()["weights"]
     assert len(w) == cls.weight_count(3, 4, 1)
     m = cls.mutate({"hidden": 4, "weights": w, "sigma": 0.1}, np.random.default_rng(1))
     diff = np.array(m.params["weights"]) - np.array(w)

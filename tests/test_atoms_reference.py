@@ -218,7 +218,7 @@ def test_hill_climber_reaches_the_optimum_of_a_smooth_function() -> None:
         x = hc.step({"reward": math.nan}, 0.0)["params"]
         for t in range(400):
             x = hc.step({"reward": f(x)}, 0.01 * t)["params"]
-        assert hc.state()["best"][0] == pytest.approx(0.37, abs=0.03)
+        assert hc.learned_registers()["best"][0] == pytest.approx(0.37, abs=0.03)
 
 
 def test_hill_climber_minimises_and_searches_integers() -> None:
@@ -227,7 +227,7 @@ def test_hill_climber_minimises_and_searches_integers() -> None:
     target = np.array([0.5, -1.0, 1.5])
     for t in range(3000):
         x = hc.step({"reward": float(np.sum((x - target) ** 2))}, 0.01 * t)["params"]
-    assert np.allclose(hc.state()["best"], target, atol=0.1)
+    assert np.allclose(hc.learned_registers()["best"], target, atol=0.1)
     # integer search over indices 0..6 (e.g. sensor-motor pairs) finds the best index
     scores = [0.1, 0.3, 0.2, 0.05, 0.9, 0.4, 0.0]
     hi = atom("hill_climber", seed=2, integer=True, low=0, high=6, sigma=1.0, hold=1)
@@ -237,7 +237,7 @@ def test_hill_climber_minimises_and_searches_integers() -> None:
         assert float(i).is_integer() and 0 <= i <= 6
         seen.add(i)
         i = hi.step({"reward": scores[int(i)]}, 0.01 * t)["params"]
-    assert hi.state()["best"] == (4.0,)
+    assert hi.learned_registers()["best"] == (4.0,)
 
 
 def test_cmaes_finds_the_optimum() -> None:
@@ -246,7 +246,7 @@ def test_cmaes_finds_the_optimum() -> None:
     x = cm.step({}, 0.0)["params"]
     for t in range(1500):
         x = cm.step({"reward": float(np.sum((x - target) ** 2))}, 0.01 * t)["params"]
-    assert np.allclose(cm.state()["mean"], target, atol=0.02)
+    assert np.allclose(cm.learned_registers()["mean"], target, atol=0.02)
 
 
 def test_q_learning_learns_the_rewarded_action_per_state() -> None:
@@ -321,5 +321,5 @@ def test_fig5_inverse_model_centres_the_object() -> None:
         dist.append(float(np.linalg.norm(image)))
     assert dist[0] > 0.8
     assert np.mean(dist[-100:]) < 0.1
-    learned = np.array(inv.state()["jacobian"]).reshape(2, 2)
+    learned = np.array(inv.learned_registers()["jacobian"]).reshape(2, 2)
     assert np.allclose(learned, J, atol=0.3)

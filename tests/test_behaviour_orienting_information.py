@@ -80,9 +80,9 @@ def test_hill_climber_settle_and_ties() -> None:
         hc = _atom("hill_climber", seed=1, integer=True, low=0, high=19, hold=1,
                    accept_ties=ties)
         seen = {float(hc.step({"reward": 0.0}, 0.0)["params"]) for _ in range(200)}
-        best = hc.state()["best"]
+        best = hc.learned_registers()["best"]
         hc2 = _atom("hill_climber", seed=1, integer=True, low=0, high=19, hold=1)
-        start = hc2.state()["best"]
+        start = hc2.learned_registers()["best"]
         assert (best != start) is moves and len(seen) > 1
 
 
@@ -181,7 +181,7 @@ def _information(seed: int) -> dict[str, object]:
         trial = runner.run_trial(MI_SECONDS)
     finally:
         body.close()
-    climber = runner.p.atom("sensorimotor_information.choose").instance.state()
+    climber = runner.p.atom("sensorimotor_information.choose").instance.learned_registers()
     data = np.array(rows)
     series = {k: data[:, i] for i, k in enumerate(keys)}
     return {"best": int(climber["best"][0]), "mi": _pair_information(series),

@@ -166,8 +166,9 @@ def test_compiler_initiators_and_rngs():
     assert [prog.atoms[i].id for i in prog.initiators] == ["reacting_to_resistance.angle"]
     climb = prog.atom("reacting_to_resistance.climb")
     again = _program((ROOT / "molecules/reacting_to_resistance.mol").read_text(), body="nao")
-    assert np.array_equal(climb.instance.state()["params"],
-                          again.atom("reacting_to_resistance.climb").instance.state()["params"])
+    other = again.atom("reacting_to_resistance.climb").instance
+    assert np.array_equal(climb.instance.learned_registers()["best"],
+                          other.learned_registers()["best"])
 
 
 # ---------------------------------------------------------------- runtime
