@@ -26,7 +26,7 @@ KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
 META_KEYS: dict[str, tuple[type, ...]] = {
     "id": (str,), "parents": (tuple,), "generation": (int,), "op": (str,), "change": (str,),
     "fitness": (dict,), "seed": (int,), "made_by": (str,), "note": (str,), "source": (str,),
-    "registers": (dict,),
+    "registers": (dict,), "trials": (int,),
 }
 MAX_ATOMS_PER_MOLECULE = 1000
 MAX_EXPR_NODES = 5000

@@ -178,6 +178,14 @@ class AtomType(abc.ABC):
     the current value of every bound input (float or 1-D array) and returns the outputs to write
     (a mapping port -> value), or None to write nothing this tick. Inputs may hold NaN or inf:
     an atom must not raise for them and must not emit them.
+
+    Learned state: :meth:`get_state` / :meth:`set_state` take and set everything an atom
+    carries from tick to tick (a value that pickles), so that a run can stop and resume
+    exactly; :meth:`learned_registers` is the part that defines the individual, written as
+    ``reg`` lines when molecules are dumped. Configuration (``p``, ``context``,
+    ``initial_registers``, ``evaluate`` and the names in :attr:`config_attrs`) is not state:
+    it comes from the molecule's text. Every other instance attribute is state, so a type
+    needs no code of its own unless it holds something that does not deep-copy or pickle.
     """
 
     #: the name used in ``.mol`` text: ``atom climb = hill_climber(...)``

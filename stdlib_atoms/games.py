@@ -2,6 +2,9 @@
 Intrinsic Motivation Games"): prediction error (Fig. 4's game, "the prediction error output of
 the second atom is maximized"), Oudeyer's learning progress, and Schmidhuber's compression
 progress. Combine them with ``accumulate`` to get a trial's fitness contribution.
+
+Game atoms are reset at the start of every trial: their windows and records are transient
+working state, carried by ``get_state`` but never by text (no learned registers).
 """
 from __future__ import annotations
 

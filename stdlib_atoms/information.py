@@ -98,7 +98,8 @@ def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3) -> float:
 
 class _Series(AtomType):
     """Shared bookkeeping: samples with NaN/inf are skipped (the last value is repeated); a
-    change of input width restarts the window."""
+    change of input width restarts the window. These measures learn nothing: their windows of
+    raw samples are transient working state (no learned registers)."""
 
     def reset(self) -> None:
         self._last = 0.0

@@ -200,7 +200,7 @@ class Motor(AtomType):
     is multiplied by ``gain``, then clipped to the range. A scalar command is broadcast to all
     joints; NaN holds the last target. Writes ``motor/<joint>`` keys (see :meth:`implicit_writes`).
     Specific mutation: control another motor of the body (Fig. 4, mutant 4: "the foot or the
-    neck")."""
+    neck"). Learns nothing: the last targets, held over NaN, are transient working state."""
 
     name = "motor"
     params = (
@@ -314,7 +314,8 @@ class Oscillator(AtomType):
     """A time signal for motor babbling: ``offset + amplitude * shape(2*pi*frequency*t + phase)``
     with shape sine, square, triangle, or ``noise`` (uniform noise in [-1, 1] sampled and held for
     1/frequency seconds, from the injected generator). ``size`` > 1 gives a vector whose
-    components are phase-shifted by 2*pi/size (a travelling wave over several joints)."""
+    components are phase-shifted by 2*pi/size (a travelling wave over several joints). Learns
+    nothing: the held noise sample is transient working state."""
 
     name = "oscillator"
     params = (
@@ -364,7 +365,8 @@ class Accumulate(AtomType):
     differences: "move the centre of gravity as much as possible in 10 s") and ``last``. With
     ``seconds`` > 0 only the first ``seconds`` of the trial count (the paper's game "maximised
     over some time period e.g. 10 seconds"); afterwards the value is frozen. The usual fitness
-    atom of a game molecule."""
+    atom of a game molecule. Learns nothing: the running statistics and the window of raw
+    samples are transient working state (game atoms are reset every trial)."""
 
     name = "accumulate"
     params = (
@@ -544,7 +546,8 @@ _STATS = frozenset({"sum", "mean", "min", "max", "variance"})
 
 
 class Delay(AtomType):
-    """A delay line: outputs the input of ``ticks`` activations ago (nothing until then)."""
+    """A delay line: outputs the input of ``ticks`` activations ago (nothing until then).
+    Learns nothing: the line of raw samples is transient working state."""
 
     name = "delay"
     params = (ParamSpec("ticks", I, 1, 1, 1000),)
@@ -568,7 +571,7 @@ class Delay(AtomType):
 
 class Threshold(AtomType):
     """A threshold unit: 1.0 where x is above (or below) ``level``, else 0.0 (elementwise).
-    NaN holds the last decision."""
+    NaN holds the last decision (transient working state: it learns nothing)."""
 
     name = "threshold"
     params = (ParamSpec("level", F, 0.0),
@@ -640,7 +643,8 @@ class Select(AtomType):
     """A selector over candidate inputs (all inputs except ``index``, in the molecule's binding
     order): ``index`` mode outputs the candidate numbered round(index) (clipped to range; pair it
     with ``hill_climber(integer=true, low=0, high=n-1)`` to hill-climb over sensor-motor pairs,
-    the paper's Fig. 7); ``argmax`` outputs the candidate with the largest (mean) value."""
+    the paper's Fig. 7); ``argmax`` outputs the candidate with the largest (mean) value. Learns
+    nothing: the index held over NaN is transient working state."""
 
     name = "select"
     params = (ParamSpec("mode", E, "index", choices=("index", "argmax")),)
