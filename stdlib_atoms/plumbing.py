@@ -16,7 +16,8 @@ import numpy as np
 
 from ._values import (BIG, FloatWindow, clipped, is_bad, like, ordered_extras, out, scalar,
                       shaped, value, vector)
-from .contract import AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec, _show, perturb
+from .contract import (AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
+                       RegisterSpec, _show, floats, perturb)
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -79,8 +80,10 @@ class Expr(AtomType):
         self._last = result
         return dict.fromkeys(self._names, result)
 
-    def state(self) -> dict[str, Any]:
-        return dict(self._vars)
+    def learned_registers(self) -> dict[str, Any]:
+        """The registers the expression reads: it never changes them (its last value, held
+        when the expression fails, is transient)."""
+        return {k: v if isinstance(v, float) else floats(v) for k, v in self._vars.items()}
 
 
 class Sensor(AtomType):
@@ -96,6 +99,9 @@ class Sensor(AtomType):
     )
     inputs = (PortSpec("x", None, doc="a sensor key (scalar or vector)"),)
     outputs = (PortSpec("value", None, doc="same shape as x"),)
+    registers = (RegisterSpec("count", ParamKind.INT, "zscore: readings seen"),
+                 RegisterSpec("mean", ParamKind.FLOATS, "zscore: running mean per component"),
+                 RegisterSpec("m2", ParamKind.FLOATS, "zscore: running sum of squared deviations"))
     summary = "pass-through / affine / online z-score (Welford) normalisation of a sensor"
 
     def reset(self) -> None:
@@ -106,6 +112,19 @@ class Sensor(AtomType):
         self._n = 0
         self._mean: float | np.ndarray | None = None
         self._m2: float | np.ndarray | None = None
+        self._read_statistics()
+
+    def _read_statistics(self) -> None:
+        """Welford's statistics from the registers (all three, of one width), if given."""
+        r = self.initial_registers
+        count, mean, m2 = r.get("count"), r.get("mean"), r.get("m2")
+        if not (isinstance(count, int) and count > 0 and mean and m2 and len(mean) == len(m2)):
+            return
+        self._n = count
+        if len(mean) == 1:
+            self._mean, self._m2 = float(mean[0]), float(m2[0])
+        else:
+            self._mean, self._m2 = vector(mean), vector(m2)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("x", math.nan)
@@ -165,8 +184,12 @@ class Sensor(AtomType):
             z = np.where(std > 1e-12, (x - mean) / np.where(std > 1e-12, std, 1.0), 0.0)
         return p["scale"] * z + p["offset"]
 
-    def state(self) -> dict[str, Any]:
-        return {"n": self._n}
+    def learned_registers(self) -> dict[str, Any]:
+        """zscore: the running statistics (count, mean, m2); the last reading, held over NaN,
+        is transient. Other modes learn nothing."""
+        if self._mode != "zscore" or self._n == 0 or self._mean is None:
+            return {}
+        return {"count": self._n, "mean": floats(self._mean), "m2": floats(self._m2)}
 
 
 class Motor(AtomType):
@@ -177,7 +200,7 @@ class Motor(AtomType):
     is multiplied by ``gain``, then clipped to the range. A scalar command is broadcast to all
     joints; NaN holds the last target. Writes ``motor/<joint>`` keys (see :meth:`implicit_writes`).
     Specific mutation: control another motor of the body (Fig. 4, mutant 4: "the foot or the
-    neck")."""
+    neck"). Learns nothing: the last targets, held over NaN, are transient working state."""
 
     name = "motor"
     params = (
@@ -266,8 +289,6 @@ class Motor(AtomType):
             out[key] = target
         return out
 
-    def state(self) -> dict[str, Any]:
-        return {"targets": tuple(float(v) for v in self._last)}
 
 
 class Constant(AtomType):
@@ -293,7 +314,8 @@ class Oscillator(AtomType):
     """A time signal for motor babbling: ``offset + amplitude * shape(2*pi*frequency*t + phase)``
     with shape sine, square, triangle, or ``noise`` (uniform noise in [-1, 1] sampled and held for
     1/frequency seconds, from the injected generator). ``size`` > 1 gives a vector whose
-    components are phase-shifted by 2*pi/size (a travelling wave over several joints)."""
+    components are phase-shifted by 2*pi/size (a travelling wave over several joints). Learns
+    nothing: the held noise sample is transient working state."""
 
     name = "oscillator"
     params = (
@@ -343,7 +365,8 @@ class Accumulate(AtomType):
     differences: "move the centre of gravity as much as possible in 10 s") and ``last``. With
     ``seconds`` > 0 only the first ``seconds`` of the trial count (the paper's game "maximised
     over some time period e.g. 10 seconds"); afterwards the value is frozen. The usual fitness
-    atom of a game molecule."""
+    atom of a game molecule. Learns nothing: the running statistics and the window of raw
+    samples are transient working state (game atoms are reset every trial)."""
 
     name = "accumulate"
     params = (
@@ -518,16 +541,13 @@ class Accumulate(AtomType):
         dt = self._times[-1] - self._times[0] if w > 0 else self._t_last - self._t_first
         return out(delta / dt) if dt > 0 else 0.0
 
-    def state(self) -> dict[str, Any]:
-        return {"n": self._n}
-
-
 #: the ops of ``accumulate`` that are an elementwise statistic of the samples
 _STATS = frozenset({"sum", "mean", "min", "max", "variance"})
 
 
 class Delay(AtomType):
-    """A delay line: outputs the input of ``ticks`` activations ago (nothing until then)."""
+    """A delay line: outputs the input of ``ticks`` activations ago (nothing until then).
+    Learns nothing: the line of raw samples is transient working state."""
 
     name = "delay"
     params = (ParamSpec("ticks", I, 1, 1, 1000),)
@@ -551,7 +571,7 @@ class Delay(AtomType):
 
 class Threshold(AtomType):
     """A threshold unit: 1.0 where x is above (or below) ``level``, else 0.0 (elementwise).
-    NaN holds the last decision."""
+    NaN holds the last decision (transient working state: it learns nothing)."""
 
     name = "threshold"
     params = (ParamSpec("level", F, 0.0),
@@ -623,7 +643,8 @@ class Select(AtomType):
     """A selector over candidate inputs (all inputs except ``index``, in the molecule's binding
     order): ``index`` mode outputs the candidate numbered round(index) (clipped to range; pair it
     with ``hill_climber(integer=true, low=0, high=n-1)`` to hill-climb over sensor-motor pairs,
-    the paper's Fig. 7); ``argmax`` outputs the candidate with the largest (mean) value."""
+    the paper's Fig. 7); ``argmax`` outputs the candidate with the largest (mean) value. Learns
+    nothing: the index held over NaN is transient working state."""
 
     name = "select"
     params = (ParamSpec("mode", E, "index", choices=("index", "argmax")),)
@@ -651,8 +672,6 @@ class Select(AtomType):
             self._chosen = int(np.argmax(scores))
         return {"value": value(inputs[names[self._chosen]]), "chosen": float(self._chosen)}
 
-    def state(self) -> dict[str, Any]:
-        return {"chosen": self._chosen}
 
 
 class SquaredError(AtomType):

@@ -167,8 +167,9 @@ def test_compiler_initiators_and_rngs():
     assert [prog.atoms[i].id for i in prog.initiators] == ["reacting_to_resistance.angle"]
     climb = prog.bind().atom("reacting_to_resistance.climb")
     again = _program((ROOT / "molecules/reacting_to_resistance.mol").read_text(), body="nao")
-    assert np.array_equal(climb.instance.state()["params"],
-                          again.bind().atom("reacting_to_resistance.climb").instance.state()["params"])
+    other = again.bind().atom("reacting_to_resistance.climb").instance
+    assert np.array_equal(climb.instance.learned_registers()["best"],
+                          other.learned_registers()["best"])
 
 
 # ---------------------------------------------------------------- runtime
