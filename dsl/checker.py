@@ -6,6 +6,8 @@ protocol and the ``Context`` indexes (who writes and who reads each key), never 
 """
 from __future__ import annotations
 
+import bisect
+import dataclasses
 import difflib
 import math
 from dataclasses import dataclass, field
@@ -29,6 +31,11 @@ META_KEYS: dict[str, tuple[type, ...]] = {
     "registers": (dict,),
 }
 MAX_ATOMS_PER_MOLECULE = 1000
+#: diagnostics of one code shown per file; the last says how many more there are (a generated
+#: file can repeat one mistake tens of thousands of times, and each costs a did-you-mean)
+MAX_PER_CODE = 50
+#: names listed in one W0203 message
+MAX_LISTED = 5
 MAX_EXPR_NODES = 5000
 #: the parser's limit: deeper expressions would not read back (the printer and compiler recurse)
 MAX_EXPR_DEPTH = _parser_depth_limit
@@ -51,9 +58,20 @@ class Context:
     body: BodySpec
     filename: str = "<string>"
     found: list[Diagnostic] = field(default_factory=list)
+    #: how many diagnostics of each code the rules raised (shown or not)
+    counts: dict[str, int] = field(default_factory=dict)
 
     def diag(self, code: str, message: str, node: n.Node | None, *, severity: str = ERROR,
-             help: str | None = None, notes: tuple[str, ...] = ()) -> Diagnostic:
+             help: str | Callable[[], str | None] | None = None,
+             notes: tuple[str, ...] = ()) -> Diagnostic:
+        """A diagnostic at ``node``. Past ``MAX_PER_CODE`` of one code it is only counted
+        (``check`` drops it and says how many more), and a callable ``help`` (a did-you-mean
+        search) is called only for a diagnostic that will be shown."""
+        self.counts[code] = self.counts.get(code, 0) + 1
+        if self.counts[code] > MAX_PER_CODE:
+            return _HIDDEN
+        if callable(help):
+            help = help() or None
         span = node.span if node is not None else None
         line, col = (span.line, span.col) if span else (1, 1)
         end_line, end_col = (span.end_line, span.end_col) if span else (None, None)
@@ -90,6 +108,15 @@ class Context:
 
     def known_keys(self) -> list[str]:
         return [*self.body.sensors, *self.body.motors, *self.writers]
+
+    @cached_property
+    def key_index(self) -> "_Nearby":
+        """Every readable key, indexed for did-you-mean (built once, not once per read)."""
+        return _Nearby(self.known_keys())
+
+    @cached_property
+    def writer_index(self) -> "_Nearby":
+        return _Nearby(self.writers)
 
 
 def written_keys(atom: n.Atom, registry: AtomRegistry) -> list[str]:
@@ -140,8 +167,32 @@ def param_value(spec: ParamSpec, lit: n.Literal) -> tuple[Any, str | None]:
     return None, "has a kind the checker does not know"  # pragma: no cover
 
 
-def _suggest(word: str, candidates: Iterable[str]) -> str | None:
-    close = difflib.get_close_matches(word, list(candidates), n=1, cutoff=0.6)
+class _Nearby:
+    """Words indexed for did-you-mean: a few candidates are scanned whole; of many (tens of
+    thousands of keys in a generated file), only those next to the word in sorted order and in
+    sorted order of the reversed words, which share its longest prefixes and suffixes. So a
+    suggestion costs O(log n + window), not a difflib comparison with every key."""
+
+    WINDOW = 64
+
+    def __init__(self, words: Iterable[str]) -> None:
+        self.words = sorted(set(words))
+        self.reversed = sorted(w[::-1] for w in self.words)
+
+    def near(self, word: str) -> list[str]:
+        if len(self.words) <= 8 * self.WINDOW:
+            return self.words
+        out: set[str] = set()
+        for seq, probe, flip in ((self.words, word, False), (self.reversed, word[::-1], True)):
+            i = bisect.bisect_left(seq, probe)
+            for w in seq[max(0, i - self.WINDOW):i + self.WINDOW]:
+                out.add(w[::-1] if flip else w)
+        return sorted(out)
+
+
+def _suggest(word: str, candidates: Iterable[str] | _Nearby) -> str | None:
+    pool = candidates.near(word) if isinstance(candidates, _Nearby) else list(candidates)
+    close = difflib.get_close_matches(word, pool, n=1, cutoff=0.6)
     return f"did you mean `{close[0]}`?" if close else None
 
 
@@ -181,7 +232,7 @@ def molecule_shape(ctx: Context) -> Iterator[Diagnostic]:
         for tag in mol.tags:
             if tag not in KNOWN_TAGS:
                 yield ctx.diag("E0116", f"unknown tag `{tag}`", mol,
-                               help=_suggest(tag, KNOWN_TAGS) or
+                               help=lambda: _suggest(tag, KNOWN_TAGS) or
                                "known tags: " + ", ".join(KNOWN_TAGS))
         if mol.kind == "game" and mol.fitness is None:
             yield ctx.diag("E0113", f"game `{mol.name}` has no fitness output", mol,
@@ -204,7 +255,7 @@ def molecule_shape(ctx: Context) -> Iterator[Diagnostic]:
                 seen[atom.name] = atom
         if mol.fitness is not None and not ctx.readable(mol.fitness.key):
             yield ctx.diag("E0108", f"the fitness reads `{mol.fitness.key}`, which no atom writes",
-                           mol.fitness, help=_suggest(mol.fitness.key, ctx.writers))
+                           mol.fitness, help=lambda: _suggest(mol.fitness.key, ctx.writer_index))
 
 
 def _meta_problems(ctx: Context, entries: tuple[n.MetaEntry, ...]) -> Iterator[Diagnostic]:
@@ -215,7 +266,7 @@ def _meta_problems(ctx: Context, entries: tuple[n.MetaEntry, ...]) -> Iterator[D
         seen.add(e.key)
         if e.key not in META_KEYS:
             yield ctx.diag("W0204", f"unknown metadata key `{e.key}` (kept as it is)", e,
-                           severity=WARNING, help=_suggest(e.key, META_KEYS))
+                           severity=WARNING, help=lambda: _suggest(e.key, META_KEYS))
             continue
         value = n.from_literal(e.value)
         if isinstance(e.value, n.Symbol) or not isinstance(value, META_KEYS[e.key]) or \
@@ -245,7 +296,7 @@ def atom_types_and_params(ctx: Context) -> Iterator[Diagnostic]:
         t = ctx.atom_type(atom)
         if t is None:
             yield ctx.diag("E0101", f"unknown atom type `{tr.type_name}`", tr,
-                           help=_suggest(tr.type_name, ctx.registry.names())
+                           help=lambda: _suggest(tr.type_name, ctx.registry.names())
                            or "`molc atoms` lists the types")
             continue
         if w.molecule.kind not in t.roles:
@@ -264,7 +315,7 @@ def atom_types_and_params(ctx: Context) -> Iterator[Diagnostic]:
             if spec is None:
                 names = [s.name for s in t.params]
                 yield ctx.diag("E0102", f"`{t.name}` has no parameter `{p.name}`", p,
-                               help=_suggest(p.name, names) or
+                               help=lambda: _suggest(p.name, names) or
                                ("its parameters: " + ", ".join(names) if names else
                                 f"`{t.name}` takes no parameters"))
                 continue
@@ -277,18 +328,19 @@ def atom_types_and_params(ctx: Context) -> Iterator[Diagnostic]:
                     yield ctx.diag("E0110", f"`{t.name}` parameter `{p.name}`: the "
                                    f"{ctx.body.name} has no joint `{bad}`" if bad else
                                    f"`{t.name}` parameter `{p.name}` {problem}", p.value,
-                                   help=_suggest(str(bad), ctx.body.joints) if bad else None)
+                                   help=lambda: _suggest(str(bad), ctx.body.joints) if bad else None)
                     continue
                 if problem is not None:
-                    hint = _suggest(value, spec.choices) if spec.kind is ParamKind.ENUM else None
                     yield ctx.diag("E0105", f"`{t.name}` parameter `{p.name}` {problem}", p.value,
-                                   help=hint or f"{p.name}: {spec.describe()}")
+                                   help=lambda: (spec.kind is ParamKind.ENUM and
+                                                 _suggest(value, spec.choices)) or
+                                   f"{p.name}: {spec.describe()}")
                 continue
-            help_ = None
-            if spec.kind is ParamKind.ENUM and isinstance(p.value, n.Symbol):
-                help_ = _suggest(p.value.value, spec.choices)
             yield ctx.diag("E0104", f"`{t.name}` parameter `{p.name}` {problem}", p.value,
-                           help=help_ or f"{p.name}: {spec.describe()}")
+                           help=lambda: (spec.kind is ParamKind.ENUM and
+                                         isinstance(p.value, n.Symbol) and
+                                         _suggest(p.value.value, spec.choices)) or
+                           f"{p.name}: {spec.describe()}")
         for spec in t.params:
             if spec.required and spec.name not in given:
                 yield ctx.diag("E0103", f"`{t.name}` needs parameter `{spec.name}`", tr,
@@ -321,7 +373,7 @@ def ports(ctx: Context) -> Iterator[Diagnostic]:
         for i in atom.inputs:
             if t.input(i.name) is None and not t.variadic_inputs:
                 yield ctx.diag("E0115", f"`{t.name}` has no input `{i.name}`", i,
-                               help=_suggest(i.name, declared_in) or
+                               help=lambda: _suggest(i.name, declared_in) or
                                ("its inputs: " + ", ".join(declared_in) if declared_in
                                 else f"`{t.name}` reads no inputs"))
         for p in t.inputs:
@@ -332,7 +384,7 @@ def ports(ctx: Context) -> Iterator[Diagnostic]:
         for o in atom.outputs:
             if t.output(o.name) is None:
                 yield ctx.diag("E0115", f"`{t.name}` has no output `{o.name}`", o,
-                               help=_suggest(o.name, declared_out) or
+                               help=lambda: _suggest(o.name, declared_out) or
                                ("its outputs: " + ", ".join(declared_out) if declared_out
                                 else f"`{t.name}` writes no `out` keys"))
         for r in atom.registers:
@@ -340,7 +392,7 @@ def ports(ctx: Context) -> Iterator[Diagnostic]:
             if spec is None:
                 names = [x.name for x in t.registers]
                 yield ctx.diag("E0119", f"`{t.name}` has no register `{r.name}`", r,
-                               help=_suggest(r.name, names) or
+                               help=lambda: _suggest(r.name, names) or
                                ("its registers: " + ", ".join(names) if names
                                 else f"`{t.name}` keeps no registers"))
                 continue
@@ -381,12 +433,12 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
                 k = body.resolve(s.key)
                 if k.startswith("motor/"):
                     yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", s,
-                                   help=_suggest(k, body.motors))
+                                   help=lambda: _suggest(k, body.motors))
                 else:
                     what = "it is no sensor of the " + body.name if body.owns(k) else \
                         f"no atom writes it and it is not a sensor of the {body.name}"
                     yield ctx.diag("E0108", f"input `{inp.name}` reads `{s.key}`: {what}", s,
-                                   help=_suggest(s.key, ctx.known_keys()))
+                                   help=lambda: _suggest(s.key, ctx.key_index))
         for out in atom.outputs:
             k = body.resolve(out.key)
             if k in body.sensors:
@@ -395,14 +447,16 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
                                "key of your own, e.g. `" + atom.name + "/" + out.name + "`")
             elif k.startswith("motor/") and k not in body.motors:
                 yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", out,
-                               help=_suggest(k, body.motors))
+                               help=lambda: _suggest(k, body.motors))
             elif body.owns(k) and k not in body.motors:
                 yield ctx.diag("E0109", f"`{out.key}` lies in the {body.name}'s sensor "
                                "namespace", out, help="choose a key outside " +
                                ", ".join(p for p in body.reserved_prefixes if p != "motor/"))
     for key, ws in ctx.writers.items():
         if len(ws) > 1:
-            names = ", ".join(f"{x.molecule.name}.{x.atom.name}" for x in ws)
+            names = ", ".join(f"{x.molecule.name}.{x.atom.name}" for x in ws[:MAX_LISTED])
+            if len(ws) > MAX_LISTED:
+                names += f" and {len(ws) - MAX_LISTED:,} more"
             for x in ws[1:]:
                 yield ctx.diag("W0203", f"`{key}` is written by several atoms ({names})", x.atom,
                                severity=WARNING, help="competing writers make the key's "
@@ -430,14 +484,14 @@ def _expr_names(ctx: Context, atom: n.Atom, e: n.Expr, what: str) -> Iterator[Di
         count += 1
         if isinstance(node, n.Var) and node.name not in scope:
             yield ctx.diag("E0111", f"unknown name `{node.name}` in the {what} of atom "
-                           f"`{atom.name}`", node, help=_suggest(node.name, scope) or
+                           f"`{atom.name}`", node, help=lambda: _suggest(node.name, scope) or
                            f"names in scope: {', '.join(sorted(scope))}; bind an input with "
                            f"`in {node.name} <- KEY`")
         elif isinstance(node, n.Call):
             f = FUNCTIONS.get(node.func)
             if f is None:
                 yield ctx.diag("E0111", f"unknown function `{node.func}`", node,
-                               help=_suggest(node.func, FUNCTIONS) or
+                               help=lambda: _suggest(node.func, FUNCTIONS) or
                                "functions: " + ", ".join(sorted(FUNCTIONS)))
             elif len(node.args) not in f.arities:
                 want = " or ".join(str(a) for a in f.arities)
@@ -484,5 +538,22 @@ def check(module: n.Module, registry: AtomRegistry | None = None, body: BodySpec
     ctx = Context(module, registry, body, filename)
     found: list[Diagnostic] = []
     for r in RULES:
-        found.extend(r(ctx))
-    return sorted(found, key=sort_key)
+        found.extend(d for d in r(ctx) if d is not _HIDDEN)
+    found.sort(key=sort_key)
+    return _say_how_many_more(found, ctx.counts)
+
+
+#: what ``Context.diag`` returns past the cap (a real Diagnostic, so rules may use it freely)
+_HIDDEN = Diagnostic("hidden", "not shown")
+
+
+def _say_how_many_more(found: list[Diagnostic], counts: dict[str, int]) -> list[Diagnostic]:
+    """The last diagnostic shown of each capped code notes how many more were found."""
+    last = {d.code: i for i, d in enumerate(found)}
+    for code, i in last.items():
+        more = counts.get(code, 0) - MAX_PER_CODE
+        if more > 0:
+            d = found[i]
+            found[i] = dataclasses.replace(d, notes=d.notes + (
+                f"and {more:,} more {d.severity}(s) [{code}] like this, not shown",))
+    return found

@@ -76,23 +76,25 @@ class Diagnostic:
     def is_error(self) -> bool:
         return self.severity == ERROR
 
-    def render(self, source: str | None = None) -> str:
-        """``file:line:col: error[CODE]: message``, the source line, a caret, and help."""
+    def render(self, source: str | Sequence[str] | None = None) -> str:
+        """``file:line:col: error[CODE]: message``, the source line, a caret, and help.
+
+        ``source`` is the text, or its lines as :func:`source_lines` splits them (to render
+        many diagnostics of one file without splitting it again for each)."""
         head = f"{self.file}:{self.line}:{self.col}: {self.severity}[{self.code}]: {self.message}"
         out = [head]
-        # lines end at \n only, as the lexer counts them (splitlines would also split at
-        # \r, \x0c, U+2028, ... and shift every line after)
-        lines = [x.removesuffix("\r") for x in source.split("\n")] if source else []
+        lines = source_lines(source) if isinstance(source, str) else (source or ())
         if 1 <= self.line <= len(lines):
+            line = lines[self.line - 1].removesuffix("\r")
+            if len(line) > 200:  # keep a window around the caret on very long lines
+                start = max(0, self.col - 80)
+                line, col = line[start:start + 160], self.col - start
+            else:
+                col = self.col
             # one visible character for each: a tab, a control byte (E0008) or an escape
             # sequence must neither shift the caret nor reach the terminal
             text = "".join(c if c.isprintable() else " " if c == "\t" else "\ufffd"
-                           for c in lines[self.line - 1])
-            if len(text) > 200:  # keep a window around the caret on very long lines
-                start = max(0, self.col - 80)
-                text, col = text[start:start + 160], self.col - start
-            else:
-                col = self.col
+                           for c in line)
             width = 1
             if self.end_line == self.line and self.end_col and self.end_col > self.col:
                 width = min(self.end_col - self.col, max(1, len(text) - col + 1))
@@ -109,13 +111,29 @@ class Diagnostic:
         return asdict(self)
 
 
+def source_lines(source: str | None) -> list[str]:
+    """A text's lines as the lexer counts them: split at \\n only (``splitlines`` would also
+    split at \\r, \\x0c, U+2028, ... and shift every line after)."""
+    return source.split("\n") if source else []
+
+
+def render_all(diags: Iterable[Diagnostic], source: str | None = None) -> str:
+    """Every diagnostic rendered against one text, which is split once: linear in the text
+    and the diagnostics, where rendering each on its own would split the text each time."""
+    lines = source_lines(source)
+    return "\n".join(d.render(lines) for d in diags)
+
+
 class MolError(Exception):
     """A user's text could not be read; carries the diagnostics to show. Never an internal bug."""
 
     def __init__(self, diagnostics: Sequence[Diagnostic], source: str | None = None) -> None:
         self.diagnostics = tuple(diagnostics)
         self.source = source
-        super().__init__("\n".join(d.render(source) for d in self.diagnostics))
+        super().__init__(f"{len(self.diagnostics)} problem(s)")
+
+    def __str__(self) -> str:  # rendered when asked for, not each time one is raised
+        return render_all(self.diagnostics, self.source)
 
 
 class InternalError(Exception):

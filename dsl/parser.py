@@ -10,9 +10,11 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import difflib
+import errno
 import math
 import os
 import re
+import stat
 from functools import lru_cache
 from importlib import resources
 from typing import Any
@@ -115,11 +117,31 @@ def parse(source: str | bytes, filename: str = "<string>") -> n.Module:
 
 def parse_file(path: str) -> n.Module:
     """Read and parse a file (``OSError`` if it cannot be read: a usage error, not a text one)."""
-    with open(path, "rb") as fh:
+    return parse(read_source(path), path)
+
+
+_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
+               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+               (stat.S_ISSOCK, "a socket"))
+
+
+def read_source(path: str) -> bytes:
+    """The bytes of a molecule file, reading at most ``MAX_BYTES + 1`` of them.
+
+    ``OSError`` if it cannot be read or is no regular file (a FIFO would block, ``/dev/zero``
+    never ends); :class:`MolError` E0009 if it is too large. The file is opened without
+    blocking, so a FIFO is refused at once rather than waiting for a writer."""
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(path, flags)
+    with os.fdopen(fd, "rb") as fh:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            kind = next((w for test, w in _FILE_KINDS if test(info.st_mode)), "a special file")
+            raise OSError(errno.EINVAL, f"{kind}, not a regular file")
         data = fh.read(MAX_BYTES + 1)
         if len(data) > MAX_BYTES:  # report the file's size, not how much of it was read
-            raise _too_large(os.fstat(fh.fileno()).st_size, path)
-    return parse(data, path)
+            raise _too_large(max(info.st_size, len(data)), path)
+    return data
 
 
 # ---------------------------------------------------------------- pre-checks
@@ -200,7 +222,8 @@ _OUTSIDE_EXPR = frozenset({"start", "header", "molecule", "tag", "meta", "meta_e
 def _check_tree_depth(tree: Tree, text: str, filename: str) -> None:
     """Refuse an expression (or literal) whose syntax tree would nest beyond ``MAX_EXPR_DEPTH``,
     measured as the checker measures the built tree (a leaf is 1; an operator chain
-    ``a + b + c`` builds one level per operator; ``-2`` is one number), without recursing."""
+    ``a + b + c`` builds one level per operator; ``-2`` is one number, ``- -2`` two levels),
+    without recursing."""
     depth: dict[int, int] = {}
     numbers: set[int] = set()  # parse nodes that build a Num: `2`, `-2`, `- -2`
     stack: list[tuple[Tree, bool]] = [(tree, False)]
@@ -215,12 +238,15 @@ def _check_tree_depth(tree: Tree, text: str, filename: str) -> None:
                         if not (isinstance(c, Token) and c.type in ("ADD_OP", "MUL_OP", "COMPARE"))]
             k = len(operands)
             d = max([k - 1 + operands[0]] + [k - j + operands[j] for j in range(1, k)])
-        elif node.data == "number" or (node.data == "neg" and id(node.children[0]) in numbers):
-            for c in node.children:
-                if isinstance(c, Tree):
-                    depth.pop(id(c), None)
+        elif node.data == "number":
             numbers.add(id(node))
             d = 1
+        elif node.data == "neg" and id(node.children[0]) in numbers:
+            # `-2` is one number, but each further `-` is a level of the parse tree that
+            # building it recurses through (488 of them overflowed the stack)
+            child = node.children[0]
+            d = depth.pop(id(child)) + (child.data == "neg")
+            numbers.add(id(node))
         else:
             d = 1 + max((depth.pop(id(c)) for c in node.children if isinstance(c, Tree)),
                         default=0)

@@ -1,9 +1,13 @@
 """The canonical printer: one layout for ``molc fmt`` and for every dump of an evolved molecule.
 
 ``parse(print_module(t)) == t`` for every tree (spans and comments take no part in equality) and
-printing is idempotent. Expressions get the fewest parentheses that keep their structure.
+printing is idempotent. Expressions get the fewest parentheses that keep their structure, and a
+negative zero keeps its sign (``-0``, ``-0.0``). A whole-number literal has no sign of zero:
+``-0`` in a parameter is the integer 0, printed ``0`` (write ``-0.0`` for the float).
 """
 from __future__ import annotations
+
+import math
 
 from . import nodes as n
 
@@ -139,9 +143,15 @@ def literal(lit: n.Literal) -> str:
 # ---------------------------------------------------------------- expressions
 
 def _num(v: float) -> str:
+    if v == 0:  # int() drops the sign, and atan2(0, -0) is pi while atan2(0, 0) is 0
+        return "-0" if math.copysign(1.0, v) < 0 else "0"
     if v == int(v) and abs(v) < 1e15:
         return str(int(v))
     return repr(float(v))
+
+
+def _negative(v: float) -> bool:
+    return math.copysign(1.0, v) < 0
 
 
 def _prec(e: n.Expr) -> int:
@@ -150,7 +160,7 @@ def _prec(e: n.Expr) -> int:
     if isinstance(e, n.Unary):
         return _PREC["neg"] if e.op == "-" else _PREC["not"]
     if isinstance(e, n.Num):
-        return _PREC["neg"] if e.value < 0 else _PRIMARY
+        return _PREC["neg"] if _negative(e.value) else _PRIMARY
     if isinstance(e, n.Index):
         return _POSTFIX
     return _PRIMARY

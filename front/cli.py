@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import sys
 import tempfile
 import traceback
@@ -16,6 +17,8 @@ from typing import Any, Sequence
 
 import click
 
+from molc.jsonout import dumps
+
 EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 
 
@@ -23,11 +26,25 @@ def _echo_err(text: str) -> None:
     click.echo(text, err=True)
 
 
+class FileUsageError(click.ClickException):
+    """A file molc cannot read or write (missing, no regular file, no permission): one line
+    on stderr, exit 2, no usage text (the command line itself was fine)."""
+
+    exit_code = EXIT_USAGE
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
 def _read(path: str) -> bytes:
+    """A molecule file's bytes: a usage error if it cannot be read or is no regular file,
+    :class:`MolError` E0009 (read no further than the limit) if it is too large."""
+    from molc.dsl.parser import read_source
     try:
-        return Path(path).read_bytes()
+        return read_source(path)
     except OSError as exc:
-        raise click.UsageError(f"cannot read {path}: {exc.strerror}") from None
+        raise FileUsageError(f"cannot read {path}: {_os_reason(exc)}") from None
 
 
 def _body_spec(name: str):
@@ -80,11 +97,16 @@ def check(files: Sequence[str], fmt: str, body: str, no_warnings: bool) -> None:
     stable code (E0xxx errors, W0xxx warnings). Exits 1 if any file has an error.
     """
     from molc.api import check_source
+    from molc.dsl.diagnostics import MolError, render_all
     spec = _body_spec(body)
     registry = _registry()
     results = []
     for path in files:
-        data = _read(path)
+        try:
+            data = _read(path)
+        except MolError as exc:  # too large: reported as a problem of that file
+            results.append((path, list(exc.diagnostics), None))
+            continue
         diags, text = check_source(data, path, registry=registry, body=spec)
         if no_warnings:
             diags = [d for d in diags if d.is_error]
@@ -92,13 +114,13 @@ def check(files: Sequence[str], fmt: str, body: str, no_warnings: bool) -> None:
     n_err = sum(d.is_error for _, ds, _ in results for d in ds)
     n_warn = sum(not d.is_error for _, ds, _ in results for d in ds)
     if fmt == "json":
-        click.echo(json.dumps({"files": [{"file": p, "diagnostics": [d.to_json() for d in ds]}
-                                         for p, ds, _ in results],
-                               "errors": n_err, "warnings": n_warn}, indent=2))
+        click.echo(dumps({"files": [{"file": p, "diagnostics": [d.to_json() for d in ds]}
+                                    for p, ds, _ in results],
+                          "errors": n_err, "warnings": n_warn}, indent=2))
     else:
         for _, diags, text in results:
-            for d in diags:
-                click.echo(d.render(text))
+            if diags:
+                click.echo(render_all(diags, text))
         _echo_err(f"checked {len(files)} file(s): {n_err} error(s), {n_warn} warning(s)")
     sys.exit(EXIT_PROBLEMS if n_err else EXIT_OK)
 
@@ -116,15 +138,22 @@ def fmt(files: Sequence[str], write: bool, check_only: bool) -> None:
     Comments are kept. A file with a syntax error is reported and left untouched.
     """
     from molc.api import format_source
-    from molc.dsl.diagnostics import MolError
+    from molc.dsl.diagnostics import Diagnostic, MolError, render_all
+    from molc.dsl.parser import MAX_BYTES
     changed, failed = [], False
     for path in files:
-        data = _read(path)
         try:
+            data = _read(path)
             text = format_source(data, path)
+            size = len(text.encode("utf-8"))
+            if size > MAX_BYTES:  # molc would refuse its own output: leave the file as it is
+                raise MolError([Diagnostic(
+                    "E0009", f"the canonical form of this file would be {size:,} bytes; "
+                    f"molecule files are limited to {MAX_BYTES:,} bytes", file=path,
+                    help="split the molecules across several files; the file is left as "
+                    "it is")])
         except MolError as exc:
-            for d in exc.diagnostics:
-                _echo_err(d.render(exc.source))
+            _echo_err(render_all(exc.diagnostics, exc.source))
             failed = True
             continue
         original = data.decode("utf-8", "replace")
@@ -134,7 +163,7 @@ def fmt(files: Sequence[str], write: bool, check_only: bool) -> None:
             continue
         if write:
             if text != original:
-                _atomic_write(path, text)
+                _write_in_place(path, text)
         else:
             click.echo(text, nl=False)
     if check_only and changed:
@@ -145,13 +174,47 @@ def fmt(files: Sequence[str], write: bool, check_only: bool) -> None:
     sys.exit(EXIT_PROBLEMS if failed or (check_only and changed) else EXIT_OK)
 
 
-def _atomic_write(path: str, text: str) -> None:
-    """Write via a temporary file and rename, so an interrupted write loses nothing."""
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".molc-", suffix=".mol")
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+def _write_in_place(path: str, text: str) -> None:
+    """Give ``path`` new contents and keep the file's identity: write through a symlink to its
+    target, keep mode, owner and group. The new text goes to a temporary file beside the
+    target and is renamed over it, so an interrupted write loses nothing; where the owner
+    cannot be kept that way (another user's file we may write) or the file has other hard
+    links, the target is rewritten in place instead. A failure is a one-line usage error."""
+    target = os.path.realpath(path)
+    data = text.encode("utf-8")
+    try:
+        info = os.stat(target)
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(target), prefix=".molc-",
+                                   suffix=".mol")
+    except OSError as exc:
+        where = f" (its directory {os.path.dirname(target)})" \
+            if isinstance(exc, PermissionError) else ""
+        raise FileUsageError(f"cannot write {path}{where}: {_os_reason(exc)}") from None
+    try:
+        in_place = info.st_nlink > 1
+        with os.fdopen(fd, "wb") as fh:
+            os.fchmod(fh.fileno(), stat.S_IMODE(info.st_mode))
+            mine = os.fstat(fh.fileno())
+            if (mine.st_uid, mine.st_gid) != (info.st_uid, info.st_gid):
+                try:
+                    os.fchown(fh.fileno(), info.st_uid, info.st_gid)
+                except PermissionError:
+                    in_place = True
+            if not in_place:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        if in_place:
+            os.unlink(tmp)
+            with open(target, "r+b") as fh:
+                fh.write(data)
+                fh.truncate()
+        else:
+            os.replace(tmp, target)
+    except OSError as exc:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise FileUsageError(f"cannot write {path}: {_os_reason(exc)}") from None
 
 
 # ---------------------------------------------------------------- mutants
@@ -160,8 +223,8 @@ def _atomic_write(path: str, text: str) -> None:
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("-n", "count", type=click.IntRange(1, 100000), default=10, show_default=True,
               help="How many one-step mutants.")
-@click.option("--seed", type=int, default=0, show_default=True,
-              help="Same seed, same mutants, byte for byte.")
+@click.option("--seed", type=click.IntRange(0, None), default=0, show_default=True,
+              help="Same seed, same mutants, byte for byte (a whole number >= 0).")
 @click.option("--op", "op", default=None,
               help="Use only this operator (see --list-ops); default: any that applies.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
@@ -177,7 +240,7 @@ def mutants(file: str, count: int, seed: int, op: str | None, out_dir: str | Non
     specific mutation, GP point/subtree/constant, crossover; M-type duplication; deletion.
     """
     from molc.api import load_module
-    from molc.dsl.diagnostics import MolError
+    from molc.dsl.diagnostics import MolError, render_all
     from molc.dsl.mutate import OPERATORS, Env, NotApplicable, mutate
     from molc.dsl.printer import print_module
     import numpy as np
@@ -194,12 +257,11 @@ def mutants(file: str, count: int, seed: int, op: str | None, out_dir: str | Non
         module, text = load_module(_read(file), file, registry=env.registry, body=env.body,
                                    strict=True)
     except MolError as exc:
-        for d in exc.diagnostics:
-            _echo_err(d.render(exc.source))
+        _echo_err(render_all(exc.diagnostics, exc.source))
         sys.exit(EXIT_PROBLEMS)
     children = np.random.SeedSequence(seed).spawn(count)
     if out_dir:
-        os.makedirs(out_dir, exist_ok=True)
+        _writable_dir(out_dir, "--out")
     width = max(3, len(str(count)))
     for i, child in enumerate(children, start=1):
         rng = np.random.Generator(np.random.PCG64(child))
@@ -214,12 +276,28 @@ def mutants(file: str, count: int, seed: int, op: str | None, out_dir: str | Non
         body_text = head + print_module(m.module)
         name = f"mutant-{i:0{width}d}.mol"
         if out_dir:
-            Path(out_dir, name).write_text(body_text, encoding="utf-8")
+            try:
+                Path(out_dir, name).write_text(body_text, encoding="utf-8")
+            except OSError as exc:
+                raise FileUsageError(f"cannot write {Path(out_dir, name)}: "
+                                     f"{_os_reason(exc)}") from None
         else:
             click.echo(f"# ===== {name} =====")
             click.echo(body_text)
     if out_dir:
         _echo_err(f"wrote {count} mutant(s) to {out_dir}")
+
+
+def _writable_dir(directory: str, option: str) -> None:
+    """Make ``directory`` (and its parents) if need be; a one-line usage error if that fails
+    or it is not a directory we may write into."""
+    try:
+        os.makedirs(directory, exist_ok=True)
+    except OSError as exc:
+        raise FileUsageError(f"{option} {directory}: cannot make the directory: "
+                             f"{_os_reason(exc)}") from None
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise FileUsageError(f"{option} {directory}: the directory is not writable")
 
 
 # ---------------------------------------------------------------- atoms
@@ -239,7 +317,7 @@ def atoms(names: Sequence[str], as_json: bool) -> None:
                 f"{x}" + (f" (did you mean {hints[x][0]}?)" if hints[x] else "") for x in unknown))
         types = [registry[x] for x in names]
     if as_json:
-        click.echo(json.dumps([_atom_json(t) for t in types], indent=2))
+        click.echo(dumps([_atom_json(t) for t in types], indent=2))
         return
     for t in types:
         click.echo(_atom_text(t))
@@ -311,7 +389,7 @@ def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
         return
     keys = [("sensor", k) for k in spec.sensors.values()] + [("motor", k) for k in spec.motors.values()]
     if as_json:
-        click.echo(json.dumps({"name": spec.name, "doc": spec.doc, "tick_seconds": spec.tick_seconds,
+        click.echo(dumps({"name": spec.name, "doc": spec.doc, "tick_seconds": spec.tick_seconds,
                                "joints": list(spec.joints), "aliases": dict(spec.aliases),
                                "keys": [{"role": r, "key": k.key, "shape": list(k.shape),
                                          "low": k.low, "high": k.high, "unit": k.unit,
@@ -467,6 +545,7 @@ def _start_pose(text: str) -> dict[str, float]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Console entry: run the CLI; turn an internal bug into exit 3 with a report."""
+    from molc.dsl.diagnostics import MolError, render_all
     try:
         cli.main(args=list(argv) if argv is not None else None, prog_name="molc",
                  standalone_mode=True)
@@ -475,6 +554,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     except KeyboardInterrupt:
         _echo_err("molc: interrupted")
         sys.exit(130)
+    except MolError as exc:  # a problem in the user's text that a command did not catch
+        _echo_err(render_all(exc.diagnostics, exc.source))
+        sys.exit(EXIT_PROBLEMS)
     except Exception:  # a bug in molc, not in the user's input
         _echo_err("molc: internal error (this is a bug in molc; please report it with the "
                   "command and input)\n" + traceback.format_exc())
