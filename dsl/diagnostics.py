@@ -135,6 +135,19 @@ class MolError(Exception):
     def __str__(self) -> str:  # rendered when asked for, not each time one is raised
         return render_all(self.diagnostics, self.source)
 
+    def __reduce__(self):
+        # rebuilt from what it carries, so it crosses a process boundary (a worker of a
+        # ProcessPoolExecutor raising it reaches the caller as the same error)
+        return (type(self), (self.diagnostics, self.source))
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MolError):
+            return NotImplemented
+        return (self.diagnostics, self.source) == (other.diagnostics, other.source)
+
+    def __hash__(self) -> int:
+        return hash((self.diagnostics, self.source))
+
 
 class InternalError(Exception):
     """A bug in molc itself, as opposed to a problem in the user's input."""
