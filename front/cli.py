@@ -7,13 +7,14 @@ plug-in), 3 an internal error of molc itself (a bug: please report it).
 from __future__ import annotations
 
 import json
+import math
 import os
 import stat
 import sys
 import tempfile
 import traceback
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Sequence, TextIO
 
 import click
 
@@ -405,18 +406,29 @@ def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
 
 # ---------------------------------------------------------------- run
 
+def _finite_seconds(ctx: click.Context, param: click.Parameter, value: float) -> float:
+    if not math.isfinite(value):  # FloatRange lets NaN through (every comparison is false)
+        raise click.BadParameter(f"{value} is not a number of seconds", ctx, param)
+    return value
+
+
 @cli.command()
 @click.argument("file", required=False, type=click.Path(dir_okay=False))
 @click.option("--body", "body_name", default="nao", show_default=True, help="nao or arm.")
 @click.option("--seconds", default=10.0, show_default=True, type=click.FloatRange(0, 3600),
-              help="Maximum seconds of simulated time per trial.")
+              callback=_finite_seconds, help="Maximum seconds of simulated time per trial.")
 @click.option("--trials", default=1, show_default=True, type=click.IntRange(1, 100000))
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Root of the run's seed tree (an integer >= 0).")
 @click.option("--gui", is_flag=True, help="Open the PyBullet GUI (NAO; needs a display).")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False),
               help="Write per-tick JSON lines to this file: the sensor keys the molecules "
               "read, and every key written with its value and writer atom.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as one JSON object.")
+@click.option("--dump", "dump_path", type=click.Path(dir_okay=False), metavar="OUT.mol",
+              help="After the run, write the molecules with what they learned as reg lines and "
+              "what the run measured (trials, fitness per game) as meta; running OUT.mol "
+              "starts from what was learned.")
 @click.option("--obstacle/--no-obstacle", default=True, show_default=True,
               help="Put the obstacle in the way of the arm.")
 @click.option("--mode", type=click.Choice(["fixed", "free"]), default="fixed", show_default=True,
@@ -435,17 +447,17 @@ def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
               "Python code, the fallback), auto (c where it was built). Same results either way.")
 def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int, gui: bool,
         trace_path: str | None, as_json: bool, obstacle: bool, mode: str, vision: str,
-        balls: str = "loose", start_pose: str = "", engine: str = "auto") -> None:
+        balls: str = "loose", start_pose: str = "", engine: str = "auto",
+        dump_path: str | None = None) -> None:
     """Run the molecules of FILE on a simulated body and print fitness per actor per game.
 
     Without FILE, runs the packaged reacting_to_resistance.mol (paper, Fig. 4). Exits 1 if the
     file has errors (shown as diagnostics).
     """
-    from molc.dsl.diagnostics import MolError
-    from molc.api import load_module
-    from molc.interpreter.bodies import make_body
-    from molc.interpreter.compiler import CompileError, compile_module
-    from molc.interpreter.runtime import Runner
+    from molc.api import BodyError, NoInitiator, build, evaluate, load
+    from molc.dsl.diagnostics import MolError, render_all
+    from molc.dsl.printer import print_module
+    from molc.interpreter.compiler import CompileError
 
     from molc.interpreter.tickcode import c_engine
 
@@ -455,39 +467,38 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
         sys.exit(EXIT_USAGE)
     spec = _body_spec(body_name)
     registry = _registry()
+    opts: dict[str, Any] = {"obstacle": obstacle}
+    if body_name == "nao":
+        if gui and not _has_display():
+            raise FileUsageError("--gui needs a display (DISPLAY is not set); run without --gui")
+        opts.update(mode=mode, gui=gui, vision=vision, balls=balls)
+        if start_pose.strip():
+            opts["start_pose"] = _start_pose(start_pose, spec)
+    if dump_path is not None:
+        _check_writable(dump_path, "--dump")
     if file is None:
         from importlib import resources
         path = "reacting_to_resistance.mol"
         data = resources.files("molc.molecules").joinpath(path).read_bytes()
     else:
-        path, data = file, _read(file)
-    try:
-        module, text = load_module(data, path, registry=registry, body=spec)
-    except MolError as exc:
-        for d in exc.diagnostics:
-            _echo_err(d.render(exc.source))
-        _echo_err(f"{path}: {sum(d.is_error for d in exc.diagnostics)} error(s); not run")
+        path = file
+        try:
+            data = _read(file)
+        except MolError as exc:  # too large
+            _echo_err(render_all(exc.diagnostics, exc.source))
+            sys.exit(EXIT_PROBLEMS)
+    loaded = load(data, path, registry=registry, body=spec)
+    if not loaded.ok:
+        _echo_err(render_all(loaded.errors, loaded.text))
+        _echo_err(f"{path}: {len(loaded.errors)} error(s); not run")
         sys.exit(EXIT_PROBLEMS)
+    module = loaded.module
     try:
-        program = compile_module(module, registry, spec, seed=seed)
+        program = build(module, spec, registry, seed=seed)
     except CompileError as exc:
         _echo_err(f"{path}: {exc}")
         sys.exit(EXIT_PROBLEMS)
-    if not program.initiators:
-        _echo_err(f"{path}: no actor atom reads only body keys, so no trial can start "
-                  "(an initiator reads only sensor or motor keys)")
-        sys.exit(EXIT_PROBLEMS)
-    opts: dict[str, Any] = {"obstacle": obstacle, "seed": seed}
-    if body_name == "nao":
-        opts.update(mode=mode, gui=gui, vision=vision, balls=balls)
-        if start_pose.strip():
-            opts["start_pose"] = _start_pose(start_pose)
-    try:
-        body = make_body(body_name, **opts)
-    except ValueError as exc:  # e.g. a start pose naming no NAO joint
-        _echo_err(f"molc run: {exc}")
-        sys.exit(EXIT_USAGE)
-    trace = open(trace_path, "w", encoding="utf-8") if trace_path else None
+    trace = _open_for_writing(trace_path, "--trace") if trace_path else None
     ticks_total = trials * int(round(seconds / spec.tick_seconds))
     from rich.console import Console
     from rich.progress import Progress
@@ -496,49 +507,110 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
     try:
         with Progress(console=console, disable=not show, transient=True) as progress:
             task = progress.add_task("running", total=ticks_total)
-            runner = Runner(program, body, seed=seed, trace=trace, engine=engine,
-                            progress=lambda k: progress.advance(task, k))
-            runner.run(trials, seconds)
+            result = evaluate(program, opts, seed=seed, trials=trials, seconds=seconds,
+                              trace=trace, progress=lambda k: progress.advance(task, k),
+                              runner_options={"engine": engine})
+    except NoInitiator as exc:
+        _echo_err(f"{path}: {exc}")
+        sys.exit(EXIT_PROBLEMS)
+    except BodyError as exc:  # e.g. a start pose naming no NAO joint
+        _echo_err(f"molc run: {exc}")
+        sys.exit(EXIT_USAGE)
     finally:
-        body.close()
         if trace is not None:
             trace.close()
-    table = runner.fitness_table()
-    games = [g.name for g in program.games]
+    if dump_path is not None:
+        _write_new(dump_path, print_module(result.dump(module)), "--dump")
     if as_json:
-        click.echo(json.dumps({"file": path, "body": body_name, "seed": seed,
-                               "fitness": table, "trials": [t.to_json() for t in runner.trials],
-                               "faults": [f.to_json() for f in runner.faults]}, indent=2))
+        click.echo(dumps({"file": path, **result.to_json()}, indent=2))
     else:
-        for f in runner.faults:
+        for f in result.faults:
             _echo_err(f"{path}:{f}")
         from rich.table import Table
+        games = [g.name for g in program.games]
         t = Table(title=f"mean fitness over {trials} trial(s) of {seconds:g} s on {body_name}")
         t.add_column("actor")
         for g in games:
             t.add_column(g, justify="right")
         for mol in [m.name for m in module.molecules if m.kind == "actor"]:
-            row = table.get(mol, {})
+            row = result.fitness.get(mol, {})
             t.add_row(mol, *[f"{row[g]:.6g}" if g in row else "-" for g in games])
         Console().print(t)
+        if dump_path is not None:
+            _echo_err(f"wrote {dump_path}")
     sys.exit(EXIT_OK)
 
 
-def _start_pose(text: str) -> dict[str, float]:
-    """``--start-pose`` 'Joint=angle,...' as a mapping; a malformed entry is a usage error."""
+def _has_display() -> bool:
+    """Whether a GUI window can open: always on Windows and macOS, with X or Wayland elsewhere."""
+    if os.name == "nt" or sys.platform == "darwin":
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _check_writable(path: str, option: str) -> None:
+    """Refuse, before a run, an output path that cannot be written (one line, exit 2)."""
+    directory = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise FileUsageError(f"cannot write {option} {path}: it is a directory")
+    if not os.path.isdir(directory):
+        why = "is not a directory" if os.path.exists(directory) else "does not exist"
+        raise FileUsageError(f"cannot write {option} {path}: {directory} {why}")
+    if not os.access(directory, os.W_OK | os.X_OK) or \
+            (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise FileUsageError(f"cannot write {option} {path}: permission denied")
+
+
+def _open_for_writing(path: str, option: str) -> TextIO:
+    _check_writable(path, option)
+    try:
+        return open(path, "w", encoding="utf-8")
+    except OSError as exc:
+        raise FileUsageError(f"cannot write {option} {path}: {_os_reason(exc)}") from None
+
+
+def _write_new(path: str, text: str, option: str) -> None:
+    with _open_for_writing(path, option) as fh:
+        try:
+            fh.write(text)
+        except OSError as exc:
+            raise FileUsageError(f"cannot write {option} {path}: {_os_reason(exc)}") from None
+
+
+def _start_pose(text: str, spec: Any = None) -> dict[str, float]:
+    """``--start-pose`` 'Joint=angle,...' as a mapping; a malformed entry, a non-finite angle or
+    one outside the joint's limits (when ``spec`` knows them) is a usage error."""
     pose: dict[str, float] = {}
     for item in (x.strip() for x in text.replace(";", ",").split(",")):
         if not item:
             continue
         name, eq, value = item.partition("=")
+        name = name.strip()
         try:
-            if not eq or not name.strip():
+            if not eq or not name:
                 raise ValueError
-            pose[name.strip()] = float(value)
+            angle = float(value)
         except ValueError:
             raise click.BadParameter(f"{item!r} is not JOINT=ANGLE",
                                      param_hint="--start-pose") from None
+        if not math.isfinite(angle):
+            raise click.BadParameter(f"{item!r}: the angle is not a finite number",
+                                     param_hint="--start-pose")
+        limits = _joint_limits(spec, name)
+        if limits is not None and not limits[0] <= angle <= limits[1]:
+            raise click.BadParameter(f"{item!r}: {name} moves within [{limits[0]:g}, "
+                                     f"{limits[1]:g}] rad", param_hint="--start-pose")
+        pose[name] = angle
     return pose
+
+
+def _joint_limits(spec: Any, joint: str) -> tuple[float, float] | None:
+    if spec is None or joint not in spec.joints:
+        return None  # an unknown joint is the body's to refuse, with its list of joints
+    ks = spec.motors.get(spec.motor_key(joint))
+    if ks is None or ks.low is None or ks.high is None:
+        return None
+    return float(ks.low), float(ks.high)
 
 
 # ---------------------------------------------------------------- entry point
