@@ -145,3 +145,100 @@ def test_run_json_stdout_is_pure_json() -> None:
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
     assert data["body"] == "nao"
+
+
+# ---------------------------------------------------------------- run: usage errors, JSON, dump
+
+def _strict(text: str):
+    """JSON that a strict parser accepts (no NaN, no Infinity)."""
+    def refuse(name: str):
+        raise ValueError(f"not JSON: {name}")
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--seconds", "nan"], "--seconds"),
+    (["--seconds", "-1"], "--seconds"),
+    (["--seed", "-1"], "--seed"),
+    (["--start-pose", "LElbowRoll=nan"], "not a finite number"),
+    (["--start-pose", "LElbowRoll=1e308"], "moves within"),
+    (["--start-pose", "LElbowRoll"], "JOINT=ANGLE"),
+    (["--trace", "{tmp}/missing/t.jsonl"], "does not exist"),
+    (["--trace", "{tmp}/afile/t.jsonl"], "is not a directory"),
+    (["--trace", "{tmp}"], "directory"),
+    (["--dump", "{tmp}/missing/out.mol"], "does not exist"),
+    (["--dump", "{tmp}/afile/out.mol"], "is not a directory"),
+])
+def test_run_usage_errors_are_one_line_and_exit_2(tmp_path: Path, args: list[str],
+                                                  says: str) -> None:
+    (tmp_path / "afile").write_text("x")
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    result = CliRunner().invoke(cli, ["run", "--seconds", "0.1", *args])
+    assert result.exit_code == 2, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    assert says in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "missing").exists()
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "geteuid") or __import__("os").geteuid() == 0,
+                    reason="root may write anywhere")
+def test_run_into_an_unwritable_directory_is_exit_2(tmp_path: Path) -> None:
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    for opt in ("--trace", "--dump"):
+        result = CliRunner().invoke(cli, ["run", "--seconds", "0.1", opt, str(locked / "x")])
+        assert result.exit_code == 2 and "permission denied" in result.output
+
+
+def test_run_gui_without_a_display_is_a_usage_error(monkeypatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    result = CliRunner().invoke(cli, ["run", "--seconds", "0.1", "--gui"])
+    assert result.exit_code == 2, result.output
+    assert "--gui needs a display" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_run_json_is_strict_an_unset_score_is_null() -> None:
+    """Issue 14, item 12: `molc run --seconds 0` on the default molecule wrote a bare NaN."""
+    proc = subprocess.run([sys.executable, "-m", "molc", "run", "--seconds", "0", "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    data = _strict(proc.stdout)
+    assert data["trials"][0]["scores"]["elbow_surprise"] is None
+
+
+def _fig4_file(tmp_path: Path, keep_weights: bool) -> Path:
+    text = (ROOT / "molecules" / "reacting_to_resistance.mol").read_text()
+    if not keep_weights:
+        text = "\n".join(x for x in text.splitlines() if "reg weights" not in x) + "\n"
+    f = tmp_path / "scratch.mol"
+    f.write_text(text)
+    return f
+
+
+def test_run_dump_carries_what_the_forward_model_learned(tmp_path: Path) -> None:
+    """Issue 8: the Fig. 4 forward model learnt from scratch in one run predicts better (a
+    lower sum of squared prediction errors, the elbow_surprise score) in the first trial of the
+    next run from its dump than from the original file, also with the climber's learned
+    incumbent left out (so only the model's learning differs)."""
+    scratch = _fig4_file(tmp_path, keep_weights=False)
+    out = tmp_path / "out.mol"
+    first = run("run", str(scratch), "--seconds", "10", "--json", "--dump", str(out))
+    assert first.exit_code == 0, first.output
+    dumped = out.read_text()
+    assert run("check", str(out)).exit_code == 0
+    assert "reg weights = [" in dumped and "trials = 1" in dumped
+    assert "fitness = {elbow_surprise = " in dumped
+
+    def surprise(path: Path) -> float:
+        res = run("run", str(path), "--seconds", "10", "--json")
+        assert res.exit_code == 0, res.output
+        return _strict(res.stdout)["trials"][0]["scores"]["elbow_surprise"]
+    original = surprise(scratch)
+    assert original == _strict(first.stdout)["trials"][0]["scores"]["elbow_surprise"]
+    model_only = tmp_path / "model_only.mol"
+    model_only.write_text("\n".join(x for x in dumped.splitlines() if "reg best" not in x) + "\n")
+    assert surprise(out) < 0.6 * original
+    assert surprise(model_only) < 0.6 * original
