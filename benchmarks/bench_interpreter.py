@@ -33,10 +33,8 @@ import time
 from importlib import resources
 from typing import Any, Callable
 
-from molc.api import load_module
+from molc.api import build, evaluate, load_strict
 from molc.interpreter.bodies import get_body_spec, make_body, sensor_reader
-from molc.interpreter.compiler import compile_module
-from molc.interpreter.runtime import Runner
 from molc.stdlib_atoms import standard_registry
 
 SKIP = 50  # ticks not timed at the start of each trial (as the Runner's progress reports)
@@ -50,17 +48,17 @@ WORKLOADS = {"interpreter, its game": (GAMES, "auto"),
              "its game, Python engine": (GAMES, "python")}
 
 
-def _runner(body_name: str, body: Any, games: tuple[str, ...], engine: str = "auto") -> Runner:
+def _program(body_name: str, games: tuple[str, ...]) -> Any:
     """The reacting-to-resistance molecule with the named games of its file."""
     registry = standard_registry(plugins=False)
     spec = get_body_spec(body_name)
     text = resources.files("molc.molecules").joinpath("reacting_to_resistance.mol").read_text()
     if body_name == "arm":
         text = text.replace("LElbowRoll", "Elbow")
-    module, _ = load_module(text, registry=registry, body=spec)
+    module = load_strict(text, registry=registry, body=spec).module
     module = dataclasses.replace(module, molecules=tuple(
         m for m in module.molecules if m.kind == "actor" or m.name in games))
-    return Runner(compile_module(module, registry, spec, seed=0), body, seed=0, engine=engine)
+    return build(module, spec, registry)
 
 
 def _record(body_name: str, body: Any, seconds: float,
@@ -80,11 +78,11 @@ def _record(body_name: str, body: Any, seconds: float,
 
 def _interpreter(body_name: str, body: Any, seconds: float, games: tuple[str, ...],
                  engine: str = "auto") -> float:
-    runner = _runner(body_name, body, games, engine)
     stamps: list[float] = []
-    runner.progress = lambda n: stamps.append(time.perf_counter())
-    runner.run(1, seconds)
-    return time.perf_counter() - stamps[0]  # progress fires after tick 49, then every 50 ticks
+    evaluate(_program(body_name, games), seed=0, trials=1, seconds=seconds, live_body=body,
+             progress=lambda n: stamps.append(time.perf_counter()),
+             runner_options={"engine": engine})
+    return stamps[-1] - stamps[0]  # progress fires after tick 49, then every 50 ticks
 
 
 def _replay(body: Any, ticks: int, sent: dict[int, dict[str, float]],
@@ -109,7 +107,9 @@ def measure(body_name: str, seconds: float, repeats: int, **opts: Any) -> dict[s
     spec = get_body_spec(body_name)
     ticks = int(round(seconds / spec.tick_seconds))
     sent = _record(body_name, body, seconds, GAMES)  # (and a warm-up)
-    keys = _runner(body_name, body, GAMES).sensor_keys
+    program = _program(body_name, GAMES)
+    read = {s for a in program.atoms for ci in a.inputs for s in ci.slots}
+    keys = [k for k, s in program.sensor_slots if s in read]  # what the Runner reads per tick
     rows: dict[str, list[float]] = {}
     read = sensor_reader(body, keys)
     if body_name == "nao":
@@ -149,11 +149,11 @@ def population(k: int, seed: int = 0) -> Any:
     registry = standard_registry(plugins=False)
     spec = get_body_spec("nao")
     text = resources.files("molc.molecules").joinpath("reacting_to_resistance.mol").read_text()
-    module, _ = load_module(text, registry=registry, body=spec)
+    module = load_strict(text, registry=registry, body=spec).module
     rng = np.random.default_rng(seed)
     while sum(m.kind == "actor" for m in module.molecules) < k:
         module = mutate(module, rng, op="duplicate").module
-    return compile_module(module, registry, spec, seed=0)
+    return build(module, spec, registry)
 
 
 def own_games(k: int) -> Any:
@@ -170,8 +170,8 @@ def own_games(k: int) -> Any:
         for name in ("elbow_learning_progress", "elbow_surprise", "reacting_to_resistance"):
             copy = copy.replace(name, f"{name}_{i}")
         parts.append(copy.replace("elbow/", f"elbow{i}/"))
-    module, _ = load_module("".join(parts), registry=registry, body=spec)
-    return compile_module(module, registry, spec, seed=0)
+    return build(load_strict("".join(parts), registry=registry, body=spec).module, spec,
+                 registry)
 
 
 def measure_population(build: Callable[[int], Any], sizes: tuple[int, ...], seconds: float,
@@ -191,13 +191,17 @@ def measure_population(build: Callable[[int], Any], sizes: tuple[int, ...], seco
     best: dict[int, float] = {}
     for _ in range(repeats):
         for k, program in programs.items():
-            runner = Runner(program, body, seed=0)
-            per_tick = []
-            for _trial in range(trials):
-                stamps: list[float] = []
-                runner.progress = lambda n: stamps.append(time.perf_counter()) if n == 50 else None
-                runner.run_trial(seconds)
+            # progress: 50 after tick 49 and every 50 ticks, then once at each trial's end
+            calls: list[tuple[float, int]] = []
+            evaluate(program, seed=0, trials=trials, seconds=seconds, live_body=body,
+                     progress=lambda n: calls.append((time.perf_counter(), n)))
+            per_tick, stamps = [], []
+            for t, n in calls:
+                if n == 50:
+                    stamps.append(t)
+                    continue
                 per_tick.append((stamps[-1] - stamps[0]) / (50 * (len(stamps) - 1)))
+                stamps = []
             best[k] = min(best.get(k, math.inf), sum(per_tick) / len(per_tick))
     body.close()
     def stepped(p: Any) -> float:  # games stepped per trial, on average over the molecules
