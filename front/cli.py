@@ -469,8 +469,9 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
     registry = _registry()
     opts: dict[str, Any] = {"obstacle": obstacle}
     if body_name == "nao":
-        if gui and not _has_display():
-            raise FileUsageError("--gui needs a display (DISPLAY is not set); run without --gui")
+        problem = _no_display() if gui else None
+        if problem:
+            raise FileUsageError(f"--gui needs a display ({problem}); run without --gui")
         opts.update(mode=mode, gui=gui, vision=vision, balls=balls)
         if start_pose.strip():
             opts["start_pose"] = _start_pose(start_pose, spec)
@@ -541,11 +542,32 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
     sys.exit(EXIT_OK)
 
 
-def _has_display() -> bool:
-    """Whether a GUI window can open: always on Windows and macOS, with X or Wayland elsewhere."""
+def _no_display() -> str | None:
+    """Why PyBullet's GUI cannot open here, or None. On X11 (PyBullet's GUI on Linux, also
+    under Wayland) the display is opened and closed once to see: PyBullet itself ends the
+    process when it cannot connect."""
     if os.name == "nt" or sys.platform == "darwin":
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        return None
+    display = os.environ.get("DISPLAY")
+    if not display:
+        return "DISPLAY is not set"
+    import ctypes
+    import ctypes.util
+    lib = ctypes.util.find_library("X11")
+    if lib is None:
+        return "no X11 library (libX11) was found"
+    try:
+        x11 = ctypes.CDLL(lib)
+        x11.XOpenDisplay.restype = ctypes.c_void_p
+        x11.XOpenDisplay.argtypes = [ctypes.c_char_p]
+        x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
+        handle = x11.XOpenDisplay(display.encode())
+    except (OSError, AttributeError) as exc:
+        return f"cannot load libX11: {exc}"
+    if not handle:
+        return f"cannot connect to the X display {display!r}"
+    x11.XCloseDisplay(handle)
+    return None
 
 
 def _check_writable(path: str, option: str) -> None:

@@ -190,9 +190,15 @@ def test_run_into_an_unwritable_directory_is_exit_2(tmp_path: Path) -> None:
         assert result.exit_code == 2 and "permission denied" in result.output
 
 
-def test_run_gui_without_a_display_is_a_usage_error(monkeypatch) -> None:
-    monkeypatch.delenv("DISPLAY", raising=False)
+@pytest.mark.parametrize("display", [None, ":4321"])
+def test_run_gui_without_a_display_is_a_usage_error(monkeypatch, display: str | None) -> None:
+    """Issue 8: `--gui` without a display was an internal error with a traceback (and with a
+    DISPLAY that cannot be reached, PyBullet ends the process itself)."""
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if display is None:
+        monkeypatch.delenv("DISPLAY", raising=False)
+    else:
+        monkeypatch.setenv("DISPLAY", display)
     monkeypatch.setattr(sys, "platform", "linux")
     result = CliRunner().invoke(cli, ["run", "--seconds", "0.1", "--gui"])
     assert result.exit_code == 2, result.output
