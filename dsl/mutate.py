@@ -187,7 +187,7 @@ def _lineage(mol: n.Molecule, op: str, change: str) -> n.Molecule:
     parent = old_id.value if isinstance(old_id, n.String) else mol.name
     gen = n.meta_get(mol.meta, "generation")
     generation = gen.value + 1 if isinstance(gen, n.Number) and isinstance(gen.value, int) else 1
-    meta = mol.meta
+    meta = n.meta_set(mol.meta, "id", n.String(""))  # first, as before; the hash leaves it out
     meta = n.meta_set(meta, "parents", n.ListLit((n.String(parent),)))
     meta = n.meta_set(meta, "generation", n.Number(generation))
     meta = n.meta_set(meta, "op", n.String(op))
