@@ -134,3 +134,20 @@ def test_a_worker_process_gives_the_same_run_and_the_same_errors() -> None:
     assert pickle.dumps(there.learned_registers) == pickle.dumps(here.learned_registers)
     assert remote.value == info.value and str(remote.value) == str(info.value)
     assert isinstance(loaded, Loaded) and loaded == load(FIG4, "fig4.mol")
+
+
+def test_the_learned_state_carries_path_evolution_strengths() -> None:
+    import numpy as np
+
+    from molc.dsl.mutate import Env, mutate
+    from molc.interpreter.bodies import get_body_spec
+    from molc.stdlib_atoms import standard_registry
+    env = Env(standard_registry(plugins=False), get_body_spec("arm"))
+    bypass = mutate(load_strict(ARM, body="arm").module, np.random.default_rng(0), "atom_copy",
+                    env, atom="reacting_to_resistance.error").module
+    program = build(bypass, "arm")
+    ran = evaluate(program, {}, seed=0, trials=3, seconds=3.0)
+    moved = ran.learned_state["strengths"]["reacting_to_resistance.climb"]["reward"]
+    assert set(moved) == {"elbow/error", "elbow/error_c1"} and moved["elbow/error"] != 0.5
+    held = evaluate(program, {}, seed=0, trials=0, seconds=3.0, learned_state=ran.learned_state)
+    assert held.learned_state["strengths"] == ran.learned_state["strengths"]
