@@ -1,9 +1,9 @@
 """molc: a compiler, mutator and interpreter for the actor and game molecules of Fernando &
 Vasas, "Design for a Darwinian Brain, Part 2" (2013).
 
-The public API lives in :mod:`molc.api` (parse, check, format, load); the stages live in
-:mod:`molc.dsl` (language), :mod:`molc.stdlib_atoms` (atom types), :mod:`molc.interpreter`
-(working memory, trials, bodies).
+The public API lives in :mod:`molc.api` (the pipeline: load, build, evaluate; and parse, check,
+format); the stages live in :mod:`molc.dsl` (language), :mod:`molc.stdlib_atoms` (atom types),
+:mod:`molc.interpreter` (working memory, trials, bodies).
 """
 from importlib.metadata import PackageNotFoundError, version
 
