@@ -520,8 +520,6 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
     finally:
         if trace is not None:
             trace.close()
-    if dump_path is not None:
-        _write_new(dump_path, print_module(result.dump(module)), "--dump")
     if as_json:
         click.echo(dumps({"file": path, **result.to_json()}, indent=2))
     else:
@@ -537,9 +535,21 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
             row = result.fitness.get(mol, {})
             t.add_row(mol, *[f"{row[g]:.6g}" if g in row else "-" for g in games])
         Console().print(t)
-        if dump_path is not None:
-            _echo_err(f"wrote {dump_path}")
+    if dump_path is not None:
+        _dump(dump_path, print_module(result.dump(module)))
     sys.exit(EXIT_OK)
+
+
+def _dump(path: str, text: str) -> None:
+    """Write ``--dump``'s text, unless molc could not read it back (E0009: exit 1)."""
+    from molc.dsl.parser import MAX_BYTES
+    size = len(text.encode("utf-8"))
+    if size > MAX_BYTES:
+        _echo_err(f"molc run: --dump {path} not written: it would be {size:,} bytes, over the "
+                  f"{MAX_BYTES:,}-byte limit of a molecule file (large learned registers)")
+        sys.exit(EXIT_PROBLEMS)
+    _write_new(path, text, "--dump")
+    _echo_err(f"wrote {path}")
 
 
 def _no_display() -> str | None:
