@@ -7,6 +7,7 @@ used, or Granger causality", Fernando & Vasas 2013). All values are in nats.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any, Mapping
 
 import numpy as np
@@ -60,21 +61,30 @@ def discrete_mi(lx: np.ndarray, ly: np.ndarray) -> float:
     return mi if mi > 1e-12 else 0.0  # rounding of exactly independent labels reads as 0
 
 
-def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3) -> float:
+def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3,
+           rng: np.random.Generator | None = None) -> float:
     """Kraskov-Stögbauer-Grassberger estimator 1 of I(X;Y) in nats (Kraskov et al. 2004, Phys.
-    Rev. E 69, 066138), with the max-norm in the joint space, each column scaled to unit variance
-    first (as ``sklearn.feature_selection.mutual_info_regression`` does); clipped at 0."""
+    Rev. E 69, 066138), with the max-norm in the joint space, each column centred and scaled to
+    unit variance first; clipped at 0. Exact repeats (a quantised sensor, a held command) give
+    neighbourhoods of zero width, where the estimator is undefined: as
+    ``sklearn.feature_selection.mutual_info_regression`` does, every scaled value gets noise of
+    1e-10 (a ten-billionth of the column's spread) drawn from ``rng`` (a fixed-seed generator
+    when none is given, so the estimate is deterministic either way). A constant x or y gives
+    exactly 0."""
     from scipy.spatial import cKDTree
     from scipy.special import digamma
     x = np.asarray(x, dtype=float).reshape(len(x), -1)
     y = np.asarray(y, dtype=float).reshape(len(y), -1)
     n = len(x)
-    if n <= k + 1:
+    if n <= k + 1 or np.all(np.ptp(x, axis=0) == 0) or np.all(np.ptp(y, axis=0) == 0):
         return 0.0
+    rng = np.random.default_rng(0) if rng is None else rng
 
     def unit(a: np.ndarray) -> np.ndarray:
+        a = a - a.mean(axis=0)
         sd = a.std(axis=0)
-        return a / np.where(sd > 0, sd, 1.0)
+        a = a / np.where(sd > 0, sd, 1.0)
+        return a + 1e-10 * rng.standard_normal(a.shape)
 
     x, y = unit(x), unit(y)
     xy = np.hstack([x, y])
@@ -97,37 +107,51 @@ def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3) -> float:
 
 
 class _Series(AtomType):
-    """Shared bookkeeping: samples with NaN/inf are skipped (the last value is repeated); a
-    change of input width restarts the window."""
+    """Shared bookkeeping. Time is counted in ticks: an input holding NaN/inf is a gap at that
+    tick (never a shifted sample), so a lag or an autoregressive order means the same ticks
+    before and after a gap. A change of an input's width restarts the windows."""
 
     def reset(self) -> None:
         self._last = 0.0
-        self._width: tuple[int, ...] | None = None
+        self._width: dict[str, int] = {}
 
     def _samples(self, inputs: Mapping[str, Any], names: tuple[str, ...],
-                 rings: tuple[Ring, ...]) -> list[np.ndarray] | None:
-        """The inputs ``names`` as vectors, or None if any holds NaN/inf (the sample is
-        skipped); a change of their widths first empties ``rings``."""
-        raw = [inputs.get(name, math.nan) for name in names]
-        if any(is_bad(r) for r in raw):
-            return None
-        vs = [vector(r) for r in raw]
-        w = tuple(v.size for v in vs)
-        if self._width is not None and self._width != w:
+                 rings: tuple[Any, ...]) -> list[np.ndarray | None]:
+        """The inputs ``names`` as vectors, None for one that holds NaN/inf (a gap this tick);
+        a change of a valid input's width first empties ``rings`` (anything with ``clear``)."""
+        vs: list[np.ndarray | None] = []
+        changed = False
+        for name in names:
+            raw = inputs.get(name, math.nan)
+            if is_bad(raw):
+                vs.append(None)
+                continue
+            v = vector(raw)
+            changed = changed or self._width.get(name, v.size) != v.size
+            self._width[name] = v.size
+            vs.append(v)
+        if changed:
             for ring in rings:
                 ring.clear()
-        self._width = w
         return vs
 
 
+#: neighbours of the KSG estimate that binned estimators use for vectors
+VECTOR_K = 3
+
+
 class MutualInformation(_Series):
-    """Mutual information I(x[t-lag]; y[t]) over the last ``window`` sample pairs. ``binned``:
-    equal-width binning of each signal over its range in the window into ``bins`` cells (joint
-    cells for vectors), plug-in estimate (equal to ``sklearn.metrics.mutual_info_score`` of the
-    same labels); ``resolution`` > 0 makes no cell narrower than that (see :func:`quantise`).
-    ``knn``: the KSG estimator with ``k`` neighbours (Kraskov et al. 2004). The
-    detector of sensorimotor contingencies of Fig. 7 (bind x to a motor key, y to a sensor key;
-    0 until 4 (binned) or k+2 (knn) pairs are in)."""
+    """Mutual information I(x[t-lag]; y[t]) over the last ``window`` sample pairs; the lag is in
+    ticks, and a tick where x[t-lag] or y[t] holds NaN/inf gives no pair (the others stay
+    aligned). ``binned``: equal-width binning of each signal over its range in the window into
+    ``bins`` cells, plug-in estimate (equal to ``sklearn.metrics.mutual_info_score`` of the same
+    labels); ``resolution`` > 0 makes no cell narrower than that (see :func:`quantise`).
+    ``knn``: the KSG estimator with ``k`` neighbours (Kraskov et al. 2004), exact ties broken
+    by noise from the atom's generator (see :func:`ksg_mi`). Vectors are always estimated with
+    KSG (``k`` neighbours), whatever ``estimator`` says: a joint histogram of bins**d cells is
+    nearly empty in a window, and its plug-in estimate reads independent 5-d signals as ~6
+    nats. The detector of sensorimotor contingencies of Fig. 7 (bind x to a motor
+    key, y to a sensor key; 0 until 4 (binned) or k+2 (knn) pairs are in)."""
 
     name = "mutual_information"
     params = (
@@ -145,32 +169,32 @@ class MutualInformation(_Series):
 
     def reset(self) -> None:
         super().reset()
-        self._xs = Ring(int(self.p["lag"]) + 1)
+        self._xs: deque[np.ndarray | None] = deque(maxlen=int(self.p["lag"]) + 1)
         self._px = Ring(int(self.p["window"]))
         self._py = Ring(int(self.p["window"]))
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
-        got = self._samples(inputs, ("x", "y"), (self._xs, self._px, self._py))
-        if got is None:
+        x, y = self._samples(inputs, ("x", "y"), (self._xs, self._px, self._py))
+        xs = self._xs
+        xs.append(x)  # one entry per tick, None for a gap
+        past = xs[0] if len(xs) == xs.maxlen else None
+        if past is None or y is None:
             return {"value": self._last}
-        x, y = got
-        self._xs.append(x)
-        if len(self._xs) == self._xs.capacity:
-            self._px.append(self._xs.last(self._xs.capacity - 1))
-            self._py.append(y)
+        self._px.append(past)
+        self._py.append(y)
         self._last = self.estimate()
         return {"value": self._last}
 
     def estimate(self) -> float:
         """The current estimate over the window (nats)."""
         n = len(self._py)
-        knn = self.p["estimator"] == "knn"
+        knn = self.p["estimator"] == "knn" or self._px.width != 1 or self._py.width != 1
         if n < (int(self.p["k"]) + 2 if knn else 4):
             return 0.0
         X, Y = self._px.array(), self._py.array()
         with np.errstate(all="ignore"):
             if knn:
-                return ksg_mi(X, Y, int(self.p["k"]))
+                return ksg_mi(X, Y, int(self.p["k"]), self.rng)
             bins, res = int(self.p["bins"]), float(self.p.get("resolution", 0.0))
             return discrete_mi(quantise(X, bins, res), quantise(Y, bins, res))
 
@@ -179,7 +203,9 @@ class PredictiveInformation(_Series):
     """Predictive information I(x[t-lag]; x[t]) of one signal over the last ``window`` pairs
     (Bialek, Nemenman & Tishby 2001; with lag 1 the one-step "predictive information" used for
     self-organised robot behaviour by Ay et al. 2008): the signal is binned once over its range
-    in the window into ``bins`` cells (joint cells for vectors), plug-in estimate in nats."""
+    in the window into ``bins`` cells, plug-in estimate in nats. The lag is in ticks: a NaN/inf
+    tick gives no pair. A vector signal is estimated with KSG (3 neighbours, see
+    :func:`ksg_mi`) instead: its joint histogram would be nearly empty."""
 
     name = "predictive_information"
     params = (ParamSpec("window", I, 100, 10, 10000, doc="sample pairs"),
@@ -191,32 +217,43 @@ class PredictiveInformation(_Series):
 
     def reset(self) -> None:
         super().reset()
-        self._xs = Ring(int(self.p["window"]) + int(self.p["lag"]))
+        self._xs: deque[np.ndarray | None] = deque(maxlen=int(self.p["lag"]) + 1)
+        self._past = Ring(int(self.p["window"]))
+        self._future = Ring(int(self.p["window"]))
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
-        got = self._samples(inputs, ("x",), (self._xs,))
-        if got is None:
+        x, = self._samples(inputs, ("x",), (self._xs, self._past, self._future))
+        xs = self._xs
+        xs.append(x)
+        past = xs[0] if len(xs) == xs.maxlen else None
+        if past is None or x is None:
             return {"value": self._last}
-        x, = got
-        self._xs.append(x)
-        lag = int(self.p["lag"])
-        if len(self._xs) < lag + 4:
+        self._past.append(past)
+        self._future.append(x)
+        n = len(self._future)
+        if n < (VECTOR_K + 2 if x.size > 1 else 4):
             self._last = 0.0
-        else:
-            labels = quantise(self._xs.array(), int(self.p["bins"]))
-            self._last = discrete_mi(labels[:-lag], labels[lag:])
+        elif x.size > 1:
+            with np.errstate(all="ignore"):
+                self._last = ksg_mi(self._past.array(), self._future.array(), VECTOR_K, self.rng)
+        else:  # one binning over every sample of the window (past and future)
+            labels = quantise(np.concatenate([self._past.array(), self._future.array()]),
+                              int(self.p["bins"]))
+            self._last = discrete_mi(labels[:n], labels[n:])
         return {"value": self._last}
 
 
 class Granger(_Series):
-    """Granger causality from x to y over the last ``window`` samples in Geweke's (1982) form:
+    """Granger causality from x to y over the last ``window`` ticks in Geweke's (1982) form:
     log(det Σ_restricted / det Σ_full), where Σ are the residual covariances of least-squares
     vector autoregressions of y on its own past ``order`` values (restricted) and on the past of
-    both y and x (full), with intercepts. 0 when x's past does not help predict y; 0 until there
-    are enough samples to fit the full model."""
+    both y and x (full), with intercepts. The lags are ticks: a tick whose x or y holds NaN/inf
+    is a gap, and every regression row that would use it is left out (the others stay
+    aligned). 0 when x's past does not help predict y; 0 until there are enough rows to fit the
+    full model."""
 
     name = "granger"
-    params = (ParamSpec("window", I, 100, 10, 10000, doc="samples"),
+    params = (ParamSpec("window", I, 100, 10, 10000, doc="ticks"),
               ParamSpec("order", I, 2, 1, 10, doc="lags in each autoregression"))
     inputs = (PortSpec("x", None, doc="the putative cause"), PortSpec("y", None, doc="the effect"))
     outputs = (PortSpec("value", (), doc="nats (log ratio of residual variances), >= 0"),)
@@ -228,12 +265,11 @@ class Granger(_Series):
         self._xr, self._yr = Ring(size), Ring(size)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
-        got = self._samples(inputs, ("x", "y"), (self._xr, self._yr))
-        if got is None:
+        x, y = self._samples(inputs, ("x", "y"), (self._xr, self._yr))
+        if "x" not in self._width or "y" not in self._width:  # nothing to align with yet
             return {"value": self._last}
-        x, y = got
-        self._xr.append(x)
-        self._yr.append(y)
+        self._xr.append(x if x is not None else np.full(self._width["x"], math.nan))
+        self._yr.append(y if y is not None else np.full(self._width["y"], math.nan))
         with np.errstate(all="ignore"):
             self._last = self.estimate()
         return {"value": self._last}
@@ -242,13 +278,19 @@ class Granger(_Series):
         """Geweke's measure over the current window (nats)."""
         p = int(self.p["order"])
         X, Y = self._xr.array(), self._yr.array()
-        n = len(Y) - p
-        dx, dy = X.shape[1], Y.shape[1]
-        if n < (dx + dy) * p + 3:
+        if len(Y) <= p:
             return 0.0
+        dx, dy = X.shape[1], Y.shape[1]
         target = Y[p:]
         ylags = np.hstack([Y[p - i:len(Y) - i] for i in range(1, p + 1)])
         xlags = np.hstack([X[p - i:len(X) - i] for i in range(1, p + 1)])
+        rows = np.isfinite(target).all(axis=1) & np.isfinite(ylags).all(axis=1) \
+            & np.isfinite(xlags).all(axis=1)
+        n = int(rows.sum())
+        if n < (dx + dy) * p + 3:
+            return 0.0
+        if n < len(rows):
+            target, ylags, xlags = target[rows], ylags[rows], xlags[rows]
         ones = np.ones((n, 1))
         restricted = np.hstack([ones, ylags])
         full = np.hstack([ones, ylags, xlags])

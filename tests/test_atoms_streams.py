@@ -1,0 +1,244 @@
+"""The standard atoms on the awkward streams real sensors give (issue 9): exact ties (quantised
+sensors, held commands), NaN gaps, tiny and huge units, constant inputs, dimension 1 and 5, and a
+drifting stream. Each estimate is compared with a reference computed on the same data
+(scikit-learn, ``numpy.linalg.lstsq``, the analytic MI of correlated Gaussians). Seeded.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from molc.stdlib_atoms import standard_registry
+from molc.stdlib_atoms.contract import AtomType
+from molc.stdlib_atoms.information import ksg_mi
+
+R = standard_registry(plugins=False)
+
+
+def atom(name: str, seed: int = 0, **params) -> AtomType:
+    cls = R[name]
+    return cls(cls.with_defaults(params), np.random.default_rng(seed))
+
+
+def last_value(a: AtomType, rows: list[dict], key: str = "value") -> float:
+    out = None
+    for i, r in enumerate(rows):
+        out = a.step(r, 0.01 * i)
+    assert out is not None
+    return out[key]
+
+
+def gaussian_pair(n: int, rho: float, seed: int, d: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((n, d))
+    y = rho * x + math.sqrt(1 - rho**2) * rng.standard_normal((n, d))
+    return x, y
+
+
+# -- 1. KSG with exact ties --------------------------------------------------------------------
+
+def test_ksg_on_discrete_data_agrees_with_sklearn() -> None:
+    from sklearn.feature_selection import mutual_info_regression
+    from sklearn.metrics import mutual_info_score
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 4, 1000)
+    y = x + rng.integers(0, 2, 1000)
+    ours = ksg_mi(x, y, 3, np.random.default_rng(1))
+    ref = mutual_info_regression(x.reshape(-1, 1).astype(float), y.astype(float),
+                                 n_neighbors=3, random_state=0)[0]
+    plug_in = mutual_info_score(x, y)  # the discrete truth's plug-in estimate, ~0.85
+    assert abs(ours - ref) < 0.05 and abs(ours - plug_in) < 0.05
+
+
+def test_ksg_on_a_held_command_against_a_rounded_sensor() -> None:
+    from sklearn.feature_selection import mutual_info_regression
+    rng = np.random.default_rng(1)
+    command = np.repeat(rng.uniform(-1, 1, 50), 20)  # held for 20 ticks each
+    sensor = np.round(np.sin(command) + 0.001 * rng.standard_normal(1000), 2)
+    ours = ksg_mi(command, sensor, 3, np.random.default_rng(2))
+    ref = mutual_info_regression(command.reshape(-1, 1), sensor, random_state=0)[0]
+    assert ours > 2.0 and abs(ours - ref) < 0.1
+
+
+def test_ksg_on_rounded_gaussians_is_near_sklearn_and_the_analytic_value() -> None:
+    from sklearn.feature_selection import mutual_info_regression
+    x, y = gaussian_pair(2000, 0.8, 3)
+    x, y = np.round(x[:, 0], 1), np.round(y[:, 0], 1)  # about 40 distinct values each
+    ours = ksg_mi(x, y, 3, np.random.default_rng(4))
+    ref = mutual_info_regression(x.reshape(-1, 1), y, random_state=0)[0]
+    assert abs(ours - ref) < 0.05
+    assert abs(ours - (-0.5 * math.log(1 - 0.64))) < 0.1
+
+
+def test_ksg_jitter_comes_from_the_generator_given() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 4, 500)
+    y = x + rng.integers(0, 2, 500)
+    a = ksg_mi(x, y, 3, np.random.default_rng(7))
+    assert a == ksg_mi(x, y, 3, np.random.default_rng(7))
+    assert a == ksg_mi(x, y, 3) or abs(a - ksg_mi(x, y, 3)) < 0.05  # no generator: fixed seed
+    assert ksg_mi(x, y) == ksg_mi(x, y)
+
+
+@pytest.mark.parametrize("scale", [1e-8, 1e-4, 1.0, 1e4, 1e8])
+@pytest.mark.parametrize("d", [1, 5])
+def test_ksg_is_unit_free_and_matches_gaussian_mi(scale: float, d: int) -> None:
+    rho = 0.6
+    x, y = gaussian_pair(1000, rho, 5, d)
+    ours = ksg_mi(1e3 + scale * x, scale * y, 3, np.random.default_rng(0))
+    unit = ksg_mi(x, y, 3, np.random.default_rng(0))
+    assert abs(ours - unit) < 0.01  # an offset of 1e3 and any unit give the same estimate
+    truth = -0.5 * d * math.log(1 - rho**2)
+    if d == 1:
+        assert abs(ours - truth) < 0.06
+    else:  # KSG is biased low in 10 joint dimensions at n = 1000 (Kraskov et al., Fig. 4)
+        assert 0.6 * truth < ours < truth + 0.05
+
+
+def test_ksg_of_constant_inputs_is_exactly_zero() -> None:
+    y = np.random.default_rng(0).standard_normal(300)
+    assert ksg_mi(np.full(300, 2.5), y) == 0.0
+    assert ksg_mi(y, np.zeros((300, 5))) == 0.0
+
+
+def test_knn_atom_on_ties_is_deterministic_for_a_seed_and_not_zero() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.integers(0, 4, 600).astype(float)
+    y = x + rng.integers(0, 2, 600)
+    rows = [{"x": a, "y": b} for a, b in zip(x, y)]
+    v = last_value(atom("mutual_information", 3, estimator="knn", window=500), rows)
+    assert v == last_value(atom("mutual_information", 3, estimator="knn", window=500), rows)
+    assert v > 0.6
+
+
+# -- 2. lags count ticks -----------------------------------------------------------------------
+
+def lagged_stream(n: int, lag: int, gap: float, seed: int, where: str = "x"):
+    """x uniform on 8 levels, y[t] = x[t-lag], a fraction ``gap`` of ticks NaN in ``where``."""
+    rng = np.random.default_rng(seed)
+    x = rng.integers(0, 8, n).astype(float)
+    y = np.r_[np.zeros(lag), x[:-lag]]
+    bad = rng.random(n) < gap
+    xg = np.where(bad, np.nan, x) if where in ("x", "both") else x
+    yg = np.where(bad[::-1], np.nan, y) if where in ("y", "both") else y
+    return xg, yg
+
+
+def valid_pairs(x: np.ndarray, y: np.ndarray, lag: int, window: int):
+    past, now = x[:len(x) - lag], y[lag:]
+    ok = np.isfinite(past) & np.isfinite(now)
+    return past[ok][-window:], now[ok][-window:]
+
+
+@pytest.mark.parametrize("where", ["x", "y", "both"])
+@pytest.mark.parametrize("gap", [0.0, 0.02, 0.10])
+def test_binned_mi_with_gaps_pairs_the_right_ticks(gap: float, where: str) -> None:
+    from sklearn.metrics import mutual_info_score
+    from molc.stdlib_atoms.information import quantise
+    lag, window, bins = 3, 1000, 8
+    x, y = lagged_stream(1400, lag, gap, 11, where)
+    mi = atom("mutual_information", window=window, bins=bins, lag=lag)
+    v = last_value(mi, [{"x": a, "y": b} for a, b in zip(x, y)])
+    px, py = valid_pairs(x, y, lag, window)
+    ref = mutual_info_score(quantise(px, bins), quantise(py, bins))
+    assert v == pytest.approx(ref, abs=1e-12)  # exactly the valid pairs, none shifted
+    clean_x, clean_y = lagged_stream(1400, lag, 0.0, 11)
+    clean = last_value(atom("mutual_information", window=window, bins=bins, lag=lag),
+                       [{"x": a, "y": b} for a, b in zip(clean_x, clean_y)])
+    # here MI = H(x) = log 8 less a plug-in deficit of ~0.004: a gap only drops pairs and moves
+    # the estimate by the sampling spread of H over 1000 draws (~0.005); a pair shifted by one
+    # tick (the old defect: 1.52 at 2 % gaps, 0.65 at 10 %) costs about log 8 / 1000 each
+    assert abs(v - clean) < 0.02 and abs(clean - math.log(8)) < 0.02
+
+
+@pytest.mark.parametrize("gap", [0.02, 0.10])
+def test_knn_mi_with_gaps_stays_close_to_clean(gap: float) -> None:
+    lag, window = 3, 1000
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal(1400)
+    y = np.r_[np.zeros(lag), x[:-lag]] * 0.6 + 0.8 * rng.standard_normal(1400)  # MI 0.51
+    xg = np.where(rng.random(1400) < gap, np.nan, x)
+    rows = [{"x": a, "y": b} for a, b in zip(xg, y)]
+    v = last_value(atom("mutual_information", estimator="knn", window=window, lag=lag), rows)
+    px, py = valid_pairs(xg, y, lag, window)
+    assert abs(v - ksg_mi(px, py, 3)) < 0.02  # the valid pairs (jitter is the only difference)
+    assert abs(v - (-0.5 * math.log(1 - 0.36))) < 0.06
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.10])
+def test_predictive_information_lag_counts_ticks(gap: float) -> None:
+    from sklearn.metrics import mutual_info_score
+    from molc.stdlib_atoms.information import quantise
+    lag, window, bins = 2, 500, 6
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal(800)
+    x = x + np.r_[np.zeros(lag), x[:-lag]]  # x[t] depends on x[t-2] only
+    xg = np.where(rng.random(800) < gap, np.nan, x)
+    v = last_value(atom("predictive_information", window=window, bins=bins, lag=lag),
+                   [{"x": a} for a in xg])
+    past, now = valid_pairs(xg, xg, lag, window)
+    labels = quantise(np.concatenate([past, now]), bins)
+    assert v == pytest.approx(mutual_info_score(labels[:len(past)], labels[len(past):]), abs=1e-12)
+    one = last_value(atom("predictive_information", window=window, bins=bins, lag=1),
+                     [{"x": a} for a in xg])
+    truth = -0.5 * math.log(1 - 0.25)  # corr(x[t], x[t-2]) = 1/2: 0.144 nats
+    assert abs(v - truth) < 0.05 and one < 0.05  # the dependence is at 2 ticks, not at 1
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.05])
+def test_granger_with_gaps_equals_lstsq_on_the_complete_rows(gap: float) -> None:
+    rng = np.random.default_rng(4)
+    n, window, order = 700, 500, 2
+    x = rng.standard_normal(n)
+    y = np.zeros(n)
+    for t in range(2, n):
+        y[t] = 0.4 * y[t - 1] + 0.5 * x[t - 2] + 0.3 * rng.standard_normal()
+    bad = rng.random(n) < gap
+    xg = np.where(bad, np.nan, x)
+    v = last_value(atom("granger", window=window, order=order),
+                   [{"x": a, "y": b} for a, b in zip(xg, y)])
+    X, Y = xg[-(window + order):], y[-(window + order):]
+    rows = [t for t in range(order, len(Y)) if np.all(np.isfinite(X[t - order:t]))]
+    target = Y[rows]
+    own = np.column_stack([np.ones(len(rows))] + [Y[[t - i for t in rows]] for i in (1, 2)])
+    both = np.column_stack([own] + [X[[t - i for t in rows]] for i in (1, 2)])
+
+    def resvar(A: np.ndarray) -> float:
+        coef, *_ = np.linalg.lstsq(A, target, rcond=None)
+        return float(np.mean((target - A @ coef) ** 2))
+
+    assert v == pytest.approx(math.log(resvar(own) / resvar(both)), rel=1e-6)
+    assert v > 0.5  # x[t-2] explains most of y: a shifted sample would lose it
+
+
+# -- 6. binned estimates of vectors ----------------------------------------------------------
+
+@pytest.mark.parametrize("d", [2, 5])
+def test_binned_estimates_of_independent_vectors_are_near_zero(d: int) -> None:
+    """The plug-in estimate on a joint histogram of 8**5 cells gave ~6.3 nats here."""
+    rng = np.random.default_rng(5)
+    X, Y = rng.standard_normal((400, d)), rng.standard_normal((400, d))
+    for estimator in ("binned", "knn"):
+        mi = atom("mutual_information", estimator=estimator, window=300)
+        assert last_value(mi, [{"x": a, "y": b} for a, b in zip(X, Y)]) < 0.1
+    pi = atom("predictive_information", window=300)
+    assert last_value(pi, [{"x": a} for a in X]) < 0.1
+
+
+@pytest.mark.parametrize("d", [2, 5])
+def test_binned_estimates_of_vectors_are_ksg_on_the_same_pairs(d: int) -> None:
+    rng = np.random.default_rng(6)
+    X = rng.standard_normal((400, d))
+    Y = X + 0.5 * rng.standard_normal((400, d))
+    rows = [{"x": a, "y": b} for a, b in zip(X, Y)]
+    binned = last_value(atom("mutual_information", 7, window=300), rows)
+    knn = last_value(atom("mutual_information", 7, estimator="knn", window=300), rows)
+    assert binned == knn
+    assert abs(binned - ksg_mi(X[-300:], Y[-300:], 3)) < 0.02
+    truth = -0.5 * d * math.log(1 - 0.8)  # per component rho^2 = 1 / 1.25
+    assert 0.5 * truth < binned < truth + 0.05
+    walk = np.cumsum(X, axis=0) * 0.1 + 0.3 * rng.standard_normal((400, d))  # x[t] from x[t-1]
+    pi = last_value(atom("predictive_information", 8, window=300), [{"x": a} for a in walk])
+    assert abs(pi - ksg_mi(walk[-301:-1], walk[-300:], 3)) < 0.02 and pi > 0.5
