@@ -139,8 +139,12 @@ class CompressionProgress(AtomType):
     window given the recorded past (C(past + window) - C(past), with the past bounded to the
     last 8 windows) with a real compressor (zlib, bz2 or lzma). The value is the previous
     window's conditional size minus the latest's, in bytes: positive when the record is
-    becoming more compressible ("the first derivative of compressibility"). Held between
-    windows; 0 until two windows are in."""
+    becoming more compressible ("the first derivative of compressibility"). Every window's size
+    is conditioned on a non-empty past, so the compressor's framing (header, checksum, block
+    tables: 8 to 60 bytes) and the first sight of the alphabet cancel out in every difference:
+    the first window only primes the record, and an unchanging signal scores about 0 (within
+    the compressor's granularity, a few bytes) from the first value on. Held between windows; 0
+    until three windows are in."""
 
     name = "compression_progress"
     params = (ParamSpec("window", I, 100, 2, 100000, doc="samples per window"),
@@ -183,10 +187,11 @@ class CompressionProgress(AtomType):
         if self._count % w == 0:
             symbols = list(self._record)
             past, latest = b"".join(symbols[:-w]), b"".join(symbols[-w:])
-            cost = len(self._compress(past + latest)) - (len(self._compress(past)) if past else 0)
-            if self._prev_cost is not None:
-                self._last = float(self._prev_cost - cost)
-            self._prev_cost = cost
+            if past:  # the first window primes the compressor (see the class doc)
+                cost = len(self._compress(past + latest)) - len(self._compress(past))
+                if self._prev_cost is not None:
+                    self._last = float(self._prev_cost - cost)
+                self._prev_cost = cost
         return {"value": self._last}
 
 

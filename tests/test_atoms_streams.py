@@ -242,3 +242,45 @@ def test_binned_estimates_of_vectors_are_ksg_on_the_same_pairs(d: int) -> None:
     walk = np.cumsum(X, axis=0) * 0.1 + 0.3 * rng.standard_normal((400, d))  # x[t] from x[t-1]
     pi = last_value(atom("predictive_information", 8, window=300), [{"x": a} for a in walk])
     assert abs(pi - ksg_mi(walk[-301:-1], walk[-300:], 3)) < 0.02 and pi > 0.5
+
+
+# -- 3. compression progress: the framing cancels ----------------------------------------------
+
+def window_values(name: str, xs, window: int = 100, **params) -> list[float]:
+    a = atom(name, window=window, **params)
+    vals = [a.step({"x": x}, 0.01 * i)["value"] for i, x in enumerate(xs)]
+    return vals[window - 1::window]
+
+
+#: the largest size difference between two windows of one unchanging signal, in bytes: zlib
+#: and bz2 count whole bytes of a bit stream, lzma pads to 4 bytes
+GRAIN = {"zlib": 2, "bz2": 6, "lzma": 4}
+
+
+@pytest.mark.parametrize("compressor", ["zlib", "bz2", "lzma"])
+@pytest.mark.parametrize("signal", ["constant", "constant 5-d", "period 4"])
+def test_compression_progress_of_an_unchanging_signal_is_about_zero(compressor: str,
+                                                                    signal: str) -> None:
+    """The first window compared with an empty past counted the framing: +12 B (zlib), +39
+    (bz2), +64 (lzma) for a constant, held for a whole window."""
+    n = 1000
+    xs = {"constant": [0.3] * n, "constant 5-d": [np.full(5, -2.0)] * n,
+          "period 4": [float(i % 4) for i in range(n)]}[signal]
+    vals = window_values("compression_progress", xs, compressor=compressor)
+    assert vals[:2] == [0.0, 0.0]  # the first window primes, the second is the first cost
+    assert max(abs(v) for v in vals) <= GRAIN[compressor], vals
+    assert abs(sum(vals)) <= 2 * GRAIN[compressor]  # telescopes: first cost - last cost
+
+
+@pytest.mark.parametrize("compressor", ["zlib", "bz2", "lzma"])
+def test_compression_progress_ranks_becoming_regular_above_staying_random(compressor) -> None:
+    rng = np.random.default_rng(8)
+    random = list(rng.uniform(-1, 1, 1000))
+    regular = random[:500] + [math.sin(0.3 * i) for i in range(500)]
+    vals_random = window_values("compression_progress", random, compressor=compressor)
+    vals_regular = window_values("compression_progress", regular, compressor=compressor)
+    assert vals_regular[5] > 10 + vals_random[5]  # the first regular window
+    assert sum(vals_regular) > 20 + sum(vals_random)
+    gapped = [math.nan if i % 7 == 3 else x for i, x in enumerate(regular)]  # gaps are skipped
+    assert all(math.isfinite(v) for v in window_values("compression_progress", gapped,
+                                                       compressor=compressor))
