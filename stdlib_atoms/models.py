@@ -18,9 +18,11 @@ from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, Regis
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
-#: RLS initial covariance P0 = I / delta (Haykin, Adaptive Filter Theory, ch. 10)
+#: RLS initial covariance P0 = I / delta (Haykin, Adaptive Filter Theory, ch. 10), in units
+#: of the regressors' scale (see ForwardModel)
 RLS_DELTA = 0.01
-#: the trace at which RLS's covariance is shrunk back (guards against wind-up without excitation)
+#: the trace, in units of the regressors' scale, at which RLS's covariance is shrunk back
+#: (guards against wind-up without excitation)
 RLS_MAX_TRACE = 1e6
 
 
@@ -45,8 +47,11 @@ class ForwardModel(AtomType):
     made, then predicts state[t+1].
 
     ``rls``: exponentially weighted recursive least squares with forgetting factor lambda
-    (Haykin, *Adaptive Filter Theory*, RLS algorithm), P0 = I/0.01, covariance shrunk when its
-    trace exceeds 1e6. ``lms``: normalised least mean squares (NLMS, Widrow-Hoff with step
+    (Haykin, *Adaptive Filter Theory*, RLS algorithm). Its prior is in the signal's units, so
+    learning does not depend on them: a regressor first seen nonzero with magnitude a gets the
+    prior variance 1/(0.01 a^2) (P0 = I/0.01 for unit-scale signals), and the covariance is
+    shrunk back when its trace, each regressor scaled by the largest magnitude seen, exceeds
+    1e6. ``lms``: normalised least mean squares (NLMS, Widrow-Hoff with step
     ``rate`` / (eps + |phi|^2)). ``error`` is the squared error of the previous prediction.
     Extra (variadic) inputs are further regressors in the molecule's binding order.
     Specific mutation: the learning rate or forgetting factor, or the algorithm.
@@ -124,6 +129,7 @@ class ForwardModel(AtomType):
         if self._init_w is not None and self._init_w.size == m * n:
             W = self._init_w.reshape(m, n).copy()
         self._W, self._P = W, np.eye(n) / RLS_DELTA
+        self._scale = np.zeros(n)  # the largest |phi_i| seen; 0: not yet seen nonzero
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("state", math.nan)
@@ -181,15 +187,34 @@ class ForwardModel(AtomType):
             return
         lam = float(self.p["forgetting"])
         P = self._P
+        mag = np.abs(phi)
+        if (mag > self._scale).any():
+            self._rescale(mag)
+            P = self._P
         Pphi = P @ phi
         k = Pphi / (lam + phi @ Pphi)
         self._W += e[:, None] * k
         P = (P - k[:, None] * Pphi) / lam
         P = 0.5 * (P + P.T)
-        tr = float(P.trace())
+        sc = self._scale
+        tr = float(P.diagonal() @ (sc * sc))  # the trace in units of the regressors' scale
         if tr > RLS_MAX_TRACE:
             P *= RLS_MAX_TRACE / tr
+        zero = sc == 0.0
+        if zero.any():  # a regressor still all zeros keeps its placeholder prior (no wind-up)
+            P[zero, zero] = 1.0 / RLS_DELTA
         self._P = P
+
+    def _rescale(self, mag: np.ndarray) -> None:
+        """Track the largest magnitude of each regressor; one seen nonzero for the first time
+        gets its prior now, 1/(delta a^2) for magnitude a, uncorrelated with the others."""
+        first = (self._scale == 0.0) & (mag > 0.0)
+        if first.any():
+            P = self._P
+            P[first, :] = 0.0
+            P[:, first] = 0.0
+            P[first, first] = 1.0 / (RLS_DELTA * np.maximum(mag[first], 1e-150) ** 2)
+        self._scale = np.maximum(self._scale, mag)
 
     def state(self) -> dict[str, Any]:
         w = () if self._W is None else tuple(float(v) for v in self._W.ravel())

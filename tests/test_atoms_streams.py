@@ -284,3 +284,68 @@ def test_compression_progress_ranks_becoming_regular_above_staying_random(compre
     gapped = [math.nan if i % 7 == 3 else x for i, x in enumerate(regular)]  # gaps are skipped
     assert all(math.isfinite(v) for v in window_values("compression_progress", gapped,
                                                        compressor=compressor))
+
+
+# -- 5. the forward model's prior is in the signal's units --------------------------------------
+
+def linear_plant(n: int, scale: float, d: int, seed: int):
+    """s[t+1] = A s[t] + B u[t] + c (noiseless), d states driven by d commands, all of
+    magnitude ``scale`` (every direction excited, so the weights are identifiable)."""
+    rng = np.random.default_rng(seed)
+    A = 0.8 * np.eye(d) + 0.05 * rng.standard_normal((d, d))
+    B = np.diag(rng.uniform(0.3, 0.7, d))
+    c = 0.2 * scale * np.ones(d)
+    u = scale * rng.uniform(-1, 1, (n, d))
+    s = np.zeros((n + 1, d))
+    s[0] = 0.3 * scale
+    for t in range(n):
+        s[t + 1] = A @ s[t] + B @ u[t] + c
+    return s, u
+
+
+@pytest.mark.parametrize("forgetting", [1.0, 0.99])
+@pytest.mark.parametrize("d", [1, 5])
+@pytest.mark.parametrize("scale", [1e-4, 1e-2, 1.0, 1e2, 1e4])
+def test_rls_forward_model_learns_at_any_scale_like_lstsq(scale: float, d: int,
+                                                          forgetting: float) -> None:
+    """With P0 = 100 I the unexplained variance was 0.99 at scale 1e-3 and 1.0 at 1e-4."""
+    n = 300
+    s, u = linear_plant(n, scale, d, 9)
+    fm = atom("forward_model", forgetting=forgetting)
+    as_input = (lambda v: float(v[0])) if d == 1 else (lambda v: v.copy())
+    preds = np.array([np.atleast_1d(fm.step({"state": as_input(s[t]),
+                                             "command": as_input(u[t])}, 0.01 * t)["prediction"])
+                      for t in range(n)])
+    tail = slice(n // 2, n)
+    unexplained = np.mean((s[1:][tail] - preds[tail]) ** 2) / np.mean(np.var(s[tail], axis=0))
+    assert unexplained < 1e-6
+    phi = np.column_stack([s[:n], u, np.ones(n)])
+    W_ref = np.linalg.lstsq(phi, s[1:], rcond=None)[0].T
+    W = np.array(fm.state()["weights"]).reshape(d, 2 * d + 1)
+    units = np.r_[np.ones(2 * d), scale]  # the bias weight is in the state's units
+    assert np.allclose(W / units, W_ref / units, atol=1e-3)
+
+
+def test_rls_forward_model_with_a_constant_command_and_state_gaps() -> None:
+    """A command held constant (collinear with the bias: only their sum is identifiable), an
+    extra regressor, 5 % of the states NaN (held): the same relative errors at every scale."""
+    def relative_errors(scale: float) -> np.ndarray:
+        n = 300
+        rng = np.random.default_rng(10)
+        s = np.zeros(n + 1)
+        s[0] = 0.5 * scale
+        for t in range(n):
+            s[t + 1] = 0.7 * s[t] + 0.3 * scale + scale * 0.1 * math.sin(0.2 * t)
+        fm = atom("forward_model")
+        errs, gap = [], rng.random(n) < 0.05
+        for t in range(n):
+            out = fm.step({"state": math.nan if gap[t] else float(s[t]), "command": 0.5 * scale,
+                           "drive": scale * math.sin(0.2 * t)}, 0.01 * t)
+            errs.append(out["error"])
+        clean = ~(gap | np.r_[False, gap[:-1]])  # errors at and just after a held state differ
+        return (np.array(errs) / np.var(s[n // 2:]))[clean][n // 2:]
+
+    unit = relative_errors(1.0)
+    assert np.max(unit) < 1e-4 and np.median(unit) < 1e-5  # the held samples were learnt from
+    for scale in (1e-4, 1e4):
+        assert np.allclose(relative_errors(scale), unit, rtol=1e-6, atol=1e-12)
