@@ -1,9 +1,10 @@
 """Unsupervised learning atoms over a sliding window of their input ("atoms can contain
 unsupervised learning algorithms, e.g. EM algorithms, K-means clustering, Principle Component
 Analysis, Independent Component Analysis", Fernando & Vasas 2013). The algorithms are
-scikit-learn's, seeded from the injected generator; this module only supplies the online
-bookkeeping: a bounded buffer, when to (re)fit, and keeping labels and components consistent
-across refits (matched to the previous fit by the Hungarian method, signs aligned).
+scikit-learn's (k-means is Lloyd's, a few lines here), seeded from the injected generator; this
+module only supplies the online bookkeeping: a bounded buffer, when to (re)fit, and keeping
+labels and components consistent across refits (matched to the previous fit by the Hungarian
+method, signs aligned).
 """
 from __future__ import annotations
 
@@ -67,22 +68,79 @@ def _match(old: np.ndarray, new: np.ndarray) -> np.ndarray:
     return cols
 
 
+def _lloyd(X: np.ndarray, C: np.ndarray, iters: int = 20) -> tuple[np.ndarray, float]:
+    """Lloyd's k-means iterations on X from the centres C (Lloyd 1982), an empty cluster moved
+    to the point farthest from its centre (as scikit-learn does); the centres and their
+    inertia (sum of squared distances to the nearest centre)."""
+    k = len(C)
+    xx = np.einsum("ij,ij->i", X, X)
+    rows, ids = np.arange(len(X)), np.arange(k)
+    prev = None
+    for _ in range(iters + 1):
+        d2 = xx[:, None] - 2.0 * (X @ C.T) + np.einsum("ij,ij->i", C, C)
+        lab = np.argmin(d2, axis=1)
+        if prev is not None and np.array_equal(lab, prev):
+            break
+        onehot = lab[:, None] == ids
+        counts = onehot.sum(axis=0)
+        if not counts.all():
+            near = d2[rows, lab]
+            for j in np.flatnonzero(counts == 0):  # the farthest points first
+                far = int(np.argmax(near))
+                onehot[far] = False
+                onehot[far, j], near[far] = True, -np.inf
+            counts = onehot.sum(axis=0)
+        C = (onehot.T @ X) / np.maximum(counts, 1)[:, None]
+        prev = lab
+    d2 = xx[:, None] - 2.0 * (X @ C.T) + np.einsum("ij,ij->i", C, C)
+    return C, float(np.maximum(d2.min(axis=1), 0.0).sum())
+
+
+def _plusplus(X: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """k-means++ seeding (Arthur & Vassilvitskii 2007): each next centre drawn with
+    probability proportional to the squared distance to the nearest centre chosen."""
+    C = [X[int(rng.integers(len(X)))]]
+    d2 = np.sum((X - C[0]) ** 2, axis=1)
+    for _ in range(1, k):
+        cum = np.cumsum(d2)
+        i = int(np.searchsorted(cum, rng.random() * cum[-1], side="right")) if cum[-1] > 0 \
+            else int(rng.integers(len(X)))
+        i = min(i, len(X) - 1)
+        C.append(X[i])
+        d2 = np.minimum(d2, np.sum((X - X[i]) ** 2, axis=1))
+    return np.array(C)
+
+
+#: every how many refits kmeans also tries a fresh k-means++ start (escapes the local optimum
+#: a warm start keeps when the clusters move, e.g. two centres left on one old blob)
+KMEANS_RESTART = 5
+
+
 class KMeans(_Window):
-    """Online k-means: scikit-learn's ``MiniBatchKMeans.partial_fit`` (Sculley 2010) applied to
-    the whole bounded buffer of the last ``window`` samples every ``batch`` ticks (k-means++
-    initialisation on the first fit, made once max(k, batch) samples are in; ``random_state``
-    from the injected generator), so that the
-    centres track k-means on the recent window. Outputs the nearest centre's index as ``label``
-    (0 before the first fit) and that centre as ``centre``. Specific mutation: the default (k,
-    window or batch by one step)."""
+    """k-means on the recent window: every ``batch`` ticks, Lloyd's algorithm on the last
+    ``window`` samples from the current centres (warm start) and, on every 5th refit, also
+    from a fresh k-means++ seeding (random draws from the injected generator); the fit of lower
+    inertia is kept, its centres matched to the previous ones (Hungarian method) so labels stay stable.
+    The first fit is made once max(k, batch) samples are in. The centres thus follow the window
+    however long the stream (an incremental mini-batch update, whose per-centre counts only
+    grow, would stop moving). Outputs the nearest centre's index as ``label`` (0 before the
+    first fit) and that centre as ``centre``. Specific mutation: the default (k, window or
+    batch by one step)."""
 
     name = "kmeans"
     params = (ParamSpec("k", I, 3, 1, 32, doc="clusters"),
               ParamSpec("window", I, 200, 10, 10000, doc="samples kept"),
-              ParamSpec("batch", I, 20, 1, 10000, doc="ticks between partial fits"))
+              ParamSpec("batch", I, 20, 1, 10000, doc="ticks between refits"))
     outputs = (PortSpec("label", (), doc="index of the nearest centre"),
                PortSpec("centre", None, optional=True, doc="the nearest centre"))
-    summary = "online k-means (MiniBatchKMeans.partial_fit over a sliding window)"
+    summary = "k-means on a sliding window (Lloyd, warm start and k-means++ restart)"
+
+    def _restart(self) -> None:
+        self._refits = 0
+
+    def reset(self) -> None:
+        super().reset()
+        self._restart()
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
@@ -90,23 +148,35 @@ class KMeans(_Window):
         first = max(k, min(int(self.p["batch"]), int(self.p["window"])))
         due = self._since >= int(self.p["batch"])
         if len(self._buf) >= first and (due or self._model is None):
-            from sklearn.cluster import MiniBatchKMeans
-            if self._model is None:
-                self._model = MiniBatchKMeans(n_clusters=k, random_state=seed_from(self.rng),
-                                              n_init=3, batch_size=max(k, 64))
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                self._model.partial_fit(self.data())
+            self._refit(k)
             self._since = 0
         if self._model is None:
             return {"label": 0.0, "centre": shaped(x, True)}
-        centres = self._model.cluster_centers_
+        centres = self._model
         i = int(np.argmin(np.sum((centres - x) ** 2, axis=1)))
         return {"label": float(i), "centre": shaped(centres[i], True)}
 
+    def _refit(self, k: int) -> None:
+        X = self.data()
+        with np.errstate(all="ignore"):
+            fresh, cost = None, math.inf
+            if self._model is None or self._refits % KMEANS_RESTART == 0:
+                fresh, cost = _lloyd(X, _plusplus(X, k, self.rng))
+            if self._model is not None:
+                warm, warm_cost = _lloyd(X, self._model)
+                if warm_cost <= cost:
+                    fresh, cost = warm, warm_cost
+        self._refits += 1
+        assert fresh is not None
+        if not np.all(np.isfinite(fresh)):
+            return
+        if self._model is not None:
+            fresh = fresh[_match(self._model, fresh)]
+        self._model = fresh
+
     def centres(self) -> np.ndarray | None:
         """The current cluster centres (k x dim), or None before the first fit."""
-        return None if self._model is None else np.array(self._model.cluster_centers_)
+        return None if self._model is None else np.array(self._model)
 
     def state(self) -> dict[str, Any]:
         c = self.centres()

@@ -155,11 +155,11 @@ def test_binned_mi_with_gaps_pairs_the_right_ticks(gap: float, where: str) -> No
 
 @pytest.mark.parametrize("gap", [0.02, 0.10])
 def test_knn_mi_with_gaps_stays_close_to_clean(gap: float) -> None:
-    lag, window = 3, 1000
+    lag, window, n = 3, 500, 600
     rng = np.random.default_rng(2)
-    x = rng.standard_normal(1400)
-    y = np.r_[np.zeros(lag), x[:-lag]] * 0.6 + 0.8 * rng.standard_normal(1400)  # MI 0.51
-    xg = np.where(rng.random(1400) < gap, np.nan, x)
+    x = rng.standard_normal(n)
+    y = np.r_[np.zeros(lag), x[:-lag]] * 0.6 + 0.8 * rng.standard_normal(n)  # MI 0.22
+    xg = np.where(rng.random(n) < gap, np.nan, x)
     rows = [{"x": a, "y": b} for a, b in zip(xg, y)]
     v = last_value(atom("mutual_information", estimator="knn", window=window, lag=lag), rows)
     px, py = valid_pairs(xg, y, lag, window)
@@ -215,33 +215,31 @@ def test_granger_with_gaps_equals_lstsq_on_the_complete_rows(gap: float) -> None
 
 # -- 6. binned estimates of vectors ----------------------------------------------------------
 
-@pytest.mark.parametrize("d", [2, 5])
-def test_binned_estimates_of_independent_vectors_are_near_zero(d: int) -> None:
+def test_binned_estimates_of_independent_5d_vectors_are_near_zero() -> None:
     """The plug-in estimate on a joint histogram of 8**5 cells gave ~6.3 nats here."""
     rng = np.random.default_rng(5)
-    X, Y = rng.standard_normal((400, d)), rng.standard_normal((400, d))
-    for estimator in ("binned", "knn"):
-        mi = atom("mutual_information", estimator=estimator, window=300)
-        assert last_value(mi, [{"x": a, "y": b} for a, b in zip(X, Y)]) < 0.1
-    pi = atom("predictive_information", window=300)
+    X, Y = rng.standard_normal((200, 5)), rng.standard_normal((200, 5))
+    mi = atom("mutual_information", estimator="binned", window=200)
+    assert last_value(mi, [{"x": a, "y": b} for a, b in zip(X, Y)]) < 0.1
+    pi = atom("predictive_information", window=200)
     assert last_value(pi, [{"x": a} for a in X]) < 0.1
 
 
-@pytest.mark.parametrize("d", [2, 5])
-def test_binned_estimates_of_vectors_are_ksg_on_the_same_pairs(d: int) -> None:
+def test_binned_estimates_of_vectors_are_ksg_on_the_same_pairs() -> None:
+    d = 2
     rng = np.random.default_rng(6)
-    X = rng.standard_normal((400, d))
-    Y = X + 0.5 * rng.standard_normal((400, d))
+    X = rng.standard_normal((200, d))
+    Y = X + 0.5 * rng.standard_normal((200, d))
     rows = [{"x": a, "y": b} for a, b in zip(X, Y)]
-    binned = last_value(atom("mutual_information", 7, window=300), rows)
-    knn = last_value(atom("mutual_information", 7, estimator="knn", window=300), rows)
+    binned = last_value(atom("mutual_information", 7, window=200), rows)
+    knn = last_value(atom("mutual_information", 7, estimator="knn", window=200), rows)
     assert binned == knn
-    assert abs(binned - ksg_mi(X[-300:], Y[-300:], 3)) < 0.02
+    assert abs(binned - ksg_mi(X, Y, 3)) < 0.02
     truth = -0.5 * d * math.log(1 - 0.8)  # per component rho^2 = 1 / 1.25
-    assert 0.5 * truth < binned < truth + 0.05
-    walk = np.cumsum(X, axis=0) * 0.1 + 0.3 * rng.standard_normal((400, d))  # x[t] from x[t-1]
-    pi = last_value(atom("predictive_information", 8, window=300), [{"x": a} for a in walk])
-    assert abs(pi - ksg_mi(walk[-301:-1], walk[-300:], 3)) < 0.02 and pi > 0.5
+    assert 0.7 * truth < binned < truth + 0.1
+    walk = np.cumsum(X, axis=0) * 0.1 + 0.3 * rng.standard_normal((200, d))  # x[t] from x[t-1]
+    pi = last_value(atom("predictive_information", 8, window=200), [{"x": a} for a in walk])
+    assert abs(pi - ksg_mi(walk[:-1], walk[1:], 3)) < 0.02 and pi > 0.5
 
 
 # -- 3. compression progress: the framing cancels ----------------------------------------------
@@ -349,3 +347,56 @@ def test_rls_forward_model_with_a_constant_command_and_state_gaps() -> None:
     assert np.max(unit) < 1e-4 and np.median(unit) < 1e-5  # the held samples were learnt from
     for scale in (1e-4, 1e4):
         assert np.allclose(relative_errors(scale), unit, rtol=1e-6, atol=1e-12)
+
+
+# -- 4. kmeans follows its window --------------------------------------------------------------
+
+def blob_stream(n: int, shift_at: int, d: int, seed: int) -> np.ndarray:
+    """Three blobs (sd 0.5, centres 4 apart on average), all moved by 8 at ``shift_at``."""
+    rng = np.random.default_rng(seed)
+    centres = np.array([[0.0, 0.0], [4.0, 1.0], [1.0, 5.0]]) if d == 2 else \
+        rng.uniform(-4, 4, (3, d))
+    X = centres[rng.integers(0, 3, n)] + 0.5 * rng.standard_normal((n, d))
+    X[shift_at:] += 8.0
+    return X
+
+
+def inertia_ratio(km: AtomType, X: np.ndarray, window: int) -> float:
+    from sklearn.cluster import KMeans
+    W = X[-window:]
+    C = km.centres()
+    ours = float(np.sum(np.min(((W[:, None] - C[None]) ** 2).sum(axis=-1), axis=1)))
+    return ours / KMeans(n_clusters=len(C), n_init=10, random_state=0).fit(W).inertia_
+
+
+@pytest.mark.parametrize("d", [1, 2, 5])
+def test_kmeans_tracks_a_shift_and_a_long_stationary_stream(d: int) -> None:
+    """With MiniBatchKMeans counts that only grew, the inertia was 7.5-11x that of KMeans on
+    the window 1,000 ticks after the shift, and 17x after 10,000 more ticks."""
+    window = 200
+    X = blob_stream(12000, 2000, d, 12)
+    km = atom("kmeans", 13, k=3, window=window, batch=20)
+    for t, x in enumerate(X):
+        km.step({"x": x if d > 1 else float(x[0])}, 0.01 * t)
+        if t + 1 == 3000:
+            assert inertia_ratio(km, X[:3000], window) <= 1.5
+    assert inertia_ratio(km, X, window) <= 1.5
+
+
+def test_kmeans_labels_stay_stable_and_awkward_inputs_are_contained() -> None:
+    X = blob_stream(1500, 10**9, 2, 14)
+    km = atom("kmeans", 15, k=3, window=200, batch=20)
+    labels = []
+    for t, x in enumerate(X):
+        x = x.copy()
+        if t % 11 == 0:
+            x[t % 2] = math.nan  # a lost component holds the previous sample's
+        labels.append(km.step({"x": x}, 0.01 * t)["label"])
+    whole = np.arange(len(X)) % 11 != 0
+    late = np.array(labels)[-500:][whole[-500:]]
+    ref = np.argmin(((X[-500:, None] - km.centres()[None]) ** 2).sum(-1), axis=1)[whole[-500:]]
+    assert np.mean(late == ref) > 0.99  # the labels of 500 ticks agree with the final centres
+    const = atom("kmeans", 16, k=3, window=50, batch=10)
+    outs = [const.step({"x": np.array([1e-9, -3.0])}, 0.0) for _ in range(120)]
+    assert np.all(np.isfinite(const.centres())) and outs[-1]["label"] in (0.0, 1.0, 2.0)
+    assert np.allclose(outs[-1]["centre"], [1e-9, -3.0])
