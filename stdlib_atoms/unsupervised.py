@@ -120,12 +120,12 @@ class KMeans(_Window):
     """k-means on the recent window: every ``batch`` ticks, Lloyd's algorithm on the last
     ``window`` samples from the current centres (warm start) and, on every 5th refit, also
     from a fresh k-means++ seeding (random draws from the injected generator); the fit of lower
-    inertia is kept, its centres matched to the previous ones (Hungarian method) so labels stay stable.
-    The first fit is made once max(k, batch) samples are in. The centres thus follow the window
-    however long the stream (an incremental mini-batch update, whose per-centre counts only
-    grow, would stop moving). Outputs the nearest centre's index as ``label`` (0 before the
-    first fit) and that centre as ``centre``. Specific mutation: the default (k, window or
-    batch by one step)."""
+    inertia is kept, its centres matched to the previous ones (Hungarian method) so labels
+    stay stable. The first fit is made once max(k, batch) samples are in. The centres thus
+    follow the window however long the stream (an incremental mini-batch update, whose
+    per-centre counts only grow, would stop moving). Outputs the nearest centre's index as
+    ``label`` (0 before the first fit) and that centre as ``centre``. Specific mutation: the
+    default (k, window or batch by one step)."""
 
     name = "kmeans"
     params = (ParamSpec("k", I, 3, 1, 32, doc="clusters"),
