@@ -284,13 +284,14 @@ class Granger(_Series):
         target = Y[p:]
         ylags = np.hstack([Y[p - i:len(Y) - i] for i in range(1, p + 1)])
         xlags = np.hstack([X[p - i:len(X) - i] for i in range(1, p + 1)])
-        rows = np.isfinite(target).all(axis=1) & np.isfinite(ylags).all(axis=1) \
-            & np.isfinite(xlags).all(axis=1)
-        n = int(rows.sum())
+        n = len(target)
+        if not (math.isfinite(X.sum()) and math.isfinite(Y.sum())):  # gaps: drop their rows
+            rows = np.isfinite(target).all(axis=1) & np.isfinite(ylags).all(axis=1) \
+                & np.isfinite(xlags).all(axis=1)
+            target, ylags, xlags = target[rows], ylags[rows], xlags[rows]
+            n = len(target)
         if n < (dx + dy) * p + 3:
             return 0.0
-        if n < len(rows):
-            target, ylags, xlags = target[rows], ylags[rows], xlags[rows]
         ones = np.ones((n, 1))
         restricted = np.hstack([ones, ylags])
         full = np.hstack([ones, ylags, xlags])

@@ -130,6 +130,8 @@ class ForwardModel(AtomType):
             W = self._init_w.reshape(m, n).copy()
         self._W, self._P = W, np.eye(n) / RLS_DELTA
         self._scale = np.zeros(n)  # the largest |phi_i| seen; 0: not yet seen nonzero
+        self._scale2 = self._scale  # its square
+        self._unseen = True  # whether some regressor is still all zeros
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("state", math.nan)
@@ -196,12 +198,11 @@ class ForwardModel(AtomType):
         self._W += e[:, None] * k
         P = (P - k[:, None] * Pphi) / lam
         P = 0.5 * (P + P.T)
-        sc = self._scale
-        tr = float(P.diagonal() @ (sc * sc))  # the trace in units of the regressors' scale
+        tr = float(P.diagonal() @ self._scale2)  # the trace in units of the regressors' scale
         if tr > RLS_MAX_TRACE:
             P *= RLS_MAX_TRACE / tr
-        zero = sc == 0.0
-        if zero.any():  # a regressor still all zeros keeps its placeholder prior (no wind-up)
+        if self._unseen:  # a regressor still all zeros keeps its placeholder prior (no wind-up)
+            zero = self._scale == 0.0
             P[zero, zero] = 1.0 / RLS_DELTA
         self._P = P
 
@@ -215,6 +216,8 @@ class ForwardModel(AtomType):
             P[:, first] = 0.0
             P[first, first] = 1.0 / (RLS_DELTA * np.maximum(mag[first], 1e-150) ** 2)
         self._scale = np.maximum(self._scale, mag)
+        self._scale2 = self._scale * self._scale
+        self._unseen = bool((self._scale == 0.0).any())
 
     def state(self) -> dict[str, Any]:
         w = () if self._W is None else tuple(float(v) for v in self._W.ravel())
