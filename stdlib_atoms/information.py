@@ -61,6 +61,18 @@ def discrete_mi(lx: np.ndarray, ly: np.ndarray) -> float:
     return mi if mi > 1e-12 else 0.0  # rounding of exactly independent labels reads as 0
 
 
+#: up to this many samples KSG of vectors works on dense distance matrices, not k-d trees
+KSG_DENSE = 400
+
+
+def _max_distances(a: np.ndarray) -> np.ndarray:
+    """The n x n matrix of max-norm distances between the rows of ``a``."""
+    d = np.abs(a[:, :1] - a[:, 0])
+    for j in range(1, a.shape[1]):  # column by column: a reduction over a short axis is slow
+        np.maximum(d, np.abs(a[:, j:j + 1] - a[:, j]), out=d)
+    return d
+
+
 def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3,
            rng: np.random.Generator | None = None) -> float:
     """Kraskov-Stögbauer-Grassberger estimator 1 of I(X;Y) in nats (Kraskov et al. 2004, Phys.
@@ -87,21 +99,27 @@ def ksg_mi(x: np.ndarray, y: np.ndarray, k: int = 3,
         return a + 1e-10 * rng.standard_normal(a.shape)
 
     x, y = unit(x), unit(y)
-    xy = np.hstack([x, y])
-    d, _ = cKDTree(xy).query(xy, k=k + 1, p=np.inf)
-    eps = d[:, -1]
+    if n <= KSG_DENSE and max(x.shape[1], y.shape[1]) > 1:  # cheaper than trees here
+        dx, dy = _max_distances(x), _max_distances(y)
+        eps = np.partition(np.maximum(dx, dy), k, axis=1)[:, k]  # column 0: the point itself
+    else:
+        xy = np.hstack([x, y])
+        dx = dy = None
+        eps = cKDTree(xy).query(xy, k=k + 1, p=np.inf)[0][:, -1]
 
-    def within(a: np.ndarray) -> np.ndarray:
+    def within(a: np.ndarray, da: np.ndarray | None) -> np.ndarray:
         """How many other points lie strictly closer than eps (max-norm) in the marginal."""
         if a.shape[1] == 1:  # sorted search: O(n log n) without a tree
             v = a[:, 0]
             srt = np.sort(v)
             return (np.searchsorted(srt, v + eps, side="left")
                     - np.searchsorted(srt, v - eps, side="right") - 1)
+        if da is not None:
+            return np.count_nonzero(da < eps[:, None], axis=1) - 1
         return cKDTree(a).query_ball_point(a, np.nextafter(eps, 0.0), p=np.inf,
                                             return_length=True) - 1
 
-    nx, ny = within(x), within(y)
+    nx, ny = within(x, dx), within(y, dy)
     mi = digamma(n) + digamma(k) - np.mean(digamma(nx + 1)) - np.mean(digamma(ny + 1))
     return max(0.0, float(mi)) if math.isfinite(mi) else 0.0
 

@@ -400,3 +400,15 @@ def test_kmeans_labels_stay_stable_and_awkward_inputs_are_contained() -> None:
     outs = [const.step({"x": np.array([1e-9, -3.0])}, 0.0) for _ in range(120)]
     assert np.all(np.isfinite(const.centres())) and outs[-1]["label"] in (0.0, 1.0, 2.0)
     assert np.allclose(outs[-1]["centre"], [1e-9, -3.0])
+
+
+@pytest.mark.parametrize("dx, dy", [(1, 3), (3, 3)])
+def test_ksg_dense_and_tree_paths_agree(dx: int, dy: int,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    from molc.stdlib_atoms import information
+    x, y = gaussian_pair(300, 0.5, 17, 3)
+    x = x[:, :dx]
+    x = np.round(x, 1)  # ties too
+    dense = ksg_mi(x, y, 3, np.random.default_rng(0))
+    monkeypatch.setattr(information, "KSG_DENSE", 10)
+    assert ksg_mi(x, y, 3, np.random.default_rng(0)) == dense
