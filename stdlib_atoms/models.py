@@ -18,9 +18,11 @@ from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, Regis
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
-#: RLS initial covariance P0 = I / delta (Haykin, Adaptive Filter Theory, ch. 10)
+#: RLS initial covariance P0 = I / delta (Haykin, Adaptive Filter Theory, ch. 10), in units
+#: of the regressors' scale (see ForwardModel)
 RLS_DELTA = 0.01
-#: the trace at which RLS's covariance is shrunk back (guards against wind-up without excitation)
+#: the trace, in units of the regressors' scale, at which RLS's covariance is shrunk back
+#: (guards against wind-up without excitation)
 RLS_MAX_TRACE = 1e6
 
 
@@ -45,8 +47,11 @@ class ForwardModel(AtomType):
     made, then predicts state[t+1].
 
     ``rls``: exponentially weighted recursive least squares with forgetting factor lambda
-    (Haykin, *Adaptive Filter Theory*, RLS algorithm), P0 = I/0.01, covariance shrunk when its
-    trace exceeds 1e6. ``lms``: normalised least mean squares (NLMS, Widrow-Hoff with step
+    (Haykin, *Adaptive Filter Theory*, RLS algorithm). Its prior is in the signal's units, so
+    learning does not depend on them: a regressor first seen nonzero with magnitude a gets the
+    prior variance 1/(0.01 a^2) (P0 = I/0.01 for unit-scale signals), and the covariance is
+    shrunk back when its trace, each regressor scaled by the largest magnitude seen, exceeds
+    1e6. ``lms``: normalised least mean squares (NLMS, Widrow-Hoff with step
     ``rate`` / (eps + |phi|^2)). ``error`` is the squared error of the previous prediction.
     Extra (variadic) inputs are further regressors in the molecule's binding order.
     Specific mutation: the learning rate or forgetting factor, or the algorithm.
@@ -65,7 +70,10 @@ class ForwardModel(AtomType):
                PortSpec("error", (), optional=True, doc="squared error of the last prediction"))
     registers = (RegisterSpec("weights", ParamKind.FLOATS, "regression weights, row-major"),
                  RegisterSpec("covariance", ParamKind.FLOATS,
-                              "rls: the inverse correlation matrix P, row-major"))
+                              "rls: the inverse correlation matrix P, row-major"),
+                 RegisterSpec("scale", ParamKind.FLOATS,
+                              "rls: the largest magnitude seen of each regressor (the units "
+                              "of the prior; with a covariance)"))
     variadic_inputs = True
     summary = "online RLS/NLMS forward model: state[t+1] ~ W (state, command, extras)[t]"
 
@@ -101,6 +109,8 @@ class ForwardModel(AtomType):
             if self.initial_registers.get("weights") else None
         self._init_p = vector(self.initial_registers["covariance"]) \
             if self.initial_registers.get("covariance") else None
+        self._init_scale = vector(self.initial_registers["scale"]) \
+            if self.initial_registers.get("scale") else None
 
     def _regressors(self, inputs: Mapping[str, Any], s: np.ndarray) -> np.ndarray:
         values = [inputs["command"]] if "command" in inputs else []
@@ -125,11 +135,17 @@ class ForwardModel(AtomType):
 
     def _start(self, m: int, n: int) -> None:
         W, P = np.zeros((m, n)), np.eye(n) / RLS_DELTA
+        scale = np.zeros(n)  # the largest |phi_i| seen; 0: not yet seen nonzero
         if self._init_w is not None and self._init_w.size == m * n:
             W = self._init_w.reshape(m, n).copy()
             if self._init_p is not None and self._init_p.size == n * n:
                 P = self._init_p.reshape(n, n).copy()
+                if self._init_scale is not None and self._init_scale.size == n:
+                    scale = np.abs(self._init_scale).copy()
         self._W, self._P = W, P
+        self._scale = scale
+        self._scale2 = scale * scale  # its square
+        self._unseen = bool((scale == 0.0).any())  # whether some regressor is still all zeros
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         raw = inputs.get("state", math.nan)
@@ -187,29 +203,53 @@ class ForwardModel(AtomType):
             return
         lam = float(self.p["forgetting"])
         P = self._P
+        mag = np.abs(phi)
+        if (mag > self._scale).any():
+            self._rescale(mag)
+            P = self._P
         Pphi = P @ phi
         k = Pphi / (lam + phi @ Pphi)
         self._W += e[:, None] * k
         P = (P - k[:, None] * Pphi) / lam
         P = 0.5 * (P + P.T)
-        tr = float(P.trace())
+        tr = float(P.diagonal() @ self._scale2)  # the trace in units of the regressors' scale
         if tr > RLS_MAX_TRACE:
             P *= RLS_MAX_TRACE / tr
+        if self._unseen:  # a regressor still all zeros keeps its placeholder prior (no wind-up)
+            zero = self._scale == 0.0
+            P[zero, zero] = 1.0 / RLS_DELTA
         self._P = P
 
     def learned_registers(self) -> dict[str, Any]:
-        """The weights and, for rls, the covariance P (the learning rate of each direction).
+        """The weights and, for rls, the covariance P (the learning rate of each direction) and
+        the regressors' scales its prior and cap are measured in.
         The regressors and prediction of the last step are transient: a model built from
         these registers predicts at once but first learns at its second step."""
         if self._W is None:  # not yet run: the registers it was given
             out = {"weights": floats(self._init_w)} if self._init_w is not None else {}
             if out and self._init_p is not None:
                 out["covariance"] = floats(self._init_p)
+                if self._init_scale is not None:
+                    out["scale"] = floats(self._init_scale)
             return out
         out = {"weights": floats(self._W)}
         if self.p["algorithm"] == "rls" and self._P is not None:
             out["covariance"] = floats(self._P)
+            out["scale"] = floats(self._scale)
         return out
+
+    def _rescale(self, mag: np.ndarray) -> None:
+        """Track the largest magnitude of each regressor; one seen nonzero for the first time
+        gets its prior now, 1/(delta a^2) for magnitude a, uncorrelated with the others."""
+        first = (self._scale == 0.0) & (mag > 0.0)
+        if first.any():
+            P = self._P
+            P[first, :] = 0.0
+            P[:, first] = 0.0
+            P[first, first] = 1.0 / (RLS_DELTA * np.maximum(mag[first], 1e-150) ** 2)
+        self._scale = np.maximum(self._scale, mag)
+        self._scale2 = self._scale * self._scale
+        self._unseen = bool((self._scale == 0.0).any())
 
 
 #: DLS damping mu in J^T (J J^T + mu I)^-1 (Wampler 1986; Nakamura & Hanafusa 1986)
