@@ -333,7 +333,8 @@ def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
 @click.option("--seconds", default=10.0, show_default=True, type=click.FloatRange(0, 3600),
               help="Maximum seconds of simulated time per trial.")
 @click.option("--trials", default=1, show_default=True, type=click.IntRange(1, 100000))
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="The root of the run's seed tree (an integer >= 0).")
 @click.option("--gui", is_flag=True, help="Open the PyBullet GUI (NAO; needs a display).")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False),
               help="Write per-tick JSON lines to this file: the sensor keys the molecules "

@@ -20,7 +20,11 @@ Readings = dict[str, Value]
 class Body(Protocol):
     """A simulated (or real) robot seen through working-memory keys.
 
-    * ``reset(seed)`` rebuilds the world deterministically and returns the first readings;
+    * ``reset(seed)`` puts the world back in its initial state, deterministically for an int
+      ``seed`` (what it randomises, e.g. ball positions or sensor noise, comes from ``seed``
+      alone), and returns the first readings. The interpreter resets trial k of a run with an
+      int drawn from the run's seed tree (:func:`molc.interpreter.runtime.body_seed`), so a
+      body needs no notion of trials or runs;
     * ``write(commands)`` sets motor targets (keys of ``spec.motors`` or their aliases), clipped
       to the key's bounds; an unknown key or a non-finite value raises ``ValueError``;
     * ``step()`` advances one control tick of ``spec.tick_seconds``;
