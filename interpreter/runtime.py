@@ -107,8 +107,8 @@ class TrialResult:
     ticks: int
     seconds: float
     ended_by: str                      # "time" or the id of the ends_trial atom
-    scores: dict[str, float]           # game -> score (signed: higher is better)
-    credited: dict[str, list[str]]     # game -> actor atom ids credited
+    scores: dict[str, float]           # game -> score (signed: higher is better), for the
+    credited: dict[str, list[str]]     # games that stepped (module doc) -> actor atom ids
     activations: int = 0
 
     def to_json(self) -> dict[str, Any]:
