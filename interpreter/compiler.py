@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
 import numpy as np
@@ -255,7 +256,8 @@ def compile_module(module: n.Module, registry: AtomRegistry, spec: BodySpec, see
             out_slots[key] = mem.slot(key)
         cond = compile_expr(atom.condition) if atom.condition is not None else None
         ca = CompiledAtom(index, where, mol.name, mol.kind, atom.name, cls.name, atom, cls,
-                          params, tuple(inputs), out_slots, cond, registers, ctx, evaluate,
+                          MappingProxyType(params), tuple(inputs), MappingProxyType(out_slots),
+                          cond, MappingProxyType(registers), ctx, evaluate,
                           writer=mem.writer_id(where), ends_trial=bool(cls.ends_trial),
                           initiator=mol.kind == "actor" and all(
                               k in body_keys for ci in inputs for k in ci.keys))
@@ -288,14 +290,15 @@ def compile_module(module: n.Module, registry: AtomRegistry, spec: BodySpec, see
     sensor_slots = tuple((k, mem.slot(k)) for k in spec.sensors)
     motor_slots = {mem.slot(k): k for k in spec.motors}
     body_slots = frozenset(s for _, s in sensor_slots) | frozenset(motor_slots)
-    frozen_readers = {s: tuple(r) for s, r in readers.items()}
+    frozen_readers = MappingProxyType({s: tuple(r) for s, r in readers.items()})
     reach = {m: _reach(atoms, games, frozen_readers, body_slots, m)
              for m in [None, *dict.fromkeys(atoms[i].molecule for i in actors)]}
     slot_keys, writer_names = mem.layout()
     return Program(module, spec, registry, tuple(atoms), actors, tuple(games),
                    tuple(a.index for a in atoms if a.initiator), frozen_readers, sensor_slots,
-                   motor_slots, body_slots, seed, slot_keys, writer_names,
-                   {m: r[0] for m, r in reach.items()}, {m: r[1] for m, r in reach.items()})
+                   MappingProxyType(motor_slots), body_slots, seed, slot_keys, writer_names,
+                   MappingProxyType({m: r[0] for m, r in reach.items()}),
+                   MappingProxyType({m: r[1] for m, r in reach.items()}))
 
 
 def _reach(atoms: list[CompiledAtom], games: list[CompiledGame],
