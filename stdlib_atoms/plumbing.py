@@ -81,9 +81,9 @@ class Expr(AtomType):
         return dict.fromkeys(self._names, result)
 
     def learned_registers(self) -> dict[str, Any]:
-        """The registers the expression reads: it never changes them (its last value, held
-        when the expression fails, is transient)."""
-        return {k: v if isinstance(v, float) else floats(v) for k, v in self._vars.items()}
+        """Nothing: the expression never changes the registers it reads, so a dump keeps them
+        as written (its last value, held when the expression fails, is transient)."""
+        return {}
 
 
 class Sensor(AtomType):

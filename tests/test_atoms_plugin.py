@@ -23,6 +23,9 @@ def test_standard_registry_loads_the_installed_plugin(installed_plugin: str) -> 
     a = cls(cls.with_defaults({}), np.random.default_rng(0))
     assert a.step({"x": 0.3}, 0.0) == {"value": pytest.approx(0.6)}
     assert a.step({"x": 5.0}, 0.0) == {"value": 1.0}
+    b = cls(cls.with_defaults({}), np.random.default_rng(1))  # the contract's state, for free
+    b.set_state(a.get_state())
+    assert b.step({"x": 0.2}, 0.0) == a.step({"x": 0.2}, 0.0) and b.learned_registers() == {}
     # without plug-ins, or in another registry, the type is absent: no global state
     assert "clipped_gain" not in standard_registry(plugins=False)
     assert "hill_climber" in registry and len(registry) == len(standard_registry(False)) + 1
