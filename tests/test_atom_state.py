@@ -62,8 +62,18 @@ def _run_split(cls: type[AtomType], extra: dict, seed: int) -> tuple[AtomType, l
     return atom, stream[BEFORE:]
 
 
+def _identical(x: dict | None, y: dict | None) -> bool:
+    """The same outputs bit for bit: the same ports, value types, shapes and bytes."""
+    if x is None or y is None:
+        return x is y
+    return set(x) == set(y) and all(
+        type(x[k]) is type(y[k]) and np.shape(x[k]) == np.shape(y[k])
+        and np.asarray(x[k], dtype=float).tobytes() == np.asarray(y[k], dtype=float).tobytes()
+        for k in x)
+
+
 def _same_runs(a: list, b: list) -> bool:
-    return len(a) == len(b) and all(T.same(x, y) for x, y in zip(a, b))
+    return len(a) == len(b) and all(_identical(x, y) for x, y in zip(a, b))
 
 
 @pytest.mark.parametrize(("cls", "extra"), CASES)

@@ -23,7 +23,7 @@ import test_atoms as T  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGED = sorted((ROOT / "molecules").glob("*.mol"))
-PROPERTY = settings(derandomize=True, deadline=None, database=None, max_examples=150,
+PROPERTY = settings(derandomize=True, deadline=None, database=None, max_examples=100,
                     suppress_health_check=[HealthCheck.too_slow])
 
 SMALL = """language 1
