@@ -118,9 +118,10 @@ class Sensor(AtomType):
         """Welford's statistics from the registers (all three, of one width), if given."""
         r = self.initial_registers
         count, mean, m2 = r.get("count"), r.get("mean"), r.get("m2")
-        if not (isinstance(count, int) and count > 0 and mean and m2 and len(mean) == len(m2)):
+        if not (isinstance(count, (int, float)) and float(count).is_integer() and count > 0
+                and mean and m2 and len(mean) == len(m2)):
             return
-        self._n = count
+        self._n = int(count)
         if len(mean) == 1:
             self._mean, self._m2 = float(mean[0]), float(m2[0])
         else:

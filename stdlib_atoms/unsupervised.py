@@ -164,7 +164,8 @@ class PCA(_Window):
         super().reset()
         got = self._registered("mean", "components", "variance", "singular_values")
         seen = self.initial_registers.get("samples")
-        if got is None or not isinstance(seen, int) or isinstance(seen, bool) or seen < 1:
+        if got is None or not isinstance(seen, (int, float)) or isinstance(seen, bool) or \
+                not float(seen).is_integer() or seen < 1:
             return
         mean, comps, var, sv = got
         d, c = mean.size, sv.size
@@ -174,7 +175,7 @@ class PCA(_Window):
         from sklearn.decomposition import IncrementalPCA
         m = IncrementalPCA(n_components=c)
         m.mean_, m.components_, m.var_, m.singular_values_ = mean, comps.reshape(c, d), var, sv
-        m.n_samples_seen_, m.n_components_, m.n_features_in_ = seen, c, d
+        m.n_samples_seen_, m.n_components_, m.n_features_in_ = int(seen), c, d
         self._model, self._dim = m, d
 
     def learned_registers(self) -> dict[str, Any]:

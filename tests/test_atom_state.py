@@ -143,7 +143,7 @@ def _module_with_registers(cls: type[AtomType], params: dict, regs: dict) -> n.M
 @pytest.mark.parametrize(("cls", "extra"), CASES)
 def test_learned_registers_print_parse_check_and_read_back(cls: type[AtomType],
                                                           extra: dict) -> None:
-    atom, _ = _run_split(cls, extra, seed=17)
+    atom, rest = _run_split(cls, extra, seed=17)
     regs = atom.learned_registers()
     for name, v in regs.items():
         assert cls.name == "expr" or cls.register_spec(name) is not None, name
@@ -158,6 +158,7 @@ def test_learned_registers_print_parse_check_and_read_back(cls: type[AtomType],
     kw = {"evaluate": T.evaluate} if cls.name == "expr" else {}
     fresh = cls(atom.p, np.random.default_rng(5), T.context_for(cls), given, **kw)
     assert T.same(fresh.learned_registers() or None, regs or None)  # read back, unchanged
+    T.check_finite(T.run(fresh, rest, t0=BEFORE))  # and it goes on learning from there
 
 
 # ---------------------------------------------------------------- what the registers restore
