@@ -62,8 +62,18 @@ def _run_split(cls: type[AtomType], extra: dict, seed: int) -> tuple[AtomType, l
     return atom, stream[BEFORE:]
 
 
+def _identical(x: dict | None, y: dict | None) -> bool:
+    """The same outputs bit for bit: the same ports, value types, shapes and bytes."""
+    if x is None or y is None:
+        return x is y
+    return set(x) == set(y) and all(
+        type(x[k]) is type(y[k]) and np.shape(x[k]) == np.shape(y[k])
+        and np.asarray(x[k], dtype=float).tobytes() == np.asarray(y[k], dtype=float).tobytes()
+        for k in x)
+
+
 def _same_runs(a: list, b: list) -> bool:
-    return len(a) == len(b) and all(T.same(x, y) for x, y in zip(a, b))
+    return len(a) == len(b) and all(_identical(x, y) for x, y in zip(a, b))
 
 
 @pytest.mark.parametrize(("cls", "extra"), CASES)
@@ -133,7 +143,7 @@ def _module_with_registers(cls: type[AtomType], params: dict, regs: dict) -> n.M
 @pytest.mark.parametrize(("cls", "extra"), CASES)
 def test_learned_registers_print_parse_check_and_read_back(cls: type[AtomType],
                                                           extra: dict) -> None:
-    atom, _ = _run_split(cls, extra, seed=17)
+    atom, rest = _run_split(cls, extra, seed=17)
     regs = atom.learned_registers()
     for name, v in regs.items():
         assert cls.name == "expr" or cls.register_spec(name) is not None, name
@@ -148,6 +158,7 @@ def test_learned_registers_print_parse_check_and_read_back(cls: type[AtomType],
     kw = {"evaluate": T.evaluate} if cls.name == "expr" else {}
     fresh = cls(atom.p, np.random.default_rng(5), T.context_for(cls), given, **kw)
     assert T.same(fresh.learned_registers() or None, regs or None)  # read back, unchanged
+    T.check_finite(T.run(fresh, rest, t0=BEFORE))  # and it goes on learning from there
 
 
 # ---------------------------------------------------------------- what the registers restore
