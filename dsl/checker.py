@@ -21,6 +21,7 @@ from . import nodes as n
 from .diagnostics import ERROR, WARNING, Diagnostic, sort_key
 from .expressions import BUILTIN_NAMES, FUNCTIONS
 from .parser import MAX_EXPR_DEPTH as _parser_depth_limit
+from .parser import MAX_INT as _parser_max_int
 
 KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
               "frozen": "in long-term memory: callable, never mutated"}
@@ -110,6 +111,15 @@ class Context:
         return [*self.body.sensors, *self.body.motors, *self.writers]
 
     @cached_property
+    def _reserved(self) -> tuple[str, ...]:
+        return self.body.reserved_prefixes
+
+    def owns(self, key: str) -> bool:
+        """``body.owns``, with the body's prefixes computed once per check, not once per key."""
+        k = self.body.resolve(key)
+        return k in self.body.sensors or k in self.body.motors or k.startswith(self._reserved)
+
+    @cached_property
     def key_index(self) -> "_Nearby":
         """Every readable key, indexed for did-you-mean (built once, not once per read)."""
         return _Nearby(self.known_keys())
@@ -188,6 +198,25 @@ class _Nearby:
             for w in seq[max(0, i - self.WINDOW):i + self.WINDOW]:
                 out.add(w[::-1] if flip else w)
         return sorted(out)
+
+
+#: the largest magnitude of a number given to a parameter without a stated range (the parser's
+#: limit for whole numbers): hill_climber(low=-1e308, high=1e308) passed check and could not be
+#: built (NumPy refuses a range high - low that overflows)
+MAX_PARAM_MAGNITUDE = float(_parser_max_int)
+
+
+def _magnitude_problem(spec: ParamSpec, value: Any) -> str | None:
+    """Why a number of a parameter whose ParamSpec states no bound is too large, or None."""
+    if spec.kind not in (ParamKind.FLOAT, ParamKind.FLOATS) or \
+            (spec.low is not None and spec.high is not None):
+        return None
+    bad = next((v for v in (value if isinstance(value, tuple) else (value,))
+                if abs(v) > MAX_PARAM_MAGNITUDE), None)
+    if bad is None:
+        return None
+    return (f"is {bad:g}; numbers of a parameter without a stated range must lie within "
+            f"±{MAX_PARAM_MAGNITUDE:.0e}")
 
 
 def _suggest(word: str, candidates: Iterable[str] | _Nearby) -> str | None:
@@ -321,7 +350,7 @@ def atom_types_and_params(ctx: Context) -> Iterator[Diagnostic]:
                 continue
             value, problem = param_value(spec, p.value)
             if problem is None:
-                problem = spec.problem(value, ctx.body.joints)
+                problem = spec.problem(value, ctx.body.joints) or _magnitude_problem(spec, value)
                 if problem is not None and spec.kind in (ParamKind.JOINT, ParamKind.JOINTS):
                     bad = value if isinstance(value, str) else next(
                         (j for j in value if j not in ctx.body.joints), None)
@@ -435,7 +464,7 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
                     yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", s,
                                    help=lambda: _suggest(k, body.motors))
                 else:
-                    what = "it is no sensor of the " + body.name if body.owns(k) else \
+                    what = "it is no sensor of the " + body.name if ctx.owns(k) else \
                         f"no atom writes it and it is not a sensor of the {body.name}"
                     yield ctx.diag("E0108", f"input `{inp.name}` reads `{s.key}`: {what}", s,
                                    help=lambda: _suggest(s.key, ctx.key_index))
@@ -448,7 +477,7 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
             elif k.startswith("motor/") and k not in body.motors:
                 yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", out,
                                help=lambda: _suggest(k, body.motors))
-            elif body.owns(k) and k not in body.motors:
+            elif ctx.owns(k) and k not in body.motors:
                 yield ctx.diag("E0109", f"`{out.key}` lies in the {body.name}'s sensor "
                                "namespace", out, help="choose a key outside " +
                                ", ".join(p for p in body.reserved_prefixes if p != "motor/"))
@@ -461,7 +490,7 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
                 yield ctx.diag("W0203", f"`{key}` is written by several atoms ({names})", x.atom,
                                severity=WARNING, help="competing writers make the key's "
                                "provenance ambiguous; an A-type copy writes a new key instead")
-        if key not in ctx.readers and not body.owns(key):
+        if key not in ctx.readers and not ctx.owns(key):
             for x in ws:
                 out = next((o for o in x.atom.outputs if body.resolve(o.key) == key), None)
                 yield ctx.diag("W0201", f"nothing reads `{key}`", out or x.atom, severity=WARNING)
