@@ -212,9 +212,10 @@ def _write_in_place(path: str, text: str) -> None:
         else:
             os.replace(tmp, target)
     except OSError as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
         raise FileUsageError(f"cannot write {path}: {_os_reason(exc)}") from None
+    finally:  # after a rename or an in-place write there is nothing left to remove
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
 
 
 # ---------------------------------------------------------------- mutants
