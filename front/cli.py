@@ -213,9 +213,10 @@ def _write_in_place(path: str, text: str) -> None:
         else:
             os.replace(tmp, target)
     except OSError as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
         raise FileUsageError(f"cannot write {path}: {_os_reason(exc)}") from None
+    finally:  # after a rename or an in-place write there is nothing left to remove
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
 
 
 # ---------------------------------------------------------------- mutants
@@ -419,7 +420,7 @@ def _finite_seconds(ctx: click.Context, param: click.Parameter, value: float) ->
               callback=_finite_seconds, help="Maximum seconds of simulated time per trial.")
 @click.option("--trials", default=1, show_default=True, type=click.IntRange(1, 100000))
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
-              help="Root of the run's seed tree (an integer >= 0).")
+              help="The root of the run's seed tree (an integer >= 0).")
 @click.option("--gui", is_flag=True, help="Open the PyBullet GUI (NAO; needs a display).")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False),
               help="Write per-tick JSON lines to this file: the sensor keys the molecules "
