@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from molc.dsl.checker import check
+from molc.api import check
 from molc.dsl.parser import parse
 from molc.dsl.printer import print_module
 

@@ -10,14 +10,15 @@ import difflib
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable, Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
-from ..interpreter.bodies.spec import BodySpec
 from ..stdlib_atoms.contract import AtomType, ParamKind, ParamSpec
 from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
+from .bodyspec import BodySpec
 from .diagnostics import ERROR, WARNING, Diagnostic, sort_key
 from .expressions import BUILTIN_NAMES, FUNCTIONS
+from .params import param_value, written_keys
 from .parser import MAX_EXPR_DEPTH as _parser_depth_limit
 
 KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
@@ -90,54 +91,6 @@ class Context:
 
     def known_keys(self) -> list[str]:
         return [*self.body.sensors, *self.body.motors, *self.writers]
-
-
-def written_keys(atom: n.Atom, registry: AtomRegistry) -> list[str]:
-    """The keys an atom writes: its ``out`` lines and what its type writes implicitly."""
-    keys = [o.key for o in atom.outputs]
-    t = registry.get(atom.transfer.type_name)
-    if t is not None and isinstance(atom.transfer, n.TypedTransfer):
-        values = {p.name: v for p in atom.transfer.params
-                  if (spec := t.param(p.name)) is not None
-                  and (v := param_value(spec, p.value)[0]) is not None}
-        try:
-            keys.extend(t.implicit_writes(t.with_defaults(values)))
-        except Exception:  # a bad parameter is reported by the parameter rule
-            pass
-    return keys
-
-
-def param_value(spec: ParamSpec, lit: n.Literal) -> tuple[Any, str | None]:
-    """The Python value of ``lit`` for ``spec``, or None and why it is written wrongly."""
-    k = spec.kind
-    bare = {ParamKind.ENUM, ParamKind.JOINT}
-    if k in bare:
-        if isinstance(lit, n.String):
-            return None, f"expects a bare word, not a string: write {lit.value} without quotes"
-        if not isinstance(lit, n.Symbol):
-            return None, ("expects one of " + ", ".join(spec.choices)) if spec.choices \
-                else "expects a joint name"
-        return lit.value, None
-    if k is ParamKind.STR:
-        return (lit.value, None) if isinstance(lit, n.String) else (None, "expects a quoted string")
-    if k in (ParamKind.JOINTS, ParamKind.FLOATS, ParamKind.KEYS):
-        if not isinstance(lit, n.ListLit):
-            return None, "expects a list in [ ]"
-        item_type = {ParamKind.JOINTS: n.Symbol, ParamKind.FLOATS: n.Number,
-                     ParamKind.KEYS: n.String}[k]
-        for item in lit.items:
-            if not isinstance(item, item_type):
-                return None, {ParamKind.JOINTS: "expects a list of joint names",
-                              ParamKind.FLOATS: "expects a list of numbers",
-                              ParamKind.KEYS: 'expects a list of quoted keys'}[k]
-        return tuple(i.value for i in lit.items), None
-    if k in (ParamKind.FLOAT, ParamKind.INT):
-        if not isinstance(lit, n.Number):
-            return None, "expects a number" if k is ParamKind.FLOAT else "expects a whole number"
-        return lit.value, None
-    if k is ParamKind.BOOL:
-        return (lit.value, None) if isinstance(lit, n.Bool) else (None, "expects true or false")
-    return None, "has a kind the checker does not know"  # pragma: no cover
 
 
 def _suggest(word: str, candidates: Iterable[str]) -> str | None:
@@ -472,15 +425,10 @@ def expressions(ctx: Context) -> Iterator[Diagnostic]:
 
 # ---------------------------------------------------------------- entry points
 
-def check(module: n.Module, registry: AtomRegistry | None = None, body: BodySpec | None = None,
+def check(module: n.Module, registry: AtomRegistry, body: BodySpec,
           filename: str = "<string>") -> list[Diagnostic]:
-    """Every problem in ``module``, errors and warnings, sorted by position."""
-    if registry is None:
-        from ..stdlib_atoms import standard_registry
-        registry = standard_registry()
-    if body is None:
-        from ..interpreter.bodies.nao_spec import nao_body_spec
-        body = nao_body_spec()
+    """Every problem in ``module`` on ``body`` with the types of ``registry``, errors and
+    warnings, sorted by position. The language has no default body: ``molc.api`` supplies one."""
     ctx = Context(module, registry, body, filename)
     found: list[Diagnostic] = []
     for r in RULES:

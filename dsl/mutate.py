@@ -15,11 +15,11 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from ..interpreter.bodies.spec import BodySpec
 from ..stdlib_atoms.contract import AtomType, ParamKind
 from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
-from .checker import param_value, written_keys
+from .bodyspec import BodySpec
+from .params import param_value, written_keys
 from .expressions import ARITHMETIC_OPS, BUILTIN_NAMES, COMPARISON_OPS, FUNCTIONS, LOGIC_OPS
 from .printer import expr as expr_text
 
@@ -656,12 +656,11 @@ OPERATORS: dict[str, Operator] = {op.name: op for op in (
 )}
 
 
-def mutate(module: n.Module, rng: np.random.Generator, op: str | None = None,
-           env: Env | None = None, attempts: int = 8) -> Mutant:
-    """One one-step mutant of ``module``. With ``op`` None an operator is drawn at random among
-    those that apply. Raises :class:`NotApplicable` when none (or not ``op``) applies."""
-    if env is None:
-        env = default_env()
+def mutate(module: n.Module, rng: np.random.Generator, op: str | None, env: Env,
+           attempts: int = 8) -> Mutant:
+    """One one-step mutant of ``module`` on ``env`` (registry and body: no default here, the
+    language knows no body). With ``op`` None an operator is drawn at random among those that
+    apply. Raises :class:`NotApplicable` when none (or not ``op``) applies."""
     if op is not None and op not in OPERATORS:
         raise KeyError(op)
     names = [op] if op else sorted(OPERATORS)
@@ -674,8 +673,3 @@ def mutate(module: n.Module, rng: np.random.Generator, op: str | None = None,
         return Mutant(new, name, description, molecule)
     raise NotApplicable(f"no site for {'operator ' + op if op else 'any operator'} in this module")
 
-
-def default_env() -> Env:
-    from ..interpreter.bodies.nao_spec import nao_body_spec
-    from ..stdlib_atoms import standard_registry
-    return Env(standard_registry(), nao_body_spec())

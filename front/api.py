@@ -7,13 +7,31 @@ from __future__ import annotations
 from typing import Sequence
 
 from molc.dsl import nodes
-from molc.dsl.checker import check
+from molc.dsl import checker as _checker
 from molc.dsl.diagnostics import Diagnostic, MolError
 from molc.dsl.parser import decode, parse
 from molc.dsl.printer import print_module
 
 __all__ = ["parse", "check", "check_source", "format_source", "load_module", "print_module",
            "Diagnostic", "MolError", "nodes"]
+
+
+def _defaults(registry, body):
+    """The API's defaults (the language layer has none): the standard registry, the NAO."""
+    if registry is None:
+        from molc.stdlib_atoms import standard_registry
+        registry = standard_registry()
+    if body is None:
+        from molc.interpreter.bodies.nao_spec import nao_body_spec
+        body = nao_body_spec()
+    return registry, body
+
+
+def check(module: nodes.Module, registry=None, body=None,
+          filename: str = "<string>") -> list[Diagnostic]:
+    """Every problem in ``module``, sorted by position (standard registry and NAO by default)."""
+    registry, body = _defaults(registry, body)
+    return _checker.check(module, registry, body, filename)
 
 
 def check_source(source: str | bytes, filename: str = "<string>", registry=None,

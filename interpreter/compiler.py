@@ -1,7 +1,7 @@
 """Compile a checked :class:`~molc.dsl.nodes.Module` into a runtime graph.
 
 Each atom is bound to its registry type and built with its parameters (``param_value`` of the
-checker, then ``with_defaults``), its initial registers, an :class:`AtomContext` from the body
+language, then ``with_defaults``), its initial registers, an :class:`AtomContext` from the body
 and a private generator: child ``k`` of ``numpy.random.SeedSequence(seed).spawn(n_atoms)`` for
 the k-th atom of the module in source order. ``expr`` atoms get ``evaluate=compile_expr(...)``;
 conditions are compiled with ``compile_expr``. Every key is resolved to a working-memory slot
@@ -19,11 +19,11 @@ from typing import Any, Callable
 import numpy as np
 
 from ..dsl import nodes as n
-from ..dsl.checker import param_value
+from ..dsl.bodyspec import BodySpec
 from ..dsl.expressions import compile_expr
+from ..dsl.params import param_value
 from ..stdlib_atoms.contract import AtomContext, AtomType
 from ..stdlib_atoms.registry import AtomRegistry
-from .bodies.spec import BodySpec
 from .memory import WorkingMemory
 
 

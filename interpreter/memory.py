@@ -9,7 +9,7 @@ write of the key, even when the value is unchanged). Every public method holds o
 thread (a simulated DCM has no notification thread pool).
 
 ALMemory device paths (``Device/SubDeviceList/<J>/Position/Sensor/Value``) are aliases resolved
-through the body's :class:`~molc.interpreter.bodies.spec.BodySpec`, so both names reach one slot.
+through the body's :class:`~molc.dsl.bodyspec.BodySpec`, so both names reach one slot.
 
 Fast paths for the interpreter's tick loop: :meth:`slot` maps a key to an int once (at compile
 time); :meth:`write_slot` / :meth:`read_slot` then index plain lists, with no string hashing;
@@ -21,7 +21,7 @@ from __future__ import annotations
 import threading
 from typing import Any, Callable, Iterable, NamedTuple
 
-from .bodies.spec import BodySpec
+from ..dsl.bodyspec import BodySpec
 
 #: the writer id of values the body publishes (sensor readings, initial motor commands)
 BODY = "body"

@@ -11,8 +11,8 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from molc.api import check
 from molc.dsl import nodes as n
-from molc.dsl.checker import check
 from molc.dsl.parser import parse
 from molc.dsl.printer import expr as print_expr
 from molc.dsl.printer import literal as print_literal

@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 
+from molc.api import check
 from molc.dsl import nodes as n
-from molc.dsl.checker import MAX_ATOMS_PER_MOLECULE, MAX_EXPR_NODES, check
+from molc.dsl.checker import MAX_ATOMS_PER_MOLECULE, MAX_EXPR_NODES
 from molc.dsl.diagnostics import CODES, ERROR, WARNING, MolError
 from molc.dsl.parser import parse
 from molc.dsl.printer import print_module

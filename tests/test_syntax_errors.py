@@ -13,8 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from molc.api import check
 from molc.dsl import nodes as n
-from molc.dsl.checker import check
 from molc.dsl.diagnostics import CODES, Diagnostic, MolError
 from molc.dsl.parser import MAX_BYTES, MAX_EXPR_DEPTH, parse, parse_file
 from molc.dsl.printer import print_module

@@ -10,7 +10,7 @@ from typing import Any, Callable
 from .nao_spec import nao_body_spec
 from .planar_arm import PlanarArmBody, planar_arm_spec
 from .protocol import Body, check_body, sensor_reader
-from .spec import BodySpec, KeySpec
+from ...dsl.bodyspec import BodySpec, KeySpec
 
 BODY_NAMES = ("nao", "arm")
 

@@ -11,7 +11,7 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
-from .spec import BodySpec, KeySpec
+from ...dsl.bodyspec import BodySpec, KeySpec
 
 #: Objects whose retinotopic image coordinates the top camera reports (the scene's salient things).
 VISION_OBJECTS = ("salient", "red_ball", "blue_ball", "green_ball", "LHand", "RHand")

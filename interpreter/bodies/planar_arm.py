@@ -25,7 +25,7 @@ from typing import Callable, Collection, Mapping, Sequence
 import numpy as np
 
 from .protocol import Readings, Value, resolve_commands, sensor_keys
-from .spec import BodySpec, KeySpec
+from ...dsl.bodyspec import BodySpec, KeySpec
 
 #: name, lower, upper (rad), max velocity (rad/s), initial angle
 ARM_JOINTS = (

@@ -10,7 +10,7 @@ from typing import Any, Callable, Collection, Mapping, Protocol, Sequence, Union
 
 import numpy as np
 
-from .spec import BodySpec
+from ...dsl.bodyspec import BodySpec
 
 Value = Union[float, np.ndarray]
 Readings = dict[str, Value]

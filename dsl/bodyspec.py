@@ -1,7 +1,9 @@
 """Static description of a body's key namespace: what a molecule may read and write.
 
 The checker uses a :class:`BodySpec` to know the sensor and motor keys of a body without
-starting a simulator; a running body (see ``protocol.py``) publishes the same spec.
+starting a simulator; a running body (``interpreter/bodies/protocol.py``) publishes the same
+spec. It lives in the language layer because it is a plain description (names, shapes, bounds)
+that the language checks against, so ``dsl/`` never imports the interpreter.
 """
 from __future__ import annotations
 
