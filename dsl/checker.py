@@ -16,10 +16,12 @@ from ..stdlib_atoms.contract import AtomType, ParamKind, ParamSpec
 from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
 from .bodyspec import BodySpec
+from .budget import Budget, budget_problems
 from .diagnostics import ERROR, WARNING, Diagnostic, sort_key
 from .expressions import BUILTIN_NAMES, FUNCTIONS
 from .params import param_value, written_keys
 from .parser import MAX_EXPR_DEPTH as _parser_depth_limit
+from .shapes import ShapeInfo, infer, initiator_problems, shape_problems
 
 KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
               "frozen": "in long-term memory: callable, never mutated"}
@@ -52,6 +54,7 @@ class Context:
     body: BodySpec
     filename: str = "<string>"
     found: list[Diagnostic] = field(default_factory=list)
+    budget: Budget = field(default_factory=Budget)
 
     def diag(self, code: str, message: str, node: n.Node | None, *, severity: str = ERROR,
              help: str | None = None, notes: tuple[str, ...] = ()) -> Diagnostic:
@@ -91,6 +94,11 @@ class Context:
 
     def known_keys(self) -> list[str]:
         return [*self.body.sensors, *self.body.motors, *self.writers]
+
+    @cached_property
+    def shapes(self) -> ShapeInfo:
+        """The inferred shape of every key and port (see ``shapes.py``)."""
+        return infer(self)
 
 
 def _suggest(word: str, candidates: Iterable[str]) -> str | None:
@@ -423,13 +431,17 @@ def expressions(ctx: Context) -> Iterator[Diagnostic]:
                                    "used", i, severity=WARNING)
 
 
+RULES.extend((shape_problems, initiator_problems, budget_problems))  # in their own modules
+
+
 # ---------------------------------------------------------------- entry points
 
 def check(module: n.Module, registry: AtomRegistry, body: BodySpec,
-          filename: str = "<string>") -> list[Diagnostic]:
+          filename: str = "<string>", budget: Budget | None = None) -> list[Diagnostic]:
     """Every problem in ``module`` on ``body`` with the types of ``registry``, errors and
-    warnings, sorted by position. The language has no default body: ``molc.api`` supplies one."""
-    ctx = Context(module, registry, body, filename)
+    warnings, sorted by position. The language has no default body: ``molc.api`` supplies one.
+    ``budget`` bounds the estimated memory and tick time (default :class:`Budget`)."""
+    ctx = Context(module, registry, body, filename, budget=budget or Budget())
     found: list[Diagnostic] = []
     for r in RULES:
         found.extend(r(ctx))

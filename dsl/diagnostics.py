@@ -51,11 +51,19 @@ CODES: dict[str, str] = {
     "E0119": "unknown or mistyped register",
     "E0120": "duplicate input, output or register",
     "E0121": "fitness in an actor molecule",
+    "E0122": "write of a shape the key does not hold",
+    "E0123": "input of the wrong shape",
+    "E0124": "vector fitness key",
+    "E0125": "constant index out of bounds",
+    "E0126": "no initiator: no trial can start",
+    "E0127": "over the memory budget",
+    "E0128": "over the time budget per tick",
     "W0201": "output that nothing reads",
     "W0202": "input the expression never uses",
     "W0203": "key written by several atoms",
     "W0204": "unknown metadata key",
     "W0205": "source listed twice",
+    "W0206": "file without games",
 }
 
 

@@ -22,6 +22,7 @@ from .bodyspec import BodySpec
 from .params import param_value, written_keys
 from .expressions import ARITHMETIC_OPS, BUILTIN_NAMES, COMPARISON_OPS, FUNCTIONS, LOGIC_OPS
 from .printer import expr as expr_text
+from .shapes import shape_errors
 
 KEYWORDS = frozenset("language actor game atom meta fitness expr in out reg when max min true "
                      "false and or not".split())
@@ -664,12 +665,15 @@ def mutate(module: n.Module, rng: np.random.Generator, op: str | None, env: Env,
     if op is not None and op not in OPERATORS:
         raise KeyError(op)
     names = [op] if op else sorted(OPERATORS)
+    clean = not shape_errors(module, env.registry, env.body)
     for _ in range(attempts):
         name = names[int(rng.integers(len(names)))] if op is None else op
         try:
             new, description, molecule = OPERATORS[name].apply(module, rng, env)
         except NotApplicable:
             continue
+        if clean and shape_errors(new, env.registry, env.body):
+            continue  # e.g. a vector rewired into a scalar port: try another site
         return Mutant(new, name, description, molecule)
     raise NotApplicable(f"no site for {'operator ' + op if op else 'any operator'} in this module")
 

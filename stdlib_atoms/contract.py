@@ -139,6 +139,46 @@ class PortSpec:
     doc: str = ""
 
 
+Shape = tuple[int, ...]
+
+
+def size_shape(size: int) -> Shape:
+    """The shape of an output of ``size`` numbers: a scalar for one, else a vector."""
+    return () if size == 1 else (int(size),)
+
+
+#: calibration of the cost models (measured on one core of the development machine; see
+#: ``tests/test_budget.py`` for the memory side): bytes and seconds of the common pieces
+ATOM_BYTES = 2048          # an atom instance: its object, parameter dict, bound methods
+FLOAT_BYTES = 8            # one float in a NumPy array
+PYFLOAT_BYTES = 32         # a float object plus the pointer to it (a deque or list slot)
+ARRAY_BYTES = 120          # a small NumPy array object, before its data, plus its pointer
+STEP_SECONDS = 5e-6        # one step of a simple atom (Python call, dict of outputs)
+FLOP_SECONDS = 1e-9        # one float operation of a vectorised NumPy kernel
+
+
+def value_bytes(size: int) -> int:
+    """Memory of one kept sample of ``size`` numbers: a float object, or a small array."""
+    return PYFLOAT_BYTES if size <= 1 else ARRAY_BYTES + FLOAT_BYTES * size
+
+
+@dataclass(frozen=True)
+class Cost:
+    """What one atom costs, estimated from its parameters and port sizes before it runs:
+    ``memory_bytes`` held between steps (buffers, models), ``scratch_bytes`` the most one step
+    allocates and frees again, ``step_seconds`` its slowest step (a window's estimate, a refit:
+    atoms that work at the same tick are counted as if they coincide)."""
+
+    memory_bytes: float = ATOM_BYTES
+    scratch_bytes: float = 0.0
+    step_seconds: float = STEP_SECONDS
+
+    def __add__(self, other: "Cost") -> "Cost":
+        return Cost(self.memory_bytes + other.memory_bytes,
+                    max(self.scratch_bytes, other.scratch_bytes),
+                    self.step_seconds + other.step_seconds)
+
+
 @dataclass(frozen=True)
 class RegisterSpec:
     """Internal state r of an atom type that ``reset`` restores and a dump may carry."""
@@ -230,6 +270,30 @@ class AtomType(abc.ABC):
     def implicit_writes(cls, params: Mapping[str, Any]) -> tuple[str, ...]:
         """Keys the atom writes without an ``out`` line (the motor atom's joint keys)."""
         return ()
+
+    @classmethod
+    def output_shapes(cls, params: Mapping[str, Any],
+                      inputs: Mapping[str, Shape | None]) -> dict[str, Shape | None]:
+        """The shape of each output from the parameters (defaults filled in) and the shapes of
+        the bound inputs (None: not known before running). Default: the declared shapes.
+        Types whose outputs follow a parameter (``size``) or an input override it."""
+        return {p.name: p.shape for p in cls.outputs}
+
+    @classmethod
+    def input_shapes(cls, params: Mapping[str, Any]) -> dict[str, tuple[Shape, ...] | None]:
+        """The shapes each input accepts (None: any). Default: the declared shape."""
+        return {p.name: None if p.shape is None else (p.shape,) for p in cls.inputs}
+
+    @classmethod
+    def cost(cls, params: Mapping[str, Any], sizes: Mapping[str, int]) -> Cost:
+        """What an instance costs (memory, slowest step), from its parameters (defaults filled
+        in) and the number of values on each bound port (``sizes``: input and output port
+        names; 1 where unknown). The default is a small stateless atom: each type whose state
+        grows with a parameter or a port size overrides it (the checker refuses a file over
+        its budget)."""
+        width = sum(sizes.values())
+        return Cost(ATOM_BYTES + FLOAT_BYTES * width, FLOAT_BYTES * width,
+                    STEP_SECONDS + FLOP_SECONDS * width)
 
     @classmethod
     def documentation(cls) -> str:

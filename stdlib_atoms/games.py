@@ -13,6 +13,7 @@ import numpy as np
 
 from ._values import BIG, is_bad, scalar, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec
+from .contract import ATOM_BYTES, PYFLOAT_BYTES, STEP_SECONDS, Cost
 from .plumbing import squared_difference
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
@@ -47,6 +48,11 @@ class LearningProgress(AtomType):
     outputs = (PortSpec("value", (), doc="mean error (previous window) - mean error (latest)"),)
     roles = GAME
     summary = "decrease of mean prediction error between successive windows (Oudeyer et al. 2007)"
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """Exact prefix sums (Python integers) of up to 4 windows of errors."""
+        return Cost(ATOM_BYTES + 4 * int(params["window"]) * (PYFLOAT_BYTES + 16))
 
     def reset(self) -> None:
         self._span = 2 * int(self.p["window"])
@@ -150,6 +156,22 @@ class CompressionProgress(AtomType):
     outputs = (PortSpec("value", (), doc="bytes saved by the latest window vs the previous"),)
     roles = GAME
     summary = "improvement in compressed size of the recorded series (Schmidhuber 2006)"
+
+    #: bytes per second each compressor reaches on quantised series (measured, worst case:
+    #: uniformly random symbols) and the working memory it allocates at the levels used here
+    SPEED = {"zlib": 10e6, "bz2": 4e6, "lzma": 0.65e6}
+    WORKSPACE = {"zlib": 300_000, "bz2": 8_000_000, "lzma": 100_000_000}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """The record keeps 9 windows of one bytes object per sample; at the end of a window
+        the compressor reads 8 + 9 windows of symbols (the past, and the past with the latest)."""
+        w, d = int(params["window"]), sizes.get("x", 1)
+        kept = (HISTORY_WINDOWS + 1) * w * (41 + d)
+        read = (2 * HISTORY_WINDOWS + 1) * w * d
+        name = params["compressor"]
+        return Cost(ATOM_BYTES + kept, 2 * read + cls.WORKSPACE[name],
+                    STEP_SECONDS + read / cls.SPEED[name])
 
     def reset(self) -> None:
         w = int(self.p["window"])

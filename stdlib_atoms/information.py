@@ -13,6 +13,7 @@ import numpy as np
 
 from ._values import Ring, is_bad, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec
+from .contract import ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS, Cost
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -143,6 +144,21 @@ class MutualInformation(_Series):
     outputs = (PortSpec("value", (), doc="nats"),)
     summary = "mutual information I(x[t-lag]; y[t]) over a window (binned or KSG kNN)"
 
+    @classmethod
+    def cost(cls, params, sizes):
+        """Two windows of samples; each step estimates over the whole window: binning, or the
+        KSG estimator's k-d trees (measured: about 0.34 µs per n log2 n at k = 3)."""
+        w, dx, dy = int(params["window"]), sizes.get("x", 1), sizes.get("y", 1)
+        held = FLOAT_BYTES * (w * (dx + dy) + (int(params["lag"]) + 1) * dx)
+        if params["estimator"] == "knn":
+            k = int(params["k"])
+            seconds = 3.4e-7 * w * max(1.0, math.log2(w)) * (k + 1) / 4 * (dx + dy) / 2
+            scratch = FLOAT_BYTES * w * (6 * (dx + dy) + 3 * (k + 1))
+        else:
+            seconds = 60 * FLOP_SECONDS * w * (dx + dy)
+            scratch = FLOAT_BYTES * w * 6 * (dx + dy)
+        return Cost(ATOM_BYTES + held, scratch, STEP_SECONDS + seconds)
+
     def reset(self) -> None:
         super().reset()
         self._xs = Ring(int(self.p["lag"]) + 1)
@@ -189,6 +205,12 @@ class PredictiveInformation(_Series):
     outputs = (PortSpec("value", (), doc="nats"),)
     summary = "predictive information I(x[t-lag]; x[t]) over a window (binned)"
 
+    @classmethod
+    def cost(cls, params, sizes):
+        n, d = int(params["window"]) + int(params["lag"]), sizes.get("x", 1)
+        return Cost(ATOM_BYTES + FLOAT_BYTES * n * d, FLOAT_BYTES * n * (4 * d + 4),
+                    STEP_SECONDS + 60 * FLOP_SECONDS * n * d)
+
     def reset(self) -> None:
         super().reset()
         self._xs = Ring(int(self.p["window"]) + int(self.p["lag"]))
@@ -221,6 +243,15 @@ class Granger(_Series):
     inputs = (PortSpec("x", None, doc="the putative cause"), PortSpec("y", None, doc="the effect"))
     outputs = (PortSpec("value", (), doc="nats (log ratio of residual variances), >= 0"),)
     summary = "Granger causality x -> y: log ratio of residual variances (Geweke 1982)"
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """Two windows; each step fits two least-squares autoregressions over the window."""
+        n, p = int(params["window"]) + int(params["order"]), int(params["order"])
+        dx, dy = sizes.get("x", 1), sizes.get("y", 1)
+        q = 1 + p * (dx + dy)
+        return Cost(ATOM_BYTES + FLOAT_BYTES * n * (dx + dy), FLOAT_BYTES * n * (3 * q + 4 * dy),
+                    STEP_SECONDS + 10 * FLOP_SECONDS * n * q * q)
 
     def reset(self) -> None:
         super().reset()

@@ -15,6 +15,7 @@ import numpy as np
 from ._values import BIG, clipped, is_bad, ordered_extras, shaped, value, vector
 from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, RegisterSpec, _show,
                        perturb)
+from .contract import ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS, Cost, size_shape
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -66,6 +67,23 @@ class ForwardModel(AtomType):
     registers = (RegisterSpec("weights", ParamKind.FLOATS, "regression weights, row-major"),)
     variadic_inputs = True
     summary = "online RLS/NLMS forward model: state[t+1] ~ W (state, command, extras)[t]"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"prediction": inputs.get("state"), "error": ()}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """Weights m x n over n regressors (state, command, extras, bias); RLS also keeps the
+        n x n inverse covariance P and updates it every step (a few n x n temporaries)."""
+        m = sizes.get("state", 1)
+        n = sum(v for k, v in sizes.items() if k not in ("prediction", "error")) + \
+            bool(params["bias"])
+        rls = params["algorithm"] == "rls"
+        held = FLOAT_BYTES * (m * n + (n * n if rls else 0) + 4 * n)
+        scratch = FLOAT_BYTES * (3 * n * n if rls else 2 * m * n)
+        return Cost(ATOM_BYTES + held, scratch,
+                    STEP_SECONDS + FLOP_SECONDS * ((6 * n * n if rls else 0) + 4 * m * n))
 
     @classmethod
     def mutate(cls, params: Mapping[str, Any], rng: np.random.Generator,
@@ -233,6 +251,10 @@ class InverseModel(AtomType):
     registers = (RegisterSpec("jacobian", ParamKind.FLOATS, "d sensor / d position, row-major"),)
     summary = "Broyden-learned Jacobian + damped least squares: position + gain*pinv(J)(desired-current)"
 
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"command": size_shape(int(params["size"]))}
+
     def reset(self) -> None:
         self._J: np.ndarray | None = None
         self._s: np.ndarray | None = None
@@ -314,6 +336,18 @@ class Network(AtomType):
     registers = (RegisterSpec("weights", ParamKind.FLOATS, "the weights in use"),)
     variadic_inputs = True
     summary = "3-layer feed-forward net over its concatenated inputs; Gaussian weight mutation"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": size_shape(int(params["size"]))}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        n_in = sum(v for k, v in sizes.items() if k != "value")
+        h, out = int(params["hidden"]), int(params["size"])
+        w = (n_in + 1) * h + (h + 1) * out
+        return Cost(ATOM_BYTES + FLOAT_BYTES * 2 * w, FLOAT_BYTES * (n_in + h + out),
+                    STEP_SECONDS + 2 * FLOP_SECONDS * w)
 
     @staticmethod
     def weight_count(n_in: int, hidden: int, size: int) -> int:

@@ -14,6 +14,7 @@ import numpy as np
 from ._values import BIG, clipped, scalar, shaped, vector
 from .contract import (AtomType, Mutation, ParamKind, ParamSpec, PortSpec, RegisterSpec, _show,
                        perturb)
+from .contract import ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, Cost, size_shape
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -91,6 +92,10 @@ class HillClimber(AtomType):
     registers = (RegisterSpec("params", ParamKind.FLOATS, "the candidate being evaluated"),
                  RegisterSpec("best", ParamKind.FLOATS, "the best parameters so far"))
     summary = "(1+1) stochastic hill climbing on a parameter vector, reward held over ticks"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"params": size_shape(int(params["size"]))}
 
     @classmethod
     def mutate(cls, params: Mapping[str, Any], rng: np.random.Generator,
@@ -222,6 +227,20 @@ class CMAES(AtomType):
     registers = (RegisterSpec("mean", ParamKind.FLOATS, "initial / current distribution mean"),)
     summary = "CMA-ES (Hansen) ask/tell over a parameter vector, each candidate held for ticks"
 
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"params": (int(params["size"]),)}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """The ``cma`` package's state: a few size x size matrices (covariance, its
+        eigendecomposition) and the population; an eigendecomposition at the end of a
+        generation."""
+        d = int(params["size"])
+        lam = int(params["popsize"]) or 4 + int(3 * math.log(d))
+        return Cost(200_000 + FLOAT_BYTES * (6 * d * d + 4 * lam * d), FLOAT_BYTES * 4 * d * d,
+                    1e-3 + 30 * FLOP_SECONDS * d ** 3)
+
     def reset(self) -> None:
         size = int(self.p["size"])
         lo, hi = _bounds(self.p)
@@ -308,6 +327,13 @@ class QLearning(AtomType):
     inputs = (PortSpec("state", None), PortSpec("reward", ()))
     outputs = (PortSpec("action", (), doc="action index mapped to [-1, 1]"),)
     summary = "tabular epsilon-greedy Q-learning (Watkins 1989) over a binned state"
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """A table row (actions values) per visited state: at most bins^d states, capped."""
+        states = min(MAX_STATES, int(params["bins"]) ** min(sizes.get("state", 1), 32))
+        row = 200 + FLOAT_BYTES * int(params["actions"]) + 8 * sizes.get("state", 1)
+        return Cost(ATOM_BYTES + states * row)
 
     def reset(self) -> None:
         self._q: dict[tuple[int, ...], np.ndarray] = {}

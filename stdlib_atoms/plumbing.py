@@ -17,6 +17,8 @@ import numpy as np
 from ._values import (BIG, FloatWindow, clipped, is_bad, like, ordered_extras, out, scalar,
                       shaped, value, vector)
 from .contract import AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec, _show, perturb
+from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, PYFLOAT_BYTES, STEP_SECONDS,
+                       Cost, size_shape, value_bytes)
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -97,6 +99,10 @@ class Sensor(AtomType):
     inputs = (PortSpec("x", None, doc="a sensor key (scalar or vector)"),)
     outputs = (PortSpec("value", None, doc="same shape as x"),)
     summary = "pass-through / affine / online z-score (Welford) normalisation of a sensor"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": inputs.get("x")}
 
     def reset(self) -> None:
         self._mode = self.p["mode"]
@@ -192,6 +198,10 @@ class Motor(AtomType):
     summary = "writes joint targets motor/<joint> (normalised [-1,1] or absolute, clipped)"
 
     @classmethod
+    def input_shapes(cls, params):
+        return {"command": ((), (len(params.get("joints") or ()),))}
+
+    @classmethod
     def implicit_writes(cls, params: Mapping[str, Any]) -> tuple[str, ...]:
         return tuple(f"motor/{j}" for j in params.get("joints", ()) or ())
 
@@ -281,6 +291,14 @@ class Constant(AtomType):
     outputs = (PortSpec("value", None, doc="scalar for one number, else a vector"),)
     summary = "a constant scalar or vector"
 
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": size_shape(len(params["value"]))}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        return Cost(ATOM_BYTES + value_bytes(len(params["value"])))
+
     def reset(self) -> None:
         self._v = shaped(np.array(self.p["value"], dtype=float), True)
 
@@ -307,6 +325,10 @@ class Oscillator(AtomType):
     inputs = (PortSpec("t", (), doc="time in seconds (bind sense/time); the tick time if absent"),)
     outputs = (PortSpec("value", None, doc="scalar for size 1, else a vector of size"),)
     summary = "sine/square/triangle/held-noise signal of time (motor babbling)"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": size_shape(int(params["size"]))}
 
     def reset(self) -> None:
         self._noise: np.ndarray | None = None
@@ -355,6 +377,19 @@ class Accumulate(AtomType):
     inputs = (PortSpec("x", None),)
     outputs = (PortSpec("value", None, doc="scalar for delta/rate/path, else the shape of x"),)
     summary = "sum/mean/min/max/variance/delta/rate/path/last over the trial or a window"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": () if params["op"] in ("delta", "rate", "path") else inputs.get("x")}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """The window keeps each sample, its time and its step (a trial-long accumulation, window
+        0, keeps running sums only); window statistics reduce the whole window every tick."""
+        w, d = int(params["window"]), sizes.get("x", 1)
+        held = w * (value_bytes(d) + 2 * PYFLOAT_BYTES) + (2 * w * FLOAT_BYTES if d == 1 else 0)
+        return Cost(ATOM_BYTES + held + 6 * FLOAT_BYTES * d, FLOAT_BYTES * w * d,
+                    STEP_SECONDS + 4 * FLOP_SECONDS * max(w, 1) * d)
 
     def reset(self) -> None:
         self._op, self._w = self.p["op"], int(self.p["window"])
@@ -535,6 +570,16 @@ class Delay(AtomType):
     outputs = (PortSpec("value", None, doc="the shape of x"),)
     summary = "x delayed by a number of ticks"
 
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": inputs.get("x")}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """``ticks`` + 1 samples in flight (values read from a key shared by several delays are
+        counted once per delay: an upper bound)."""
+        return Cost(ATOM_BYTES + (int(params["ticks"]) + 1) * value_bytes(sizes.get("x", 1)))
+
     def reset(self) -> None:
         self._buf: deque[float | np.ndarray] = deque(maxlen=int(self.p["ticks"]) + 1)
 
@@ -560,6 +605,10 @@ class Threshold(AtomType):
     outputs = (PortSpec("value", None, doc="1.0/0.0, the shape of x"),)
     summary = "1.0 when x is above/below a level, else 0.0"
 
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": inputs.get("x")}
+
     def reset(self) -> None:
         self._last: np.ndarray | None = None
 
@@ -584,6 +633,10 @@ class Gate(AtomType):
     inputs = (PortSpec("x", None), PortSpec("open", (), doc="> 0.5 opens the gate"))
     outputs = (PortSpec("value", None, doc="x, when open"),)
     summary = "passes x while open > 0.5"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": inputs.get("x")}
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         if scalar(inputs.get("open", 0.0), 0.0) <= 0.5:

@@ -16,6 +16,7 @@ import numpy as np
 
 from ._values import is_bad, seed_from, shaped, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec
+from .contract import ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS, Cost, size_shape, value_bytes
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -59,6 +60,13 @@ class _Window(AtomType):
 
 
 
+def _windowed_cost(window: int, width: int, scratch: float, seconds: float) -> Cost:
+    """A window of ``window`` samples (one small array each) plus a fitted model, refitted
+    over the window (``scratch`` bytes and ``seconds`` for one refit, the slowest step)."""
+    return Cost(ATOM_BYTES + window * value_bytes(max(width, 2)) + 10_000, scratch,
+                STEP_SECONDS + seconds)
+
+
 def _match(old: np.ndarray, new: np.ndarray) -> np.ndarray:
     """The permutation p minimising sum |old[i] - new[p[i]]| (Hungarian method)."""
     from scipy.optimize import linear_sum_assignment
@@ -83,6 +91,15 @@ class KMeans(_Window):
     outputs = (PortSpec("label", (), doc="index of the nearest centre"),
                PortSpec("centre", None, optional=True, doc="the nearest centre"))
     summary = "online k-means (MiniBatchKMeans.partial_fit over a sliding window)"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"label": (), "centre": inputs.get("x")}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        w, d, k = int(params["window"]), sizes.get("x", 1), int(params["k"])
+        return _windowed_cost(w, d, 8 * FLOAT_BYTES * w * (d + k), 50 * FLOP_SECONDS * w * d * k)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
@@ -125,6 +142,15 @@ class PCA(_Window):
     outputs = (PortSpec("value", None, doc="projection (scalar for 1 component)"),)
     summary = "incremental PCA (IncrementalPCA.partial_fit on each window)"
 
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": size_shape(int(params["components"]))}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        w, d = int(params["window"]), sizes.get("x", 1)
+        return _windowed_cost(w, d, 6 * FLOAT_BYTES * w * d, 20 * FLOP_SECONDS * w * d * d)
+
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
         c = min(int(self.p["components"]), x.size)
@@ -162,6 +188,16 @@ class ICA(_Window):
               ParamSpec("every", I, 50, 1, 10000, doc="ticks between refits"))
     outputs = (PortSpec("value", None, doc="estimated sources (scalar for 1 component)"),)
     summary = "FastICA refitted on a sliding window, sources kept in a consistent order/sign"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": size_shape(int(params["components"]))}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        w, d, c = int(params["window"]), sizes.get("x", 1), int(params["components"])
+        return _windowed_cost(w, d, 10 * FLOAT_BYTES * w * (d + c),
+                              2000 * FLOP_SECONDS * w * d * c)
 
     def _restart(self) -> None:
         self._W: np.ndarray | None = None
@@ -226,6 +262,12 @@ class GaussianMixture(_Window):
     outputs = (PortSpec("label", (), doc="most probable component"),
                PortSpec("loglik", (), optional=True, doc="log density of x under the mixture"))
     summary = "Gaussian mixture (EM) refitted on a sliding window, stable labels"
+
+    @classmethod
+    def cost(cls, params, sizes):
+        w, d, k = int(params["window"]), sizes.get("x", 1), int(params["k"])
+        return _windowed_cost(w, d, 10 * FLOAT_BYTES * w * (d + k) * d,
+                              1000 * FLOP_SECONDS * w * d * d * k)
 
     def _restart(self) -> None:
         self._order: np.ndarray | None = None

@@ -20,10 +20,11 @@ import math
 import string
 from functools import lru_cache
 
+from hypothesis import assume
 from hypothesis import strategies as st
 
 from molc.dsl import nodes as n
-from molc.dsl.checker import KNOWN_TAGS, MAX_EXPR_DEPTH
+from molc.dsl.checker import KNOWN_TAGS, MAX_EXPR_DEPTH, check
 from molc.dsl.expressions import BUILTIN_NAMES, FUNCTIONS
 from molc.dsl.parser import MAX_INT
 
@@ -412,7 +413,15 @@ def valid_modules(draw, max_molecules: int = 4) -> n.Module:
     mol_names = draw(st.lists(names(), min_size=1, max_size=max_molecules, unique=True))
     mols = [draw(valid_molecule(draw(st.sampled_from(("actor", "game"))), m, scope))
             for m in mol_names]
-    return n.Module(tuple(mols), n.LANGUAGE_VERSION)
+    module = n.Module(tuple(mols), n.LANGUAGE_VERSION)
+    # the wiring above ignores shapes, initiators and cost: keep the modules those rules pass
+    registry, _ = _world()
+    assume(not {d.code for d in check(module, registry, body)} & WHOLE_MODULE_CODES)
+    return module
+
+
+#: codes of rules over the whole wiring (shapes along keys, an initiator, the budget)
+WHOLE_MODULE_CODES = frozenset({"E0122", "E0123", "E0124", "E0125", "E0126", "E0127", "E0128"})
 
 
 def depth_ok(e: n.Expr) -> bool:

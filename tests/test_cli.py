@@ -44,7 +44,7 @@ def test_check_exit_codes_and_json(tmp_path: Path) -> None:
     result = run("check", str(bad), "--format", "json")
     assert result.exit_code == 1
     data = json.loads(result.stdout)
-    (d,) = data["files"][0]["diagnostics"]
+    (d,) = [x for x in data["files"][0]["diagnostics"] if x["severity"] == "error"]
     assert (d["code"], d["line"], d["col"]) == ("E0101", 2, 12)
     assert d["help"] == "did you mean `hill_climber`?"
     text = run("check", str(bad))

@@ -1,0 +1,363 @@
+"""Static shapes: which keys hold a scalar and which a vector of what size, before running.
+
+Shapes come from what is known without running: the body's key shapes, each atom type's
+``output_shapes`` hook (its declared ports, its ``size`` parameter, the shape of an input),
+``constant`` values and ``expr`` results inferred from their inputs (vector literals, indexing,
+reductions). Anything else is unknown (None) and never reported: no false errors. A key written
+by several atoms with different shapes is unknown too.
+
+Scalar and size-1 vectors are interchangeable (a 1-element array reads as its number).
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Iterator, Mapping
+
+from . import nodes as n
+from .diagnostics import Diagnostic
+from .params import param_value
+
+if TYPE_CHECKING:
+    from .checker import Context
+
+Shape = tuple[int, ...]
+UNKNOWN: None = None
+
+#: expression functions that act elementwise on one argument (result: the argument's shape)
+ELEMENTWISE = frozenset({"abs", "sqrt", "exp", "log", "tanh", "sigmoid", "sin", "cos", "sign"})
+#: functions whose value is one number whatever their arguments
+REDUCTIONS = frozenset({"sum", "mean", "norm", "dot", "dist"})
+
+
+def size(shape: Shape) -> int:
+    out = 1
+    for d in shape:
+        out *= d
+    return out
+
+
+def compatible(a: Shape | None, b: Shape | None) -> bool:
+    """Whether a value of shape ``a`` may stand where ``b`` is expected (unknown always may)."""
+    return a is None or b is None or a == b or size(a) == size(b) == 1
+
+
+def show(shape: Shape | None) -> str:
+    if shape is None:
+        return "a value of unknown shape"
+    return "a scalar" if size(shape) == 1 and len(shape) <= 1 else f"a {size(shape)}-vector"
+
+
+def join(a: Shape | None, b: Shape | None) -> Shape | None:
+    """The shape of a key two writes of shapes ``a`` and ``b`` may leave."""
+    if a is None or b is None:
+        return None
+    if a == b:
+        return a
+    return a if size(a) == size(b) == 1 else None
+
+
+def _broadcast(*shapes: Shape | None) -> Shape | None:
+    """The expression language's elementwise rule: scalars (and 1-vectors) broadcast, vectors
+    of unequal length are cut to the shortest."""
+    if any(s is None for s in shapes):
+        return None
+    long = [size(s) for s in shapes if size(s) != 1]  # type: ignore[arg-type]
+    return (min(long),) if long else ()
+
+
+@dataclass
+class IndexProblem:
+    node: n.Index
+    length: int
+    index: int
+
+
+@dataclass
+class ExprShapes:
+    """Infers the shape of expressions in one scope (an atom's inputs and registers)."""
+
+    scope: Mapping[str, Shape | None]
+    problems: list[IndexProblem] = field(default_factory=list)
+
+    def of(self, e: n.Expr) -> Shape | None:
+        # iterative post-order: expressions may nest as deep as the parser allows
+        done: dict[int, Shape | None] = {}
+        stack: list[tuple[n.Expr, bool]] = [(e, False)]
+        while stack:
+            node, ready = stack.pop()
+            kids = list(node.children())
+            if not ready and kids:
+                stack.append((node, True))
+                stack.extend((c, False) for c in kids)
+                continue
+            done[id(node)] = self._node(node, [done[id(c)] for c in kids])
+        return done[id(e)]
+
+    def _node(self, e: n.Expr, kids: list[Shape | None]) -> Shape | None:
+        if isinstance(e, n.Num):
+            return ()
+        if isinstance(e, n.Var):
+            return self.scope.get(e.name, () if e.name in ("t", "pi") else None)
+        if isinstance(e, n.Vector):
+            if any(k is None for k in kids):
+                return None
+            return (sum(size(k) for k in kids),)  # type: ignore[arg-type]
+        if isinstance(e, n.Unary):
+            return kids[0]
+        if isinstance(e, n.Binary):
+            return _broadcast(*kids)
+        if isinstance(e, n.Index):
+            target = kids[0]
+            i = constant_index(e.index)
+            if target is not None and len(target) == 1 and i is not None and \
+                    not 0 <= i < size(target):  # a scalar indexes as itself
+                self.problems.append(IndexProblem(e, size(target), i))
+            return ()
+        if isinstance(e, n.Call):
+            if e.func in ELEMENTWISE:
+                return kids[0] if kids else None
+            if e.func in REDUCTIONS or e.func in ("min", "max") and len(kids) == 1:
+                return ()
+            if e.func in ("min", "max", "atan2", "clip", "select"):
+                return _broadcast(*kids)
+        return None
+
+
+def constant_index(e: n.Expr) -> int | None:
+    """The index a constant index expression selects (rounded as the evaluator rounds)."""
+    sign = 1
+    while isinstance(e, n.Unary) and e.op == "-":
+        sign, e = -sign, e.operand
+    if isinstance(e, n.Num) and abs(e.value) < 1e15:
+        return int(round(sign * e.value))
+    return None
+
+
+def literal_shape(lit: Any) -> Shape | None:
+    v = n.from_literal(lit)
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return ()
+    if isinstance(v, tuple):
+        return (len(v),)
+    return None
+
+
+def typed_params(cls: Any, atom: n.Atom, joints: tuple[str, ...]) -> dict[str, Any] | None:
+    """The atom's parameters with defaults filled in, or None if one is written wrongly."""
+    values = {}
+    if isinstance(atom.transfer, n.TypedTransfer):
+        for p in atom.transfer.params:
+            spec = cls.param(p.name)
+            if spec is None:
+                return None
+            v, problem = param_value(spec, p.value)
+            if problem is not None or spec.problem(v, joints) is not None:
+                return None
+            values[p.name] = v
+    full = cls.with_defaults(values)
+    return None if any(p.required and p.name not in full for p in cls.params) else full
+
+
+@dataclass
+class AtomShapes:
+    inputs: dict[str, Shape | None]
+    outputs: dict[str, Shape | None]
+    params: dict[str, Any] | None
+    index_problems: list[IndexProblem]
+
+
+@dataclass
+class ShapeInfo:
+    """Shapes of every key and of every atom's ports after inference."""
+
+    keys: dict[str, Shape | None]
+    atoms: dict[int, AtomShapes]  # by id() of the atom node
+
+
+def infer(ctx: "Context") -> ShapeInfo:
+    """Propagate shapes over the key graph until nothing changes (a worklist: a key's shape
+    only moves from unset to a shape to unknown, so it ends)."""
+    body = ctx.body
+    keys: dict[str, Shape | None] = {k: tuple(s.shape) for k, s in
+                                     (*body.sensors.items(), *body.motors.items())}
+    where = list(ctx.atoms())
+    readers: dict[str, list[int]] = {}
+    for i, w in enumerate(where):
+        for inp in w.atom.inputs:
+            for s in inp.sources:
+                readers.setdefault(body.resolve(s.key), []).append(i)
+    for key in readers:
+        if key not in keys and key not in ctx.writers:
+            keys[key] = UNKNOWN  # read but never written: reported by E0108
+    result: dict[int, AtomShapes] = {}
+    done: set[int] = set()
+    queue = deque(range(len(where)))
+
+    def ready(i: int) -> bool:
+        return all(body.resolve(s.key) in keys for inp in where[i].atom.inputs
+                   for s in inp.sources)
+
+    def run(i: int) -> None:
+        done.add(i)
+        for key in _update(ctx, where[i].atom, keys, result):
+            queue.extend(readers.get(key, ()))
+
+    while True:
+        while queue:
+            i = queue.popleft()
+            if i in done or ready(i):
+                run(i)
+        waiting = next((i for i in range(len(where)) if i not in done), None)
+        if waiting is None:
+            break
+        run(waiting)  # in a cycle: its unset inputs count as unknown
+    return ShapeInfo(keys, result)
+
+
+def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
+            result: dict[int, AtomShapes]) -> list[str]:
+    """(Re)compute one atom's shapes; the keys whose shape changed."""
+    body = ctx.body
+    body_keys = body.sensors.keys() | body.motors.keys()
+    ins: dict[str, Shape | None] = {}
+    for inp in atom.inputs:
+        shape: Shape | None = ()
+        for k, s in enumerate(inp.sources):
+            got = keys.get(body.resolve(s.key), UNKNOWN)
+            shape = got if k == 0 else join(shape, got)
+        ins[inp.name] = shape
+    cls = ctx.atom_type(atom)
+    outs: dict[str, Shape | None] = {}
+    params = None
+    problems: list[IndexProblem] = []
+    if cls is not None and isinstance(atom.transfer, n.ExprTransfer):
+        scope = dict(ins)
+        scope.update({r.name: literal_shape(r.value) for r in atom.registers})
+        inferer = ExprShapes(scope)
+        value = inferer.of(atom.transfer.expr)
+        if atom.condition is not None:
+            inferer.of(atom.condition)
+        outs = {o.name: value for o in atom.outputs}
+        problems = inferer.problems
+    elif cls is not None:
+        params = typed_params(cls, atom, tuple(body.joints))
+        if params is not None:
+            try:
+                outs = dict(cls.output_shapes(params, ins))
+            except Exception:  # noqa: BLE001 - a hook that trips is the same as unknown
+                outs = {}
+        if atom.condition is not None:
+            inferer = ExprShapes({**ins, **{r.name: literal_shape(r.value)
+                                            for r in atom.registers}})
+            inferer.of(atom.condition)
+            problems = inferer.problems
+    old = result.get(id(atom))
+    if old is not None:  # monotone: a recomputation can only make an output less known
+        outs = {k: join(v, old.outputs.get(k, v)) for k, v in outs.items()}
+    result[id(atom)] = AtomShapes(ins, outs, params, problems)
+    changed = []
+    for o in atom.outputs:
+        key = body.resolve(o.key)
+        if key in body_keys:
+            continue
+        shape = outs.get(o.name, UNKNOWN)
+        if key in keys:  # another writer, or this one before
+            shape = join(keys[key], shape)
+        if key not in keys or keys[key] != shape:
+            keys[key] = shape
+            changed.append(key)
+    return changed
+
+
+# ---------------------------------------------------------------- the rules
+
+def shape_problems(ctx: "Context") -> Iterator[Diagnostic]:
+    """E0122 writes whose shape the key does not have, E0123 inputs of the wrong shape, E0124
+    vector fitness keys, E0125 constant indexes out of bounds."""
+    info = ctx.shapes
+    body = ctx.body
+    for w in ctx.atoms():
+        atom = w.atom
+        got = info.atoms.get(id(atom))
+        if got is None:
+            continue
+        for o in atom.outputs:
+            key = body.resolve(o.key)
+            spec = body.sensors.get(key) or body.motors.get(key)
+            shape = got.outputs.get(o.name)
+            if spec is not None and not compatible(shape, tuple(spec.shape)):
+                fix = ("write one number: index the vector (`v[0]`) or reduce it (`mean(v)`, "
+                       "`norm(v)`); to command several joints, write the vector to a key of "
+                       "your own and bind it to a `motor` atom's `command`"
+                       if size(tuple(spec.shape)) == 1 else
+                       f"write {show(tuple(spec.shape))}, e.g. a vector literal `[a, b]`")
+                yield ctx.diag("E0122", f"atom `{atom.name}` writes {show(shape)} to `{o.key}`, "
+                               f"which holds {show(tuple(spec.shape))} on the {body.name}", o,
+                               help=fix)
+        cls = ctx.atom_type(atom)
+        if cls is not None and got.params is not None and \
+                not isinstance(atom.transfer, n.ExprTransfer):
+            try:
+                accepted = cls.input_shapes(got.params)
+            except Exception:  # noqa: BLE001 - a hook that trips accepts anything
+                accepted = {}
+            for inp in atom.inputs:
+                want = accepted.get(inp.name)
+                if not want:
+                    continue
+                for s in inp.sources:
+                    shape = info.keys.get(body.resolve(s.key))
+                    if shape is not None and not any(compatible(shape, x) for x in want):
+                        wants = " or ".join(show(x) for x in want)
+                        yield ctx.diag("E0123", f"input `{inp.name}` of `{atom.name}` "
+                                       f"({cls.name}) expects {wants}, but `{s.key}` holds "
+                                       f"{show(shape)}", s,
+                                       help="reduce or pick with an `expr` atom in between, e.g. "
+                                       "`expr mean(v)` or `expr v[0]`" if size(want[0]) == 1
+                                       else f"feed it a key that holds {wants}")
+        for p in got.index_problems:
+            yield ctx.diag("E0125", f"index {p.index} is out of bounds for {show((p.length,))} "
+                           f"in atom `{atom.name}`", p.node,
+                           help=f"valid indexes are 0 to {p.length - 1}; the evaluator would "
+                           "clamp it silently")
+    for mol in ctx.module.molecules:
+        if mol.fitness is None:
+            continue
+        shape = info.keys.get(body.resolve(mol.fitness.key))
+        if shape is not None and size(shape) > 1:
+            yield ctx.diag("E0124", f"the fitness of `{mol.name}` reads `{mol.fitness.key}`, "
+                           f"which holds {show(shape)}; a fitness is one number", mol.fitness,
+                           help="reduce it in the game with an `expr` atom (e.g. `mean(v)`, "
+                           "`norm(v)` or `v[0]`) and score that key; a vector the checker "
+                           "cannot see is averaged at run time")
+
+
+def initiator_problems(ctx: "Context") -> Iterator[Diagnostic]:
+    """E0126 when no actor atom reads only body keys (so no trial could start; a file of games
+    alone is a library of games, not an error), W0206 for a file without games (nothing would
+    be scored)."""
+    mols = ctx.module.molecules
+    if not any(m.atoms for m in mols):  # nothing to run yet (E0011 for a file without any)
+        return
+    body = ctx.body
+    body_keys = set(body.sensors) | set(body.motors)
+    actors = [m for m in mols if m.kind == "actor"]
+    if actors and not any(all(body.resolve(s.key) in body_keys for i in a.inputs for s in i.sources)
+                 for m in actors for a in m.atoms):
+        yield ctx.diag("E0126", "no actor atom reads only body keys, so no trial can start",
+                       actors[0], help="a trial starts at an initiator: an actor atom whose "
+                       "inputs are all sensor or motor keys (or none), e.g. `in x <- "
+                       "sense/time`; `molc body` lists the keys")
+    if not any(m.kind == "game" for m in mols):
+        yield ctx.diag("W0206", "the file has no game molecule, so nothing scores its actors",
+                       mols[0], severity="warning",
+                       help="add a `game NAME { ... fitness max <- KEY }`, or run the actors "
+                       "together with a file of games")
+
+
+def shape_errors(module: n.Module, registry: Any, body: Any) -> list[Diagnostic]:
+    """The shape errors of ``module`` alone (E0122-E0125), for the mutator: a mutant that
+    would add one is not made."""
+    from .checker import Context
+    return list(shape_problems(Context(module, registry, body)))
