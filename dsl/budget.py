@@ -125,12 +125,13 @@ def budget_problems(ctx: "Context") -> Iterator[Diagnostic]:
         if amount <= limit:
             continue
         ranked = sorted(costs, key=lambda c: -key(c))
-        names = ", ".join(f"`{c.name}` ({c.type_name}, {fmt(key(c))})" for c in ranked[:3])
-        more = f" and {len(ranked) - 3} more" if len(ranked) > 3 else ""
+        big = [c for c in ranked if key(c) >= 0.05 * key(ranked[0])]  # the ones that matter
+        names = ", ".join(f"`{c.name}` ({c.type_name}, {fmt(key(c))})" for c in big[:3])
+        more = f" and {len(big) - 3} more like them" if len(big) > 3 else ""
         mols = "; ".join(f"`{m}` {fmt(v)}" for m, v in _by_molecule(costs, key))
         yield ctx.diag(code, f"the molecules would need about {fmt(amount)} of {what}; the "
                        f"budget is {fmt(limit)}. Costliest: {names}{more}", ranked[0].atom,
                        notes=(f"by molecule: {mols}",),
                        help="shrink the windows, sizes or vector widths of the costliest atoms "
-                       f"(or use fewer of them); on a bigger machine raise the budget with "
-                       f"`molc check {option}`")
+                       f"(or use fewer of them); on a bigger machine raise the budget "
+                       f"(`molc check {option}`, or `budget=` in molc.api)")

@@ -8,12 +8,13 @@ from typing import Sequence
 
 from molc.dsl import nodes
 from molc.dsl import checker as _checker
+from molc.dsl.budget import Budget
 from molc.dsl.diagnostics import Diagnostic, MolError
 from molc.dsl.parser import decode, parse
 from molc.dsl.printer import print_module
 
 __all__ = ["parse", "check", "check_source", "format_source", "load_module", "print_module",
-           "Diagnostic", "MolError", "nodes"]
+           "Budget", "Diagnostic", "MolError", "nodes"]
 
 
 def _defaults(registry, body):
@@ -27,15 +28,16 @@ def _defaults(registry, body):
     return registry, body
 
 
-def check(module: nodes.Module, registry=None, body=None,
-          filename: str = "<string>") -> list[Diagnostic]:
-    """Every problem in ``module``, sorted by position (standard registry and NAO by default)."""
+def check(module: nodes.Module, registry=None, body=None, filename: str = "<string>",
+          budget: Budget | None = None) -> list[Diagnostic]:
+    """Every problem in ``module``, sorted by position (standard registry, the NAO and the
+    default :class:`Budget` unless given)."""
     registry, body = _defaults(registry, body)
-    return _checker.check(module, registry, body, filename)
+    return _checker.check(module, registry, body, filename, budget)
 
 
 def check_source(source: str | bytes, filename: str = "<string>", registry=None,
-                 body=None) -> tuple[list[Diagnostic], str | None]:
+                 body=None, budget: Budget | None = None) -> tuple[list[Diagnostic], str | None]:
     """Parse and check; returns every diagnostic (syntax errors included) and the decoded text
     (None when the bytes were not text), never raising for a problem in the input."""
     try:
@@ -43,7 +45,7 @@ def check_source(source: str | bytes, filename: str = "<string>", registry=None,
         module = parse(text, filename)
     except MolError as exc:
         return list(exc.diagnostics), exc.source
-    return check(module, registry, body, filename), text
+    return check(module, registry, body, filename, budget), text
 
 
 def format_source(source: str | bytes, filename: str = "<string>") -> str:
@@ -52,13 +54,13 @@ def format_source(source: str | bytes, filename: str = "<string>") -> str:
 
 
 def load_module(source: str | bytes, filename: str = "<string>", registry=None, body=None,
-                strict: bool = True) -> tuple[nodes.Module, str]:
+                strict: bool = True, budget: Budget | None = None) -> tuple[nodes.Module, str]:
     """Parse and check; with ``strict``, raise :class:`MolError` if there is any error."""
     text = decode(source, filename)
     module = parse(text, filename)
     if strict:
-        diags: Sequence[Diagnostic] = [d for d in check(module, registry, body, filename)
-                                       if d.is_error]
+        diags: Sequence[Diagnostic] = [d for d in check(module, registry, body, filename,
+                                                         budget) if d.is_error]
         if diags:
             raise MolError(diags, text)
     return module, text

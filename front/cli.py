@@ -73,19 +73,30 @@ def cli() -> None:
 @click.option("--body", default="nao", show_default=True,
               help="Body whose sensor and motor keys the molecules use (nao, arm).")
 @click.option("--no-warnings", is_flag=True, help="Show errors only.")
-def check(files: Sequence[str], fmt: str, body: str, no_warnings: bool) -> None:
+@click.option("--memory-budget", default="1GiB", show_default=True, metavar="BYTES",
+              help="Refuse files whose atoms would need more memory (E0127), e.g. 4GiB.")
+@click.option("--tick-budget", default=1.0, show_default=True, type=click.FloatRange(min=1e-6),
+              metavar="SECONDS", help="Refuse files whose atoms would need more seconds of "
+              "work in one tick (E0128).")
+def check(files: Sequence[str], fmt: str, body: str, no_warnings: bool, memory_budget: str = "1GiB",
+          tick_budget: float = 1.0) -> None:
     """Check molecule files: syntax, atom types and parameters, keys, the body's namespace.
 
     Reports every problem at once, each as file:line:col with the source line, a caret and a
     stable code (E0xxx errors, W0xxx warnings). Exits 1 if any file has an error.
     """
-    from molc.api import check_source
+    from molc.api import Budget, check_source
+    from molc.dsl.budget import parse_bytes
+    try:
+        budget = Budget(parse_bytes(memory_budget), tick_budget)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--memory-budget") from None
     spec = _body_spec(body)
     registry = _registry()
     results = []
     for path in files:
         data = _read(path)
-        diags, text = check_source(data, path, registry=registry, body=spec)
+        diags, text = check_source(data, path, registry=registry, body=spec, budget=budget)
         if no_warnings:
             diags = [d for d in diags if d.is_error]
         results.append((path, diags, text))
