@@ -52,7 +52,7 @@ class LearningProgress(AtomType):
     @classmethod
     def cost(cls, params, sizes):
         """Exact prefix sums (Python integers) of up to 4 windows of errors."""
-        return Cost(ATOM_BYTES + 4 * int(params["window"]) * (PYFLOAT_BYTES + 16))
+        return Cost(ATOM_BYTES + 4 * int(params["window"]) * PYFLOAT_BYTES)
 
     def reset(self) -> None:
         self._span = 2 * int(self.p["window"])
@@ -170,7 +170,7 @@ class CompressionProgress(AtomType):
         kept = (HISTORY_WINDOWS + 1) * w * (41 + d)
         read = (2 * HISTORY_WINDOWS + 1) * w * d
         name = params["compressor"]
-        return Cost(ATOM_BYTES + kept, 2 * read + cls.WORKSPACE[name],
+        return Cost(ATOM_BYTES + kept, 3 * read + 9 * w * 8 + cls.WORKSPACE[name],
                     STEP_SECONDS + read / cls.SPEED[name])
 
     def reset(self) -> None:

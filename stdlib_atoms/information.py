@@ -149,7 +149,7 @@ class MutualInformation(_Series):
         """Two windows of samples; each step estimates over the whole window: binning, or the
         KSG estimator's k-d trees (measured: about 0.34 µs per n log2 n at k = 3)."""
         w, dx, dy = int(params["window"]), sizes.get("x", 1), sizes.get("y", 1)
-        held = FLOAT_BYTES * (w * (dx + dy) + (int(params["lag"]) + 1) * dx)
+        held = FLOAT_BYTES * (2 * w * (dx + dy) + (int(params["lag"]) + 1) * dx)
         if params["estimator"] == "knn":
             k = int(params["k"])
             seconds = 3.4e-7 * w * max(1.0, math.log2(w)) * (k + 1) / 4 * (dx + dy) / 2
@@ -208,7 +208,7 @@ class PredictiveInformation(_Series):
     @classmethod
     def cost(cls, params, sizes):
         n, d = int(params["window"]) + int(params["lag"]), sizes.get("x", 1)
-        return Cost(ATOM_BYTES + FLOAT_BYTES * n * d, FLOAT_BYTES * n * (4 * d + 4),
+        return Cost(ATOM_BYTES + 3 * FLOAT_BYTES * n * d, FLOAT_BYTES * n * (4 * d + 4),
                     STEP_SECONDS + 60 * FLOP_SECONDS * n * d)
 
     def reset(self) -> None:

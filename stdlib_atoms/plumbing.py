@@ -387,7 +387,7 @@ class Accumulate(AtomType):
         """The window keeps each sample, its time and its step (a trial-long accumulation, window
         0, keeps running sums only); window statistics reduce the whole window every tick."""
         w, d = int(params["window"]), sizes.get("x", 1)
-        held = w * (value_bytes(d) + 2 * PYFLOAT_BYTES) + (2 * w * FLOAT_BYTES if d == 1 else 0)
+        held = w * (value_bytes(d) + 2 * FLOAT_BYTES) + (2 * w * FLOAT_BYTES if d == 1 else 0)
         return Cost(ATOM_BYTES + held + 6 * FLOAT_BYTES * d, FLOAT_BYTES * w * d,
                     STEP_SECONDS + 4 * FLOP_SECONDS * max(w, 1) * d)
 

@@ -60,10 +60,11 @@ class _Window(AtomType):
 
 
 
-def _windowed_cost(window: int, width: int, scratch: float, seconds: float) -> Cost:
+def _windowed_cost(window: int, width: int, scratch: float, seconds: float,
+                   model: float = 10_000) -> Cost:
     """A window of ``window`` samples (one small array each) plus a fitted model, refitted
     over the window (``scratch`` bytes and ``seconds`` for one refit, the slowest step)."""
-    return Cost(ATOM_BYTES + window * value_bytes(max(width, 2)) + 10_000, scratch,
+    return Cost(ATOM_BYTES + window * value_bytes(max(width, 2)) + model, scratch,
                 STEP_SECONDS + seconds)
 
 
@@ -99,7 +100,8 @@ class KMeans(_Window):
     @classmethod
     def cost(cls, params, sizes):
         w, d, k = int(params["window"]), sizes.get("x", 1), int(params["k"])
-        return _windowed_cost(w, d, 8 * FLOAT_BYTES * w * (d + k), 50 * FLOP_SECONDS * w * d * k)
+        return _windowed_cost(w, d, 2 * FLOAT_BYTES * w * (d + k), 50 * FLOP_SECONDS * w * d * k,
+                              model=200_000)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
@@ -196,7 +198,7 @@ class ICA(_Window):
     @classmethod
     def cost(cls, params, sizes):
         w, d, c = int(params["window"]), sizes.get("x", 1), int(params["components"])
-        return _windowed_cost(w, d, 10 * FLOAT_BYTES * w * (d + c),
+        return _windowed_cost(w, d, 3 * FLOAT_BYTES * w * (d + c),
                               2000 * FLOP_SECONDS * w * d * c)
 
     def _restart(self) -> None:
@@ -266,7 +268,7 @@ class GaussianMixture(_Window):
     @classmethod
     def cost(cls, params, sizes):
         w, d, k = int(params["window"]), sizes.get("x", 1), int(params["k"])
-        return _windowed_cost(w, d, 10 * FLOAT_BYTES * w * (d + k) * d,
+        return _windowed_cost(w, d, 2 * FLOAT_BYTES * w * (d + k) * d,
                               1000 * FLOP_SECONDS * w * d * d * k)
 
     def _restart(self) -> None:
