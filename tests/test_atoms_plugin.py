@@ -62,7 +62,7 @@ def test_a_mol_file_uses_the_plugin_type(installed_plugin: str, tmp_path: Path) 
               "    in x <- sense/Elbow\n    out value -> arm/target\n  }\n"
               "  atom drive = motor(joints=[Elbow]) {\n    in command <- arm/target\n  }\n}\n")
     diags, _ = check_source(source, "plugin.mol", body=arm)
-    assert diags == [], [d.render(source) for d in diags]
+    assert [d.code for d in diags] == ["W0206"], [d.render(source) for d in diags]  # no game
     f = tmp_path / "plugin.mol"
     f.write_text(source)
     runner = CliRunner()
@@ -72,4 +72,4 @@ def test_a_mol_file_uses_the_plugin_type(installed_plugin: str, tmp_path: Path) 
     # without the plug-in the same file is an unknown atom type
     diags, _ = check_source(source, "plugin.mol", registry=standard_registry(plugins=False),
                             body=arm)
-    assert [d.code for d in diags] == ["E0101"]
+    assert [d.code for d in diags if d.is_error] == ["E0101"]
