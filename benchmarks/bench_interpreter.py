@@ -144,7 +144,7 @@ def population(k: int, seed: int = 0) -> Any:
     observes (nearly) every molecule: no game can be skipped."""
     import numpy as np
 
-    from molc.dsl.mutate import mutate
+    from molc.dsl.mutate import Env, mutate
 
     registry = standard_registry(plugins=False)
     spec = get_body_spec("nao")
@@ -152,7 +152,7 @@ def population(k: int, seed: int = 0) -> Any:
     module = load_strict(text, registry=registry, body=spec).module
     rng = np.random.default_rng(seed)
     while sum(m.kind == "actor" for m in module.molecules) < k:
-        module = mutate(module, rng, op="duplicate").module
+        module = mutate(module, rng, "duplicate", Env(registry, spec)).module
     return build(module, spec, registry)
 
 

@@ -12,16 +12,19 @@ import difflib
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable, Iterable, Iterator
+from typing import Callable, Iterable, Iterator
 
-from ..interpreter.bodies.spec import BodySpec
 from ..stdlib_atoms.contract import AtomType, ParamKind, ParamSpec
 from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
+from .bodyspec import BodySpec
+from .budget import Budget, budget_problems
 from .diagnostics import ERROR, WARNING, Diagnostic, sort_key
 from .expressions import BUILTIN_NAMES, FUNCTIONS
-from .parser import MAX_EXPR_DEPTH as _parser_depth_limit
+from .params import param_value, written_keys
+from .limits import MAX_ATOMS_PER_MOLECULE, MAX_EXPR_DEPTH, MAX_EXPR_NODES, expr_depth
 from .parser import MAX_INT as _parser_max_int
+from .shapes import ShapeInfo, infer, initiator_problems, shape_problems
 
 KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
               "frozen": "in long-term memory: callable, never mutated"}
@@ -31,15 +34,11 @@ META_KEYS: dict[str, tuple[type, ...]] = {
     "fitness": (dict,), "seed": (int,), "made_by": (str,), "note": (str,), "source": (str,),
     "registers": (dict,), "trials": (int,),
 }
-MAX_ATOMS_PER_MOLECULE = 1000
 #: diagnostics of one code shown per file; the last says how many more there are (a generated
 #: file can repeat one mistake tens of thousands of times, and each costs a did-you-mean)
 MAX_PER_CODE = 50
 #: names listed in one W0203 message
 MAX_LISTED = 5
-MAX_EXPR_NODES = 5000
-#: the parser's limit: deeper expressions would not read back (the printer and compiler recurse)
-MAX_EXPR_DEPTH = _parser_depth_limit
 
 
 @dataclass(frozen=True)
@@ -61,6 +60,7 @@ class Context:
     found: list[Diagnostic] = field(default_factory=list)
     #: how many diagnostics of each code the rules raised (shown or not)
     counts: dict[str, int] = field(default_factory=dict)
+    budget: Budget = field(default_factory=Budget)
 
     def diag(self, code: str, message: str, node: n.Node | None, *, severity: str = ERROR,
              help: str | Callable[[], str | None] | None = None,
@@ -128,53 +128,10 @@ class Context:
     def writer_index(self) -> "_Nearby":
         return _Nearby(self.writers)
 
-
-def written_keys(atom: n.Atom, registry: AtomRegistry) -> list[str]:
-    """The keys an atom writes: its ``out`` lines and what its type writes implicitly."""
-    keys = [o.key for o in atom.outputs]
-    t = registry.get(atom.transfer.type_name)
-    if t is not None and isinstance(atom.transfer, n.TypedTransfer):
-        values = {p.name: v for p in atom.transfer.params
-                  if (spec := t.param(p.name)) is not None
-                  and (v := param_value(spec, p.value)[0]) is not None}
-        try:
-            keys.extend(t.implicit_writes(t.with_defaults(values)))
-        except Exception:  # a bad parameter is reported by the parameter rule
-            pass
-    return keys
-
-
-def param_value(spec: ParamSpec, lit: n.Literal) -> tuple[Any, str | None]:
-    """The Python value of ``lit`` for ``spec``, or None and why it is written wrongly."""
-    k = spec.kind
-    bare = {ParamKind.ENUM, ParamKind.JOINT}
-    if k in bare:
-        if isinstance(lit, n.String):
-            return None, f"expects a bare word, not a string: write {lit.value} without quotes"
-        if not isinstance(lit, n.Symbol):
-            return None, ("expects one of " + ", ".join(spec.choices)) if spec.choices \
-                else "expects a joint name"
-        return lit.value, None
-    if k is ParamKind.STR:
-        return (lit.value, None) if isinstance(lit, n.String) else (None, "expects a quoted string")
-    if k in (ParamKind.JOINTS, ParamKind.FLOATS, ParamKind.KEYS):
-        if not isinstance(lit, n.ListLit):
-            return None, "expects a list in [ ]"
-        item_type = {ParamKind.JOINTS: n.Symbol, ParamKind.FLOATS: n.Number,
-                     ParamKind.KEYS: n.String}[k]
-        for item in lit.items:
-            if not isinstance(item, item_type):
-                return None, {ParamKind.JOINTS: "expects a list of joint names",
-                              ParamKind.FLOATS: "expects a list of numbers",
-                              ParamKind.KEYS: 'expects a list of quoted keys'}[k]
-        return tuple(i.value for i in lit.items), None
-    if k in (ParamKind.FLOAT, ParamKind.INT):
-        if not isinstance(lit, n.Number):
-            return None, "expects a number" if k is ParamKind.FLOAT else "expects a whole number"
-        return lit.value, None
-    if k is ParamKind.BOOL:
-        return (lit.value, None) if isinstance(lit, n.Bool) else (None, "expects true or false")
-    return None, "has a kind the checker does not know"  # pragma: no cover
+    @cached_property
+    def shapes(self) -> ShapeInfo:
+        """The inferred shape of every key and port (see ``shapes.py``)."""
+        return infer(self)
 
 
 class _Nearby:
@@ -496,16 +453,6 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
                 yield ctx.diag("W0201", f"nothing reads `{key}`", out or x.atom, severity=WARNING)
 
 
-def expr_depth(e: n.Expr) -> int:
-    """How deep an expression nests (a leaf is 1), without recursing."""
-    deepest, stack = 0, [(e, 1)]
-    while stack:
-        node, d = stack.pop()
-        deepest = max(deepest, d)
-        stack.extend((c, d + 1) for c in node.children())
-    return deepest
-
-
 def _expr_names(ctx: Context, atom: n.Atom, e: n.Expr, what: str) -> Iterator[Diagnostic]:
     scope = {i.name for i in atom.inputs} | {r.name for r in atom.registers} | set(BUILTIN_NAMES)
     count = 0
@@ -553,18 +500,17 @@ def expressions(ctx: Context) -> Iterator[Diagnostic]:
                                    "used", i, severity=WARNING)
 
 
+RULES.extend((shape_problems, initiator_problems, budget_problems))  # in their own modules
+
+
 # ---------------------------------------------------------------- entry points
 
-def check(module: n.Module, registry: AtomRegistry | None = None, body: BodySpec | None = None,
-          filename: str = "<string>") -> list[Diagnostic]:
-    """Every problem in ``module``, errors and warnings, sorted by position."""
-    if registry is None:
-        from ..stdlib_atoms import standard_registry
-        registry = standard_registry()
-    if body is None:
-        from ..interpreter.bodies.nao_spec import nao_body_spec
-        body = nao_body_spec()
-    ctx = Context(module, registry, body, filename)
+def check(module: n.Module, registry: AtomRegistry, body: BodySpec,
+          filename: str = "<string>", budget: Budget | None = None) -> list[Diagnostic]:
+    """Every problem in ``module`` on ``body`` with the types of ``registry``, errors and
+    warnings, sorted by position. The language has no default body: ``molc.api`` supplies one.
+    ``budget`` bounds the estimated memory and tick time (default :class:`Budget`)."""
+    ctx = Context(module, registry, body, filename, budget=budget or Budget())
     found: list[Diagnostic] = []
     for r in RULES:
         found.extend(d for d in r(ctx) if d is not _HIDDEN)

@@ -26,16 +26,17 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from ..interpreter.bodies.spec import BodySpec
 from ..stdlib_atoms.contract import AtomType, ParamKind
 from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
-from .checker import (MAX_ATOMS_PER_MOLECULE, MAX_EXPR_DEPTH, MAX_EXPR_NODES, expr_depth,
-                      param_value, written_keys)
+from .bodyspec import BodySpec
+from .limits import MAX_ATOMS_PER_MOLECULE, MAX_EXPR_DEPTH, MAX_EXPR_NODES, expr_depth
+from .params import param_value, written_keys
 from .expressions import ARITHMETIC_OPS, BUILTIN_NAMES, COMPARISON_OPS, FUNCTIONS, LOGIC_OPS
 from .parser import MAX_BYTES
 from .printer import expr as expr_text
 from .printer import print_molecule, print_module
+from .shapes import shape_errors
 
 KEYWORDS = frozenset("language actor game atom meta fitness expr in out reg when max min true "
                      "false and or not".split())
@@ -740,22 +741,21 @@ OPERATORS: dict[str, Operator] = {op.name: op for op in (
 )}
 
 
-def mutate(module: n.Module, rng: np.random.Generator, op: str | None = None,
-           env: Env | None = None, attempts: int = 8, molecule: str | None = None,
-           atom: str | None = None) -> Mutant:
-    """One one-step mutant of ``module``. With ``op`` None an operator is drawn at random among
-    those that apply. ``molecule`` (a name) and ``atom`` (an atom name in it, or ``"mol.atom"``)
-    say where to act; None draws the site at random. Raises :class:`NotApplicable` when none (or
-    not ``op``) applies there, :class:`TooLarge` (a kind of NotApplicable) when every mutant
-    tried would be beyond the size limits, ``KeyError`` for an unknown operator, molecule or
-    atom."""
-    if env is None:
-        env = default_env()
+def mutate(module: n.Module, rng: np.random.Generator, op: str | None, env: Env,
+           attempts: int = 8, molecule: str | None = None, atom: str | None = None) -> Mutant:
+    """One one-step mutant of ``module`` on ``env`` (registry and body: no default here, the
+    language knows no body). With ``op`` None an operator is drawn at random among those that
+    apply. ``molecule`` (a name) and ``atom`` (an atom name in it, or ``"mol.atom"``) say where
+    to act; None draws the site at random. A mutant that would add a shape error (e.g. a vector
+    rewired into a scalar port) is redrawn. Raises :class:`NotApplicable` when none (or not
+    ``op``) applies there, :class:`TooLarge` (a kind of NotApplicable) when every mutant tried
+    would be beyond the size limits, ``KeyError`` for an unknown operator, molecule or atom."""
     if op is not None and op not in OPERATORS:
         raise KeyError(op)
     target = _target(module, molecule, atom)
     names = [op] if op else sorted(OPERATORS)
     too_large: TooLarge | None = None
+    clean = not shape_errors(module, env.registry, env.body)
     for _ in range(attempts):
         name = names[int(rng.integers(len(names)))] if op is None else op
         try:
@@ -770,6 +770,8 @@ def mutate(module: n.Module, rng: np.random.Generator, op: str | None = None,
             continue
         except NotApplicable:
             continue
+        if clean and shape_errors(new, env.registry, env.body):
+            continue  # e.g. a vector rewired into a scalar port: try another site
         return Mutant(new, name, description, changed)
     if too_large is not None:
         raise too_large
@@ -822,8 +824,3 @@ def _refuse_oversize(module: n.Module, op: str, parent: n.Module) -> None:
         raise TooLarge(f"{op}: the mutant would print to {size:,} bytes (operators stop at "
                        f"{MAX_MUTANT_BYTES:,}; files are limited to {MAX_BYTES:,})")
 
-
-def default_env() -> Env:
-    from ..interpreter.bodies.nao_spec import nao_body_spec
-    from ..stdlib_atoms import standard_registry
-    return Env(standard_registry(), nao_body_spec())

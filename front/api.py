@@ -18,21 +18,49 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence, TextIO, Union
 
 from molc.dsl import nodes
-from molc.dsl.checker import check
+from molc.dsl import checker as _checker
+from molc.dsl.budget import Budget
 from molc.dsl.diagnostics import Diagnostic, MolError
 from molc.dsl.parser import decode, parse
 from molc.dsl.printer import print_module
 
 __all__ = ["parse", "check", "check_source", "format_source", "load_module", "print_module",
            "Diagnostic", "MolError", "nodes", "Loaded", "load", "load_strict", "build",
-           "evaluate", "Evaluation", "NoInitiator", "BodyError"]
+           "evaluate", "Evaluation", "NoInitiator", "BodyError", "Budget"]
 
 #: a body named (``"nao"``, ``"arm"``) or described by its spec
 BodyLike = Union[str, Any]
 
 
+def _spec(body: BodyLike):
+    if isinstance(body, str):
+        from molc.interpreter.bodies import get_body_spec
+        return get_body_spec(body)
+    return body
+
+
+def _registry(registry):
+    if registry is None:
+        from molc.stdlib_atoms import standard_registry
+        return standard_registry()
+    return registry
+
+
+def _defaults(registry, body):
+    """The API's defaults (the language layer has none): the standard registry, the NAO."""
+    return _registry(registry), _spec("nao" if body is None else body)
+
+
+def check(module: nodes.Module, registry=None, body=None, filename: str = "<string>",
+          budget: Budget | None = None) -> list[Diagnostic]:
+    """Every problem in ``module``, sorted by position (standard registry, the NAO and the
+    default :class:`Budget` unless given)."""
+    registry, body = _defaults(registry, body)
+    return _checker.check(module, registry, body, filename, budget)
+
+
 def check_source(source: str | bytes, filename: str = "<string>", registry=None,
-                 body=None) -> tuple[list[Diagnostic], str | None]:
+                 body=None, budget: Budget | None = None) -> tuple[list[Diagnostic], str | None]:
     """Parse and check; returns every diagnostic (syntax errors included) and the decoded text
     (None when the bytes were not text), never raising for a problem in the input."""
     try:
@@ -40,7 +68,7 @@ def check_source(source: str | bytes, filename: str = "<string>", registry=None,
         module = parse(text, filename)
     except MolError as exc:
         return list(exc.diagnostics), exc.source
-    return check(module, registry, body, filename), text
+    return check(module, registry, body, filename, budget), text
 
 
 def format_source(source: str | bytes, filename: str = "<string>") -> str:
@@ -49,13 +77,13 @@ def format_source(source: str | bytes, filename: str = "<string>") -> str:
 
 
 def load_module(source: str | bytes, filename: str = "<string>", registry=None, body=None,
-                strict: bool = True) -> tuple[nodes.Module, str]:
+                strict: bool = True, budget: Budget | None = None) -> tuple[nodes.Module, str]:
     """Parse and check; with ``strict``, raise :class:`MolError` if there is any error."""
     text = decode(source, filename)
     module = parse(text, filename)
     if strict:
-        diags: Sequence[Diagnostic] = [d for d in check(module, registry, body, filename)
-                                       if d.is_error]
+        diags: Sequence[Diagnostic] = [d for d in check(module, registry, body, filename,
+                                                         budget) if d.is_error]
         if diags:
             raise MolError(diags, text)
     return module, text
@@ -90,26 +118,12 @@ class Loaded:
         return self.module
 
 
-def _spec(body: BodyLike):
-    if isinstance(body, str):
-        from molc.interpreter.bodies import get_body_spec
-        return get_body_spec(body)
-    return body
-
-
-def _registry(registry):
-    if registry is None:
-        from molc.stdlib_atoms import standard_registry
-        return standard_registry()
-    return registry
-
-
 def load(source: str | bytes, filename: str = "<string>", registry=None,
-         body: BodyLike = "nao") -> Loaded:
+         body: BodyLike = "nao", budget: Budget | None = None) -> Loaded:
     """Text (or bytes) to a checked module with its diagnostics, against ``registry`` (default:
     the standard one with plug-ins) and ``body`` (a name or a spec); never raises for a problem
-    in the input."""
-    registry, spec = _registry(registry), _spec(body)
+    in the input. ``budget``: the cost budget of the check (default :class:`Budget`)."""
+    registry, spec = _defaults(registry, body)
     try:
         text = decode(source, filename)
     except MolError as exc:
@@ -118,13 +132,13 @@ def load(source: str | bytes, filename: str = "<string>", registry=None,
         module = parse(text, filename)
     except MolError as exc:
         return Loaded(filename, text, None, exc.diagnostics)
-    return Loaded(filename, text, module, tuple(check(module, registry, spec, filename)))
+    return Loaded(filename, text, module, tuple(check(module, registry, spec, filename, budget)))
 
 
 def load_strict(source: str | bytes, filename: str = "<string>", registry=None,
-                body: BodyLike = "nao") -> Loaded:
+                body: BodyLike = "nao", budget: Budget | None = None) -> Loaded:
     """:func:`load`, raising :class:`MolError` if the text has any error."""
-    loaded = load(source, filename, registry, body)
+    loaded = load(source, filename, registry, body, budget)
     loaded.raise_for_errors()
     return loaded
 

@@ -1,7 +1,7 @@
 """Compile a checked :class:`~molc.dsl.nodes.Module` into a runtime graph.
 
 The :class:`Program` is the run-independent description: every atom bound to its registry type
-and parameters (``param_value`` of the checker, then ``with_defaults``), its initial registers,
+and parameters (``param_value`` of the language, then ``with_defaults``), its initial registers,
 its compiled condition (and ``expr``), every key resolved to a working-memory slot (aliases
 through the body spec, so the tick loop never hashes a string), the games, the initiators and
 the static key graph. It is immutable and pickles (as the module it is rebuilt from, cheaply:
@@ -32,12 +32,12 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from ..dsl import nodes as n
-from ..dsl.checker import param_value
+from ..dsl.bodyspec import BodySpec
 from ..dsl.expressions import compile_expr
+from ..dsl.params import param_value
 from ..stdlib_atoms.contract import AtomContext, AtomType
 from ..stdlib_atoms.registry import AtomRegistry
 from . import seeds
-from .bodies.spec import BodySpec
 from .memory import WorkingMemory
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from ._values import Ring, is_bad, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec
+from .contract import ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS, Cost
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -63,6 +64,13 @@ def discrete_mi(lx: np.ndarray, ly: np.ndarray) -> float:
 
 #: up to this many samples KSG of vectors works on dense distance matrices, not k-d trees
 KSG_DENSE = 400
+
+
+def _dense_bytes(window: int) -> int:
+    """The scratch of KSG on dense matrices: four n x n float matrices at n = min(window,
+    ``KSG_DENSE``) (the two marginal distances, their maximum and its partition)."""
+    n = min(window, KSG_DENSE)
+    return 4 * FLOAT_BYTES * n * n
 
 
 def _max_distances(a: np.ndarray) -> np.ndarray:
@@ -187,6 +195,23 @@ class MutualInformation(_Series):
     outputs = (PortSpec("value", (), doc="nats"),)
     summary = "mutual information I(x[t-lag]; y[t]) over a window (binned or KSG kNN)"
 
+    @classmethod
+    def cost(cls, params, sizes):
+        """Two windows of samples; each step estimates over the whole window: binning, or the
+        KSG estimator (vectors always), on k-d trees (measured: about 0.34 µs per n log2 n at
+        k = 3) or, up to ``KSG_DENSE`` samples of vectors, on four dense n x n matrices."""
+        w, dx, dy = int(params["window"]), sizes.get("x", 1), sizes.get("y", 1)
+        held = FLOAT_BYTES * (2 * w * (dx + dy) + (int(params["lag"]) + 1) * dx)
+        if params["estimator"] == "knn" or max(dx, dy) > 1:
+            k = int(params["k"])
+            seconds = 3.4e-7 * w * max(1.0, math.log2(w)) * (k + 1) / 4 * (dx + dy) / 2
+            scratch = max(FLOAT_BYTES * w * (6 * (dx + dy) + 3 * (k + 1)),
+                          _dense_bytes(w) if max(dx, dy) > 1 else 0)
+        else:
+            seconds = 60 * FLOP_SECONDS * w * (dx + dy)
+            scratch = FLOAT_BYTES * w * 6 * (dx + dy)
+        return Cost(ATOM_BYTES + held, scratch, STEP_SECONDS + seconds)
+
     def reset(self) -> None:
         super().reset()
         self._xs: deque[np.ndarray | None] = deque(maxlen=int(self.p["lag"]) + 1)
@@ -235,6 +260,15 @@ class PredictiveInformation(_Series):
     outputs = (PortSpec("value", (), doc="nats"),)
     summary = "predictive information I(x[t-lag]; x[t]) over a window (binned)"
 
+    @classmethod
+    def cost(cls, params, sizes):
+        n, d = int(params["window"]) + int(params["lag"]), sizes.get("x", 1)
+        scratch = FLOAT_BYTES * n * (4 * d + 4)
+        if d > 1:  # vectors: KSG (see MutualInformation.cost)
+            scratch = max(scratch, _dense_bytes(int(params["window"])))
+        return Cost(ATOM_BYTES + 3 * FLOAT_BYTES * n * d, scratch,
+                    STEP_SECONDS + 60 * FLOP_SECONDS * n * d)
+
     def reset(self) -> None:
         super().reset()
         self._xs: deque[np.ndarray | None] = deque(maxlen=int(self.p["lag"]) + 1)
@@ -278,6 +312,15 @@ class Granger(_Series):
     inputs = (PortSpec("x", None, doc="the putative cause"), PortSpec("y", None, doc="the effect"))
     outputs = (PortSpec("value", (), doc="nats (log ratio of residual variances), >= 0"),)
     summary = "Granger causality x -> y: log ratio of residual variances (Geweke 1982)"
+
+    @classmethod
+    def cost(cls, params, sizes):
+        """Two windows; each step fits two least-squares autoregressions over the window."""
+        n, p = int(params["window"]) + int(params["order"]), int(params["order"])
+        dx, dy = sizes.get("x", 1), sizes.get("y", 1)
+        q = 1 + p * (dx + dy)
+        return Cost(ATOM_BYTES + FLOAT_BYTES * n * (dx + dy), FLOAT_BYTES * n * (3 * q + 4 * dy),
+                    STEP_SECONDS + 10 * FLOP_SECONDS * n * q * q)
 
     def reset(self) -> None:
         super().reset()

@@ -17,6 +17,7 @@ import numpy as np
 
 from ._values import is_bad, seed_from, shaped, vector
 from .contract import AtomType, ParamKind, ParamSpec, PortSpec, RegisterSpec, floats
+from .contract import ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS, Cost, size_shape, value_bytes
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
 
@@ -67,6 +68,14 @@ class _Window(AtomType):
         return [np.array(g, dtype=float) for g in got]
 
 
+
+
+def _windowed_cost(window: int, width: int, scratch: float, seconds: float,
+                   model: float = 10_000) -> Cost:
+    """A window of ``window`` samples (one small array each) plus a fitted model, refitted
+    over the window (``scratch`` bytes and ``seconds`` for one refit, the slowest step)."""
+    return Cost(ATOM_BYTES + window * value_bytes(max(width, 2)) + model, scratch,
+                STEP_SECONDS + seconds)
 
 
 def _match(old: np.ndarray, new: np.ndarray) -> np.ndarray:
@@ -158,6 +167,16 @@ class KMeans(_Window):
     def _restart(self) -> None:
         self._refits = 0
 
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"label": (), "centre": inputs.get("x")}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        w, d, k = int(params["window"]), sizes.get("x", 1), int(params["k"])
+        return _windowed_cost(w, d, 2 * FLOAT_BYTES * w * (d + k), 50 * FLOP_SECONDS * w * d * k,
+                              model=200_000)
+
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
         k = int(self.p["k"])
@@ -244,6 +263,14 @@ class PCA(_Window):
         return {"mean": floats(m.mean_), "components": floats(m.components_),
                 "variance": floats(m.var_), "singular_values": floats(m.singular_values_),
                 "samples": int(m.n_samples_seen_)}
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": size_shape(int(params["components"]))}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        w, d = int(params["window"]), sizes.get("x", 1)
+        return _windowed_cost(w, d, 6 * FLOAT_BYTES * w * d, 20 * FLOP_SECONDS * w * d * d)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         x = self._take(inputs)
@@ -285,6 +312,16 @@ class ICA(_Window):
     registers = (RegisterSpec("unmixing", ParamKind.FLOATS, "components x dim, row-major"),
                  RegisterSpec("mean", ParamKind.FLOATS, "the mean removed before unmixing"))
     summary = "FastICA refitted on a sliding window, sources kept in a consistent order/sign"
+
+    @classmethod
+    def output_shapes(cls, params, inputs):
+        return {"value": size_shape(int(params["components"]))}
+
+    @classmethod
+    def cost(cls, params, sizes):
+        w, d, c = int(params["window"]), sizes.get("x", 1), int(params["components"])
+        return _windowed_cost(w, d, 3 * FLOAT_BYTES * w * (d + c),
+                              2000 * FLOP_SECONDS * w * d * c)
 
     def _restart(self) -> None:
         self._W: np.ndarray | None = None
@@ -364,6 +401,12 @@ class GaussianMixture(_Window):
                  RegisterSpec("means", ParamKind.FLOATS, "component means, k x dim row-major"),
                  RegisterSpec("covariances", ParamKind.FLOATS, "k x dim x dim, row-major"))
     summary = "Gaussian mixture (EM) refitted on a sliding window, stable labels"
+
+    @classmethod
+    def cost(cls, params, sizes):
+        w, d, k = int(params["window"]), sizes.get("x", 1), int(params["k"])
+        return _windowed_cost(w, d, 2 * FLOAT_BYTES * w * (d + k) * d,
+                              1000 * FLOP_SECONDS * w * d * d * k)
 
     def _restart(self) -> None:
         self._order: np.ndarray | None = None

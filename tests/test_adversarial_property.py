@@ -13,9 +13,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from molc.api import check_source, format_source
+from molc.api import check, check_source, format_source
 from molc.dsl import nodes as n
-from molc.dsl.checker import check
 from molc.dsl.diagnostics import MolError
 from molc.dsl.parser import MAX_BYTES, parse
 from molc.dsl.printer import print_module

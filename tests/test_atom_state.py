@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from molc.api import check
 from molc.dsl import nodes as n
-from molc.dsl.checker import check
 from molc.dsl.parser import parse
 from molc.dsl.printer import print_module
 from molc.stdlib_atoms.contract import AtomType

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from molc.api import check
 from molc.dsl import nodes as n
-from molc.dsl.checker import check
 from molc.dsl.dump import with_learned
 from molc.dsl.parser import parse
 from molc.dsl.printer import print_module

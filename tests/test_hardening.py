@@ -324,7 +324,7 @@ def test_hill_climber_with_a_range_numpy_refuses_fails_check() -> None:
             "  atom d = motor(joints=[HeadYaw]) {\n    in command <- m/p\n  }\n}\n")
     diags, _ = check_source(text)
     assert [(d.code, d.line) for d in diags if d.is_error] == [("E0105", 2), ("E0105", 2)]
-    assert "must lie within ±1e+15" in diags[0].message
+    assert "must lie within ±1e+15" in [d for d in diags if d.is_error][0].message
 
 
 def _boundary_values(spec, joints):

@@ -303,7 +303,8 @@ def test_no_operator_writes_a_file_check_refuses_for_its_size(env: Env) -> None:
     small = parse("language 1\nactor big {\n" + "\n".join(
         f"  atom a{i} = constant(value=[{values}]) {{ in trigger <- sense/time "
         f"out value -> big/a{i} }}" for i in range(4)) + "\n}\n"
-        "game g { atom t = accumulate(op=sum) { in x <- big0/a0 out value -> g/t } "
+        "game g { atom s = expr sum(x) { in x <- big0/a0 out value -> g/s } "
+        "atom t = accumulate(op=sum) { in x <- g/s out value -> g/t } "
         "fitness max <- g/t }\n")
     big, game = small.molecules
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from molc.api import load_module
-from molc.dsl.mutate import mutate
+from molc.dsl.mutate import Env, mutate
 from molc.interpreter.bodies import get_body_spec, make_body
 from molc.interpreter.compiler import compile_module
 from molc.interpreter.runtime import Runner, body_seed
@@ -35,7 +35,7 @@ def _draws(program, seed: int) -> dict[str, np.ndarray]:
 @pytest.mark.parametrize("mutant_seed", range(6))
 def test_atom_copy_leaves_every_other_atoms_stream_unchanged(mutant_seed):
     parent = _module("reacting_to_resistance.mol")
-    child = mutate(parent, np.random.default_rng(mutant_seed), op="atom_copy").module
+    child = mutate(parent, np.random.default_rng(mutant_seed), "atom_copy", Env(REGISTRY, NAO)).module
     parent_ids = [f"{m.name}.{a.name}" for m in parent.molecules for a in m.atoms]
     child_ids = [f"{m.name}.{a.name}" for m in child.molecules for a in m.atoms]
     new = [i for i in child_ids if i not in parent_ids]
@@ -92,7 +92,7 @@ def test_atom_copy_leaves_untouched_atoms_trace_unchanged():
                 for line in buf.getvalue().splitlines()]
 
     for mutant_seed in range(40):
-        mutant = mutate(parent, np.random.default_rng(mutant_seed), op="atom_copy")
+        mutant = mutate(parent, np.random.default_rng(mutant_seed), "atom_copy", Env(REGISTRY, NAO))
         if mutant.description.startswith("copied atom probe "):
             break
     else:
