@@ -352,12 +352,9 @@ def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
 @click.option("--start-pose", "start_pose", default="", metavar="JOINT=ANGLE,...",
               help="NAO joint angles (rad) at every reset, e.g. "
               "'LShoulderPitch=-0.2,LShoulderRoll=0.3'; the other joints start at zero.")
-@click.option("--engine", type=click.Choice(["auto", "c", "python"]), default="auto",
-              show_default=True, help="Tick engine: c (compiled at install), python (generated "
-              "Python code, the fallback), auto (c where it was built). Same results either way.")
 def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int, gui: bool,
         trace_path: str | None, as_json: bool, obstacle: bool, mode: str, vision: str,
-        balls: str = "loose", start_pose: str = "", engine: str = "auto") -> None:
+        balls: str = "loose", start_pose: str = "") -> None:
     """Run the molecules of FILE on a simulated body and print fitness per actor per game.
 
     Without FILE, runs the packaged reacting_to_resistance.mol (paper, Fig. 4). Exits 1 if the
@@ -368,13 +365,6 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
     from molc.interpreter.bodies import make_body
     from molc.interpreter.compiler import CompileError, compile_module
     from molc.interpreter.runtime import Runner
-
-    from molc.interpreter.tickcode import c_engine
-
-    if engine == "c" and c_engine() is None:
-        _echo_err("molc run: --engine c, but the C engine was not built at install (no C "
-                  "compiler?); use --engine python or auto")
-        sys.exit(EXIT_USAGE)
     spec = _body_spec(body_name)
     registry = _registry()
     if file is None:
@@ -418,7 +408,7 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
     try:
         with Progress(console=console, disable=not show, transient=True) as progress:
             task = progress.add_task("running", total=ticks_total)
-            runner = Runner(program, body, seed=seed, trace=trace, engine=engine,
+            runner = Runner(program, body, seed=seed, trace=trace,
                             progress=lambda k: progress.advance(task, k))
             runner.run(trials, seconds)
     finally:

@@ -147,7 +147,9 @@ def compile_module(module: n.Module, registry: AtomRegistry, spec: BodySpec, see
                 inst = cls(params, rng, ctx, registers, evaluate=compile_expr(atom.transfer.expr))
             else:
                 inst = cls(params, rng, ctx, registers)
-        except Exception as exc:  # noqa: BLE001 - a bad binding is the molecule's problem
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - a bad binding is the molecule's problem
             raise CompileError(f"{where}: cannot build `{cls.name}`: {exc}") from exc
         inputs = []
         for i in atom.inputs:

@@ -41,18 +41,40 @@ Semantics chosen (where the paper leaves room):
 * **Learning across trials**: actor atoms keep their learned state across trials (they are the
   same individuals, still learning); game atoms are reset at the start of every trial. The body
   is reset with ``seed + trial``.
-* **Faults**: an atom whose step raises or emits a non-finite value is reported (molecule, atom,
-  line:col) and disabled for the rest of the run; the run goes on.
+* **Faults** (the per-atom fault boundary): an atom is reported (molecule, atom, line:col,
+  tick, message) and disabled for the rest of the run, and the run goes on, when a call into it
+  (its condition, ``step``, a game's ``reset`` at a trial's start) raises anything but
+  ``KeyboardInterrupt`` (``SystemExit`` and ``MemoryError`` included), or when what it returns
+  cannot be written: not a mapping, a port it does not have, a value that is not a finite number
+  or array, an array wider than :data:`MAX_WIDTH` elements, or a shape the body key it goes to
+  does not take (a vector into a joint's motor key). Nothing of a faulty output is written.
+* **Run-time budgets** (they hold whatever ``check`` let through): the width cap above (an
+  ``expr [b, b]`` that doubles every tick is faulted when it passes it); time per step (an atom
+  whose step takes more than ``step_budget`` seconds of CPU is faulted: a tick whose atoms took
+  longer than that in wall time makes the next ticks time every step, until a tick is back under
+  it); and memory, polled every 50 ticks: when the process has grown by ``state_budget`` since
+  the last look, every atom's state is sized (arrays, buffers, containers) and an atom holding
+  more than ``state_budget`` bytes, then the largest while the growth since the run began is
+  over ``memory_budget``, are faulted and their state freed. A ``MemoryError`` inside an atom
+  faults that atom and frees its state; a reserve of :data:`RESERVE_BYTES` is released first so
+  that the fault handler (and the report written after the run) have memory to work with.
 
-The tick loop that carries out these rules is specialised to the program once per trial, in C
-or as generated Python (:mod:`.tickcode`); this module keeps the books around it.
+The tick loop that carries out these rules is generated Python, specialised to the program once
+per trial (:mod:`.tickcode`); this module keeps the books around it.
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
-from dataclasses import dataclass
-from typing import Any, Callable, TextIO
+import os
+import reprlib
+import sys
+import time
+import traceback
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, TextIO
 
 import numpy as np
 
@@ -60,10 +82,20 @@ from ..dsl.expressions import holds
 from .bodies.protocol import Body, sensor_reader
 from .compiler import CompiledAtom, Program
 from .memory import BODY
-from .tickcode import TickState, build_trial
+from .tickcode import TickState, build_trial, output_ports
 
 NAN = math.nan
 _SKIP = object()  # an atom that did not fire (its condition failed, or it faulted)
+#: the width cap: the most elements one output value may have (a NAO key has at most 4)
+MAX_WIDTH = 1 << 16
+#: default per-step budget, seconds of CPU (a tick is 10 ms of simulated time)
+STEP_BUDGET = 0.25
+#: default most bytes one atom's state may hold
+STATE_BUDGET = 256 << 20
+#: memory held back for the fault handler and the report, released on a MemoryError
+RESERVE_BYTES = 16 << 20
+_short = reprlib.Repr()
+_short.maxstring, _short.maxother, _short.maxlist = 60, 60, 8
 
 
 @dataclass(frozen=True)
@@ -74,6 +106,8 @@ class AtomFault:
     col: int | None
     tick: int
     message: str
+    #: the exception's traceback (the atom's own code), if it raised
+    traceback: str = field(default="", compare=False, repr=False)
 
     def __str__(self) -> str:
         pos = f"{self.line}:{self.col}" if self.line is not None else "?:?"
@@ -82,7 +116,7 @@ class AtomFault:
 
     def to_json(self) -> dict[str, Any]:
         return {"molecule": self.molecule, "atom": self.atom, "line": self.line, "col": self.col,
-                "tick": self.tick, "message": self.message}
+                "tick": self.tick, "message": self.message, "traceback": self.traceback}
 
 
 @dataclass
@@ -152,7 +186,8 @@ class Runner:
     def __init__(self, program: Program, body: Body, seed: int = 0, eta: float = 0.1,
                  max_activations: int | None = None, trace: TextIO | None = None,
                  progress: Callable[[int], None] | None = None, episode: int = 50,
-                 min_strength: float = 0.02, engine: str = "auto") -> None:
+                 min_strength: float = 0.02, step_budget: float = STEP_BUDGET,
+                 state_budget: int = STATE_BUDGET, memory_budget: int | None = None) -> None:
         self.p = program
         self.body = body
         self.mem = program.memory
@@ -163,10 +198,14 @@ class Runner:
         self.max_activations = max_activations or 4 * max(1, len(program.atoms))
         self.trace = trace
         self.progress = progress
-        if engine not in ("auto", "c", "python"):
-            raise ValueError(f"engine must be auto, c or python, not {engine!r}")
-        #: the tick engine: "c" (molc.interpreter._engine), "python" (generated code), "auto"
-        self.engine = engine
+        #: the run-time budgets (module doc): CPU seconds per step, bytes of state per atom,
+        #: bytes the process may grow by during the run (default: half the memory available)
+        self.step_budget = float(step_budget)
+        self.state_budget = int(state_budget)
+        self.memory_budget = int(memory_budget) if memory_budget is not None else \
+            _default_memory_budget()
+        self._reserve: bytearray | None = bytearray(RESERVE_BYTES)
+        self._rss_start = self._rss_sized = _rss()
         self.disabled = [False] * len(program.atoms)
         self.faults: list[AtomFault] = []
         self.activation_counts = {i: 0 for i in program.initiators}
@@ -188,6 +227,9 @@ class Runner:
         self._sensor_slots = [(k, s) for k, s in program.sensor_slots if s in read]
         self._sensor_keys = [k for k, _ in self._sensor_slots]
         self._competing = any(len(ci.slots) > 1 for a in program.atoms for ci in a.inputs)
+        #: slot -> the body's spec of its key, for the shape an output into it must have
+        self._body_keys = {program.memory.slot(k): ks for k, ks in
+                           (*program.spec.sensors.items(), *program.spec.motors.items())}
 
     # ------------------------------------------------------------- public
     def run(self, trials: int, seconds: float) -> list[TrialResult]:
@@ -221,11 +263,107 @@ class Runner:
         return stably_approximated(self.atom_scores.get((atom_id, game), []), **kw)
 
     # ------------------------------------------------------------- a trial
-    def _fault(self, a: CompiledAtom, tick: int, message: str) -> None:
+    def _fault(self, a: CompiledAtom, tick: int, message: str, tb: str = "") -> Any:
+        """Report ``a`` and disable it for the rest of the run; the tick code's SKIP."""
         self.disabled[a.index] = True
         s = a.node.span
         self.faults.append(AtomFault(a.molecule, a.name, s.line if s else None,
-                                     s.col if s else None, tick, message))
+                                     s.col if s else None, tick, message, tb))
+        return _SKIP
+
+    def _raised(self, a: CompiledAtom, tick: int, exc: BaseException, call: str = "step") -> Any:
+        """The fault boundary's handler: any exception but ``KeyboardInterrupt`` from a call
+        into ``a`` is a fault of ``a``; after a ``MemoryError`` its state is freed."""
+        if isinstance(exc, KeyboardInterrupt):
+            raise exc
+        if isinstance(exc, MemoryError):
+            self._reserve = None  # room for the report; taken back when memory allows
+            _free_state(a)
+            gc.collect()
+        try:
+            tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)[-8:])
+        except MemoryError:
+            tb = ""
+        msg = str(exc)
+        msg = msg if len(msg) <= 300 else msg[:300] + "..."
+        return self._fault(a, tick, f"{call} raised {type(exc).__name__}: {msg}", tb)
+
+    def _mapping(self, a: CompiledAtom, tick: int, out: Any) -> Any:
+        """What a step returned that is not a dict: a mapping is copied, anything else faults."""
+        if isinstance(out, Mapping):
+            return dict(out)
+        return self._fault(a, tick, f"step returned {type(out).__name__} "
+                                    f"{_short.repr(out)}, not a mapping of its outputs")
+
+    def _problem(self, a: CompiledAtom, port: Any, v: Any) -> str | None:
+        """Why output ``port`` = ``v`` of ``a`` cannot be written, or None if it can."""
+        ports = output_ports(a)
+        if port not in ports:
+            return (f"wrote to {_short.repr(port)}, which is not one of its outputs "
+                    f"({', '.join(sorted(ports)) or 'none'})")
+        if type(v) is float:
+            return None if v - v == 0.0 else f"emitted a non-finite value on `{port}`: {v!r}"
+        try:
+            size = np.size(v)
+        except Exception:  # noqa: BLE001 - a value numpy cannot even measure
+            size = -1
+        if size > MAX_WIDTH:
+            return (f"emitted {size} elements on `{port}`, over the width cap of "
+                    f"{MAX_WIDTH}")
+        if not _finite(v):
+            try:
+                np.asarray(v, dtype=float)
+            except Exception:  # noqa: BLE001 - not a number at all
+                return (f"emitted a value that is not a number on `{port}`: "
+                        f"{type(v).__name__} {_short.repr(v)}")
+            return f"emitted a non-finite value on `{port}`: {_short.repr(v)}"
+        ks = self._body_keys.get(a.out_slots.get(port, -1))
+        if ks is not None and np.shape(v) != tuple(ks.shape):
+            what = "a scalar" if not ks.shape else f"shape {tuple(ks.shape)}"
+            return (f"emitted shape {np.shape(v)} on `{port}`, but body key `{ks.key}` takes "
+                    f"{what}")
+        return None
+
+    def _timed(self, a: CompiledAtom, tick: int, step: Callable[..., Any], env: Any,
+               t: float) -> Any:
+        """``step(env, t)`` timed in CPU seconds: over ``step_budget``, a fault."""
+        c0 = time.process_time()
+        out = step(env, t)
+        took = time.process_time() - c0
+        if took > self.step_budget:
+            return self._fault(a, tick, f"step took {took:.3g} s of CPU, over the per-step "
+                                        f"budget of {self.step_budget:g} s")
+        return out
+
+    def _budgets(self, tick: int) -> None:
+        """Every 50 ticks: the memory budgets (module doc). The process's size is cheap to
+        read; the atoms' states are sized only when it grew."""
+        rss = _rss()
+        if self._reserve is None:
+            try:
+                self._reserve = bytearray(RESERVE_BYTES)
+            except MemoryError:
+                pass
+        if rss - self._rss_sized < self.state_budget and \
+                rss - self._rss_start <= self.memory_budget:
+            return
+        sizes = sorted(((_state_bytes(a.instance), a.index) for a in self.p.atoms
+                        if not self.disabled[a.index]), reverse=True)
+        over = rss - self._rss_start - self.memory_budget
+        for size, i in sizes:
+            if size <= self.state_budget and over <= 0:
+                break
+            a = self.p.atoms[i]
+            why = f"its state holds {size / 2**20:.1f} MiB, over the budget of " \
+                f"{self.state_budget / 2**20:g} MiB" if size > self.state_budget else \
+                f"the run grew by {(rss - self._rss_start) / 2**20:.0f} MiB, over its memory " \
+                f"budget of {self.memory_budget / 2**20:.0f} MiB, and its state is the largest " \
+                f"({size / 2**20:.1f} MiB)"
+            self._fault(a, tick, why)
+            _free_state(a)
+            over -= size
+        gc.collect()
+        self._rss_sized = _rss()
 
     def _inputs(self, a: CompiledAtom, learn: bool) -> dict[str, Any]:
         mem = self.mem
@@ -270,12 +408,6 @@ class Runner:
             if ep[2] >= self.episode:
                 self._close_episode(key, trial)
 
-    def _raised(self, a: CompiledAtom, tick: int, exc: Exception) -> None:
-        self._fault(a, tick, f"step raised {type(exc).__name__}: {exc}")
-
-    def _non_finite(self, a: CompiledAtom, tick: int, port: str, v: Any) -> None:
-        self._fault(a, tick, f"emitted a non-finite value on `{port}`: {v!r}")
-
     def run_trial(self, seconds: float) -> TrialResult:
         """One trial (see the module doc). Floating-point warnings are silenced once for the
         whole trial, not per atom: atoms must contain NaN and overflow themselves."""
@@ -288,8 +420,11 @@ class Runner:
         body.reset(self.seed + trial)
         mem.clear()
         mem.clear_provenance()
-        for gi in (i for g in p.games for i in g.atoms):
-            p.atoms[gi].instance.reset()
+        for gi in (i for g in p.games for i in g.atoms if not self.disabled[i]):
+            try:
+                p.atoms[gi].instance.reset()
+            except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
+                self._raised(p.atoms[gi], 0, exc, "reset")
         # the trial's initiator and its molecule
         live = [i for i in p.initiators if not self.disabled[i]]
         chosen = min(live, key=lambda i: (self.activation_counts[i], p.initiators.index(i))) \
@@ -310,10 +445,11 @@ class Runner:
         trace = self.trace
         state = TickState()
         helpers = {"body": body, "read": sensor_reader(body, sensor_keys),
-                   "inputs": self._inputs, "raised": self._raised,
-                   "non_finite": self._non_finite, "holds": holds, "finite": _finite,
-                   "jsonable": _jsonable, "saw": _saw, "disabled": self.disabled,
-                   "SKIP": _SKIP, "NAN": NAN, "MAX_ACTIVATIONS": self.max_activations,
+                   "inputs": self._inputs, "raised": self._raised, "fault": self._fault,
+                   "mapping": self._mapping, "problem": self._problem, "timed": self._timed,
+                   "budgets": self._budgets, "holds": holds, "jsonable": _jsonable, "saw": _saw,
+                   "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
+                   "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress}
         if trace is not None:
             def trace_tick(tick: int, t: float, readings: list[Any]) -> None:
@@ -322,8 +458,7 @@ class Runner:
                                         "sensors": sensed, "writes": state.writes}) + "\n")
             helpers["trace_tick"] = trace_tick
         run = build_trial(p, starters, [s for _, s in self._sensor_slots], body_w, state,
-                          helpers, trace is not None, self._competing, self.progress is not None,
-                          self.engine)
+                          helpers, trace is not None, self._competing, self.progress is not None)
         tick, end = run(ticks)
         if end is not None:
             ended_by = end
@@ -423,6 +558,70 @@ class Runner:
                 for ci in p.atoms[i].inputs:
                     stack.extend(ci.slots)
         return sorted(found)
+
+
+def _rss() -> int:
+    """The process's resident size in bytes (Linux: /proc; elsewhere its peak)."""
+    try:
+        with open("/proc/self/statm", "rb") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError, AttributeError):
+        import resource
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        return peak if sys.platform == "darwin" else peak * 1024
+
+
+def _default_memory_budget() -> int:
+    """Half the memory available now (Linux: MemAvailable), else 2 GiB."""
+    try:
+        with open("/proc/meminfo", "rb") as f:
+            for line in f:
+                if line.startswith(b"MemAvailable:"):
+                    return int(line.split()[1]) * 1024 // 2
+    except (OSError, ValueError, IndexError):
+        pass
+    return 2 << 30
+
+
+def _state_bytes(obj: Any, depth: int = 0, seen: set[int] | None = None) -> int:
+    """About how many bytes ``obj`` holds: arrays' buffers, bytes and strings, containers and
+    what they hold (the first 64 elements sampled, scaled to the length), 4 levels deep."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen or depth > 4:
+        return 0
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        return int(obj.nbytes) if obj.base is None else 0
+    if isinstance(obj, (bytes, bytearray, str, memoryview)):
+        return len(obj)
+    if isinstance(obj, (float, int, bool, np.generic)) or obj is None:
+        return 0
+    if isinstance(obj, Mapping):
+        items: Any = list(obj.values()) if len(obj) <= 64 else \
+            [v for _, v in zip(range(64), obj.values())]
+        n = len(obj)
+    elif isinstance(obj, (list, tuple, deque, set, frozenset)):
+        n = len(obj)
+        items = list(obj) if n <= 64 else [x for _, x in zip(range(64), obj)]
+    else:
+        d = getattr(obj, "__dict__", None)
+        if not isinstance(d, dict) or depth > 2:
+            return 0
+        return sum(_state_bytes(v, depth + 1, seen) for k, v in d.items() if k != "context")
+    inner = sum(_state_bytes(x, depth + 1, seen) for x in items)
+    scale = n / len(items) if items else 0.0
+    return int(sys.getsizeof(obj) + inner * scale)
+
+
+def _free_state(a: CompiledAtom) -> None:
+    """Drop what a faulted atom holds (it never steps again)."""
+    try:
+        d = vars(a.instance)
+    except TypeError:
+        return
+    keep = {k: d[k] for k in ("p", "context", "initial_registers") if k in d}
+    d.clear()
+    d.update(keep)
 
 
 def run_trial(program: Program, body: Body, seconds: float, seed: int = 0,

@@ -1,27 +1,41 @@
-"""The tick loop of one trial, specialised to the compiled program: in C, or as generated Python.
+"""The tick loop of one trial, written as Python specialised to the compiled program.
 
 The interpreter must cost little beside the physics it drives (a fixed-torso NAO tick is ~80 µs
 of PyBullet), and a generic loop pays per atom for what never changes during a trial: which
 slots an atom reads, which ports it writes, who reads them, whether it has a condition, is a
-motor writer, ends the trial. So, per trial, either
+motor writer, ends the trial. So, per trial, :func:`trial_source` writes the loop as Python, one
+function per actor atom (gather its inputs, test its condition, step it, check and write its
+outputs, trigger the readers) and a ``run`` with the starters and the games inline, every slot,
+writer id and reader a literal, conditions over floats inlined as arithmetic; it is compiled
+once per distinct source. This is the only engine: ``benchmarks/bench_interpreter.py`` measured
+it against a plain loop over precompiled per-atom closures and against the C engine it replaced
+(README, "What the interpreter costs").
 
-* the C engine (``interpreter/_engine.c``, an optional extension built at install) is given the
-  program as plain tables (:func:`_engine_spec`) and runs the whole trial loop, or
-* :func:`trial_source` writes the same loop as Python, one function per actor atom (gather its
-  inputs, test its condition, step it, check and write its outputs, trigger the readers) and a
-  ``run`` with the starters and the games inline, every slot, writer id and reader a literal,
-  conditions over floats inlined as arithmetic; it is compiled once per distinct source.
+The source is registered with :mod:`linecache` under ``<molc trial HASH>``, so a traceback
+through it shows the generated lines; each atom's block starts with a comment naming the atom,
+its type and its ``.mol`` position (``# m.model = forward_model  at .mol 4:3``), and so does
+the line that calls its step.
+
+The fault boundary (module doc of :mod:`.runtime`): everything an atom does in a tick (its
+condition, its step, the checks of what it returned, the writes) runs inside one ``try``; any
+``BaseException`` but ``KeyboardInterrupt`` goes to the Runner's ``raised``, which disables the
+atom. An output that cannot be written (not a mapping, an unknown port, not a finite number or
+array, wider than the width cap, a shape the body key does not take) goes to ``problem`` before
+anything is written. When a tick's atoms take longer than the step budget, the next ticks time
+every step (``timed``) until a tick is under budget again, so the usual tick pays for one clock.
 
 What is generated is only our own code: slot numbers and writer ids are ints, ports, names and
 keys enter as ``repr`` string literals, the conditions' arithmetic comes from
 :func:`molc.dsl.expressions.scalar_source`, and everything else (the atoms, memory's lists, the
 Runner's callbacks) is an object in the namespace of the ``exec``. The semantics are exactly
 those of the module doc of :mod:`.runtime`; the per-tick flags are tick stamps
-(``fired_at[i] == tick``), not lists rebuilt every tick. The tests hold the two engines to the
-same traces, byte for byte.
+(``fired_at[i] == tick``), not lists rebuilt every tick.
 """
 from __future__ import annotations
 
+import hashlib
+import linecache
+import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any, Callable
@@ -38,6 +52,12 @@ class TickState:
     writes: list[list[Any]] = field(default_factory=list)         # this tick's writes (trace)
     motor_writers: set[str] = field(default_factory=set)
     activations: list[int] = field(default_factory=lambda: [0])
+
+
+def output_ports(a: CompiledAtom) -> frozenset[str]:
+    """The ports ``a`` may return: those it writes, and those its type declares (an output the
+    molecule leaves unbound is dropped)."""
+    return frozenset(a.out_slots) | {o.name for o in type(a.instance).outputs}
 
 
 def _lines_write(slot: int, wid: int, v: str, pad: str) -> list[str]:
@@ -69,11 +89,16 @@ def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[str, list[str]
     return guard, [*lines, f"c = {result}"]
 
 
+def _where(a: CompiledAtom) -> str:
+    """``# molecule.atom = type  at .mol line:col``: the comment heading an atom's code."""
+    return f"# {a.id} = {a.type_name}  at .mol {a.where}"
+
+
 def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                 pad: str) -> list[str]:
     """Fire atom ``a``, leaving in ``out`` its outputs mapping (or None), or SKIP if it did not
-    fire: gather its inputs, test its condition, step it, check every output is finite, write
-    them with their provenance, trigger their readers."""
+    fire: gather its inputs, test its condition, step it, check its outputs can be written,
+    write them with their provenance, trigger their readers; all inside the fault boundary."""
     i = a.index
     out: list[str] = []
     names = [ci.name for ci in a.inputs]
@@ -89,17 +114,19 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
     body: list[str] = []  # what runs when the condition holds
     if env != "env":
         body.append(f"env = {env}")
-    body += ["try:",
-             f"    out = STEP{i}(env, t)",
-             "except Exception as exc:",
-             f"    raised(A{i}, tick, exc)",
-             "    out = SKIP",
+    body += ["if timing:",
+             f"    out = timed(A{i}, tick, STEP{i}, env, t)",
+             "else:",
+             f"    out = STEP{i}(env, t)  {_where(a)}",
+             "if out is not None and type(out) is not dict:",
+             f"    out = mapping(A{i}, tick, out)",
              "if out and out is not SKIP:",
              "    for port, v in out.items():",
-             "        if not (v - v == 0.0 if type(v) is float else finite(v)):",
-             f"            non_finite(A{i}, tick, port, v)",
-             "            out = SKIP",
-             "            break"]
+             f"        if type(v) is not float or v - v != 0.0 or port not in PORTS{i}:",
+             f"            bad = problem(A{i}, port, v)",
+             "            if bad is not None:",
+             f"                out = fault(A{i}, tick, bad)",
+             "                break"]
     if a.out_slots:
         body += ["    else:",
                  "        for port, v in out.items():"]
@@ -148,6 +175,9 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
         out += ["if not (c != 0.0 and c == c if type(c) is float else holds(c)):",
                 "    out = SKIP",
                 "else:", *("    " + line for line in body)]
+    out = [_where(a), "try:", *("    " + line for line in out),
+           "except BaseException as exc:",
+           f"    out = raised(A{i}, tick, exc)"]
     return [pad + line for line in out]
 
 
@@ -155,8 +185,7 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
                  trace: bool, episodes: bool, progress: bool) -> str:
     """The source of ``run(ticks) -> (the last tick, the id of the atom that ended the trial or
     None)``: the trial's tick loop, with these starters (fired first, inline, every tick), and
-    the calls for tracing, path-evolution episodes and progress only when wanted (the C
-    engine's ``run`` is the same loop)."""
+    the calls for tracing, path-evolution episodes and progress only when wanted."""
     starter_set = set(starters)
     lines: list[str] = []
     for a in p.atoms:  # what the breadth-first propagation calls
@@ -167,6 +196,7 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
                      else "None" for a in p.atoms)
     lines += [f"FIRE = [{fire}]",
               "def run(ticks):",
+              "    global timing",
               "    tick = 0",
               "    end = None",
               "    for tick in range(ticks):",
@@ -178,7 +208,8 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
         lines += _lines_write(s, body_writer, f"readings[{k}]", pad)
     # the queue: atoms triggered last tick after they had fired (index order), then the
     # readers of what the starters write, in the order written
-    lines += [f"{pad}queue.clear()",
+    lines += [f"{pad}c0 = clock()",
+              f"{pad}queue.clear()",
               f"{pad}if pending:",
               f"{pad}    for i in sorted(pending):",
               f"{pad}        queue.append(i)",
@@ -222,6 +253,7 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
             if ga.ends_trial:
                 lines += [f"{pad}    if out is not SKIP and out is not None:",
                           f"{pad}        end = {ga.id!r}"]
+    lines.append(f"{pad}timing = clock() - c0 > STEP_BUDGET")
     pad = "        "
     lines += [f"{pad}if notify:",
               f"{pad}    mem_notify(notify)",
@@ -235,9 +267,10 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
     if trace:
         lines += [f"{pad}trace_tick(tick, t, readings)",
                   f"{pad}writes.clear()"]
+    lines += [f"{pad}if tick % 50 == 49:",  # the resource budgets, and the progress bar
+              f"{pad}    budgets(tick)"]
     if progress:
-        lines += [f"{pad}if tick % 50 == 49:",
-                  f"{pad}    progress(50)"]
+        lines.append(f"{pad}    progress(50)")
     lines += [f"{pad}if end is not None:",
               f"{pad}    break",
               "    return tick, end"]
@@ -246,88 +279,39 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
 
 @lru_cache(maxsize=256)
 def _code(source: str) -> Any:
-    return compile(source, "<molc trial>", "exec")
-
-
-def c_engine() -> Any:
-    """The C engine's type, or None where the optional extension was not built."""
-    try:
-        from ._engine import Engine
-    except ImportError:
-        return None
-    return Engine
-
-
-def _engine_spec(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
-                 state: TickState, helpers: dict[str, Any], trace: bool) -> dict[str, Any]:
-    """What the C engine is built from: memory's lists, the Runner's callbacks, and per atom
-    its inputs (None: competing, gathered by ``inputs``), outputs and readers."""
-    values, last_writer, last_tick, seen, subs = p.memory.tick_lists()
-    starter_set = set(starters)
-
-    def atom(a: CompiledAtom) -> dict[str, Any]:
-        actor = a.kind == "actor"
-        simple = all(len(ci.slots) == 1 for ci in a.inputs)
-        return {"atom": a, "id": a.id, "step": a.instance.step, "cond": a.condition,
-                "regs": dict(a.registers) or None, "writer": a.writer, "actor": actor,
-                "ends": a.ends_trial,
-                "inputs": [(ci.name, ci.slots[0]) for ci in a.inputs] if simple else None,
-                "outputs": [(port, p.memory.key_of(s), s, p.motor_slots.get(s) if actor else None,
-                             tuple(r for r in p.readers.get(s, ()) if r not in starter_set)
-                             if actor else ()) for port, s in a.out_slots.items()]}
-    return {"values": values, "last_writer": last_writer, "last_tick": last_tick, "seen": seen,
-            "subs": subs, "notify": state.notify, "motors": state.motors,
-            "motor_writers": state.motor_writers, "writes": state.writes if trace else None,
-            "body_writer": body_writer, "sensor_slots": sensor_slots, "starters": starters,
-            "games": [gi for g in p.games for gi in g.atoms], "atoms": [atom(a) for a in p.atoms],
-            **{k: helpers[k] for k in ("disabled", "saw", "raised", "non_finite", "holds",
-                                       "finite", "inputs", "jsonable")},
-            "max_activations": helpers["MAX_ACTIVATIONS"]}
+    """The compiled trial loop, its source in :mod:`linecache` for tracebacks."""
+    name = f"<molc trial {hashlib.blake2b(source.encode(), digest_size=6).hexdigest()}>"
+    linecache.cache[name] = (len(source), None, source.splitlines(True), name)
+    return compile(source, name, "exec")
 
 
 def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
                 state: TickState, helpers: dict[str, Any], trace: bool, episodes: bool,
-                progress: bool, engine: str = "auto") -> Callable[[int], tuple[int, str | None]]:
+                progress: bool) -> Callable[[int], tuple[int, str | None]]:
     """Compile (cached by source) and bind the tick loop of one trial. ``helpers`` gives the
-    Runner's objects and callbacks: ``body``, ``read``, ``inputs``, ``raised``, ``non_finite``,
-    ``holds``, ``finite``, ``jsonable``, ``saw``, ``disabled``, ``SKIP``, ``NAN``,
-    ``MAX_ACTIVATIONS``, and as wanted ``path_tick``, ``trace_tick``, ``progress``.
-    ``engine``: "c" (the C engine; an error if it was not built), "python" (generated code), or
-    "auto" (C where built)."""
+    Runner's objects and callbacks: ``body``, ``read``, ``inputs``, ``raised``, ``fault``,
+    ``mapping``, ``problem``, ``timed``, ``budgets``, ``holds``, ``jsonable``, ``saw``,
+    ``disabled``, ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``, ``STEP_BUDGET``, and as wanted
+    ``path_tick``, ``trace_tick``, ``progress``."""
     mem = p.memory
     body = helpers["body"]
-    Engine = c_engine() if engine in ("auto", "c") else None
-    if engine == "c" and Engine is None:
-        raise RuntimeError("the C engine (molc.interpreter._engine) was not built")
-    if Engine is not None:
-        core = Engine(_engine_spec(p, starters, sensor_slots, body_writer, state, helpers,
-                                   trace))
-        optional = [helpers["trace_tick"] if trace else None,
-                    helpers["path_tick"] if episodes else None,
-                    helpers["progress"] if progress else None]
-
-        def run(ticks: int) -> tuple[int, str | None]:
-            try:
-                return core.run(ticks, body, helpers["read"], mem.lock, mem.notify, *optional)
-            finally:
-                state.activations[0] = core.activations
-        return run
     values, last_writer, last_tick, seen, subs = mem.tick_lists()
     n = len(p.atoms)
     ns: dict[str, Any] = {
         "__builtins__": {"len": len, "sorted": sorted, "float": float, "type": type,
-                         "range": range, "Exception": Exception},
+                         "range": range, "dict": dict, "BaseException": BaseException},
         "lock": mem.lock, "values": values, "last_writer": last_writer, "last_tick": last_tick,
         "seen": seen, "subs": subs, "notify": state.notify, "motors": state.motors,
         "writes": state.writes, "motor_writers": state.motor_writers,
         "activations": state.activations, "mem_notify": mem.notify,
-        "body_write": body.write, "body_step": body.step,
-        "A": p.atoms, "ENDS": [a.ends_trial for a in p.atoms],
+        "body_write": body.write, "body_step": body.step, "clock": time.perf_counter,
+        "timing": False, "A": p.atoms, "ENDS": [a.ends_trial for a in p.atoms],
         "fired_at": [-1] * n, "queued_at": [-1] * n, "pending_at": [-1] * n,
         "queue": [], "pending": [], "next_pending": [], **SCALAR_HELPERS, **helpers}
     for a in p.atoms:  # per-atom names: a global lookup is cheaper than a subscript
         ns.update({f"A{a.index}": a, f"STEP{a.index}": a.instance.step,
-                   f"COND{a.index}": a.condition, f"REGS{a.index}": dict(a.registers)})
+                   f"COND{a.index}": a.condition, f"REGS{a.index}": dict(a.registers),
+                   f"PORTS{a.index}": output_ports(a)})
     exec(_code(trial_source(p, starters, sensor_slots, body_writer, trace, episodes, progress)),
          ns)
     return ns["run"]

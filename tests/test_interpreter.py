@@ -4,7 +4,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 import threading
 from pathlib import Path
 
@@ -18,7 +17,6 @@ from molc.interpreter.bodies import get_body_spec, make_body
 from molc.interpreter.compiler import compile_module
 from molc.interpreter.memory import WorkingMemory
 from molc.interpreter.runtime import Runner, stably_approximated
-from molc.interpreter.tickcode import c_engine
 from molc.stdlib_atoms import AtomType, PortSpec, standard_registry
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -366,7 +364,7 @@ FAULTY_ARM_MOL = ARM_MOL.replace("}\ngame", """  atom bad = nan_maker() {
 game""", 1)
 
 #: (file or text, body, body options, seconds, trials, Runner options)
-ENGINE_CASES = {
+TRACE_CASES = {
     "reacting": ("reacting_to_resistance.mol", "nao", {"mode": "fixed", "obstacle": True},
                  1.5, 2, {}),
     "orienting": ("orienting_to_objects.mol", "nao", {}, 1.0, 2, {}),
@@ -376,8 +374,8 @@ ENGINE_CASES = {
 }
 
 
-def _engine_run(case, engine, trace):
-    source, body_name, opts, seconds, trials, kw = ENGINE_CASES[case]
+def _case_run(case, trace):
+    source, body_name, opts, seconds, trials, kw = TRACE_CASES[case]
     text = (ROOT / "molecules" / source).read_text() if source.endswith(".mol") else source
     registry = standard_registry()
     registry.register(NanMaker)
@@ -386,7 +384,7 @@ def _engine_run(case, engine, trace):
     body = make_body(body_name, **opts)
     buf = io.StringIO() if trace else None
     try:
-        r = Runner(prog, body, seed=3, trace=buf, engine=engine, **kw)
+        r = Runner(prog, body, seed=3, trace=buf, **kw)
         r.run(trials, seconds)
     finally:
         body.close()
@@ -395,42 +393,33 @@ def _engine_run(case, engine, trace):
             [str(f) for f in r.faults], r.path_episodes, competing, r.atom_scores)
 
 
-@pytest.mark.skipif(c_engine() is None, reason="the optional C engine was not built here")
-@pytest.mark.parametrize("case", sorted(ENGINE_CASES))
-def test_c_and_python_engines_agree(case):
-    """The C engine and the generated Python loop: the same trials, faults, path evolution and
-    trace, byte for byte, with and without tracing."""
-    for trace in (True, False):
-        c, py = _engine_run(case, "c", trace), _engine_run(case, "python", trace)
-        assert c == py
+@pytest.mark.parametrize("case", sorted(TRACE_CASES))
+def test_tracing_does_not_change_a_run(case):
+    """The tick loop with and without its trace calls: the same trials, faults, path evolution
+    and fitness books (tracing only observes)."""
+    traced, plain = _case_run(case, True), _case_run(case, False)
+    assert traced[0] and plain[0] is None
+    assert traced[1:] == plain[1:]
     if case == "reaching":
-        assert c[3] and c[4]  # path evolution ran: episodes closed on competing inputs
+        assert traced[3] and traced[4]  # path evolution ran: episodes closed on competing inputs
     if case == "faults on the arm":
-        faults = c[2]
+        faults = traced[2]
         assert any("non-finite" in f for f in faults)
         assert any("ZeroDivisionError: broken on purpose" in f for f in faults)
-        assert all(t["ended_by"] == "wiggle.stop" for t in c[1])
+        assert all(t["ended_by"] == "wiggle.stop" for t in traced[1])
 
 
-def test_c_engine_is_built_where_required():
-    """CI sets MOLC_REQUIRE_C_ENGINE: there the optional extension must have been built."""
-    if os.environ.get("MOLC_REQUIRE_C_ENGINE"):
-        assert c_engine() is not None
+def test_generated_tick_code_is_in_tracebacks():
+    """The trial loop's source is in linecache under its file name, and names every atom's
+    .mol position, so a traceback through it shows readable lines."""
+    import linecache
 
+    from molc.interpreter import tickcode
 
-def test_engine_option_is_checked():
     prog = _program(ARM_MOL)
-    body = make_body("arm")
-    with pytest.raises(ValueError, match="engine"):
-        Runner(prog, body, engine="fortran")
-    body.close()
-
-
-def test_cli_run_engine_option(tmp_path):
-    good = tmp_path / "arm.mol"
-    good.write_text(ARM_MOL)
-    engines = ("python", "c") if c_engine() is not None else ("python",)
-    outs = [CliRunner().invoke(cli, ["run", str(good), "--body", "arm", "--seconds", "0.3",
-                                     "--json", "--engine", e]) for e in engines]
-    assert all(o.exit_code == 0 for o in outs), [o.output for o in outs]
-    assert len({o.output for o in outs}) == 1
+    source = tickcode.trial_source(prog, prog.initiators, [], 0, False, False, False)
+    code = tickcode._code(source)
+    lines = linecache.getlines(code.co_filename)
+    assert code.co_filename.startswith("<molc trial ") and "".join(lines) == source
+    for a in prog.atoms:
+        assert f"# {a.id} = {a.type_name}  at .mol {a.where}" in source
