@@ -26,11 +26,15 @@ import dataclasses
 import contextlib
 import io
 import json
+import math
 import time
 from importlib import resources
 from typing import Any, Callable
 
 from molc.api import load_module
+from molc.interpreter import tickcode
+
+import closure_loop
 from molc.interpreter.bodies import get_body_spec, make_body, sensor_reader
 from molc.interpreter.compiler import compile_module
 from molc.interpreter.runtime import Runner
@@ -42,12 +46,17 @@ SKIP = 50  # ticks not timed at the start of each trial (as the Runner's progres
 GAMES = ("elbow_surprise",)
 #: label -> (games, tick engine: the C engine, or the generated Python loop it replaces where
 #: no C compiler built it)
-WORKLOADS = {"interpreter, its game": (GAMES, "auto"),
-             "interpreter, 2 games": (("elbow_surprise", "elbow_learning_progress"), "auto"),
-             "its game, Python engine": (GAMES, "python")}
+WORKLOADS = {"interpreter, its game": (GAMES, "generated"),
+             "interpreter, 2 games": (("elbow_surprise", "elbow_learning_progress"), "generated"),
+             "its game, closure loop": (GAMES, "closures")}
+#: the two ways to write the tick loop that were measured against each other
+BUILDERS = {"generated": tickcode.build_trial, "closures": closure_loop.build_trial}
+#: what is timed: the process's CPU time (the machine is shared; wall time would count others)
+CLOCK = time.process_time
 
 
-def _runner(body_name: str, body: Any, games: tuple[str, ...], engine: str = "auto") -> Runner:
+def _runner(body_name: str, body: Any, games: tuple[str, ...],
+            engine: str = "generated") -> Runner:
     """The reacting-to-resistance molecule with the named games of its file."""
     registry = standard_registry(plugins=False)
     spec = get_body_spec(body_name)
@@ -57,7 +66,9 @@ def _runner(body_name: str, body: Any, games: tuple[str, ...], engine: str = "au
     module, _ = load_module(text, registry=registry, body=spec)
     module = dataclasses.replace(module, molecules=tuple(
         m for m in module.molecules if m.kind == "actor" or m.name in games))
-    return Runner(compile_module(module, registry, spec, seed=0), body, seed=0, engine=engine)
+    runner = Runner(compile_module(module, registry, spec, seed=0), body, seed=0)
+    runner._build = BUILDERS[engine]
+    return runner
 
 
 def _record(body_name: str, body: Any, seconds: float,
@@ -76,12 +87,12 @@ def _record(body_name: str, body: Any, seconds: float,
 
 
 def _interpreter(body_name: str, body: Any, seconds: float, games: tuple[str, ...],
-                 engine: str = "auto") -> float:
+                 engine: str = "generated") -> float:
     runner = _runner(body_name, body, games, engine)
     stamps: list[float] = []
-    runner.progress = lambda n: stamps.append(time.perf_counter())
+    runner.progress = lambda n: stamps.append(CLOCK())
     runner.run(1, seconds)
-    return time.perf_counter() - stamps[0]  # progress fires after tick 49, then every 50 ticks
+    return CLOCK() - stamps[0]  # progress fires after tick 49, then every 50 ticks
 
 
 def _replay(body: Any, ticks: int, sent: dict[int, dict[str, float]],
@@ -90,14 +101,14 @@ def _replay(body: Any, ticks: int, sent: dict[int, dict[str, float]],
     start = 0.0
     for tick in range(ticks):
         if tick == SKIP:
-            start = time.perf_counter()
+            start = CLOCK()
         if read is not None:
             read()
         commands = sent.get(tick)
         if commands:
             body.write(commands)
         step()
-    return time.perf_counter() - start
+    return CLOCK() - start
 
 
 def measure(body_name: str, seconds: float, repeats: int, **opts: Any) -> dict[str, Any]:
@@ -134,6 +145,47 @@ def measure(body_name: str, seconds: float, repeats: int, **opts: Any) -> dict[s
             "reset ms": reset_ms, "commands sent": sum(len(c) for c in sent.values())}
 
 
+def _chain(n: int) -> str:
+    """An arm molecule of ``n`` chained expr atoms (a big program)."""
+    atoms = "".join(f"  atom e{i} = expr x * 0.5 + 1 {{ in x <- c/e{i - 1}  out value -> c/e{i} }}\n"
+                    for i in range(1, n))
+    return ("language 1\nactor chain {\n  atom e0 = expr x { in x <- sense/Elbow  out value -> c/e0 }\n"
+            f"{atoms}}}\ngame g {{\n  atom tot = accumulate(op=sum) {{ in x <- c/e{n - 1}  "
+            "out value -> g/sum }\n  fitness max <- g/sum\n}\n")
+
+
+def build_cost(repeats: int) -> dict[str, dict[str, float]]:
+    """Milliseconds to build one trial's tick loop (the generated source compiled afresh, or
+    the closures made), for the Fig. 4 molecule and for chains of expr atoms on the arm."""
+    registry = standard_registry(plugins=False)
+    spec = get_body_spec("arm")
+    fig4 = resources.files("molc.molecules").joinpath("reacting_to_resistance.mol").read_text()
+    programs = {"Fig. 4 molecule, its 2 games": fig4.replace("LElbowRoll", "Elbow"),
+                **{f"{n} chained expr atoms": _chain(n) for n in (100, 1000)}}
+    out: dict[str, dict[str, float]] = {}
+    for label, text in programs.items():
+        module, _ = load_module(text, registry=registry, body=spec)
+        body = make_body("arm")
+        for engine, build in BUILDERS.items():
+            best = math.inf
+            for _ in range(repeats):
+                tickcode._CODES = tickcode._Codes()  # compile afresh
+                runner = Runner(compile_module(module, registry, spec, seed=0), body, seed=0)
+                timings: list[float] = []
+
+                def timed_build(*args: Any, build: Any = build) -> Any:
+                    t0 = time.perf_counter()
+                    run = build(*args)
+                    timings.append(time.perf_counter() - t0)
+                    return run
+                runner._build = timed_build
+                runner.run(1, 0.05)
+                best = min(best, timings[0])
+            out.setdefault(label, {})[engine] = best * 1e3
+        body.close()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per trial")
@@ -145,8 +197,9 @@ def main() -> None:
                                                            mode="fixed", obstacle=True),
         "nao free (26 joints, 200 Hz)": measure("nao", args.seconds, args.repeats, mode="free"),
         "arm": measure("arm", args.seconds, args.repeats)}
+    builds = build_cost(args.repeats)
     if args.json:
-        print(json.dumps(results, indent=2))
+        print(json.dumps({**results, "loop build ms": builds}, indent=2))
         return
     for body, res in results.items():
         us = res["us per tick"]
@@ -155,6 +208,9 @@ def main() -> None:
         for k, v in us.items():
             print(f"  {k:22} {v:8.1f} us/tick  x{res['real time'][k]:8.1f} real time"
                   f"   cost x{v / base:5.3f} of the first row")
+    print("building one trial's tick loop (ms):")
+    for label, ms in builds.items():
+        print(f"  {label:30} " + "   ".join(f"{k} {v:8.1f}" for k, v in ms.items()))
 
 
 if __name__ == "__main__":

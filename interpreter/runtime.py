@@ -204,6 +204,7 @@ class Runner:
         self.state_budget = int(state_budget)
         self.memory_budget = int(memory_budget) if memory_budget is not None else \
             _default_memory_budget()
+        self._build = build_trial  # the tick loop's builder (benchmarks/ swap in others)
         self._reserve: bytearray | None = bytearray(RESERVE_BYTES)
         self._rss_start = self._rss_sized = _rss()
         self.disabled = [False] * len(program.atoms)
@@ -290,6 +291,8 @@ class Runner:
 
     def _mapping(self, a: CompiledAtom, tick: int, out: Any) -> Any:
         """What a step returned that is not a dict: a mapping is copied, anything else faults."""
+        if out is _SKIP:  # the step was timed and faulted
+            return out
         if isinstance(out, Mapping):
             return dict(out)
         return self._fault(a, tick, f"step returned {type(out).__name__} "
@@ -457,7 +460,7 @@ class Runner:
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
                                         "sensors": sensed, "writes": state.writes}) + "\n")
             helpers["trace_tick"] = trace_tick
-        run = build_trial(p, starters, [s for _, s in self._sensor_slots], body_w, state,
+        run = self._build(p, starters, [s for _, s in self._sensor_slots], body_w, state,
                           helpers, trace is not None, self._competing, self.progress is not None)
         tick, end = run(ticks)
         if end is not None:

@@ -7,9 +7,10 @@ motor writer, ends the trial. So, per trial, :func:`trial_source` writes the loo
 function per actor atom (gather its inputs, test its condition, step it, check and write its
 outputs, trigger the readers) and a ``run`` with the starters and the games inline, every slot,
 writer id and reader a literal, conditions over floats inlined as arithmetic; it is compiled
-once per distinct source. This is the only engine: ``benchmarks/bench_interpreter.py`` measured
-it against a plain loop over precompiled per-atom closures and against the C engine it replaced
-(README, "What the interpreter costs").
+once per distinct source, with code only for the actor atoms the trial can fire (:func:`reachable`).
+This is the only engine. ``benchmarks/bench_interpreter.py`` measures it beside a plain loop over
+per-atom closures (``benchmarks/closure_loop.py``): the closures cost nothing to build, but each
+tick costs more (README, "What the interpreter costs").
 
 The source is registered with :mod:`linecache` under ``<molc trial HASH>``, so a traceback
 through it shows the generated lines; each atom's block starts with a comment naming the atom,
@@ -36,8 +37,8 @@ from __future__ import annotations
 import hashlib
 import linecache
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any, Callable
 
 from ..dsl.expressions import SCALAR_HELPERS, names_used, scalar_source
@@ -58,6 +59,20 @@ def output_ports(a: CompiledAtom) -> frozenset[str]:
     """The ports ``a`` may return: those it writes, and those its type declares (an output the
     molecule leaves unbound is dropped)."""
     return frozenset(a.out_slots) | {o.name for o in type(a.instance).outputs}
+
+
+def reachable(p: Program, starters: list[int]) -> set[int]:
+    """The actor atoms a trial with these starters can fire: the starters and, transitively,
+    the readers of what they write (only they get code)."""
+    seen = set(starters)
+    stack = list(starters)
+    while stack:
+        for s in p.atoms[stack.pop()].out_slots.values():
+            for r in p.readers.get(s, ()):
+                if r not in seen:
+                    seen.add(r)
+                    stack.append(r)
+    return seen
 
 
 def _lines_write(slot: int, wid: int, v: str, pad: str) -> list[str]:
@@ -187,13 +202,12 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
     None)``: the trial's tick loop, with these starters (fired first, inline, every tick), and
     the calls for tracing, path-evolution episodes and progress only when wanted."""
     starter_set = set(starters)
+    reach = reachable(p, starters) - starter_set
     lines: list[str] = []
-    for a in p.atoms:  # what the breadth-first propagation calls
-        if a.kind == "actor" and a.index not in starter_set:
-            lines += [f"def f{a.index}(tick, t):",
-                      *_atom_block(a, p, starter_set, trace, "    "), "    return out"]
-    fire = ", ".join(f"f{a.index}" if a.kind == "actor" and a.index not in starter_set
-                     else "None" for a in p.atoms)
+    for i in sorted(reach):  # what the breadth-first propagation calls
+        lines += [f"def f{i}(tick, t):",
+                  *_atom_block(p.atoms[i], p, starter_set, trace, "    "), "    return out"]
+    fire = ", ".join(f"f{a.index}" if a.index in reach else "None" for a in p.atoms)
     lines += [f"FIRE = [{fire}]",
               "def run(ticks):",
               "    global timing",
@@ -277,12 +291,36 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
     return "\n".join(lines) + "\n"
 
 
-@lru_cache(maxsize=256)
+class _Codes:
+    """The compiled trial loops by source, the most recent :data:`KEPT` of them, each with its
+    source in :mod:`linecache` (removed with it, so evolving programs do not pile up)."""
+
+    KEPT = 64
+
+    def __init__(self) -> None:
+        self._codes: OrderedDict[str, Any] = OrderedDict()
+
+    def get(self, source: str) -> Any:
+        code = self._codes.get(source)
+        if code is not None:
+            self._codes.move_to_end(source)
+            return code
+        name = f"<molc trial {hashlib.blake2b(source.encode(), digest_size=6).hexdigest()}>"
+        code = compile(source, name, "exec")
+        linecache.cache[name] = (len(source), None, source.splitlines(True), name)
+        self._codes[source] = code
+        while len(self._codes) > self.KEPT:
+            _, old = self._codes.popitem(last=False)
+            linecache.cache.pop(old.co_filename, None)
+        return code
+
+
+_CODES = _Codes()
+
+
 def _code(source: str) -> Any:
-    """The compiled trial loop, its source in :mod:`linecache` for tracebacks."""
-    name = f"<molc trial {hashlib.blake2b(source.encode(), digest_size=6).hexdigest()}>"
-    linecache.cache[name] = (len(source), None, source.splitlines(True), name)
-    return compile(source, name, "exec")
+    """The compiled trial loop of ``source`` (compiled once while it is among the recent)."""
+    return _CODES.get(source)
 
 
 def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
