@@ -575,15 +575,23 @@ def _rss() -> int:
 
 
 def _default_memory_budget() -> int:
-    """Half the memory available now (Linux: MemAvailable), else 2 GiB."""
+    """Half the memory available now (Linux: MemAvailable; else 2 GiB), and at most half the
+    address space an ``RLIMIT_AS`` leaves the process."""
+    budget = 2 << 30
     try:
         with open("/proc/meminfo", "rb") as f:
             for line in f:
                 if line.startswith(b"MemAvailable:"):
-                    return int(line.split()[1]) * 1024 // 2
-    except (OSError, ValueError, IndexError):
+                    budget = int(line.split()[1]) * 1024 // 2
+        with open("/proc/self/statm", "rb") as f:
+            size = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        import resource
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft != resource.RLIM_INFINITY:
+            budget = min(budget, max(0, soft - size) // 2)
+    except (OSError, ValueError, IndexError, ImportError, AttributeError):
         pass
-    return 2 << 30
+    return budget
 
 
 def _state_bytes(obj: Any, depth: int = 0, seen: set[int] | None = None) -> int:
