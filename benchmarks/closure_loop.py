@@ -117,6 +117,7 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
     def run(ticks: int) -> tuple[int, str | None]:
         tick = 0
         end = None
+        last = clock()
         for tick in range(ticks):
             t = body.time
             readings = read()
@@ -130,7 +131,6 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
                     last_tick[s] = tick
                     if subs[s]:
                         notify.append((s, v))
-                c0 = clock()
                 queue.clear()
                 if pending:
                     for i in sorted(pending):
@@ -169,7 +169,6 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
                         out = fires[gi](tick, t)
                         if ends[gi] is not None and out is not SKIP and out is not None:
                             end = ends[gi]
-                timing[0] = clock() - c0 > step_budget
             if notify:
                 mem_notify(notify)
                 notify.clear()
@@ -186,6 +185,9 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
                 budgets(tick)
                 if progress_cb is not None:
                     progress_cb(50)
+            now = clock()
+            timing[0] = now - last > step_budget
+            last = now
             if end is not None:
                 break
         return tick, end

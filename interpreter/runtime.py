@@ -94,6 +94,7 @@ STEP_BUDGET = 0.25
 STATE_BUDGET = 256 << 20
 #: memory held back for the fault handler and the report, released on a MemoryError
 RESERVE_BYTES = 16 << 20
+_PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 _short = reprlib.Repr()
 _short.maxstring, _short.maxother, _short.maxlist = 60, 60, 8
 
@@ -207,6 +208,7 @@ class Runner:
         self._build = build_trial  # the tick loop's builder (benchmarks/ swap in others)
         self._reserve: bytearray | None = bytearray(RESERVE_BYTES)
         self._rss_start = self._rss_sized = _rss()
+        self._statm: int | None = None  # /proc/self/statm during a trial
         self.disabled = [False] * len(program.atoms)
         self.faults: list[AtomFault] = []
         self.activation_counts = {i: 0 for i in program.initiators}
@@ -341,7 +343,7 @@ class Runner:
     def _budgets(self, tick: int) -> None:
         """Every 50 ticks: the memory budgets (module doc). The process's size is cheap to
         read; the atoms' states are sized only when it grew."""
-        rss = _rss()
+        rss = self._rss()
         if self._reserve is None:
             try:
                 self._reserve = bytearray(RESERVE_BYTES)
@@ -366,7 +368,18 @@ class Runner:
             _free_state(a)
             over -= size
         gc.collect()
-        self._rss_sized = _rss()
+        self._rss_sized = self._rss()
+
+    def _rss(self) -> int:
+        """The process's resident size in bytes, from a kept /proc/self/statm (a read is ~1 µs;
+        opening it, ~15): its peak where there is no /proc."""
+        fd = self._statm
+        if fd is None:
+            return _rss()
+        try:
+            return int(os.pread(fd, 64, 0).split()[1]) * _PAGE
+        except (OSError, ValueError, IndexError):
+            return _rss()
 
     def _inputs(self, a: CompiledAtom, learn: bool) -> dict[str, Any]:
         mem = self.mem
@@ -414,8 +427,17 @@ class Runner:
     def run_trial(self, seconds: float) -> TrialResult:
         """One trial (see the module doc). Floating-point warnings are silenced once for the
         whole trial, not per atom: atoms must contain NaN and overflow themselves."""
-        with np.errstate(all="ignore"):
-            return self._run_trial(seconds)
+        try:
+            self._statm = os.open("/proc/self/statm", os.O_RDONLY)
+        except (OSError, AttributeError):
+            self._statm = None
+        try:
+            with np.errstate(all="ignore"):
+                return self._run_trial(seconds)
+        finally:
+            if self._statm is not None:
+                os.close(self._statm)
+                self._statm = None
 
     def _run_trial(self, seconds: float) -> TrialResult:
         p, mem, body = self.p, self.mem, self.body
@@ -567,7 +589,7 @@ def _rss() -> int:
     """The process's resident size in bytes (Linux: /proc; elsewhere its peak)."""
     try:
         with open("/proc/self/statm", "rb") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+            return int(f.read().split()[1]) * _PAGE
     except (OSError, ValueError, IndexError, AttributeError):
         import resource
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

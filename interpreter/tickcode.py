@@ -22,8 +22,8 @@ condition, its step, the checks of what it returned, the writes) runs inside one
 ``BaseException`` but ``KeyboardInterrupt`` goes to the Runner's ``raised``, which disables the
 atom. An output that cannot be written (not a mapping, an unknown port, not a finite number or
 array, wider than the width cap, a shape the body key does not take) goes to ``problem`` before
-anything is written. When a tick's atoms take longer than the step budget, the next ticks time
-every step (``timed``) until a tick is under budget again, so the usual tick pays for one clock.
+anything is written. When a tick takes longer than the step budget, the next ticks time every
+step (``timed``) until a tick is under budget again, so the usual tick pays for one clock call.
 
 What is generated is only our own code: slot numbers and writer ids are ints, ports, names and
 keys enter as ``repr`` string literals, the conditions' arithmetic comes from
@@ -133,7 +133,7 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
              f"    out = timed(A{i}, tick, STEP{i}, env, t)",
              "else:",
              f"    out = STEP{i}(env, t)  {_where(a)}",
-             "if out is not None and type(out) is not dict:",
+             "if type(out) is not dict and out is not None:",
              f"    out = mapping(A{i}, tick, out)",
              "if out and out is not SKIP:",
              "    for port, v in out.items():",
@@ -213,6 +213,7 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
               "    global timing",
               "    tick = 0",
               "    end = None",
+              "    last = clock()",
               "    for tick in range(ticks):",
               "        t = body.time",
               "        readings = read()",
@@ -222,8 +223,7 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
         lines += _lines_write(s, body_writer, f"readings[{k}]", pad)
     # the queue: atoms triggered last tick after they had fired (index order), then the
     # readers of what the starters write, in the order written
-    lines += [f"{pad}c0 = clock()",
-              f"{pad}queue.clear()",
+    lines += [f"{pad}queue.clear()",
               f"{pad}if pending:",
               f"{pad}    for i in sorted(pending):",
               f"{pad}        queue.append(i)",
@@ -267,7 +267,6 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
             if ga.ends_trial:
                 lines += [f"{pad}    if out is not SKIP and out is not None:",
                           f"{pad}        end = {ga.id!r}"]
-    lines.append(f"{pad}timing = clock() - c0 > STEP_BUDGET")
     pad = "        "
     lines += [f"{pad}if notify:",
               f"{pad}    mem_notify(notify)",
@@ -285,7 +284,10 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
               f"{pad}    budgets(tick)"]
     if progress:
         lines.append(f"{pad}    progress(50)")
-    lines += [f"{pad}if end is not None:",
+    lines += [f"{pad}now = clock()",  # a slow tick: time every step of the next ones
+              f"{pad}timing = now - last > STEP_BUDGET",
+              f"{pad}last = now",
+              f"{pad}if end is not None:",
               f"{pad}    break",
               "    return tick, end"]
     return "\n".join(lines) + "\n"
