@@ -104,6 +104,32 @@ def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[str, list[str]
     return guard, [*lines, f"c = {result}"]
 
 
+def _port_write(a: CompiledAtom, p: Program, port: str, s: int, starters: set[int],
+                trace: bool) -> list[str]:
+    """Write ``v``, the value of ``a``'s output ``port``, to slot ``s``: provenance, trace,
+    motor command, and the readers it triggers."""
+    lines = _lines_write(s, a.writer, "v", "")
+    if trace:
+        lines.append(f"writes.append([{p.memory.key_of(s)!r}, jsonable(v), {a.id!r}])")
+    if a.kind != "actor":
+        return lines
+    motor = p.motor_slots.get(s)
+    if motor is not None:
+        lines += [f"motors[{motor!r}] = float(v)", f"motor_writers.add({a.id!r})"]
+    for r in p.readers.get(s, ()):
+        if r in starters:
+            continue
+        lines += [f"if not disabled[{r}]:",
+                  f"    if fired_at[{r}] == tick:",
+                  f"        if pending_at[{r}] != tick + 1:",
+                  f"            pending_at[{r}] = tick + 1",
+                  f"            next_pending.append({r})",
+                  f"    elif queued_at[{r}] != tick:",
+                  f"        queue.append({r})",
+                  f"        queued_at[{r}] = tick"]
+    return lines
+
+
 def _where(a: CompiledAtom) -> str:
     """``# molecule.atom = type  at .mol line:col``: the comment heading an atom's code."""
     return f"# {a.id} = {a.type_name}  at .mol {a.where}"
@@ -135,41 +161,30 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
              f"    out = STEP{i}(env, t)  {_where(a)}",
              "if type(out) is not dict and out is not None:",
              f"    out = mapping(A{i}, tick, out)",
-             "if out and out is not SKIP:",
-             "    for port, v in out.items():",
-             f"        if type(v) is not float or v - v != 0.0 or port not in PORTS{i}:",
-             f"            bad = problem(A{i}, port, v)",
-             "            if bad is not None:",
-             f"                out = fault(A{i}, tick, bad)",
-             "                break"]
+             "if out and out is not SKIP:"]
+    general = ["for port, v in out.items():",
+               f"    if type(v) is not float or v - v != 0.0 or port not in PORTS{i}:",
+               f"        bad = problem(A{i}, port, v)",
+               "        if bad is not None:",
+               f"            out = fault(A{i}, tick, bad)",
+               "            break"]
     if a.out_slots:
-        body += ["    else:",
-                 "        for port, v in out.items():"]
+        general += ["else:", "    for port, v in out.items():"]
     first = True
     for port, s in a.out_slots.items():
-        body.append(f"            {'if' if first else 'elif'} port == {port!r}:")
+        general.append(f"        {'if' if first else 'elif'} port == {port!r}:")
         first = False
-        w = "                "
-        body += _lines_write(s, a.writer, "v", w)
-        if trace:
-            body.append(f"{w}writes.append([{p.memory.key_of(s)!r}, jsonable(v), {a.id!r}])")
-        if a.kind != "actor":
-            continue
-        motor = p.motor_slots.get(s)
-        if motor is not None:
-            body += [f"{w}motors[{motor!r}] = float(v)",
-                     f"{w}motor_writers.add({a.id!r})"]
-        for r in p.readers.get(s, ()):
-            if r in starters:
-                continue
-            body += [f"{w}if not disabled[{r}]:",
-                     f"{w}    if fired_at[{r}] == tick:",
-                     f"{w}        if pending_at[{r}] != tick + 1:",
-                     f"{w}            pending_at[{r}] = tick + 1",
-                     f"{w}            next_pending.append({r})",
-                     f"{w}    elif queued_at[{r}] != tick:",
-                     f"{w}        queue.append({r})",
-                     f"{w}        queued_at[{r}] = tick"]
+        general += ["            " + line for line in _port_write(a, p, port, s, starters, trace)]
+    ports = output_ports(a)
+    if len(ports) == 1 and len(a.out_slots) == 1 and set(a.out_slots) == ports:
+        # the common case, one port and a finite float on it: no loop over the mapping
+        (port, s), = a.out_slots.items()
+        body += [f"    if len(out) == 1 and type(v := out.get({port!r})) is float and "
+                 "v - v == 0.0:",
+                 *("        " + line for line in _port_write(a, p, port, s, starters, trace)),
+                 "    else:", *("        " + line for line in general)]
+    else:
+        body += ["    " + line for line in general]
     if a.condition is None:
         out += body
     else:
