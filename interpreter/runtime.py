@@ -52,10 +52,10 @@ Semantics chosen (where the paper leaves room):
   ``expr [b, b]`` that doubles every tick is faulted when it passes it); time per step (an atom
   whose step takes more than ``step_budget`` seconds of CPU is faulted: a tick whose atoms took
   longer than that in wall time makes the next ticks time every step, until a tick is back under
-  it); and memory, polled every 50 ticks: when the process has grown by ``state_budget`` since
-  the last look, every atom's state is sized (arrays, buffers, containers) and an atom holding
-  more than ``state_budget`` bytes, then the largest while the growth since the run began is
-  over ``memory_budget``, are faulted and their state freed. A ``MemoryError`` inside an atom
+  it); and memory, every 50 ticks: one atom's state is sized in turn (arrays, buffers,
+  containers), and when the process has grown by ``state_budget`` since the last look, every
+  atom's is; an atom holding more than ``state_budget`` bytes, then the largest while the growth
+  since the run began is over ``memory_budget``, are faulted and their state freed. A ``MemoryError`` inside an atom
   faults that atom and frees its state; a reserve of :data:`RESERVE_BYTES` is released first so
   that the fault handler (and the report written after the run) have memory to work with.
 
@@ -209,6 +209,7 @@ class Runner:
         self._reserve: bytearray | None = bytearray(RESERVE_BYTES)
         self._rss_start = self._rss_sized = _rss()
         self._statm: int | None = None  # /proc/self/statm during a trial
+        self._sweep = 0  # the atom whose state the budgets size next
         self.disabled = [False] * len(program.atoms)
         self.faults: list[AtomFault] = []
         self.activation_counts = {i: 0 for i in program.initiators}
@@ -341,14 +342,24 @@ class Runner:
         return out
 
     def _budgets(self, tick: int) -> None:
-        """Every 50 ticks: the memory budgets (module doc). The process's size is cheap to
-        read; the atoms' states are sized only when it grew."""
-        rss = self._rss()
+        """Every 50 ticks: the memory budgets (module doc). One atom's state is sized in turn;
+        the process's size is cheap to read, and every atom is sized when it grew."""
         if self._reserve is None:
             try:
                 self._reserve = bytearray(RESERVE_BYTES)
             except MemoryError:
                 pass
+        atoms = self.p.atoms
+        if atoms:
+            a = atoms[self._sweep % len(atoms)]
+            self._sweep += 1
+            if not self.disabled[a.index]:
+                size = _state_bytes(a.instance)
+                if size > self.state_budget:
+                    self._fault(a, tick, f"its state holds {size / 2**20:.1f} MiB, over the "
+                                         f"budget of {self.state_budget / 2**20:g} MiB")
+                    _free_state(a)
+        rss = self._rss()
         if rss - self._rss_sized < self.state_budget and \
                 rss - self._rss_start <= self.memory_budget:
             return

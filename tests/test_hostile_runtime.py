@@ -102,14 +102,14 @@ class Hog(_Plugin):
 
 
 class Grower(_Plugin):
-    """Keeps one more MiB of state on every step."""
+    """Keeps 256 KiB more state on every step."""
     name = "grower"
 
     def reset(self) -> None:
         self.kept = []
 
     def step(self, inputs, t):
-        self.kept.append(b"x" * (1 << 20))
+        self.kept.append(b"x" * (1 << 18))
         return {"value": float(len(self.kept))}
 
 
@@ -265,7 +265,7 @@ def test_state_over_the_state_budget_is_faulted_and_freed():
     prog, body = _program_with(Grower)
     try:
         r = runtime.Runner(prog, body, state_budget=16 << 20)
-        r.run_trial(1.0)
+        r.run_trial(2.5)  # sized in turn at tick 199 at the latest (4th of 5 atoms): 50 MiB
     finally:
         body.close()
     assert [f.atom for f in r.faults] == ["x"]
