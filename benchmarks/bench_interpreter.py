@@ -11,11 +11,14 @@ rounds, the best of each row kept: this machine is shared and noisy):
   reads (``sensor_reader``) and stepping with ``body.step()``;
 * ``interpreter``: ``molc run``'s Runner on a freshly compiled program with the same seed, so it
   sends the same commands: with the molecule's own game (the paper's), with both games of its
-  file, and with the generated Python tick loop instead of the C engine (what runs where the
-  optional extension was not built).
+  file, and, with its game, on the alternative the engine was chosen against: a plain loop over
+  per-atom closures (``closure_loop.py``) instead of the generated loop.
 
-Every row is timed from tick 50 to the end of the trial: the trial's body reset (a rebuild of
-the PyBullet world, reported on its own) and setup are not per-tick costs.
+Every row is timed in CPU seconds of this process (the machine is shared: wall time would count
+the other processes' time slices), from tick 50 to the end of the trial: the trial's body reset
+(a rebuild of the PyBullet world, reported on its own) and setup are not per-tick costs. Then
+``build_cost`` reports what the two loops cost to build for one trial, on the Fig. 4 molecule
+and on chains of 100 and 1,000 expr atoms (the generated source compiled afresh each time).
 
     python benchmarks/bench_interpreter.py [--seconds 10] [--repeats 3] [--json]
 """

@@ -258,6 +258,18 @@ class Runner:
         return {ci.name: {k: float(w) for k, w in zip(ci.keys, ci.strengths)}
                 for ci in a.inputs if len(ci.slots) > 1}
 
+    def atom_state(self, atom_id: str) -> dict[str, Any] | None:
+        """``state()`` of an atom, inside the fault boundary: None (and the atom faulted) if it
+        raises; None for an atom already disabled."""
+        a = self.p.atom(atom_id)
+        if self.disabled[a.index]:
+            return None
+        try:
+            return a.instance.state()
+        except BaseException as exc:  # noqa: BLE001 - the fault boundary; KeyboardInterrupt goes on
+            self._raised(a, len(self.trials), exc, "state")
+            return None
+
     @property
     def sensor_keys(self) -> list[str]:
         """The body keys the program reads, the only ones read from the body each tick."""

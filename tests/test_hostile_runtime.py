@@ -249,6 +249,26 @@ def _program_with(cls, atom="  atom x = {name}() {{\n    in x <- w/err\n    out 
     return compile_module(module, registry, spec, seed=0), make_body("arm")
 
 
+def test_state_is_read_inside_the_fault_boundary():
+    class StateRaiser(_Plugin):
+        name = "state_raiser"
+
+        def state(self):
+            raise SystemExit(1)
+
+    prog, body = _program_with(StateRaiser)
+    try:
+        r = runtime.Runner(prog, body)
+        r.run_trial(0.1)
+        assert r.atom_state("wiggle.err") == {}
+        assert r.atom_state("wiggle.x") is None
+        assert [(f.atom, f.message) for f in r.faults] == [("x", "state raised SystemExit: 1")]
+        assert r.atom_state("wiggle.x") is None  # disabled: not called again
+        assert r.run_trial(0.1).ticks == 10
+    finally:
+        body.close()
+
+
 def test_a_step_far_over_the_step_budget_is_faulted():
     prog, body = _program_with(Hog)
     try:
