@@ -52,9 +52,9 @@ Semantics chosen (where the paper leaves room):
   ``expr [b, b]`` that doubles every tick is faulted when it passes it); time per step (an atom
   whose step takes more than ``step_budget`` seconds of CPU is faulted: a tick whose atoms took
   longer than that in wall time makes the next ticks time every step, until a tick is back under
-  it); and memory, every 50 ticks: one atom's state is sized in turn (arrays, buffers,
-  containers), and when the process has grown by ``state_budget`` since the last look, every
-  atom's is; an atom holding more than ``state_budget`` bytes, then the largest while the growth
+  it); and memory: every 250 ticks one atom's state is sized in turn (arrays, buffers,
+  containers), and when the process has grown by ``state_budget`` since the last look (polled
+  every 50 ticks) every atom's is; an atom holding more than ``state_budget`` bytes, then the largest while the growth
   since the run began is over ``memory_budget``, are faulted and their state freed. A ``MemoryError`` inside an atom
   faults that atom and frees its state; a reserve of :data:`RESERVE_BYTES` is released first so
   that the fault handler (and the report written after the run) have memory to work with.
@@ -73,8 +73,9 @@ import sys
 import time
 import traceback
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, TextIO
+from typing import Any, Callable, TextIO
 
 import numpy as np
 
@@ -354,15 +355,16 @@ class Runner:
         return out
 
     def _budgets(self, tick: int) -> None:
-        """Every 50 ticks: the memory budgets (module doc). One atom's state is sized in turn;
-        the process's size is cheap to read, and every atom is sized when it grew."""
+        """Every 50 ticks: the memory budgets (module doc). The process's size is cheap to read
+        (every atom is sized when it grew); every 250 ticks one atom's state is sized in turn
+        (10-40 µs each)."""
         if self._reserve is None:
             try:
                 self._reserve = bytearray(RESERVE_BYTES)
             except MemoryError:
                 pass
         atoms = self.p.atoms
-        if atoms:
+        if atoms and tick % 250 == 249:
             a = atoms[self._sweep % len(atoms)]
             self._sweep += 1
             if not self.disabled[a.index]:
@@ -639,34 +641,34 @@ def _default_memory_budget() -> int:
     return budget
 
 
-def _state_bytes(obj: Any, depth: int = 0, seen: set[int] | None = None) -> int:
-    """About how many bytes ``obj`` holds: arrays' buffers, bytes and strings, containers and
-    what they hold (the first 64 elements sampled, scaled to the length), 4 levels deep."""
-    seen = set() if seen is None else seen
-    if id(obj) in seen or depth > 4:
-        return 0
-    seen.add(id(obj))
+_SCALARS = (float, int, bool, complex, type(None), np.generic)
+_CONTAINERS = (list, tuple, deque, set, frozenset)
+
+
+def _state_bytes(obj: Any, depth: int = 0) -> int:
+    """About how many bytes ``obj`` holds: arrays' buffers, bytes and strings, and containers
+    with what they hold (the first 64 elements sampled, scaled to the length), 4 levels deep;
+    an object's attributes are followed two levels down (the atom, and e.g. a model it keeps)."""
     if isinstance(obj, np.ndarray):
         return int(obj.nbytes) if obj.base is None else 0
-    if isinstance(obj, (bytes, bytearray, str, memoryview)):
-        return len(obj)
-    if isinstance(obj, (float, int, bool, np.generic)) or obj is None:
+    if isinstance(obj, _SCALARS) or depth > 4:
         return 0
-    if isinstance(obj, Mapping):
-        items: Any = list(obj.values()) if len(obj) <= 64 else \
-            [v for _, v in zip(range(64), obj.values())]
-        n = len(obj)
-    elif isinstance(obj, (list, tuple, deque, set, frozenset)):
-        n = len(obj)
-        items = list(obj) if n <= 64 else [x for _, x in zip(range(64), obj)]
+    if isinstance(obj, (bytes, bytearray, str)):
+        return len(obj)
+    if isinstance(obj, dict):
+        n, items = len(obj), obj.values()
+    elif isinstance(obj, _CONTAINERS):
+        n, items = len(obj), obj
     else:
         d = getattr(obj, "__dict__", None)
-        if not isinstance(d, dict) or depth > 2:
+        if type(d) is not dict or depth > 1 or callable(obj):
             return 0
-        return sum(_state_bytes(v, depth + 1, seen) for k, v in d.items() if k != "context")
-    inner = sum(_state_bytes(x, depth + 1, seen) for x in items)
-    scale = n / len(items) if items else 0.0
-    return int(sys.getsizeof(obj) + inner * scale)
+        return sum(_state_bytes(v, depth + 1) for k, v in d.items() if k != "context")
+    if n == 0:
+        return sys.getsizeof(obj)
+    sample = [x for _, x in zip(range(64), items)]
+    return int(sys.getsizeof(obj) + sum(_state_bytes(x, depth + 1) for x in sample)
+               * n / len(sample))
 
 
 def _free_state(a: CompiledAtom) -> None:

@@ -102,14 +102,14 @@ class Hog(_Plugin):
 
 
 class Grower(_Plugin):
-    """Keeps 256 KiB more state on every step."""
+    """Keeps 4 KiB more state on every step."""
     name = "grower"
 
     def reset(self) -> None:
         self.kept = []
 
     def step(self, inputs, t):
-        self.kept.append(b"x" * (1 << 18))
+        self.kept.append(b"x" * (1 << 12))
         return {"value": float(len(self.kept))}
 
 
@@ -284,12 +284,12 @@ def test_a_step_far_over_the_step_budget_is_faulted():
 def test_state_over_the_state_budget_is_faulted_and_freed():
     prog, body = _program_with(Grower)
     try:
-        r = runtime.Runner(prog, body, state_budget=16 << 20)
-        r.run_trial(2.5)  # sized in turn at tick 199 at the latest (4th of 5 atoms): 50 MiB
+        r = runtime.Runner(prog, body, state_budget=1 << 20)
+        r.run_trial(10.0)  # sized in turn at tick 999 at the latest (4th of 5 atoms): 4 MiB
     finally:
         body.close()
     assert [f.atom for f in r.faults] == ["x"]
-    assert "over the budget of 16 MiB" in r.faults[0].message
+    assert "over the budget of 1 MiB" in r.faults[0].message
     assert not hasattr(prog.atom("wiggle.x").instance, "kept")  # its state was freed
 
 
