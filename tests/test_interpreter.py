@@ -423,3 +423,23 @@ def test_generated_tick_code_is_in_tracebacks():
     assert code.co_filename.startswith("<molc trial ") and "".join(lines) == source
     for a in prog.atoms:
         assert f"# {a.id} = {a.type_name}  at .mol {a.where}" in source
+
+
+def test_an_error_outside_the_atoms_has_a_readable_traceback():
+    """A failure of the body (not of an atom) propagates, and its traceback shows the line of
+    the generated loop that called it."""
+    import traceback
+
+    prog = _program(ARM_MOL)
+    body = make_body("arm")
+
+    def broken_step():
+        raise RuntimeError("the body broke")
+    body.step = broken_step
+    try:
+        with pytest.raises(RuntimeError, match="the body broke") as info:
+            Runner(prog, body).run_trial(0.1)
+    finally:
+        body.close()
+    text = "".join(traceback.format_exception(info.value))
+    assert 'File "<molc trial ' in text and "body_step()" in text
