@@ -56,8 +56,9 @@ Semantics chosen (where the paper leaves room):
   containers), and when the process has grown by ``state_budget`` since the last look (polled
   every 50 ticks) every atom's is; an atom holding more than ``state_budget`` bytes, then the largest while the growth
   since the run began is over ``memory_budget``, are faulted and their state freed. A ``MemoryError`` inside an atom
-  faults that atom and frees its state; a reserve of :data:`RESERVE_BYTES` is released first so
-  that the fault handler (and the report written after the run) have memory to work with.
+  faults that atom and frees its state; a reserve of :data:`RESERVE_BYTES`, held during trials,
+  is released first so that the fault handler has memory to work with (and again when
+  :meth:`Runner.run` returns, for the report written after it).
 
 The tick loop that carries out these rules is generated Python, specialised to the program once
 per trial (:mod:`.tickcode`); this module keeps the books around it.
@@ -207,7 +208,7 @@ class Runner:
         self.memory_budget = int(memory_budget) if memory_budget is not None else \
             _default_memory_budget()
         self._build = build_trial  # the tick loop's builder (benchmarks/ swap in others)
-        self._reserve: bytearray | None = bytearray(RESERVE_BYTES)
+        self._reserve: bytearray | None = None  # held during trials (module doc)
         self._rss_start = self._rss_sized = _rss()
         self._statm: int | None = None  # /proc/self/statm during a trial
         self._sweep = 0  # the atom whose state the budgets size next
@@ -238,7 +239,11 @@ class Runner:
 
     # ------------------------------------------------------------- public
     def run(self, trials: int, seconds: float) -> list[TrialResult]:
-        return [self.run_trial(seconds) for _ in range(trials)]
+        """``trials`` trials; then the memory reserve goes back, for the report to use."""
+        try:
+            return [self.run_trial(seconds) for _ in range(trials)]
+        finally:
+            self._reserve = None
 
     def fitness_table(self) -> dict[str, dict[str, float]]:
         """Mean trial score per actor molecule per game (trials where the molecule was
@@ -358,11 +363,7 @@ class Runner:
         """Every 50 ticks: the memory budgets (module doc). The process's size is cheap to read
         (every atom is sized when it grew); every 250 ticks one atom's state is sized in turn
         (10-40 µs each)."""
-        if self._reserve is None:
-            try:
-                self._reserve = bytearray(RESERVE_BYTES)
-            except MemoryError:
-                pass
+        self._take_reserve()
         atoms = self.p.atoms
         if atoms and tick % 250 == 249:
             a = atoms[self._sweep % len(atoms)]
@@ -394,6 +395,14 @@ class Runner:
             over -= size
         gc.collect()
         self._rss_sized = self._rss()
+
+    def _take_reserve(self) -> None:
+        """Hold :data:`RESERVE_BYTES` back again, if memory allows."""
+        if self._reserve is None:
+            try:
+                self._reserve = bytearray(RESERVE_BYTES)
+            except MemoryError:
+                pass
 
     def _rss(self) -> int:
         """The process's resident size in bytes, from a kept /proc/self/statm (a read is ~1 µs;
@@ -452,6 +461,7 @@ class Runner:
     def run_trial(self, seconds: float) -> TrialResult:
         """One trial (see the module doc). Floating-point warnings are silenced once for the
         whole trial, not per atom: atoms must contain NaN and overflow themselves."""
+        self._take_reserve()
         try:
             self._statm = os.open("/proc/self/statm", os.O_RDONLY)
         except (OSError, AttributeError):

@@ -306,11 +306,12 @@ def test_the_reserve_is_released_on_memory_error_and_taken_back():
     prog, body = _program_with(OutOfMemory)
     try:
         r = runtime.Runner(prog, body)
-        assert r._reserve is not None
         r.run_trial(0.02)  # faults on tick 0, before the budgets' first look at tick 49
         assert r._reserve is None and r.faults[0].message.startswith("step raised MemoryError")
         r.run_trial(0.6)
-        assert r._reserve is not None
+        assert r._reserve is not None  # taken back
+        r.run(1, 0.1)
+        assert r._reserve is None  # given back for the report
     finally:
         body.close()
 
