@@ -11,11 +11,14 @@ rounds, the best of each row kept: this machine is shared and noisy):
   reads (``sensor_reader``) and stepping with ``body.step()``;
 * ``interpreter``: ``molc run``'s Runner on a freshly compiled program with the same seed, so it
   sends the same commands: with the molecule's own game (the paper's), with both games of its
-  file, and with the generated Python tick loop instead of the C engine (what runs where the
-  optional extension was not built).
+  file, and, with its game, on the alternative the engine was chosen against: a plain loop over
+  per-atom closures (``closure_loop.py``) instead of the generated loop.
 
-Every row is timed from tick 50 to the end of the trial: the trial's body reset (a rebuild of
-the PyBullet world, reported on its own) and setup are not per-tick costs.
+Every row is timed in CPU seconds of this process (the machine is shared: wall time would count
+the other processes' time slices), from tick 50 to the end of the trial: the trial's body reset
+(a rebuild of the PyBullet world, reported on its own) and setup are not per-tick costs. Then
+``build_cost`` reports what the two loops cost to build for one trial, on the Fig. 4 molecule
+and on chains of 100 and 1,000 expr atoms (the generated source compiled afresh each time).
 
     python benchmarks/bench_interpreter.py [--seconds 10] [--repeats 3] [--json]
     python benchmarks/bench_interpreter.py --population   # per tick against 1..64 molecules
@@ -34,6 +37,10 @@ from importlib import resources
 from typing import Any, Callable
 
 from molc.api import build, evaluate, load_strict
+from molc.interpreter import tickcode
+from molc.interpreter.runtime import Runner
+
+import closure_loop
 from molc.interpreter.bodies import get_body_spec, make_body, sensor_reader
 from molc.stdlib_atoms import standard_registry
 
@@ -43,9 +50,13 @@ SKIP = 50  # ticks not timed at the start of each trial (as the Runner's progres
 GAMES = ("elbow_surprise",)
 #: label -> (games, tick engine: the C engine, or the generated Python loop it replaces where
 #: no C compiler built it)
-WORKLOADS = {"interpreter, its game": (GAMES, "auto"),
-             "interpreter, 2 games": (("elbow_surprise", "elbow_learning_progress"), "auto"),
-             "its game, Python engine": (GAMES, "python")}
+WORKLOADS = {"interpreter, its game": (GAMES, "generated"),
+             "interpreter, 2 games": (("elbow_surprise", "elbow_learning_progress"), "generated"),
+             "its game, closure loop": (GAMES, "closures")}
+#: the two ways to write the tick loop that were measured against each other
+BUILDERS = {"generated": tickcode.build_trial, "closures": closure_loop.build_trial}
+#: what is timed: the process's CPU time (the machine is shared; wall time would count others)
+CLOCK = time.process_time
 
 
 def _program(body_name: str, games: tuple[str, ...]) -> Any:
@@ -59,6 +70,15 @@ def _program(body_name: str, games: tuple[str, ...]) -> Any:
     module = dataclasses.replace(module, molecules=tuple(
         m for m in module.molecules if m.kind == "actor" or m.name in games))
     return build(module, spec, registry)
+
+
+def _runner(body_name: str, body: Any, games: tuple[str, ...],
+            engine: str = "generated") -> Runner:
+    """A Runner of :func:`_program` on ``body``, its tick loop written by ``engine`` (the
+    generated loop molc runs, or the closure loop it was measured against)."""
+    runner = Runner(_program(body_name, games), body, seed=0)
+    runner._build = BUILDERS[engine]
+    return runner
 
 
 def _record(body_name: str, body: Any, seconds: float,
@@ -77,12 +97,12 @@ def _record(body_name: str, body: Any, seconds: float,
 
 
 def _interpreter(body_name: str, body: Any, seconds: float, games: tuple[str, ...],
-                 engine: str = "auto") -> float:
+                 engine: str = "generated") -> float:
+    runner = _runner(body_name, body, games, engine)
     stamps: list[float] = []
-    evaluate(_program(body_name, games), seed=0, trials=1, seconds=seconds, live_body=body,
-             progress=lambda n: stamps.append(time.perf_counter()),
-             runner_options={"engine": engine})
-    return stamps[-1] - stamps[0]  # progress fires after tick 49, then every 50 ticks
+    runner.progress = lambda n: stamps.append(CLOCK())
+    runner.run(1, seconds)
+    return CLOCK() - stamps[0]  # progress fires after tick 49, then every 50 ticks
 
 
 def _replay(body: Any, ticks: int, sent: dict[int, dict[str, float]],
@@ -91,14 +111,14 @@ def _replay(body: Any, ticks: int, sent: dict[int, dict[str, float]],
     start = 0.0
     for tick in range(ticks):
         if tick == SKIP:
-            start = time.perf_counter()
+            start = CLOCK()
         if read is not None:
             read()
         commands = sent.get(tick)
         if commands:
             body.write(commands)
         step()
-    return time.perf_counter() - start
+    return CLOCK() - start
 
 
 def measure(body_name: str, seconds: float, repeats: int, **opts: Any) -> dict[str, Any]:
@@ -232,6 +252,44 @@ def measure_reset(repeats: int) -> dict[str, dict[str, float]]:
                 times[label].append((time.perf_counter() - t0) * 1e3)
         body.close()
         out[f"nao {mode}"] = {k: sorted(v)[len(v) // 2] for k, v in times.items()}
+def _chain(n: int) -> str:
+    """An arm molecule of ``n`` chained expr atoms (a big program)."""
+    atoms = "".join(f"  atom e{i} = expr x * 0.5 + 1 {{ in x <- c/e{i - 1}  out value -> c/e{i} }}\n"
+                    for i in range(1, n))
+    return ("language 1\nactor chain {\n  atom e0 = expr x { in x <- sense/Elbow  out value -> c/e0 }\n"
+            f"{atoms}}}\ngame g {{\n  atom tot = accumulate(op=sum) {{ in x <- c/e{n - 1}  "
+            "out value -> g/sum }\n  fitness max <- g/sum\n}\n")
+
+
+def build_cost(repeats: int) -> dict[str, dict[str, float]]:
+    """Milliseconds to build one trial's tick loop (the generated source compiled afresh, or
+    the closures made), for the Fig. 4 molecule and for chains of expr atoms on the arm."""
+    registry = standard_registry(plugins=False)
+    spec = get_body_spec("arm")
+    fig4 = resources.files("molc.molecules").joinpath("reacting_to_resistance.mol").read_text()
+    programs = {"Fig. 4 molecule, its 2 games": fig4.replace("LElbowRoll", "Elbow"),
+                **{f"{n} chained expr atoms": _chain(n) for n in (100, 1000)}}
+    out: dict[str, dict[str, float]] = {}
+    for label, text in programs.items():
+        program = build(load_strict(text, registry=registry, body=spec).module, spec, registry)
+        body = make_body("arm")
+        for engine, builder in BUILDERS.items():
+            best = math.inf
+            for _ in range(repeats):
+                tickcode._CODES = tickcode._Codes()  # compile afresh
+                runner = Runner(program, body, seed=0)
+                timings: list[float] = []
+
+                def timed_build(*args: Any, builder: Any = builder) -> Any:
+                    t0 = time.perf_counter()
+                    run = builder(*args)
+                    timings.append(time.perf_counter() - t0)
+                    return run
+                runner._build = timed_build
+                runner.run(1, 0.05)
+                best = min(best, timings[0])
+            out.setdefault(label, {})[engine] = best * 1e3
+        body.close()
     return out
 
 
@@ -263,8 +321,9 @@ def main() -> None:
                                                            mode="fixed", obstacle=True),
         "nao free (26 joints, 200 Hz)": measure("nao", args.seconds, args.repeats, mode="free"),
         "arm": measure("arm", args.seconds, args.repeats)}
+    builds = build_cost(args.repeats)
     if args.json:
-        print(json.dumps(results, indent=2))
+        print(json.dumps({**results, "loop build ms": builds}, indent=2))
         return
     for body, res in results.items():
         us = res["us per tick"]
@@ -273,6 +332,9 @@ def main() -> None:
         for k, v in us.items():
             print(f"  {k:22} {v:8.1f} us/tick  x{res['real time'][k]:8.1f} real time"
                   f"   cost x{v / base:5.3f} of the first row")
+    print("building one trial's tick loop (ms):")
+    for label, ms in builds.items():
+        print(f"  {label:30} " + "   ".join(f"{k} {v:8.1f}" for k, v in ms.items()))
 
 
 if __name__ == "__main__":

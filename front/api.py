@@ -291,10 +291,12 @@ def _books(runner: Any, body: str, seed: int, seconds: float) -> Evaluation:
             for mol in sorted({molecule_of[i] for i in ids}):
                 scores.setdefault(mol, {}).setdefault(game, []).append(
                     float(tr.scores.get(game, math.nan)))
-    atoms = {aid: inst.get_state() for aid, inst in runner.instances.items()}
+    # through the fault boundary: an atom that raises here is faulted and left out
+    atoms = {aid: st for aid in runner.instances if (st := runner.atom_state(aid)) is not None}
     strengths = {a.id: runner.strengths(a.id) for a in program.atoms
                  if any(len(ci.slots) > 1 for ci in a.inputs)}
-    registers = {aid: dict(inst.learned_registers()) for aid, inst in runner.instances.items()}
+    registers = {aid: dict(regs) for aid in runner.instances
+                 if (regs := runner.atom_registers(aid)) is not None}
     return Evaluation(body, seed, seconds, tuple(runner.trials), runner.fitness_table(), scores,
                       tuple(runner.faults), {"atoms": atoms, "strengths": strengths},
                       {aid: regs for aid, regs in registers.items() if regs})

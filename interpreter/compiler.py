@@ -92,7 +92,9 @@ class CompiledAtom:
             if self.evaluate is not None:
                 return self.cls(params, rng, self.context, registers, evaluate=self.evaluate)
             return self.cls(params, rng, self.context, registers)
-        except Exception as exc:  # noqa: BLE001 - a bad binding is the molecule's problem
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - a bad binding is the molecule's problem
             raise CompileError(f"{self.id}: cannot build `{self.cls.name}`: {exc}") from exc
 
 

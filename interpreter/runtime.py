@@ -52,19 +52,43 @@ Semantics chosen (where the paper leaves room):
   ``("atom", molecule, atom)`` (:mod:`.compiler`), the body of trial k is reset with an int
   drawn from ``("body", "trial", k)`` (:func:`body_seed`; so run s trial 1 is not run s+1
   trial 0), path evolution draws from ``("path",)``.
-* **Faults**: an atom whose step raises or emits a non-finite value is reported (molecule, atom,
-  line:col) and disabled for the rest of the run; the run goes on.
+* **Faults** (the per-atom fault boundary): an atom is reported (molecule, atom, line:col,
+  tick, message) and disabled for the rest of the run, and the run goes on, when a call into it
+  (its condition, ``step``, a game's ``reset`` at a trial's start) raises anything but
+  ``KeyboardInterrupt`` (``SystemExit`` and ``MemoryError`` included), or when what it returns
+  cannot be written: not a mapping, a port it does not have, a value that is not a finite number
+  or array, an array wider than :data:`MAX_WIDTH` elements, or a shape the body key it goes to
+  does not take (a vector into a joint's motor key). Nothing of a faulty output is written.
+* **Run-time budgets** (they hold whatever ``check`` let through): the width cap above (an
+  ``expr [b, b]`` that doubles every tick is faulted when it passes it); time per step (an atom
+  whose step takes more than ``step_budget`` seconds of CPU is faulted: a tick whose atoms took
+  longer than that in wall time makes the next ticks time every step, until a tick is back under
+  it); and memory: every 250 ticks one atom's state is sized in turn (arrays, buffers,
+  containers), and when the process has grown by ``state_budget`` since the last look (polled
+  every 50 ticks) every atom's is; an atom holding more than ``state_budget`` bytes, then the largest while the growth
+  since the run began is over ``memory_budget``, are faulted and their state freed. A ``MemoryError`` inside an atom
+  faults that atom and frees its state; a reserve of :data:`RESERVE_BYTES`, held during trials,
+  is released first so that the fault handler has memory to work with (and again when
+  :meth:`Runner.run` returns, for the report written after it).
 
-The tick loop that carries out these rules is specialised to the program once per trial, in C
-or as generated Python (:mod:`.tickcode`); this module keeps the books around it.
+The tick loop that carries out these rules is generated Python, specialised to the program once
+per trial (:mod:`.tickcode`); this module keeps the books around it.
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
-from dataclasses import dataclass
+import os
+import reprlib
+import sys
+import time
+import traceback
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Callable, Mapping, TextIO
+from typing import Any, Callable, TextIO
 
 import numpy as np
 
@@ -74,10 +98,21 @@ from .bodies.protocol import Body, sensor_reader
 from ..stdlib_atoms.contract import AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY
-from .tickcode import TickState, build_trial
+from .tickcode import TickState, build_trial, output_ports
 
 NAN = math.nan
 _SKIP = object()  # an atom that did not fire (its condition failed, or it faulted)
+#: the width cap: the most elements one output value may have (a NAO key has at most 4)
+MAX_WIDTH = 1 << 16
+#: default per-step budget, seconds of CPU (a tick is 10 ms of simulated time)
+STEP_BUDGET = 0.25
+#: default most bytes one atom's state may hold
+STATE_BUDGET = 256 << 20
+#: memory held back for the fault handler and the report, released on a MemoryError
+RESERVE_BYTES = 16 << 20
+_PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
+_short = reprlib.Repr()
+_short.maxstring, _short.maxother, _short.maxlist = 60, 60, 8
 
 
 @dataclass(frozen=True)
@@ -88,6 +123,8 @@ class AtomFault:
     col: int | None
     tick: int
     message: str
+    #: the exception's traceback (the atom's own code), if it raised
+    traceback: str = field(default="", compare=False, repr=False)
 
     def __str__(self) -> str:
         pos = f"{self.line}:{self.col}" if self.line is not None else "?:?"
@@ -96,7 +133,7 @@ class AtomFault:
 
     def to_json(self) -> dict[str, Any]:
         return {"molecule": self.molecule, "atom": self.atom, "line": self.line, "col": self.col,
-                "tick": self.tick, "message": self.message}
+                "tick": self.tick, "message": self.message, "traceback": self.traceback}
 
 
 @dataclass
@@ -173,7 +210,8 @@ class Runner:
     def __init__(self, program: Program, body: Body, seed: int | None = None, eta: float = 0.1,
                  max_activations: int | None = None, trace: TextIO | None = None,
                  progress: Callable[[int], None] | None = None, episode: int = 50,
-                 min_strength: float = 0.02, engine: str = "auto") -> None:
+                 min_strength: float = 0.02, step_budget: float = STEP_BUDGET,
+                 state_budget: int = STATE_BUDGET, memory_budget: int | None = None) -> None:
         #: the immutable program graph, and this run's state on it (memory, instances,
         #: strengths): ``seed`` (default: the program's) is the root of the run's seed tree
         self.program = program
@@ -190,10 +228,17 @@ class Runner:
         self.max_activations = max_activations or 4 * max(1, len(program.atoms))
         self.trace = trace
         self.progress = progress
-        if engine not in ("auto", "c", "python"):
-            raise ValueError(f"engine must be auto, c or python, not {engine!r}")
-        #: the tick engine: "c" (molc.interpreter._engine), "python" (generated code), "auto"
-        self.engine = engine
+        #: the run-time budgets (module doc): CPU seconds per step, bytes of state per atom,
+        #: bytes the process may grow by during the run (default: half the memory available)
+        self.step_budget = float(step_budget)
+        self.state_budget = int(state_budget)
+        self.memory_budget = int(memory_budget) if memory_budget is not None else \
+            _default_memory_budget()
+        self._build = build_trial  # the tick loop's builder (benchmarks/ swap in others)
+        self._reserve: bytearray | None = None  # held during trials (module doc)
+        self._rss_start = self._rss_sized = _rss()
+        self._statm: int | None = None  # /proc/self/statm during a trial
+        self._sweep = 0  # the atom whose state the budgets size next
         self.disabled = [False] * len(program.atoms)
         self._index = {a.id: a.index for a in self.p.atoms}
         self._actor_ids = {self.p.atoms[i].id: i for i in program.actors}
@@ -231,10 +276,17 @@ class Runner:
         self._sensor_slots = [(k, s) for k, s in program.sensor_slots if s in read]
         self._sensor_keys = [k for k, _ in self._sensor_slots]
         self._competing = any(len(ci.slots) > 1 for a in program.atoms for ci in a.inputs)
+        #: slot -> the body's spec of its key, for the shape an output into it must have
+        self._body_keys = {self.mem.slot(k): ks for k, ks in
+                           (*program.spec.sensors.items(), *program.spec.motors.items())}
 
     # ------------------------------------------------------------- public
     def run(self, trials: int, seconds: float) -> list[TrialResult]:
-        return [self.run_trial(seconds) for _ in range(trials)]
+        """``trials`` trials; then the memory reserve goes back, for the report to use."""
+        try:
+            return [self.run_trial(seconds) for _ in range(trials)]
+        finally:
+            self._reserve = None
 
     def fitness_table(self) -> dict[str, dict[str, float]]:
         """Mean trial score per actor molecule per game (trials where the molecule was
@@ -255,6 +307,25 @@ class Runner:
         return {ci.name: {k: float(w) for k, w in zip(ci.keys, ci.strengths)}
                 for ci in a.inputs if len(ci.slots) > 1}
 
+    def atom_state(self, atom_id: str) -> dict[str, Any] | None:
+        """The full state (``get_state()``) of an atom, inside the fault boundary: None (and the
+        atom faulted) if it raises; None for an atom already disabled."""
+        return self._call(atom_id, "get_state")
+
+    def atom_registers(self, atom_id: str) -> dict[str, Any] | None:
+        """``learned_registers()`` of an atom, inside the fault boundary (as :meth:`atom_state`)."""
+        return self._call(atom_id, "learned_registers")
+
+    def _call(self, atom_id: str, method: str) -> Any:
+        a = self.p.atom(atom_id)
+        if self.disabled[a.index]:
+            return None
+        try:
+            return getattr(a.instance, method)()
+        except BaseException as exc:  # noqa: BLE001 - the fault boundary; KeyboardInterrupt goes on
+            self._raised(a, len(self.trials), exc, method)
+            return None
+
     @property
     def sensor_keys(self) -> list[str]:
         """The body keys the program reads, the only ones read from the body each tick."""
@@ -264,11 +335,135 @@ class Runner:
         return stably_approximated(self.atom_scores.get((atom_id, game), []), **kw)
 
     # ------------------------------------------------------------- a trial
-    def _fault(self, a: LiveAtom, tick: int, message: str) -> None:
+    def _fault(self, a: LiveAtom, tick: int, message: str, tb: str = "") -> Any:
+        """Report ``a`` and disable it for the rest of the run; the tick code's SKIP."""
         self.disabled[a.index] = True
         s = a.node.span
         self.faults.append(AtomFault(a.molecule, a.name, s.line if s else None,
-                                     s.col if s else None, tick, message))
+                                     s.col if s else None, tick, message, tb))
+        return _SKIP
+
+    def _raised(self, a: LiveAtom, tick: int, exc: BaseException, call: str = "step") -> Any:
+        """The fault boundary's handler: any exception but ``KeyboardInterrupt`` from a call
+        into ``a`` is a fault of ``a``; after a ``MemoryError`` its state is freed."""
+        if isinstance(exc, KeyboardInterrupt):
+            raise exc
+        if isinstance(exc, MemoryError):
+            self._reserve = None  # room for the report; taken back when memory allows
+            _free_state(a)
+            gc.collect()
+        try:
+            tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)[-8:])
+        except MemoryError:
+            tb = ""
+        msg = str(exc)
+        msg = msg if len(msg) <= 300 else msg[:300] + "..."
+        return self._fault(a, tick, f"{call} raised {type(exc).__name__}: {msg}", tb)
+
+    def _mapping(self, a: LiveAtom, tick: int, out: Any) -> Any:
+        """What a step returned that is not a dict: a mapping is copied, anything else faults."""
+        if out is _SKIP:  # the step was timed and faulted
+            return out
+        if isinstance(out, Mapping):
+            return dict(out)
+        return self._fault(a, tick, f"step returned {type(out).__name__} "
+                                    f"{_short.repr(out)}, not a mapping of its outputs")
+
+    def _problem(self, a: LiveAtom, port: Any, v: Any) -> str | None:
+        """Why output ``port`` = ``v`` of ``a`` cannot be written, or None if it can."""
+        ports = output_ports(a)
+        if port not in ports:
+            return (f"wrote to {_short.repr(port)}, which is not one of its outputs "
+                    f"({', '.join(sorted(ports)) or 'none'})")
+        if type(v) is float:
+            return None if v - v == 0.0 else f"emitted a non-finite value on `{port}`: {v!r}"
+        try:
+            size = np.size(v)
+        except Exception:  # noqa: BLE001 - a value numpy cannot even measure
+            size = -1
+        if size > MAX_WIDTH:
+            return (f"emitted {size} elements on `{port}`, over the width cap of "
+                    f"{MAX_WIDTH}")
+        if not _finite(v):
+            try:
+                np.asarray(v, dtype=float)
+            except Exception:  # noqa: BLE001 - not a number at all
+                return (f"emitted a value that is not a number on `{port}`: "
+                        f"{type(v).__name__} {_short.repr(v)}")
+            return f"emitted a non-finite value on `{port}`: {_short.repr(v)}"
+        ks = self._body_keys.get(a.out_slots.get(port, -1))
+        if ks is not None and np.shape(v) != tuple(ks.shape):
+            what = "a scalar" if not ks.shape else f"shape {tuple(ks.shape)}"
+            return (f"emitted shape {np.shape(v)} on `{port}`, but body key `{ks.key}` takes "
+                    f"{what}")
+        return None
+
+    def _timed(self, a: LiveAtom, tick: int, step: Callable[..., Any], env: Any,
+               t: float) -> Any:
+        """``step(env, t)`` timed in CPU seconds: over ``step_budget``, a fault."""
+        c0 = time.process_time()
+        out = step(env, t)
+        took = time.process_time() - c0
+        if took > self.step_budget:
+            return self._fault(a, tick, f"step took {took:.3g} s of CPU, over the per-step "
+                                        f"budget of {self.step_budget:g} s")
+        return out
+
+    def _budgets(self, tick: int) -> None:
+        """Every 50 ticks: the memory budgets (module doc). The process's size is cheap to read
+        (every atom is sized when it grew); every 250 ticks one atom's state is sized in turn
+        (10-40 µs each)."""
+        self._take_reserve()
+        atoms = self.p.atoms
+        if atoms and tick % 250 == 249:
+            a = atoms[self._sweep % len(atoms)]
+            self._sweep += 1
+            if not self.disabled[a.index]:
+                size = _state_bytes(a.instance)
+                if size > self.state_budget:
+                    self._fault(a, tick, f"its state holds {size / 2**20:.1f} MiB, over the "
+                                         f"budget of {self.state_budget / 2**20:g} MiB")
+                    _free_state(a)
+        rss = self._rss()
+        if rss - self._rss_sized < self.state_budget and \
+                rss - self._rss_start <= self.memory_budget:
+            return
+        sizes = sorted(((_state_bytes(a.instance), a.index) for a in self.p.atoms
+                        if not self.disabled[a.index]), reverse=True)
+        over = rss - self._rss_start - self.memory_budget
+        for size, i in sizes:
+            if size <= self.state_budget and over <= 0:
+                break
+            a = self.p.atoms[i]
+            why = f"its state holds {size / 2**20:.1f} MiB, over the budget of " \
+                f"{self.state_budget / 2**20:g} MiB" if size > self.state_budget else \
+                f"the run grew by {(rss - self._rss_start) / 2**20:.0f} MiB, over its memory " \
+                f"budget of {self.memory_budget / 2**20:.0f} MiB, and its state is the largest " \
+                f"({size / 2**20:.1f} MiB)"
+            self._fault(a, tick, why)
+            _free_state(a)
+            over -= size
+        gc.collect()
+        self._rss_sized = self._rss()
+
+    def _take_reserve(self) -> None:
+        """Hold :data:`RESERVE_BYTES` back again, if memory allows."""
+        if self._reserve is None:
+            try:
+                self._reserve = bytearray(RESERVE_BYTES)
+            except MemoryError:
+                pass
+
+    def _rss(self) -> int:
+        """The process's resident size in bytes, from a kept /proc/self/statm (a read is ~1 µs;
+        opening it, ~15): its peak where there is no /proc."""
+        fd = self._statm
+        if fd is None:
+            return _rss()
+        try:
+            return int(os.pread(fd, 64, 0).split()[1]) * _PAGE
+        except (OSError, ValueError, IndexError):
+            return _rss()
 
     def _inputs(self, a: LiveAtom, learn: bool) -> dict[str, Any]:
         """The environment of an atom with a competing input (module doc, "Competing
@@ -343,17 +538,21 @@ class Runner:
             if ep[2] >= self.episode:
                 self._close_episode(key, trial)
 
-    def _raised(self, a: LiveAtom, tick: int, exc: Exception) -> None:
-        self._fault(a, tick, f"step raised {type(exc).__name__}: {exc}")
-
-    def _non_finite(self, a: LiveAtom, tick: int, port: str, v: Any) -> None:
-        self._fault(a, tick, f"emitted a non-finite value on `{port}`: {v!r}")
-
     def run_trial(self, seconds: float) -> TrialResult:
         """One trial (see the module doc). Floating-point warnings are silenced once for the
         whole trial, not per atom: atoms must contain NaN and overflow themselves."""
-        with np.errstate(all="ignore"):
-            return self._run_trial(seconds)
+        self._take_reserve()
+        try:
+            self._statm = os.open("/proc/self/statm", os.O_RDONLY)
+        except (OSError, AttributeError):
+            self._statm = None
+        try:
+            with np.errstate(all="ignore"):
+                return self._run_trial(seconds)
+        finally:
+            if self._statm is not None:
+                os.close(self._statm)
+                self._statm = None
 
     def _run_trial(self, seconds: float) -> TrialResult:
         p, mem, body = self.p, self.mem, self.body
@@ -373,8 +572,11 @@ class Runner:
         self._plans = {}
         routed_observers = {g for m in self._routed for g in p.observers[m]}
         self._scored = [pos for pos, g in enumerate(self._trial_games) if g in routed_observers]
-        for gi in (i for g in games for i in g.atoms):
-            p.atoms[gi].instance.reset()
+        for gi in (i for g in games for i in g.atoms if not self.disabled[i]):
+            try:
+                p.atoms[gi].instance.reset()
+            except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
+                self._raised(p.atoms[gi], 0, exc, "reset")
         starters = [i for i in live if p.atoms[i].molecule == molecule]
         for i in starters:
             self.activation_counts[i] += 1
@@ -390,10 +592,11 @@ class Runner:
         trace = self.trace
         state = TickState()
         helpers = {"body": body, "read": sensor_reader(body, sensor_keys),
-                   "inputs": self._inputs, "raised": self._raised,
-                   "non_finite": self._non_finite, "holds": holds, "finite": _finite,
-                   "jsonable": _jsonable, "saw": _saw, "disabled": self.disabled,
-                   "SKIP": _SKIP, "NAN": NAN, "MAX_ACTIVATIONS": self.max_activations,
+                   "inputs": self._inputs, "raised": self._raised, "fault": self._fault,
+                   "mapping": self._mapping, "problem": self._problem, "timed": self._timed,
+                   "budgets": self._budgets, "holds": holds, "jsonable": _jsonable, "saw": _saw,
+                   "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
+                   "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress}
         if trace is not None:
             def trace_tick(tick: int, t: float, readings: list[Any]) -> None:
@@ -401,9 +604,9 @@ class Runner:
                 trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
                                         "sensors": sensed, "writes": state.writes}) + "\n")
             helpers["trace_tick"] = trace_tick
-        run = build_trial(p.with_games(games), starters, [s for _, s in self._sensor_slots], body_w, state,
-                          helpers, trace is not None, self._competing, self.progress is not None,
-                          self.engine)
+        run = self._build(p.with_games(games), starters, [s for _, s in self._sensor_slots],
+                          body_w, state, helpers, trace is not None, self._competing,
+                          self.progress is not None)
         tick, end = run(ticks)
         if end is not None:
             ended_by = end
@@ -512,6 +715,78 @@ class Runner:
                 for ci in p.atoms[i].inputs:
                     stack.extend(ci.slots)
         return sorted(found)
+
+
+def _rss() -> int:
+    """The process's resident size in bytes (Linux: /proc; elsewhere its peak)."""
+    try:
+        with open("/proc/self/statm", "rb") as f:
+            return int(f.read().split()[1]) * _PAGE
+    except (OSError, ValueError, IndexError, AttributeError):
+        import resource
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        return peak if sys.platform == "darwin" else peak * 1024
+
+
+def _default_memory_budget() -> int:
+    """Half the memory available now (Linux: MemAvailable; else 2 GiB), and at most half the
+    address space an ``RLIMIT_AS`` leaves the process."""
+    budget = 2 << 30
+    try:
+        with open("/proc/meminfo", "rb") as f:
+            for line in f:
+                if line.startswith(b"MemAvailable:"):
+                    budget = int(line.split()[1]) * 1024 // 2
+        with open("/proc/self/statm", "rb") as f:
+            size = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        import resource
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft != resource.RLIM_INFINITY:
+            budget = min(budget, max(0, soft - size) // 2)
+    except (OSError, ValueError, IndexError, ImportError, AttributeError):
+        pass
+    return budget
+
+
+_SCALARS = (float, int, bool, complex, type(None), np.generic)
+_CONTAINERS = (list, tuple, deque, set, frozenset)
+
+
+def _state_bytes(obj: Any, depth: int = 0) -> int:
+    """About how many bytes ``obj`` holds: arrays' buffers, bytes and strings, and containers
+    with what they hold (the first 64 elements sampled, scaled to the length), 4 levels deep;
+    an object's attributes are followed two levels down (the atom, and e.g. a model it keeps)."""
+    if isinstance(obj, np.ndarray):
+        return int(obj.nbytes) if obj.base is None else 0
+    if isinstance(obj, _SCALARS) or depth > 4:
+        return 0
+    if isinstance(obj, (bytes, bytearray, str)):
+        return len(obj)
+    if isinstance(obj, dict):
+        n, items = len(obj), obj.values()
+    elif isinstance(obj, _CONTAINERS):
+        n, items = len(obj), obj
+    else:
+        d = getattr(obj, "__dict__", None)
+        if type(d) is not dict or depth > 1 or callable(obj):
+            return 0
+        return sum(_state_bytes(v, depth + 1) for k, v in d.items() if k != "context")
+    if n == 0:
+        return sys.getsizeof(obj)
+    sample = [x for _, x in zip(range(64), items)]
+    return int(sys.getsizeof(obj) + sum(_state_bytes(x, depth + 1) for x in sample)
+               * n / len(sample))
+
+
+def _free_state(a: LiveAtom) -> None:
+    """Drop what a faulted atom holds (it never steps again)."""
+    try:
+        d = vars(a.instance)
+    except TypeError:
+        return
+    keep = {k: d[k] for k in ("p", "context", "initial_registers") if k in d}
+    d.clear()
+    d.update(keep)
 
 
 def run_trial(program: Program, body: Body, seconds: float, seed: int = 0,
