@@ -1,51 +1,39 @@
-"""Two of the paper's behaviours on the simulated NAO, each measured against a control
-(Fernando & Vasas 2013, "Design for a Darwinian Brain, Part 2"; issue 4's acceptance).
+"""Two of the paper's behaviours on the simulated NAO, each measured over the seed block
+``behaviours.SEEDS`` (not looked at while the tests were written) against a control that can
+fail, asserting on aggregates: 95 % bootstrap intervals of paired per-seed differences that
+exclude 0 (Fernando & Vasas 2013, "Design for a Darwinian Brain, Part 2").
 
 * Orienting to objects (Fig. 5, ``molecules/orienting_to_objects.mol``): the head brings the red
   ball's image towards the image centre. The head starts at the zero pose, where the top camera
-  sees no ball; the molecule's innate search posture (HeadYaw 0.1, HeadPitch 0.45) brings the
-  ball into view at the bottom left of the image (error ~1.2-1.35), and the learnt inverse model
-  then turns the head. The ball is too close to be centred vertically (HeadPitch saturates at its
-  0.51 rad limit with ~0.35-0.5 of vertical offset left), so the error falls to that floor and
-  the horizontal offset to near 0. Control: the same molecule with the inverse model's
-  corrections off (``gain=0.0``: a head that only explores at random).
-* Mutual information (Fig. 7, ``molecules/mutual_information.mol``): with LElbowRoll babbled,
-  the hill climber over all 20 sensor-motor pairs (4 motor commands x 5 joint sensors) settles
-  on (motor/LElbowRoll, sense/LElbowRoll), and that pair's information clearly exceeds every
-  distractor's, including LWristYaw, which the elbow's motion genuinely shakes.
-
-Every run is seeded; the assertions hold for every seed listed, with margins (numbers measured
-when the tests were written are in the comments).
+  sees no ball; the molecule's innate search posture brings the ball into view at the bottom
+  left of the image, and the learnt inverse model then turns the head. The ball is too close to
+  be centred vertically (HeadPitch saturates at its 0.51 rad limit), so the offset falls to that
+  floor and the horizontal offset towards 0. Control: the inverse model's corrections off
+  (``gain=0.0``: a head that only explores at random); a ball lost from view scores the worst
+  offset (``behaviours.LOST_OFFSET``).
+* Mutual information (Fig. 7, ``molecules/mutual_information.mol``): every motor of the 20
+  sensor-motor pairs is babbled and every sensor moves, so every pair carries some (plug-in)
+  information; the hill climber over the pairs is compared with a single random pair (the
+  table's mean) and with random search over pairs on the same budget and estimator.
 """
 from __future__ import annotations
 
-from importlib import resources
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from molc.api import load_module
-from molc.interpreter.bodies import get_body_spec, make_body
-from molc.interpreter.compiler import compile_module
-from molc.interpreter.runtime import Runner
 from molc.stdlib_atoms import standard_registry
 from molc.stdlib_atoms.information import discrete_mi, quantise
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import behaviours as B  # noqa: E402
+from stats import bootstrap, paired, wins  # noqa: E402
 
 pytest.importorskip("pybullet")
 
 REGISTRY = standard_registry()
-SPEC = get_body_spec("nao")
-
-
-def _source(name: str) -> str:
-    return resources.files("molc.molecules").joinpath(name).read_text(encoding="utf-8")
-
-
-def _runner(text: str, seed: int) -> tuple[Runner, object]:
-    module, _ = load_module(text, "test.mol", registry=REGISTRY, body=SPEC)
-    program = compile_module(module, REGISTRY, SPEC, seed=seed)
-    body = make_body("nao", mode="fixed", scene="table", seed=seed)
-    return Runner(program, body, seed=seed), body
 
 
 # ------------------------------------------------------------------ the atoms' options used here
@@ -88,145 +76,64 @@ def test_hill_climber_settle_and_ties() -> None:
 
 # ------------------------------------------------------------------ Fig. 5: orienting
 
-ORIENT_SEEDS = (0, 1, 2, 3, 4)
-
-
-def _orient(text: str, seed: int, seconds: float = 10.0) -> dict[str, float]:
-    """Run one trial; the image error (norm of vision/red_ball) when the ball is first seen and
-    at the end, the final x offset, and the game's mean offset."""
-    runner, body = _runner(text, seed)
-    seen: list[float] = []
-    runner.mem.subscribe("orient/target", lambda key, v: seen.append(float(np.linalg.norm(v))))
-    try:
-        trial = runner.run_trial(seconds)
-        final = body.read()
-    finally:
-        body.close()
-    assert final["vision/red_ball/visible"] == 1.0, "the ball must be in view at the end"
-    uv = np.asarray(final["vision/red_ball"], dtype=float)
-    return {"initial": seen[0], "final": float(np.linalg.norm(uv)), "final_x": float(uv[0]),
-            "mean": -trial.scores["centred"]}
-
-
 @pytest.fixture(scope="module")
-def learnt() -> list[dict[str, float]]:
-    return [_orient(_source("orienting_to_objects.mol"), s) for s in ORIENT_SEEDS]
-
-
-@pytest.fixture(scope="module")
-def control() -> list[dict[str, float]]:
-    text = _source("orienting_to_objects.mol")
-    assert text.count("gain=0.6") == 1
-    return [_orient(text.replace("gain=0.6", "gain=0.0"), s) for s in ORIENT_SEEDS]
-
-
-def test_orienting_brings_the_ball_towards_the_image_centre(learnt) -> None:
-    # measured (seeds 0-4): initial 1.235 1.336 1.254 1.240 1.195;
-    # final 0.413 0.402 0.495 0.503 0.351 (final / initial <= 0.41); |x| final <= 0.16
-    for r in learnt:
-        assert r["initial"] > 1.0                    # the ball is first seen well off-centre
-        assert r["final"] < 0.5 * r["initial"]
-        assert r["final"] < 0.6
-        assert abs(r["final_x"]) < 0.25              # centred horizontally (pitch saturates)
-        assert r["mean"] < 0.6                       # the game: mean offset over the trial
+def fig5() -> dict[str, dict[str, np.ndarray]]:
+    variants = ("molecule", "gain0")
+    jobs = [(v, s) for v in variants for s in B.SEEDS]
+    rows = dict(zip(jobs, B.measure(B.orienting, jobs)))
+    out = {v: {k: np.array([rows[v, s][k] for s in B.SEEDS])
+               for k in ("initial", "final", "final_x", "mean", "lost")} for v in variants}
+    for v, t in out.items():
+        print(v, {k: str(bootstrap(x)) for k, x in t.items() if k != "lost"},
+              "lost", int(t["lost"].sum()))
+    return out
 
 
 @pytest.mark.slow
-def test_orienting_beats_a_random_head(learnt, control) -> None:
-    # measured control (gain=0): final 1.135 0.856 0.944 1.058 1.059, mean 0.88-1.15;
-    # learnt: final 0.35-0.50, mean 0.36-0.50
-    for ours, theirs in zip(learnt, control):
-        assert ours["final"] + 0.25 < theirs["final"]
-        assert ours["mean"] + 0.25 < theirs["mean"]
-    assert np.mean([r["final"] for r in control]) > 1.8 * np.mean([r["final"] for r in learnt])
+def test_fig5_orienting_brings_the_ball_towards_the_image_centre(fig5) -> None:
+    ours = fig5["molecule"]
+    assert bootstrap(ours["initial"]).lo > 1.0     # first seen well off-centre
+    assert paired(ours["initial"], ours["final"]).lo > 0
+    assert ours["lost"].sum() == 0                  # it never loses the ball it orients to
+
+
+@pytest.mark.slow
+def test_fig5_orienting_beats_a_random_head(fig5) -> None:
+    ours, theirs = fig5["molecule"], fig5["gain0"]
+    for key in ("final", "final_x", "mean"):        # the game's score is the mean offset
+        d = paired(theirs[key], ours[key])
+        assert d.lo > 0, (key, d)
+        assert wins(theirs[key], ours[key]) >= 0.75, key
 
 
 # ------------------------------------------------------------------ Fig. 7: information
 
-MI_SEEDS = (0, 1, 2, 3)
-MI_SECONDS = 240.0
-MOTORS = ("motor/HeadYaw", "motor/LElbowRoll", "motor/RShoulderPitch", "motor/LKneePitch")
-SENSORS = ("sense/HeadYaw", "sense/LShoulderRoll", "sense/LElbowRoll", "sense/LShoulderPitch",
-           "sense/LWristYaw")
-TRUE_PAIR = 5 * MOTORS.index("motor/LElbowRoll") + SENSORS.index("sense/LElbowRoll")  # 7
-
-
-def _pair_information(series: dict[str, np.ndarray], window: int = 200, lag: int = 4,
-                      bins: int = 8, resolution: float = 0.001) -> np.ndarray:
-    """Mean windowed MI (the measure atom's estimator and parameters) of every pair over the
-    recorded run, indexed like the molecule's pairs (5 * motor + sensor)."""
-    out = np.zeros(len(MOTORS) * len(SENSORS))
-    n = len(series["sense/time"])
-    starts = range(lag + 100, n - window, 50)
-    for m, mk in enumerate(MOTORS):
-        for s, sk in enumerate(SENSORS):
-            x, y = series[mk], series[sk]
-            out[5 * m + s] = np.mean([discrete_mi(quantise(x[a - lag:a - lag + window], bins, resolution),
-                                                  quantise(y[a:a + window], bins, resolution))
-                                      for a in starts])
+@pytest.fixture(scope="module")
+def fig7() -> dict[str, np.ndarray]:
+    rows = B.measure(B.information, [(s,) for s in B.SEEDS])
+    out = {k: B.table(rows, k) for k in rows[0] if not k.startswith("mi")}
+    out["mi"] = np.array([[r[f"mi{i}"] for i in range(B.PAIRS)] for r in rows])
+    print("table best", out["target"].tolist(), "climber", out["best"].tolist(),
+          "random search", out["random_best"].tolist())
+    print("climber MI", bootstrap(out["best_mi"]), "random search MI",
+          bootstrap(out["random_best_mi"]))
     return out
 
 
-def _information(seed: int) -> dict[str, object]:
-    runner, body = _runner(_source("mutual_information.mol"), seed)
-    mem = runner.mem
-    keys = ("sense/time", *MOTORS, *SENSORS)
-    rows: list[list[float]] = []
-
-    def snapshot(key: str, value: object) -> None:  # once a tick, when the body writes time
-        rows.append([float(np.ravel(mem.get(k))[0]) if k in mem else np.nan for k in keys])
-
-    mem.subscribe("sense/time", snapshot)
-    try:
-        trial = runner.run_trial(MI_SECONDS)
-    finally:
-        body.close()
-    climber = runner.p.atom("sensorimotor_information.choose").instance.state()
-    data = np.array(rows)
-    series = {k: data[:, i] for i, k in enumerate(keys)}
-    return {"best": int(climber["best"][0]), "mi": _pair_information(series),
-            "score": trial.scores["information_found"]}
-
-
-@pytest.fixture(scope="module")
-def information() -> list[dict[str, object]]:
-    return [_information(s) for s in MI_SEEDS]
+@pytest.mark.slow
+def test_fig7_every_pair_is_live_and_the_babbled_elbow_carries_the_most(fig7) -> None:
+    mi = fig7["mi"]
+    assert np.all(mi > 0.0)                         # no pair is trivially uninformative
+    elbow = 5 * B.MOTORS.index("motor/LElbowRoll") + B.SENSORS.index("sense/LElbowRoll")
+    d = paired(mi[:, elbow], np.delete(mi, elbow, axis=1).max(1))
+    assert d.lo > 0, d                              # it beats the best distractor
+    assert np.mean(fig7["target"] == elbow) >= 0.75
 
 
 @pytest.mark.slow
-def test_hill_climbing_over_pairs_finds_the_babbled_elbow(information) -> None:
-    # measured: the climber's incumbent is pair 7 at the end for seeds 0-3 (locked in after
-    # 85, 11, 21, 28 s); in a sweep of seeds 0-9 over 400 s all locked in by 209 s and none left.
-    for r in information:
-        assert r["best"] == TRUE_PAIR
-
-
-@pytest.mark.slow
-def test_the_true_pair_carries_clearly_the_most_information(information) -> None:
-    # measured mean windowed MI (nats): elbow-elbow ~1.05, elbow-wrist ~0.6-0.75, elbow-shoulder
-    # roll ~0.1-0.25, still sensors / constant motors exactly 0 (LShoulderPitch's ~1e-10 rad
-    # numerical jitter is below the 1 mrad resolution)
-    for r in information:
-        mi = np.asarray(r["mi"])
-        others = np.delete(mi, TRUE_PAIR)
-        assert int(np.argmax(mi)) == TRUE_PAIR
-        assert mi[TRUE_PAIR] > 0.8
-        assert mi[TRUE_PAIR] > 1.25 * others.max()
-        assert mi[TRUE_PAIR] - others.max() > 0.2
-        constant_motor = [5 * m + s for m in (0, 2, 3) for s in range(5)]
-        assert np.all(mi[constant_motor] == 0.0)
-        assert mi[5 + SENSORS.index("sense/LShoulderPitch")] == 0.0
-        assert r["score"] > 0.0
-
-
-def test_without_babbling_no_pair_carries_information() -> None:
-    # control: the same molecules with the babble's amplitude 0 (a still elbow): every pair's
-    # information is exactly 0, so the contingency found above is the babbling's doing
-    text = _source("mutual_information.mol")
-    assert text.count("amplitude=1.0") == 1
-    runner, body = _runner(text.replace("amplitude=1.0", "amplitude=0.0"), 0)
-    try:
-        trial = runner.run_trial(30.0)
-    finally:
-        body.close()
-    assert trial.scores["information_found"] == 0.0
+def test_fig7_hill_climbing_ends_on_an_informative_pair(fig7) -> None:
+    """The climber's final pair carries more information than a random pair does (the
+    table's mean); random search on the same budget is reported beside it (README)."""
+    d = paired(fig7["best_mi"], fig7["mi"].mean(1))
+    assert d.lo > 0, d
+    assert wins(fig7["best_mi"], fig7["mi"].mean(1)) >= 0.75

@@ -6,17 +6,14 @@ strengths toward the pathway that reduces the hand-ball distance more.
 
 The runtime's competing-source semantics (interpreter/runtime.py module doc) are tested first
 on the fast planar arm with two routes of known quality; then the packaged molecule on the
-NAO with the balls fixed in place and the arm starting away from the red ball (``START``):
-run as it ships, each pathway alone (the same text with one strength set to 0, path evolution
-off), and a control (learning off: the inverse model's gain 0, the climber accepting every
-candidate, path evolution off). Distances are measured from the simulator's ground truth, not
-from the molecule's memory: the image distance between hand and ball (the body's own
-projection, only at ticks where both are in view) and the world distance
-(``object_positions``, gripper frame to ball centre; with the 3 cm ball in the way it does
-not fall much below 0.05 m)."""
+NAO (``behaviours.reaching``: balls fixed, the arm starting 10 cm from the red ball) over the
+seed block ``behaviours.SEEDS`` (not looked at while the tests were written): as it ships,
+each pathway alone, and learning off. The assertions are on aggregates: 95 % bootstrap
+intervals of paired per-seed differences that exclude 0. A hand or ball out of view at the
+end of a trial scores the worst image distance (``behaviours.LOST_DISTANCE``)."""
 from __future__ import annotations
 
-import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +25,9 @@ from molc.interpreter.compiler import compile_module
 from molc.interpreter.runtime import Runner
 from molc.stdlib_atoms import standard_registry
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import behaviours as B  # noqa: E402
+from stats import bootstrap, paired, wins  # noqa: E402
 
 
 def _runner(text: str, body_name: str, seed: int, body=None, **kw):
@@ -95,114 +94,42 @@ def test_route_choices_are_seeded() -> None:
 
 # -- Fig. 6 on the NAO -------------------------------------------------------------------------
 
-REACHING = (ROOT / "molecules" / "visual_reaching.mol").read_text()
-#: the head on the table (the molecule's gaze) and the left hand 10 cm from the red ball,
-#: up and to the left of it, in the top camera's view
-START = {"HeadYaw": 0.46, "HeadPitch": 0.45, "LShoulderPitch": -0.2, "LShoulderRoll": 0.3,
-         "LElbowRoll": -1.0}
-SEEDS = range(6)
-TRIALS = 4
-BOTH = "reach/by_model @ 0.5 | reach/by_climber @ 0.5"
-MODEL_ONLY = REACHING.replace(BOTH, "reach/by_model @ 1 | reach/by_climber @ 0")
-CLIMBER_ONLY = REACHING.replace(BOTH, "reach/by_model @ 0 | reach/by_climber @ 1")
-NO_LEARNING = REACHING.replace("gain=1.0", "gain=0.0").replace("goal=max,", "goal=max, p_worse=1.0,")
-VARIANTS = {"both": (REACHING, 0.1), "model": (MODEL_ONLY, 0.0), "climber": (CLIMBER_ONLY, 0.0),
-            "control": (NO_LEARNING, 0.0)}  # name -> (text, Runner eta)
-
-
-class _Distances:
-    """A NAO that records the true hand-ball distances at every read (delegates the rest)."""
-
-    def __init__(self, body, ball: str = "red_ball") -> None:
-        self.body, self.ball, self.log = body, ball, []
-
-    def read(self, *args, **kw):
-        r = self.body.read(*args, **kw)
-        pos, v = self.body.object_positions(), self.body.vision()
-        seen = v["vision/LHand/visible"] > 0.5 and v[f"vision/{self.ball}/visible"] > 0.5
-        img = float(np.linalg.norm(v["vision/LHand"] - v[f"vision/{self.ball}"])) if seen \
-            else math.nan
-        self.log.append((img, float(np.linalg.norm(pos["LHand"] - pos[self.ball]))))
-        return r
-
-    def __getattr__(self, name):
-        return getattr(self.body, name)
-
-
-def _reach(text: str, seed: int, eta: float, trials: int = TRIALS, seconds: float = 10.0):
-    """Per trial: (image distance at the start, at the end, world distance at the start, at the
-    end), with the runner. Start: the first tick (before any command; the start pose has the
-    head on the table already); end: the mean over the last second (image: over the ticks
-    with both in view, NaN if none: the hand was lost)."""
-    body = make_body("nao", seed=seed, balls="fixed", start_pose=START)
-    rec = _Distances(body)
-    runner, _ = _runner(text, "nao", seed, body=rec, eta=eta)
-    out = []
-    try:
-        for _ in range(trials):
-            rec.log = []
-            runner.run_trial(seconds)
-            a = np.array(rec.log)
-            end = a[-100:, 0]
-            img_end = float(np.nanmean(end)) if np.isfinite(end).any() else math.nan
-            out.append((float(a[0, 0]), img_end, float(a[0, 1]), float(a[-100:, 1].mean())))
-    finally:
-        body.close()
-    return np.array(out), runner
-
-
 @pytest.fixture(scope="module")
-def fig6():
-    """Every variant for every seed, TRIALS trials each (about a minute on 2 cores)."""
-    runs = {(name, s): _reach(text, s, eta) for s in SEEDS
-            for name, (text, eta) in VARIANTS.items()}
-    for name in VARIANTS:
-        print(name, "end image", [np.round(runs[name, s][0][:, 1], 2).tolist() for s in SEEDS],
-              "end world", [np.round(runs[name, s][0][:, 3], 3).tolist() for s in SEEDS])
-    return runs
+def fig6() -> dict[str, dict[str, np.ndarray]]:
+    """Every variant for every seed (about 12 s of CPU per seed)."""
+    jobs = [(v, s) for v in B.REACHING_VARIANTS for s in B.SEEDS]
+    rows = dict(zip(jobs, B.measure(B.reaching, jobs)))
+    out = {v: {k: np.array([rows[v, s][k] for s in B.SEEDS]) for k in rows[v, B.SEEDS[0]]}
+           for v in B.REACHING_VARIANTS}
+    for v, t in out.items():
+        print(v, {k: str(bootstrap(t[k])) for k in ("image_end", "world_end", "gain")})
+    return out
 
 
 @pytest.mark.slow
 def test_fig6_reaching_reduces_the_hand_ball_distance(fig6) -> None:
-    """The molecule as it ships, in its last trial: the hand ends well nearer the ball than it
-    started, in the image and in the world, and nearer than the control's does."""
-    gaps = []
-    for s in SEEDS:
-        i0, i1, w0, w1 = fig6["both", s][0][-1]
-        _, c1, _, cw1 = fig6["control", s][0][-1]
-        # measured (seeds 0-5): image 0.98-1.13 -> 0.06-0.23, and 0.59 (seed 4: the hand
-        # pressed beside the ball, world 0.055); world 0.10 -> 0.053-0.061
-        assert i1 < 0.65 * i0, (s, i0, i1)
-        assert w1 < 0.7 * w0, (s, w0, w1)
-        # control, measured: image 0.63-1.39 or NaN (hand lost: seeds 1, 4), world 0.062-0.213
-        assert math.isnan(c1) or c1 > i1 + 0.25, (s, c1, i1)
-        assert w1 < cw1, (s, w1, cw1)
-        gaps.append(cw1 - w1)
-    assert np.mean(gaps) > 0.05, gaps               # measured 0.091
+    """The molecule as it ships, in its last trial: the hand ends nearer the ball than it
+    started, in the image and in the world, and nearer than with learning off."""
+    both, control = fig6["both"], fig6["control"]
+    for start, end in (("image_start", "image_end"), ("world_start", "world_end")):
+        d = paired(both[start], both[end])
+        assert d.lo > 0, (start, d)
+    for key in ("image_end", "world_end"):
+        d = paired(control[key], both[key])
+        assert d.lo > 0, (key, d)
+        assert wins(control[key], both[key]) >= 0.75, key
 
 
 @pytest.mark.slow
 def test_fig6_path_evolution_favours_the_pathway_that_reduces_distance_more(fig6) -> None:
-    """Each pathway alone, then both competing: after TRIALS trials the motor atom's strengths
-    favour the pathway that alone reduced the image distance more (here the inverse model)."""
-    world = {"model": [], "climber": []}
-    for s in SEEDS:
-        gain = {}
-        for name in ("model", "climber"):
-            rows = fig6[name, s][0]
-            # a trial that ends with the hand out of view gains nothing
-            gain[name] = float(np.mean(np.nan_to_num(rows[:, 0] - rows[:, 1], nan=0.0)))
-            world[name].append(float(rows[:, 3].mean()))
-        better = "reach/by_model" if gain["model"] > gain["climber"] else "reach/by_climber"
-        runner = fig6["both", s][1]
-        w = runner.strengths("visual_reaching.drive")["command"]
-        used = {key for _, atom, _, key, _, _ in runner.path_episodes
-                if atom == "visual_reaching.drive"}
-        print(s, {k: round(v, 3) for k, v in gain.items()}, {k: round(v, 3) for k, v in w.items()})
-        assert used == {"reach/by_model", "reach/by_climber"}  # both routes held the arm
-        # measured (seeds 0-5): mean image reduction model 0.94-1.01, climber 0.58-0.89; the
-        # gap >= 0.094 (seed 2)
-        assert abs(gain["model"] - gain["climber"]) > 0.05, (s, gain)
-        assert w[better] > 0.75, (s, better, w)     # measured: the model, 0.83-0.91
-    # and in the world: the inverse model alone ends nearer the ball (measured 0.054 vs 0.074)
-    assert np.mean(world["model"]) < np.mean(world["climber"]) - 0.01, world
+    """Each pathway alone, then both competing: the pathway that alone reduces the image
+    distance more (per seed) gets most of the motor atom's strength, and both routes held the
+    arm."""
+    model, climber = fig6["model"]["gain"], fig6["climber"]["gain"]
+    w = fig6["both"]["model_strength"]
+    better = np.where(model > climber, w, 1.0 - w)  # the better pathway's strength, per seed
+    assert bootstrap(better).lo > 0.5, bootstrap(better)
+    assert np.mean(fig6["both"]["routes"] == 2) >= 0.75
+    # the pathways differ in the world too: the model alone ends nearer over the trials
+    d = paired(fig6["climber"]["world_mean"], fig6["model"]["world_mean"])
+    assert d.lo > 0, d
