@@ -33,20 +33,23 @@ def _line(label: str, values, **kw) -> None:
     print(f"  {label:<58} {bootstrap(values, **kw)}")
 
 
-def _diff(label: str, a, b) -> None:
-    print(f"  {label:<58} {paired(a, b)}  wins {wins(a, b):.2f}")
+def _diff(label: str, a, b, **kw) -> None:
+    print(f"  {label:<58} {paired(a, b, **kw)}  wins {wins(a, b):.2f}")
 
 
 def fig4(seeds, workers) -> None:
     r = _runs(B.resistance, B.RESISTANCE_VARIANTS, seeds, workers)
     t = {v: {k: B.table(r[v], k) for k in ("near", "surprise")} for v in r}
-    print("Fig. 4, reacting to resistance (trial after", B.LEARN_TRIALS, "free trials)")
+    print("Fig. 4, reacting to resistance (trial after", B.LEARN_TRIALS, "free trials; time "
+          "near the stop: mean, the game: median)")
     for v in B.RESISTANCE_VARIANTS:
-        _line(f"{v}: time near the stop", t[v]["near"])
+        _line(f"{v}: time near the stop", t[v]["near"], stat=np.mean)
         _line(f"{v}: game score (summed squared error)", t[v]["surprise"])
     _diff("game score, obstacle - free", t["molecule"]["surprise"], t["free"]["surprise"])
+    for c in ("random_walk", "free", "constant"):
+        _diff(f"near the stop, molecule - {c}", t["molecule"]["near"], t[c]["near"],
+              stat=np.mean)
     for c in ("random_walk", "constant"):
-        _diff(f"near the stop, molecule - {c}", t["molecule"]["near"], t[c]["near"])
         _diff(f"game score, molecule - {c}", t["molecule"]["surprise"], t[c]["surprise"])
 
 
@@ -95,11 +98,15 @@ def fig7(seeds, workers, seconds: float = 120.0) -> None:
     _line("smallest pair MI of the table (nats)", mi.min(1))
     _line("best pair MI (nats)", mi.max(1))
     _line("second best pair MI (nats)", np.sort(mi, 1)[:, -2])
+    true = [5 * B.MOTORS.index(f"motor/{j}") + B.SENSORS.index(f"sense/{j}")
+            for j in ("HeadYaw", "LElbowRoll")]     # the babbled joints' own sensors
     for who in ("", "random_"):
         name = who.rstrip("_") or "climber"
         hit = t[f"{who}best"] == t["target"]
-        print(f"  {name}: ends on the best pair in {int(hit.sum())} of {len(seeds)}; found by "
-              f"(s): {np.round(t[f'{who}found'], 1).tolist()}")
+        real = np.isin(t[f"{who}best"], true)
+        print(f"  {name}: ends on the best pair in {int(hit.sum())} of {len(seeds)}, on a true "
+              f"contingency {true} in {int(real.sum())}; found by (s): "
+              f"{np.round(t[f'{who}found'], 1).tolist()}")
         _line(f"{name}: final pair's MI (nats)", t[f"{who}best_mi"])
     _diff("final pair's MI, climber - random search", t["best_mi"], t["random_best_mi"])
     for sec in (30, 60, 90, seconds):
