@@ -19,9 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from molc.api import load_module
+from molc.api import build, load_strict
 from molc.interpreter.bodies import get_body_spec, make_body
-from molc.interpreter.compiler import compile_module
 from molc.interpreter.runtime import Runner
 from molc.stdlib_atoms import standard_registry
 
@@ -32,8 +31,8 @@ from stats import bootstrap, paired, wins  # noqa: E402
 
 def _runner(text: str, body_name: str, seed: int, body=None, **kw):
     registry, spec = standard_registry(), get_body_spec(body_name)
-    module, _ = load_module(text, "behaviour.mol", registry=registry, body=spec)
-    program = compile_module(module, registry, spec, seed=seed)
+    module = load_strict(text, "behaviour.mol", registry=registry, body=spec).module
+    program = build(module, spec, registry, seed=seed)
     body = body if body is not None else make_body(body_name, seed=seed)
     return Runner(program, body, seed=seed, **kw), body
 
@@ -72,17 +71,28 @@ def _routes(seed: int, trials: int = 20):
     return runner
 
 
+#: seeds of the routes mechanism, a block not looked at while the assertions were written
+ROUTE_SEEDS = tuple(range(300, 316))
+
+
 def test_competing_routes_both_act_and_the_better_one_gains_strength() -> None:
-    for seed in range(3):
+    """Per seed, what must always hold (both routes tried, strengths a distribution); over the
+    seeds, the claim: the better route ends with more than its starting half of the strength,
+    and the reward of its episodes is higher than the worse route's."""
+    good_w, reward_good, reward_bad = [], [], []
+    for seed in ROUTE_SEEDS:
         r = _routes(seed)
         used = {key for _, atom, _, key, _, _ in r.path_episodes if atom == "routes.drive"}
         assert used == {"r/good", "r/bad"}          # the weaker route is tried too
         w = r.strengths("routes.drive")["command"]
         assert abs(sum(w.values()) - 1.0) < 1e-9 and min(w.values()) > 0
-        assert w["r/good"] > 0.75, (seed, w)        # measured: 0.85, 0.90, 0.85 (seeds 0-2)
-        good = [R for *_, key, _, R in r.path_episodes if key == "r/good"]
-        bad = [R for *_, key, _, R in r.path_episodes if key == "r/bad"]
-        assert np.mean(good) > 0 > np.mean(bad)     # the reward: improvement while in control
+        good_w.append(w["r/good"])
+        reward_good.append(np.mean([R for *_, key, _, R in r.path_episodes if key == "r/good"]))
+        reward_bad.append(np.mean([R for *_, key, _, R in r.path_episodes if key == "r/bad"]))
+    strength = bootstrap(good_w)
+    assert strength.lo > 0.5, strength              # it gained strength from 0.5
+    assert wins(good_w, [0.5] * len(good_w)) >= 0.75, good_w
+    assert paired(reward_good, reward_bad).lo > 0   # the reward: improvement while in control
 
 
 def test_route_choices_are_seeded() -> None:
