@@ -662,6 +662,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     except MolError as exc:  # a problem in the user's text that a command did not catch
         _echo_err(render_all(exc.diagnostics, exc.source))
         sys.exit(EXIT_PROBLEMS)
+    except MemoryError:  # outside any atom (those are faulted): the molecules' demand, not a bug
+        _echo_err("molc: out of memory: the molecules need more than this machine gives "
+                  "(`molc check` estimates their cost; use smaller windows or fewer atoms)")
+        sys.exit(EXIT_PROBLEMS)
     except Exception:  # a bug in molc, not in the user's input
         _echo_err("molc: internal error (this is a bug in molc; please report it with the "
                   "command and input)\n" + traceback.format_exc())

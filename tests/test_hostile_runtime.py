@@ -468,3 +468,20 @@ NAO = corpus("sense/LElbowRoll", "motor/LElbowRoll")
 @pytest.mark.parametrize("name", sorted(NAO))
 def test_hostile_corpus_on_the_nao(tmp_path, name):
     _check_corpus_run(tmp_path, name, NAO[name], "nao", "0.3")
+
+
+def test_out_of_memory_outside_the_atoms_is_not_an_internal_error(monkeypatch, capsys, tmp_path):
+    """A MemoryError where no atom is to blame (the body, the trace, the report) is exit 1 with
+    one line, never exit 3 with a traceback."""
+    import molc.api
+    from molc.cli import main
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError()
+    monkeypatch.setattr(molc.api, "evaluate", exhausted)
+    path = tmp_path / "arm.mol"
+    path.write_text(_arm_molecule())
+    with pytest.raises(SystemExit) as ended:
+        main(["run", str(path), "--body", "arm", "--seconds", "0.1"])
+    err = capsys.readouterr().err
+    assert ended.value.code == 1 and "out of memory" in err and "Traceback" not in err
