@@ -283,20 +283,16 @@ def _set_learned(runner: Any, state: Mapping[str, Any]) -> None:
 
 
 def _books(runner: Any, body: str, seed: int, seconds: float) -> Evaluation:
+    import numpy as np
     program = runner.program
-    molecule_of = {a.id: a.molecule for a in program.atoms}
-    scores: dict[str, dict[str, list[float]]] = {}
-    for tr in runner.trials:
-        for game, ids in tr.credited.items():
-            for mol in sorted({molecule_of[i] for i in ids}):
-                scores.setdefault(mol, {}).setdefault(game, []).append(
-                    float(tr.scores.get(game, math.nan)))
+    scores = runner.fitness_scores()
     # through the fault boundary: an atom that raises here is faulted and left out
     atoms = {aid: st for aid in runner.instances if (st := runner.atom_state(aid)) is not None}
     strengths = {a.id: runner.strengths(a.id) for a in program.atoms
                  if any(len(ci.slots) > 1 for ci in a.inputs)}
     registers = {aid: dict(regs) for aid in runner.instances
                  if (regs := runner.atom_registers(aid)) is not None}
-    return Evaluation(body, seed, seconds, tuple(runner.trials), runner.fitness_table(), scores,
+    fitness = {m: {g: float(np.mean(v)) for g, v in gs.items()} for m, gs in scores.items()}
+    return Evaluation(body, seed, seconds, tuple(runner.trials), fitness, scores,
                       tuple(runner.faults), {"atoms": atoms, "strengths": strengths},
                       {aid: regs for aid, regs in registers.items() if regs})

@@ -6,7 +6,6 @@ plug-in), 3 an internal error of molc itself (a bug: please report it).
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import stat

@@ -288,17 +288,22 @@ class Runner:
         finally:
             self._reserve = None
 
-    def fitness_table(self) -> dict[str, dict[str, float]]:
-        """Mean trial score per actor molecule per game (trials where the molecule was
-        credited)."""
+    def fitness_scores(self) -> dict[str, dict[str, list[float]]]:
+        """Per actor molecule per game, the score of every trial the molecule was credited in
+        (NaN where the game was credited but unset)."""
         out: dict[str, dict[str, list[float]]] = {}
         for tr in self.trials:
             for game, ids in tr.credited.items():
-                score = tr.scores.get(game, NAN)
+                score = float(tr.scores.get(game, NAN))
                 for mol in sorted({self.p.atoms[self._index[i]].molecule for i in ids}):
                     out.setdefault(mol, {}).setdefault(game, []).append(score)
+        return out
+
+    def fitness_table(self) -> dict[str, dict[str, float]]:
+        """Mean trial score per actor molecule per game (trials where the molecule was
+        credited)."""
         return {m: {g: (float(np.mean(v)) if v else NAN) for g, v in gs.items()}
-                for m, gs in out.items()}
+                for m, gs in self.fitness_scores().items()}
 
     def strengths(self, atom_id: str) -> dict[str, dict[str, float]]:
         """The current strengths of the competing sources of ``atom_id``'s inputs (path

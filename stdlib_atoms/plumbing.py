@@ -18,7 +18,7 @@ from ._values import (BIG, FloatWindow, clipped, is_bad, like, ordered_extras, o
                       shaped, value, vector)
 from .contract import (AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
                        RegisterSpec, _show, floats, perturb)
-from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, PYFLOAT_BYTES, STEP_SECONDS,
+from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS,
                        Cost, size_shape, value_bytes)
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM

@@ -15,7 +15,7 @@ from click.testing import CliRunner
 from molc.api import check_source, format_source
 from molc.cli import cli
 from molc.dsl import parser
-from molc.dsl.checker import MAX_PARAM_MAGNITUDE, MAX_PER_CODE, check
+from molc.dsl.checker import MAX_PARAM_MAGNITUDE, MAX_PER_CODE
 from molc.dsl.diagnostics import MolError
 from molc.dsl.parser import MAX_BYTES, MAX_EXPR_DEPTH, parse
 from molc.dsl.printer import print_module

@@ -1,5 +1,4 @@
 """The seed tree (interpreter/seeds.py): streams are keyed by names, never by position."""
-import numpy as np
 import pytest
 
 from molc.interpreter import seeds
