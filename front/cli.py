@@ -6,6 +6,7 @@ plug-in), 3 an internal error of molc itself (a bug: please report it).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import stat
@@ -537,6 +538,138 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
         Console().print(t)
     if dump_path is not None:
         _dump(dump_path, print_module(result.dump(module)))
+    sys.exit(EXIT_OK)
+
+
+@cli.command()
+@click.argument("files", nargs=-1, type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="evolve-run",
+              show_default=True, help="The new run's directory (must not hold anything yet).")
+@click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
+              metavar="DIR", help="Continue the run in DIR to --generations in total, with "
+              "its own options (only --generations, --workers and --json apply).")
+@click.option("--generations", default=10, show_default=True, type=click.IntRange(1, 10**6),
+              help="Generations in total (a resumed run counts the ones it has).")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
+              help="The root of the run's seed tree.")
+@click.option("--body", "body_name", default="nao", show_default=True, help="nao or arm.")
+@click.option("--mode", type=click.Choice(["fixed", "free"]), default="fixed", show_default=True,
+              help="NAO base: fixed torso or free-standing.")
+@click.option("--seconds", default=2.0, show_default=True, type=click.FloatRange(0.01, 3600),
+              callback=_finite_seconds, help="Maximum seconds of simulated time per trial.")
+@click.option("--actors", default=8, show_default=True, type=click.IntRange(1, 4096),
+              help="Size of the actor population (reflexes count).")
+@click.option("--games", default=6, show_default=True, type=click.IntRange(1, 4096),
+              help="Size of the game population (reflexes count).")
+@click.option("--workers", default=None, type=click.IntRange(1, 1024),
+              help="Processes that run trials (default: the machine's cores); results do not "
+              "depend on it.")
+@click.option("--game-fitness", "game_fitness", default="normalised", show_default=True,
+              type=click.Choice(["variance", "normalised", "rechenberg", "entropy", "random"]),
+              help="How a game's fitness is computed from the actors' scores on it.")
+@click.option("--selection", type=click.Choice(["tournament", "random"]), default="tournament",
+              show_default=True, help="Selection of parents and of the removed (random: a "
+              "control without selection).")
+@click.option("--min-trials", default=3, show_default=True, type=click.IntRange(1, 1000),
+              help="Trials per actor before its fitness can count as stable.")
+@click.option("--max-trials", default=6, show_default=True, type=click.IntRange(1, 1000),
+              help="Trials per actor per generation at most.")
+@click.option("--budget", default=None, type=click.IntRange(1, None),
+              help="Trials per generation over the whole population (default: --max-trials "
+              "per actor).")
+@click.option("--ltm", "ltm_file", type=click.Path(dir_okay=False), default=None,
+              help="A long-term memory exported by an earlier run (its ltm.mol): loaded frozen.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print one JSON object with a summary per generation.")
+def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generations: int,
+           seed: int, body_name: str, mode: str, seconds: float, actors: int, games: int,
+           workers: int | None, game_fitness: str, selection: str, min_trials: int,
+           max_trials: int, budget: int | None, ltm_file: str | None, as_json: bool) -> None:
+    """Evolve populations of actor and game molecules (the paper's Darwinian loop).
+
+    FILES hold the innate molecules (actors tagged `reflex` are never erased); without FILES,
+    the packaged innate molecules on the fixed-torso NAO. Each generation: trials until every
+    actor's fitness is stably approximated (or the budget is spent), game fitness, transfer to
+    long-term memory, replication and mutation. Everything goes to the run directory's store
+    (run.sqlite), with the population of the last generation, the LTM and the best actor per
+    game as .mol text; `molc report DIR` reads it. A run stopped at any moment (even kill -9)
+    loses at most the generation in progress: `molc evolve --resume DIR` continues it exactly.
+    """
+    from molc.dsl.diagnostics import MolError, render_all
+    from molc.evolve import loop
+    from molc.evolve.store import StoreError
+    ctx = click.get_current_context()
+    workers = workers or os.cpu_count() or 1
+    try:
+        if resume_dir is not None:
+            given = [p.name for p in ctx.command.params
+                     if p.name not in ("resume_dir", "generations", "workers", "as_json")
+                     and ctx.get_parameter_source(p.name) is not None
+                     and ctx.get_parameter_source(p.name).name == "COMMANDLINE"]
+            if given or files:
+                what = ", ".join(["FILES"] * bool(files) + [f"--{g.replace('_', '-')}"
+                                                             for g in given])
+                raise click.UsageError(f"--resume continues a run with its own options; "
+                                       f"{what} cannot be given with it")
+            directory = Path(resume_dir)
+        else:
+            spec = _body_spec(body_name)
+            if files:
+                sources = [(f, _read(f)) for f in files]
+            else:
+                if body_name != "nao":
+                    raise click.UsageError("without FILES molc evolve runs the packaged NAO "
+                                           "molecules; give innate molecules for --body "
+                                           f"{body_name}")
+                from importlib import resources
+                sources = [(f, resources.files("molc.molecules").joinpath(f).read_bytes())
+                           for f in loop.DEFAULT_SOURCES]
+            ltm = []
+            if ltm_file is not None:
+                from molc.evolve.ltm import load_ltm
+                _read(ltm_file)  # a missing or unreadable file is a usage error
+                ltm = load_ltm(ltm_file, _registry(), spec)
+            options = loop.Options(body=body_name, mode=mode, seconds=seconds, seed=seed,
+                                   actors=actors, games=games, game_fitness=game_fitness,
+                                   selection=selection, min_trials=min_trials,
+                                   max_trials=max(max_trials, min_trials), budget=budget,
+                                   sources=tuple(f for f, _ in sources), ltm=ltm_file)
+            directory = Path(out_dir)
+            loop.start(directory, options, sources, ltm).close()
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+        console = Console(stderr=True)
+        show = console.is_terminal and not as_json
+        summaries = []
+        with Progress(TextColumn("{task.description}"), BarColumn(),
+                      TextColumn("{task.completed}/{task.total} generations"),
+                      TextColumn("{task.fields[trials]} trials"), TimeRemainingColumn(),
+                      console=console, disable=not show, transient=True) as bar:
+            task = bar.add_task("evolving", total=generations, trials=0)
+            done = {"trials": 0}
+
+            def trials_done(k: int) -> None:
+                done["trials"] += k
+                bar.update(task, trials=done["trials"])
+
+            def generation_done(s: Any) -> None:
+                summaries.append(s)
+                bar.update(task, completed=s.generation + 1)
+                if not as_json:
+                    click.echo(s.line())
+            loop.evolve(directory, generations, workers, generation_done, trials_done)
+    except StoreError as exc:
+        raise click.UsageError(str(exc)) from None
+    except loop.UsageError as exc:
+        raise click.UsageError(str(exc)) from None
+    except MolError as exc:
+        _echo_err(render_all(exc.diagnostics, exc.source))
+        sys.exit(EXIT_PROBLEMS)
+    if as_json:
+        click.echo(dumps({"directory": str(directory), "generations":
+                          [dataclasses.asdict(s) for s in summaries]}, indent=2))
+    else:
+        _echo_err(f"run in {directory}: `molc report {directory}` for the table and plots")
     sys.exit(EXIT_OK)
 
 

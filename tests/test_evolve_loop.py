@@ -1,0 +1,147 @@
+"""The generation loop and ``molc evolve`` (issue 10): runs on the planar arm, exact resume after
+a stop at any moment, the same results whatever the number of workers, refusals."""
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from molc.cli import cli
+from molc.evolve.store import RunStore, dump_for_identity
+
+ROOT = Path(__file__).parent.parent
+ARM = str(ROOT / "molecules" / "arm_sweep.mol")
+#: a small, fast run on the arm: 4 actors, 3 games, 0.5 s trials, in-process
+SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
+         "--min-trials", "2", "--max-trials", "3", "--workers", "1"]
+
+
+def _evolve(*args: str) -> "click.testing.Result":  # noqa: F821
+    return CliRunner().invoke(cli, ["evolve", *args], catch_exceptions=False)
+
+
+def _identity(directory: Path) -> str:
+    store = RunStore.open(directory)
+    try:
+        return dump_for_identity(store)
+    finally:
+        store.close()
+
+
+def _dumps(directory: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(directory)): p.read_bytes()
+            for p in sorted(directory.rglob("*.mol"))}
+
+
+def test_a_run_leaves_a_store_and_dumps(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    r = _evolve(ARM, "--out", str(out), "--generations", "3", "--seed", "1", *SMALL)
+    assert r.exit_code == 0, r.output
+    assert r.output.count("generation ") == 3
+    store = RunStore.open(out)
+    try:
+        assert store.last_generation() == 2
+        actors, games, _ = store.alive()
+        assert len(actors) == 4 and len(games) == 3
+        # the reflexes are still there
+        names = {store.molecule(i)["name"] for i in (*actors, *games)}
+        assert {"sweep", "hand_motion"} <= names
+    finally:
+        store.close()
+    from molc.api import check_source
+    for path in (out / "population").glob("*.mol"):
+        diags, _ = check_source(path.read_bytes(), str(path), body="arm")
+        assert not [d for d in diags if d.is_error], path
+
+
+def test_resume_continues_exactly(tmp_path: Path) -> None:
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    assert _evolve(ARM, "--out", str(whole), "--generations", "4", "--seed", "2",
+                   *SMALL).exit_code == 0
+    assert _evolve(ARM, "--out", str(parts), "--generations", "2", "--seed", "2",
+                   *SMALL).exit_code == 0
+    r = _evolve("--resume", str(parts), "--generations", "4", "--workers", "1")
+    assert r.exit_code == 0, r.output
+    assert _identity(parts) == _identity(whole)
+    assert _dumps(parts) == _dumps(whole)
+
+
+def test_resume_refuses_run_options(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert _evolve(ARM, "--out", str(out), "--generations", "1", *SMALL).exit_code == 0
+    r = _evolve("--resume", str(out), "--generations", "2", "--seed", "5")
+    assert r.exit_code == 2 and "--seed" in r.output
+
+
+def test_out_must_be_new(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    r = _evolve(ARM, "--out", str(out), "--generations", "1", *SMALL)
+    assert r.exit_code == 2
+    assert (out / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_bad_input_is_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mol"
+    bad.write_text("actor a {\n  atom x = hill_climbr() {}\n}\n")
+    r = _evolve(str(bad), "--out", str(tmp_path / "run"), *SMALL)
+    assert r.exit_code == 1 and "E0101" in r.output
+    assert not (tmp_path / "run").exists()
+    r = _evolve(str(tmp_path / "missing.mol"), "--out", str(tmp_path / "run2"), *SMALL)
+    assert r.exit_code == 2 and "Traceback" not in r.output
+
+
+@pytest.mark.slow
+def test_workers_do_not_change_the_result(tmp_path: Path) -> None:
+    seen = []
+    for workers in (1, 2, 3):
+        out = tmp_path / f"w{workers}"
+        args = SMALL[:-2] + ["--workers", str(workers)]  # SMALL ends with --workers 1
+        r = _evolve(ARM, "--out", str(out), "--generations", "3", "--seed", "3", *args)
+        assert r.exit_code == 0, r.output
+        seen.append((_identity(out), _dumps(out)))
+    assert seen[0] == seen[1] == seen[2]
+
+
+def _generations(directory: Path) -> int:
+    try:
+        con = sqlite3.connect(f"file:{directory / 'run.sqlite'}?mode=ro", uri=True, timeout=5)
+        try:
+            return con.execute("SELECT COUNT(*) FROM generations").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return 0
+
+
+@pytest.mark.slow
+def test_kill_9_in_a_generation_loses_only_it(tmp_path: Path) -> None:
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    args = ["--generations", "5", "--seed", "4", *SMALL]
+    assert _evolve(ARM, "--out", str(whole), *args).exit_code == 0
+    proc = subprocess.Popen([sys.executable, "-m", "molc", "evolve", ARM, "--out", str(killed),
+                             *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while _generations(killed) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)  # in generation 2 (or 3): mid-generation
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert 2 <= _generations(killed) < 5
+    r = _evolve("--resume", str(killed), "--generations", "5", "--workers", "1")
+    assert r.exit_code == 0, r.output
+    assert _identity(killed) == _identity(whole)
+    assert _dumps(killed) == _dumps(whole)
