@@ -1,0 +1,233 @@
+"""Fitness of actors and games from a generation's trial scores (paper, "Actor Molecule Fitness
+Assessment Loop", "Game Atom Fitness Assessment" and the paragraph on Fisher's theorem).
+
+Pure functions of numbers: no molecules, no body, no global state (the one molc import is the
+runtime's stability test, so that "stable" means the same thing everywhere).
+
+**Cells.** ``scores[a][g]`` holds the per-trial scores of actor molecule ``a`` on game ``g``
+(signed so that higher is better; NaN or ±inf = the game set nothing in that trial, left out).
+:func:`cells` makes one :class:`Cell` per actor and game with at least one finite score: the
+mean F(a, g), its standard error (``std(ddof=1) / sqrt(n)``; NaN when ``n`` is 1, where it is
+undefined), ``n`` and whether the estimate is stable in the runtime's sense
+(:func:`molc.interpreter.runtime.stably_approximated`: at least ``max(2, n_min)`` scores and
+``sem <= rel_sem * |mean|``) but *without* its ``n_max`` escape: when to stop anyway is the
+assessment's budget, and a cell stopped by the budget must not be reported stable. Scores are
+sorted before summing, so a cell depends on the scores, not on the order of the trials. The games
+of an actor with a cell are its **associated games**; an actor with none keeps an empty row.
+
+**Actor fitness** f_a = sum over a's associated games of a's *centred rank* on the game: the
+actors' means on g ranked (ties averaged, :func:`scipy.stats.rankdata`), mapped linearly to
+[-0.5, 0.5] (worst -0.5, best +0.5; a game with one actor gives 0). The paper sums F(a, g)
+itself, but games score in unrelated units (a distance in metres, a count of touches, a
+reward of 1000 per success): a raw sum is dominated by whichever game has the largest numbers,
+and a game could buy influence over selection by multiplying its output. A rank is invariant
+to each game's scale and offset (any increasing map, in fact), so every game weighs the same
+and f_a is commensurable across games. Centring makes a game an actor is not associated with
+count as the median (0): being credited by a game is neither a reward nor a penalty in itself,
+only being better or worse than the others on it. An actor with no associated game gets 0.
+
+**Game fitness** f_g, by rule (:data:`RULES`); a game's *associated actors* are those with a
+cell on it. Games listed are those of ``F`` and of ``scores``; a game credited by no actor
+does not appear, and the caller treats it as unassessed (NaN).
+
+- ``variance`` (the paper's rule, Fisher's fundamental theorem: the rate of fitness increase
+  is the variance in fitness): ``Var`` (``ddof=0``) of F(a, g).mean over the associated actors;
+  NaN with fewer than 2. Unstable cells count too: dropping them would favour games that are
+  easy to estimate. It scales with the square of the game's units (a game that multiplies
+  its score by 1000 gains 10^6).
+- ``normalised``: the **reliability of the actor means**, i.e. the share of the observed
+  variance of the means that is between-actor variance rather than trial noise::
+
+      R_g = clip(1 - mean_a(e_a) / s2, 0, 1)
+
+  with ``s2`` the variance (``ddof=1``) of the associated actors' means and ``e_a`` the
+  error variance of a's mean: ``sem_a ** 2`` when ``n_a >= 2``; when ``n_a == 1`` (no
+  within-actor variance) the pooled within-actor variance of the game's actors with
+  ``n >= 2`` (``sum (n_a - 1) * n_a * sem_a**2 / sum (n_a - 1)``) divided by 1. For fixed true
+  means the expectation of ``s2`` is their variance plus ``mean_a(e_a)``, so R_g estimates
+  Var(true means) / (Var(true means) + mean noise variance): Fisher's variance in fitness,
+  counted in units of what the game can tell apart. A ratio of variances of the same scores,
+  it is unchanged by any positive affine change ``a * x + b`` of the game's scores. NaN with
+  fewer than 2 associated actors, or when no associated actor has 2 scores (the noise cannot
+  be estimated); 0 when ``s2`` is 0 (all means equal, including all scores equal).
+- ``rechenberg`` (Rechenberg 1994, the paper's first alternative): the share of the
+  generation's offspring on g that are better than their parent on g. An offspring is an actor
+  of ``parents`` (offspring -> parent) with a cell on g; its parent's F is the parent's cell on
+  g in ``F`` if there is one, else ``previous[parent][g]``, else the offspring is not counted.
+  "Better" is a strictly higher mean. NaN when no offspring is counted.
+- ``entropy`` (the paper's second alternative): the Shannon entropy, in bits, of the
+  offspring's means on g binned into :data:`ENTROPY_BINS` equal bins spanning the range of all
+  associated actors' means on g (offspring included); 0 when that range is a point. Binning on
+  the game's own range makes it affine-invariant. A bin edge is taken with a tolerance of 1e-6
+  of a bin width (a score on an edge goes up), so that rounding in ``a * x + b`` cannot move a
+  score across an edge. NaN when no offspring has a cell on g.
+- ``random``: a uniform draw in [0, 1) from ``rng`` per game (in sorted game order): the null
+  control for experiments on the other rules.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+from scipy.stats import rankdata
+
+from molc.interpreter.runtime import stably_approximated
+
+RULES = ("variance", "normalised", "rechenberg", "entropy", "random")
+ENTROPY_BINS = 10
+_EDGE_TOLERANCE = 1e-6
+
+Scores = Mapping[str, Mapping[str, Sequence[float]]]
+Table = Mapping[str, Mapping[str, "Cell"]]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """F(a, g) with its uncertainty: mean, standard error (NaN for n = 1), number of finite
+    trial scores, and whether the estimate is stable."""
+    mean: float
+    sem: float
+    n: int
+    stable: bool
+
+
+def cells(scores: Scores, n_min: int = 3, rel_sem: float = 0.1) -> dict[str, dict[str, Cell]]:
+    """Actor -> game -> :class:`Cell` from per-trial scores (non-finite scores left out; a game
+    without a finite score has no cell; every actor of ``scores`` has a row)."""
+    if n_min < 1 or not rel_sem >= 0:
+        raise ValueError(f"cells: need n_min >= 1 and rel_sem >= 0, got {n_min}, {rel_sem}")
+    out: dict[str, dict[str, Cell]] = {}
+    for actor, games in scores.items():
+        row: dict[str, Cell] = {}
+        for game, values in games.items():
+            xs = sorted(float(v) for v in values if math.isfinite(float(v)))
+            if not xs:
+                continue
+            a = np.asarray(xs, dtype=float)
+            sem = float(a.std(ddof=1) / math.sqrt(len(a))) if len(a) > 1 else math.nan
+            row[game] = Cell(float(a.mean()), sem, len(a),
+                             stably_approximated(xs, n_min=n_min, rel_sem=rel_sem,
+                                                 n_max=sys.maxsize))
+        out[actor] = row
+    return out
+
+
+def _by_game(F: Table) -> dict[str, dict[str, Cell]]:
+    """Game -> actor -> cell, for the cells with a finite mean and n >= 1."""
+    out: dict[str, dict[str, Cell]] = {}
+    for actor, row in F.items():
+        for game, c in row.items():
+            if c.n >= 1 and math.isfinite(c.mean):
+                out.setdefault(game, {})[actor] = c
+    return out
+
+
+def centred_ranks(values: Sequence[float]) -> np.ndarray:
+    """Ranks (ties averaged) mapped linearly onto [-0.5, 0.5]; a single value gives 0."""
+    v = np.asarray(values, dtype=float)
+    if len(v) < 2:
+        return np.zeros(len(v))
+    return (rankdata(v) - 1.0) / (len(v) - 1.0) - 0.5
+
+
+def actor_fitness(F: Table) -> dict[str, float]:
+    """f_a: the sum of a's centred ranks over its associated games (0 without any)."""
+    out = {actor: 0.0 for actor in F}
+    for row in _by_game(F).values():
+        actors = sorted(row)
+        for actor, r in zip(actors, centred_ranks([row[a].mean for a in actors])):
+            out[actor] += float(r)
+    return out
+
+
+def _variance(row: Mapping[str, Cell]) -> float:
+    if len(row) < 2:
+        return math.nan
+    return float(np.var([c.mean for c in row.values()]))
+
+
+def _normalised(row: Mapping[str, Cell]) -> float:
+    if len(row) < 2:
+        return math.nan
+    many = [c for c in row.values() if c.n >= 2 and math.isfinite(c.sem)]
+    if not many:
+        return math.nan
+    s2 = float(np.var([c.mean for c in row.values()], ddof=1))
+    if s2 <= 0.0:
+        return 0.0
+    pooled = sum((c.n - 1) * c.n * c.sem ** 2 for c in many) / sum(c.n - 1 for c in many)
+    noise = [c.sem ** 2 if c.n >= 2 and math.isfinite(c.sem) else pooled / c.n
+             for c in row.values()]
+    return float(min(1.0, max(0.0, 1.0 - float(np.mean(noise)) / s2)))
+
+
+def _parent_value(parent: str, game: str, row: Mapping[str, Cell],
+                  previous: Mapping[str, Mapping[str, float]]) -> float:
+    if parent in row:
+        return row[parent].mean
+    v = previous.get(parent, {}).get(game, math.nan)
+    return float(v) if v is not None else math.nan
+
+
+def _rechenberg(game: str, row: Mapping[str, Cell], parents: Mapping[str, str],
+                previous: Mapping[str, Mapping[str, float]]) -> float:
+    better = counted = 0
+    for child in sorted(set(parents) & set(row)):
+        p = _parent_value(parents[child], game, row, previous)
+        if math.isfinite(p):
+            counted += 1
+            better += row[child].mean > p
+    return better / counted if counted else math.nan
+
+
+def binned_entropy(values: Sequence[float], lo: float, hi: float,
+                   bins: int = ENTROPY_BINS) -> float:
+    """Shannon entropy (bits) of ``values`` in ``bins`` equal bins on [lo, hi] (0 for a point
+    range); an edge is taken with a tolerance of 1e-6 of a bin width (the value goes up)."""
+    v = np.asarray(values, dtype=float)
+    if len(v) == 0:
+        return math.nan
+    if not hi > lo:
+        return 0.0
+    t = (v - lo) / (hi - lo) * bins
+    near = np.round(t)
+    t = np.where(np.abs(t - near) <= _EDGE_TOLERANCE, near, t)
+    idx = np.clip(np.floor(t), 0, bins - 1).astype(int)
+    p = np.bincount(idx, minlength=bins) / len(v)
+    p = p[p > 0]
+    return float(-(p * np.log2(p)).sum()) + 0.0
+
+
+def _entropy(row: Mapping[str, Cell], parents: Mapping[str, str]) -> float:
+    kids = [row[a].mean for a in sorted(set(parents) & set(row))]
+    means = [c.mean for c in row.values()]
+    return binned_entropy(kids, min(means), max(means)) if kids else math.nan
+
+
+def game_fitness(rule: str, F: Table, scores: Scores, parents: Mapping[str, str],
+                 previous: Mapping[str, Mapping[str, float]],
+                 rng: np.random.Generator | None = None) -> dict[str, float]:
+    """Game -> f_g under ``rule`` (see the module docstring for each rule's definition)."""
+    if rule not in RULES:
+        raise ValueError(f"unknown game fitness rule {rule!r} (one of {', '.join(RULES)})")
+    by_game = _by_game(F)
+    games = sorted(set(by_game) | {g for row in scores.values() for g in row})
+    if rule == "random":
+        if rng is None:
+            raise ValueError("the random game fitness rule needs a generator (rng)")
+        return {g: float(x) for g, x in zip(games, rng.random(len(games)))}
+    out: dict[str, float] = {}
+    for g in games:
+        row = by_game.get(g, {})
+        if rule == "variance":
+            out[g] = _variance(row)
+        elif rule == "normalised":
+            out[g] = _normalised(row)
+        elif rule == "rechenberg":
+            out[g] = _rechenberg(g, row, parents, previous)
+        else:
+            out[g] = _entropy(row, parents)
+    return out

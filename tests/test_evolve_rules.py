@@ -1,0 +1,353 @@
+"""Fitness rules of the Darwinian loop (evolve/rules.py, issue 10 item 3): each rule against its
+definition worked by hand, and the invariances that make them fair across games."""
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from molc.evolve import rules
+from molc.evolve.rules import Cell, actor_fitness, cells, game_fitness
+from molc.interpreter.runtime import stably_approximated
+
+NAN = math.nan
+PROPS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def close(a: float, b: float, rel: float = 1e-6, abs_: float = 1e-9) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return math.isclose(a, b, rel_tol=rel, abs_tol=abs_)
+
+
+def all_rules(F, scores, parents, previous, seed=0):
+    return {r: game_fitness(r, F, scores, parents, previous, np.random.default_rng(seed))
+            for r in rules.RULES}
+
+
+# --- cells ------------------------------------------------------------------------------------
+
+def test_cells_by_hand():
+    F = cells({"a": {"g": [1.0, 2.0, 3.0], "h": [5.0]}, "b": {"g": [2.0, 2.0, 2.0, 2.0]}})
+    assert F["a"]["g"] == Cell(2.0, 1.0 / math.sqrt(3.0), 3, False)  # sem 0.577 > 0.1 * 2
+    assert F["a"]["h"].mean == 5.0 and F["a"]["h"].n == 1 and math.isnan(F["a"]["h"].sem)
+    assert not F["a"]["h"].stable
+    assert F["b"]["g"] == Cell(2.0, 0.0, 4, True)
+
+
+def test_cells_leave_out_nan_and_inf_and_keep_empty_rows():
+    F = cells({"a": {"g": [1.0, NAN, 3.0, math.inf, -math.inf]}, "b": {"g": [NAN, NAN]}, "c": {}})
+    assert F["a"]["g"].n == 2 and F["a"]["g"].mean == 2.0
+    assert F["b"] == {} and F["c"] == {}
+
+
+def test_cells_stability_has_no_n_max_escape():
+    noisy = [1.0, -1.0] * 25                      # mean 0: never stable on its standard error
+    assert stably_approximated(noisy)             # the runtime's test gives up after 20 trials
+    assert not cells({"a": {"g": noisy}})["a"]["g"].stable
+    assert cells({"a": {"g": [10.0, 10.5, 9.5]}}, n_min=3)["a"]["g"].stable
+    assert not cells({"a": {"g": [10.0, 10.5, 9.5]}}, n_min=4)["a"]["g"].stable
+    assert not cells({"a": {"g": [10.0, 10.5, 9.5]}}, rel_sem=0.01)["a"]["g"].stable
+
+
+@PROPS
+@given(st.lists(st.one_of(st.integers(-5, 5).map(float), st.just(NAN)), max_size=30),
+       st.integers(1, 6), st.sampled_from([0.0, 0.05, 0.1, 0.5]))
+def test_cells_stability_is_the_runtime_test_without_n_max(xs, n_min, rel_sem):
+    row = cells({"a": {"g": xs}}, n_min=n_min, rel_sem=rel_sem)["a"]
+    finite = [x for x in xs if math.isfinite(x)]
+    if not finite:
+        assert row == {}
+        return
+    assert row["g"].n == len(finite)
+    assert row["g"].stable == stably_approximated(xs, n_min=n_min, rel_sem=rel_sem,
+                                                  n_max=sys.maxsize)
+
+
+@pytest.mark.parametrize("kw", [{"n_min": 0}, {"rel_sem": -0.1}, {"rel_sem": NAN}])
+def test_cells_refuse_bad_settings(kw):
+    with pytest.raises(ValueError, match="cells"):
+        cells({"a": {"g": [1.0]}}, **kw)
+
+
+# --- actor fitness ----------------------------------------------------------------------------
+
+def test_actor_fitness_by_hand():
+    # g: a 1, b 3, c 3 -> ranks 1, 2.5, 2.5 -> centred -0.5, 0.25, 0.25
+    # h: a 10, c -10   -> ranks 2, 1        -> centred  0.5, -0.5; d only on k alone -> 0
+    F = cells({"a": {"g": [1.0], "h": [10.0]}, "b": {"g": [3.0]}, "c": {"g": [3.0], "h": [-10.0]},
+               "d": {"k": [1e9]}, "e": {}})
+    assert actor_fitness(F) == {"a": 0.0, "b": 0.25, "c": -0.25, "d": 0.0, "e": 0.0}
+
+
+def test_centred_ranks():
+    assert rules.centred_ranks([]).tolist() == []
+    assert rules.centred_ranks([7.0]).tolist() == [0.0]
+    assert rules.centred_ranks([2.0, 2.0, 2.0]).tolist() == [0.0, 0.0, 0.0]
+    assert rules.centred_ranks([3.0, 1.0, 2.0, 0.0, 4.0]).tolist() == [0.25, -0.25, 0.0, -0.5, 0.5]
+
+
+def test_actor_fitness_is_not_bought_by_a_game_with_big_numbers():
+    # raw sums a 1000, b 1011, c 20: h's units decide; ranks weigh g and h alike
+    F = cells({"a": {"g": [0.0], "h": [1000.0]}, "b": {"g": [10.0], "h": [1001.0]},
+               "c": {"g": [20.0], "h": [0.0]}})
+    assert actor_fitness(F) == {"a": -0.5, "b": 0.5, "c": 0.0}
+
+
+# --- synthetic populations for the properties -------------------------------------------------
+# Scores are small integers and the affine maps a*x + b use a = k * 2**e and an integer b, so
+# every transformed score and every sum of them is exact in binary floating point: the
+# properties test the rules' semantics, not the rounding of a*x + b.
+
+noise = st.integers(-3, 3)
+nan_or = st.integers(0, 7)                  # 0: the trial left the game unset (NaN)
+scale = st.builds(lambda k, e: k * 2.0 ** e, st.integers(1, 64), st.integers(-6, 6))
+offset = st.integers(-10_000, 10_000).map(float)
+
+
+@st.composite
+def trials(draw):
+    """One actor's scores on one game: its own level plus trial noise, now and then NaN."""
+    base = draw(st.integers(-16, 16))
+    return [float(base + draw(noise)) if draw(nan_or) else NAN
+            for _ in range(draw(st.integers(1, 5)))]
+
+
+@st.composite
+def populations(draw):
+    games = [f"g{i}" for i in range(draw(st.integers(1, 3)))]
+    actors = [f"a{i}" for i in range(draw(st.integers(1, 8)))]
+    scores = {a: {g: draw(trials()) for g in games if draw(nan_or)} for a in actors}
+    parents, previous = {}, {}
+    for i, a in enumerate(actors):
+        kind = draw(st.sampled_from(["none", "alive", "alive", "gone", "gone"]))
+        if kind == "alive" and i > 0:
+            parents[a] = actors[draw(st.integers(0, i - 1))]
+        elif kind == "gone":
+            parents[a] = f"p{i}"
+            previous[f"p{i}"] = {g: float(draw(st.integers(-20, 20)))
+                                 for g in games if draw(st.booleans())}
+    return scores, parents, previous, games
+
+
+def affine(scores, previous, game, a, b):
+    s = {act: {g: [a * x + b for x in xs] if g == game else list(xs) for g, xs in row.items()}
+         for act, row in scores.items()}
+    p = {par: {g: a * v + b if g == game else v for g, v in row.items()}
+         for par, row in previous.items()}
+    return s, p
+
+
+@PROPS
+@given(populations(), st.data())
+def test_rules_are_invariant_to_a_positive_affine_change_of_one_game(pop, data):
+    scores, parents, previous, games = pop
+    game = data.draw(st.sampled_from(games))
+    a, b = data.draw(scale), data.draw(offset)
+    s2, p2 = affine(scores, previous, game, a, b)
+    before = all_rules(cells(scores), scores, parents, previous)
+    after = all_rules(cells(s2), s2, parents, p2)
+    for rule in rules.RULES:
+        for g in before[rule]:
+            if rule == "variance" and g == game:
+                assert close(after[rule][g], a * a * before[rule][g]), (rule, g)
+            else:
+                assert close(after[rule][g], before[rule][g]), (rule, g)
+
+
+@PROPS
+@given(populations(), st.lists(st.tuples(scale, offset), min_size=3, max_size=3))
+def test_actor_fitness_is_invariant_to_per_game_affine_changes(pop, maps):
+    scores, parents, previous, games = pop
+    s2 = scores
+    for g, (a, b) in zip(games, maps):
+        s2, _ = affine(s2, {}, g, a, b)
+    assert actor_fitness(cells(s2)) == actor_fitness(cells(scores))
+
+
+@PROPS
+@given(populations(), st.data())
+def test_nan_scores_are_ignored_everywhere(pop, data):
+    scores, parents, previous, games = pop
+    padded = {a: {g: data.draw(st.permutations(list(xs) + [NAN] * data.draw(st.integers(0, 3))))
+                  for g, xs in row.items()} for a, row in scores.items()}
+    F, F2 = cells(scores), cells(padded)
+    assert F == F2
+    assert actor_fitness(F2) == actor_fitness(F)
+    assert all_rules(F2, padded, parents, previous).keys() == all_rules(F, scores, parents,
+                                                                        previous).keys()
+    for rule, got in all_rules(F2, padded, parents, previous).items():
+        want = all_rules(F, scores, parents, previous)[rule]
+        assert got.keys() == want.keys()
+        assert all(close(got[g], want[g]) for g in got), rule
+
+
+@PROPS
+@given(populations())
+def test_rule_ranges(pop):
+    scores, parents, previous, games = pop
+    got = all_rules(cells(scores), scores, parents, previous)
+    bounds = {"variance": (0, math.inf), "normalised": (0, 1), "rechenberg": (0, 1),
+              "entropy": (0, math.log2(rules.ENTROPY_BINS)), "random": (0, 1)}
+    for rule, (lo, hi) in bounds.items():
+        assert all(math.isnan(v) or lo <= v <= hi for v in got[rule].values()), rule
+    assert not any(math.isnan(v) for v in got["random"].values())
+
+
+# --- variance ---------------------------------------------------------------------------------
+
+def test_variance_by_hand():
+    F = cells({"a": {"g": [1.0, 3.0], "h": [4.0]}, "b": {"g": [4.0]}, "c": {"g": [6.0, NAN]}})
+    got = game_fitness("variance", F, {}, {}, {})
+    assert got["g"] == pytest.approx(((2 - 4) ** 2 + 0 + (6 - 4) ** 2) / 3)   # ddof 0
+    assert math.isnan(got["h"])                                            # one actor
+    assert game_fitness("variance", F, {}, {}, {})["g"] == np.var([2.0, 4.0, 6.0])
+
+
+def test_variance_scales_with_the_square_of_the_units():
+    F = cells({"a": {"g": [1.0]}, "b": {"g": [2.0]}})
+    F1000 = cells({"a": {"g": [1000.0]}, "b": {"g": [2000.0]}})
+    assert game_fitness("variance", F1000, {}, {}, {})["g"] == \
+        1e6 * game_fitness("variance", F, {}, {}, {})["g"]
+    assert game_fitness("normalised", F1000, {}, {}, {}) == game_fitness("normalised", F, {}, {}, {})
+
+
+def test_games_listed_are_those_of_the_cells_and_the_scores():
+    scores = {"a": {"g": [1.0], "never": [NAN]}, "b": {"g": [2.0]}}
+    for rule in rules.RULES:
+        got = game_fitness(rule, cells(scores), scores, {}, {}, np.random.default_rng(1))
+        assert sorted(got) == ["g", "never"], rule
+        if rule != "random":
+            assert math.isnan(got["never"]), rule
+
+
+# --- normalised -------------------------------------------------------------------------------
+
+def test_normalised_by_hand_with_a_single_trial_actor():
+    F = cells({"a": {"g": [1.0, 2.0, 3.0]}, "b": {"g": [4.0, 5.0]}, "c": {"g": [7.0]}})
+    s2 = np.var([2.0, 4.5, 7.0], ddof=1)                     # 6.25
+    e_a, e_b = 1.0 / 3.0, 0.5 / 2                            # sem^2 = within variance / n
+    pooled = (2 * 1.0 + 1 * 0.5) / (2 + 1)                   # within variances 1 and 0.5
+    want = 1 - np.mean([e_a, e_b, pooled / 1]) / s2
+    assert game_fitness("normalised", F, {}, {}, {})["g"] == pytest.approx(want)
+    assert want == pytest.approx(0.924444444)
+
+
+def test_normalised_edge_cases():
+    def f(scores):
+        return game_fitness("normalised", cells(scores), scores, {}, {})["g"]
+    assert math.isnan(f({"a": {"g": [1.0, 2.0]}}))                          # one actor
+    assert math.isnan(f({"a": {"g": [1.0]}, "b": {"g": [5.0]}}))           # noise unknown
+    assert f({"a": {"g": [1.0, 3.0]}, "b": {"g": [2.0, 2.0]}}) == 0.0      # equal means
+    assert f({"a": {"g": [2.0, 2.0]}, "b": {"g": [2.0, 2.0]}}) == 0.0      # no variance at all
+    assert f({"a": {"g": [1.0, 1.0]}, "b": {"g": [3.0, 3.0]}}) == 1.0      # no trial noise
+    assert f({"a": {"g": [0.0, 10.0]}, "b": {"g": [1.0, 9.0]}, "c": {"g": [0.0, 11.0]}}) == 0.0
+    # a single-trial actor is judged with the pooled within-actor variance of the others
+    assert f({"a": {"g": [1.0, 1.0]}, "b": {"g": [3.0, 3.0]}, "c": {"g": [2.0]}}) == 1.0
+
+
+def test_normalised_grows_with_separation_and_with_trials():
+    def f(d, n):
+        scores = {"a": {"g": [0.0, 1.0] * n}, "b": {"g": [d, d + 1.0] * n}}
+        return game_fitness("normalised", cells(scores), scores, {}, {})["g"]
+    assert f(0.5, 2) < f(1.0, 2) < f(3.0, 2)
+    assert f(1.0, 2) < f(1.0, 8)
+
+
+# --- rechenberg -------------------------------------------------------------------------------
+
+def test_rechenberg_with_parents_present_and_absent():
+    scores = {"p": {"g": [5.0], "h": [0.0]},
+              "c1": {"g": [6.0], "h": [1.0]},     # g: better than p (5); h: better than p (0)
+              "c2": {"g": [5.0], "h": [-1.0]},    # g: a tie is not better; h: worse
+              "c3": {"g": [1.0]},                  # parent gone: previous says g 0 -> better
+              "c4": {"g": [9.0]},                  # parent gone and unknown on g: not counted
+              "q": {"g": [100.0]}}                 # not an offspring: not counted
+    parents = {"c1": "p", "c2": "p", "c3": "old", "c4": "older"}
+    previous = {"old": {"g": 0.0, "h": 50.0}, "older": {"h": 1.0}, "p": {"g": -100.0}}
+    got = game_fitness("rechenberg", cells(scores), scores, parents, previous)
+    assert got["g"] == pytest.approx(2 / 3)      # c1, c3 better; c2 not; c4 not counted
+    assert got["h"] == 0.5                        # c1 better, c2 worse (p's own cell wins)
+
+
+def test_rechenberg_parent_alive_but_not_on_the_game_uses_previous():
+    scores = {"p": {"h": [1.0]}, "c": {"g": [2.0]}}
+    F = cells(scores)
+    assert game_fitness("rechenberg", F, scores, {"c": "p"}, {"p": {"g": 3.0}})["g"] == 0.0
+    assert game_fitness("rechenberg", F, scores, {"c": "p"}, {"p": {"g": 1.0}})["g"] == 1.0
+    assert math.isnan(game_fitness("rechenberg", F, scores, {"c": "p"}, {})["g"])
+
+
+def test_rechenberg_without_offspring_is_nan():
+    scores = {"a": {"g": [1.0]}, "b": {"g": [2.0]}}
+    assert math.isnan(game_fitness("rechenberg", cells(scores), scores, {}, {})["g"])
+    # an offspring that has no cell on the game is not one of its offspring
+    assert math.isnan(game_fitness("rechenberg", cells(scores), scores, {"x": "a"}, {})["g"])
+
+
+# --- entropy ----------------------------------------------------------------------------------
+
+def test_entropy_by_hand():
+    # range from all actors: [0, 10], 10 bins of width 1; offspring at 0.5, 0.7, 3.2, 9.9
+    scores = {"lo": {"g": [0.0]}, "hi": {"g": [10.0]},
+              "k1": {"g": [0.5]}, "k2": {"g": [0.7]}, "k3": {"g": [3.2]}, "k4": {"g": [9.9]}}
+    parents = {k: "lo" for k in ("k1", "k2", "k3", "k4")}
+    got = game_fitness("entropy", cells(scores), scores, parents, {})["g"]
+    p = np.array([2, 1, 1]) / 4
+    assert got == pytest.approx(float(-(p * np.log2(p)).sum()))    # 1.5 bits
+
+
+def test_entropy_edges_and_degenerate_ranges():
+    e = rules.binned_entropy
+    assert e([0.0, 10.0], 0.0, 10.0) == 1.0                 # the maximum goes in the last bin
+    assert e([1.0, 1.0], 0.0, 10.0) == 0.0                  # same bin
+    assert e([1.0, 0.999], 0.0, 10.0) == 1.0                # an edge splits them
+    assert e([1.0, 1.0 - 1e-9], 0.0, 10.0) == 0.0           # within the edge tolerance: goes up
+    assert e([3.0, 3.0, 3.0], 3.0, 3.0) == 0.0              # a point range
+    assert e(list(np.arange(10) + 0.5), 0.0, 10.0) == pytest.approx(math.log2(10))
+    assert math.isnan(e([], 0.0, 1.0))
+    scores = {"a": {"g": [1.0]}, "b": {"g": [2.0]}}
+    assert math.isnan(game_fitness("entropy", cells(scores), scores, {}, {})["g"])
+    assert game_fitness("entropy", cells(scores), scores, {"b": "a"}, {})["g"] == 0.0
+
+
+def test_entropy_is_binned_on_the_range_of_all_actors():
+    # the same offspring are one bin apart on a wide range, spread apart on a narrow one
+    kids = {"k1": {"g": [1.0]}, "k2": {"g": [1.05]}}
+    parents = {"k1": "x", "k2": "x"}
+    wide = {**kids, "far": {"g": [100.0]}}
+    assert game_fitness("entropy", cells(wide), wide, parents, {})["g"] == 0.0
+    assert game_fitness("entropy", cells(kids), kids, parents, {})["g"] == 1.0
+
+
+# --- random and unknown rules -----------------------------------------------------------------
+
+def test_random_rule_is_a_seeded_draw_per_game():
+    scores = {"a": {"g": [1.0], "h": [2.0]}, "b": {"k": [3.0]}}
+    F = cells(scores)
+
+    def draw(seed, s=scores):
+        return game_fitness("random", F, s, {}, {}, np.random.default_rng(seed))
+    assert draw(7) == draw(7)
+    assert draw(7) != draw(8)
+    assert draw(7) == dict(zip(["g", "h", "k"], np.random.default_rng(7).random(3).tolist()))
+    reordered = {"b": {"k": [3.0]}, "a": {"h": [2.0], "g": [1.0]}}
+    assert draw(7, reordered) == draw(7)
+    with pytest.raises(ValueError, match="rng"):
+        game_fitness("random", F, scores, {}, {})
+
+
+def test_unknown_rule_is_refused():
+    with pytest.raises(ValueError, match="unknown game fitness rule 'fisher'.*variance"):
+        game_fitness("fisher", {}, {}, {}, {})
+
+
+def test_empty_population():
+    assert cells({}) == {}
+    assert actor_fitness({}) == {}
+    for rule in rules.RULES:
+        assert game_fitness(rule, {}, {}, {}, {}, np.random.default_rng(0)) == {}
