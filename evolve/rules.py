@@ -62,7 +62,13 @@ does not appear, and the caller treats it as unassessed (NaN).
   of a bin width (a score on an edge goes up), so that rounding in ``a * x + b`` cannot move a
   score across an edge. NaN when no offspring has a cell on g.
 - ``random``: a uniform draw in [0, 1) from ``rng`` per game (in sorted game order): the null
-  control for experiments on the other rules.
+  control for experiments on the other rules. The other rules never draw from ``rng``.
+
+**Numbers.** Results are plain Python floats (the store writes them to SQLite and JSON) and do
+not depend on the order of actors, games or trials. Sums and squares are taken on values scaled
+by a power of two (exact), so a game that scores 1e300 gets finite means and standard errors
+and every rule but ``variance`` (whose true value may exceed the largest float: inf) the same
+result as at 1.
 """
 from __future__ import annotations
 
@@ -94,6 +100,22 @@ class Cell:
     stable: bool
 
 
+def _exponent(values: Sequence[float]) -> int:
+    """k such that the finite values / 2**k lie in (-1, 1) (0 if all are 0 or none is finite).
+    Scaling by a power of two is exact: the scaled values round as the raw ones would, and their
+    sums and squares cannot overflow (a game scoring 1e300 gets a finite sem and variance)."""
+    top = max((abs(v) for v in values if math.isfinite(v)), default=0.0)
+    return math.frexp(top)[1] if top > 0 else 0
+
+
+def _ldexp(x: float, k: int) -> float:
+    """x * 2**k, inf on overflow (a variance beyond the largest float)."""
+    try:
+        return math.ldexp(x, k)
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
 def cells(scores: Scores, n_min: int = 3, rel_sem: float = 0.1) -> dict[str, dict[str, Cell]]:
     """Actor -> game -> :class:`Cell` from per-trial scores (non-finite scores left out; a game
     without a finite score has no cell; every actor of ``scores`` has a row)."""
@@ -103,23 +125,25 @@ def cells(scores: Scores, n_min: int = 3, rel_sem: float = 0.1) -> dict[str, dic
     for actor, games in scores.items():
         row: dict[str, Cell] = {}
         for game, values in games.items():
-            xs = sorted(float(v) for v in values if math.isfinite(float(v)))
+            xs = sorted(x for x in map(float, values) if math.isfinite(x))
             if not xs:
                 continue
-            a = np.asarray(xs, dtype=float)
-            sem = float(a.std(ddof=1) / math.sqrt(len(a))) if len(a) > 1 else math.nan
-            row[game] = Cell(float(a.mean()), sem, len(a),
-                             stably_approximated(xs, n_min=n_min, rel_sem=rel_sem,
+            k = _exponent(xs)                                   # see _exponent
+            u = np.ldexp(np.asarray(xs, dtype=float), -k)
+            sem = _ldexp(float(u.std(ddof=1) / math.sqrt(len(u))), k) if len(u) > 1 else math.nan
+            row[game] = Cell(math.ldexp(float(u.mean()), k), sem, len(u),
+                             stably_approximated(u.tolist(), n_min=n_min, rel_sem=rel_sem,
                                                  n_max=sys.maxsize))
         out[actor] = row
     return out
 
 
 def _by_game(F: Table) -> dict[str, dict[str, Cell]]:
-    """Game -> actor -> cell, for the cells with a finite mean and n >= 1."""
+    """Game -> actor -> cell, for the cells with a finite mean and n >= 1 (actors sorted by
+    name, so that no result depends on the order of ``F``)."""
     out: dict[str, dict[str, Cell]] = {}
-    for actor, row in F.items():
-        for game, c in row.items():
+    for actor in sorted(F):
+        for game, c in F[actor].items():
             if c.n >= 1 and math.isfinite(c.mean):
                 out.setdefault(game, {})[actor] = c
     return out
@@ -146,21 +170,26 @@ def actor_fitness(F: Table) -> dict[str, float]:
 def _variance(row: Mapping[str, Cell]) -> float:
     if len(row) < 2:
         return math.nan
-    return float(np.var([c.mean for c in row.values()]))
+    means = [c.mean for c in row.values()]
+    k = _exponent(means)
+    return _ldexp(float(np.var(np.ldexp(means, -k))), 2 * k)
 
 
 def _normalised(row: Mapping[str, Cell]) -> float:
     if len(row) < 2:
         return math.nan
-    many = [c for c in row.values() if c.n >= 2 and math.isfinite(c.sem)]
-    if not many:
+    cs = list(row.values())
+    has = [c.n >= 2 and math.isfinite(c.sem) for c in cs]         # a within-actor variance
+    if not any(has):
         return math.nan
-    s2 = float(np.var([c.mean for c in row.values()], ddof=1))
+    k = _exponent([c.mean for c in cs] + [c.sem for c, h in zip(cs, has) if h])  # see _exponent
+    s2 = float(np.var([math.ldexp(c.mean, -k) for c in cs], ddof=1))
     if s2 <= 0.0:
         return 0.0
-    pooled = sum((c.n - 1) * c.n * c.sem ** 2 for c in many) / sum(c.n - 1 for c in many)
-    noise = [c.sem ** 2 if c.n >= 2 and math.isfinite(c.sem) else pooled / c.n
-             for c in row.values()]
+    e = [math.ldexp(c.sem, -k) ** 2 if h else math.nan for c, h in zip(cs, has)]
+    pooled = (sum((c.n - 1) * c.n * ei for c, ei, h in zip(cs, e, has) if h)
+              / sum(c.n - 1 for c, h in zip(cs, has) if h))
+    noise = [ei if h else pooled / c.n for c, ei, h in zip(cs, e, has)]
     return float(min(1.0, max(0.0, 1.0 - float(np.mean(noise)) / s2)))
 
 
@@ -192,6 +221,8 @@ def binned_entropy(values: Sequence[float], lo: float, hi: float,
         return math.nan
     if not hi > lo:
         return 0.0
+    k = _exponent([lo, hi])                                     # see _exponent
+    lo, hi, v = math.ldexp(lo, -k), math.ldexp(hi, -k), np.ldexp(v, -k)
     t = (v - lo) / (hi - lo) * bins
     near = np.round(t)
     t = np.where(np.abs(t - near) <= _EDGE_TOLERANCE, near, t)

@@ -2,8 +2,10 @@
 definition worked by hand, and the invariances that make them fair across games."""
 from __future__ import annotations
 
+import json
 import math
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -176,7 +178,7 @@ def test_nan_scores_are_ignored_everywhere(pop, data):
     padded = {a: {g: data.draw(st.permutations(list(xs) + [NAN] * data.draw(st.integers(0, 3))))
                   for g, xs in row.items()} for a, row in scores.items()}
     F, F2 = cells(scores), cells(padded)
-    assert F == F2
+    assert repr(F) == repr(F2)                    # repr: a NaN sem equals a NaN sem
     assert actor_fitness(F2) == actor_fitness(F)
     assert all_rules(F2, padded, parents, previous).keys() == all_rules(F, scores, parents,
                                                                         previous).keys()
@@ -213,7 +215,8 @@ def test_variance_scales_with_the_square_of_the_units():
     F1000 = cells({"a": {"g": [1000.0]}, "b": {"g": [2000.0]}})
     assert game_fitness("variance", F1000, {}, {}, {})["g"] == \
         1e6 * game_fitness("variance", F, {}, {}, {})["g"]
-    assert game_fitness("normalised", F1000, {}, {}, {}) == game_fitness("normalised", F, {}, {}, {})
+    assert game_fitness("normalised", F1000, {}, {}, {}) == \
+        game_fitness("normalised", F, {}, {}, {})
 
 
 def test_games_listed_are_those_of_the_cells_and_the_scores():
@@ -351,3 +354,121 @@ def test_empty_population():
     assert actor_fitness({}) == {}
     for rule in rules.RULES:
         assert game_fitness(rule, {}, {}, {}, {}, np.random.default_rng(0)) == {}
+
+
+# --- edge cases -------------------------------------------------------------------------------
+
+def test_huge_scores_do_not_overflow():
+    scores = {"a": {"g": [1e300, -1e300, 5e299]}, "b": {"g": [3e307, 2e307]}, "c": {"g": [-1e308]}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")              # no overflow in a sum or a square
+        F = cells(scores)
+        got = all_rules(F, scores, {"b": "a", "c": "a"}, {})
+    assert all(math.isfinite(c.mean) and not math.isinf(c.sem) for row in F.values()
+               for c in row.values())
+    assert got["variance"]["g"] == math.inf         # the true variance is beyond the floats
+    assert 0.99 < got["normalised"]["g"] < 1.0
+    assert got["entropy"]["g"] == 1.0 and got["rechenberg"]["g"] == 0.5
+
+
+@PROPS
+@given(populations(), st.integers(-1000, 1000))
+def test_a_power_of_two_scale_changes_nothing_but_the_variance_exactly(pop, e):
+    # scaling by 2**e is exact in floating point: every rule must give bit-identical results,
+    # the variance exactly 4**e times as much (also at 1e300, where a naive sum overflows)
+    scores, parents, previous, games = pop
+    s2, p2 = scores, previous
+    for g in games:
+        s2, p2 = affine(s2, p2, g, 2.0 ** e, 0.0)
+    F, F2 = cells(scores), cells(s2)
+    for a in F:
+        for g, c in F[a].items():
+            assert F2[a][g] == Cell(math.ldexp(c.mean, e), F2[a][g].sem, c.n, c.stable)
+            assert repr(F2[a][g].sem) == repr(rules._ldexp(c.sem, e) if c.n > 1 else NAN)
+    assert actor_fitness(F2) == actor_fitness(F)
+    before, after = all_rules(F, scores, parents, previous), all_rules(F2, s2, parents, p2)
+    for rule in rules.RULES:
+        want = {g: rules._ldexp(v, 2 * e) for g, v in before[rule].items()} \
+            if rule == "variance" else before[rule]
+        assert repr(after[rule]) == repr(want), rule
+
+
+def test_results_are_plain_python_numbers():
+    # the store writes them to SQLite and JSON: no numpy scalars (np.bool_ is not JSON)
+    scores = {"a": {"g": np.array([1.0, 2.0, 2.5])}, "b": {"g": (3, 4, 5)}}
+    F = cells(scores)
+    for row in F.values():
+        for c in row.values():
+            assert (type(c.mean), type(c.sem), type(c.n), type(c.stable)) == \
+                (float, float, int, bool)
+    assert all(type(v) is float for v in actor_fitness(F).values())
+    for rule, got in all_rules(F, scores, {"b": "a"}, {}).items():
+        assert all(type(v) is float for v in got.values()), rule
+    json.dumps(all_rules(F, scores, {"b": "a"}, {}))
+
+
+def test_scores_may_be_lists_tuples_arrays_or_ints():
+    want = repr(cells({"a": {"g": [1.0, 2.0, 4.0]}}))
+    assert repr(cells({"a": {"g": (1, 2, 4)}})) == want
+    assert repr(cells({"a": {"g": np.array([4.0, 1.0, 2.0])}})) == want
+
+
+def test_results_do_not_depend_on_the_order_of_actors_or_trials():
+    scores = {"a": {"g": [0.1, 0.7, 0.2]}, "b": {"g": [0.3, 0.35]}, "c": {"g": [0.9, 0.1, 0.3]},
+              "d": {"g": [0.25]}}
+    back = {a: {g: list(reversed(xs)) for g, xs in scores[a].items()} for a in reversed(scores)}
+    parents = {"b": "a", "d": "c"}
+    assert repr(cells(back)) == repr(dict(sorted(cells(scores).items(), reverse=True)))
+    assert actor_fitness(cells(back)) == actor_fitness(cells(scores))
+    assert repr(all_rules(cells(back), back, parents, {})) == \
+        repr(all_rules(cells(scores), scores, parents, {}))
+
+
+def test_unknown_previous_values_are_not_counted():
+    scores = {"c1": {"g": [1.0]}, "c2": {"g": [1.0]}, "c3": {"g": [1.0]}, "c4": {"g": [1.0]}}
+    parents = {"c1": "p1", "c2": "p2", "c3": "p3", "c4": "p4"}
+    previous = {"p1": {"g": NAN}, "p2": {"g": None}, "p3": {"g": math.inf}, "p4": {"g": 0.0}}
+    assert game_fitness("rechenberg", cells(scores), scores, parents, previous)["g"] == 1.0
+    del previous["p4"]
+    assert math.isnan(game_fitness("rechenberg", cells(scores), scores, parents, previous)["g"])
+
+
+def test_an_offspring_of_an_offspring_is_compared_with_its_parent_now():
+    scores = {"p": {"g": [1.0]}, "c": {"g": [2.0]}, "cc": {"g": [1.5]}}
+    got = game_fitness("rechenberg", cells(scores), scores, {"c": "p", "cc": "c"}, {})
+    assert got["g"] == 0.5                          # c beats p; cc does not beat c
+
+
+def test_hand_built_cells_without_scores_are_ignored():
+    F = {"a": {"g": Cell(NAN, NAN, 0, False)}, "b": {"g": Cell(1.0, 0.1, 3, True)},
+         "c": {"g": Cell(2.0, 0.1, 3, True), "h": Cell(math.inf, NAN, 1, False)}}
+    assert actor_fitness(F) == {"a": 0.0, "b": -0.5, "c": 0.5}
+    got = all_rules(F, {}, {"a": "b"}, {})
+    assert got["variance"] == {"g": 0.25}           # "h" has no usable cell: not listed
+    assert math.isnan(got["rechenberg"]["g"]) and math.isnan(got["entropy"]["g"])
+
+
+def test_games_with_one_actor():
+    scores = {"kid": {"g": [3.0, 3.5]}}
+    got = all_rules(cells(scores), scores, {"kid": "old"}, {"old": {"g": 1.0}})
+    assert math.isnan(got["variance"]["g"]) and math.isnan(got["normalised"]["g"])
+    assert got["rechenberg"]["g"] == 1.0                        # against its parent's record
+    assert got["entropy"]["g"] == 0.0 and math.copysign(1.0, got["entropy"]["g"]) == 1.0
+    assert actor_fitness(cells(scores)) == {"kid": 0.0}
+
+
+def test_deterministic_rules_leave_the_generator_alone():
+    scores = {"a": {"g": [1.0, 2.0]}, "b": {"g": [2.0, 4.0]}}
+    for rule in rules.RULES[:-1]:
+        rng = np.random.default_rng(5)
+        game_fitness(rule, cells(scores), scores, {"b": "a"}, {}, rng)
+        assert rng.random() == np.random.default_rng(5).random(), rule
+
+
+def test_stability_is_relative_to_the_mean_as_in_the_runtime():
+    # the runtime's test (sem <= rel_sem * |mean|) is not shift-invariant: the same noise is
+    # never stable around 0 and stable around 100; a game centred on 0 spends the budget
+    noisy = [-1.0, 1.0, -0.5, 0.5] * 10
+    assert not cells({"a": {"g": noisy}})["a"]["g"].stable
+    assert cells({"a": {"g": [x + 100.0 for x in noisy]}})["a"]["g"].stable
+    assert cells({"a": {"g": [0.0, 0.0, 0.0]}})["a"]["g"].stable     # sem 0 <= 0
