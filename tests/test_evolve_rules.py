@@ -472,3 +472,40 @@ def test_stability_is_relative_to_the_mean_as_in_the_runtime():
     assert not cells({"a": {"g": noisy}})["a"]["g"].stable
     assert cells({"a": {"g": [x + 100.0 for x in noisy]}})["a"]["g"].stable
     assert cells({"a": {"g": [0.0, 0.0, 0.0]}})["a"]["g"].stable     # sem 0 <= 0
+
+
+@PROPS
+@given(st.integers(2, 6), st.integers(2, 5), st.data())
+def test_normalised_is_the_anova_reliability_when_trials_are_balanced(m, n, data):
+    # equal trial counts: R_g = 1 - MSW / MSB (one-way ANOVA, the reliability ICC(1, n) of the
+    # actor means), computed here from the raw scores, independently of the cells
+    x = np.array([[data.draw(st.integers(-16, 16)) + data.draw(noise) for _ in range(n)]
+                  for _ in range(m)], dtype=float)
+    scores = {f"a{i}": {"g": row.tolist()} for i, row in enumerate(x)}
+    msb = n * ((x.mean(axis=1) - x.mean()) ** 2).sum() / (m - 1)
+    msw = ((x - x.mean(axis=1, keepdims=True)) ** 2).sum() / (m * (n - 1))
+    want = 0.0 if msb == 0 else min(1.0, max(0.0, 1.0 - msw / msb))
+    assert close(game_fitness("normalised", cells(scores), scores, {}, {})["g"], want)
+
+
+@PROPS
+@given(populations())
+def test_actor_fitness_sums_to_zero_and_is_bounded(pop):
+    scores, parents, previous, games = pop
+    F = cells(scores)
+    f = actor_fitness(F)
+    assert abs(sum(f.values())) < 1e-9                       # each game's ranks are centred
+    assert all(abs(f[a]) <= 0.5 * len(F[a]) for a in f)
+
+
+@PROPS
+@given(populations(), st.data())
+def test_doing_better_on_a_game_never_lowers_actor_fitness(pop, data):
+    scores, parents, previous, games = pop
+    cand = [(a, g) for a, row in scores.items() for g in row]
+    if not cand:
+        return
+    a, g = data.draw(st.sampled_from(cand))
+    better = {b: {h: [x + data.draw(st.integers(1, 50)) if (b, h) == (a, g) else x for x in xs]
+                  for h, xs in row.items()} for b, row in scores.items()}
+    assert actor_fitness(cells(better))[a] >= actor_fitness(cells(scores))[a]
