@@ -33,6 +33,9 @@ META_KEYS: dict[str, tuple[type, ...]] = {
     "id": (str,), "parents": (tuple,), "generation": (int,), "op": (str,), "change": (str,),
     "fitness": (dict,), "seed": (int,), "made_by": (str,), "note": (str,), "source": (str,),
     "registers": (dict,), "trials": (int,),
+    # what the dumps of a run add (molc.evolve.dumps): fitness in the population, LTM, best
+    "n": (dict,), "actor_fitness": (float, int), "game_fitness": (float, int),
+    "penalty": (float, int), "ltm": (int,), "best_on": (tuple,),
 }
 #: diagnostics of one code shown per file; the last says how many more there are (a generated
 #: file can repeat one mistake tens of thousands of times, and each costs a did-you-mean)
