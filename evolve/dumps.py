@@ -32,11 +32,14 @@ from molc.dsl.printer import print_module
 from .store import RunStore
 
 
-def write_dumps(store: RunStore, directory: Path) -> list[Path]:
+def write_dumps(store: RunStore, directory: Path,
+                parsed: dict[str, n.Molecule] | None = None) -> list[Path]:
     """Write the dumps of ``store`` into ``directory``: the population file of every recorded
     generation that has none yet and of the last one, ``ltm.mol`` and ``best.mol``. Returns
-    the paths written, in that order."""
+    the paths written, in that order. ``parsed``: a cache (molecule text -> parsed molecule)
+    a caller may keep from one generation to the next, since parsing is most of the cost."""
     directory = Path(directory)
+    parsed = {} if parsed is None else parsed
     written: list[Path] = []
     last = store.last_generation()
     if last is not None:
@@ -45,29 +48,31 @@ def write_dumps(store: RunStore, directory: Path) -> list[Path]:
         for g in range(last + 1):
             path = pop / f"gen-{g:04d}.mol"
             if g == last or not path.exists():
-                _write(path, population_text(store, g))
+                _write(path, population_text(store, g, parsed))
                 written.append(path)
-    for name, text in (("ltm.mol", ltm_text(store)), ("best.mol", best_text(store))):
+    for name, text in (("ltm.mol", ltm_text(store, parsed)),
+                       ("best.mol", best_text(store, parsed))):
         _write(directory / name, text)
         written.append(directory / name)
     return written
 
 
-def population_text(store: RunStore, generation: int) -> str:
+def population_text(store: RunStore, generation: int,
+                    parsed: dict[str, n.Molecule] | None = None) -> str:
     """The canonical text of the population assessed in ``generation``, with its meta."""
     actors, games, ltm = store.members(generation)
     measured = _measured(store, generation)
-    mols = [_molecule(store, i, measured.get(i, {}), ltm=i in ltm, generation=generation)
+    mols = [_molecule(store, i, measured.get(i, {}), i in ltm, generation, parsed)
             for i in actors + games + ltm]
     return _module_text(mols)
 
 
-def ltm_text(store: RunStore) -> str:
+def ltm_text(store: RunStore, parsed: dict[str, n.Molecule] | None = None) -> str:
     """The canonical text of the long-term memory after the last generation."""
-    return _module_text([_molecule(store, i, {}, ltm=True) for i in store.alive()[2]])
+    return _module_text([_molecule(store, i, {}, True, None, parsed) for i in store.alive()[2]])
 
 
-def best_text(store: RunStore) -> str:
+def best_text(store: RunStore, parsed: dict[str, n.Molecule] | None = None) -> str:
     """The best actor per game of the last generation, then those games (empty before the
     first generation)."""
     last = store.last_generation()
@@ -85,11 +90,12 @@ def best_text(store: RunStore) -> str:
         if game in best:
             winners.setdefault(best[game][1], []).append(store.molecule(game)["name"])
     measured = _measured(store, last)
-    mols = [_molecule(store, a, {**measured.get(a, {}), "best_on": on}, False, last)
+    mols = [_molecule(store, a, {**measured.get(a, {}), "best_on": on}, False, last, parsed)
             for a, on in winners.items()]
-    mols += [_molecule(store, g, measured.get(g, {}), False, last) for g in games if g in best]
+    mols += [_molecule(store, g, measured.get(g, {}), False, last, parsed)
+             for g in games if g in best]
     actors, games, ltm = store.members(last)
-    rest = [_molecule(store, i, measured.get(i, {}), i in ltm, last)
+    rest = [_molecule(store, i, measured.get(i, {}), i in ltm, last, parsed)
             for i in actors + games + ltm if i not in winners and i not in best]
     return _module_text(mols + _writers(mols, rest))
 
@@ -145,14 +151,19 @@ def _measured(store: RunStore, generation: int) -> dict[str, dict[str, Any]]:
 
 
 def _molecule(store: RunStore, id: str, measured: dict[str, Any], ltm: bool,
-              generation: int | None = None) -> n.Molecule:
+              generation: int | None, parsed: dict[str, n.Molecule] | None) -> n.Molecule:
     """The stored molecule ``id`` (its text as assessed in ``generation``; None: the latest)
     with its lineage and ``measured`` as meta."""
     row = store.molecule(id)
-    parsed = parse(store.text(id, generation), f"<store:{id}>").molecules
-    if len(parsed) != 1:
-        raise ValueError(f"stored text of {id} holds {len(parsed)} molecules, not 1")
-    mol = n.strip_spans(parsed[0])
+    text = store.text(id, generation)
+    mol = None if parsed is None else parsed.get(text)
+    if mol is None:
+        found = parse(text, f"<store:{id}>").molecules
+        if len(found) != 1:
+            raise ValueError(f"stored text of {id} holds {len(found)} molecules, not 1")
+        mol = found[0]
+        if parsed is not None:
+            parsed[text] = mol
     if ltm and "frozen" not in mol.tags:
         mol = n.replace(mol, tags=mol.tags + ("frozen",))
     meta: dict[str, Any] = {"id": id, "parents": list(row["parents"]),

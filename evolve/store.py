@@ -7,7 +7,8 @@ whole history of a run is queryable without loading it. Dumps and plots are deri
 
 The file is ``DIR/run.sqlite``. ``PRAGMA user_version`` holds :data:`SCHEMA_VERSION`; foreign
 keys are on; ``synchronous=FULL`` (one fsync per generation costs nothing next to a generation).
-An open store holds an exclusive ``flock`` on the file, so two processes never write one run.
+A writer holds an exclusive ``flock`` on the file while open, so two processes never write one
+run; readers (``readonly``: ``molc report`` during a run) need no lock.
 
 Schema (version 1). Generations are numbered from 0; "at the end of generation g" is when
 selection, LTM transfer and variation act on what g assessed; offspring made then are born in
@@ -167,6 +168,7 @@ CREATE TABLE states (
     state BLOB NOT NULL
 );
 CREATE INDEX molecules_alive ON molecules (removed, ltm_at);
+CREATE INDEX molecules_born ON molecules (born);
 CREATE INDEX cells_game ON cells (generation, game);
 """
 
@@ -224,8 +226,21 @@ class Generation:
 
 
 def canonical_json(value: Any) -> str:
-    """The one JSON text of ``value``: keys sorted, no spaces, floats by ``repr`` (exact)."""
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    """The one JSON text of ``value``: keys sorted, no spaces, floats by ``repr`` (exact),
+    NumPy numbers and arrays as Python ones."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+                      default=_plain)
+
+
+def _plain(value: Any) -> Any:
+    if hasattr(value, "tolist"):  # a NumPy scalar or array
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON data")
+
+
+def _opt(value: Any, kind: type) -> Any:
+    """``value`` as a plain ``kind`` for SQLite (which cannot bind NumPy numbers), None kept."""
+    return None if value is None else kind(value)
 
 
 def _real(x: float | None) -> float | None:
@@ -269,15 +284,18 @@ def _differences(stored: Any, given: Any, path: str = "") -> list[str]:
     return []
 
 
-def _lock(path: Path) -> int:
-    """An exclusive flock on ``path`` (independent of SQLite's own locks), or StoreError."""
+def _lock(path: Path, readonly: bool) -> tuple[int, bool]:
+    """An fd holding an exclusive flock on ``path`` (independent of SQLite's own locks) and
+    True; a reader may go on without it (False) while a writer holds it; StoreError else."""
     fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
+        if readonly:
+            return fd, False
         os.close(fd)
         raise StoreError(f"{path.parent}: the run store is in use by another molc process")
-    return fd
+    return fd, True
 
 
 def _connect(path: Path) -> sqlite3.Connection:
@@ -291,10 +309,13 @@ class RunStore:
     """An open run store. Make one with :meth:`create` or :meth:`open`; :meth:`close` it (or
     use it as a context manager)."""
 
-    def __init__(self, directory: Path, conn: sqlite3.Connection, lock_fd: int) -> None:
+    def __init__(self, directory: Path, conn: sqlite3.Connection, lock_fd: int | None,
+                 readonly: bool = False) -> None:
         self.directory = directory
+        self.readonly = readonly
         self._conn = conn
-        self._lock_fd: int | None = lock_fd
+        self._lock_fd = lock_fd
+        self._open = True
         row = conn.execute("SELECT options, seed FROM meta").fetchone()
         #: the run's options (as given to :meth:`create`, through JSON) and seed
         self.options: dict = json.loads(row[0])
@@ -309,7 +330,7 @@ class RunStore:
         (born in generation 0); ``ltm``: ids among them that start in long-term memory (loaded
         with ``--ltm``). Refuses (StoreError) a directory that holds anything, and a path
         that is not a directory. The file appears whole or not at all (built under a temporary
-        name, then renamed)."""
+        name, then linked to its name)."""
         directory = Path(directory)
         if directory.exists():
             if not directory.is_dir():
@@ -351,16 +372,24 @@ class RunStore:
                 p.unlink()
             raise
         conn.close()  # checkpoints the WAL into the file and removes -wal and -shm
-        os.replace(tmp, directory / FILENAME)
+        try:  # a link, not a rename: never replaces a store another process just made
+            os.link(tmp, directory / FILENAME)
+        except FileExistsError:
+            raise StoreError(f"{directory}: another run store appeared here meanwhile") from None
+        finally:
+            tmp.unlink()
         return cls.open(directory)
 
     @classmethod
     def open(cls, directory: Path, expect_options: dict | None = None,
-             expect_seed: int | None = None) -> "RunStore":
+             expect_seed: int | None = None, readonly: bool = False) -> "RunStore":
         """The store of an existing run. Refuses (StoreError, nothing changed): a directory
         without a store, a file that is not SQLite or fails ``integrity_check``, a store of
         another schema (newer than :data:`SCHEMA_VERSION`, or not a molc store), and, when
-        given, options or a seed other than the run's (the message names the option)."""
+        given, options or a seed other than the run's (the message names the option). A
+        writer holds the run's lock until :meth:`close` (a second writer is refused);
+        ``readonly`` (``molc report``, ``molc lineage``) needs no lock, so it can read a run in
+        progress, and cannot :meth:`record`."""
         directory = Path(directory)
         path = directory / FILENAME
         if not path.is_file():
@@ -372,12 +401,16 @@ class RunStore:
             raise StoreError(f"{path}: cannot read ({exc.strerror})") from None
         if head != _MAGIC:
             raise StoreError(f"{path}: not a run store (not an SQLite file)")
-        fd = _lock(path)
+        fd, locked = _lock(path, readonly)
         conn = None
         sidecars = [path.with_name(path.name + x) for x in ("-wal", "-shm")]
-        ours = [p for p in sidecars if not p.exists()]  # SQLite may make them: we remove them
+        # SQLite may make these while we look; on a refusal we remove them, unless a writer
+        # (who holds the lock) may be using them
+        ours = [p for p in sidecars if not p.exists()] if locked else []
         try:
             conn = _connect(path)
+            if readonly:
+                conn.execute("PRAGMA query_only = ON")
             version = conn.execute("PRAGMA user_version").fetchone()[0]
             if version > SCHEMA_VERSION:
                 raise StoreError(f"{path}: written by a newer molc (store schema {version}, "
@@ -400,6 +433,9 @@ class RunStore:
                                      f"{diffs[0]}{more}")
             if expect_seed is not None and int(row[2]) != int(expect_seed):
                 raise StoreError(f"{directory}: holds a run with seed {row[2]}, not {expect_seed}")
+            if readonly:
+                os.close(fd)  # releases the lock, if we had it
+                return cls(directory, conn, None, readonly=True)
             conn.execute("PRAGMA journal_mode = WAL")
             return cls(directory, conn, fd)
         except sqlite3.DatabaseError as exc:
@@ -411,10 +447,11 @@ class RunStore:
 
     def close(self) -> None:
         """Close the connection (the WAL is checkpointed) and release the lock."""
-        if self._lock_fd is not None:
+        if self._open:
             self._conn.close()
-            os.close(self._lock_fd)
-            self._lock_fd = None
+            if self._lock_fd is not None:
+                os.close(self._lock_fd)
+            self._open = False
 
     def __enter__(self) -> "RunStore":
         return self
@@ -429,6 +466,8 @@ class RunStore:
         of it. ``g.generation`` must be the last recorded + 1 (0 first); StoreError otherwise.
         Inconsistent contents (an unknown id, a removed reflex, a second birth of an id, an
         offspring not born in g + 1) are a ValueError: a bug of the caller, nothing written."""
+        if self.readonly:
+            raise StoreError(f"{self.directory}: the run store was opened read-only")
         conn = self._conn
         try:
             with conn:
@@ -621,6 +660,26 @@ class RunStore:
                 (generation,))}
         return out
 
+    def previous_cells(self, ids: Iterable[str], before: int | None = None
+                       ) -> dict[str, dict[str, float]]:
+        """Actor id -> game id -> its last known F(a, g).mean (from the latest generation before
+        ``before``, all when None, in which that actor had a cell on that game): what the game
+        fitness rules compare offspring with when their parent was not assessed with them."""
+        ids = list(ids)
+        limit = math.inf if before is None else before - 0.5
+        out: dict[str, dict[str, float]] = {}
+        for chunk in range(0, len(ids), 500):  # SQLite's limit on bound parameters
+            part = ids[chunk:chunk + 500]
+            marks = ", ".join("?" * len(part))
+            for a, g, mean in self._conn.execute(
+                    "SELECT c.actor, c.game, c.mean FROM cells c JOIN (SELECT actor, game, "
+                    f"MAX(generation) AS at FROM cells WHERE actor IN ({marks}) AND "
+                    "generation < ? GROUP BY actor, game) l ON c.actor = l.actor AND "
+                    "c.game = l.game AND c.generation = l.at ORDER BY c.actor, c.game",
+                    (*part, limit)):
+                out.setdefault(a, {})[g] = _float(mean)
+        return out
+
     def trials(self, generation: int) -> list[dict]:
         """The trials of ``generation`` as recorded (the dicts given to :meth:`record`)."""
         out = []
@@ -694,15 +753,18 @@ def _insert_born(conn: sqlite3.Connection, born: Iterable[Born]) -> None:
 
 def _trial_row(n: int, i: int, t: Mapping[str, Any]) -> tuple:
     extra = {k: v for k, v in t.items() if k not in _TRIAL_KEYS}
-    return (n, i, t.get("unit"), t.get("trial"), t.get("initiator"), t.get("molecule"),
-            t.get("ticks"), t.get("seconds"), t.get("ended_by"),
-            canonical_json(t.get("scores", {})), canonical_json(t.get("credited", {})),
-            t.get("activations"), canonical_json(extra))
+    return (n, i, t.get("unit"), _opt(t.get("trial"), int), t.get("initiator"),
+            t.get("molecule"), _opt(t.get("ticks"), int), _opt(t.get("seconds"), float),
+            t.get("ended_by"), canonical_json(t.get("scores", {})),
+            canonical_json(t.get("credited", {})), _opt(t.get("activations"), int),
+            canonical_json(extra))
 
 
 def _fault_row(n: int, i: int, f: Mapping[str, Any]) -> tuple:
     extra = {k: v for k, v in f.items() if k not in _FAULT_KEYS}
-    return (n, i, *(f.get(k) for k in _FAULT_KEYS), canonical_json(extra))
+    ints = {"line", "col", "tick"}
+    return (n, i, *(_opt(f.get(k), int) if k in ints else f.get(k) for k in _FAULT_KEYS),
+            canonical_json(extra))
 
 
 def _statements(script: str) -> list[str]:

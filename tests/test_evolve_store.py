@@ -165,6 +165,10 @@ def test_round_trip(tmp_path: Path, run) -> None:
     assert store.trials(0) == list(g0.trials)
     assert store.faults(0) == [{"generation": 0, **g0.faults[0]}]
     assert store.transfers() == [(0, dup.id)]
+    a0 = g0.actors[0]
+    assert store.previous_cells([a0, "nobody"]) == {
+        a0: {gm: mean for a, gm, mean, *_ in cells if a == a0}}
+    assert store.previous_cells([a0], before=0) == {}
     # the lineage of the late offspring: itself, then its parent (innate: the root)
     chain = store.ancestry(late.id)
     assert [m["id"] for m in chain] == [late.id, late.parents[0]]
@@ -287,13 +291,15 @@ def _not_ours(path: Path) -> None:
     (_not_ours, "not a molc run store"),
     (lambda p: p.unlink(), "no run store here"),
 ], ids=["not sqlite", "corrupted", "newer schema", "another sqlite file", "missing"])
-def test_open_refuses_and_changes_nothing(tmp_path: Path, run, spoil, message: str) -> None:
+@pytest.mark.parametrize("readonly", [False, True], ids=["resume", "report"])
+def test_open_refuses_and_changes_nothing(tmp_path: Path, run, spoil, message: str,
+                                          readonly: bool) -> None:
     d = tmp_path / "r"
     _filled(d, run).close()
     spoil(d / FILENAME)
     before = _hashes(d)
     with pytest.raises(StoreError, match=message) as err:
-        RunStore.open(d)
+        RunStore.open(d, readonly=readonly)
     assert "\n" not in str(err.value)
     assert _hashes(d) == before
 
@@ -321,12 +327,22 @@ def test_open_refuses_another_run(tmp_path: Path, run, options, seed, message: s
     RunStore.open(d, expect_options=OPTIONS, expect_seed=7).close()
 
 
-def test_one_process_at_a_time(tmp_path: Path, run) -> None:
-    store = _filled(tmp_path / "r", run)
+def test_one_writer_at_a_time_and_readers_beside_it(tmp_path: Path, run) -> None:
+    store = RunStore.create(tmp_path / "r", OPTIONS, 7, run["initial"])
     with pytest.raises(StoreError, match="in use"):
         RunStore.open(tmp_path / "r")
+    reader = RunStore.open(tmp_path / "r", readonly=True)  # e.g. molc report during a run
+    assert reader.last_generation() is None
+    store.record(_gen0(run))
+    assert reader.last_generation() == 0 and reader.alive() == store.alive()
+    with pytest.raises(StoreError, match="read-only"):
+        reader.record(_gen1(reader, run))
+    with pytest.raises(StoreError, match="not 8"):  # refused while the writer runs: no harm
+        RunStore.open(tmp_path / "r", expect_seed=8, readonly=True)
     store.close()
+    reader.close()
     RunStore.open(tmp_path / "r").close()
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == [FILENAME]
 
 
 # ---------------------------------------------------------------- a kill inside record
@@ -347,6 +363,8 @@ def trace(sql):
             os.kill(os.getpid(), signal.SIGKILL)
 store._conn.set_trace_callback(trace)
 store.record(g)
+if needle == "after":  # committed, never closed: the WAL holds generation 1
+    os.kill(os.getpid(), signal.SIGKILL)
 store.close()
 """
 
@@ -366,6 +384,7 @@ def _big_gen1(store: RunStore, run) -> Generation:
     ("COMMIT", 1, True),
     ("INSERT INTO cells", 1, False),
     ("never", 1, None),  # the control: not killed, generation 1 is there
+    ("after", 1, None),  # killed after record returned, before close: generation 1 is there
 ])
 def test_sigkill_inside_record_loses_that_generation_only(tmp_path: Path, run, needle: str,
                                                           count: int, wal) -> None:
@@ -378,7 +397,7 @@ def test_sigkill_inside_record_loses_that_generation_only(tmp_path: Path, run, n
     (tmp_path / "g1.pickle").write_bytes(pickle.dumps(g1))
     done = subprocess.run([sys.executable, "-c", CHILD, str(d), str(tmp_path / "g1.pickle"),
                            needle, str(count)], capture_output=True, text=True, timeout=120)
-    if wal is None:
+    if needle == "never":
         assert done.returncode == 0, done.stderr
     else:
         assert done.returncode == -signal.SIGKILL, done.stderr
@@ -386,7 +405,7 @@ def test_sigkill_inside_record_loses_that_generation_only(tmp_path: Path, run, n
             assert (d / f"{FILENAME}-wal").stat().st_size > 1_000_000
     store = RunStore.open(d)  # integrity_check passes, or open would refuse
     if wal is None:
-        assert store.last_generation() == 1
+        assert store.last_generation() == 1 and len(store.trials(1)) == 1200
     else:
         assert store.last_generation() == 0 and dump_for_identity(store) == at_zero
         store.record(g1)  # resumes where it stopped
@@ -463,4 +482,21 @@ def test_dumps_parse_check_and_depend_on_the_store_only(tmp_path: Path, run) -> 
     (tmp_path / "r" / "population" / "gen-0000.mol").unlink()
     assert len(write_dumps(store, tmp_path / "r")) == 4
     assert _hashes(tmp_path / "r")["population/gen-0000.mol"] == first["population/gen-0000.mol"]
+    store.close()
+
+
+def test_numpy_values_and_a_seed_beyond_64_bits(tmp_path: Path, run) -> None:
+    store = RunStore.create(tmp_path / "r", {"sizes": np.array([2, 3])}, 2**70 + 1,
+                            run["initial"])
+    g0 = _gen0(run)
+    t = dict(g0.trials[0], ticks=np.int64(200), scores={"x": np.float32(0.5)},
+             activations=np.int64(3))
+    store.record(replace(g0, trials=(t,), counts={"trials": np.int64(1)},
+                         faults=(dict(g0.faults[0], line=np.int64(3)),)))
+    store.close()
+    store = RunStore.open(tmp_path / "r", expect_options={"sizes": [2, 3]}, expect_seed=2**70 + 1)
+    assert store.seed == 2**70 + 1 and store.options == {"sizes": [2, 3]}
+    [trial] = store.trials(0)
+    assert trial["ticks"] == 200 and trial["scores"] == {"x": 0.5} and trial["activations"] == 3
+    assert store.generations()[0]["counts"] == {"trials": 1} and store.faults()[0]["line"] == 3
     store.close()
