@@ -522,6 +522,13 @@ class RunStore:
         if late:
             raise ValueError(f"generation {n}: offspring not born in generation {n + 1}: {late}")
         _insert_born(conn, g.born)
+        frozen = {i: blob for i, blob in conn.execute(
+            "SELECT s.id, s.state FROM states s JOIN molecules m ON m.id = s.id "
+            "WHERE m.ltm_at IS NOT NULL AND m.ltm_at < ?", (n,))}
+        thawed = sorted(i for i, blob in g.states if i in frozen and bytes(blob) != frozen[i])
+        if thawed:
+            raise ValueError(f"generation {n}: the learned state of LTM molecules is frozen; "
+                             f"new states given for {thawed}")
         revised = [i for i, _ in g.revised]
         bad = [i for i in revised if i not in alive and i not in set(g.ltm)]
         if bad or len(set(revised)) != len(revised):
@@ -530,7 +537,7 @@ class RunStore:
         conn.executemany("INSERT INTO revisions VALUES (?, ?, ?)",
                          [(i, n + 1, text) for i, text in g.revised])
         conn.executemany("INSERT OR REPLACE INTO states VALUES (?, ?, ?)",
-                         [(mid, n, bytes(blob)) for mid, blob in g.states])
+                         [(mid, n, bytes(blob)) for mid, blob in g.states if mid not in frozen])
 
     # ------------------------------------------------------------ reading
 
@@ -555,6 +562,17 @@ class RunStore:
             "SELECT text FROM revisions WHERE id = ? AND generation <= ? "
             "ORDER BY generation DESC LIMIT 1", (id, limit)).fetchone()
         return self.molecule(id)["text"] if row is None else row[0]
+
+    def lookup(self, key: str) -> list[str]:
+        """The ids ``key`` may mean, for a user typing one (``molc lineage DIR KEY``): the id
+        itself, else ids that start with it, else molecules of that name (in store order)."""
+        for sql in ("SELECT id FROM molecules WHERE id = ?",
+                    "SELECT id FROM molecules WHERE substr(id, 1, length(?1)) = ?1 ORDER BY seq",
+                    "SELECT id FROM molecules WHERE name = ? ORDER BY seq"):
+            found = [r[0] for r in self._conn.execute(sql, (key,))]
+            if found:
+                return found
+        return []
 
     def molecules(self, kind: str | None = None) -> list[dict]:
         """Every molecule ever in the run (as :meth:`molecule`), in the order they entered it:

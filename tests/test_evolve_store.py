@@ -175,6 +175,8 @@ def test_round_trip(tmp_path: Path, run) -> None:
     assert chain[0]["change"] == late.change and chain[-1]["parents"] == ()
     with pytest.raises(KeyError):
         store.molecule("nope")
+    assert store.lookup(late.id) == [late.id] and store.lookup(late.id[:-4]) == [late.id]
+    assert store.lookup(late.name) == [late.id] and store.lookup("nope") == []
     [row] = store.generations()
     assert row["generation"] == 0 and row["actors"] == len(g0.actors)
     assert (row["births"], row["deaths"], row["transfers"], row["faults"]) == (1, 1, 1, 1)
@@ -212,18 +214,24 @@ def test_record_out_of_order_is_refused(tmp_path: Path, run) -> None:
     store.close()
 
 
-@pytest.mark.parametrize("bad", ["removed_reflex", "unknown_member", "born_twice", "late_born"])
+@pytest.mark.parametrize("bad", ["removed_reflex", "unknown_member", "born_twice", "late_born",
+                                 "thawed_ltm"])
 def test_inconsistent_generation_writes_nothing(tmp_path: Path, run, bad: str) -> None:
     store = RunStore.create(tmp_path / "r", OPTIONS, 7, run["initial"])
+    dup = run["dup"].id
+    store.record(replace(_gen0(run), states=((dup, b"at transfer"),)))
     before = dump_for_identity(store)
     reflex = next(b.id for b in run["initial"] if b.reflex)
     g = {"removed_reflex": lambda g: replace(g, removed=(reflex,)),
          "unknown_member": lambda g: replace(g, actors=g.actors + ("nobody-0",)),
-         "born_twice": lambda g: replace(g, born=g.born + (run["initial"][0],)),
-         "late_born": lambda g: replace(g, born=(replace(run["late"], generation=3),))}[bad]
+         "born_twice": lambda g: replace(g, born=(run["initial"][0],)),
+         "late_born": lambda g: replace(g, born=(replace(run["late"], generation=3),)),
+         "thawed_ltm": lambda g: replace(g, states=g.states + ((dup, b"learned on"),))}[bad]
     with pytest.raises(ValueError):
-        store.record(g(_gen0(run)))
-    assert dump_for_identity(store) == before and store.last_generation() is None
+        store.record(g(_gen1(store, run)))
+    assert dump_for_identity(store) == before and store.last_generation() == 0
+    store.record(replace(_gen1(store, run), states=((dup, b"at transfer"),)))  # unchanged: fine
+    assert store.state_generation(dup) == 0
     store.close()
 
 
@@ -378,6 +386,21 @@ def _big_gen1(store: RunStore, run) -> Generation:
     return replace(g, trials=tuple(dict(trial, trial=i) for i in range(1200)))
 
 
+@pytest.fixture(scope="module")
+def never_killed(tmp_path_factory: pytest.TempPathFactory, run):
+    """The identity dump and the .mol dumps' hashes of the run the kill tests interrupt."""
+    d = tmp_path_factory.mktemp("never_killed") / "r"
+    store = RunStore.create(d, OPTIONS, 7, run["initial"])
+    store.record(_gen0(run))
+    store.record(_big_gen1(store, run))
+    cache: dict = {}
+    write_dumps(store, d, cache)
+    identity = dump_for_identity(store)
+    store.close()
+    return identity, {"cache": cache, "hashes": {k: v for k, v in _hashes(d).items()
+                                                 if k.endswith(".mol")}}
+
+
 @pytest.mark.parametrize("needle, count, wal", [
     ("INSERT INTO trials", 1000, True),
     ("INSERT OR REPLACE INTO states", 1, True),
@@ -386,8 +409,8 @@ def _big_gen1(store: RunStore, run) -> Generation:
     ("never", 1, None),  # the control: not killed, generation 1 is there
     ("after", 1, None),  # killed after record returned, before close: generation 1 is there
 ])
-def test_sigkill_inside_record_loses_that_generation_only(tmp_path: Path, run, needle: str,
-                                                          count: int, wal) -> None:
+def test_sigkill_inside_record_loses_that_generation_only(tmp_path: Path, run, never_killed,
+                                                          needle: str, count: int, wal) -> None:
     d = tmp_path / "r"
     store = RunStore.create(d, OPTIONS, 7, run["initial"])
     store.record(_gen0(run))
@@ -405,11 +428,15 @@ def test_sigkill_inside_record_loses_that_generation_only(tmp_path: Path, run, n
             assert (d / f"{FILENAME}-wal").stat().st_size > 1_000_000
     store = RunStore.open(d)  # integrity_check passes, or open would refuse
     if wal is None:
-        assert store.last_generation() == 1 and len(store.trials(1)) == 1200
+        assert store.last_generation() == 1
     else:
         assert store.last_generation() == 0 and dump_for_identity(store) == at_zero
         store.record(g1)  # resumes where it stopped
-        assert store.last_generation() == 1 and len(store.trials(1)) == 1200
+    # the same store and dumps as a run that was never killed
+    identity, dumps = never_killed
+    assert dump_for_identity(store) == identity
+    write_dumps(store, d, dumps["cache"])
+    assert {k: v for k, v in _hashes(d).items() if k.endswith(".mol")} == dumps["hashes"]
     store.close()
 
 
