@@ -7,7 +7,9 @@ Semantics chosen (where the paper leaves room):
   :mod:`.compiler`) picked least often so far (ties: module order) is chosen, and its actor
   molecule is the trial's molecule. The chosen initiator *and the other initiators of the same
   molecule* fire every tick (they are the molecule's sensory entry points; without them a
-  molecule with several, like Fig. 6's, could not run). Each counts as activated.
+  molecule with several, like Fig. 6's, could not run). Each counts as activated. The
+  Runner's ``initiators`` (molecule names; None: all) limits which molecules' initiators may
+  be chosen: evolution's units of work start trials only from their own molecules.
 * **Firing**: a non-initiator actor atom fires when triggered, i.e. one of its input sources was
   written by an atom (body writes do not trigger) this tick, or in the previous tick after the
   atom had already fired; and its ``when`` condition holds (a failing condition consumes the
@@ -85,7 +87,7 @@ import sys
 import time
 import traceback
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Callable, TextIO
@@ -211,7 +213,8 @@ class Runner:
                  max_activations: int | None = None, trace: TextIO | None = None,
                  progress: Callable[[int], None] | None = None, episode: int = 50,
                  min_strength: float = 0.02, step_budget: float = STEP_BUDGET,
-                 state_budget: int = STATE_BUDGET, memory_budget: int | None = None) -> None:
+                 state_budget: int = STATE_BUDGET, memory_budget: int | None = None,
+                 initiators: Collection[str] | None = None) -> None:
         #: the immutable program graph, and this run's state on it (memory, instances,
         #: strengths): ``seed`` (default: the program's) is the root of the run's seed tree
         self.program = program
@@ -259,6 +262,7 @@ class Runner:
                         if any(len(ci.slots) > 1 for ci in program.atoms[i].inputs)}
         self.faults: list[AtomFault] = []
         self.activation_counts = {i: 0 for i in program.initiators}
+        self.initiators = initiators
         #: (actor atom id, game) -> per-trial scores
         self.atom_scores: dict[tuple[str, str], list[float]] = {}
         self.trials: list[TrialResult] = []
@@ -281,6 +285,28 @@ class Runner:
                            (*program.spec.sensors.items(), *program.spec.motors.items())}
 
     # ------------------------------------------------------------- public
+    @property
+    def initiators(self) -> frozenset[str] | None:
+        """The actor molecules whose initiators may start trials (None: every molecule's).
+        It may be changed between trials: a unit of evolution's assessment starts trials only
+        from its own molecules, and stops giving trials to those whose fitness is stable."""
+        return self._allowed
+
+    @initiators.setter
+    def initiators(self, names: Collection[str] | None) -> None:
+        if names is None:
+            self._allowed: frozenset[str] | None = None
+            return
+        if isinstance(names, str):
+            raise TypeError("initiators is a collection of molecule names, not one string")
+        allowed = frozenset(names)
+        actors = {self.program.atoms[i].molecule for i in self.program.actors}
+        unknown = sorted(allowed - actors)
+        if unknown:
+            raise ValueError(f"initiators names no actor molecule of the program: "
+                             f"{', '.join(unknown)}")
+        self._allowed = allowed
+
     def run(self, trials: int, seconds: float) -> list[TrialResult]:
         """``trials`` trials; then the memory reserve goes back, for the report to use."""
         try:
@@ -321,15 +347,23 @@ class Runner:
         """``learned_registers()`` of an atom, inside the fault boundary (as :meth:`atom_state`)."""
         return self._call(atom_id, "learned_registers")
 
-    def _call(self, atom_id: str, method: str) -> Any:
+    def set_atom_state(self, atom_id: str, state: Mapping[str, Any]) -> bool:
+        """``set_state(state)`` of an atom, inside the fault boundary (a state it refuses faults
+        it, as a step that raises would); whether it was set."""
+        return self._call(atom_id, "set_state", state) is not _SKIP
+
+    def _call(self, atom_id: str, method: str, *args: Any) -> Any:
+        """``method(*args)`` of an atom inside the fault boundary: what it returned, or None
+        (_SKIP when it takes arguments) if it raised or was already disabled."""
         a = self.p.atom(atom_id)
+        failed = _SKIP if args else None
         if self.disabled[a.index]:
-            return None
+            return failed
         try:
-            return getattr(a.instance, method)()
+            return getattr(a.instance, method)(*args)
         except BaseException as exc:  # noqa: BLE001 - the fault boundary; KeyboardInterrupt goes on
             self._raised(a, len(self.trials), exc, method)
-            return None
+            return failed
 
     @property
     def sensor_keys(self) -> list[str]:
@@ -566,7 +600,9 @@ class Runner:
         mem.clear()
         mem.clear_provenance()
         # the trial's initiator, its molecule, and the games that can observe it
-        live = [i for i in p.initiators if not self.disabled[i]]
+        allowed = self._allowed
+        live = [i for i in p.initiators if not self.disabled[i]
+                and (allowed is None or p.atoms[i].molecule in allowed)]
         chosen = min(live, key=lambda i: (self.activation_counts[i], p.initiators.index(i))) \
             if live else None
         molecule = p.atoms[chosen].molecule if chosen is not None else None

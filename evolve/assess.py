@@ -1,0 +1,422 @@
+"""Fitness assessment of a population as pure units of work on a process pool (issue 10, items
+2 and 9; paper, "Actor Molecule Fitness Assessment Loop").
+
+Why units: the paper has one working memory, so a molecule may read what another writes and
+their fitness cannot be measured apart. :func:`units` partitions the population's actor
+molecules (not the frozen LTM ones) into memory-connected groups: A and B are joined when one
+reads a non-body key the other writes, also through molecules that are in no unit (an LTM
+molecule or a game that reads what B writes and writes what A reads); body keys do not join
+(every trial resets the body). A unit's trials start only from its own molecules' initiators
+(the Runner's ``initiators``); every unit builds the whole population (games and LTM molecules
+run wherever a trial reaches them).
+
+Why pure: a unit's :class:`UnitResult` is a function of (population text, unit, learned states,
+settings, generation seed, its share of the budget) alone: a fresh Runner seeded with the
+generation's seed (trial k of every unit sees the same body noise: common random numbers),
+the given learned states set on the unit's molecules and on every frozen one, games from their
+text. Nothing depends on which worker ran it, what it ran before or in what order: results are
+the same for 1, 2 or 3 workers, and a unit whose worker died is simply run again.
+
+Stopping: a unit gives trials (least-activated initiator, as the runtime chooses) to the
+molecules still in need of them, one trial at a time. A molecule needs no more when it has had
+``max_trials`` trials, or ``min_trials`` and its score is stable on every game that credited it
+(``stably_approximated`` without its ``n_max``: at least ``min_trials`` finite scores and a
+standard error under ``rel_sem`` × |mean|; a molecule no game credited is stable after
+``min_trials``), or when all its initiators are disabled by faults. The unit stops when no
+molecule needs a trial or its share of the generation's budget is spent:
+``budget * len(unit) // total molecules`` (``budget`` None: ``max_trials`` per molecule), at
+least ``min_trials`` per molecule. ``budget_hit``: it stopped with a molecule that was neither
+stable nor out of initiators (the share or ``max_trials`` ended it).
+
+Workers: ``workers`` 1 runs in this process; more run on a ``spawn`` process pool. Each worker
+keeps the built program of the last texts (by BLAKE2b of the text) and one body per (body,
+options), reused across units (the Runner resets the body at every trial). A worker that dies
+(``BrokenProcessPool``) is replaced with a new pool, and the units that had not come back are
+run again (at most :data:`ATTEMPTS` times each).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import multiprocessing
+import pickle
+from collections import OrderedDict
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from molc.dsl import nodes
+from molc.dsl.params import written_keys
+from molc.interpreter.runtime import AtomFault, Runner, TrialResult
+
+__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "units", "assess", "ATTEMPTS"]
+
+log = logging.getLogger(__name__)
+
+#: how many times a unit is tried when workers die under it (then :class:`AssessError`)
+ATTEMPTS = 3
+#: how many built programs a worker keeps (a generation's text, and the one before)
+KEPT_PROGRAMS = 2
+
+
+class AssessError(RuntimeError):
+    """The assessment could not be completed (workers kept dying under the same units)."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How a population is assessed: the body, trial length and the stopping rule."""
+
+    body: str = "nao"
+    body_options: Mapping[str, Any] = field(default_factory=lambda: {"mode": "fixed"})
+    seconds: float = 2.0
+    min_trials: int = 3               # per actor molecule
+    max_trials: int = 8               # per actor molecule
+    rel_sem: float = 0.1
+    budget: int | None = None         # trials per generation (None: max_trials * molecules)
+    runner: Mapping[str, Any] = field(default_factory=dict)   # Runner options (step_budget, ...)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.seconds, (int, float)) and self.seconds > 0):
+            raise ValueError(f"seconds must be > 0, not {self.seconds!r}")
+        if not (isinstance(self.min_trials, int) and self.min_trials >= 1):
+            raise ValueError(f"min_trials must be an int >= 1, not {self.min_trials!r}")
+        if not (isinstance(self.max_trials, int) and self.max_trials >= self.min_trials):
+            raise ValueError(f"max_trials must be an int >= min_trials ({self.min_trials}), "
+                             f"not {self.max_trials!r}")
+        if self.budget is not None and not (isinstance(self.budget, int) and self.budget >= 0):
+            raise ValueError(f"budget must be None or an int >= 0, not {self.budget!r}")
+        if not self.rel_sem >= 0:
+            raise ValueError(f"rel_sem must be >= 0, not {self.rel_sem!r}")
+        if "initiators" in self.runner or "seed" in self.runner:
+            raise ValueError("runner options may not set `initiators` or `seed` (the unit and "
+                             "the generation do)")
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A group of memory-connected actor molecules, assessed together (module doc)."""
+
+    key: str                          # 16 hex of BLAKE2b over the sorted molecule ids
+    molecules: tuple[str, ...]        # names, in module order
+
+
+@dataclass(frozen=True)
+class UnitResult:
+    """What a unit's trials measured and what its molecules learned (plain data: it pickles).
+
+    ``scores``: actor molecule (of the unit) -> game -> the score of every trial it was credited
+    in (NaN where the game was credited but unset); ``states``: molecule -> ``{"atoms": {atom
+    name: get_state()}, "strengths": {atom name: {input: {source key: strength}}}}`` (atoms
+    disabled by a fault are left out); ``stable``: per molecule, whether it stopped stable."""
+
+    key: str
+    trials: tuple[TrialResult, ...]
+    scores: dict[str, dict[str, list[float]]]
+    faults: tuple[AtomFault, ...]
+    states: dict[str, dict[str, Any]]
+    stable: dict[str, bool]
+    budget_hit: bool
+
+
+# ---------------------------------------------------------------- units
+
+def _molecule_id(mol: nodes.Molecule) -> str:
+    value = nodes.meta_get(mol.meta, "id")
+    return value.value if isinstance(value, nodes.String) else mol.name
+
+
+def unit_key(ids: Sequence[str]) -> str:
+    """16 hex digits of BLAKE2b over the sorted ids (the same set, the same key everywhere)."""
+    h = hashlib.blake2b(digest_size=8)
+    for i in sorted(ids):
+        h.update(i.encode("utf-8"))
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def units(module: nodes.Module, registry, spec) -> list[Unit]:
+    """The population's non-frozen actor molecules partitioned into memory-connected units
+    (module doc), sorted by key. ``registry`` gives the keys atom types write implicitly,
+    ``spec`` the body's keys (aliases resolved)."""
+    body = set(spec.sensors) | set(spec.motors)
+
+    def reads(mol: nodes.Molecule) -> set[str]:
+        return {spec.resolve(s.key) for a in mol.atoms for i in a.inputs for s in i.sources} \
+            - body
+
+    def writes(mol: nodes.Molecule) -> set[str]:
+        return {spec.resolve(k) for a in mol.atoms for k in written_keys(a, registry)} - body
+
+    actors = [m for m in module.molecules if m.kind == "actor" and "frozen" not in m.tags]
+    between = [(reads(m), writes(m)) for m in module.molecules
+               if not (m.kind == "actor" and "frozen" not in m.tags)]
+    parent = list(range(len(actors)))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    read_sets = [reads(m) for m in actors]
+    for b, mol in enumerate(actors):
+        reach = writes(mol)  # what b writes, and what molecules in no unit write from it
+        grown = True
+        while grown:
+            grown = False
+            for r, w in between:
+                if r & reach and not w <= reach:
+                    reach |= w
+                    grown = True
+        for a, r in enumerate(read_sets):
+            if a != b and r & reach:
+                parent[find(a)] = find(b)
+    groups: dict[int, list[nodes.Molecule]] = {}
+    for i, mol in enumerate(actors):
+        groups.setdefault(find(i), []).append(mol)
+    out = [Unit(unit_key([_molecule_id(m) for m in mols]), tuple(m.name for m in mols))
+           for mols in groups.values()]
+    return sorted(out, key=lambda u: u.key)
+
+
+# ---------------------------------------------------------------- one unit
+
+@dataclass(frozen=True)
+class _Job:
+    text: str
+    unit: Unit
+    states: Mapping[str, Mapping[str, Any]]
+    settings: Settings
+    seed: int
+    share: int                        # the unit's share of the budget, in trials
+
+
+class _Worker:
+    """What a worker keeps between units: built programs by text hash, bodies by options."""
+
+    def __init__(self) -> None:
+        self.programs: OrderedDict[tuple[str, str], Any] = OrderedDict()
+        self.bodies: dict[tuple[str, str], Any] = {}
+        self._registry = None
+
+    def program(self, text: str, body: str) -> Any:
+        from molc.api import build, load_strict
+        from molc.interpreter.bodies import get_body_spec
+        key = (hashlib.blake2b(text.encode("utf-8"), digest_size=16).hexdigest(), body)
+        program = self.programs.get(key)
+        if program is None:
+            if self._registry is None:
+                from molc.stdlib_atoms import standard_registry
+                self._registry = standard_registry()
+            spec = get_body_spec(body)
+            module = load_strict(text, "population.mol", self._registry, spec).module
+            program = self.programs[key] = build(module, spec, self._registry)
+            while len(self.programs) > KEPT_PROGRAMS:
+                self.programs.popitem(last=False)
+        else:
+            self.programs.move_to_end(key)
+        return program
+
+    def body(self, name: str, options: Mapping[str, Any]) -> Any:
+        from molc.api import BodyError
+        from molc.interpreter.bodies import make_body
+        key = (name, json.dumps(dict(options), sort_keys=True, default=repr))
+        live = self.bodies.get(key)
+        if live is None:
+            try:  # the seed is the first reset's only: every trial resets the body again
+                live = self.bodies[key] = make_body(name, seed=0, **dict(options))
+            except (ValueError, RuntimeError) as exc:
+                raise BodyError(str(exc)) from exc
+        return live
+
+    def close(self) -> None:
+        for live in self.bodies.values():
+            live.close()
+        self.bodies.clear()
+        self.programs.clear()
+
+
+def _set_state(runner: Runner, molecule: str, state: Mapping[str, Any]) -> None:
+    """Set a molecule's learned state (module doc of :class:`UnitResult`) on ``runner``: atoms
+    through the fault boundary (a state an atom refuses faults it); strengths of the sources an
+    input still has (when its sources changed, the new ones start at their written strength and
+    the whole is normalised again)."""
+    for atom, st in (state.get("atoms") or {}).items():
+        aid = f"{molecule}.{atom}"
+        if aid not in runner.instances:
+            raise ValueError(f"the learned state of `{molecule}` names atom `{atom}`, which it "
+                             "lacks")
+        runner.set_atom_state(aid, st)
+    for atom, inputs in (state.get("strengths") or {}).items():
+        aid = f"{molecule}.{atom}"
+        if aid not in runner.instances:
+            raise ValueError(f"the learned state of `{molecule}` names atom `{atom}`, which it "
+                             "lacks")
+        for ci in runner.p.atom(aid).inputs:
+            given = inputs.get(ci.name)
+            if not given or len(ci.keys) < 2:
+                continue
+            w = np.array([float(given.get(k, ci.strengths[j])) for j, k in enumerate(ci.keys)])
+            if set(given) != set(ci.keys):
+                w = np.where(np.isfinite(w) & (w > 0), w, 1e-6)
+                w = w / w.sum()
+            ci.strengths = w
+
+
+def _stable(games: Mapping[str, Sequence[float]], settings: Settings) -> bool:
+    """Stable on every game (``stably_approximated`` without ``n_max``)."""
+    for xs in games.values():
+        a = np.asarray([x for x in xs if math.isfinite(x)], dtype=float)
+        if len(a) < max(2, settings.min_trials):
+            return False
+        if float(a.std(ddof=1)) / math.sqrt(len(a)) > settings.rel_sem * abs(float(a.mean())):
+            return False
+    return True
+
+
+def _run_unit(job: _Job, worker: _Worker,
+              progress: Callable[[int], None] | None = None) -> UnitResult:
+    """The unit's trials (module doc), on the worker's program and body."""
+    settings, unit = job.settings, job.unit
+    program = worker.program(job.text, settings.body)
+    body = worker.body(settings.body, settings.body_options)
+    runner = Runner(program, body, seed=job.seed, initiators=unit.molecules,
+                    **dict(settings.runner))
+    frozen = [m.name for m in program.module.molecules
+              if m.kind == "actor" and "frozen" in m.tags]
+    for name in (*unit.molecules, *frozen):
+        if job.states.get(name):
+            _set_state(runner, name, job.states[name])
+    starts = {m: [i for i in program.initiators if program.atoms[i].molecule == m]
+              for m in unit.molecules}
+    taken = dict.fromkeys(unit.molecules, 0)
+
+    def live(m: str) -> bool:
+        return any(not runner.disabled[i] for i in starts[m])
+
+    def stable(m: str, scores: Mapping[str, Mapping[str, Sequence[float]]]) -> bool:
+        return taken[m] >= settings.min_trials and _stable(scores.get(m, {}), settings)
+
+    while len(runner.trials) < job.share:
+        scores = runner.fitness_scores()
+        need = [m for m in unit.molecules
+                if taken[m] < settings.max_trials and live(m) and not stable(m, scores)]
+        if not need:
+            break
+        runner.initiators = need
+        (trial,) = runner.run(1, settings.seconds)
+        taken[trial.molecule] += 1
+        if progress is not None:
+            progress(1)
+    scores = runner.fitness_scores()
+    done = {m: stable(m, scores) for m in unit.molecules}
+    states: dict[str, dict[str, Any]] = {}
+    for m in unit.molecules:
+        atoms = [a for a in program.atoms if a.molecule == m]
+        states[m] = {
+            "atoms": {a.name: st for a in atoms if (st := runner.atom_state(a.id)) is not None},
+            "strengths": {a.name: s for a in atoms if (s := runner.strengths(a.id))}}
+    return UnitResult(unit.key, tuple(runner.trials),
+                      {m: scores.get(m, {}) for m in unit.molecules}, tuple(runner.faults),
+                      states, done, any(not done[m] and live(m) for m in unit.molecules))
+
+
+# ---------------------------------------------------------------- the pool
+
+#: the worker's caches in a pool process (set by :func:`_init_worker`; a pool's tasks can reach
+#: nothing else that outlives one task). Never set in the process that calls :func:`assess`.
+_WORKER: _Worker | None = None
+
+
+def _init_worker() -> None:
+    global _WORKER
+    _WORKER = _Worker()
+
+
+def _pool_job(job: _Job) -> UnitResult:
+    assert _WORKER is not None, "a pool task runs in a worker made by _init_worker"
+    return _run_unit(job, _WORKER)
+
+
+def _jobs(text: str, unit_list: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
+          settings: Settings, seed: int) -> list[_Job]:
+    total = sum(len(u.molecules) for u in unit_list)
+    budget = settings.max_trials * total if settings.budget is None else settings.budget
+    named = {m for u in unit_list for m in u.molecules}
+    shared = {k: v for k, v in states.items() if k not in named}  # LTM molecules' (and others')
+    jobs = []
+    for u in unit_list:
+        size = len(u.molecules)
+        share = max(settings.min_trials * size, budget * size // total if total else 0)
+        share = min(share, settings.max_trials * size)
+        mine = {m: states[m] for m in u.molecules if m in states}
+        jobs.append(_Job(text, u, {**shared, **mine}, settings, int(seed), share))
+    return jobs
+
+
+def assess(text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
+           settings: Settings, seed: int, workers: int = 1,
+           progress: Callable[[int], None] | None = None) -> list[UnitResult]:
+    """Assess every unit of the population ``text`` (its canonical text) and return their
+    results in ``units`` order (module doc). ``states``: molecule name -> learned state, for
+    actors and LTM molecules that have one. ``seed``: the generation's assessment seed (the
+    Runner seed of every unit). ``progress(n)``: n more trials done (per trial with one worker,
+    per unit that came back with several). Raises :class:`~molc.api.MolError` for a text with
+    errors, :class:`~molc.api.BodyError` for body options that cannot make a body,
+    ``ValueError`` for a state naming an atom the molecule lacks, :class:`AssessError` when
+    workers keep dying."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1, not {workers!r}")
+    unit_list = tuple(units)
+    jobs = _jobs(text, unit_list, states, settings, seed)
+    if workers == 1 or len(jobs) <= 1:
+        worker = _Worker()
+        try:  # through pickle, as from a worker: no object shared between units' results
+            return [pickle.loads(pickle.dumps(_run_unit(job, worker, progress)))
+                    for job in jobs]
+        finally:
+            worker.close()
+    return _on_pool(jobs, workers, progress)
+
+
+def _on_pool(jobs: Sequence[_Job], workers: int,
+             progress: Callable[[int], None] | None) -> list[UnitResult]:
+    results: list[UnitResult | None] = [None] * len(jobs)
+    attempts = [0] * len(jobs)
+    context = multiprocessing.get_context("spawn")
+    while True:
+        pending = [i for i, r in enumerate(results) if r is None]
+        if not pending:
+            return [r for r in results if r is not None]
+        lost = [jobs[i].unit.key for i in pending if attempts[i] >= ATTEMPTS]
+        if lost:
+            raise AssessError(f"workers died {ATTEMPTS} times while assessing unit(s) "
+                              f"{', '.join(lost)}")
+        for i in pending:
+            attempts[i] += 1
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=context,
+                                   initializer=_init_worker)
+        try:
+            futures: dict[Future, int] = {pool.submit(_pool_job, jobs[i]): i for i in pending}
+            waiting = set(futures)
+            while waiting:
+                done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
+                for fut in sorted(done, key=futures.__getitem__):
+                    try:
+                        result = fut.result()
+                    except BrokenProcessPool:
+                        continue
+                    results[futures[fut]] = result
+                    if progress is not None:
+                        progress(len(result.trials))
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        missing = sum(r is None for r in results)
+        if missing:
+            log.warning("a worker died: %d unit(s) to assess again on a new pool", missing)
