@@ -262,7 +262,7 @@ def _set_state(runner: Runner, molecule: str, state: Mapping[str, Any]) -> None:
             given = inputs.get(ci.name)
             if not given or len(ci.keys) < 2:
                 continue
-            w = np.array([float(given.get(k, ci.strengths[j])) for j, k in enumerate(ci.keys)])
+            w = np.array([float(given.get(k, ci.desc.strengths[j])) for j, k in enumerate(ci.keys)])
             if set(given) != set(ci.keys):
                 w = np.where(np.isfinite(w) & (w > 0), w, 1e-6)
                 w = w / w.sum()
