@@ -605,14 +605,12 @@ def _diverge(mol: n.Molecule, module: n.Module, env: Env,
     return n.replace(mol, atoms=atoms), f"atom {atom.name}: {what}"
 
 
-def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env,
-                 target: Target = Target()):
-    """M-type: duplicate a whole molecule to a disconnected place (every key its atoms write is
-    renamed), let the games that observe it observe the copy too, then diverge the copy."""
-    if target.molecule is None:
-        mol = _pick(rng, _mutable_molecules(module) or list(module.molecules))
-    else:  # as when every molecule is frozen: a frozen one may be copied (it never changes)
-        mol = _pick(rng, [m for m in module.molecules if m.name == target.molecule])
+def _replicate(module: n.Module, mol: n.Molecule,
+               env: Env) -> tuple[n.Module, n.Molecule, dict[str, str]]:
+    """``module`` with a copy of ``mol`` right after it: a fresh molecule name, every key its
+    atoms write renamed (what it reads from itself stays inside the copy), the readers elsewhere
+    wired to the copy's keys too. The copy carries the parent's id (its lineage is not yet
+    stamped) and no ``reflex`` tag. Returns the module, the copy and the key renames."""
     taken_keys = _all_keys(module, env)
     names = {m.name for m in module.molecules}
     new_name = _fresh(mol.name, names, "d")
@@ -636,14 +634,67 @@ def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env,
     # what the original reads from itself stays inside the copy; readers elsewhere get both
     others = _wire_copy(n.replace(module, molecules=tuple(m for m in module.molecules
                                                           if m is not mol)), renames)
-    copy, what = _diverge(copy, n.replace(module, molecules=module.molecules + (copy,)), env, rng)
     index = module.molecules.index(mol)
     mols = list(others.molecules)
     mols.insert(index, mol)
     mols.insert(index + 1, copy)
-    out = n.replace(module, molecules=tuple(mols))
-    return _finish(out, new_name, "duplicate",
-                   f"duplicated molecule {mol.name} as {new_name} ({len(renames)} keys renamed); "
+    return n.replace(module, molecules=tuple(mols)), copy, renames
+
+
+def replicate(module: n.Module, name: str, env: Env) -> tuple[n.Module, str]:
+    """An exact copy of molecule ``name`` under a fresh name, placed right after it (the first
+    half of duplication and divergence; the loop's replication of a selected parent): every key
+    its atoms write is renamed, the readers of those keys elsewhere (games included) get the
+    copy's keys as competing sources, the copy loses the ``reflex`` tag and its lineage is
+    stamped with op ``replicate``. Returns the new module and the copy's name. ``KeyError`` for
+    an unknown molecule, :class:`TooLarge` when the copy would pass the size limits."""
+    mol = module.molecule(name)
+    if mol is None:
+        raise KeyError(f"no molecule {name!r} in this module")
+    out, copy, renames = _replicate(module, mol, env)
+    out = _canonical(out, module)
+    copy = out.molecule(copy.name)
+    out = _set_molecule(out, copy, _lineage(copy, "replicate", (
+        f"replicated molecule {name} as {copy.name} ({len(renames)} keys renamed)")))
+    _refuse_oversize(out, "replicate", module)
+    return out, copy.name
+
+
+def stamp_offspring(mol: n.Molecule, parent: n.Molecule, op: str, change: str) -> n.Molecule:
+    """``mol`` stamped as the one-step child of ``parent`` whatever steps made it (a replicate
+    then an operator on it): the parent's meta, then its lineage (id, parents, generation, op,
+    change), so an offspring's ``parents`` name an id its store knows."""
+    return _lineage(n.replace(mol, meta=parent.meta), op, change)
+
+
+def diverge(module: n.Module, name: str, env: Env,
+            rng: np.random.Generator) -> tuple[n.Module, str]:
+    """The divergence step of duplication on molecule ``name`` (one change in place: a
+    parameter, an input, an expression, a game's goal); its lineage is left to the caller.
+    Returns the new module and the change. ``KeyError`` for an unknown molecule,
+    :class:`NotApplicable` for a frozen one."""
+    mol = module.molecule(name)
+    if mol is None:
+        raise KeyError(f"no molecule {name!r} in this module")
+    if "frozen" in mol.tags:
+        raise NotApplicable(f"molecule {name} is frozen")
+    new, what = _diverge(mol, module, env, rng)
+    return _canonical(_set_molecule(module, mol, new), module), what
+
+
+def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env,
+                 target: Target = Target()):
+    """M-type: duplicate a whole molecule to a disconnected place (every key its atoms write is
+    renamed), let the games that observe it observe the copy too, then diverge the copy."""
+    if target.molecule is None:
+        mol = _pick(rng, _mutable_molecules(module) or list(module.molecules))
+    else:  # as when every molecule is frozen: a frozen one may be copied (it never changes)
+        mol = _pick(rng, [m for m in module.molecules if m.name == target.molecule])
+    out, copy, renames = _replicate(module, mol, env)
+    diverged, what = _diverge(copy, out, env, rng)
+    out = _set_molecule(out, copy, diverged)
+    return _finish(out, copy.name, "duplicate",
+                   f"duplicated molecule {mol.name} as {copy.name} ({len(renames)} keys renamed); "
                    f"diverged: {what}")
 
 
@@ -725,6 +776,27 @@ def _drop_sources(module: n.Module, lost: set[str]) -> n.Module:
             return n.replace(node, sources=kept or node.sources)
         return node
     return n.transform(module, fix)
+
+
+def remove_molecule(module: n.Module, name: str, env: Env) -> n.Module:
+    """Molecule ``name`` out of the module (selection's death), the sources that read its keys
+    dropped from the other molecules as a deletion of a molecule does. ``KeyError`` for an
+    unknown molecule; :class:`NotApplicable` for a reflex or frozen one (never erased), or when
+    a molecule would be left reading nothing (an input whose only sources it writes, a frozen
+    reader, a fitness line on its key)."""
+    mol = module.molecule(name)
+    if mol is None:
+        raise KeyError(f"no molecule {name!r} in this module")
+    if mol.reflex or "frozen" in mol.tags:
+        raise NotApplicable(f"molecule {name} is {'a reflex' if mol.reflex else 'frozen'}")
+    if not _removable(module, env, mol.atoms):
+        raise NotApplicable(f"molecule {name} is the only source of a read elsewhere")
+    lost = _keys_of(mol.atoms, env)
+    # only the readers are rebuilt (a population's module is large, its readers are few)
+    others = tuple(_drop_sources(m, lost) if any(s.key in lost for a in m.atoms
+                                                 for i in a.inputs for s in i.sources) else m
+                   for m in module.molecules if m is not mol)
+    return n.replace(module, molecules=others)
 
 
 # ---------------------------------------------------------------- the table
