@@ -664,7 +664,10 @@ def stamp_offspring(mol: n.Molecule, parent: n.Molecule, op: str, change: str) -
     """``mol`` stamped as the one-step child of ``parent`` whatever steps made it (a replicate
     then an operator on it): the parent's meta, then its lineage (id, parents, generation, op,
     change), so an offspring's ``parents`` name an id its store knows."""
-    return _lineage(n.replace(mol, meta=parent.meta), op, change)
+    meta = parent.meta
+    if not isinstance(n.meta_get(meta, "id"), n.String):  # an innate molecule: named by its name
+        meta = n.meta_set(meta, "id", n.String(parent.name))
+    return _lineage(n.replace(mol, meta=meta), op, change)
 
 
 def diverge(module: n.Module, name: str, env: Env,
