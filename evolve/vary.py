@@ -47,12 +47,13 @@ molecules beyond a bound are kept as they are (their offspring are refused).
 **Inheritance** (:attr:`Offspring.inherited`): the copy's atoms that the variation left as they
 were (same atom name, same transfer text, same input and output names) map to their parent's
 atom, so the loop can give them the parent's learned state; new atoms (an A-type copy) and
-changed ones (the diverged atom, a crossed copy) start fresh.
+changed ones (the diverged atom, a crossed copy) start fresh. :attr:`Offspring.keys` maps the
+parent's keys to the copy's (learned strengths are keyed by source key).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -118,6 +119,10 @@ class Offspring:
     op: str
     change: str
     inherited: dict[str, str]  # child atom -> parent atom
+    #: parent key -> the copy's key, for every output the copy kept (to map learned strengths,
+    #: which are keyed by source key; optional, so ``Offspring(name, parent, op, change,
+    #: inherited)`` still builds one)
+    keys: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -212,13 +217,21 @@ def _signature(atom: n.Atom) -> tuple:
             tuple(o.name for o in atom.outputs))
 
 
-def _inherited(child: n.Molecule, parent: n.Molecule) -> dict[str, str]:
-    out = {}
+def _inherited(child: n.Molecule, parent: n.Molecule) -> tuple[dict[str, str], dict[str, str]]:
+    """The atoms copied unchanged (child atom -> parent atom) and the keys renamed (parent key
+    -> child key) of the atoms the copy kept."""
+    atoms, keys = {}, {}
     for a in child.atoms:
         p = parent.atom(a.name)
-        if p is not None and _signature(p) == _signature(a):
-            out[a.name] = p.name
-    return out
+        if p is None:
+            continue
+        if _signature(p) == _signature(a):
+            atoms[a.name] = p.name
+        for o in a.outputs:
+            was = p.output(o.name)
+            if was is not None:
+                keys[was.key] = o.key
+    return atoms, keys
 
 
 def _vary_copy(module: n.Module, child: str, family: str, rng: np.random.Generator,
@@ -281,7 +294,7 @@ def _offspring(module: n.Module, parent: str, rng: np.random.Generator, env: Env
         return None
     counts["offspring"] += 1
     counts[f"family_{family}"] += 1
-    return out, Offspring(child, parent, op, change, _inherited(mol, parent_mol))
+    return out, Offspring(child, parent, op, change, *_inherited(mol, parent_mol))
 
 
 def _breed(module: n.Module, kind: str, parents: Sequence[str] | None,

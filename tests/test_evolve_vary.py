@@ -182,6 +182,10 @@ def test_inherited_maps_exactly_the_atoms_copied_unchanged(innate, env) -> None:
                     assert o.inherited[a.name] == a.name
                 seen_new += p is None
                 seen_changed += p is not None and not same
+                for out in a.outputs if p is not None else ():
+                    assert o.keys[p.output(out.name).key] == out.key
+            assert len(o.keys) == sum(len(a.outputs) for a in parent.atoms
+                                      if child.atom(a.name) is not None)
     assert seen_new and seen_changed
 
 
@@ -333,6 +337,16 @@ def test_an_offspring_beyond_a_bound_is_redrawn_and_counted(innate, env) -> None
     v = fill(innate, np.random.default_rng(0), env, params)
     assert all(len(m.atoms) <= 5 for m in v.module.molecules)
     assert v.counts["redraw_max_atoms"] > 0 and v.counts["gave_up"] == 0
+
+
+def test_a_population_above_its_size_is_brought_down_to_it(innate, env) -> None:
+    module = fill(innate, np.random.default_rng(0), env, VaryParams(actors=9, games=9)).module
+    v = vary(module, {}, {}, np.random.default_rng(1), env, VaryParams(actors=5, games=9))
+    assert len(population(v.module, "actor")) == 5
+    kinds = [module.molecule(name).kind for name in v.removed]
+    assert kinds.count("actor") == 4 and kinds.count("game") == 3  # ceil(0.25 * 9)
+    assert [module.molecule(o.parent).kind for o in v.born] == ["game"] * 3
+    assert len(population(v.module, "game")) == 9 and not _errors(v.module, env)
 
 
 def test_reflex_only_populations_and_frozen_molecules_are_left_alone(innate, env) -> None:
