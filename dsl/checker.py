@@ -36,6 +36,8 @@ META_KEYS: dict[str, tuple[type, ...]] = {
     # what the dumps of a run add (molc.evolve.dumps): fitness in the population, LTM, best
     "n": (dict,), "actor_fitness": (float, int), "game_fitness": (float, int),
     "penalty": (float, int), "ltm": (int,), "best_on": (tuple,),
+    # the run's generation an offspring was born in (part of its id: molc.evolve.loop)
+    "born": (int,),
 }
 #: diagnostics of one code shown per file; the last says how many more there are (a generated
 #: file can repeat one mistake tens of thousands of times, and each costs a did-you-mean)

@@ -614,7 +614,10 @@ def _replicate(module: n.Module, mol: n.Molecule,
     taken_keys = _all_keys(module, env)
     names = {m.name for m in module.molecules}
     new_name = _fresh(mol.name, names, "d")
-    internal = {k for a in mol.atoms for k in (o.key for o in a.outputs)}
+    # the body's motors stay as they are: the copy drives the same body (a motor key renamed
+    # would be a key the body lacks, E0110)
+    internal = {k for a in mol.atoms for k in (o.key for o in a.outputs)
+                if env.body.resolve(k) not in env.body.motors}
     renames = {k: _fresh(k, taken_keys, "d") for k in sorted(internal)}
 
     def rekey(node: n.Node) -> n.Node:

@@ -45,7 +45,8 @@ from . import rules as _rules
 from . import vary as _vary
 from .ltm import Fixation, to_ltm
 from .similarity import penalties
-from .store import Born, Generation, RunStore, write_dumps
+from .dumps import write_dumps
+from .store import Born, Generation, RunStore
 
 #: the innate molecules ``molc evolve`` starts from without a file: the paper's Fig. 4 actor and
 #: its games, and the innate games of the paper's examples, on the fixed-torso NAO
@@ -214,7 +215,7 @@ def start(directory: Path, options: Options, sources: Sequence[tuple[str, bytes 
     module = innate_module(sources, ltm, env)
     rng = seeds.generator(seeds.stream(options.seed, "generation", 0, "fill"))
     filled = _vary.fill(module, rng, env, options.vary_params())
-    module = filled.module
+    module = _stamp_born(filled.module, [o.name for o in filled.born], 0)
     made = {o.name: o for o in filled.born}
     initial = []
     for mol in module.molecules:
@@ -222,8 +223,8 @@ def start(directory: Path, options: Options, sources: Sequence[tuple[str, bytes 
         parent = module.molecule(o.parent) if o is not None else None
         initial.append(_born(mol, 0, (_id(parent),) if parent is not None else (),
                              o.op if o else None, o.change if o else None))
-    return RunStore.create(directory, options.to_json(), options.seed, initial,
-                           print_module(module))
+    ltm_ids = [_id(m) for m in module.molecules if "frozen" in m.tags]
+    return RunStore.create(directory, options.to_json(), options.seed, initial, ltm_ids)
 
 
 class Evolution:
@@ -233,23 +234,38 @@ class Evolution:
         self.store = store
         self.options = Options.from_json(store.options)
         self.workers = max(1, int(workers))
+        #: molecule text -> parsed molecule (the population's and the dumps' parse cache)
+        self._parsed: dict[str, n.Molecule] = {}
         self.registry, self.spec, self.env = _env(self.options.body)
         last = store.last_generation()
         self.next = 0 if last is None else last + 1
-        self.text = store.population_text()
-        self.states: dict[str, bytes] = {}
+        self.text = self._population_text()
         actors, _, ltm = store.alive()
+        self.states: dict[str, bytes] = {}
         for mid in (*actors, *ltm):
-            blob = store.state_blob(mid)
-            if blob is not None:
-                self.states[mid] = blob
-        # the fixation streaks and the parents' last F(a, g), replayed from the history
+            state = store.state(mid)
+            if state is not None:
+                self.states[mid] = pickle.dumps(state, protocol=4)
+        # the fixation streaks, replayed from the history
         self.fixation = Fixation(self.options.fixation)
-        self.previous: dict[str, dict[str, float]] = {}
         for g in range(self.next):
-            self.fixation.update(store.best(g))
-            for actor, game, mean, *_ in store.cells(g):
-                self.previous.setdefault(actor, {})[game] = mean
+            fitness = store.fitness(g)
+            self.fixation.update({
+                kind: _best({i: f - p for i, (f, p) in fitness[key].items()},
+                            lambda i: store.molecule(i)["reflex"])
+                for kind, key in (("actor", "actors"), ("game", "games"))})
+
+    def _population_text(self) -> str:
+        """The population the next generation assesses, built from the store in its order
+        (actors, games, LTM), so that a resumed run builds the same text as one that ran on."""
+        actors, games, ltm = self.store.alive()
+        molecules = []
+        for i in (*actors, *games, *ltm):
+            text = self.store.text(i)
+            if text not in self._parsed:
+                self._parsed[text] = parse(text, "<store>").molecules[0]
+            molecules.append(self._parsed[text])
+        return print_module(n.Module(molecules=tuple(molecules)))
 
     def step(self, progress: Callable[[int], None] | None = None) -> Summary:
         """Run generation ``self.next`` and commit it."""
@@ -282,11 +298,13 @@ class Evolution:
         born_now = {m: self.store.molecule(m) for m in (ids[a.name] for a in actors)}
         parents = {m: rec["parents"][0] for m, rec in born_now.items()
                    if g > 0 and rec["born"] == g and rec["parents"]}
-        f_g = _rules.game_fitness(o.game_fitness, cells, scores, parents, self.previous,
+        previous = self.store.previous_cells(sorted(set(parents.values())), before=g)
+        f_g = _rules.game_fitness(o.game_fitness, cells, scores, parents, previous,
                                   seeds.generator(seeds.stream(o.seed, "generation", g, "rules")))
         ltm_actors = [m for m in frozen if m.kind == "actor"]
         ltm_games = [m for m in frozen if m.kind == "game"]
-        pen = {**penalties(actors, ltm_actors), **penalties(games, ltm_games)}
+        pen = {**penalties(actors, ltm_actors, self.spec),
+               **penalties(games, ltm_games, self.spec)}
         fit_a = {a.name: f_a.get(ids[a.name], math.nan) for a in actors}
         fit_g = {m.name: f_g.get(ids[m.name], math.nan) for m in games}
         pen_a = _penalty(fit_a, pen, o.similarity_weight)
@@ -295,7 +313,9 @@ class Evolution:
         sel_g = {k: v - pen_g[k] for k, v in fit_g.items()}
 
         # 3. long-term memory
-        best = {"actor": _best(sel_a, module, ids), "game": _best(sel_g, module, ids)}
+        reflex = {ids[m.name] for m in module.molecules if m.reflex}.__contains__
+        best = {"actor": _best({ids[k]: v for k, v in sel_a.items()}, reflex),
+                "game": _best({ids[k]: v for k, v in sel_g.items()}, reflex)}
         transfers = self.fixation.update(best)
         moved = {names[t] for t in transfers}
         module = n.replace(module, molecules=tuple(to_ltm(m) if m.name in moved else m
@@ -307,6 +327,8 @@ class Evolution:
                             {k: v for k, v in sel_g.items() if k not in moved},
                             seeds.generator(seeds.stream(o.seed, "generation", g, "vary")),
                             self.env, o.vary_params())
+        varied = dataclasses.replace(varied, module=_stamp_born(
+            varied.module, [off.name for off in varied.born], g + 1))
         t3 = time.perf_counter()
 
         # the learned state the next generation starts from
@@ -323,16 +345,19 @@ class Evolution:
             born.append(_born(child, g + 1, (parent_id,) if parent_id else (), off.op, off.change))
             parent_state = learned.get(parent_id) if parent_id else None
             if parent_state is not None and child.kind == "actor" and off.inherited:
-                ps = pickle.loads(parent_state)
-                atoms = {c: ps["atoms"][p] for c, p in sorted(off.inherited.items())
-                         if p in ps.get("atoms", {})}
-                if atoms:
-                    learned[new_ids[off.name]] = pickle.dumps({"atoms": atoms, "strengths": {}},
-                                                              protocol=4)
+                inherited = _inherit(pickle.loads(parent_state), off)
+                if inherited["atoms"]:
+                    learned[new_ids[off.name]] = pickle.dumps(inherited, protocol=4)
         alive = {new_ids[m.name] for m in varied.module.molecules
                  if m.kind == "actor" or "frozen" in m.tags}
         self.states = {k: v for k, v in sorted(learned.items()) if k in alive}
         removed = tuple(ids[r] for r in varied.removed)
+        # molecules variation rewired (or LTM froze) without making them new ones
+        born_ids = {b.id for b in born}
+        revised = tuple((new_ids[m.name], text) for m in varied.module.molecules
+                        if new_ids[m.name] not in born_ids
+                        and (text := print_molecule(m)) != self.store.text(new_ids[m.name]))
+        frozen_ids = {ids[m.name] for m in frozen}
 
         # 5. the record
         trials = tuple({**t.to_json(), "unit": r.key,
@@ -341,7 +366,6 @@ class Evolution:
         faults = tuple({**f.to_json(), "molecule": ids.get(f.atom.split(".", 1)[0])}
                        for r in results for f in r.faults)
         stable = sum(1 for r in results for v in r.stable.values() if v)
-        text = print_module(varied.module)
         rec = Generation(
             generation=g,
             actors=tuple(ids[a.name] for a in actors),
@@ -356,21 +380,17 @@ class Evolution:
             transfers=tuple(transfers),
             removed=removed,
             born=tuple(born),
-            states=tuple(sorted(self.states.items())),
+            states=tuple((k, v) for k, v in sorted(self.states.items()) if k not in frozen_ids),
             counts={"trials": len(trials), "stable": stable,
                     "budget_hit": sum(1 for r in results if r.budget_hit),
                     "units": len(results), "faults": len(faults),
                     **{k: int(v) for k, v in sorted(varied.counts.items())}},
             timings={"assess": t1 - t0, "rules": t2 - t1, "vary": t3 - t2,
                      "record": time.perf_counter() - t3},
-            best=best,
-            text=text)
+            revised=revised)
         self.store.record(rec)
-        write_dumps(self.store, self.store.directory)
-        for actor, by in cells.items():
-            for game, c in by.items():
-                self.previous.setdefault(actor, {})[game] = c.mean
-        self.text = text
+        write_dumps(self.store, self.store.directory, self._parsed)
+        self.text = self._population_text()
         self.next = g + 1
         by_game: dict[str, list[float]] = {}
         for by in cells.values():
@@ -383,6 +403,26 @@ class Evolution:
                        time.perf_counter() - t0)
 
 
+def _stamp_born(module: n.Module, names: Sequence[str], generation: int) -> n.Module:
+    """The offspring ``names`` with ``meta born = generation`` and their id made again over it:
+    a name freed by a removal can be given again to a copy of the same parent with the same
+    change, and the run's generation keeps their ids apart."""
+    wanted = set(names)
+    out = []
+    for mol in module.molecules:
+        if mol.name in wanted:
+            meta = n.meta_set(mol.meta, "born", n.Number(generation))
+            parents = n.meta_get(meta, "parents")
+            op = n.meta_get(meta, "op")
+            parent = parents.items[0].value if isinstance(parents, n.ListLit) and parents.items \
+                else ""
+            mol = n.replace(mol, meta=meta)
+            mol = n.replace(mol, meta=n.meta_set(meta, "id", n.String(molecule_id(
+                mol, parent, op.value if isinstance(op, n.String) else ""))))
+        out.append(mol)
+    return n.replace(module, molecules=tuple(out))
+
+
 def _penalty(fitness: Mapping[str, float], similarity: Mapping[str, float],
              weight: float) -> dict[str, float]:
     """The LTM penalty of each molecule in its population's own units: ``weight`` × its
@@ -393,11 +433,23 @@ def _penalty(fitness: Mapping[str, float], similarity: Mapping[str, float],
     return {k: weight * float(similarity.get(k, 0.0)) * spread for k in fitness}
 
 
-def _best(fitness: Mapping[str, float], module: n.Module, ids: Mapping[str, str]) -> str | None:
-    """The id of the best non-reflex molecule (ties: the first name), None if none is finite."""
-    pool = [(-v, k) for k, v in fitness.items() if math.isfinite(v)
-            and not module.molecule(k).reflex]
-    return ids[min(pool)[1]] if pool else None
+def _best(fitness: Mapping[str, float], reflex: Callable[[str], bool]) -> str | None:
+    """The id of the best non-reflex molecule by its penalised fitness (ties: the smaller id);
+    None if none is finite. The same function replays the fixation history from the store."""
+    pool = [(-v, k) for k, v in fitness.items() if math.isfinite(v) and not reflex(k)]
+    return min(pool)[1] if pool else None
+
+
+def _inherit(state: Mapping[str, Any], off: Any) -> dict[str, Any]:
+    """An offspring's learned state from its parent's: the atoms the operator copied unchanged
+    (``off.inherited``: child atom -> parent atom), their competing sources' strengths with the
+    parent's keys mapped to the copy's (``off.keys``)."""
+    atoms = {c: state["atoms"][p] for c, p in sorted(off.inherited.items())
+             if p in state.get("atoms", {})}
+    strengths = {c: {inp: {off.keys.get(k, k): w for k, w in by_key.items()}
+                     for inp, by_key in state["strengths"][p].items()}
+                 for c, p in sorted(off.inherited.items()) if p in state.get("strengths", {})}
+    return {"atoms": atoms, "strengths": strengths}
 
 
 def evolve(directory: Path, generations: int, workers: int = 1,

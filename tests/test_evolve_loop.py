@@ -17,7 +17,7 @@ from molc.cli import cli
 from molc.evolve.store import RunStore, dump_for_identity
 
 ROOT = Path(__file__).parent.parent
-ARM = str(ROOT / "molecules" / "arm_sweep.mol")
+ARM = str(ROOT / "molecules" / "arm" / "sweep.mol")
 #: a small, fast run on the arm: 4 actors, 3 games, 0.5 s trials, in-process
 SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
          "--min-trials", "2", "--max-trials", "3", "--workers", "1"]
