@@ -1,7 +1,12 @@
 """Evolution works (issue 10, acceptance): on the planar arm, from the innate slow sweep, the
 best and the mean actor fitness on the innate game rise over 20 generations, and rise more than
 in control runs with random selection (same budget, same seeds). Several seeds; the aggregate
-(median over seeds) is what is asserted, each seed's numbers are printed."""
+(median over seeds) is what is asserted, each seed's numbers are printed.
+
+The game population is held at the innate game (``games=1``): the test is of selection and
+variation of actors on a fixed game. With games evolving too, an actor's fitness sums its ranks
+over games that may reward the opposite (a `min` mutant of the same game), which is the
+experiments' subject (issue 12), not this test's."""
 from __future__ import annotations
 
 import statistics
@@ -36,7 +41,7 @@ def _curve(directory: Path) -> tuple[list[float], list[float]]:
 
 def _run(tmp: Path, seed: int, selection: str) -> tuple[list[float], list[float]]:
     out = tmp / f"{selection}-{seed}"
-    opts = loop.Options(body="arm", seconds=0.5, seed=seed, actors=8, games=3,
+    opts = loop.Options(body="arm", seconds=0.5, seed=seed, actors=8, games=1,
                         selection=selection, min_trials=2, max_trials=3,
                         sources=(str(ARM),))
     loop.start(out, opts, [(str(ARM), ARM.read_bytes())]).close()
