@@ -28,11 +28,12 @@ molecule needs a trial or its share of the generation's budget is spent:
 least ``min_trials`` per molecule. ``budget_hit``: it stopped with a molecule that was neither
 stable nor out of initiators (the share or ``max_trials`` ended it).
 
-Workers: ``workers`` 1 runs in this process; more run on a ``spawn`` process pool. Each worker
-keeps the built program of the last texts (by BLAKE2b of the text) and one body per (body,
-options), reused across units (the Runner resets the body at every trial). A worker that dies
-(``BrokenProcessPool``) is replaced with a new pool, and the units that had not come back are
-run again (at most :data:`ATTEMPTS` times each).
+Workers: ``workers`` 1 runs in this process; more run on a ``spawn`` process pool, made for
+the call or kept across generations (:class:`Pool`: a worker starts in ~1-3 s, which a
+generation should not pay again). Each worker keeps the built program of the last texts (by
+BLAKE2b of the text) and one body per (body, options), reused across units (the Runner resets
+the body at every trial). A worker that dies (``BrokenProcessPool``) is replaced with a new
+pool, and the units that had not come back are run again (at most :data:`ATTEMPTS` times each).
 """
 from __future__ import annotations
 
@@ -54,7 +55,7 @@ from molc.dsl import nodes
 from molc.dsl.params import written_keys
 from molc.interpreter.runtime import AtomFault, Runner, TrialResult
 
-__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "units", "assess", "ATTEMPTS"]
+__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "Pool", "units", "assess", "ATTEMPTS"]
 
 log = logging.getLogger(__name__)
 
@@ -93,9 +94,10 @@ class Settings:
             raise ValueError(f"budget must be None or an int >= 0, not {self.budget!r}")
         if not self.rel_sem >= 0:
             raise ValueError(f"rel_sem must be >= 0, not {self.rel_sem!r}")
-        if "initiators" in self.runner or "seed" in self.runner:
-            raise ValueError("runner options may not set `initiators` or `seed` (the unit and "
-                             "the generation do)")
+        taken = sorted({"initiators", "seed", "trace", "progress"} & set(self.runner))
+        if taken:
+            raise ValueError(f"runner options may not set {', '.join(taken)} (the unit, the "
+                             "generation and assess do)")
 
 
 @dataclass(frozen=True)
@@ -362,19 +364,23 @@ def _jobs(text: str, unit_list: Sequence[Unit], states: Mapping[str, Mapping[str
 
 def assess(text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
            settings: Settings, seed: int, workers: int = 1,
-           progress: Callable[[int], None] | None = None) -> list[UnitResult]:
+           progress: Callable[[int], None] | None = None,
+           pool: "Pool | None" = None) -> list[UnitResult]:
     """Assess every unit of the population ``text`` (its canonical text) and return their
     results in ``units`` order (module doc). ``states``: molecule name -> learned state, for
     actors and LTM molecules that have one. ``seed``: the generation's assessment seed (the
-    Runner seed of every unit). ``progress(n)``: n more trials done (per trial with one worker,
-    per unit that came back with several). Raises :class:`~molc.api.MolError` for a text with
-    errors, :class:`~molc.api.BodyError` for body options that cannot make a body,
+    Runner seed of every unit). ``workers``: 1 runs here, more on a pool made for this call;
+    ``pool``: a :class:`Pool` kept across calls instead (its workers keep their bodies and
+    programs; ``workers`` is then ignored). ``progress(n)``: n more trials done (per trial in
+    this process, per unit that came back on a pool). Raises :class:`~molc.api.MolError` for
+    a text with errors, :class:`~molc.api.BodyError` for body options that cannot make a body,
     ``ValueError`` for a state naming an atom the molecule lacks, :class:`AssessError` when
-    workers keep dying."""
+    workers keep dying under the same units."""
+    if pool is not None:
+        return pool.assess(text, units, states, settings, seed, progress)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an int >= 1, not {workers!r}")
-    unit_list = tuple(units)
-    jobs = _jobs(text, unit_list, states, settings, seed)
+    jobs = _jobs(text, tuple(units), states, settings, seed)
     if workers == 1 or len(jobs) <= 1:
         worker = _Worker()
         try:  # through pickle, as from a worker: no object shared between units' results
@@ -382,41 +388,84 @@ def assess(text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, A
                     for job in jobs]
         finally:
             worker.close()
-    return _on_pool(jobs, workers, progress)
+    with Pool(min(workers, len(jobs))) as temporary:
+        return temporary._run(jobs, progress)
 
 
-def _on_pool(jobs: Sequence[_Job], workers: int,
+class Pool:
+    """A ``spawn`` process pool of ``workers`` workers, kept across calls (generations) so
+    that each starts once, makes its bodies once and keeps its programs (module doc). A pool
+    whose worker died is replaced by a new one. Use as a context manager, or :meth:`close`."""
+
+    def __init__(self, workers: int) -> None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be an int >= 1, not {workers!r}")
+        self.workers = workers
+        self._context = multiprocessing.get_context("spawn")
+        self._executor: ProcessPoolExecutor | None = None
+
+    def __enter__(self) -> "Pool":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the workers (waiting for them); the pool starts new ones if used again."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+    def assess(self, text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
+               settings: Settings, seed: int,
+               progress: Callable[[int], None] | None = None) -> list[UnitResult]:
+        """:func:`assess` on this pool's workers."""
+        return self._run(_jobs(text, tuple(units), states, settings, seed), progress)
+
+    def _pool(self) -> ProcessPoolExecutor:
+        if self._executor is None:
+            self._executor = ProcessPoolExecutor(max_workers=self.workers,
+                                                 mp_context=self._context,
+                                                 initializer=_init_worker)
+        return self._executor
+
+    def _run(self, jobs: Sequence[_Job],
              progress: Callable[[int], None] | None) -> list[UnitResult]:
-    results: list[UnitResult | None] = [None] * len(jobs)
-    attempts = [0] * len(jobs)
-    context = multiprocessing.get_context("spawn")
-    while True:
-        pending = [i for i, r in enumerate(results) if r is None]
-        if not pending:
-            return [r for r in results if r is not None]
-        lost = [jobs[i].unit.key for i in pending if attempts[i] >= ATTEMPTS]
-        if lost:
-            raise AssessError(f"workers died {ATTEMPTS} times while assessing unit(s) "
-                              f"{', '.join(lost)}")
-        for i in pending:
-            attempts[i] += 1
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=context,
-                                   initializer=_init_worker)
-        try:
-            futures: dict[Future, int] = {pool.submit(_pool_job, jobs[i]): i for i in pending}
-            waiting = set(futures)
-            while waiting:
-                done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
-                for fut in sorted(done, key=futures.__getitem__):
-                    try:
-                        result = fut.result()
-                    except BrokenProcessPool:
-                        continue
-                    results[futures[fut]] = result
-                    if progress is not None:
-                        progress(len(result.trials))
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-        missing = sum(r is None for r in results)
-        if missing:
-            log.warning("a worker died: %d unit(s) to assess again on a new pool", missing)
+        results: list[UnitResult | None] = [None] * len(jobs)
+        attempts = [0] * len(jobs)
+        while True:
+            pending = [i for i, r in enumerate(results) if r is None]
+            if not pending:
+                return [r for r in results if r is not None]
+            lost = [jobs[i].unit.key for i in pending if attempts[i] >= ATTEMPTS]
+            if lost:
+                raise AssessError(f"workers died {ATTEMPTS} times while assessing unit(s) "
+                                  f"{', '.join(lost)}")
+            for i in pending:
+                attempts[i] += 1
+            pool = self._pool()
+            futures: dict[Future, int] = {}
+            try:
+                for i in pending:
+                    futures[pool.submit(_pool_job, jobs[i])] = i
+                waiting = set(futures)
+                while waiting:
+                    done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
+                    for fut in sorted(done, key=futures.__getitem__):
+                        try:
+                            result = fut.result()
+                        except BrokenProcessPool:
+                            continue
+                        results[futures[fut]] = result
+                        if progress is not None:
+                            progress(len(result.trials))
+            except BrokenProcessPool:  # broken while submitting
+                pass
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+            missing = sum(r is None for r in results)
+            if missing:
+                log.warning("a worker died: %d unit(s) to assess again on a new pool", missing)
+                self.close()

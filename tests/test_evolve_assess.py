@@ -433,9 +433,13 @@ def test_results_are_the_same_for_one_two_and_three_workers() -> None:
     assert sum(calls) == sum(len(r.trials) for r in one)  # progress: every trial, once
     assert [r.key for r in one] == [u.key for u in us]
     assert any(r.faults for r in two)  # the fault came back from a worker, which lived on
-    # order does not matter either: the units in reverse, on two workers
-    back = assess(print_module(module), us[::-1], states, _settings(), 11, 2)
+    # order does not matter either: the units in reverse, on a pool kept across calls whose
+    # workers already ran other units (and hold their programs and bodies)
+    with A.Pool(2) as pool:
+        other = pool.assess(print_module(module), us, {}, _settings(), 11)
+        back = assess(print_module(module), us[::-1], states, _settings(), 11, pool=pool)
     assert _bytes(back[::-1]) == _bytes(one)
+    assert _bytes(other) == _bytes(first)  # fresh states: the first generation again
 
 
 @pytest.mark.slow
