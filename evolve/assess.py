@@ -446,8 +446,11 @@ class Pool:
             pool = self._pool()
             futures: dict[Future, int] = {}
             try:
-                for i in pending:
-                    futures[pool.submit(_pool_job, jobs[i])] = i
+                try:  # the longest first (by trial share), so that workers end together
+                    for i in sorted(pending, key=lambda i: (-jobs[i].share, i)):
+                        futures[pool.submit(_pool_job, jobs[i])] = i
+                except BrokenProcessPool:  # a worker died before all were submitted
+                    pass
                 waiting = set(futures)
                 while waiting:
                     done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
@@ -459,8 +462,6 @@ class Pool:
                         results[futures[fut]] = result
                         if progress is not None:
                             progress(len(result.trials))
-            except BrokenProcessPool:  # broken while submitting
-                pass
             except BaseException:
                 for fut in futures:
                     fut.cancel()

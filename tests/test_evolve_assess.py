@@ -428,18 +428,16 @@ def test_results_are_the_same_for_one_two_and_three_workers() -> None:
     assert len(us) >= 4
     calls: list[int] = []
     _, two = _run(module, states=states, workers=2, progress=calls.append)
-    _, three = _run(module, states=states, workers=3)
+    # three workers, on a pool kept across calls (generations): the second call's workers
+    # already ran other units (and hold their programs and bodies), in another order
+    with A.Pool(3) as pool:
+        other = pool.assess(print_module(module), us, {}, _settings(), 11)
+        three = assess(print_module(module), us[::-1], states, _settings(), 11, pool=pool)[::-1]
     assert _bytes(one) == _bytes(two) == _bytes(three)
+    assert _bytes(other) == _bytes(first)  # fresh states: the first generation again
     assert sum(calls) == sum(len(r.trials) for r in one)  # progress: every trial, once
     assert [r.key for r in one] == [u.key for u in us]
     assert any(r.faults for r in two)  # the fault came back from a worker, which lived on
-    # order does not matter either: the units in reverse, on a pool kept across calls whose
-    # workers already ran other units (and hold their programs and bodies)
-    with A.Pool(2) as pool:
-        other = pool.assess(print_module(module), us, {}, _settings(), 11)
-        back = assess(print_module(module), us[::-1], states, _settings(), 11, pool=pool)
-    assert _bytes(back[::-1]) == _bytes(one)
-    assert _bytes(other) == _bytes(first)  # fresh states: the first generation again
 
 
 @pytest.mark.slow
@@ -477,6 +475,31 @@ def test_a_worker_killed_mid_assessment_changes_nothing(caplog) -> None:
         _, got = _run(module, settings, workers=2, progress=kill_one)
     assert killed and "a worker died" in caplog.text
     assert _bytes(got) == _bytes(undisturbed)
+
+
+@pytest.mark.slow
+def test_workers_that_keep_dying_end_in_an_assess_error() -> None:
+    import threading
+    module = _population(duplicates=1)
+    stop = threading.Event()
+
+    def killer() -> None:  # every worker dies as soon as it is seen
+        while not stop.is_set():
+            for child in multiprocessing.active_children():
+                try:
+                    os.kill(child.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            stop.wait(0.01)
+
+    thread = threading.Thread(target=killer)
+    thread.start()
+    try:
+        with pytest.raises(A.AssessError, match=f"died {A.ATTEMPTS} times"):
+            _run(module, workers=2)
+    finally:
+        stop.set()
+        thread.join()
 
 
 def test_settings_and_workers_are_checked() -> None:
