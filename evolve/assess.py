@@ -17,7 +17,8 @@ the given learned states set on the unit's molecules and on every frozen one, ga
 text. Nothing depends on which worker ran it, what it ran before or in what order: results are
 the same for 1, 2 or 3 workers, and a unit whose worker died is simply run again. (A learned
 state holds its atom's generator state, so an atom set from one continues its own random
-stream; the generation's seed reaches the body and the atoms that start fresh.)
+stream; the generation's seed reaches the body, path evolution's draws and the atoms that
+start fresh.)
 
 Stopping: a unit gives trials (least-activated initiator, as the runtime chooses) to the
 molecules still in need of them, one trial at a time. A molecule needs no more when it has had
