@@ -1,13 +1,14 @@
 """Readable dumps of a run, derived from its store (issue 10, item 7): ``.mol`` text a
 researcher can read, diff, check, run, and seed into another run.
 
-- ``DIR/population/gen-NNNN.mol``: the molecules assessed in generation NNNN (actors, games,
-  LTM molecules, in the order recorded), each with ``meta``: ``id``, ``parents``,
-  ``generation`` (born), ``op`` and ``change`` (offspring), and what that generation measured:
-  on an actor ``fitness = { game = mean F(a, g) }``, ``n = { game = trials in the mean }``,
-  ``trials`` (trials its initiators started), ``actor_fitness`` and ``penalty``; on a game
-  ``game_fitness`` and ``penalty``; on an LTM molecule ``ltm`` (the generation it moved). Values
-  text cannot carry (NaN) are left out. LTM molecules carry the ``frozen`` tag.
+- ``DIR/population/gen-NNNN.mol``: the molecules assessed in generation NNNN, in the order of
+  the population module the loop stored for it (else actors, games, LTM as recorded), each
+  with ``meta``: ``id``, ``parents``, ``generation`` (born), ``op`` and ``change``
+  (offspring), and what that generation measured: on an actor ``fitness = { game = mean
+  F(a, g) }``, ``n = { game = trials in the mean }``, ``trials`` (trials its initiators
+  started), ``actor_fitness`` and ``penalty``; on a game ``game_fitness`` and ``penalty``; on
+  an LTM molecule ``ltm`` (the generation it moved). Values text cannot carry (NaN) are left
+  out. LTM molecules carry the ``frozen`` tag.
 - ``DIR/ltm.mol``: the long-term memory after the last generation (frozen molecules).
 - ``DIR/best.mol``: per game of the last generation, the actor with the highest F(a, g) (ties:
   the smaller id) with ``best_on = [games]``, then those games, then the molecules of that
@@ -16,6 +17,10 @@ researcher can read, diff, check, run, and seed into another run.
 Every file is written whole (temporary file, then ``os.replace``) and its bytes depend on the
 store only, so a resumed run leaves the same dumps as one that never stopped. Learned state
 stays in the store (``RunStore.state``): dumps carry no ``reg`` lines.
+
+Cost: parsing is most of it, so molecules are parsed one by one from the stored population
+text (canonical text puts a blank line between molecules and none inside one) and kept in
+``store.memo`` from one call to the next: a generation parses only its new molecules.
 """
 from __future__ import annotations
 
@@ -25,21 +30,24 @@ from pathlib import Path
 from typing import Any
 
 from molc.dsl import nodes as n
+from molc.dsl.diagnostics import MolError
 from molc.dsl.dump import with_learned
 from molc.dsl.parser import parse
 from molc.dsl.printer import print_module
 
 from .store import RunStore
 
+Cache = dict[str, n.Molecule]
 
-def write_dumps(store: RunStore, directory: Path,
-                parsed: dict[str, n.Molecule] | None = None) -> list[Path]:
+
+def write_dumps(store: RunStore, directory: Path, parsed: Cache | None = None) -> list[Path]:
     """Write the dumps of ``store`` into ``directory``: the population file of every recorded
     generation that has none yet and of the last one, ``ltm.mol`` and ``best.mol``. Returns
-    the paths written, in that order. ``parsed``: a cache (molecule text -> parsed molecule)
-    a caller may keep from one generation to the next, since parsing is most of the cost."""
+    the paths written, in that order. ``parsed``: a cache of parsed molecule texts (default:
+    one kept in ``store.memo``); what this call did not use is dropped from it."""
     directory = Path(directory)
-    parsed = {} if parsed is None else parsed
+    cache = store.memo.setdefault("parsed", {}) if parsed is None else parsed
+    used: Cache = {}
     written: list[Path] = []
     last = store.last_generation()
     if last is not None:
@@ -48,37 +56,77 @@ def write_dumps(store: RunStore, directory: Path,
         for g in range(last + 1):
             path = pop / f"gen-{g:04d}.mol"
             if g == last or not path.exists():
-                _write(path, population_text(store, g, parsed))
+                _write(path, population_dump(store, g, _Parser(cache, used)))
                 written.append(path)
-    for name, text in (("ltm.mol", ltm_text(store, parsed)),
-                       ("best.mol", best_text(store, parsed))):
-        _write(directory / name, text)
+    for name, dump in (("ltm.mol", ltm_dump), ("best.mol", best_dump)):
+        _write(directory / name, dump(store, _Parser(cache, used)))
         written.append(directory / name)
+    cache.clear()
+    cache.update(used)
     return written
 
 
-def population_text(store: RunStore, generation: int,
-                    parsed: dict[str, n.Molecule] | None = None) -> str:
+class _Parser:
+    """Molecules from canonical text, parsed once per text (``cache``), noting what is used."""
+
+    def __init__(self, cache: Cache | None = None, used: Cache | None = None) -> None:
+        self.cache = {} if cache is None else cache
+        self.used = {} if used is None else used
+
+    def molecule(self, text: str, where: str) -> n.Molecule:
+        mol = self.used.get(text) or self.cache.get(text)
+        if mol is None:
+            found = parse(text, where).molecules
+            if len(found) != 1:
+                raise ValueError(f"{where} holds {len(found)} molecules, not 1")
+            mol = found[0]
+        self.used[text] = mol
+        return mol
+
+    def module(self, text: str, where: str) -> list[n.Molecule]:
+        """The molecules of a module's canonical text, chunk by chunk (blank-line separated);
+        a text that does not split so is parsed whole."""
+        out = []
+        try:
+            for chunk in text.split("\n\n"):
+                body = [ln for ln in chunk.splitlines() if ln and not ln.startswith("#")]
+                if not body or (len(body) == 1 and body[0].startswith("language ")):
+                    continue  # comments, the header
+                out.append(self.molecule(chunk, where))
+        except (MolError, ValueError):
+            return list(parse(text, where).molecules)
+        return out
+
+
+def population_dump(store: RunStore, generation: int, parser: _Parser | None = None) -> str:
     """The canonical text of the population assessed in ``generation``, with its meta."""
+    parser = parser or _Parser()
     actors, games, ltm = store.members(generation)
     measured = _measured(store, generation)
-    mols = [_molecule(store, i, measured.get(i, {}), i in ltm, generation, parsed)
-            for i in actors + games + ltm]
-    return _module_text(mols)
+    found = _assessed(store, generation, parser)
+    order = [i for i in found if i in set(actors + games + ltm)]
+    order += [i for i in actors + games + ltm if i not in found]
+    return _module_text([_stamp(store, i, _source(store, i, found, parser),
+                                measured.get(i, {}), i in ltm) for i in order])
 
 
-def ltm_text(store: RunStore, parsed: dict[str, n.Molecule] | None = None) -> str:
+def ltm_dump(store: RunStore, parser: _Parser | None = None) -> str:
     """The canonical text of the long-term memory after the last generation."""
-    return _module_text([_molecule(store, i, {}, True, None, parsed) for i in store.alive()[2]])
+    parser = parser or _Parser()
+    last = store.last_generation()
+    found = _assessed(store, 0 if last is None else last, parser)
+    return _module_text([_stamp(store, i, _source(store, i, found, parser), {}, True)
+                         for i in store.alive()[2]])
 
 
-def best_text(store: RunStore, parsed: dict[str, n.Molecule] | None = None) -> str:
-    """The best actor per game of the last generation, then those games (empty before the
-    first generation)."""
+def best_dump(store: RunStore, parser: _Parser | None = None) -> str:
+    """The best actor per game of the last generation, then those games, then what they read
+    (empty before the first generation)."""
+    parser = parser or _Parser()
     last = store.last_generation()
     if last is None:
         return _module_text([])
-    _, games, _ = store.members(last)
+    actors, games, ltm = store.members(last)
     best: dict[str, tuple[float, str]] = {}
     for actor, game, mean, _, _, _ in store.cells(last):
         if game in games and not math.isnan(mean):
@@ -90,13 +138,15 @@ def best_text(store: RunStore, parsed: dict[str, n.Molecule] | None = None) -> s
         if game in best:
             winners.setdefault(best[game][1], []).append(store.molecule(game)["name"])
     measured = _measured(store, last)
-    mols = [_molecule(store, a, {**measured.get(a, {}), "best_on": on}, False, last, parsed)
-            for a, on in winners.items()]
-    mols += [_molecule(store, g, measured.get(g, {}), False, last, parsed)
-             for g in games if g in best]
-    actors, games, ltm = store.members(last)
-    rest = [_molecule(store, i, measured.get(i, {}), i in ltm, last, parsed)
-            for i in actors + games + ltm if i not in winners and i not in best]
+    found = _assessed(store, last, parser)
+
+    def stamped(i: str, extra: dict[str, Any] | None = None) -> n.Molecule:
+        return _stamp(store, i, _source(store, i, found, parser),
+                      {**measured.get(i, {}), **(extra or {})}, i in ltm)
+
+    mols = [stamped(a, {"best_on": on}) for a, on in winners.items()]
+    mols += [stamped(g) for g in games if g in best]
+    rest = [stamped(i) for i in actors + games + ltm if i not in winners and i not in best]
     return _module_text(mols + _writers(mols, rest))
 
 
@@ -122,17 +172,38 @@ def _writers(chosen: list[n.Molecule], pool: list[n.Molecule]) -> list[n.Molecul
     return [m for m in pool if m in taken]
 
 
+def _assessed(store: RunStore, generation: int, parser: _Parser) -> dict[str, n.Molecule]:
+    """Id -> molecule of the population module stored for ``generation``, in its order ({}
+    when the loop kept no text)."""
+    text = store.population_text(generation)
+    if text is None:
+        return {}
+    out: dict[str, n.Molecule] = {}
+    for mol in parser.module(text, f"<population of generation {generation}>"):
+        got = n.meta_get(mol.meta, "id")
+        out[got.value if isinstance(got, n.String) else mol.name] = mol
+    return out
+
+
+def _source(store: RunStore, id: str, found: dict[str, n.Molecule],
+            parser: _Parser) -> n.Molecule:
+    """``id`` as the population module held it, else as it was born."""
+    return found.get(id) or parser.molecule(store.molecule(id)["text"], f"<molecule {id}>")
+
+
 def _measured(store: RunStore, generation: int) -> dict[str, dict[str, Any]]:
     """Molecule id -> the meta entries of what ``generation`` measured on it."""
-    names = {}
-    for ids in store.members(generation):
-        names.update({i: store.molecule(i)["name"] for i in ids})
+    names = {i: store.molecule(i)["name"] for ids in store.members(generation) for i in ids}
+
+    def name(i: str) -> str:
+        return names.get(i) or store.molecule(i)["name"]
+
     out: dict[str, dict[str, Any]] = {}
     for actor, game, mean, _, k, _ in store.cells(generation):
         entry = out.setdefault(actor, {})
         if math.isfinite(mean):
-            entry.setdefault("fitness", {})[names.get(game) or store.molecule(game)["name"]] = mean
-        entry.setdefault("n", {})[names.get(game) or store.molecule(game)["name"]] = k
+            entry.setdefault("fitness", {})[name(game)] = mean
+        entry.setdefault("n", {})[name(game)] = k
     started: dict[str, int] = {}
     for t in store.trials(generation):
         if t.get("molecule") is not None:
@@ -150,20 +221,11 @@ def _measured(store: RunStore, generation: int) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _molecule(store: RunStore, id: str, measured: dict[str, Any], ltm: bool,
-              generation: int | None, parsed: dict[str, n.Molecule] | None) -> n.Molecule:
-    """The stored molecule ``id`` (its text as assessed in ``generation``; None: the latest)
-    with its lineage and ``measured`` as meta."""
+def _stamp(store: RunStore, id: str, mol: n.Molecule, measured: dict[str, Any],
+           ltm: bool) -> n.Molecule:
+    """``mol`` with the store's lineage of ``id`` and ``measured`` as meta (``frozen`` in
+    LTM)."""
     row = store.molecule(id)
-    text = store.text(id, generation)
-    mol = None if parsed is None else parsed.get(text)
-    if mol is None:
-        found = parse(text, f"<store:{id}>").molecules
-        if len(found) != 1:
-            raise ValueError(f"stored text of {id} holds {len(found)} molecules, not 1")
-        mol = found[0]
-        if parsed is not None:
-            parsed[text] = mol
     if ltm and "frozen" not in mol.tags:
         mol = n.replace(mol, tags=mol.tags + ("frozen",))
     meta: dict[str, Any] = {"id": id, "parents": list(row["parents"]),
@@ -174,8 +236,7 @@ def _molecule(store: RunStore, id: str, measured: dict[str, Any], ltm: bool,
     if row["ltm_at"] is not None:
         meta["ltm"] = row["ltm_at"]
     meta.update(measured)
-    module = with_learned(n.Module((mol,)), {}, {mol.name: meta})
-    return module.molecules[0]
+    return with_learned(n.Module((mol,)), {}, {mol.name: meta}).molecules[0]
 
 
 def _module_text(molecules: list[n.Molecule]) -> str:

@@ -21,7 +21,11 @@ g + 1. Floats that are NaN are stored as NULL and read back as NaN (SQLite has n
   ``parents`` (JSON list of ids), ``op``, ``change``, ``born`` (first generation it is in),
   ``removed`` (generation at whose end selection removed it), ``ltm_at`` (generation at whose
   end it moved to LTM; -1: loaded into LTM when the run was created), ``reflex`` (0/1).
-- ``generations``: ``generation``, ``counts`` (JSON), ``timings`` (JSON, wall clock).
+- ``generations``: ``generation``, ``counts`` (JSON), ``best`` (JSON: kind -> id of the best
+  non-reflex molecule, what the fixation criterion replays), ``timings`` (JSON, wall clock).
+- ``populations``: ``generation``, ``text``: the population module (actors, games, LTM) that
+  generation assesses, as the loop printed it: 0 from :meth:`RunStore.create`, g + 1 from
+  generation g's record. A resumed run starts from it.
 - ``members``: ``generation``, ``role`` (actor/game/ltm), ``seq``, ``id``: what it assessed.
 - ``trials``: ``generation``, ``seq``, ``unit``, ``trial``, ``initiator``, ``molecule`` (name),
   ``ticks``, ``seconds`` (simulated), ``ended_by``, ``scores``, ``credited`` (JSON),
@@ -31,8 +35,6 @@ g + 1. Floats that are NaN are stored as NULL and read back as NaN (SQLite has n
 - ``faults``: ``generation``, ``seq``, ``molecule`` (id), ``atom``, ``line``, ``col``,
   ``tick``, ``message``, ``traceback``, ``extra`` (JSON).
 - ``transfers``: ``generation`` (-1 for an LTM loaded at creation), ``seq``, ``id``.
-- ``revisions``: ``id``, ``generation``, ``text``: a molecule's text from that generation on,
-  when variation rewired it without making it a new molecule (``Generation.revised``).
 - ``states``: ``id``, ``generation`` (after which it was taken), ``state`` (pickle): the latest
   learned state of each molecule.
 
@@ -48,8 +50,9 @@ import json
 import math
 import os
 import pickle
+import re
 import sqlite3
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -87,7 +90,12 @@ CREATE TABLE molecules (
 CREATE TABLE generations (
     generation INTEGER PRIMARY KEY CHECK (generation >= 0),
     counts TEXT NOT NULL,
+    best TEXT NOT NULL,
     timings TEXT NOT NULL
+);
+CREATE TABLE populations (
+    generation INTEGER PRIMARY KEY CHECK (generation >= 0),
+    text TEXT NOT NULL
 );
 CREATE TABLE members (
     generation INTEGER NOT NULL REFERENCES generations(generation),
@@ -156,12 +164,6 @@ CREATE TABLE transfers (
     id TEXT NOT NULL UNIQUE REFERENCES molecules(id),
     PRIMARY KEY (generation, seq)
 );
-CREATE TABLE revisions (
-    id TEXT NOT NULL REFERENCES molecules(id),
-    generation INTEGER NOT NULL,
-    text TEXT NOT NULL,
-    PRIMARY KEY (id, generation)
-);
 CREATE TABLE states (
     id TEXT PRIMARY KEY REFERENCES molecules(id),
     generation INTEGER NOT NULL,
@@ -202,7 +204,9 @@ class Born:
 class Generation:
     """Everything one generation writes, in one transaction (see the module doc for where each
     field goes). ``born`` are the offspring made at its end (``generation`` + 1); ``states``
-    the pickled learned states of the actors alive after it."""
+    the pickled learned states of the actors (and LTM molecules) alive after it; ``best``
+    kind -> the id of its best non-reflex molecule (None: none); ``text`` the population module
+    the next generation assesses (None: not kept, and a resume cannot start from it)."""
 
     generation: int
     actors: tuple[str, ...]
@@ -219,10 +223,8 @@ class Generation:
     states: tuple[tuple[str, bytes], ...]
     counts: dict[str, int]
     timings: dict[str, float]
-    #: molecules whose text changed at the end of this generation without a new id (readers
-    #: rewired to an offspring's keys, sources dropped with a removed molecule): id -> text
-    #: from generation + 1 on (:meth:`RunStore.text`)
-    revised: tuple[tuple[str, str], ...] = ()
+    best: Mapping[str, str | None] = field(default_factory=dict)
+    text: str | None = None
 
 
 def canonical_json(value: Any) -> str:
@@ -316,6 +318,8 @@ class RunStore:
         self._conn = conn
         self._lock_fd = lock_fd
         self._open = True
+        #: derived data a reader keeps with the open store (the dumps' parsed molecules)
+        self.memo: dict[str, Any] = {}
         row = conn.execute("SELECT options, seed FROM meta").fetchone()
         #: the run's options (as given to :meth:`create`, through JSON) and seed
         self.options: dict = json.loads(row[0])
@@ -325,12 +329,14 @@ class RunStore:
 
     @classmethod
     def create(cls, directory: Path, options: dict, seed: int, initial: Sequence[Born],
-               ltm: Sequence[str] = ()) -> "RunStore":
+               text: str | None = None) -> "RunStore":
         """A new store in ``directory`` (made if missing), holding the ``initial`` molecules
-        (born in generation 0); ``ltm``: ids among them that start in long-term memory (loaded
-        with ``--ltm``). Refuses (StoreError) a directory that holds anything, and a path
-        that is not a directory. The file appears whole or not at all (built under a temporary
-        name, then linked to its name)."""
+        (born in generation 0) and ``text``, the population module generation 0 assesses
+        (None: the molecules' texts one after the other, as ``print_module`` prints them).
+        Initial molecules tagged ``frozen`` (an LTM loaded with ``--ltm``) start in long-term
+        memory. Refuses (StoreError) a directory that holds anything, and a path that is not
+        a directory. The file appears whole or not at all (built under a temporary name, then
+        linked to its name)."""
         directory = Path(directory)
         if directory.exists():
             if not directory.is_dir():
@@ -340,14 +346,15 @@ class RunStore:
                 raise StoreError(f"{directory}: already holds {what}; give an empty or new "
                                  "directory (or --resume it)")
         try:
-            text = canonical_json(options)
+            options_text = canonical_json(options)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"options must be plain JSON data: {exc}") from exc
         ids = [b.id for b in initial]
         if len(set(ids)) != len(ids):
             raise ValueError("initial molecules with the same id")
-        if not set(ltm) <= set(ids):
-            raise ValueError(f"LTM ids not among the initial molecules: {sorted(set(ltm) - set(ids))}")
+        ltm = [b.id for b in initial if "frozen" in _tags(b.text)]
+        if text is None:
+            text = "\n".join(["language 1", ""] + [b.text for b in initial])
         directory.mkdir(parents=True, exist_ok=True)
         tmp = directory / f".{FILENAME}.tmp-{os.getpid()}"
         conn = _connect(tmp)
@@ -360,7 +367,9 @@ class RunStore:
                     conn.execute(statement)
                 created = datetime.now(timezone.utc).isoformat(timespec="seconds")
                 conn.execute("INSERT INTO meta VALUES (1, ?, ?, ?, ?, ?)",
-                             (SCHEMA_VERSION, _molc_version(), text, str(int(seed)), created))
+                             (SCHEMA_VERSION, _molc_version(), options_text, str(int(seed)),
+                              created))
+                conn.execute("INSERT INTO populations VALUES (0, ?)", (text,))
                 _insert_born(conn, initial)
                 conn.executemany("UPDATE molecules SET ltm_at = -1 WHERE id = ?",
                                  [(i,) for i in ltm])
@@ -487,8 +496,9 @@ class RunStore:
 
     def _write(self, conn: sqlite3.Connection, g: Generation) -> None:
         n = g.generation
-        conn.execute("INSERT INTO generations VALUES (?, ?, ?)",
-                     (n, canonical_json(g.counts), canonical_json(g.timings)))
+        conn.execute("INSERT INTO generations VALUES (?, ?, ?, ?)",
+                     (n, canonical_json(g.counts), canonical_json(dict(g.best)),
+                      canonical_json(g.timings)))
         conn.executemany("INSERT INTO members VALUES (?, ?, ?, ?)",
                          [(n, role, i, mid) for role, ids in
                           (("actor", g.actors), ("game", g.games), ("ltm", g.ltm))
@@ -529,13 +539,8 @@ class RunStore:
         if thawed:
             raise ValueError(f"generation {n}: the learned state of LTM molecules is frozen; "
                              f"new states given for {thawed}")
-        revised = [i for i, _ in g.revised]
-        bad = [i for i in revised if i not in alive and i not in set(g.ltm)]
-        if bad or len(set(revised)) != len(revised):
-            raise ValueError(f"generation {n}: revised ids that are not in the run (or repeated): "
-                             f"{sorted(bad)}")
-        conn.executemany("INSERT INTO revisions VALUES (?, ?, ?)",
-                         [(i, n + 1, text) for i, text in g.revised])
+        if g.text is not None:
+            conn.execute("INSERT INTO populations VALUES (?, ?)", (n + 1, g.text))
         conn.executemany("INSERT OR REPLACE INTO states VALUES (?, ?, ?)",
                          [(mid, n, bytes(blob)) for mid, blob in g.states if mid not in frozen])
 
@@ -553,15 +558,6 @@ class RunStore:
         if row is None:
             raise KeyError(id)
         return _molecule_dict(row)
-
-    def text(self, id: str, generation: int | None = None) -> str:
-        """The text of ``id`` as assessed in ``generation`` (None: the latest, what the next
-        generation assesses): its text at birth, or the last revision made before it."""
-        limit = math.inf if generation is None else generation
-        row = self._conn.execute(
-            "SELECT text FROM revisions WHERE id = ? AND generation <= ? "
-            "ORDER BY generation DESC LIMIT 1", (id, limit)).fetchone()
-        return self.molecule(id)["text"] if row is None else row[0]
 
     def lookup(self, key: str) -> list[str]:
         """The ids ``key`` may mean, for a user typing one (``molc lineage DIR KEY``): the id
@@ -602,8 +598,33 @@ class RunStore:
     def state(self, id: str) -> Any | None:
         """The latest learned state stored for ``id`` (unpickled), None if there is none. Only
         on a run directory you trust (it is a pickle)."""
+        blob = self.state_blob(id)
+        return None if blob is None else pickle.loads(blob)
+
+    def state_blob(self, id: str) -> bytes | None:
+        """The latest learned state of ``id`` as stored (a pickle), None if there is none."""
         row = self._conn.execute("SELECT state FROM states WHERE id = ?", (id,)).fetchone()
-        return None if row is None else pickle.loads(row[0])
+        return None if row is None else bytes(row[0])
+
+    def population_text(self, generation: int | None = None) -> str | None:
+        """The population module ``generation`` assesses (None: the next one, after the last
+        recorded), as the loop gave it; None if that text was not kept."""
+        if generation is None:
+            last = self.last_generation()
+            generation = 0 if last is None else last + 1
+        row = self._conn.execute("SELECT text FROM populations WHERE generation = ?",
+                                 (generation,)).fetchone()
+        return None if row is None else row[0]
+
+    def best(self, generation: int) -> dict[str, str | None]:
+        """Kind (``actor``, ``game``) -> the id of the best non-reflex molecule of
+        ``generation`` as recorded (what :class:`molc.evolve.ltm.Fixation` replays on resume).
+        KeyError for a generation not recorded."""
+        row = self._conn.execute("SELECT best FROM generations WHERE generation = ?",
+                                 (generation,)).fetchone()
+        if row is None:
+            raise KeyError(generation)
+        return json.loads(row[0])
 
     def state_generation(self, id: str) -> int | None:
         """The generation after which the stored state of ``id`` was taken (None: no state)."""
@@ -749,6 +770,16 @@ class RunStore:
 
 
 _MOL_COLUMNS = "id, kind, name, text, parents, op, change, born, removed, ltm_at, reflex"
+
+
+_HEAD = re.compile(r"^(?:actor|game)[ \t]+[A-Za-z_][A-Za-z0-9_]*((?:[ \t]+[A-Za-z_][A-Za-z0-9_]*)*)"
+                   r"[ \t]*\{", re.MULTILINE)
+
+
+def _tags(text: str) -> list[str]:
+    """The tags on the head line of a molecule's canonical text (``actor x reflex {``)."""
+    m = _HEAD.search(text)
+    return m.group(1).split() if m else []
 
 
 def _molecule_dict(row: tuple) -> dict:

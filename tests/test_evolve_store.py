@@ -20,7 +20,7 @@ from molc.api import check_source
 from molc.dsl import nodes as n
 from molc.dsl.mutate import Env, mutate
 from molc.dsl.parser import parse
-from molc.dsl.printer import print_molecule
+from molc.dsl.printer import print_module, print_molecule
 from molc.evolve.dumps import write_dumps
 from molc.evolve.store import (FILENAME, SCHEMA_VERSION, Born, Generation, RunStore, StoreError,
                                dump_for_identity)
@@ -97,18 +97,29 @@ def _assessment(g: int, actors, games, ltm, scale: float = 1.0, **fields) -> Gen
     return Generation(**base)
 
 
+def _text(known, actors, games, ltm) -> str:
+    """A population module as the loop prints it, games first (the dumps follow its order)."""
+    by_id = {b.id: parse(b.text).molecules[0] for b in known}
+    mols = [by_id[i] for i in (*games, *actors)]
+    mols += [n.replace(by_id[i], tags=by_id[i].tags + ("frozen",)) for i in ltm]
+    return print_module(n.Module(tuple(mols)))
+
+
 def _gen0(run, **kw) -> Generation:
-    ids = [b for b in run["initial"]]
-    actors = [b.id for b in ids if b.kind == "actor"]
-    games = [b.id for b in ids if b.kind == "game"]
-    return _assessment(0, actors, games, (), known=run["initial"] + [run["late"]],
-                       transfers=(run["dup"].id,), removed=(run["gone"].id,),
-                       born=(run["late"],), **kw)
+    known = run["initial"] + [run["late"]]
+    actors = [b.id for b in run["initial"] if b.kind == "actor"]
+    games = [b.id for b in run["initial"] if b.kind == "game"]
+    after = [a for a in actors if a not in (run["dup"].id, run["gone"].id)] + [run["late"].id]
+    kw.setdefault("text", _text(known, after, games, [run["dup"].id]))
+    return _assessment(0, actors, games, (), known=known, transfers=(run["dup"].id,),
+                       removed=(run["gone"].id,), born=(run["late"],), **kw)
 
 
 def _gen1(store: RunStore, run, **kw) -> Generation:
     actors, games, ltm = store.alive()
-    return _assessment(1, actors, games, ltm, known=run["initial"] + [run["late"]], **kw)
+    known = run["initial"] + [run["late"]]
+    kw.setdefault("text", _text(known, actors, games, ltm))
+    return _assessment(1, actors, games, ltm, known=known, **kw)
 
 
 def _filled(directory: Path, run, timings=None) -> RunStore:
@@ -189,12 +200,24 @@ def test_round_trip(tmp_path: Path, run) -> None:
     store.close()
 
 
-def test_revisions_and_text_per_generation(tmp_path: Path, run) -> None:
-    store = RunStore.create(tmp_path / "r", OPTIONS, 7, run["initial"])
-    game = next(b for b in run["initial"] if b.kind == "game")
-    store.record(_gen0(run, revised=((game.id, game.text + "# rewired\n"),)))
-    assert store.text(game.id, 0) == game.text
-    assert store.text(game.id, 1) == store.text(game.id) == game.text + "# rewired\n"
+def test_population_texts_best_and_an_ltm_loaded_at_creation(tmp_path: Path, run) -> None:
+    frozen = replace(run["gone"], text=run["gone"].text.replace(" {", " frozen {", 1))
+    initial = [b for b in run["initial"] if b.id != frozen.id] + [frozen]
+    store = RunStore.create(tmp_path / "r", OPTIONS, 7, initial)
+    assert store.alive()[2] == [frozen.id] and store.transfers() == [(-1, frozen.id)]
+    assert frozen.id not in store.alive()[0] and store.molecule(frozen.id)["ltm_at"] == -1
+    text = store.population_text()
+    assert text == store.population_text(0) and parse(text).molecules == tuple(
+        parse(b.text).molecules[0] for b in initial)  # as print_module would print them
+    g0 = _assessment(0, [b.id for b in initial if b.kind == "actor" and b is not frozen],
+                     [b.id for b in initial if b.kind == "game"], (frozen.id,), known=initial,
+                     best={"actor": run["dup"].id, "game": None}, text="language 1\n# next\n")
+    store.record(g0)
+    assert store.best(0) == {"actor": run["dup"].id, "game": None}
+    assert store.population_text() == store.population_text(1) == "language 1\n# next\n"
+    assert store.state_blob(g0.actors[0]) == g0.states[0][1]
+    with pytest.raises(KeyError):
+        store.best(1)
     store.close()
 
 
@@ -449,7 +472,7 @@ def test_dump_for_identity_ignores_wall_clock_only(tmp_path: Path, run) -> None:
     text = dump_for_identity(a)
     assert text == dump_for_identity(b)
     assert "## meta (one, schema_version, molc_version, options, seed)" in text
-    assert "## generations (generation, counts)" in text and "99.0" not in text
+    assert "## generations (generation, counts, best)" in text and "99.0" not in text
     c = RunStore.create(tmp_path / "c", OPTIONS, 7, run["initial"])
     g0 = _gen0(run)
     c.record(replace(g0, cells=g0.cells[:-1] + (g0.cells[-1][:2] + (0.5,) + g0.cells[-1][3:],)))
@@ -474,7 +497,10 @@ def test_dumps_parse_check_and_depend_on_the_store_only(tmp_path: Path, run) -> 
         assert not bad, "\n".join(d.render(text) for d in bad)
     actors, games, ltm = store.members(1)
     pop = parse((tmp_path / "r" / "population" / "gen-0001.mol").read_text())
-    assert [n.meta_get(m.meta, "id").value for m in pop.molecules] == actors + games + ltm
+    # the molecules of the stored population module, in its order (games first here)
+    assert [n.meta_get(m.meta, "id").value for m in pop.molecules] == games + actors + ltm
+    assert [m.name for m in pop.molecules] == [
+        m.name for m in parse(store.population_text(1)).molecules]
     cells = {(a, g): mean for a, g, mean, *_ in store.cells(1)}
     fit = store.fitness(1)
     for mol in pop.molecules:
@@ -527,3 +553,14 @@ def test_numpy_values_and_a_seed_beyond_64_bits(tmp_path: Path, run) -> None:
     assert trial["ticks"] == 200 and trial["scores"] == {"x": 0.5} and trial["activations"] == 3
     assert store.generations()[0]["counts"] == {"trials": 1} and store.faults()[0]["line"] == 3
     store.close()
+
+
+def test_dumps_parse_a_population_molecule_by_molecule_as_a_whole_parse_would(run) -> None:
+    from molc.evolve.dumps import _Parser
+    text = "# a run\n" + print_module(n.Module(tuple(
+        parse(b.text).molecules[0] for b in run["initial"]))) + "\n# the end\n"
+    parser = _Parser()
+    assert parser.module(text, "<t>") == list(parse(text).molecules)
+    assert len(parser.used) == len(run["initial"])
+    glued = text.replace("}\n\n", "}\n")  # not canonical: one chunk of many molecules
+    assert _Parser().module(glued, "<t>") == list(parse(glued).molecules)
