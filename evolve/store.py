@@ -531,6 +531,14 @@ class RunStore:
         late = [b.id for b in g.born if b.generation != n + 1]
         if late:
             raise ValueError(f"generation {n}: offspring not born in generation {n + 1}: {late}")
+        for b in g.born:
+            had = conn.execute("SELECT born, removed FROM molecules WHERE id = ?",
+                               (b.id,)).fetchone()
+            if had is not None:
+                gone = "" if had[1] is None else f", removed at the end of {had[1]}"
+                raise ValueError(f"generation {n}: offspring {b.id} has the id of a molecule "
+                                 f"born in generation {had[0]}{gone}: an id names one molecule "
+                                 "in a run")
         _insert_born(conn, g.born)
         frozen = {i: blob for i, blob in conn.execute(
             "SELECT s.id, s.state FROM states s JOIN molecules m ON m.id = s.id "
@@ -851,3 +859,10 @@ def dump_for_identity(store: RunStore) -> str:
                                     else v for v in row]))
         lines.extend(sorted(rows))
     return "\n".join(lines) + "\n"
+
+
+def write_dumps(store: RunStore, directory: Path) -> list[Path]:
+    """The readable dumps of ``store`` (:func:`molc.evolve.dumps.write_dumps`, importable from
+    here as the shared design names it; the dumps module needs the parser, the store does not)."""
+    from .dumps import write_dumps as write
+    return write(store, directory)
