@@ -27,14 +27,21 @@ only names it, so that a copy cannot escape the penalty by renaming:
 The **distance** is a tree edit distance with unit costs (insert, delete, relabel a node) that
 treats the atoms of a molecule as a set: atoms are matched one to one by an optimal assignment
 (Hungarian algorithm, ``scipy.optimize.linear_sum_assignment``) whose cost for a pair is the
-ordered tree edit distance between the two atom subtrees (Zhang & Shasha 1989, via the ``zss``
-package), an unmatched atom costs its size, and the root and the fitness line are compared
-directly. This is the edit distance restricted to mappings that send atoms to atoms: an upper
-bound of the unordered tree edit distance (which is NP-hard), exact when atoms correspond, and
-free of the artefacts an ordered distance has when a mutation moves an atom in the sorted order.
-``zss`` was chosen over ``apted`` by measurement (``benchmarks/bench_similarity.py``): on
-atom-sized trees the simpler algorithm is several times faster, and the assignment keeps the
-trees it sees small (a 16-atom molecule is 256 small distances, cached, not one big one).
+ordered tree edit distance between the two atom subtrees (Zhang & Shasha 1989), an unmatched
+atom costs its size, and the root and the fitness line are compared directly. This is the edit
+distance restricted to mappings that send atoms to atoms: an upper bound of the unordered tree
+edit distance (which is NP-hard), exact when atoms correspond, and free of the artefacts an
+ordered distance has when a mutation moves an atom in the sorted order. It is a metric (tested:
+identity, symmetry, triangle inequality).
+
+Why no library: ``benchmarks/bench_similarity.py`` measured, side by side in one run, one
+ordered distance over the whole canonical tree with ``zss`` and with ``apted`` (the packages the
+issue names) against this scheme: on the packaged molecules ``zss`` took 16 times and ``apted`` 9 times as long per pair,
+on a 16-atom molecule against its parent 60 and 15 times (0.9 s and 0.23 s a pair, which a
+population times an LTM cannot afford every generation). Inside the scheme, the atom distances
+from ``zss`` (the same numbers) took 5 times as long as the short Zhang & Shasha loop here
+(``zss`` builds an operation object per cell), so the loop is written out (it is checked against the recursive
+definition of the distance in the tests) and molc needs no new dependency.
 
 ``similarity(a, b) = max(0, 1 - d / max(|A|, |B|))`` with ``|T|`` the number of nodes: 1 exactly
 when the canonical trees are equal, symmetric, in [0, 1] (``d`` can exceed the larger size only
@@ -53,12 +60,17 @@ from molc.dsl.bodyspec import BodySpec
 from molc.dsl.expressions import BUILTIN_NAMES
 from molc.dsl.printer import literal as literal_text
 
-#: How far up the data flow an internal key's label looks (0: only its writer's type and port)
-KEY_DEPTH = 2
+#: How far up the data flow an internal key's label looks (0: only its writer's type and port).
+#: Measured on one-step mutants of the packaged molecules: with 0, a reader cannot tell which
+#: sensor feeds it and unrelated molecules look alike (a fifth of mutants were nearer to some
+#: unrelated molecule than to their parent); 1 and 2 separate every mutant from every unrelated
+#: molecule alike, and 1 keeps labels short and a change's ripple to one step downstream.
+KEY_DEPTH = 1
 
 #: The key namespaces every body of the project reserves (``BodySpec.reserved_prefixes`` of the
-#: NAO and of the planar arm): without a body spec, keys under them are body keys.
-BODY_PREFIXES = ("motor/", "sense/")
+#: NAO and of the planar arm, tested): without a body spec, keys under them are body keys (and
+#: ALMemory aliases such as ``Device/...`` are not resolved: give the body to compare those).
+BODY_PREFIXES = ("motor/", "sense/", "vision/")
 
 
 @dataclass(frozen=True)
@@ -250,11 +262,10 @@ def _annotate(t: Tree) -> tuple[list[str], list[int], list[int]]:
 
 def _ted(a: tuple[list[str], list[int], list[int]],
          b: tuple[list[str], list[int], list[int]]) -> int:
-    """Zhang & Shasha's ordered tree edit distance with unit costs, on annotated trees.
-
-    Written here rather than taken from ``zss`` (which computes the same numbers, checked in
-    ``tests/test_evolve_similarity.py`` against the recursive definition): ``zss`` builds an
-    operation object per cell, and this loop is ten times faster on atom subtrees."""
+    """Zhang & Shasha's ordered tree edit distance with unit costs, on annotated trees (why it
+    is written out: the module docstring): ``td[i][j]`` is the distance between the subtrees
+    rooted at postorder nodes i and j, filled keyroot pair by keyroot pair through the forest
+    distances ``fd`` of their leftmost paths."""
     lab1, l1, kr1 = a
     lab2, l2, kr2 = b
     td = [[0] * len(lab2) for _ in lab1]
@@ -329,12 +340,15 @@ def distance(a: Canonical, b: Canonical, cache: dict | None = None) -> int:
         d += tree_distance(a.fitness, b.fitness, cache)
     if not a.atoms or not b.atoms:
         return d + sum(t.size for t in a.atoms + b.atoms)
+    # deleting every atom and inserting every atom costs sum |a| + sum |b|; matching a with b
+    # instead saves |a| + |b| - ted(a, b) >= 0, so the best matching maximises the saving (and
+    # matching min(m, n) pairs is never worse than leaving one more unmatched)
+    size_a = np.array([t.size for t in a.atoms])
+    size_b = np.array([t.size for t in b.atoms])
     cost = np.array([[tree_distance(x, y, cache) for y in b.atoms] for x in a.atoms])
-    rows, cols = linear_sum_assignment(cost)
-    d += int(cost[rows, cols].sum())
-    matched_a, matched_b = set(rows.tolist()), set(cols.tolist())
-    d += sum(t.size for i, t in enumerate(a.atoms) if i not in matched_a)
-    d += sum(t.size for j, t in enumerate(b.atoms) if j not in matched_b)
+    rows, cols = linear_sum_assignment(cost - size_a[:, None] - size_b[None, :])
+    d += int(size_a.sum() + size_b.sum())
+    d += int((cost[rows, cols] - size_a[rows] - size_b[cols]).sum())
     return d
 
 
