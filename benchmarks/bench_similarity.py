@@ -5,7 +5,11 @@ it is: side by side in one run, microseconds per pair of molecules for
   atom-pair cache per call as ``penalties`` keeps it);
 - ``molc-zss``: the same measure with the atom distances from the ``zss`` package;
 - ``zss-tree`` / ``apted-tree``: one ordered tree edit distance over the whole canonical tree,
-  from ``zss`` and from ``apted`` (the two packages the issue names).
+  from ``zss`` and from ``apted`` (the two packages the issue names);
+
+and the seconds ``penalties`` takes for a population of 40 against an LTM of 20 (seeded
+mutation chains), against the brute-force maximum over every pair (the same numbers, checked)
+and with the cache of a previous call.
 
 Inputs: every pair of the packaged molecules (``molecules/*.mol``), and a 16-atom molecule (the
 bloat bound of ``VaryParams.max_atoms``) made by seeded A-type copies of
@@ -28,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from molc.dsl import nodes as n
-from molc.dsl.mutate import Env, mutate
+from molc.dsl.mutate import Env, NotApplicable, mutate
 from molc.dsl.parser import parse
 from molc.evolve import similarity as sim
 from molc.interpreter.bodies.nao_spec import nao_body_spec
@@ -53,6 +57,34 @@ def grown(atoms: int = 16, seed: int = 0) -> tuple[n.Molecule, n.Molecule]:
         module = mutate(module, rng, "atom_copy", env, molecule="reacting_to_resistance").module
     return (module.molecule("reacting_to_resistance"),
             parent.molecule("reacting_to_resistance"))
+
+
+def population(size: int, first_seed: int, steps: int = 10) -> list[n.Molecule]:
+    """``size`` molecules of seeded mutation chains (``steps`` random operators) from the
+    packaged files, the chain of seed s starting from file s mod the number of files."""
+    env = Env(standard_registry(plugins=False), nao_body_spec())
+    files = [parse(f.read_text(), str(f)) for f in sorted((ROOT / "molecules").glob("*.mol"))]
+    out: list[n.Molecule] = []
+    seed = first_seed
+    while len(out) < size:
+        rng, module = np.random.default_rng(seed), files[seed % len(files)]
+        for _ in range(steps):
+            try:
+                module = mutate(module, rng, None, env).module
+            except NotApplicable:
+                break
+        names = {m.name for m in out}
+        out.extend(m for m in module.molecules if m.name not in names)
+        seed += 1
+    return out[:size]
+
+
+def _penalties_by_brute_force(pop: list[n.Molecule], ltm: list[n.Molecule]) -> dict[str, float]:
+    cache: dict = {}
+    trees = [sim.canonical(m) for m in ltm]
+    return {m.name: max((sim.similarity_of(sim.canonical(m), t, cache)
+                         for t, l in zip(trees, ltm) if l.kind == m.kind), default=0.0)
+            for m in pop}
 
 
 def _whole_tree(package: str) -> Callable[[sim.Canonical, sim.Canonical], float] | None:
@@ -153,8 +185,23 @@ def main() -> None:
             repeat = args.repeat if case == "packaged pairs" or name.startswith("molc") else 1
             results[case][name] = _per_pair(fn, pairs, repeat)
             values[case][name] = float(np.mean([fn(a, b) for a, b in pairs]))
+    pop, ltm = population(40, 0), population(20, 1000)
+    seconds = {}
+    for name, fn in (("penalties", sim.penalties), ("brute force", _penalties_by_brute_force)):
+        t = time.perf_counter()
+        got = fn(pop, ltm)
+        seconds[name] = time.perf_counter() - t
+        seconds.setdefault("result", got)
+    assert seconds.pop("result") == _penalties_by_brute_force(pop, ltm)
+    cache: dict = {}
+    sim.penalties(pop, ltm, cache=cache)
+    t = time.perf_counter()
+    sim.penalties(pop, ltm, cache=cache)
+    seconds["penalties, cache of the previous call"] = time.perf_counter() - t
     out = {"us_per_pair": results, "mean_similarity": values, "sizes": sizes,
-           "similarity_end_to_end_us_per_packaged_pair": end_to_end}
+           "similarity_end_to_end_us_per_packaged_pair": end_to_end,
+           "penalties_seconds_40_by_20": seconds,
+           "population_atoms": [sum(len(m.atoms) for m in pop), sum(len(m.atoms) for m in ltm)]}
     if args.json:
         print(json.dumps(out, indent=2))
         return
@@ -167,6 +214,10 @@ def main() -> None:
     for case, row in results.items():
         print(f"{case:24}" + "".join(f"{'-' if v is None else f'{v:,.0f}':>14}"
                                      for v in row.values()))
+    print(f"penalties of 40 molecules against an LTM of 20 (mutation chains of 10 steps, "
+          f"{out['population_atoms'][0]} and {out['population_atoms'][1]} atoms):")
+    for name, secs in seconds.items():
+        print(f"  {name:40} {secs:8.2f} s")
     print(f"{'mean similarity':24}")
     for case, row in values.items():
         print(f"{case:24}" + "".join(f"{row[m]:>14.3f}" if m in row else f"{'-':>14}"

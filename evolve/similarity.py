@@ -36,12 +36,15 @@ identity, symmetry, triangle inequality).
 
 Why no library: ``benchmarks/bench_similarity.py`` measured, side by side in one run, one
 ordered distance over the whole canonical tree with ``zss`` and with ``apted`` (the packages the
-issue names) against this scheme: on the packaged molecules ``zss`` took 16 times and ``apted`` 9 times as long per pair,
-on a 16-atom molecule against its parent 60 and 15 times (0.9 s and 0.23 s a pair, which a
-population times an LTM cannot afford every generation). Inside the scheme, the atom distances
-from ``zss`` (the same numbers) took 5 times as long as the short Zhang & Shasha loop here
-(``zss`` builds an operation object per cell), so the loop is written out (it is checked against the recursive
-definition of the distance in the tests) and molc needs no new dependency.
+issue names) against this scheme: per pair of packaged molecules ``zss`` took 16-34 times and
+``apted`` 9-14 times as long, and for a 16-atom molecule against its parent 50-60 and 14-15
+times (over a second and half a second a pair on a loaded machine: a population times an LTM
+cannot afford that every generation). Inside the scheme, the atom distances from ``zss`` (the
+same numbers) took 5-10 times as long as the short Zhang & Shasha loop here (``zss`` builds an
+operation object per cell), so the loop is written out (it is checked against the recursive
+definition of the distance in the tests) and molc needs no new dependency. :func:`penalties`
+also prunes with a cheap lower bound of the distance and can keep its cache across
+generations.
 
 ``similarity(a, b) = max(0, 1 - d / max(|A|, |B|))`` with ``|T|`` the number of nodes: 1 exactly
 when the canonical trees are equal, symmetric, in [0, 1] (``d`` can exceed the larger size only
@@ -50,7 +53,8 @@ for molecules with almost nothing in common, hence the clamp).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from collections import Counter
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -333,11 +337,16 @@ def tree_distance(a: Tree, b: Tree, cache: dict | None = None) -> int:
 def distance(a: Canonical, b: Canonical, cache: dict | None = None) -> int:
     """The edit distance between two canonical trees, atoms matched as a set (module doc).
     ``cache``: a dict kept across calls to reuse the distances of atom pairs."""
+    return _matched(a, b, lambda x, y: tree_distance(x, y, cache))
+
+
+def _matched(a: Canonical, b: Canonical, ted: Callable[[Tree, Tree], int]) -> int:
+    """Root, fitness line and the best matching of the atoms, atom pairs costing ``ted``."""
     d = int(a.root != b.root)
     if a.fitness is None or b.fitness is None:
         d += (a.fitness.size if a.fitness else 0) + (b.fitness.size if b.fitness else 0)
     else:
-        d += tree_distance(a.fitness, b.fitness, cache)
+        d += ted(a.fitness, b.fitness)
     if not a.atoms or not b.atoms:
         return d + sum(t.size for t in a.atoms + b.atoms)
     # deleting every atom and inserting every atom costs sum |a| + sum |b|; matching a with b
@@ -345,7 +354,7 @@ def distance(a: Canonical, b: Canonical, cache: dict | None = None) -> int:
     # matching min(m, n) pairs is never worse than leaving one more unmatched)
     size_a = np.array([t.size for t in a.atoms])
     size_b = np.array([t.size for t in b.atoms])
-    cost = np.array([[tree_distance(x, y, cache) for y in b.atoms] for x in a.atoms])
+    cost = np.array([[ted(x, y) for y in b.atoms] for x in a.atoms])
     rows, cols = linear_sum_assignment(cost - size_a[:, None] - size_b[None, :])
     d += int(size_a.sum() + size_b.sum())
     d += int((cost[rows, cols] - size_a[rows] - size_b[cols]).sum())
@@ -367,17 +376,61 @@ def similarity(a: n.Molecule, b: n.Molecule, body: BodySpec | None = None) -> fl
     return similarity_of(canonical(a, body), canonical(b, body))
 
 
+def _labels(t: Tree) -> Counter:
+    bag: Counter = Counter()
+    stack = [t]
+    while stack:
+        x = stack.pop()
+        bag[x.label] += 1
+        stack.extend(x.children)
+    return bag
+
+
+def _tree_bound(a: Tree, b: Tree, bags: dict) -> int:
+    """A lower bound of ``tree_distance(a, b)``: a mapping pairs each node at most once, and a
+    node left out or paired with another label costs 1, so ``d >= max(|a|, |b|) - common``
+    with ``common`` the labels the two trees share (as multisets)."""
+    if a == b:
+        return 0
+    for t in (a, b):
+        if t not in bags:
+            bags[t] = _labels(t)
+    common = sum((bags[a] & bags[b]).values())
+    return max(a.size, b.size) - common
+
+
+def distance_bound(a: Canonical, b: Canonical, bags: dict | None = None) -> int:
+    """A lower bound of :func:`distance` at a fraction of its cost (each atom pair's distance
+    replaced by :func:`_tree_bound`, so the best matching can only cost less)."""
+    bags = {} if bags is None else bags
+    return _matched(a, b, lambda x, y: _tree_bound(x, y, bags))
+
+
 def penalties(population: Sequence[n.Molecule], ltm: Sequence[n.Molecule],
-              body: BodySpec | None = None) -> dict[str, float]:
+              body: BodySpec | None = None, cache: dict | None = None) -> dict[str, float]:
     """Molecule name -> its largest similarity to an LTM molecule of the same kind (0.0 when
-    there is none): the share of its fitness that long-term memory takes away."""
-    cache: dict = {}
+    there is none): the share of its fitness that long-term memory takes away.
+
+    Exact, but it computes few similarities in full: the LTM molecules are tried in the order
+    of an upper bound of their similarity (from :func:`distance_bound`), and once the best
+    found is at least the next bound the rest cannot beat it. ``cache``: a dict the caller keeps
+    across generations (the atom pairs of molecules seen before are not computed again)."""
+    cache = {} if cache is None else cache
+    bags: dict = {}
     memory: dict[str, list[Canonical]] = {}
     for m in ltm:
         memory.setdefault(m.kind, []).append(canonical(m, body))
     out: dict[str, float] = {}
     for mol in population:
         trees = memory.get(mol.kind, [])
-        c = canonical(mol, body) if trees else None
-        out[mol.name] = max((similarity_of(c, t, cache) for t in trees), default=0.0)
+        best = 0.0
+        if trees:
+            c = canonical(mol, body)
+            bounds = sorted(((1.0 - distance_bound(c, t, bags) / max(c.size, t.size), i)
+                             for i, t in enumerate(trees)), reverse=True)
+            for bound, i in bounds:
+                if bound <= best:
+                    break
+                best = max(best, similarity_of(c, trees[i], cache))
+        out[mol.name] = best
     return out

@@ -190,6 +190,7 @@ def test_consistent_renaming_and_reordering_give_1(data: st.DataObject, mutated:
     assert a != b
     assert similarity(a, b) == 1.0
     assert similarity(a, b, env().body) == 1.0
+    assert penalties([b], [to_ltm(n.replace(a, tags=()))]) == {new_name: 1.0}
 
 
 @PROPERTY
@@ -357,7 +358,23 @@ def test_penalties_by_kind_and_without_ltm() -> None:
     assert all(only_actor[m.name] == 0.0 for m in mols if m.kind == "game")
 
 
-def test_a_renamed_copy_of_an_ltm_molecule_is_penalised_fully() -> None:
+def test_penalties_are_the_exact_maximum_and_the_bound_is_a_bound() -> None:
+    """The pruned search gives the brute-force maximum; the bound never exceeds the distance."""
+    pairs = mutants(range(3))
+    pop = [c for _, c in pairs[::2]]
+    ltm = [to_ltm(n.replace(c, tags=())) for _, c in pairs[1::2]]
+    brute = {m.name: max((similarity(m, x) for x in ltm if x.kind == m.kind), default=0.0)
+             for m in pop}
+    cache: dict = {}
+    assert penalties(pop, ltm, cache=cache) == brute
+    assert penalties(pop, ltm, cache=cache) == brute          # from the cache
+    assert 0.0 < min(brute.values()) and max(brute.values()) < 1.0
+    trees = [sim.canonical(m) for m in pop + ltm]
+    for a, b in itertools.product(trees[:20], trees[-20:]):
+        assert sim.distance_bound(a, b) <= sim.distance(a, b)
+
+
+def test_a_diverged_copy_of_an_ltm_molecule_is_penalised_by_its_similarity() -> None:
     module = next(m for m in modules() if m.molecule("reacting_to_resistance"))
     rng = np.random.default_rng(3)
     copy = mutate(module, rng, "duplicate", env(), molecule="elbow_surprise")
