@@ -786,7 +786,7 @@ def remove_molecule(module: n.Module, name: str, env: Env) -> n.Module:
     dropped from the other molecules as a deletion of a molecule does. ``KeyError`` for an
     unknown molecule; :class:`NotApplicable` for a reflex or frozen one (never erased), or when
     a molecule would be left reading nothing (an input whose only sources it writes, a frozen
-    reader, a fitness line on its key)."""
+    reader, a fitness line on its key) or a reflex would lose an innate source."""
     mol = module.molecule(name)
     if mol is None:
         raise KeyError(f"no molecule {name!r} in this module")
@@ -795,6 +795,11 @@ def remove_molecule(module: n.Module, name: str, env: Env) -> n.Module:
     if not _removable(module, env, mol.atoms):
         raise NotApplicable(f"molecule {name} is the only source of a read elsewhere")
     lost = _keys_of(mol.atoms, env)
+    innate = [m.name for m in module.molecules if m.reflex for a in m.atoms
+              if n.meta_get(a.meta, "made_by") is None and any(i.sources[0].key in lost
+                                                               for i in a.inputs)]
+    if innate:  # a reflex never loses what is innate (its atoms' first sources)
+        raise NotApplicable(f"molecule {name} writes an innate source of reflex {innate[0]}")
     # only the readers are rebuilt (a population's module is large, its readers are few)
     others = tuple(_drop_sources(m, lost) if any(s.key in lost for a in m.atoms
                                                  for i in a.inputs for s in i.sources) else m

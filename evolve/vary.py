@@ -13,7 +13,8 @@ the working memory):
    ranked by penalised fitness, NaN (unassessed) last, ties broken by name so that a seed decides
    everything. Removing a molecule drops the sources that read its keys from the others
    (:func:`~molc.dsl.mutate.remove_molecule`); a molecule that is the only source of a read
-   elsewhere cannot go (it is skipped, counted ``removal_blocked``, and the next worst goes).
+   elsewhere, or writes an innate source of a reflex, cannot go (it is skipped, counted
+   ``removal_blocked``, and the next worst goes).
    Reflexes are never removed, so a reflex is never erased.
 2. **Parents.** Tournament selection with replacement among the population's survivors (all
    non-frozen molecules of the kind, reflexes included): ``tournament`` entrants drawn
@@ -279,7 +280,7 @@ def _offspring(module: n.Module, parent: str, rng: np.random.Generator, env: Env
         reason = "not_applicable"
     if reason is None:
         parent_mol = module.molecule(parent)
-        change = (f"replicated {parent} as {child}; {what}")
+        change = f"replicated {parent} as {child}; {what}"
         mol = stamp_offspring(out.molecule(child), parent_mol, op, change)
         out = n.replace(out, molecules=tuple(mol if m.name == child else m
                                              for m in out.molecules))

@@ -128,6 +128,16 @@ def test_remove_molecule_refuses_to_leave_a_reader_without_a_source(innate, env)
     assert remove_molecule(out, "elbow_learning_progress", env).molecule(name) is not None
 
 
+def test_remove_molecule_never_takes_an_innate_source_from_a_reflex(innate, env) -> None:
+    actor = n.replace(innate.molecule("reacting_to_resistance"), tags=())
+    module = n.replace(innate, molecules=(actor,) + innate.molecules[1:])
+    out, name = replicate(module, "reacting_to_resistance", env)
+    # elbow_surprise (a reflex) reads elbow/error first, innately, and the copy's error next
+    with pytest.raises(NotApplicable, match="innate source of reflex elbow_surprise"):
+        remove_molecule(out, "reacting_to_resistance", env)
+    assert remove_molecule(out, name, env) == module
+
+
 # ---------------------------------------------------------------- fill
 
 def test_fill_replicates_the_innate_molecules_round_robin(innate, env) -> None:
