@@ -4,6 +4,9 @@ bounded over long runs, determinism, fitness pressure."""
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -251,6 +254,39 @@ def test_vary_is_deterministic_for_a_seed(innate, env) -> None:
 
     assert run(3) == run(3)
     assert run(3)[0] != run(4)[0]
+
+
+_IN_A_PROCESS = """
+import hashlib, sys
+import numpy as np
+from molc.dsl import nodes as n
+from molc.dsl.mutate import Env
+from molc.dsl.parser import parse
+from molc.dsl.printer import print_module
+from molc.evolve.vary import VaryParams, fill, population, vary
+from molc.interpreter.bodies import get_body_spec
+from molc.stdlib_atoms import standard_registry
+env = Env(standard_registry(), get_body_spec("nao"))
+mods = [parse(open(p).read()) for p in sys.argv[1:]]
+module = n.replace(mods[0], molecules=mods[0].molecules + mods[1].molecules)
+params = VaryParams(actors=4, games=7)
+rng, fit = np.random.default_rng(1), np.random.default_rng(2)
+module = fill(module, rng, env, params).module
+for _ in range(5):
+    module = vary(module, {m.name: float(fit.random()) for m in population(module, "actor")},
+                  {m.name: float(fit.random()) for m in population(module, "game")},
+                  rng, env, params).module
+print(hashlib.sha256(print_module(module).encode()).hexdigest())
+"""
+
+
+def test_vary_is_the_same_in_every_process() -> None:
+    files = [str(ROOT / f"{f}.mol") for f in ("reacting_to_resistance", "innate_games")]
+    digests = {subprocess.run([sys.executable, "-c", _IN_A_PROCESS, *files], check=True,
+                              capture_output=True, text=True, env={**os.environ,
+                                                                   "PYTHONHASHSEED": str(h)},
+                              ).stdout for h in (1, 2)}
+    assert len(digests) == 1
 
 
 def test_a_targeted_offspring_changes_only_itself_and_the_sources_wired_to_it(innate, env) -> None:
