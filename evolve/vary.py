@@ -37,13 +37,16 @@ the working memory):
 
 **Bloat control** (issue 10, item 5): the bounds are checked on every offspring molecule:
 at most ``max_atoms`` atoms, at most ``max_sources`` competing sources on any of its inputs,
-at most ``max_molecule_bytes`` printed; deletion (``delete_rate``) balances the growth of the
-A-type operators (each adds one atom). *Competing sources* counts an input's sources that are
-not written by another molecule (its own bypass routes and body keys): that is where bloat
-grows (the copies of copies of one atom). The sources a reader gets from other molecules'
-copies (a game observing every copy of its actor, as the paper requires) are bounded by the
-population sizes instead: each living copy adds one and removal drops it again. Innate
-molecules beyond a bound are kept as they are (their offspring are refused).
+at most ``max_molecule_bytes`` printed (:func:`own_bytes`); deletion (``delete_rate``)
+balances the growth of the A-type operators (each adds one atom). Both the sources and the
+bytes count what the molecule's own lineage built, not what it observes of others: *competing
+sources* are an input's sources that no other molecule writes (its own bypass routes, body
+keys), and the printed size leaves out the sources written by other molecules. That is where
+bloat grows (copies of copies of one atom). The sources a reader gets from other molecules'
+copies (a game observing every copy of its actor, as the paper requires: on the planar arm a
+game input of 8 actors can read 70 keys) are bounded by the population instead: at most the
+keys the other molecules write, each at most ``max_atoms`` atoms; removal drops them again.
+Innate molecules beyond a bound are kept as they are (their offspring are refused).
 
 **Inheritance** (:attr:`Offspring.inherited`): the copy's atoms that the variation left as they
 were (same atom name, same transfer text, same input and output names) map to their parent's
@@ -65,8 +68,10 @@ from ..dsl.mutate import (OPERATORS, Env, NotApplicable, TooLarge, diverge, muta
                           remove_molecule, replicate, stamp_offspring)
 from ..dsl.params import written_keys
 from ..dsl.printer import print_molecule, transfer_text
+from ..dsl.printer import source as source_text
 
-__all__ = ["VaryParams", "Offspring", "Varied", "vary", "fill", "MAX_ATTEMPTS", "KINDS"]
+__all__ = ["VaryParams", "Offspring", "Varied", "vary", "fill", "own_bytes", "population",
+           "MAX_ATTEMPTS", "KINDS"]
 
 #: draws per offspring slot before the slot is given up
 MAX_ATTEMPTS = 25
@@ -208,9 +213,17 @@ def _bloat(module: n.Module, mol: n.Molecule, env: Env, params: VaryParams) -> s
         for i in a.inputs:
             if sum(1 for s in i.sources if env.body.resolve(s.key) not in others) > params.max_sources:
                 return "max_sources"
-    if len(print_molecule(mol).encode("utf-8")) > params.max_molecule_bytes:
+    if own_bytes(mol, others, env) > params.max_molecule_bytes:
         return "max_bytes"
     return None
+
+
+def own_bytes(mol: n.Molecule, others: set[str], env: Env) -> int:
+    """The printed size of ``mol`` less the text of the sources it reads from other molecules
+    (``others``: the keys they write), i.e. what its own lineage built."""
+    external = sum(len(source_text(s).encode("utf-8")) + len(" | ") for a in mol.atoms
+                   for i in a.inputs for s in i.sources if env.body.resolve(s.key) in others)
+    return len(print_molecule(mol).encode("utf-8")) - external
 
 
 def _signature(atom: n.Atom) -> tuple:

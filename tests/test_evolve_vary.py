@@ -18,7 +18,7 @@ from molc.dsl.mutate import Env, NotApplicable, diverge, remove_molecule, replic
 from molc.dsl.params import written_keys
 from molc.dsl.parser import parse
 from molc.dsl.printer import print_module, print_molecule, transfer_text
-from molc.evolve.vary import MAX_ATTEMPTS, VaryParams, fill, population, vary
+from molc.evolve.vary import MAX_ATTEMPTS, VaryParams, fill, own_bytes, population, vary
 from molc.interpreter.bodies import get_body_spec
 from molc.stdlib_atoms import standard_registry
 
@@ -48,12 +48,23 @@ def _canonical(module: n.Module) -> None:
     assert print_module(parse(text)) == text
 
 
+def _others(module: n.Module, mol: n.Molecule, env: Env) -> set[str]:
+    return {env.body.resolve(k) for m in module.molecules if m is not mol for a in m.atoms
+            for k in written_keys(a, env.registry)}
+
+
 def _competing(module: n.Module, mol: n.Molecule, env: Env) -> int:
     """The most sources on one input of ``mol`` that no other molecule writes."""
-    others = {env.body.resolve(k) for m in module.molecules if m is not mol for a in m.atoms
-              for k in written_keys(a, env.registry)}
+    others = _others(module, mol, env)
     return max((sum(env.body.resolve(s.key) not in others for s in i.sources)
                 for a in mol.atoms for i in a.inputs), default=0)
+
+
+def _within_bounds(module: n.Module, env: Env, params: VaryParams) -> None:
+    for m in module.molecules:
+        assert len(m.atoms) <= params.max_atoms, m.name
+        assert _competing(module, m, env) <= params.max_sources, m.name
+        assert own_bytes(m, _others(module, m, env), env) <= params.max_molecule_bytes, m.name
 
 
 def _random_fitness(module: n.Module, kind: str, rng: np.random.Generator) -> dict[str, float]:
@@ -327,10 +338,7 @@ def _long_run(innate: n.Module, env: Env, generations: int, seed: int) -> None:
         assert len(population(module, "game")) == params.games, (g, v.counts)
         assert reflexes <= {m.name for m in module.molecules if m.reflex}
         assert len(v.born) == len(v.removed) and v.counts["gave_up"] == 0
-        for m in module.molecules:
-            assert len(m.atoms) <= params.max_atoms, (g, m.name)
-            assert _competing(module, m, env) <= params.max_sources, (g, m.name)
-            assert len(print_molecule(m).encode()) <= params.max_molecule_bytes, (g, m.name)
+        _within_bounds(module, env, params)
         assert not _errors(module, env), g
         sizes.append(max(len(m.atoms) for m in module.molecules))
     _canonical(module)
@@ -344,6 +352,49 @@ def test_sizes_stay_bounded_over_30_generations_of_random_fitness(innate, env) -
 @pytest.mark.slow
 def test_sizes_stay_bounded_over_300_generations_of_random_fitness(innate, env) -> None:
     _long_run(innate, env, 300, seed=12)
+
+
+ARM = """language 1
+actor reach reflex {
+  atom target = constant(value=[0.4]) {
+    out value -> reach/target
+  }
+  atom drive = motor(joints=[Elbow], mode=absolute) {
+    in command <- reach/target
+  }
+  atom miss = expr abs(angle - 0.4) {
+    in angle <- sense/Elbow
+    out value -> reach/miss
+  }
+}
+game close reflex {
+  atom e = expr x {
+    in x <- reach/miss
+    out value -> close/miss
+  }
+  fitness min <- close/miss
+}
+"""
+
+
+def test_vary_on_another_body_and_a_game_observing_every_copy() -> None:
+    env = Env(standard_registry(), get_body_spec("arm"))
+    module = parse(ARM)
+    params = VaryParams(actors=8, games=4)
+    rng = np.random.default_rng(0)
+    module = fill(module, rng, env, params).module
+    for g in range(15):
+        v = vary(module, _random_fitness(module, "actor", rng), _random_fitness(module, "game", rng),
+                 rng, env, params)
+        module = v.module
+        assert [len(population(module, k)) for k in ("actor", "game")] == [8, 4]
+        assert module.molecule("reach").reflex and not _errors(module, env)
+        _within_bounds(module, env, params)
+    # every game reads the miss of every actor (copies of copies included)
+    misses = {o.key for m in population(module, "actor") for a in m.atoms for o in a.outputs
+              if o.key.startswith("reach/miss")}
+    close = module.molecule("close")
+    assert {s.key for s in close.atoms[0].inputs[0].sources} == misses
 
 
 def test_fitness_pressure_on_size_shrinks_molecules(innate, env) -> None:
