@@ -27,7 +27,9 @@ the working memory):
    generic mutation, specific mutation, GP, crossover), the M-type divergence of the copy
    (replicate + diverge is exactly duplication, so its ``op`` is ``duplicate``), or a deletion
    in the copy (an atom or a competing source of one of its atoms; never the copy itself). Its
-   lineage is stamped as one step from the parent (``parents`` = the parent's id).
+   lineage is stamped as one step from the parent (``parents`` = the parent's id). The readers
+   wired to an offspring's keys (or losing a removed molecule's) change in place and keep
+   their id: the same individual, observing one molecule more (or fewer).
 4. **Refusal.** An offspring that fails ``check`` (errors only) or breaks a bloat bound is
    discarded and redrawn (new parent, new variation), counted by reason; after
    :data:`MAX_ATTEMPTS` draws the slot is given up (``gave_up``) and the population stays one
