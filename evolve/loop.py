@@ -223,8 +223,8 @@ def start(directory: Path, options: Options, sources: Sequence[tuple[str, bytes 
         parent = module.molecule(o.parent) if o is not None else None
         initial.append(_born(mol, 0, (_id(parent),) if parent is not None else (),
                              o.op if o else None, o.change if o else None))
-    ltm_ids = [_id(m) for m in module.molecules if "frozen" in m.tags]
-    return RunStore.create(directory, options.to_json(), options.seed, initial, ltm_ids)
+    return RunStore.create(directory, options.to_json(), options.seed, initial,
+                           print_module(module))
 
 
 class Evolution:
@@ -234,12 +234,15 @@ class Evolution:
         self.store = store
         self.options = Options.from_json(store.options)
         self.workers = max(1, int(workers))
-        #: molecule text -> parsed molecule (the population's and the dumps' parse cache)
+        #: the process pool, kept across generations (its workers keep their bodies); none
+        #: with one worker. :meth:`close` stops it.
+        self.pool = _assess.Pool(self.workers) if self.workers > 1 else None
+        #: molecule text -> parsed molecule (the dumps' parse cache)
         self._parsed: dict[str, n.Molecule] = {}
         self.registry, self.spec, self.env = _env(self.options.body)
         last = store.last_generation()
         self.next = 0 if last is None else last + 1
-        self.text = self._population_text()
+        self.text = store.population_text()
         actors, _, ltm = store.alive()
         self.states: dict[str, bytes] = {}
         for mid in (*actors, *ltm):
@@ -249,23 +252,12 @@ class Evolution:
         # the fixation streaks, replayed from the history
         self.fixation = Fixation(self.options.fixation)
         for g in range(self.next):
-            fitness = store.fitness(g)
-            self.fixation.update({
-                kind: _best({i: f - p for i, (f, p) in fitness[key].items()},
-                            lambda i: store.molecule(i)["reflex"])
-                for kind, key in (("actor", "actors"), ("game", "games"))})
+            self.fixation.update(store.best(g))
 
-    def _population_text(self) -> str:
-        """The population the next generation assesses, built from the store in its order
-        (actors, games, LTM), so that a resumed run builds the same text as one that ran on."""
-        actors, games, ltm = self.store.alive()
-        molecules = []
-        for i in (*actors, *games, *ltm):
-            text = self.store.text(i)
-            if text not in self._parsed:
-                self._parsed[text] = parse(text, "<store>").molecules[0]
-            molecules.append(self._parsed[text])
-        return print_module(n.Module(molecules=tuple(molecules)))
+    def close(self) -> None:
+        """Stop the pool's workers (the store is the caller's to close)."""
+        if self.pool is not None:
+            self.pool.close()
 
     def step(self, progress: Callable[[int], None] | None = None) -> Summary:
         """Run generation ``self.next`` and commit it."""
@@ -284,7 +276,7 @@ class Evolution:
                   for m in (*actors, *frozen) if ids[m.name] in self.states}
         results = _assess.assess(self.text, units, states, o.settings(),
                                  _seed_int(o.seed, "generation", g, "assess"), self.workers,
-                                 progress)
+                                 progress, self.pool)
         t1 = time.perf_counter()
 
         # 2. F(a, g), f_a, f_g, the LTM penalty
@@ -352,11 +344,6 @@ class Evolution:
                  if m.kind == "actor" or "frozen" in m.tags}
         self.states = {k: v for k, v in sorted(learned.items()) if k in alive}
         removed = tuple(ids[r] for r in varied.removed)
-        # molecules variation rewired (or LTM froze) without making them new ones
-        born_ids = {b.id for b in born}
-        revised = tuple((new_ids[m.name], text) for m in varied.module.molecules
-                        if new_ids[m.name] not in born_ids
-                        and (text := print_molecule(m)) != self.store.text(new_ids[m.name]))
         frozen_ids = {ids[m.name] for m in frozen}
 
         # 5. the record
@@ -366,6 +353,7 @@ class Evolution:
         faults = tuple({**f.to_json(), "molecule": ids.get(f.atom.split(".", 1)[0])}
                        for r in results for f in r.faults)
         stable = sum(1 for r in results for v in r.stable.values() if v)
+        text = print_module(varied.module)
         rec = Generation(
             generation=g,
             actors=tuple(ids[a.name] for a in actors),
@@ -387,10 +375,11 @@ class Evolution:
                     **{k: int(v) for k, v in sorted(varied.counts.items())}},
             timings={"assess": t1 - t0, "rules": t2 - t1, "vary": t3 - t2,
                      "record": time.perf_counter() - t3},
-            revised=revised)
+            best=best,
+            text=text)
         self.store.record(rec)
         write_dumps(self.store, self.store.directory, self._parsed)
-        self.text = self._population_text()
+        self.text = text
         self.next = g + 1
         by_game: dict[str, list[float]] = {}
         for by in cells.values():
@@ -457,6 +446,7 @@ def evolve(directory: Path, generations: int, workers: int = 1,
            progress: Callable[[int], None] | None = None) -> list[Summary]:
     """Continue the run in ``directory`` to ``generations`` generations in total."""
     store = RunStore.open(directory)
+    run = None
     try:
         run = Evolution(store, workers)
         out = []
@@ -467,4 +457,6 @@ def evolve(directory: Path, generations: int, workers: int = 1,
                 on_generation(s)
         return out
     finally:
+        if run is not None:
+            run.close()
         store.close()

@@ -1,0 +1,144 @@
+"""Where a generation of ``molc evolve`` goes: physics, interpreter, mutation + check, rules and
+LTM, store, and the process pool's overhead (issue 10's benchmark).
+
+A run on the embedded default (the packaged innate molecules on the fixed-torso NAO, 8 actors,
+6 games, 2 s trials) goes ``--generations`` generations in this process (one worker). Every
+phase is timed in CPU seconds of this process (the machine is shared: wall time would count the
+other processes' slices): the loop's own phase timings (``assess``, ``rules``, ``vary``,
+``record`` with the dumps) are read with ``time.process_time`` instead of the wall clock, and
+the body's ``step`` is wrapped to sum the physics inside ``assess``. The interpreter is what
+``assess`` spends beside the physics (the tick loop, trial setup, programs built per
+generation, learned state set and taken).
+
+Then the same population's assessment of one generation runs in this process and on a pool of
+2 workers (started beforehand, as a run keeps its pool across generations), side by side,
+``--repeats`` times each (wall time: a pool's point is to use both cores), for the speed-up.
+
+    python benchmarks/bench_evolve.py [--generations 3] [--repeats 2] [--json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from molc.evolve import assess, loop
+from molc.evolve.store import RunStore
+
+
+def _timed_physics() -> tuple[dict[str, float], Any]:
+    """Wrap the NAO's step to sum its CPU time; returns the counter and an undo."""
+    from molc.interpreter.bodies.nao import NaoBody
+    spent = {"physics": 0.0, "ticks": 0}
+    step = NaoBody.step
+
+    def timed(self: Any, *a: Any, **k: Any) -> Any:
+        t = time.process_time()
+        try:
+            return step(self, *a, **k)
+        finally:
+            spent["physics"] += time.process_time() - t
+            spent["ticks"] += 1
+    NaoBody.step = timed  # type: ignore[method-assign]
+
+    def undo() -> None:
+        NaoBody.step = step  # type: ignore[method-assign]
+    return spent, undo
+
+
+def generations(directory: Path, count: int) -> list[dict[str, float]]:
+    sources = [(f, resources.files("molc.molecules").joinpath(f).read_bytes())
+               for f in loop.DEFAULT_SOURCES]
+    loop.start(directory, loop.Options(sources=loop.DEFAULT_SOURCES), sources).close()
+    spent, undo = _timed_physics()
+    wall = loop.time.perf_counter
+    loop.time.perf_counter = time.process_time  # the loop's phase timings in CPU seconds
+    rows = []
+    try:
+        store = RunStore.open(directory)
+        run = loop.Evolution(store, workers=1)
+        try:
+            for _ in range(count):
+                before = dict(spent)
+                t0 = time.process_time()
+                s = run.step()
+                total = time.process_time() - t0
+                phases = store.generations()[-1]["timings"]
+                physics = spent["physics"] - before["physics"]
+                rows.append({"generation": s.generation, "trials": s.trials,
+                             "ticks": spent["ticks"] - before["ticks"], "total": total,
+                             "physics": physics,
+                             "interpreter": phases["assess"] - physics,
+                             "mutation + check": phases["vary"],
+                             "rules + LTM": phases["rules"],
+                             "store + dumps": total - phases["assess"] - phases["vary"]
+                             - phases["rules"]})
+        finally:
+            store.close()
+    finally:
+        loop.time.perf_counter = wall
+        undo()
+    return rows
+
+
+def pool(directory: Path, repeats: int) -> dict[str, Any]:
+    """One generation's assessment of the run's current population on 1 and 2 workers."""
+    store = RunStore.open(directory)
+    try:
+        run = loop.Evolution(store, workers=1)
+        module = loop.parse(run.text, "<population>")
+        units = assess.units(module, run.registry, run.spec)
+        settings = run.options.settings()
+        states = {m.name: loop.pickle.loads(run.states[loop._id(m)])
+                  for m in module.molecules if loop._id(m) in run.states}
+    finally:
+        store.close()
+    best: dict[int, float] = {}
+    with assess.Pool(2) as two:
+        assess.assess(run.text, units, states, settings, 1, pool=two)  # start its workers
+        for _ in range(repeats):
+            for workers in (1, 2):
+                t = time.perf_counter()
+                assess.assess(run.text, units, states, settings, 1, pool=two if workers == 2
+                              else None)
+                best[workers] = min(best.get(workers, float("inf")), time.perf_counter() - t)
+    return {"units": len(units), "wall_1": best[1], "wall_2": best[2],
+            "speedup": best[1] / best[2]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--generations", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-evolve-"))
+    try:
+        rows = generations(tmp / "run", args.generations)
+        speed = pool(tmp / "run", args.repeats)
+    finally:
+        shutil.rmtree(tmp)
+    if args.json:
+        print(json.dumps({"generations": rows, "pool": speed}, indent=2))
+        return
+    keys = ("physics", "interpreter", "mutation + check", "rules + LTM", "store + dumps")
+    print(f"{'gen':>3} {'trials':>6} {'ticks':>7} {'CPU s':>7}  " +
+          "  ".join(f"{k:>16}" for k in keys))
+    for r in rows:
+        print(f"{r['generation']:>3} {r['trials']:>6} {r['ticks']:>7} {r['total']:>7.2f}  " +
+              "  ".join(f"{r[k]:>8.2f} {100 * r[k] / r['total']:>5.1f} %" for k in keys))
+    tot = {k: sum(r[k] for r in rows) for k in (*keys, "total")}
+    print(f"all: not physics {100 * (1 - tot['physics'] / tot['total']):.1f} % of a generation "
+          f"(interpreter {100 * tot['interpreter'] / tot['total']:.1f} %, the rest "
+          f"{100 * (tot['total'] - tot['physics'] - tot['interpreter']) / tot['total']:.1f} %)")
+    print(f"assessment of {speed['units']} units, wall: 1 worker {speed['wall_1']:.2f} s, "
+          f"2 workers {speed['wall_2']:.2f} s: x{speed['speedup']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
