@@ -6,9 +6,10 @@ A run on the embedded default (the packaged innate molecules on the fixed-torso 
 phase is timed in CPU seconds of this process (the machine is shared: wall time would count the
 other processes' slices): the loop's own phase timings (``assess``, ``rules``, ``vary``,
 ``record`` with the dumps) are read with ``time.process_time`` instead of the wall clock, and
-the body's ``step`` is wrapped to sum the physics inside ``assess``. The interpreter is what
-``assess`` spends beside the physics (the tick loop, trial setup, programs built per
-generation, learned state set and taken).
+the body's ``step`` and ``read`` and every atom type's ``step`` are wrapped to sum the physics,
+the body's sensor queries (joint states, the link states behind the centre of mass) and the
+atoms' own work inside ``assess``. The interpreter is what ``assess`` spends beside those (the
+tick loop, trial setup, programs built per generation, learned state set and taken).
 
 Then the same population's assessment of one generation runs in this process and on a pool of
 2 workers (started beforehand, as a run keeps its pool across generations), side by side,
@@ -31,31 +32,43 @@ from molc.evolve import assess, loop
 from molc.evolve.store import RunStore
 
 
-def _timed_physics() -> tuple[dict[str, float], Any]:
-    """Wrap the NAO's step to sum its CPU time; returns the counter and an undo."""
-    from molc.interpreter.bodies.nao import NaoBody
-    spent = {"physics": 0.0, "ticks": 0}
-    step = NaoBody.step
+def _timed(cls: type, counter: str, spent: dict[str, float], method: str = "step") -> Any:
+    """Wrap ``cls.method`` to add its CPU time to ``spent[counter]``; returns the undo."""
+    step = cls.__dict__[method]
 
     def timed(self: Any, *a: Any, **k: Any) -> Any:
         t = time.process_time()
         try:
             return step(self, *a, **k)
         finally:
-            spent["physics"] += time.process_time() - t
-            spent["ticks"] += 1
-    NaoBody.step = timed  # type: ignore[method-assign]
+            spent[counter] += time.process_time() - t
+            spent[counter + " calls"] += 1
+    setattr(cls, method, timed)
+    return lambda: setattr(cls, method, step)
 
-    def undo() -> None:
-        NaoBody.step = step  # type: ignore[method-assign]
-    return spent, undo
+
+def _timed_work() -> tuple[dict[str, float], Any]:
+    """Sum the NAO's step (physics) and every atom type's step (the atoms' own work); returns
+    the counters and an undo. The two clock calls per wrapped step (about 0.2 us each) are
+    counted in the atoms' share, so that share is an upper bound."""
+    from molc.interpreter.bodies.nao import NaoBody
+    from molc.stdlib_atoms import standard_registry
+    spent = {"physics": 0.0, "physics calls": 0, "atoms": 0.0, "atoms calls": 0,
+             "body reads": 0.0, "body reads calls": 0}
+    undo = [_timed(NaoBody, "physics", spent), _timed(NaoBody, "body reads", spent, "read")]
+    registry = standard_registry()
+    for name in registry.names():
+        cls = registry[name]
+        if "step" in cls.__dict__:
+            undo.append(_timed(cls, "atoms", spent))
+    return spent, lambda: [u() for u in reversed(undo)]
 
 
 def generations(directory: Path, count: int) -> list[dict[str, float]]:
     sources = [(f, resources.files("molc.molecules").joinpath(f).read_bytes())
                for f in loop.DEFAULT_SOURCES]
     loop.start(directory, loop.Options(sources=loop.DEFAULT_SOURCES), sources).close()
-    spent, undo = _timed_physics()
+    spent, undo = _timed_work()
     wall = loop.time.perf_counter
     loop.time.perf_counter = time.process_time  # the loop's phase timings in CPU seconds
     rows = []
@@ -70,10 +83,13 @@ def generations(directory: Path, count: int) -> list[dict[str, float]]:
                 total = time.process_time() - t0
                 phases = store.generations()[-1]["timings"]
                 physics = spent["physics"] - before["physics"]
+                atoms = spent["atoms"] - before["atoms"]
+                reads = spent["body reads"] - before["body reads"]
                 rows.append({"generation": s.generation, "trials": s.trials,
-                             "ticks": spent["ticks"] - before["ticks"], "total": total,
-                             "physics": physics,
-                             "interpreter": phases["assess"] - physics,
+                             "ticks": spent["physics calls"] - before["physics calls"],
+                             "total": total, "physics": physics, "body reads": reads,
+                             "atoms": atoms,
+                             "interpreter": phases["assess"] - physics - reads - atoms,
                              "mutation + check": phases["vary"],
                              "rules + LTM": phases["rules"],
                              "store + dumps": total - phases["assess"] - phases["vary"]
@@ -126,16 +142,20 @@ def main() -> None:
     if args.json:
         print(json.dumps({"generations": rows, "pool": speed}, indent=2))
         return
-    keys = ("physics", "interpreter", "mutation + check", "rules + LTM", "store + dumps")
+    keys = ("physics", "body reads", "atoms", "interpreter", "mutation + check",
+            "rules + LTM", "store + dumps")
     print(f"{'gen':>3} {'trials':>6} {'ticks':>7} {'CPU s':>7}  " +
-          "  ".join(f"{k:>16}" for k in keys))
+          "  ".join(f"{k:>15}" for k in keys))
     for r in rows:
         print(f"{r['generation']:>3} {r['trials']:>6} {r['ticks']:>7} {r['total']:>7.2f}  " +
               "  ".join(f"{r[k]:>8.2f} {100 * r[k] / r['total']:>5.1f} %" for k in keys))
     tot = {k: sum(r[k] for r in rows) for k in (*keys, "total")}
+    rest = tot["total"] - tot["physics"] - tot["body reads"] - tot["atoms"] - tot["interpreter"]
     print(f"all: not physics {100 * (1 - tot['physics'] / tot['total']):.1f} % of a generation "
-          f"(interpreter {100 * tot['interpreter'] / tot['total']:.1f} %, the rest "
-          f"{100 * (tot['total'] - tot['physics'] - tot['interpreter']) / tot['total']:.1f} %)")
+          f"(the body's sensor reads {100 * tot['body reads'] / tot['total']:.1f} %, "
+          f"the atoms' steps {100 * tot['atoms'] / tot['total']:.1f} %, the interpreter "
+          f"{100 * tot['interpreter'] / tot['total']:.1f} %, the rest "
+          f"{100 * rest / tot['total']:.1f} %)")
     print(f"assessment of {speed['units']} units, wall: 1 worker {speed['wall_1']:.2f} s, "
           f"2 workers {speed['wall_2']:.2f} s: x{speed['speedup']:.2f}")
 
