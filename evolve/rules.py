@@ -46,7 +46,8 @@ does not appear, and the caller treats it as unassessed (NaN).
   ``n >= 2`` (``sum (n_a - 1) * n_a * sem_a**2 / sum (n_a - 1)``) divided by 1. For fixed true
   means the expectation of ``s2`` is their variance plus ``mean_a(e_a)``, so R_g estimates
   Var(true means) / (Var(true means) + mean noise variance): Fisher's variance in fitness,
-  counted in units of what the game can tell apart. A ratio of variances of the same scores,
+  counted in units of what the game can tell apart. With equal trial counts it is the one-way
+  ANOVA reliability of the means, 1 - MSW / MSB (ICC(1, n)). A ratio of variances of the scores,
   it is unchanged by any positive affine change ``a * x + b`` of the game's scores. NaN with
   fewer than 2 associated actors, or when no associated actor has 2 scores (the noise cannot
   be estimated); 0 when ``s2`` is 0 (all means equal, including all scores equal).
