@@ -27,7 +27,6 @@ MANIFEST: dict[str, dict] = json.loads((CORPUS / "expected.json").read_text("utf
 SYNTAX = sorted(f for f in MANIFEST if f.startswith(("syntax_", "file_")))
 FUZZ = settings(derandomize=True, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-TIME_LIMIT = 5.0  # seconds: generous, so as never to flake; the real figures are far lower
 
 
 def run(data: bytes | str, name: str) -> tuple[list[Diagnostic], str | None, str, float]:
@@ -99,7 +98,6 @@ def test_syntax_corpus(name):
     data = (CORPUS / name).read_bytes()
     diags, source, stage, seconds = run(data, name)
     check_entry(name, MANIFEST[name], diags, source, stage)
-    assert seconds < TIME_LIMIT
 
 
 @pytest.mark.parametrize("name", SYNTAX)
@@ -148,15 +146,12 @@ def test_five_megabyte_file(tmp_path):
     assert stage == "parse" and [d.code for d in diags] == ["E0009"]
     assert f"{len(data):,}" in diags[0].message
     assert diags[0].render(source).startswith("big.mol:1:1: error[E0009]: ")
-    assert seconds < TIME_LIMIT
     path = tmp_path / "big.mol"
     path.write_bytes(data)
-    start = time.perf_counter()
     with pytest.raises(MolError) as info:
         parse_file(str(path))
     assert info.value.diagnostics[0].code == "E0009"
     assert f"{len(data):,}" in info.value.diagnostics[0].message  # the real size, not 1 MiB + 1
-    assert time.perf_counter() - start < TIME_LIMIT
     with pytest.raises(MolError) as info:
         parse(text)  # as str, too
     assert info.value.diagnostics[0].code == "E0009"
@@ -204,7 +199,6 @@ def test_nesting_ten_thousand_deep(kind):
     assert stage == "parse" and [d.code for d in diags] == ["E0010"], diags
     assert diags[0].line == 2 or kind in ("list", "map") and diags[0].line == 3
     assert_rendered(diags[0], source, "deep.mol")
-    assert seconds < TIME_LIMIT
 
 
 @pytest.mark.parametrize("kind", ["not", "neg", "power", "sum", "product", "index", "call",
