@@ -1,0 +1,645 @@
+"""Pictures of molecules and runs: ``molc plot`` (a trace over time), ``molc graph`` (a
+molecule as a graph) and ``molc video`` (a rendered trial).
+
+Why: the only other way to see what the robot did is to read the JSON trace by hand.
+
+* **Plot**: the JSON-lines trace of ``molc run --trace`` is read tolerantly (unknown fields and
+  records are skipped, so a newer trace still plots): each tick record's ``sensors`` and
+  ``writes`` give one series per key; trials are laid end to end on one time axis and marked.
+  Game scores per trial come from trial records that carry ``scores`` when the trace has them,
+  else from the games of the molecules given (the last value of a game's fitness key in the
+  trial, negated for ``min``: what the runtime scores).
+* **Graph**: atoms are nodes (shape and colour by type, game atoms in another colour), grouped
+  by molecule; a key is an edge from its writer to each reader, labelled with the key (and the
+  normalised strength where the reader's input has competing sources); body keys are nodes of
+  their own. The DOT text is generated here; PNG and SVG need Graphviz's ``dot`` program.
+* **Video**: a trial runs headless through :func:`molc.api.evaluate` on a body made here; a
+  trace sink (the runtime's per-tick trace hook, no change to the runtime) takes a frame at the
+  stated frame rate of simulated time: on the NAO with PyBullet's TinyRenderer from a fixed
+  camera on the robot and the table; on the planar arm (no PyBullet) drawn with matplotlib
+  from above.
+
+Matplotlib is used through ``Figure`` and the Agg canvas only (never ``pyplot``), so nothing
+here sets a global backend or opens a window.
+"""
+from __future__ import annotations
+
+import fnmatch
+import io
+import json
+import math
+import shutil
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+#: panels drawn when no keys are asked for (the rest are listed as omitted)
+DEFAULT_PANELS = 8
+
+
+class PictureError(Exception):
+    """A problem with the user's input (a trace that is no trace, an unknown key, no ``dot``):
+    one line for the CLI, exit 2."""
+
+
+# ---------------------------------------------------------------- reading a trace
+
+@dataclass
+class TrialSpan:
+    """One trial of a trace: its index, where it starts on the plot's time axis, its ticks."""
+
+    trial: int
+    offset: float
+    duration: float = 0.0
+    ticks: int = 0
+
+
+@dataclass
+class Trace:
+    """A trace read for plotting: per key, per trial, (time in the trial, value) samples."""
+
+    series: dict[str, dict[int, list[tuple[float, Any]]]] = field(default_factory=dict)
+    trials: list[TrialSpan] = field(default_factory=list)
+    #: trial -> game -> score, from trial records of the trace (empty when it has none)
+    scores: dict[int, dict[str, float]] = field(default_factory=dict)
+    version: Any = None
+    tick_seconds: float = 0.01
+
+    def keys(self) -> list[str]:
+        return list(self.series)
+
+    def last_value(self, key: str, trial: int) -> Any:
+        samples = self.series.get(key, {}).get(trial)
+        return samples[-1][1] if samples else None
+
+
+def _value(v: Any) -> Any:
+    """A trace value as a float or a 1-d float array (None and non-numbers: NaN)."""
+    if isinstance(v, bool):
+        return float(v)
+    if isinstance(v, (int, float)):
+        return float(v)
+    if isinstance(v, list):
+        try:
+            return np.array([math.nan if x is None else float(x) for x in v], dtype=float)
+        except (TypeError, ValueError):
+            return math.nan
+    return math.nan
+
+
+def _writes(rec: Mapping[str, Any]) -> Iterable[tuple[str, Any]]:
+    """``writes`` as (key, value): lists ``[key, value, writer]`` or objects with key/value."""
+    for w in rec.get("writes") or ():
+        if isinstance(w, (list, tuple)) and len(w) >= 2 and isinstance(w[0], str):
+            yield w[0], w[1]
+        elif isinstance(w, Mapping) and isinstance(w.get("key"), str):
+            yield w["key"], w.get("value")
+
+
+def read_trace(lines: Iterable[str], name: str = "trace") -> Trace:
+    """Read a JSON-lines trace. Tick records (with ``tick``) give samples of their
+    ``sensors`` and ``writes`` (a key written twice in a tick: the last value); records with a
+    ``scores`` mapping give a trial's game scores; a ``version`` or ``schema`` field anywhere is
+    kept; anything else is skipped. :class:`PictureError` for a line that is not JSON."""
+    tr = Trace()
+    spans: dict[int, TrialSpan] = {}
+    last_time: dict[int, float] = {}
+    for lineno, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise PictureError(f"{name}:{lineno}: not a JSON line ({exc.msg}); molc plot "
+                               "reads the trace `molc run --trace FILE` writes") from None
+        if not isinstance(rec, dict):
+            continue
+        for vk in ("version", "schema_version", "trace_version"):
+            if vk in rec and tr.version is None:
+                tr.version = rec[vk]
+        trial = rec.get("trial", 0)
+        if not isinstance(trial, int) or isinstance(trial, bool):
+            continue
+        if isinstance(rec.get("scores"), Mapping):
+            tr.scores[trial] = {str(g): (math.nan if s is None else float(s))
+                                for g, s in rec["scores"].items()
+                                if s is None or isinstance(s, (int, float))}
+        tick = rec.get("tick")
+        if not isinstance(tick, int) or isinstance(tick, bool):
+            continue
+        t = rec.get("time")
+        t = float(t) if isinstance(t, (int, float)) else tick * tr.tick_seconds
+        span = spans.setdefault(trial, TrialSpan(trial, 0.0))
+        span.ticks += 1
+        last_time[trial] = t
+        samples: dict[str, Any] = {}
+        sensors = rec.get("sensors")
+        if isinstance(sensors, Mapping):
+            samples.update((str(k), v) for k, v in sensors.items())
+        for k, v in _writes(rec):
+            samples[k] = v
+        for k, v in samples.items():
+            tr.series.setdefault(k, {}).setdefault(trial, []).append((t, _value(v)))
+    offset = 0.0
+    for trial in sorted(spans):
+        span = spans[trial]
+        span.offset = offset
+        span.duration = last_time[trial] + tr.tick_seconds
+        offset += span.duration
+        tr.trials.append(span)
+    return tr
+
+
+@dataclass(frozen=True)
+class GameKey:
+    """What scores a game: its name, its fitness key (canonical) and ``max`` or ``min``."""
+
+    name: str
+    key: str
+    goal: str
+
+
+def game_keys(program: Any) -> list[GameKey]:
+    """The games of a built :class:`~molc.interpreter.compiler.Program`."""
+    return [GameKey(g.name, g.fitness_key, g.goal) for g in program.games]
+
+
+def trial_scores(trace: Trace, games: Sequence[GameKey] = ()) -> dict[int, dict[str, float]]:
+    """Trial -> game -> score: the trace's own trial records where it has them, else the last
+    value of each game's fitness key in the trial (its mean for a vector; negated for
+    ``min``; NaN when the key was not written in the trial)."""
+    out: dict[int, dict[str, float]] = {}
+    for span in trace.trials:
+        if span.trial in trace.scores:
+            out[span.trial] = dict(trace.scores[span.trial])
+            continue
+        row: dict[str, float] = {}
+        for g in games:
+            v = trace.last_value(g.key, span.trial)
+            x = math.nan if v is None else float(np.mean(v))
+            row[g.name] = -x if g.goal == "min" and math.isfinite(x) else x
+        if row:
+            out[span.trial] = row
+    return out
+
+
+def choose_keys(trace: Trace, wanted: Sequence[str], games: Sequence[GameKey] = (),
+                limit: int = DEFAULT_PANELS) -> tuple[list[str], list[str]]:
+    """The keys to plot and the ones left out. ``wanted``: keys or shell patterns
+    (``motor/*``), in order; a name matching nothing is a :class:`PictureError`. Without
+    ``wanted``: the games' fitness keys, then motor keys, then the other keys, ``limit`` in
+    all."""
+    keys = trace.keys()
+    if wanted:
+        chosen: list[str] = []
+        for w in wanted:
+            hits = [k for k in keys if k == w] or [k for k in keys if fnmatch.fnmatchcase(k, w)]
+            if not hits:
+                shown = ", ".join(keys[:12]) + (", ..." if len(keys) > 12 else "")
+                raise PictureError(f"no key {w!r} in the trace; it has: {shown or 'no keys'}")
+            chosen += [k for k in hits if k not in chosen]
+        return chosen, []
+    fitness = [g.key for g in games if g.key in trace.series]
+    rest = [k for k in keys if k not in fitness]
+    ordered = list(dict.fromkeys(fitness + [k for k in rest if k.startswith("motor/")] + rest))
+    return ordered[:limit], ordered[limit:]
+
+
+def _fmt(x: float) -> str:
+    return "-" if not math.isfinite(x) else f"{x:.4g}"
+
+
+def plot_trace(trace: Trace, out: Path, keys: Sequence[str],
+               scores: Mapping[int, Mapping[str, float]], title: str = "",
+               games: Sequence[GameKey] = ()) -> dict[str, Any]:
+    """Draw one panel per key over the trials' common time axis (each trial's segment drawn
+    as the held value memory had, trials separated by dashed lines and labelled), and a last
+    panel with the table of game scores per trial; write PNG to ``out``. Returns what was
+    written (for ``--json``)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    if not trace.trials:
+        raise PictureError("the trace has no tick records: nothing to plot")
+    fit_of = {g.key: g for g in games}
+    score_games = sorted({g for row in scores.values() for g in row})
+    n = len(keys) + (1 if score_games else 0)
+    table_height = 0.35 + 0.22 * len(score_games)
+    heights = [1.9] * len(keys) + ([table_height] if score_games else [])
+    fig = Figure(figsize=(10, sum(heights) + 1.0), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(max(n, 1), 1, squeeze=False, height_ratios=heights or None)[:, 0]
+    for ax in axes[1:len(keys)]:
+        ax.sharex(axes[0])
+    colours = [f"C{i}" for i in range(10)]
+    for ax, key in zip(axes, keys):
+        for span in trace.trials:
+            samples = trace.series.get(key, {}).get(span.trial, [])
+            if not samples:
+                continue
+            # memory holds a value until it is written again or the trial ends
+            samples = samples + [(span.duration, samples[-1][1])]
+            t = np.array([s[0] for s in samples]) + span.offset
+            width = max(np.size(s[1]) for s in samples)
+            v = np.full((len(samples), width), np.nan)
+            for row, (_, x) in enumerate(samples):
+                x = np.atleast_1d(np.asarray(x, dtype=float))
+                v[row, :x.size] = x
+            for c in range(width):
+                lbl = f"[{c}]" if width > 1 and span is trace.trials[0] else None
+                ax.plot(t, v[:, c], drawstyle="steps-post", color=colours[c % 10], lw=1.2,
+                        label=lbl, marker="." if len(t) < 3 else None)
+        head = key
+        g = fit_of.get(key)
+        if g is not None:
+            per = ", ".join(f"{_fmt(scores.get(s.trial, {}).get(g.name, math.nan))}"
+                            for s in trace.trials[:8])
+            head += f"   (fitness of game {g.name}, {g.goal}; scores: {per}" + \
+                (", ...)" if len(trace.trials) > 8 else ")")
+        ax.set_title(head, loc="left", fontsize=9)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=7, ncol=4)
+        _mark_trials(ax, trace)
+        ax.tick_params(labelsize=8)
+    if keys:
+        axes[len(keys) - 1].set_xlabel("simulated time (s), trials end to end", fontsize=9)
+        axes[0].set_title(title, loc="right", fontsize=9)
+        top = axes[0].secondary_xaxis("top")
+        top.set_xticks([s.offset + s.duration / 2 for s in trace.trials][:40],
+                       [f"trial {s.trial}" for s in trace.trials][:40], fontsize=8)
+    if score_games:
+        _score_table(axes[-1], trace, scores, score_games)
+    fig.savefig(out, format="png")
+    return {"out": str(out), "keys": list(keys), "trials": len(trace.trials),
+            "scores": {str(t): dict(row) for t, row in scores.items()}}
+
+
+def _mark_trials(ax: Any, trace: Trace) -> None:
+    for span in trace.trials[1:]:
+        ax.axvline(span.offset, color="0.4", ls="--", lw=0.8)
+    if trace.trials:
+        last = trace.trials[-1]
+        ax.set_xlim(0.0, last.offset + last.duration)
+
+
+def _score_table(ax: Any, trace: Trace, scores: Mapping[int, Mapping[str, float]],
+                 games: Sequence[str], most: int = 10) -> None:
+    """The last panel: a table of game scores, one row per game, one column per trial (the
+    first ``most`` trials, then the mean over all trials)."""
+    ax.axis("off")
+    shown = trace.trials[:most]
+    cols = [f"trial {s.trial}" for s in shown] + ["mean"]
+    rows = []
+    for g in games:
+        vals = [scores.get(s.trial, {}).get(g, math.nan) for s in trace.trials]
+        finite = [v for v in vals if math.isfinite(v)]
+        rows.append([g] + [_fmt(v) for v in vals[:most]]
+                    + [_fmt(float(np.mean(finite))) if finite else "-"])
+    table = ax.table(cellText=rows, colLabels=["game"] + cols, loc="upper center",
+                     cellLoc="right")
+    table.auto_set_font_size(False)
+    table.set_fontsize(8)
+    ax.set_title("game scores per trial (signed: higher is better)", loc="left", fontsize=9)
+
+
+# ---------------------------------------------------------------- a molecule as a graph
+
+#: node shape per atom type family (the rest: box)
+_SHAPES = {"sensor": "invhouse", "motor": "house", "expr": "box", "accumulate": "cylinder",
+           "delay": "cds"}
+_ACTOR_FILL = ("#dbe9f6", "#c6dbef", "#e5f5e0", "#fdd0a2", "#dadaeb", "#fee6ce", "#d9f0d3")
+_GAME_FILL = "#fcbba1"
+
+
+def dot_quote(text: str) -> str:
+    """A DOT double-quoted string: backslashes, quotes and line breaks escaped."""
+    s = str(text).replace("\\", "\\\\").replace('"', '\\"')
+    s = s.replace("\r\n", "\\n").replace("\n", "\\n").replace("\r", "\\n")
+    return f'"{s}"'
+
+
+def _type_fill(type_name: str) -> str:
+    """A stable colour per atom type (the same type, the same colour, in every graph)."""
+    import zlib
+    return _ACTOR_FILL[zlib.crc32(type_name.encode()) % len(_ACTOR_FILL)]
+
+
+def graph_dot(program: Any, title: str = "") -> str:
+    """The DOT text of a built program: one cluster per molecule (games in red tones, reflexes
+    with a bold border), atoms as nodes labelled ``name = type``, body keys as grey nodes, keys
+    written and read as edges writer -> reader (label: the key; ``s=0.50`` on a competing
+    source: its initial strength, normalised), a game's fitness key as a double octagon."""
+    spec = program.spec
+    body_keys = set(spec.sensors) | set(spec.motors)
+    slot_keys = program.slot_keys
+    writers: dict[str, list[str]] = {}
+    for a in program.atoms:
+        for s in a.out_slots.values():
+            writers.setdefault(slot_keys[s], []).append(a.id)
+    reads: list[tuple[str, str, str, float | None]] = []  # key, reader, input, strength
+    for a in program.atoms:
+        for ci in a.inputs:
+            for key, w in zip(ci.keys, ci.strengths):
+                reads.append((key, a.id, ci.name, w if ci.competing else None))
+    read_keys = {k for k, *_ in reads}
+    fitness = {g.fitness_key: g for g in program.games}
+    lines = ["digraph molecules {",
+             "  graph [rankdir=LR, fontname=Helvetica, fontsize=11, labelloc=t, "
+             f"label={dot_quote(title)}];",
+             "  node [fontname=Helvetica, fontsize=10, style=filled];",
+             "  edge [fontname=Helvetica, fontsize=8];"]
+    declared: set[str] = set()
+
+    def node(nid: str, indent: str = "    ", **attrs: str) -> None:
+        declared.add(nid)
+        body = ", ".join(f"{k}={dot_quote(v)}" for k, v in attrs.items())
+        lines.append(f"{indent}{dot_quote(nid)} [{body}];")
+
+    for ci, mol in enumerate(program.module.molecules):
+        game = mol.kind == "game"
+        lines.append(f"  subgraph {dot_quote(f'cluster_{ci}')} {{")
+        tags = " ".join(mol.tags)
+        lines.append(f"    label={dot_quote(f'{mol.kind} {mol.name}' + (f' [{tags}]' if tags else ''))};")
+        lines.append(f"    style={dot_quote('rounded,filled,bold' if mol.reflex else 'rounded,filled')};")
+        lines.append(f"    fillcolor={dot_quote('#fff5f0' if game else '#f7fbff')};")
+        lines.append(f"    color={dot_quote('#cb181d' if game else '#2171b5')};")
+        for a in (x for x in program.atoms if x.molecule == mol.name):
+            label = f"{a.name} = {a.type_name}" + ("\n(initiator)" if a.initiator else "")
+            node(f"atom:{a.id}", label=label, shape=_SHAPES.get(a.type_name, "box"),
+                 fillcolor=_GAME_FILL if game else _type_fill(a.type_name),
+                 color="#67000d" if game else "#08306b")
+        if game and mol.fitness is not None:
+            g = next(x for x in program.games if x.name == mol.name)
+            node(f"fitness:{g.name}", label=f"fitness {g.goal}\n{g.fitness_key}",
+                 shape="doubleoctagon", fillcolor="#ef3b2c", fontcolor="white")
+        lines.append("  }")
+    for key in sorted(k for k in (read_keys | set(writers)) if k in body_keys):
+        node(f"key:{key}", "  ", label=key, shape="ellipse", fillcolor="#eeeeee",
+             color="#737373")
+    for key in sorted(read_keys - set(writers) - body_keys):
+        node(f"key:{key}", "  ", label=f"{key}\n(nothing writes it)", shape="ellipse",
+             style="dashed", fillcolor="white")
+    for key in sorted(set(writers) - read_keys - body_keys - set(fitness)):
+        node(f"key:{key}", "  ", label=key, shape="plaintext", fillcolor="white")
+
+    edges: list[str] = []
+
+    def edge(src: str, dst: str, label: str, **attrs: str) -> None:
+        assert src in declared and dst in declared, (src, dst)
+        extra = "".join(f", {k}={dot_quote(v)}" for k, v in attrs.items())
+        edges.append(f"  {dot_quote(src)} -> {dot_quote(dst)} [label={dot_quote(label)}{extra}];")
+
+    for key, reader, inp, w in reads:
+        label = key if w is None else f"{key}\ns={w:.2f}"
+        style = {"style": "bold", "color": "#d94801"} if w is not None else {}
+        if key in body_keys or key not in writers:
+            edge(f"key:{key}", f"atom:{reader}", label if w is not None else "", **style)
+            continue
+        for wr in writers[key]:
+            edge(f"atom:{wr}", f"atom:{reader}", label, **style)
+    for key, ids in sorted(writers.items()):
+        for wr in ids:
+            if key in body_keys:
+                edge(f"atom:{wr}", f"key:{key}", "")
+            elif key not in read_keys and key not in fitness:
+                edge(f"atom:{wr}", f"key:{key}", "")
+    for key, g in fitness.items():
+        for wr in writers.get(key, []):
+            edge(f"atom:{wr}", f"fitness:{g.name}", key)
+        if key in body_keys:
+            edge(f"key:{key}", f"fitness:{g.name}", "")
+    return "\n".join(lines + edges + ["}"]) + "\n"
+
+
+def render_dot(dot: str, fmt: str) -> bytes:
+    """PNG or SVG bytes of DOT text through Graphviz's ``dot``; :class:`PictureError` when the
+    program is not on PATH or fails."""
+    exe = shutil.which("dot")
+    if exe is None:
+        raise PictureError(f"--format {fmt} needs Graphviz's `dot` program, which is not on "
+                           "PATH; install Graphviz, or use --format dot for the DOT text")
+    try:
+        done = subprocess.run([exe, f"-T{fmt}"], input=dot.encode("utf-8"),
+                              capture_output=True, timeout=120, check=False)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise PictureError(f"`dot -T{fmt}` could not run: {exc}") from None
+    if done.returncode != 0:
+        first = (done.stderr.decode("utf-8", "replace").strip().splitlines() or ["no message"])[0]
+        raise PictureError(f"`dot -T{fmt}` failed: {first}")
+    return done.stdout
+
+
+# ---------------------------------------------------------------- video
+
+@dataclass(frozen=True)
+class Camera:
+    """The fixed camera of a NAO video: yaw and pitch (degrees, PyBullet's convention) and
+    distance (m) around a target beside the robot above the table."""
+
+    yaw: float = 150.0
+    pitch: float = -32.0
+    distance: float = 0.9
+    fov: float = 50.0
+
+
+def parse_camera(text: str) -> Camera:
+    """``YAW,PITCH,DISTANCE`` (degrees, degrees, metres) as a :class:`Camera`."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        yaw, pitch, dist = (float(p) for p in parts)
+    except ValueError:
+        raise PictureError(f"--camera {text!r} is not YAW,PITCH,DISTANCE (three numbers)") \
+            from None
+    if not all(math.isfinite(x) for x in (yaw, pitch, dist)) or dist <= 0:
+        raise PictureError(f"--camera {text!r}: finite angles and a positive distance")
+    return Camera(yaw, pitch, dist)
+
+
+class NaoRenderer:
+    """Frames of a NAO body from a fixed camera with PyBullet's TinyRenderer (no display)."""
+
+    def __init__(self, body: Any, width: int, height: int, camera: Camera = Camera()) -> None:
+        import pybullet
+        self._p = pybullet
+        self.body, self.width, self.height = body, width, height
+        # the body's PyBullet client: the id NaoBody's BulletClient was given (no public handle)
+        self._cid = body._client._client
+        x, y, z = (float(v) for v in body._torso0)
+        target = [x + 0.14, y + 0.04, z - 0.04]  # between the torso and the table's middle
+        self._view = pybullet.computeViewMatrixFromYawPitchRoll(
+            target, camera.distance, camera.yaw, camera.pitch, 0.0, 2, physicsClientId=self._cid)
+        self._proj = pybullet.computeProjectionMatrixFOV(camera.fov, width / height, 0.05, 6.0,
+                                                         physicsClientId=self._cid)
+
+    def frame(self) -> np.ndarray:
+        p = self._p
+        _, _, rgba, _, _ = p.getCameraImage(
+            self.width, self.height, viewMatrix=self._view, projectionMatrix=self._proj,
+            shadow=0, renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=self._cid)
+        img = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)
+        return img[:, :, :3].copy()
+
+
+class ArmRenderer:
+    """Frames of the planar arm seen from above, drawn with matplotlib (Agg): links, hand,
+    target ball, the elbow's obstacle range and the camera's pan direction."""
+
+    def __init__(self, body: Any, width: int, height: int) -> None:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from molc.interpreter.bodies.planar_arm import CAMERA_POS, LINKS
+        self.body, self.width, self.height = body, width, height
+        self._links, self._cam = LINKS, CAMERA_POS
+        self._fig = Figure(figsize=(width / 100, height / 100), dpi=100)
+        self._canvas = FigureCanvasAgg(self._fig)
+        self._ax = self._fig.add_axes((0, 0, 1, 1))
+
+    def frame(self) -> np.ndarray:
+        ax, b = self._ax, self.body
+        ax.clear()
+        reach = sum(self._links) * 1.15
+        aspect = self.width / self.height
+        ax.set_xlim(-reach * aspect + 0.2, reach * aspect + 0.2)
+        ax.set_ylim(-reach, reach)
+        ax.set_aspect("equal")
+        ax.axis("off")
+        ax.set_facecolor("white")
+        shoulder, elbow, pan = (float(q) for q in b._q)  # the joint angles (no public getter)
+        l1, l2 = self._links
+        e = (l1 * math.cos(shoulder), l1 * math.sin(shoulder))
+        h = b.hand()
+        if b.obstacle:
+            lo, hi = b.obstacle_range
+            from matplotlib.patches import Wedge
+            ax.add_patch(Wedge(e, l2 * 1.05, math.degrees(shoulder + lo),
+                               math.degrees(shoulder + hi), color="0.8"))
+        cx, cy = self._cam[0], self._cam[1]
+        ax.plot([cx, cx + 0.12 * math.cos(pan)], [cy, cy + 0.12 * math.sin(pan)], color="0.3",
+                lw=2)
+        ax.plot([cx], [cy], "s", color="0.3", ms=8)
+        bx, by = (float(v) for v in b.ball)
+        ax.plot([bx], [by], "o", color="#d62728", ms=14)
+        ax.plot([0, e[0], h[0]], [0, e[1], h[1]], "-o", color="#1f77b4", lw=6, ms=9,
+                mec="#08306b")
+        ax.text(0.01, 0.02, f"t = {b.time:.2f} s", transform=ax.transAxes, fontsize=9)
+        self._canvas.draw()
+        rgba = np.asarray(self._canvas.buffer_rgba())
+        return rgba[:, :, :3].copy()
+
+
+class FrameTap(io.TextIOBase):
+    """The runtime's per-tick trace stream, used as a clock: each tick record's simulated time
+    decides whether a frame is taken (one frame each ``1 / fps`` seconds, from the first tick of
+    every trial); frames go to ``sink``. The trace text itself is kept only with ``keep``."""
+
+    def __init__(self, render: Callable[[], np.ndarray], sink: Callable[[np.ndarray], None],
+                 fps: float, keep: io.TextIOBase | None = None) -> None:
+        self.render, self.sink, self.period = render, sink, 1.0 / fps
+        self.keep = keep
+        self.frames = 0
+        self._trial: Any = None
+        self._next = 0.0
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:  # type: ignore[override]
+        if self.keep is not None:
+            self.keep.write(text)
+        for line in text.splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if not isinstance(rec, dict) or not isinstance(rec.get("tick"), int):
+                continue
+            t = rec.get("time")
+            t = float(t) if isinstance(t, (int, float)) else 0.0
+            if rec.get("trial") != self._trial:
+                self._trial, self._next = rec.get("trial"), t
+            if t + 1e-9 >= self._next:
+                self.sink(self.render())
+                self.frames += 1
+                self._next += self.period
+        return len(text)
+
+
+class VideoWriter:
+    """Frames to an ``.mp4`` (H.264 through imageio-ffmpeg, streamed) or ``.gif`` (Pillow
+    through imageio, kept until closed)."""
+
+    def __init__(self, path: Path, fps: float) -> None:
+        self.path, self.fps = path, fps
+        self.kind = path.suffix.lower()
+        if self.kind not in (".mp4", ".gif"):
+            raise PictureError(f"--out {path}: the video must be .mp4 or .gif")
+        self._frames: list[np.ndarray] = []
+        self._writer: Any = None
+        if self.kind == ".mp4":
+            try:
+                import imageio.v2 as iio2
+                import imageio_ffmpeg  # noqa: F401 - present, or MP4 cannot be written
+            except ImportError:
+                raise PictureError("an .mp4 needs the imageio-ffmpeg package; install it or "
+                                   "write a .gif") from None
+            self._writer = iio2.get_writer(str(path), format="FFMPEG", mode="I", fps=fps,
+                                           codec="libx264", quality=7, macro_block_size=8,
+                                           ffmpeg_log_level="error")
+
+    def add(self, frame: np.ndarray) -> None:
+        if self._writer is not None:
+            self._writer.append_data(frame)
+        else:
+            self._frames.append(frame)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            return
+        if not self._frames:
+            return
+        import imageio.v3 as iio
+        iio.imwrite(self.path, np.stack(self._frames), extension=".gif",
+                    duration=1000.0 / self.fps, loop=0)
+
+
+def record_video(program: Any, body_options: Mapping[str, Any], out: Path, *, seed: int = 0,
+                 trials: int = 1, seconds: float = 10.0, fps: float = 25.0,
+                 size: tuple[int, int] = (480, 360), camera: Camera = Camera(),
+                 progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Run ``trials`` trials of ``program`` headless (:func:`molc.api.evaluate`, the pipeline of
+    ``molc run``, on a body made here) and write a frame each ``1 / fps`` seconds of simulated
+    time to ``out`` (so the video plays in real time). Returns what was written and the run's
+    results (``evaluation``: the :class:`~molc.api.Evaluation`)."""
+    from molc.api import BodyError, evaluate
+    from molc.interpreter.bodies import make_body
+
+    if not (math.isfinite(fps) and fps > 0):
+        raise PictureError(f"--fps {fps}: a positive frame rate")
+    width, height = size
+    writer = VideoWriter(out, fps)
+    opts = {k: v for k, v in body_options.items() if k != "gui"}
+    try:
+        body = make_body(program.spec.name, seed=seed, **opts)
+    except (ValueError, RuntimeError) as exc:
+        raise BodyError(str(exc)) from exc
+    try:
+        renderer: Any = NaoRenderer(body, width, height, camera) \
+            if program.spec.name == "nao" else ArmRenderer(body, width, height)
+        tap = FrameTap(renderer.frame, writer.add, fps)
+        try:
+            result = evaluate(program, seed=seed, trials=trials, seconds=seconds, trace=tap,
+                              progress=progress, live_body=body)
+        finally:
+            writer.close()
+    finally:
+        body.close()
+    if tap.frames == 0:
+        raise PictureError("the run ended before its first tick: no frame to write")
+    return {"out": str(out), "frames": tap.frames, "fps": fps, "width": width,
+            "height": height, "body": program.spec.name, "trials": trials,
+            "seconds": seconds, "evaluation": result}
