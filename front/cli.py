@@ -739,6 +739,8 @@ def plot(trace_file: str, keys: Sequence[str], mol_file: str | None, body: str,
         click.echo(dumps(info, indent=2))
     else:
         more = f"; {len(omitted)} more key(s) with --keys" if omitted else ""
+        if not scores:
+            more += "; no game scores (the trace has none: give --mol FILE.mol)"
         _echo_err(f"wrote {out_path}: {len(chosen)} key(s) over {info['trials']} trial(s){more}")
 
 
@@ -811,7 +813,7 @@ def _size(text: str) -> tuple[int, int]:
               help="Frames per second of simulated time (the video plays in real time).")
 @click.option("--size", "size", default="480x360", show_default=True, metavar="WxH",
               help="Frame size in pixels.")
-@click.option("--camera", default="150,-32,0.9", show_default=True, metavar="YAW,PITCH,DIST",
+@click.option("--camera", default="120,-62,0.85", show_default=True, metavar="YAW,PITCH,DIST",
               help="NAO camera around the robot and the table: yaw and pitch (degrees), "
               "distance (m).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON.")

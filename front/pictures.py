@@ -268,8 +268,10 @@ def plot_trace(trace: Trace, out: Path, keys: Sequence[str],
         axes[len(keys) - 1].set_xlabel("simulated time (s), trials end to end", fontsize=9)
         axes[0].set_title(title, loc="right", fontsize=9)
         top = axes[0].secondary_xaxis("top")
-        top.set_xticks([s.offset + s.duration / 2 for s in trace.trials][:40],
-                       [f"trial {s.trial}" for s in trace.trials][:40], fontsize=8)
+        every = math.ceil(len(trace.trials) / 12)  # at most 12 trial labels
+        named = trace.trials[::every]
+        top.set_xticks([s.offset + s.duration / 2 for s in named],
+                       [f"trial {s.trial}" for s in named], fontsize=8)
     if score_games:
         _score_table(axes[-1], trace, scores, score_games)
     fig.savefig(out, format="png")
@@ -291,7 +293,7 @@ def _score_table(ax: Any, trace: Trace, scores: Mapping[int, Mapping[str, float]
     first ``most`` trials, then the mean over all trials)."""
     ax.axis("off")
     shown = trace.trials[:most]
-    cols = [f"trial {s.trial}" for s in shown] + ["mean"]
+    cols = [f"trial {s.trial}" for s in shown] + [f"mean of {len(trace.trials)}"]
     rows = []
     for g in games:
         vals = [scores.get(s.trial, {}).get(g, math.nan) for s in trace.trials]
@@ -437,11 +439,12 @@ def render_dot(dot: str, fmt: str) -> bytes:
 @dataclass(frozen=True)
 class Camera:
     """The fixed camera of a NAO video: yaw and pitch (degrees, PyBullet's convention) and
-    distance (m) around a target beside the robot above the table."""
+    distance (m) around a target at the left arm above the table's edge: seen from above
+    and in front, the forearm's sweep (ElbowRoll turns it in the horizontal plane) shows."""
 
-    yaw: float = 150.0
-    pitch: float = -32.0
-    distance: float = 0.9
+    yaw: float = 120.0
+    pitch: float = -62.0
+    distance: float = 0.85
     fov: float = 50.0
 
 
@@ -468,7 +471,7 @@ class NaoRenderer:
         # the body's PyBullet client: the id NaoBody's BulletClient was given (no public handle)
         self._cid = body._client._client
         x, y, z = (float(v) for v in body._torso0)
-        target = [x + 0.14, y + 0.04, z - 0.04]  # between the torso and the table's middle
+        target = [x + 0.08, y + 0.06, z]  # the left arm, over the table's edge
         self._view = pybullet.computeViewMatrixFromYawPitchRoll(
             target, camera.distance, camera.yaw, camera.pitch, 0.0, 2, physicsClientId=self._cid)
         self._proj = pybullet.computeProjectionMatrixFOV(camera.fov, width / height, 0.05, 6.0,

@@ -167,7 +167,8 @@ def test_plot_keys_option_and_default_out(tmp_path: Path, wave: Path) -> None:
     done = run("plot", str(trace), "--keys", "motor/*", "-k", "sense/hand")
     assert done.exit_code == 0, done.output
     assert (tmp_path / "run.png").read_bytes()[:8] == PNG
-    assert "3 key(s) over 1 trial(s)" in done.stderr
+    assert "3 key(s) over 1 trial(s); no game scores (the trace has none: give --mol" \
+        in done.stderr
 
 
 def test_plot_errors_are_one_line_exit_2(tmp_path: Path) -> None:
