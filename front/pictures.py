@@ -537,12 +537,11 @@ class ArmRenderer:
 class FrameTap(io.TextIOBase):
     """The runtime's per-tick trace stream, used as a clock: each tick record's simulated time
     decides whether a frame is taken (one frame each ``1 / fps`` seconds, from the first tick of
-    every trial); frames go to ``sink``. The trace text itself is kept only with ``keep``."""
+    every trial); frames go to ``sink``. The trace text itself is dropped."""
 
     def __init__(self, render: Callable[[], np.ndarray], sink: Callable[[np.ndarray], None],
-                 fps: float, keep: io.TextIOBase | None = None) -> None:
+                 fps: float) -> None:
         self.render, self.sink, self.period = render, sink, 1.0 / fps
-        self.keep = keep
         self.frames = 0
         self._trial: Any = None
         self._next = 0.0
@@ -551,8 +550,6 @@ class FrameTap(io.TextIOBase):
         return True
 
     def write(self, text: str) -> int:  # type: ignore[override]
-        if self.keep is not None:
-            self.keep.write(text)
         for line in text.splitlines():
             try:
                 rec = json.loads(line)
