@@ -734,13 +734,15 @@ def plot(trace_file: str, keys: Sequence[str], mol_file: str | None, body: str,
                               title=os.path.basename(trace_file), games=games)
     except pic.PictureError as exc:
         raise _picture_usage(exc) from None
-    info["omitted"] = omitted
+    info.update(omitted=omitted, skipped=trace.skipped)
     if as_json:
         click.echo(dumps(info, indent=2))
     else:
         more = f"; {len(omitted)} more key(s) with --keys" if omitted else ""
         if not scores:
             more += "; no game scores (the trace has none: give --mol FILE.mol)"
+        if trace.skipped:
+            more += f"; {trace.skipped} line(s) that are not JSON left out"
         _echo_err(f"wrote {out_path}: {len(chosen)} key(s) over {info['trials']} trial(s){more}")
 
 

@@ -67,6 +67,8 @@ class Trace:
     scores: dict[int, dict[str, float]] = field(default_factory=dict)
     version: Any = None
     tick_seconds: float = 0.01
+    #: lines that were not JSON (left out)
+    skipped: int = 0
 
     def keys(self) -> list[str]:
         return list(self.series)
@@ -103,18 +105,22 @@ def read_trace(lines: Iterable[str], name: str = "trace") -> Trace:
     """Read a JSON-lines trace. Tick records (with ``tick``) give samples of their
     ``sensors`` and ``writes`` (a key written twice in a tick: the last value); records with a
     ``scores`` mapping give a trial's game scores; a ``version`` or ``schema`` field anywhere is
-    kept; anything else is skipped. :class:`PictureError` for a line that is not JSON."""
+    kept; anything else is skipped, lines that are not JSON too (a last line cut short by a
+    killed run, other output on the same stream: counted in :attr:`Trace.skipped`). A trace
+    without any tick record is a :class:`PictureError`."""
     tr = Trace()
     spans: dict[int, TrialSpan] = {}
     last_time: dict[int, float] = {}
+    first_bad = ""
     for lineno, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
             rec = json.loads(line)
         except json.JSONDecodeError as exc:
-            raise PictureError(f"{name}:{lineno}: not a JSON line ({exc.msg}); molc plot "
-                               "reads the trace `molc run --trace FILE` writes") from None
+            tr.skipped += 1
+            first_bad = first_bad or f"; {name}:{lineno} is not a JSON line ({exc.msg})"
+            continue
         if not isinstance(rec, dict):
             continue
         for vk in ("version", "schema_version", "trace_version"):
@@ -143,6 +149,9 @@ def read_trace(lines: Iterable[str], name: str = "trace") -> Trace:
             samples[k] = v
         for k, v in samples.items():
             tr.series.setdefault(k, {}).setdefault(trial, []).append((t, _value(v)))
+    if not spans:
+        raise PictureError(f"{name}: no tick records, nothing to plot{first_bad} (molc plot "
+                           "reads the JSON lines `molc run --trace FILE` writes)")
     offset = 0.0
     for trial in sorted(spans):
         span = spans[trial]

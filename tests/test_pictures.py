@@ -116,9 +116,15 @@ def test_read_trace_is_tolerant_and_lays_trials_end_to_end() -> None:
     assert P.trial_scores(tr, games) == {0: {"g": 5.0, "h": tr.scores[0]["h"]}, 1: {"g": -1.0}}
 
 
-def test_read_trace_refuses_a_line_that_is_not_json() -> None:
-    with pytest.raises(P.PictureError, match=r"t.jsonl:2: not a JSON line"):
-        P.read_trace(['{"trial": 0, "tick": 0}\n', "{oops\n"], "t.jsonl")
+def test_read_trace_leaves_out_lines_that_are_not_json() -> None:
+    """A last line cut short (a killed run) or other output mixed in is left out and counted;
+    a file with no tick record at all is refused, naming its first bad line."""
+    tr = P.read_trace(['{"trial": 0, "tick": 0, "sensors": {"s/a": 1}}\n', "{oops\n",
+                       '{"trial": 0, "tick": 1, "sens'], "t.jsonl")
+    assert tr.skipped == 2 and tr.trials[0].ticks == 1
+    with pytest.raises(P.PictureError, match=r"t.jsonl: no tick records, nothing to plot; "
+                                             r"t.jsonl:2 is not a JSON line"):
+        P.read_trace(['{"version": 2}\n', "{oops\n"], "t.jsonl")
 
 
 def test_choose_keys_patterns_defaults_and_unknown_keys() -> None:
@@ -182,6 +188,7 @@ def test_plot_errors_are_one_line_exit_2(tmp_path: Path) -> None:
     empty.write_text("")
     done = run("plot", str(empty))
     assert done.exit_code == 2 and "no tick records" in done.stderr
+    assert "not a JSON line" in run("plot", str(bad)).stderr
     good = tmp_path / "g.jsonl"
     good.write_text(json.dumps({"trial": 0, "tick": 0, "time": 0.0, "sensors": {"s/a": 1}}))
     done = run("plot", str(good), "--keys", "s/b")
@@ -318,3 +325,21 @@ def test_video_usage_errors(tmp_path: Path, wave: Path) -> None:
     bad = tmp_path / "bad.mol"
     bad.write_text("actor a {\n  atom x = hill_climbr() {}\n}\n")
     assert run("video", str(bad), "--out", str(tmp_path / "v.gif")).exit_code == 1
+
+
+def test_frame_tap_takes_frames_at_the_frame_rate_of_simulated_time() -> None:
+    """One frame each 1/fps s of simulated time from the first tick of every trial (30 fps on
+    10 ms ticks: ticks 0, 4, 7, 10, ...), whatever else the trace stream carries."""
+    taken: list[tuple[int, int]] = []
+    now = {"trial": 0, "tick": 0}
+    tap = P.FrameTap(lambda: np.zeros((2, 2, 3), np.uint8),
+                     lambda f: taken.append((now["trial"], now["tick"])), fps=30)
+    tap.write('{"version": 2}\n')
+    for trial in range(2):
+        for tick in range(100):
+            now.update(trial=trial, tick=tick)
+            tap.write(json.dumps({"trial": trial, "tick": tick, "time": round(tick * 0.01, 9),
+                                  "sensors": {}, "writes": []}) + "\n")
+    assert tap.frames == 60 and len(taken) == 60
+    assert [t for tr, t in taken if tr == 0][:5] == [0, 4, 7, 10, 14]
+    assert [t for tr, t in taken if tr == 1][:2] == [0, 4]
