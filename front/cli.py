@@ -889,11 +889,11 @@ video.params.extend(p for p in run.params if p.name in _VIDEO_RUN_OPTIONS)
 # ---------------------------------------------------------------- report, lineage
 
 def _open_store(directory: str) -> Any:
-    """The run store of ``directory`` for reading; a directory that holds none (or a broken
-    one) is a one-line usage error."""
+    """The run store of ``directory``, read-only (no lock: a run in progress can be read); a
+    directory that holds none (or a broken one) is a one-line usage error."""
     from molc.evolve.store import RunStore, StoreError
     try:
-        return RunStore.open(Path(directory))
+        return RunStore.open(Path(directory), readonly=True)
     except StoreError as exc:
         raise FileUsageError(str(exc)) from None
 

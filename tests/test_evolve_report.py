@@ -168,3 +168,13 @@ def test_report_and_lineage_errors_are_one_line_exit_2(run_dir: Path, tmp_path: 
         assert done.exit_code == 2, (args, done.output)
         assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.output
     assert "start of 2 ids" in run("lineage", str(run_dir), "reach").stderr
+
+
+def test_report_reads_a_run_that_a_writer_holds(run_dir: Path) -> None:
+    """`molc report` and `molc lineage` open the store read-only: a run in progress (its
+    writer holds the lock) can be read."""
+    with RunStore.open(run_dir):
+        done = run("report", str(run_dir), "--no-plots", "--json")
+        assert done.exit_code == 0, done.output
+        assert len(json.loads(done.stdout)["generations"]) == 3
+        assert run("lineage", str(run_dir), "reach_x2").exit_code == 0
