@@ -34,6 +34,7 @@ class Report:
         self.generations: list[dict] = store.generations()
         self._mol: dict[str, dict] = {}
         self._root: dict[str, str] = {}
+        self._names: dict[str, int] | None = None  # name -> molecules of the run with it
 
     # ------------------------------------------------------------ molecules
 
@@ -53,6 +54,16 @@ class Report:
 
     def name(self, mid: str) -> str:
         return self.molecule(mid)["name"]
+
+    def label(self, mid: str) -> str:
+        """The molecule's name, with the end of its id where the run reused the name (a name
+        is unique within a generation, not across a run)."""
+        if self._names is None:
+            self._names = {}
+            for m in self.store.molecules():
+                self._names[m["name"]] = self._names.get(m["name"], 0) + 1
+        name = self.name(mid)
+        return name if self._names.get(name, 0) <= 1 else f"{name} {mid.rsplit('-', 1)[-1][:6]}"
 
     # ------------------------------------------------------------ the table
 
@@ -134,7 +145,11 @@ def _alive(m: Mapping[str, Any]) -> str:
 # ---------------------------------------------------------------- text
 
 def _num(x: float) -> str:
-    return "-" if not isinstance(x, (int, float)) or not math.isfinite(x) else f"{x:.4g}"
+    """A table number: 4 significant digits; rounding noise of a zero sum (|x| < 1e-12, e.g.
+    the mean of centred ranks) shows as 0."""
+    if not isinstance(x, (int, float)) or not math.isfinite(x):
+        return "-"
+    return "0" if abs(x) < 1e-12 else f"{x:.4g}"
 
 
 def table(report: Report, title: str = "") -> Any:
@@ -230,7 +245,7 @@ def _draw_games(ax: Any, report: Report, lines: Mapping[str, Sequence[tuple[int,
             else f"C{k % 10}"
         xs, ys = zip(*pts)
         ax.plot(xs, ys, style, color=colour, lw=1.4, marker="." if len(xs) < 30 else None,
-                label=report.name(gid) if label and gid in named else None)
+                label=report.label(gid) if label and gid in named else None)
 
 
 def _generations_axis(ax: Any) -> None:
@@ -327,7 +342,7 @@ def plot_lineage(report: Report, out: Path) -> Path:
         if m["ltm_at"] is not None:
             ax.scatter([x], [y], s=180, zorder=2, facecolors="none", edgecolors="#238b45",
                        linewidths=1.5)
-        ax.annotate(m["name"], (x, y), xytext=(5, 2), textcoords="offset points",
+        ax.annotate(report.label(m["id"]), (x, y), xytext=(5, 2), textcoords="offset points",
                     fontsize=7, color="black" if alive else "0.5")
     ax.set_yticks([])
     ax.margins(x=0.08, y=0.15)

@@ -178,3 +178,24 @@ def test_report_reads_a_run_that_a_writer_holds(run_dir: Path) -> None:
         assert done.exit_code == 0, done.output
         assert len(json.loads(done.stdout)["generations"]) == 3
         assert run("lineage", str(run_dir), "reach_x2").exit_code == 0
+
+
+def test_labels_tell_apart_molecules_that_reuse_a_name() -> None:
+    """A name is unique within a generation, not across a run: a reused one gets the end of
+    the id in plots."""
+    mols = {m["id"]: m for m in ({"id": "g_d1-aaaaaaaa11", "name": "g_d1"},
+                                 {"id": "g_d1-bbbbbbbb22", "name": "g_d1"},
+                                 {"id": "h-cccc", "name": "h"})}
+
+    class Store:
+        def generations(self):
+            return []
+
+        def molecules(self):
+            return list(mols.values())
+
+        def molecule(self, mid):
+            return mols[mid]
+
+    rep = R.Report(Store())
+    assert [rep.label(i) for i in mols] == ["g_d1 aaaaaa", "g_d1 bbbbbb", "h"]
