@@ -17,6 +17,7 @@ LTM exported from one run seeds another with ``--ltm FILE``).
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -72,6 +73,35 @@ class Fixation:
         it returned for each: how a resumed run rebuilds its state from the store."""
         fixation = cls(generations)
         return fixation, [fixation.update(best) for best in history]
+
+
+KINDS = ("actor", "game")
+
+
+def id_of(mol: n.Molecule) -> str:
+    """A molecule's ``meta id`` (its name when it has none, as for an innate molecule)."""
+    value = n.meta_get(mol.meta, "id")
+    return value.value if isinstance(value, n.String) and value.value else mol.name
+
+
+def winners(molecules: Sequence[n.Molecule],
+            fitness: Mapping[str, float]) -> dict[str, str | None]:
+    """What :meth:`Fixation.update` takes: kind -> id of the best molecule of that kind by
+    ``fitness`` (molecule name -> penalised fitness) among the candidates for fixation, the
+    molecules neither ``reflex`` nor ``frozen`` with a finite fitness (NaN or missing:
+    unassessed); None when there is none. A tie goes to the smallest id, so the winner does
+    not depend on the order of the population."""
+    best: dict[str, str | None] = {kind: None for kind in KINDS}
+    top: dict[str, tuple[float, str]] = {}
+    for mol in molecules:
+        f = fitness.get(mol.name, math.nan)
+        if mol.reflex or FROZEN in mol.tags or not math.isfinite(f):
+            continue
+        key = (-f, id_of(mol))
+        if mol.kind not in top or key < top[mol.kind]:
+            top[mol.kind] = key
+            best[mol.kind] = key[1]
+    return best
 
 
 def to_ltm(mol: n.Molecule) -> n.Molecule:

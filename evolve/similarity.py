@@ -76,6 +76,10 @@ KEY_DEPTH = 1
 #: ALMemory aliases such as ``Device/...`` are not resolved: give the body to compare those).
 BODY_PREFIXES = ("motor/", "sense/", "vision/")
 
+#: Entries (atom pairs and annotated atoms) a cache of :func:`penalties` may hold before it is
+#: emptied: some 200 bytes each, so tens of megabytes at most in a long run.
+CACHE_LIMIT = 200_000
+
 
 @dataclass(frozen=True)
 class Tree:
@@ -409,13 +413,18 @@ def distance_bound(a: Canonical, b: Canonical, bags: dict | None = None) -> int:
 def penalties(population: Sequence[n.Molecule], ltm: Sequence[n.Molecule],
               body: BodySpec | None = None, cache: dict | None = None) -> dict[str, float]:
     """Molecule name -> its largest similarity to an LTM molecule of the same kind (0.0 when
-    there is none): the share of its fitness that long-term memory takes away.
+    there is none): the penalty in proportion to which long-term memory lowers its fitness.
 
     Exact, but it computes few similarities in full: the LTM molecules are tried in the order
     of an upper bound of their similarity (from :func:`distance_bound`), and once the best
     found is at least the next bound the rest cannot beat it. ``cache``: a dict the caller keeps
-    across generations (the atom pairs of molecules seen before are not computed again)."""
-    cache = {} if cache is None else cache
+    across generations (the atom pairs of molecules seen before are not computed again); it is
+    emptied when it holds more than :data:`CACHE_LIMIT` entries, so it stays bounded. The
+    result never depends on it."""
+    if cache is None:
+        cache = {}
+    elif len(cache) > CACHE_LIMIT:
+        cache.clear()
     bags: dict = {}
     memory: dict[str, list[Canonical]] = {}
     for m in ltm:

@@ -16,7 +16,7 @@ from molc.dsl import nodes as n
 from molc.dsl.diagnostics import MolError
 from molc.dsl.mutate import Env, NotApplicable, mutate
 from molc.dsl.parser import parse
-from molc.evolve.ltm import Fixation, load_ltm, ltm_text, to_ltm
+from molc.evolve.ltm import Fixation, load_ltm, ltm_text, to_ltm, winners
 from molc.interpreter.bodies.nao_spec import nao_body_spec
 from molc.stdlib_atoms import standard_registry
 
@@ -68,6 +68,25 @@ def test_one_generation_fixes_at_once_and_bad_k_is_refused() -> None:
     for bad in (0, -1, 2.5, True, "3"):
         with pytest.raises(ValueError):
             Fixation(bad)  # type: ignore[arg-type]
+
+
+def test_winners_are_the_best_candidates_of_each_kind() -> None:
+    module = _module()
+    actor = _plain(module.molecule("reacting_to_resistance"), "rr-b")
+    other = n.replace(actor, name="copy", meta=n.meta_set(actor.meta, "id", n.String("rr-a")))
+    reflex = n.replace(actor, name="innate", tags=("reflex",))
+    frozen = n.replace(actor, name="old", tags=("frozen",))
+    game = module.molecule("elbow_learning_progress")          # no id: its name stands for it
+    mols = [actor, other, reflex, frozen, game, module.molecule("elbow_surprise")]
+    fitness = {"reacting_to_resistance": 1.0, "copy": 0.5, "innate": 9.0, "old": 9.0,
+               "elbow_learning_progress": -2.0, "elbow_surprise": 5.0}
+    assert winners(mols, fitness) == {"actor": "rr-b", "game": "elbow_learning_progress"}
+    fitness["copy"] = 1.0                                       # a tie: the smaller id
+    assert winners(mols, fitness) == winners(mols[::-1], fitness) == \
+        {"actor": "rr-a", "game": "elbow_learning_progress"}
+    assert winners(mols, {**fitness, "copy": math.nan, "elbow_learning_progress": math.nan}) \
+        == {"actor": "rr-b", "game": None}
+    assert winners([], {}) == {"actor": None, "game": None}
 
 
 def _by_definition(history: list[dict], k: int) -> list[list[str]]:

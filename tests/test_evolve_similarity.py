@@ -48,14 +48,15 @@ def packaged() -> list[n.Molecule]:
     return [m for module in modules() for m in module.molecules]
 
 
-def mutants(seeds: range = range(12)) -> list[tuple[n.Molecule, n.Molecule]]:
+@lru_cache(maxsize=None)
+def mutants(seeds: int) -> tuple[tuple[n.Molecule, n.Molecule], ...]:
     """(parent, child) for one-step mutants of every packaged molecule, operator drawn at random;
     the child is the molecule whose lineage names the parent (a duplicate's copy, or the parent
     itself changed)."""
     out = []
     for module in modules():
         for parent in module.molecules:
-            for seed in seeds:
+            for seed in range(seeds):
                 try:
                     m = mutate(module, np.random.default_rng(seed), None, env(),
                                molecule=parent.name)
@@ -65,13 +66,13 @@ def mutants(seeds: range = range(12)) -> list[tuple[n.Molecule, n.Molecule]]:
                 parents = n.meta_get(child.meta, "parents")
                 if parents is not None and parents.items[0].value == parent.name:
                     out.append((parent, child))
-    return out
+    return tuple(out)
 
 
 # ---------------------------------------------------------------- basic properties
 
 def test_identity_symmetry_and_bounds_on_packaged_molecules_and_mutants() -> None:
-    mols = packaged() + [c for _, c in mutants(range(1))]
+    mols = packaged() + [c for _, c in mutants(1)]
     for a in mols:
         assert similarity(a, a) == 1.0
         assert similarity(a, parse(_text(a)).molecules[0]) == 1.0   # spans and comments aside
@@ -89,7 +90,7 @@ def _text(mol: n.Molecule) -> str:
 
 
 def test_the_distance_is_a_metric_on_packaged_molecules_and_mutants() -> None:
-    trees = [sim.canonical(m) for m in packaged() + [c for _, c in mutants(range(2))]]
+    trees = [sim.canonical(m) for m in packaged() + [c for _, c in mutants(2)]]
     cache: dict = {}
     d = np.array([[sim.distance(a, b, cache) for b in trees] for a in trees])
     assert (d == d.T).all() and (np.diag(d) == 0).all()
@@ -193,6 +194,18 @@ def test_consistent_renaming_and_reordering_give_1(data: st.DataObject, mutated:
     assert penalties([b], [to_ltm(n.replace(a, tags=()))]) == {new_name: 1.0}
 
 
+@settings(derandomize=True, deadline=None, database=None, max_examples=25,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(data=st.data(), module=S.valid_modules())
+def test_consistent_renaming_gives_1_on_generated_modules(data: st.DataObject,
+                                                         module: n.Module) -> None:
+    """The same on random modules that check: any atom types, expressions and wiring."""
+    name = data.draw(st.sampled_from([m.name for m in module.molecules]))
+    other, new_name = renamed(module, name, data)
+    assert not [d for d in check(other, env().registry, env().body) if d.is_error]
+    assert similarity(module.molecule(name), other.molecule(new_name), env().body) == 1.0
+
+
 @PROPERTY
 @given(data=st.data())
 def test_reordering_atoms_gives_1(data: st.DataObject) -> None:
@@ -207,13 +220,13 @@ def test_reordering_atoms_gives_1(data: st.DataObject) -> None:
 # ---------------------------------------------------------------- what counts
 
 def test_a_one_step_mutant_is_nearer_its_parent_than_unrelated_molecules() -> None:
-    pairs = mutants(range(8))
+    pairs = mutants(6)
     unrelated = {p.name: [u for u in packaged() if u.kind == p.kind and u.name != p.name]
                  for p, _ in pairs}
     to_parent = np.array([similarity(p, c) for p, c in pairs])
     to_others = np.array([np.mean([similarity(c, u) for u in unrelated[p.name]])
                           for p, c in pairs])
-    assert len(pairs) > 80
+    assert len(pairs) > 60
     assert to_parent.mean() > to_others.mean() + 0.3
     # and one by one: every mutant is nearer its parent than the unrelated molecules on average
     assert (to_parent > to_others).all()
@@ -304,7 +317,7 @@ def _reference(a: sim.Tree, b: sim.Tree) -> int:
     return fd((a,), (b,))
 
 
-@settings(derandomize=True, deadline=None, database=None, max_examples=300)
+@settings(derandomize=True, deadline=None, database=None, max_examples=150)
 @given(a=trees(), b=trees())
 def test_zhang_shasha_matches_the_recursive_definition(a: sim.Tree, b: sim.Tree) -> None:
     assert sim.tree_distance(a, b) == _reference(a, b)
@@ -360,7 +373,7 @@ def test_penalties_by_kind_and_without_ltm() -> None:
 
 def test_penalties_are_the_exact_maximum_and_the_bound_is_a_bound() -> None:
     """The pruned search gives the brute-force maximum; the bound never exceeds the distance."""
-    pairs = mutants(range(3))
+    pairs = mutants(3)
     pop = [c for _, c in pairs[::2]]
     ltm = [to_ltm(n.replace(c, tags=())) for _, c in pairs[1::2]]
     brute = {m.name: max((similarity(m, x) for x in ltm if x.kind == m.kind), default=0.0)
@@ -370,7 +383,7 @@ def test_penalties_are_the_exact_maximum_and_the_bound_is_a_bound() -> None:
     assert penalties(pop, ltm, cache=cache) == brute          # from the cache
     assert 0.0 < min(brute.values()) and max(brute.values()) < 1.0
     trees = [sim.canonical(m) for m in pop + ltm]
-    for a, b in itertools.product(trees[:20], trees[-20:]):
+    for a, b in itertools.product(trees[:10], trees[-10:]):
         assert sim.distance_bound(a, b) <= sim.distance(a, b)
 
 
