@@ -32,7 +32,7 @@ atom costs its size, and the root and the fitness line are compared directly. Th
 distance restricted to mappings that send atoms to atoms: an upper bound of the unordered tree
 edit distance (which is NP-hard), exact when atoms correspond, and free of the artefacts an
 ordered distance has when a mutation moves an atom in the sorted order. It is a metric (tested:
-identity, symmetry, triangle inequality).
+identity, symmetry, triangle inequality) on atoms within :data:`EXACT_LIMIT`.
 
 Why no library: ``benchmarks/bench_similarity.py`` measured, side by side in one run, one
 ordered distance over the whole canonical tree with ``zss`` and with ``apted`` (the packages the
@@ -75,6 +75,13 @@ KEY_DEPTH = 1
 #: NAO and of the planar arm, tested): without a body spec, keys under them are body keys (and
 #: ALMemory aliases such as ``Device/...`` are not resolved: give the body to compare those).
 BODY_PREFIXES = ("motor/", "sense/", "vision/")
+
+#: The largest product of two atom subtrees' sizes whose distance is computed exactly. Zhang &
+#: Shasha grows as the product times the trees' depths: two expressions of 250 nodes take a
+#: fraction of a second, two of 1,500 (what the 8 KiB bloat bound still lets through) minutes.
+#: Beyond it the distance is a lower bound (:func:`tree_distance`): such atoms look more alike
+#: than they are, which only ever raises a penalty.
+EXACT_LIMIT = 250 * 250
 
 #: Entries (atom pairs and annotated atoms) a cache of :func:`penalties` may hold before it is
 #: emptied: some 200 bytes each, so tens of megabytes at most in a long run.
@@ -147,7 +154,7 @@ def _expr_tree(e: n.Expr, names: Mapping[str, str]) -> Tree:
 
 def _variables(atom: n.Atom) -> dict[str, str]:
     """An ``expr`` atom's bound names -> ``v0, v1, ...`` in the order of first use (the
-    expression, then the condition), unused inputs after them by port order of their sources."""
+    expression, then the condition); inputs it never uses all get ``v_`` (they are alike)."""
     if not isinstance(atom.transfer, n.ExprTransfer):
         return {}
     bound = {i.name for i in atom.inputs} | {r.name for r in atom.registers}
@@ -160,7 +167,7 @@ def _variables(atom: n.Atom) -> dict[str, str]:
                     and node.name not in BUILTIN_NAMES:
                 order.append(node.name)
     out = {name: f"v{i}" for i, name in enumerate(order)}
-    for inp in atom.inputs:  # unused inputs: all alike, so they share one label
+    for inp in atom.inputs:
         out.setdefault(inp.name, "v_")
     return out
 
@@ -321,9 +328,14 @@ def _ted(a: tuple[list[str], list[int], list[int]],
 
 def tree_distance(a: Tree, b: Tree, cache: dict | None = None) -> int:
     """The ordered tree edit distance (unit costs: insert, delete, relabel) between two trees.
-    ``cache``: a dict kept across calls (annotations and distances of pairs already seen)."""
+    ``cache``: a dict kept across calls (annotations and distances of pairs already seen).
+
+    Past :data:`EXACT_LIMIT` (the product of the sizes) the label-multiset lower bound stands
+    in for it, at least 1 between different trees, so different trees never compare equal."""
     if a == b:
         return 0
+    if a.size * b.size > EXACT_LIMIT:
+        return max(1, _tree_bound(a, b, {}))
     if cache is None:
         return _ted(_annotate(a), _annotate(b))
     hit = cache.get((a, b))

@@ -340,6 +340,25 @@ def test_the_matching_is_the_best_one(a: list[sim.Tree], b: list[sim.Tree]) -> N
                         sim.Canonical("actor", tuple(b), None)) == best
 
 
+def _chain(labels: str) -> sim.Tree:
+    """A path of nodes with the given labels, the first at the root."""
+    tree = sim.Tree(labels[-1])
+    for label in reversed(labels[:-1]):
+        tree = sim.Tree(label, (tree,))
+    return tree
+
+
+def test_past_the_exact_limit_a_lower_bound_that_never_says_equal() -> None:
+    side = int(sim.EXACT_LIMIT ** 0.5) + 1
+    a, b = _chain("ab" * side), _chain("ba" * side)     # the same labels, other places
+    assert a.size * b.size > sim.EXACT_LIMIT
+    assert sim.tree_distance(a, b) == 1 and sim.tree_distance(a, a) == 0
+    c = _chain("a" * (2 * side))
+    assert sim.tree_distance(a, c) == side               # max(|a|, |c|) - common labels
+    small_a, small_b = _chain("abab"), _chain("baba")
+    assert sim.tree_distance(small_a, small_b) == _reference(small_a, small_b) == 2
+
+
 def test_atoms_are_matched_as_a_set() -> None:
     """The molecule distance: an added atom costs its size; relabelled leaves cost one each."""
     mol = next(m for m in packaged() if m.name == "reacting_to_resistance")
