@@ -37,6 +37,9 @@ g + 1. Floats that are NaN are stored as NULL and read back as NaN (SQLite has n
 - ``transfers``: ``generation`` (-1 for an LTM loaded at creation), ``seq``, ``id``.
 - ``states``: ``id``, ``generation`` (after which it was taken), ``state`` (pickle): the latest
   learned state of each molecule.
+- ``sessions``: ``seq``, ``started`` (UTC), ``molc_version``, ``at_generation`` (the last
+  generation recorded when it began; NULL: none): one row per writer (the creation, each
+  resume), so a run says which molc wrote which generations.
 
 Trust: a learned state is a pickle (atom states hold optimiser objects that only pickle can
 carry), so :meth:`RunStore.state` must only be used on a run directory one trusts, as any pickle
@@ -63,6 +66,8 @@ _MAGIC = b"SQLite format 3\x00"
 
 #: columns holding wall-clock values: left out of :func:`dump_for_identity`
 WALL_CLOCK = frozenset({("meta", "created"), ("generations", "timings")})
+#: tables about the sessions that wrote a run, not what it computed: left out of it too
+SESSION_TABLES = frozenset({"sessions"})
 
 _SCHEMA = """
 CREATE TABLE meta (
@@ -164,6 +169,12 @@ CREATE TABLE transfers (
     id TEXT NOT NULL UNIQUE REFERENCES molecules(id),
     PRIMARY KEY (generation, seq)
 );
+CREATE TABLE sessions (
+    seq INTEGER PRIMARY KEY,
+    started TEXT NOT NULL,
+    molc_version TEXT NOT NULL,
+    at_generation INTEGER
+);
 CREATE TABLE states (
     id TEXT PRIMARY KEY REFERENCES molecules(id),
     generation INTEGER NOT NULL,
@@ -255,6 +266,10 @@ def _real(x: float | None) -> float | None:
 
 def _float(x: float | None) -> float:
     return math.nan if x is None else float(x)
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 def _molc_version() -> str:
@@ -365,7 +380,7 @@ class RunStore:
                 conn.execute("BEGIN IMMEDIATE")
                 for statement in _statements(_SCHEMA):  # executescript would commit
                     conn.execute(statement)
-                created = datetime.now(timezone.utc).isoformat(timespec="seconds")
+                created = _now()
                 conn.execute("INSERT INTO meta VALUES (1, ?, ?, ?, ?, ?)",
                              (SCHEMA_VERSION, _molc_version(), options_text, str(int(seed)),
                               created))
@@ -446,6 +461,11 @@ class RunStore:
                 os.close(fd)  # releases the lock, if we had it
                 return cls(directory, conn, None, readonly=True)
             conn.execute("PRAGMA journal_mode = WAL")
+            with conn:  # every check passed: this writer's session begins
+                conn.execute("BEGIN IMMEDIATE")
+                conn.execute("INSERT INTO sessions (started, molc_version, at_generation) "
+                             "SELECT ?, ?, MAX(generation) FROM generations",
+                             (_now(), _molc_version()))
             return cls(directory, conn, fd)
         except sqlite3.DatabaseError as exc:
             _quiet_close(conn, fd, ours)
@@ -753,6 +773,13 @@ class RunStore:
             out.append(d)
         return out
 
+    def sessions(self) -> list[dict]:
+        """The writers of the run, in order: ``started`` (UTC), ``molc_version``,
+        ``at_generation`` (None: before the first generation)."""
+        return [{"started": a, "molc_version": v, "at_generation": g} for a, v, g in
+                self._conn.execute("SELECT started, molc_version, at_generation FROM sessions "
+                                   "ORDER BY seq")]
+
     def transfers(self) -> list[tuple[int, str]]:
         """Every move to LTM: ``(generation, id)`` in order (-1: loaded at creation)."""
         return [(g, i) for g, i in self._conn.execute(
@@ -843,13 +870,13 @@ def _quiet_close(conn: sqlite3.Connection | None, fd: int, made: Sequence[Path])
 
 def dump_for_identity(store: RunStore) -> str:
     """Every row of every table as text, sorted, without the wall-clock columns
-    (:data:`WALL_CLOCK`); blobs as their SHA-256. Two runs that computed the same thing give
+    (:data:`WALL_CLOCK`) and the sessions (:data:`SESSION_TABLES`); blobs as their SHA-256. Two runs that computed the same thing give
     the same text (for tests of resume and of worker-count identity)."""
     conn = store._conn
     lines: list[str] = []
     tables = [r[0] for r in conn.execute(
         "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name")]
-    for table in tables:
+    for table in (t for t in tables if t not in SESSION_TABLES):
         cols = [r[1] for r in conn.execute(f"PRAGMA table_info({table})")
                 if (table, r[1]) not in WALL_CLOCK]
         lines.append(f"## {table} ({', '.join(cols)})")

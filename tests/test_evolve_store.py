@@ -151,6 +151,7 @@ def test_round_trip(tmp_path: Path, run) -> None:
 
     store = RunStore.open(tmp_path / "r", expect_options=OPTIONS, expect_seed=7)
     assert store.options == OPTIONS and store.seed == 7 and store.last_generation() == 0
+    assert [s["at_generation"] for s in store.sessions()] == [None, 0]  # created, resumed
     dup, gone, late = run["dup"], run["gone"], run["late"]
     actors, games, ltm = store.alive()
     assert actors == [a for a in g0.actors if a not in (dup.id, gone.id)] + [late.id]
