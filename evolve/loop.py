@@ -181,11 +181,15 @@ def innate_module(sources: Sequence[tuple[str, bytes | str]], ltm: Sequence[n.Mo
             where[mol.name] = name
             molecules.append(_with_id(n.strip_spans(mol), "innate"))
     for mol in ltm:
+        mol = _with_id(n.strip_spans(mol), "ltm")
         if mol.name in where:
-            raise UsageError(f"LTM molecule `{mol.name}` has the name of a molecule in "
-                             f"{where[mol.name]}")
+            same = next(i for i, m in enumerate(molecules) if m.name == mol.name)
+            if _id(molecules[same]) != _id(mol):
+                raise UsageError(f"LTM molecule `{mol.name}` has the name of another molecule "
+                                 f"in {where[mol.name]}")
+            del molecules[same]  # an innate molecule an earlier run moved to LTM: it is there
         where[mol.name] = "the LTM"
-        molecules.append(_with_id(n.strip_spans(mol), "ltm"))
+        molecules.append(mol)
     module = n.Module(molecules=tuple(molecules))
     from molc.api import check
     errors = [d for d in check(module, env.registry, env.body, "<population>") if d.is_error]
@@ -350,8 +354,8 @@ class Evolution:
         trials = tuple({**t.to_json(), "unit": r.key,
                         "molecule_id": ids.get(t.molecule) if t.molecule else None}
                        for r in results for t in r.trials)
-        faults = tuple({**f.to_json(), "molecule": ids.get(f.atom.split(".", 1)[0])}
-                       for r in results for f in r.faults)
+        faults = tuple({**f.to_json(), "molecule": ids.get(f.molecule),
+                        "molecule_name": f.molecule} for r in results for f in r.faults)
         stable = sum(1 for r in results for v in r.stable.values() if v)
         text = print_module(varied.module)
         rec = Generation(

@@ -578,6 +578,12 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
 @click.option("--budget", default=None, type=click.IntRange(1, None),
               help="Trials per generation over the whole population (default: --max-trials "
               "per actor).")
+@click.option("--fixation", default=5, show_default=True, type=click.IntRange(1, 10**6),
+              help="Generations a molecule must be the best of its kind in a row to move to "
+              "long-term memory.")
+@click.option("--similarity-weight", "similarity_weight", default=0.5, show_default=True,
+              type=click.FloatRange(0, None), help="LTM penalty: this times a molecule's "
+              "similarity to LTM times its population's fitness spread.")
 @click.option("--ltm", "ltm_file", type=click.Path(dir_okay=False), default=None,
               help="A long-term memory exported by an earlier run (its ltm.mol): loaded frozen.")
 @click.option("--json", "as_json", is_flag=True,
@@ -585,7 +591,8 @@ def run(file: str | None, body_name: str, seconds: float, trials: int, seed: int
 def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generations: int,
            seed: int, body_name: str, mode: str, seconds: float, actors: int, games: int,
            workers: int | None, game_fitness: str, selection: str, min_trials: int,
-           max_trials: int, budget: int | None, ltm_file: str | None, as_json: bool) -> None:
+           max_trials: int, budget: int | None, ltm_file: str | None, as_json: bool,
+           fixation: int = 5, similarity_weight: float = 0.5) -> None:
     """Evolve populations of actor and game molecules (the paper's Darwinian loop).
 
     FILES hold the innate molecules (actors tagged `reflex` are never erased); without FILES,
@@ -634,6 +641,7 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
                                    actors=actors, games=games, game_fitness=game_fitness,
                                    selection=selection, min_trials=min_trials,
                                    max_trials=max(max_trials, min_trials), budget=budget,
+                                   fixation=fixation, similarity_weight=similarity_weight,
                                    sources=tuple(f for f, _ in sources), ltm=ltm_file)
             directory = Path(out_dir)
             loop.start(directory, options, sources, ltm).close()

@@ -69,3 +69,35 @@ def test_fitness_rises_against_random_selection(tmp_path: Path) -> None:
     assert med(sel, 0) > med(ctl, 0) and med(sel, 1) > med(ctl, 1)
     # and in most seeds, not only in the median
     assert sum(s[1] > c[1] for s, c in zip(sel, ctl)) >= len(SEEDS) // 2 + 1
+
+
+@pytest.mark.slow
+def test_sizes_stay_bounded_over_a_long_run_while_fitness_rises(tmp_path: Path) -> None:
+    """Bloat control (issue 10, item 5) in a real run: 60 generations on the arm, every
+    offspring within the bounds (atoms, own competing sources, own printed bytes) in every
+    generation, and the best and mean F on the innate game higher at the end than at the start."""
+    from molc.dsl.parser import parse
+    from molc.evolve import vary
+    out = tmp_path / "long"
+    opts = loop.Options(body="arm", seconds=0.5, seed=7, actors=8, games=1, min_trials=2,
+                        max_trials=3, sources=(str(ARM),))
+    loop.start(out, opts, [(str(ARM), ARM.read_bytes())]).close()
+    loop.evolve(out, 60, workers=1)
+    _, _, env = loop._env("arm")
+    params = opts.vary_params()
+    store = RunStore.open(out)
+    try:
+        sizes = []
+        for g in range(store.last_generation() + 1):
+            module = parse(store.population_text(g))
+            for mol in module.molecules:
+                if store.molecule(loop._id(mol))["born"] > 0:
+                    assert vary._bloat(module, mol, env, params) is None, (g, mol.name)
+            sizes.append(max(len(m.atoms) for m in module.molecules))
+    finally:
+        store.close()
+    best, mean = _curve(out)
+    print(f"largest molecule per generation: {sizes}; best {best[0]:.3f} -> {best[-1]:.3f}, "
+          f"mean {mean[0]:.3f} -> {mean[-1]:.3f}")
+    assert max(sizes) <= params.max_atoms
+    assert statistics.fmean(best[-5:]) > best[0] and statistics.fmean(mean[-5:]) > mean[0]

@@ -145,3 +145,72 @@ def test_kill_9_in_a_generation_loses_only_it(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert _identity(killed) == _identity(whole)
     assert _dumps(killed) == _dumps(whole)
+
+
+def test_ltm_is_immutable_penalises_and_travels(tmp_path: Path) -> None:
+    """With fixation 1 the best non-reflex actor and game of every generation move to LTM:
+    they stay in every later population as they were (text and learned state), molecules
+    like them pay a penalty, and the exported ltm.mol seeds another run."""
+    out = tmp_path / "run"
+    r = _evolve(ARM, "--out", str(out), "--generations", "4", "--seed", "6", "--fixation", "1",
+                *SMALL)
+    assert r.exit_code == 0, r.output
+    store = RunStore.open(out)
+    try:
+        moved = [(g, i) for g, i in store.transfers() if g >= 0]
+        assert moved
+        for g, mid in moved:
+            text = store.molecule(mid)
+            assert store.state_generation(mid) in (None, g)  # frozen at its transfer
+            for later in range(g + 1, store.last_generation() + 1):
+                assert mid in store.members(later)[2]
+                population = store.population_text(later)
+                from molc.dsl.parser import parse
+                mol = next(m for m in parse(population).molecules if m.name == text["name"])
+                assert "frozen" in mol.tags
+        penalties = [p for g in range(1, store.last_generation() + 1)
+                     for _, (_, p) in store.fitness(g)["actors"].items()]
+        assert any(p > 0 for p in penalties)
+    finally:
+        store.close()
+    ltm = out / "ltm.mol"
+    assert "frozen" in ltm.read_text()
+    again = tmp_path / "again"
+    r = _evolve(ARM, "--out", str(again), "--generations", "1", "--ltm", str(ltm), *SMALL)
+    assert r.exit_code == 0, r.output
+    store = RunStore.open(again)
+    try:
+        assert len(store.members(0)[2]) == len(moved)
+    finally:
+        store.close()
+
+
+def test_a_faulty_atom_is_recorded_and_the_run_goes_on(tmp_path: Path) -> None:
+    src = tmp_path / "faulty.mol"
+    src.write_text(Path(ARM).read_text() + """
+# an actor whose atom `g` doubles a vector every tick: faulted by the width cap
+actor boom {
+  atom go = expr t {
+    in t <- sense/time
+    out value -> boom/t
+  }
+  atom g = expr [b, b] {
+    in a <- boom/t
+    in b <- boom/g
+    out value -> boom/g
+  }
+  atom drive = motor(joints=[Pan]) {
+    in command <- boom/t
+  }
+}
+""")
+    out = tmp_path / "run"
+    r = _evolve(str(src), "--out", str(out), "--generations", "2", *SMALL)
+    assert r.exit_code == 0, r.output
+    store = RunStore.open(out)
+    try:
+        assert store.last_generation() == 1
+        faults = store.faults()
+        assert faults and all(f["molecule"] for f in faults)
+    finally:
+        store.close()
