@@ -2,7 +2,6 @@
 a stop at any moment, the same results whatever the number of workers, refusals."""
 from __future__ import annotations
 
-import os
 import signal
 import sqlite3
 import subprocess
@@ -11,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
+from click.testing import CliRunner, Result
 
 from molc.cli import cli
 from molc.evolve.store import RunStore, dump_for_identity
@@ -23,7 +22,7 @@ SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
          "--min-trials", "2", "--max-trials", "3", "--workers", "1"]
 
 
-def _evolve(*args: str) -> "click.testing.Result":  # noqa: F821
+def _evolve(*args: str) -> Result:
     return CliRunner().invoke(cli, ["evolve", *args], catch_exceptions=False)
 
 
