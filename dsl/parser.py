@@ -435,7 +435,11 @@ def _syntax_diagnostic(exc: UnexpectedInput, text: str, filename: str) -> Diagno
     blocks = _open_blocks(text, tok.start_pos or 0)
     notes = (f"inside the {blocks[-1][0]}",) if blocks else ()
     help_ = None
-    if tok.type == "COMPARE":
+    spelt = set(_expected(expected))
+    if tok.type == "COMPARE" and str(tok) == "<" and spelt == {"`->`"}:
+        # `out value <- KEY`: an arrow the wrong way round, not a comparison
+        help_ = "an output writes to its key with `->`: `out NAME -> KEY` (`<-` is for inputs)"
+    elif tok.type == "COMPARE" and "`and`" in spelt:  # right after a complete comparison
         help_ = "comparisons do not chain: write `a < b and b < c`, or add parentheses"
     return Diagnostic("E0001", f"unexpected {_token_words(tok)}; expected " +
                       _or(_expected(expected)), line, col, line, end_col, file=filename,

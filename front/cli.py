@@ -47,12 +47,17 @@ def _read(path: str) -> bytes:
         raise FileUsageError(f"cannot read {path}: {_os_reason(exc)}") from None
 
 
-def _body_spec(name: str):
-    from molc.interpreter.bodies import get_body_spec
+def _body_spec(name: str, option: str | None = "--body"):
+    """The spec of body ``name``; a usage error naming ``option`` (None: the positional NAME
+    of ``molc body``) when there is no such body."""
+    from molc.interpreter.bodies import BODY_NAMES, get_body_spec
     try:
         return get_body_spec(name)
     except (KeyError, ValueError) as exc:
-        raise click.BadParameter(str(exc), param_hint="--body") from None
+        if option is None:
+            raise click.UsageError(f"no body named {name}; the bodies are: "
+                                   + ", ".join(BODY_NAMES)) from None
+        raise click.BadParameter(str(exc), param_hint=option) from None
 
 
 def _registry():
@@ -232,7 +237,7 @@ def _write_in_place(path: str, text: str) -> None:
 # ---------------------------------------------------------------- mutants
 
 @cli.command()
-@click.argument("file", type=click.Path(dir_okay=False))
+@click.argument("file", required=False, type=click.Path(dir_okay=False))
 @click.option("-n", "count", type=click.IntRange(1, 100000), default=10, show_default=True,
               help="How many one-step mutants.")
 @click.option("--seed", type=click.IntRange(0, None), default=0, show_default=True,
@@ -243,7 +248,7 @@ def _write_in_place(path: str, text: str) -> None:
               help="Write mutant-001.mol ... into this directory instead of stdout.")
 @click.option("--body", default="nao", show_default=True, help="Body of the molecules.")
 @click.option("--list-ops", is_flag=True, help="List the variation operators and exit.")
-def mutants(file: str, count: int, seed: int, op: str | None, out_dir: str | None, body: str,
+def mutants(file: str | None, count: int, seed: int, op: str | None, out_dir: str | None, body: str,
             list_ops: bool) -> None:
     """Write N one-step mutants of FILE: the adjacent possible, as complete .mol files.
 
@@ -261,6 +266,9 @@ def mutants(file: str, count: int, seed: int, op: str | None, out_dir: str | Non
             first = " ".join(o.doc.split())
             click.echo(f"{o.name:14} {o.family:9} {first}")
         return
+    if file is None:
+        raise click.UsageError("missing argument FILE (the molecules to mutate); "
+                               "`molc mutants --list-ops` needs none")
     if op is not None and op not in OPERATORS:
         raise click.BadParameter(f"unknown operator {op!r}; choose from "
                                  + ", ".join(OPERATORS), param_hint="--op")
@@ -324,7 +332,7 @@ def atoms(names: Sequence[str], as_json: bool) -> None:
     if names:
         unknown = [x for x in names if x not in registry]
         if unknown:
-            hints = {x: registry.suggest(x) for x in unknown}
+            hints = {x: _suggest_type(registry, x) for x in unknown}
             raise click.UsageError("unknown atom type(s): " + ", ".join(
                 f"{x}" + (f" (did you mean {hints[x][0]}?)" if hints[x] else "") for x in unknown))
         types = [registry[x] for x in names]
@@ -333,6 +341,16 @@ def atoms(names: Sequence[str], as_json: bool) -> None:
         return
     for t in types:
         click.echo(_atom_text(t))
+
+
+def _suggest_type(registry, name: str) -> list[str]:
+    """Atom types ``name`` may mean: those it begins or is part of (``hill`` ->
+    ``hill_climber``), then the close spellings (``hill_climbr``)."""
+    low = name.lower()
+    part = [t for t in registry.names() if t.startswith(low)] + \
+        [t for t in registry.names() if low in t and not t.startswith(low)]
+    return list(dict.fromkeys(part + registry.suggest(name)))[:3] if len(low) >= 2 else \
+        registry.suggest(name)
 
 
 def _port(p) -> dict[str, Any]:
@@ -344,7 +362,8 @@ def _atom_json(t) -> dict[str, Any]:
     def default(v):
         return None if v.__class__.__name__ == "_Required" else (list(v) if isinstance(v, tuple) else v)
     return {
-        "name": t.name, "summary": t.summary, "doc": t.documentation(),
+        "name": t.name, "summary": t.summary, "doc": _plain(t.documentation()),
+        "across_trials": dict(zip(("keeps", "afresh"), _across_trials(t))),
         "roles": sorted(t.roles), "ends_trial": t.ends_trial, "variadic_inputs": t.variadic_inputs,
         "params": [{"name": p.name, "kind": p.kind.value, "default": default(p.default),
                     "required": p.required, "low": p.low, "high": p.high,
@@ -376,10 +395,29 @@ def _atom_text(t) -> str:
                      + (f"  {p.doc}" if p.doc else ""))
     for r in t.registers:
         lines.append(f"  reg    {r.name}: {r.kind.value}" + (f"  {r.doc}" if r.doc else ""))
-    doc = t.documentation()
+    keeps, afresh = _across_trials(t)
+    lines.append(f"  across trials: keeps {keeps}; starts afresh: {afresh}"
+                 + (" (in a game molecule, everything starts afresh)"
+                    if {"actor", "game"} <= set(t.roles) else ""))
+    doc = _plain(t.documentation())
     if doc:
         lines.extend("  | " + line for line in doc.splitlines())
     return "\n".join(lines) + "\n"
+
+
+def _across_trials(t) -> tuple[str, str]:
+    """What an atom of type ``t`` keeps from one trial to the next and what starts afresh (a
+    plug-in that does not say: what the contract's defaults say)."""
+    if "actor" not in t.roles:  # a game atom is reset at every trial
+        return "nothing (a game atom is reset at every trial)", "everything"
+    return _plain(t.keeps), _plain(t.afresh)
+
+
+def _plain(text: str) -> str:
+    """Documentation as a user reads it: reST markup (````x````, ``:meth:`x```) as `x`."""
+    import re
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"`\1`", text)
+    return text.replace("``", "`")
 
 
 # ---------------------------------------------------------------- body
@@ -392,7 +430,7 @@ def _atom_text(t) -> str:
 @click.option("--json", "as_json", is_flag=True, help="The key namespace as JSON.")
 def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
     """A body's sensor and motor keys; with --urdf, the project's NAO model for other tools."""
-    spec = _body_spec(name)
+    spec = _body_spec(name, None)
     if urdf:
         if name != "nao":
             raise click.UsageError("--urdf exists for the nao only")
@@ -411,8 +449,8 @@ def body(name: str, urdf: bool, mode: str, as_json: bool) -> None:
     for role, k in keys:
         rng = f" [{k.low:g}, {k.high:g}]" if k.low is not None and k.high is not None else ""
         click.echo(f"  {role:6} {k.key:34} {_shape(k.shape):10} {k.unit}{rng}  {k.doc}")
-    click.echo(f"  ({len(spec.aliases)} ALMemory aliases, e.g. "
-               f"{next(iter(spec.aliases), '')})")
+    if spec.aliases:
+        click.echo(f"  ({len(spec.aliases)} ALMemory aliases, e.g. {next(iter(spec.aliases))})")
 
 
 # ---------------------------------------------------------------- run
@@ -428,7 +466,9 @@ def _finite_seconds(ctx: click.Context, param: click.Parameter, value: float) ->
 @click.option("--body", "body_name", default="nao", show_default=True, help="nao or arm.")
 @click.option("--seconds", default=10.0, show_default=True, type=click.FloatRange(0, 3600),
               callback=_finite_seconds, help="Maximum seconds of simulated time per trial.")
-@click.option("--trials", default=1, show_default=True, type=click.IntRange(1, 100000))
+@click.option("--trials", default=1, show_default=True, type=click.IntRange(1, 100000),
+              help="How many trials; each starts from the body's reset pose, and the actors "
+              "keep what they learned from one to the next (see `molc atoms TYPE`).")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
               help="The root of the run's seed tree (an integer >= 0).")
 @click.option("--gui", is_flag=True, help="Open the PyBullet GUI (NAO; needs a display).")

@@ -45,8 +45,14 @@ Semantics chosen (where the paper leaves room):
   the trial, followed upstream through their inputs' writers; a body key's responsible atoms
   are the actor atoms that wrote motor commands in the trial.
 * **Learning across trials**: actor atoms keep their learned state across trials (they are the
-  same individuals, still learning); game atoms are reset at the start of every trial they
-  step in. All of this per-run state (memory, instances, strengths) is the Runner's
+  same individuals, still learning: a forward model's weights, a climber's incumbent, a Q
+  table), and their transient working state starts afresh at every trial (``start_trial``:
+  the attributes a type names in ``AtomType.transient``, i.e. what describes the trial under
+  way, such as a delay line's samples, an accumulator, the windows of the information
+  measures, a value held over NaN, a model's last regressors): nothing of the previous
+  trial's world leaks into the first ticks of the next, whose world was reset. Game atoms are
+  reset entirely at the start of every trial they step in. Per type, ``molc atoms TYPE`` says
+  what it keeps and what starts afresh (``AtomType.keeps`` and ``afresh``). All of this per-run state (memory, instances, strengths) is the Runner's
   :class:`~.compiler.LiveProgram`; the :class:`~.compiler.Program` is never changed by a run.
 * **Seeds** (:mod:`.seeds`, one tree per run): each atom's generator is the stream
   ``("atom", molecule, atom)`` (:mod:`.compiler`), the body of trial k is reset with an int
@@ -582,6 +588,11 @@ class Runner:
                 p.atoms[gi].instance.reset()
             except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
                 self._raised(p.atoms[gi], 0, exc, "reset")
+        for ai in (i for i in self.program.actors if not self.disabled[i]):
+            try:  # the actors' transient state starts afresh (module doc, "Learning across trials")
+                p.atoms[ai].instance.start_trial()
+            except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
+                self._raised(p.atoms[ai], 0, exc, "start_trial")
         starters = [i for i in live if p.atoms[i].molecule == molecule]
         for i in starters:
             self.activation_counts[i] += 1

@@ -21,6 +21,10 @@ import numpy as np
 Value = "float | np.ndarray"
 
 
+#: :attr:`AtomType.transient` of a type whose whole state starts afresh at every trial
+ALL_STATE: tuple[str, ...] = ("*",)
+
+
 class _Required:
     def __repr__(self) -> str:
         return "REQUIRED"
@@ -242,6 +246,14 @@ class AtomType(abc.ABC):
     ends_trial: ClassVar[bool] = False
     #: the algorithm and its source, for ``molc atoms``
     summary: ClassVar[str] = ""
+    #: across trials (``molc atoms`` says both): what an actor atom keeps from one trial to
+    #: the next (its learned state), and what starts afresh at every trial (transient working
+    #: state that describes the trial under way: a delay line's samples, a window of raw
+    #: samples, a value held over NaN). ``transient`` names the instance attributes that
+    #: :meth:`start_trial` sets back to what :meth:`reset` gives them (:data:`ALL_STATE`: all).
+    keeps: ClassVar[str] = "nothing: it learns nothing"
+    afresh: ClassVar[str] = "nothing: it holds no state"
+    transient: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, params: Mapping[str, Any], rng: np.random.Generator,
                  context: AtomContext | None = None,
@@ -331,6 +343,27 @@ class AtomType(abc.ABC):
     # -- runtime --------------------------------------------------------------------------
     def reset(self) -> None:
         """Clear learned state back to the initial registers."""
+
+    def start_trial(self) -> None:
+        """A new trial begins (the runtime calls it on every actor atom of the trial; game
+        atoms are :meth:`reset` instead): the attributes named in :attr:`transient` get the
+        values :meth:`reset` gives them, everything else (what the atom learned, its
+        generator's state) carries on. Without transient attributes it does nothing."""
+        names = self.transient
+        if not names:
+            return
+        before = dict(vars(self))
+        state = self.rng.bit_generator.state
+        self.reset()
+        fresh = dict(vars(self))
+        vars(self).clear()
+        vars(self).update(before)
+        for k in (fresh if names == ALL_STATE else names):
+            if k in fresh:
+                setattr(self, k, fresh[k])
+            elif k in vars(self):
+                delattr(self, k)
+        self.rng.bit_generator.state = state
 
     @abc.abstractmethod
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:

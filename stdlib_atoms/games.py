@@ -3,8 +3,8 @@ Intrinsic Motivation Games"): prediction error (Fig. 4's game, "the prediction e
 the second atom is maximized"), Oudeyer's learning progress, and Schmidhuber's compression
 progress. Combine them with ``accumulate`` to get a trial's fitness contribution.
 
-Game atoms are reset at the start of every trial: their windows and records are transient
-working state, carried by ``get_state`` but never by text (no learned registers).
+Game atoms are reset at the start of every trial: their windows and records start afresh,
+and nothing of them is written as ``reg`` lines (no learned registers).
 """
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from ._values import BIG, is_bad, scalar, vector
-from .contract import AtomType, ParamKind, ParamSpec, PortSpec
+from .contract import ALL_STATE, AtomType, ParamKind, ParamSpec, PortSpec
 from .contract import ATOM_BYTES, PYFLOAT_BYTES, STEP_SECONDS, Cost
 from .plumbing import squared_difference
 
@@ -51,6 +51,9 @@ class LearningProgress(AtomType):
     outputs = (PortSpec("value", (), doc="mean error (previous window) - mean error (latest)"),)
     roles = GAME
     summary = "decrease of mean prediction error between successive windows (Oudeyer et al. 2007)"
+    keeps = 'nothing (a game atom: reset at every trial)'
+    afresh = 'everything'
+    transient = ALL_STATE
 
     @classmethod
     def cost(cls, params, sizes):
@@ -163,6 +166,9 @@ class CompressionProgress(AtomType):
     outputs = (PortSpec("value", (), doc="bytes saved by the latest window vs the previous"),)
     roles = GAME
     summary = "improvement in compressed size of the recorded series (Schmidhuber 2006)"
+    keeps = 'nothing (a game atom: reset at every trial)'
+    afresh = 'everything'
+    transient = ALL_STATE
     config_attrs = ("_compress",)  # a closure made from the params by reset
 
     #: bytes per second each compressor reaches on quantised series (measured, worst case:

@@ -13,7 +13,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._values import Ring, is_bad, vector
-from .contract import AtomType, ParamKind, ParamSpec, PortSpec
+from .contract import ALL_STATE, AtomType, ParamKind, ParamSpec, PortSpec
 from .contract import ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS, Cost
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
@@ -173,9 +173,9 @@ class MutualInformation(_Series):
     ticks, and a tick where x[t-lag] or y[t] holds NaN/inf gives no pair (the others stay
     aligned). ``binned``: equal-width binning of each signal over its range in the window into
     ``bins`` cells, plug-in estimate (equal to ``sklearn.metrics.mutual_info_score`` of the same
-    labels); ``resolution`` > 0 makes no cell narrower than that (see :func:`quantise`).
+    labels); ``resolution`` > 0 makes no cell narrower than that.
     ``knn``: the KSG estimator with ``k`` neighbours (Kraskov et al. 2004), exact ties broken
-    by noise from the atom's generator (see :func:`ksg_mi`). Vectors are always estimated with
+    by noise from the atom's generator. Vectors are always estimated with
     KSG (``k`` neighbours), whatever ``estimator`` says: a joint histogram of bins**d cells is
     nearly empty in a window, and its plug-in estimate reads independent 5-d signals as ~6
     nats. The detector of sensorimotor contingencies of Fig. 7 (bind x to a motor
@@ -194,6 +194,9 @@ class MutualInformation(_Series):
     inputs = (PortSpec("x", None), PortSpec("y", None))
     outputs = (PortSpec("value", (), doc="nats"),)
     summary = "mutual information I(x[t-lag]; y[t]) over a window (binned or KSG kNN)"
+    keeps = 'nothing: it learns nothing'
+    afresh = 'the window of sample pairs: no pair joins two trials'
+    transient = ALL_STATE
 
     @classmethod
     def cost(cls, params, sizes):
@@ -249,8 +252,8 @@ class PredictiveInformation(_Series):
     (Bialek, Nemenman & Tishby 2001; with lag 1 the one-step "predictive information" used for
     self-organised robot behaviour by Ay et al. 2008): the signal is binned once over its range
     in the window into ``bins`` cells, plug-in estimate in nats. The lag is in ticks: a NaN/inf
-    tick gives no pair. A vector signal is estimated with KSG (3 neighbours, see
-    :func:`ksg_mi`) instead: its joint histogram would be nearly empty."""
+    tick gives no pair. A vector signal is estimated with KSG (3 neighbours, as
+    ``mutual_information``'s ``knn``) instead: its joint histogram would be nearly empty."""
 
     name = "predictive_information"
     params = (ParamSpec("window", I, 100, 10, 10000, doc="sample pairs"),
@@ -259,6 +262,9 @@ class PredictiveInformation(_Series):
     inputs = (PortSpec("x", None),)
     outputs = (PortSpec("value", (), doc="nats"),)
     summary = "predictive information I(x[t-lag]; x[t]) over a window (binned)"
+    keeps = 'nothing: it learns nothing'
+    afresh = 'the window of sample pairs: no pair joins two trials'
+    transient = ALL_STATE
 
     @classmethod
     def cost(cls, params, sizes):
@@ -312,6 +318,9 @@ class Granger(_Series):
     inputs = (PortSpec("x", None, doc="the putative cause"), PortSpec("y", None, doc="the effect"))
     outputs = (PortSpec("value", (), doc="nats (log ratio of residual variances), >= 0"),)
     summary = "Granger causality x -> y: log ratio of residual variances (Geweke 1982)"
+    keeps = 'nothing: it learns nothing'
+    afresh = 'the windows of both series'
+    transient = ALL_STATE
 
     @classmethod
     def cost(cls, params, sizes):

@@ -77,6 +77,9 @@ class ForwardModel(AtomType):
                               "of the prior; with a covariance)"))
     variadic_inputs = True
     summary = "online RLS/NLMS forward model: state[t+1] ~ W (state, command, extras)[t]"
+    keeps = "the weights, the covariance and the regressors' scale"
+    afresh = "the last regressors and prediction, and the last state held over NaN: the first tick of a trial predicts but learns nothing from the previous trial's last tick"
+    transient = ("_phi", "_pred", "_state_last")
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -306,6 +309,9 @@ class InverseModel(AtomType):
     outputs = (PortSpec("command", None, doc="joint targets (scalar for size 1)"),)
     registers = (RegisterSpec("jacobian", ParamKind.FLOATS, "d sensor / d position, row-major"),)
     summary = "Broyden-learned Jacobian + damped least squares: position + gain*pinv(J)(desired-current)"
+    keeps = 'the Jacobian'
+    afresh = 'the last transition (sensor and position): the world was reset in between'
+    transient = ("_s", "_q")
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -393,6 +399,8 @@ class Network(AtomType):
     registers = (RegisterSpec("weights", ParamKind.FLOATS, "the weights in use"),)
     variadic_inputs = True
     summary = "3-layer feed-forward net over its concatenated inputs; Gaussian weight mutation"
+    keeps = 'its weights'
+    afresh = 'nothing'
 
     @classmethod
     def output_shapes(cls, params, inputs):

@@ -94,6 +94,8 @@ class HillClimber(AtomType):
                  RegisterSpec("best", ParamKind.FLOATS, "the incumbent: the best parameters so "
                               "far (a start point that overrides params)"))
     summary = "(1+1) stochastic hill climbing on a parameter vector, reward held over ticks"
+    keeps = 'the incumbent and its reward, and the candidate under evaluation with the reward gathered for it so far (an evaluation may span the end of a trial)'
+    afresh = 'nothing'
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -230,9 +232,10 @@ class CMAES(AtomType):
     injected generator (cma's ``randn`` option), never NumPy's global state. When CMA-ES meets a
     stopping criterion it restarts from its best point. Starts from the ``mean`` register or the
     centre of [low, high], with the step size of the ``step`` register or ``sigma``. The
-    covariance matrix, evolution paths and the generation under test are transient (carried by
-    ``get_state``, not by text): CMA-ES built from the registers starts a new run at the learned
-    mean and step size, with an isotropic covariance."""
+    covariance matrix, evolution paths and the generation under test are kept from trial to
+    trial but not written as ``reg`` lines (``molc run --dump``): CMA-ES built from the
+    registers starts a new run at the learned mean and step size, with an isotropic
+    covariance."""
 
     name = "cmaes"
     params = (
@@ -250,6 +253,8 @@ class CMAES(AtomType):
     registers = (RegisterSpec("mean", ParamKind.FLOATS, "initial / current distribution mean"),
                  RegisterSpec("step", ParamKind.FLOAT, "initial / current overall step size"))
     summary = "CMA-ES (Hansen) ask/tell over a parameter vector, each candidate held for ticks"
+    keeps = 'the search distribution (mean, step size, covariance, evolution paths) and the generation under test with the rewards gathered so far (an evaluation may span the end of a trial)'
+    afresh = 'nothing'
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -361,6 +366,9 @@ class QLearning(AtomType):
     registers = (RegisterSpec("states", ParamKind.FLOATS, "cells of the visited states, flat"),
                  RegisterSpec("values", ParamKind.FLOATS, "their Q values, actions per state"))
     summary = "tabular epsilon-greedy Q-learning (Watkins 1989) over a binned state"
+    keeps = 'the Q table'
+    afresh = "the last (state, action) awaiting its reward, and the last state held over NaN: no update links one trial's last tick to the next trial's first"
+    transient = ("_prev", "_last_key")
 
     @classmethod
     def cost(cls, params, sizes):

@@ -16,7 +16,7 @@ import numpy as np
 
 from ._values import (BIG, FloatWindow, clipped, is_bad, like, ordered_extras, out, scalar,
                       shaped, value, vector)
-from .contract import (AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
+from .contract import (ALL_STATE, AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
                        RegisterSpec, _show, floats, perturb)
 from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS,
                        Cost, size_shape, value_bytes)
@@ -28,13 +28,12 @@ class Expr(AtomType):
     """The language's expression atom: T is an arithmetic/logical expression over the atom's
     inputs and registers (e.g. ``(actual - predicted) ** 2``, the paper's Fig. 4 atom 2).
 
-    The expression is compiled by the language (``molc.dsl``'s safe evaluator, never Python
-    ``eval``) and handed to the runtime as the constructor keyword ``evaluate``: a callable from a
-    mapping of variable names (inputs, then registers for names no input shadows) to a value.
-    The output port may carry any name: the value is written to every name in
-    ``context.output_names`` (``value`` when none is given). Specific mutation: genetic-
-    programming operators on the syntax tree (point mutation, subtree replacement, constant
-    perturbation), done by ``molc.dsl``; :meth:`mutate` here leaves params unchanged.
+    The expression is molc's own safe language (never Python ``eval``): its names are the
+    atom's inputs, then its registers (for names no input shadows), ``t`` and ``pi``. The output
+    port may carry any name (``out speed -> KEY``); the value is written to every output the
+    atom lists (``value`` when it lists none). A failing or non-finite result holds the last
+    value. Specific mutation: genetic-programming operators on the expression (point mutation,
+    subtree replacement, constant perturbation: ``gp_point``, ``gp_subtree``, ``gp_constant``).
     """
 
     name = "expr"
@@ -43,7 +42,10 @@ class Expr(AtomType):
     outputs = (PortSpec("value", None, doc="the expression's value; the port may carry any name"),)
     registers = ()
     variadic_inputs = True
-    summary = "expression over the inputs and registers (safe evaluator from molc.dsl)"
+    summary = "expression over the inputs and registers (molc's safe evaluator)"
+    keeps = 'its registers as written (it learns nothing)'
+    afresh = 'the last value, held when the expression fails'
+    transient = ("_last",)
 
     def __init__(self, params: Mapping[str, Any], rng: np.random.Generator,
                  context: AtomContext | None = None,
@@ -105,6 +107,9 @@ class Sensor(AtomType):
                  RegisterSpec("mean", ParamKind.FLOATS, "zscore: running mean per component"),
                  RegisterSpec("m2", ParamKind.FLOATS, "zscore: running sum of squared deviations"))
     summary = "pass-through / affine / online z-score (Welford) normalisation of a sensor"
+    keeps = 'zscore: the running count, mean and squared deviations'
+    afresh = 'the last reading, held over NaN'
+    transient = ("_last",)
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -202,10 +207,11 @@ class Sensor(AtomType):
 class Motor(AtomType):
     """The paper's "standard motor execution atom" (Figs. 4-6): it "contains a list of motors to
     be commanded and writes to the motor register to execute the action". ``normalised`` maps a
-    command in [-1, 1] linearly onto each joint's [lower, upper] (from ``context.joint_limits``;
-    [-1, 1] when the body gives none); ``absolute`` takes the command in joint units. The command
-    is multiplied by ``gain``, then clipped to the range. A scalar command is broadcast to all
-    joints; NaN holds the last target. Writes ``motor/<joint>`` keys (see :meth:`implicit_writes`).
+    command in [-1, 1] linearly onto each joint's [lower, upper] (the body's joint limits, as
+    ``molc body`` lists them; [-1, 1] when the body gives none); ``absolute`` takes the command
+    in joint units. The command is multiplied by ``gain``, then clipped to the range. A scalar
+    command is broadcast to all joints; NaN holds the last target. Writes the ``motor/<joint>``
+    keys of its joints without ``out`` lines.
     Specific mutation: control another motor of the body (Fig. 4, mutant 4: "the foot or the
     neck"). Learns nothing: the last targets, held over NaN, are transient working state."""
 
@@ -220,6 +226,9 @@ class Motor(AtomType):
     outputs = ()
     roles = frozenset({"actor"})
     summary = "writes joint targets motor/<joint> (normalised [-1,1] or absolute, clipped)"
+    keeps = 'nothing: it learns nothing'
+    afresh = "the last targets, held over NaN (the middle of each joint's range until a command arrives)"
+    transient = ("_last",)
 
     @classmethod
     def input_shapes(cls, params):
@@ -348,6 +357,9 @@ class Oscillator(AtomType):
     inputs = (PortSpec("t", (), doc="time in seconds (bind sense/time); the tick time if absent"),)
     outputs = (PortSpec("value", None, doc="scalar for size 1, else a vector of size"),)
     summary = "sine/square/triangle/held-noise signal of time (motor babbling)"
+    keeps = "nothing: it learns nothing (its phase is the trial's time)"
+    afresh = 'the held noise sample (shape noise)'
+    transient = ("_noise", "_noise_until")
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -401,6 +413,9 @@ class Accumulate(AtomType):
     inputs = (PortSpec("x", None),)
     outputs = (PortSpec("value", None, doc="scalar for delta/rate/path, else the shape of x"),)
     summary = "sum/mean/min/max/variance/delta/rate/path/last over the trial or a window"
+    keeps = 'nothing: it describes one trial'
+    afresh = 'everything: the statistic, its window and the time its `seconds` count from'
+    transient = ALL_STATE
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -590,6 +605,9 @@ class Delay(AtomType):
     inputs = (PortSpec("x", None),)
     outputs = (PortSpec("value", None, doc="the shape of x"),)
     summary = "x delayed by a number of ticks"
+    keeps = 'nothing: it learns nothing'
+    afresh = 'the line of samples: it writes nothing for its first `ticks` activations of every trial'
+    transient = ALL_STATE
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -625,6 +643,9 @@ class Threshold(AtomType):
     inputs = (PortSpec("x", None),)
     outputs = (PortSpec("value", None, doc="1.0/0.0, the shape of x"),)
     summary = "1.0 when x is above/below a level, else 0.0"
+    keeps = 'nothing: it learns nothing'
+    afresh = 'the last decision, held over NaN'
+    transient = ("_last",)
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -670,8 +691,8 @@ class Gate(AtomType):
 
 class Terminate(AtomType):
     """The paper's "special termination atom": ends the trial when ``signal`` > 0.5 or when the
-    trial time reaches ``after`` seconds (if ``after`` > 0). It writes no key: :meth:`step`
-    returns an empty mapping when it fires (None otherwise) and sets :attr:`fired`."""
+    trial time reaches ``after`` seconds (if ``after`` > 0). It writes no key: the trial ends
+    at the end of the tick it fires in."""
 
     name = "terminate"
     params = (ParamSpec("after", F, 0.0, 0.0, 3600.0, doc="seconds; 0 = only on signal"),)
@@ -679,6 +700,9 @@ class Terminate(AtomType):
     outputs = ()
     ends_trial = True
     summary = "ends the trial on a signal or after a time"
+    keeps = 'nothing'
+    afresh = 'whether it fired'
+    transient = ALL_STATE
 
     def reset(self) -> None:
         self.fired = False
@@ -707,6 +731,9 @@ class Select(AtomType):
                PortSpec("chosen", (), optional=True, doc="the chosen index"))
     variadic_inputs = True
     summary = "chooses one of its inputs by index or by argmax"
+    keeps = 'nothing: it learns nothing'
+    afresh = 'the index held over NaN'
+    transient = ("_chosen",)
 
     def reset(self) -> None:
         self._chosen = 0

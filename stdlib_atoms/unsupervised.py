@@ -154,6 +154,8 @@ class KMeans(_Window):
                PortSpec("centre", None, optional=True, doc="the nearest centre"))
     registers = (RegisterSpec("centres", ParamKind.FLOATS, "cluster centres, k x dim row-major"),)
     summary = "k-means on a sliding window (Lloyd, warm start and k-means++ restart)"
+    keeps = 'the centres, and the window of samples it refits on'
+    afresh = 'nothing'
 
     def reset(self) -> None:
         super().reset()
@@ -237,6 +239,8 @@ class PCA(_Window):
                  RegisterSpec("singular_values", ParamKind.FLOATS, "one per component"),
                  RegisterSpec("samples", ParamKind.INT, "samples seen"))
     summary = "incremental PCA (IncrementalPCA.partial_fit on each window)"
+    keeps = 'the fitted components, and the window of samples it is fitted on'
+    afresh = 'nothing'
 
     def reset(self) -> None:
         super().reset()
@@ -312,6 +316,8 @@ class ICA(_Window):
     registers = (RegisterSpec("unmixing", ParamKind.FLOATS, "components x dim, row-major"),
                  RegisterSpec("mean", ParamKind.FLOATS, "the mean removed before unmixing"))
     summary = "FastICA refitted on a sliding window, sources kept in a consistent order/sign"
+    keeps = 'the unmixing matrix, and the window of samples it refits on'
+    afresh = 'nothing'
 
     @classmethod
     def output_shapes(cls, params, inputs):
@@ -401,6 +407,8 @@ class GaussianMixture(_Window):
                  RegisterSpec("means", ParamKind.FLOATS, "component means, k x dim row-major"),
                  RegisterSpec("covariances", ParamKind.FLOATS, "k x dim x dim, row-major"))
     summary = "Gaussian mixture (EM) refitted on a sliding window, stable labels"
+    keeps = 'the fitted mixture, and the window of samples it refits on'
+    afresh = 'nothing'
 
     @classmethod
     def cost(cls, params, sizes):
