@@ -83,7 +83,6 @@ per trial (:mod:`.tickcode`); this module keeps the books around it.
 from __future__ import annotations
 
 import gc
-import json
 import math
 import os
 import reprlib
@@ -94,7 +93,7 @@ from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Callable, TextIO
+from typing import Any, Callable
 
 import numpy as np
 
@@ -105,6 +104,7 @@ from ..stdlib_atoms.contract import AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY
 from .tickcode import TickState, build_trial, output_ports
+from .trace import as_writer
 
 NAN = math.nan
 _SKIP = object()  # an atom that did not fire (its condition failed, or it faulted)
@@ -214,7 +214,7 @@ class Runner:
     """Runs trials of a :class:`Program` on a :class:`Body`, keeping the fitness books."""
 
     def __init__(self, program: Program, body: Body, seed: int | None = None, eta: float = 0.1,
-                 max_activations: int | None = None, trace: TextIO | None = None,
+                 max_activations: int | None = None, trace: Any = None,
                  progress: Callable[[int], None] | None = None, episode: int = 50,
                  min_strength: float = 0.02, step_budget: float = STEP_BUDGET,
                  state_budget: int = STATE_BUDGET, memory_budget: int | None = None) -> None:
@@ -232,7 +232,7 @@ class Runner:
         self.episode = max(1, int(episode))
         self.min_strength = float(min_strength)
         self.max_activations = max_activations or 4 * max(1, len(program.atoms))
-        self.trace = trace
+        self.trace = as_writer(trace)  # a text stream or a TraceWriter (:mod:`.trace`)
         self.progress = progress
         #: the run-time budgets (module doc): CPU seconds per step, bytes of state per atom,
         #: bytes the process may grow by during the run (default: half the memory available)
@@ -614,11 +614,11 @@ class Runner:
                    "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
                    "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress}
-        if trace is not None:
+        if trace is not None:  # the schema is :mod:`.trace`'s
+            record = trace.recorder(trial, sensor_keys, body, self.seed)
+
             def trace_tick(tick: int, t: float, readings: list[Any]) -> None:
-                sensed = {k: _jsonable(v) for k, v in zip(sensor_keys, readings)}
-                trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
-                                        "sensors": sensed, "writes": state.writes}) + "\n")
+                record(tick, t, readings, state.writes)
             helpers["trace_tick"] = trace_tick
         run = self._build(p.with_games(games), starters, [s for _, s in self._sensor_slots],
                           body_w, state, helpers, trace is not None, self._competing,

@@ -190,8 +190,9 @@ def test_determinism_same_seed_same_trace():
         _run(ARM_MOL, seconds=0.3, trials=2, seed=seed, trace=buf)
         return buf.getvalue().encode()
     a, b = trace(5), trace(5)
-    assert a == b and len(a.splitlines()) == 60
-    first = json.loads(a.splitlines()[0])
+    assert a == b and len(a.splitlines()) == 61  # the header (issue 13), then 60 ticks
+    assert json.loads(a.splitlines()[0])["molc_trace"] == 1
+    first = json.loads(a.splitlines()[1])
     assert first["tick"] == 0 and any(w[2] == "wiggle.drive" for w in first["writes"])
     assert trace(6) != a
 
@@ -293,7 +294,7 @@ def test_cli_run_exit_codes(tmp_path):
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
     assert math.isfinite(out["fitness"]["wiggle"]["total_err"]) and len(out["trials"]) == 2
-    assert len(trace.read_text().splitlines()) == 40
+    assert len(trace.read_text().splitlines()) == 41  # the header (issue 13), then 40 ticks
     res = runner.invoke(cli, ["run", str(good), "--body", "arm", "--seconds", "0.1"])
     assert res.exit_code == 0 and "wiggle" in res.stdout
     bad = tmp_path / "bad.mol"

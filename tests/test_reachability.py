@@ -60,7 +60,7 @@ def _run(program, trials: int, seconds: float, body: str = "nao", **kw):
         runner.run(trials, seconds)
     finally:
         b.close()
-    return runner, [json.loads(line) for line in trace.getvalue().splitlines()]
+    return runner, [json.loads(line) for line in trace.getvalue().splitlines()[1:]]  # header
 
 
 def test_observers_follow_the_key_graph():

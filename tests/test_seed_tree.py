@@ -89,7 +89,7 @@ def test_atom_copy_leaves_untouched_atoms_trace_unchanged():
             body.close()
         untouched = {"wiggle.err", "wiggle.climb", "wiggle.drive"}
         return [[w for w in json.loads(line)["writes"] if w[2] in untouched]
-                for line in buf.getvalue().splitlines()]
+                for line in buf.getvalue().splitlines()[1:]]  # after the header
 
     for mutant_seed in range(40):
         mutant = mutate(parent, np.random.default_rng(mutant_seed), "atom_copy", Env(REGISTRY, NAO))

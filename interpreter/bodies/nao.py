@@ -374,6 +374,23 @@ class NaoBody:
         if self._closed:
             raise RuntimeError("this NaoBody is closed")
 
+    def pose(self) -> dict[str, Any]:
+        """The whole pose, for a trace that replays a trial: every joint's angle (rad, the
+        26 joints of the spec's order; a rigid leg of fixed mode at its start angle) and, free
+        standing, the base as PyBullet holds it (position x, y, z in m and orientation
+        quaternion x, y, z, w: ``resetBasePositionAndOrientation`` takes them back). Reads
+        only; no noise, no side effect."""
+        self._check_open()
+        c = self._pb
+        measured = dict(zip(self._revolute, (st[0] for st in c.getJointStates(
+            self.robot, self._rev_idx))))
+        joints = {n: float(measured.get(n, self._q0[n])) for n in self._facts}
+        base = None
+        if self.mode != "fixed":
+            pos, orn = c.getBasePositionAndOrientation(self.robot)
+            base = [float(v) for v in (*pos, *orn)]
+        return {"joints": joints, "base": base}
+
     def torso_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and 3x3 rotation of the torso (URDF link) frame."""
         c = self._pb

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Callable, Collection, Mapping, Sequence
+from typing import Any, Callable, Collection, Mapping, Sequence
 
 import numpy as np
 
@@ -140,6 +140,11 @@ class PlanarArmBody:
             v[i] = (new - q[i]) / TICK
             q[i] = new
         self._ticks += 1
+
+    def pose(self) -> dict[str, Any]:
+        """The whole pose (for a trace that replays a trial): each joint's true angle (rad,
+        without the reading noise); the arm has no free base."""
+        return {"joints": {j[0]: float(q) for j, q in zip(ARM_JOINTS, self._q)}, "base": None}
 
     def hand(self) -> tuple[float, float]:
         """Forward kinematics of the arm tip."""
