@@ -135,7 +135,8 @@ def test_check_refuses_non_regular_files_at_once(tmp_path: Path) -> None:
             assert result.output.strip() == f"Error: cannot read {path}: {kind}, not a " \
                 "regular file"
     result = run("check", str(tmp_path))
-    assert result.exit_code == 2  # a directory: refused by the option's type
+    # a directory means its regular .mol files (issue 13); this one holds only the FIFO
+    assert result.exit_code == 2 and "no .mol file under" in result.output
 
 
 def test_a_huge_file_is_refused_after_reading_at_most_the_limit(tmp_path: Path,
