@@ -172,7 +172,7 @@ def _expand(args: Sequence[str]) -> list[str]:
 def _read_stdin() -> bytes:
     """Standard input's bytes, read no further than the limit (E0009 past it)."""
     from molc.dsl.parser import MAX_BYTES, decode
-    data = click.get_binary_stream("stdin").read(MAX_BYTES + 1)
+    data = sys.stdin.buffer.read(MAX_BYTES + 1)
     if len(data) > MAX_BYTES:
         decode(data, STDIN)  # raises MolError E0009
     return data
