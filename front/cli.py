@@ -757,7 +757,7 @@ def _print_table(cells: dict[str, dict[str, dict[str, Any]]], games: dict[str, d
 
 def _cell_text(cell: dict[str, Any]) -> str:
     if cell["mean"] is None:
-        return f"unset (n=0)"
+        return "unset (n=0)"
     sem = f" ± {cell['sem']:.3g}" if cell["sem"] is not None else ""
     return f"{cell['mean']:.6g}{sem} n={cell['n']}" + ("" if cell["stable"] else " *")
 
