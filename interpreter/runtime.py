@@ -47,8 +47,14 @@ Semantics chosen (where the paper leaves room):
   the trial, followed upstream through their inputs' writers; a body key's responsible atoms
   are the actor atoms that wrote motor commands in the trial.
 * **Learning across trials**: actor atoms keep their learned state across trials (they are the
-  same individuals, still learning); game atoms are reset at the start of every trial they
-  step in. All of this per-run state (memory, instances, strengths) is the Runner's
+  same individuals, still learning: a forward model's weights, a climber's incumbent, a Q
+  table), and their transient working state starts afresh at every trial (``start_trial``:
+  the attributes a type names in ``AtomType.transient``, i.e. what describes the trial under
+  way, such as a delay line's samples, an accumulator, the windows of the information
+  measures, a value held over NaN, a model's last regressors): nothing of the previous
+  trial's world leaks into the first ticks of the next, whose world was reset. Game atoms are
+  reset entirely at the start of every trial they step in. Per type, ``molc atoms TYPE`` says
+  what it keeps and what starts afresh (``AtomType.keeps`` and ``afresh``). All of this per-run state (memory, instances, strengths) is the Runner's
   :class:`~.compiler.LiveProgram`; the :class:`~.compiler.Program` is never changed by a run.
 * **Seeds** (:mod:`.seeds`, one tree per run): each atom's generator is the stream
   ``("atom", molecule, atom)`` (:mod:`.compiler`), the body of trial k is reset with an int
@@ -79,7 +85,6 @@ per trial (:mod:`.tickcode`); this module keeps the books around it.
 from __future__ import annotations
 
 import gc
-import json
 import math
 import os
 import reprlib
@@ -90,7 +95,7 @@ from collections import deque
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Callable, TextIO
+from typing import Any, Callable
 
 import numpy as np
 
@@ -101,6 +106,7 @@ from ..stdlib_atoms.contract import AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY
 from .tickcode import TickState, build_trial, output_ports
+from .trace import as_writer
 
 NAN = math.nan
 _SKIP = object()  # an atom that did not fire (its condition failed, or it faulted)
@@ -210,7 +216,7 @@ class Runner:
     """Runs trials of a :class:`Program` on a :class:`Body`, keeping the fitness books."""
 
     def __init__(self, program: Program, body: Body, seed: int | None = None, eta: float = 0.1,
-                 max_activations: int | None = None, trace: TextIO | None = None,
+                 max_activations: int | None = None, trace: Any = None,
                  progress: Callable[[int], None] | None = None, episode: int = 50,
                  min_strength: float = 0.02, step_budget: float = STEP_BUDGET,
                  state_budget: int = STATE_BUDGET, memory_budget: int | None = None,
@@ -229,7 +235,7 @@ class Runner:
         self.episode = max(1, int(episode))
         self.min_strength = float(min_strength)
         self.max_activations = max_activations or 4 * max(1, len(program.atoms))
-        self.trace = trace
+        self.trace = as_writer(trace)  # a text stream or a TraceWriter (:mod:`.trace`)
         self.progress = progress
         #: the run-time budgets (module doc): CPU seconds per step, bytes of state per atom,
         #: bytes the process may grow by during the run (default: half the memory available)
@@ -618,6 +624,11 @@ class Runner:
                 p.atoms[gi].instance.reset()
             except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
                 self._raised(p.atoms[gi], 0, exc, "reset")
+        for ai in (i for i in self.program.actors if not self.disabled[i]):
+            try:  # the actors' transient state starts afresh (module doc, "Learning across trials")
+                p.atoms[ai].instance.start_trial()
+            except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
+                self._raised(p.atoms[ai], 0, exc, "start_trial")
         starters = [i for i in live if p.atoms[i].molecule == molecule]
         for i in starters:
             self.activation_counts[i] += 1
@@ -639,11 +650,11 @@ class Runner:
                    "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
                    "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress}
-        if trace is not None:
+        if trace is not None:  # the schema is :mod:`.trace`'s
+            record = trace.recorder(trial, sensor_keys, body, self.seed)
+
             def trace_tick(tick: int, t: float, readings: list[Any]) -> None:
-                sensed = {k: _jsonable(v) for k, v in zip(sensor_keys, readings)}
-                trace.write(json.dumps({"trial": trial, "tick": tick, "time": t,
-                                        "sensors": sensed, "writes": state.writes}) + "\n")
+                record(tick, t, readings, state.writes)
             helpers["trace_tick"] = trace_tick
         run = self._build(p.with_games(games), starters, [s for _, s in self._sensor_slots],
                           body_w, state, helpers, trace is not None, self._competing,
