@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-store_mod = pytest.importorskip("molc.evolve.store")  # the store helper's module (issue 10)
+import molc.evolve.store as store_mod
 from molc.cli import cli  # noqa: E402
 from molc.evolve import report as R  # noqa: E402
 
