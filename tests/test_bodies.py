@@ -185,7 +185,9 @@ def test_nao_body_reports_the_model(nao_free):
     r = nao_free.read()
     for name in NAOQI:
         lo, hi = JOINTS[name]["lower"], JOINTS[name]["upper"]
-        assert lo - 1e-6 <= r[f"sense/{name}"] <= hi + 1e-6
+        # The reset state is the settled stance: a joint held at its limit (ElbowRoll starts
+        # at its upper limit) rests a few 1e-5 rad into PyBullet's soft limit under gravity.
+        assert lo - 2e-4 <= r[f"sense/{name}"] <= hi + 2e-4
 
 
 # -- determinism, clipping, coupling -----------------------------------------------------------

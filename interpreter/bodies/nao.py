@@ -16,10 +16,13 @@ Configuration, chosen for speed and stated (DESIGN.md "What physics costs"):
   motor, nao_facts §1; PyBullet ignores ``<mimic>``, §7) — commanded identically rather than by
   a gear constraint, which would be a velocity-level constraint needing drift correction;
 * no self-collision (the primitive shell overlaps at the joints; the robot collides with the
-  plane, table, balls and obstacle);
-* deterministic: the world is built once (with ``deterministicOverlappingPairs``) and its
-  state saved; ``reset(seed)`` restores it (PyBullet ``restoreState``, well under 1 ms where a
-  rebuild costs ~10 ms), applies the start pose's motor targets again (motor settings are not
+  plane, table, balls and obstacle); the soles' contact is compliant and its friction anchored
+  (``SOLE_STIFFNESS``), so the free stance comes to rest instead of rocking;
+* a robot nothing moves stands still: the world is run to rest at its start pose when built
+  (``SETTLE_TICKS``: 0.5 s fixed, 5 s free) and that is the state every trial starts from;
+* deterministic: the world is built once (with ``deterministicOverlappingPairs``), settled, and
+  its state saved; ``reset(seed)`` restores it (PyBullet ``restoreState``, well under 1 ms where
+  a rebuild costs ~10 ms fixed, ~0.3 s free with its settling), applies the start pose's motor targets again (motor settings are not
   part of a saved state) and puts the balls where ``seed`` jitters them (``ball_jitter``): the
   same run as in a freshly built world, bit for bit (tested).
 
@@ -74,6 +77,22 @@ FSR_XY = {
 ACCEL_XYZ = (-0.008, 0.00606, 0.027)  # accelerometer in the torso frame, nao_facts §5
 FALL_TILT = math.radians(45.0)
 FALL_HEIGHT = 0.18
+#: The soles' contact (the NAO's rubber pads): compliant rather than rigid, and anchored
+#: friction. Rigid soles with sliding friction under 10 solver iterations leave the two-footed
+#: stance (a closed loop through the floor) rocking by ~0.1 rad for ever, so a robot that is
+#: commanded nothing scored 0.4 m of CoM path in 10 s; compliant, anchored soles come to rest.
+#: 3e4 N/m (critical damping of the 5.3 kg robot ~800 N s/m, this is ~0.4 of it) sinks each
+#: of the ~7 contact points ~0.25 mm under the robot's weight.
+SOLE_STIFFNESS = 3.0e4
+SOLE_DAMPING = 3.0e2
+#: Control ticks the world runs, at its start pose, before its state is saved as the reset
+#: state: every trial then starts from rest. The free stance's slowest mode (a lean on the
+#: soles) takes ~5 s to die out below 1e-4 m of CoM path per 10 s trial; the held arms of the
+#: fixed torso sag once under gravity, within 0.5 s (measured, ``tests/test_nao_settle.py``).
+SETTLE_TICKS = {"fixed": 50, "free": 500}
+#: How far inside its limits a joint's servo is aimed (rad): below what the NAO's 12-bit joint
+#: encoders resolve (0.1 deg = 1.7e-3 rad), so a command at a limit still reads as the limit.
+LIMIT_MARGIN = 1.0e-3
 
 
 @contextlib.contextmanager
@@ -207,6 +226,9 @@ class NaoBody:
             if jtype == p.JOINT_REVOLUTE:
                 self._revolute.append(name)
         self._rev_idx = [self._joint_index[n] for n in self._revolute]
+        for sole in ("l_ankle", "r_ankle"):
+            c.changeDynamics(rid, self._link_index[sole], contactStiffness=SOLE_STIFFNESS,
+                             contactDamping=SOLE_DAMPING, frictionAnchor=1)
         n_links = c.getNumJoints(rid)
         inertials = merged_inertials()  # URDF masses: a fixed base reports mass 0 in PyBullet
         self._masses = np.array([inertials["torso"][0]] + [inertials[c.getJointInfo(rid, i)[12].decode()][0]
@@ -236,6 +258,8 @@ class NaoBody:
         self._hands = {"L": self._link_index["l_gripper"], "R": self._link_index["r_gripper"]}
         self._head = self._link_index[self._cam_link]
         self._all_links = list(range(n_links))
+        for _ in range(SETTLE_TICKS[self.mode] * self.substeps):  # to rest, see SETTLE_TICKS
+            self._step_sim()
 
     def rebuild(self, seed: int) -> Readings:
         """Build the world from scratch, save it, and reset: for a world changed in a way a
@@ -265,6 +289,10 @@ class NaoBody:
 
     def _apply(self, joint: str, target: float) -> None:
         f = self._facts[joint]
+        # A servo aimed exactly at a limit fights PyBullet's limit constraint and chatters
+        # (measured: 0.4 rad of ElbowRoll path in 10 s with the arm raised, free mode); aimed
+        # LIMIT_MARGIN inside, it rests.
+        target = min(max(target, f["lower"] + LIMIT_MARGIN), f["upper"] - LIMIT_MARGIN)
         self._pb.setJointMotorControl2(
             self.robot, self._joint_index[joint], self._p.POSITION_CONTROL, targetPosition=target,
             maxVelocity=float(f["velocity"]), force=float(f["effort"]), positionGain=self.position_gain)
