@@ -445,8 +445,11 @@ def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
                 names += f" and {len(ws) - MAX_LISTED:,} more"
             for x in ws[1:]:
                 yield ctx.diag("W0203", f"`{key}` is written by several atoms ({names})", x.atom,
-                               severity=WARNING, help="competing writers make the key's "
-                               "provenance ambiguous; an A-type copy writes a new key instead")
+                               severity=WARNING, help="the key holds whichever write came "
+                               "last in a tick, so its provenance is ambiguous; write a key of "
+                               "your own per atom (an A-type copy does so for its `out` lines, "
+                               "but a copy of a motor atom drives the same joints as its parent "
+                               "and competes for them)")
         if key not in ctx.readers and not ctx.owns(key):
             for x in ws:
                 out = next((o for o in x.atom.outputs if body.resolve(o.key) == key), None)

@@ -132,7 +132,9 @@ def _written(module: n.Module, env: Env) -> set[str]:
 
 
 def _readable_keys(module: n.Module, env: Env, exclude: Iterable[str] = ()) -> list[str]:
-    keys = set(env.body.sensors) | set(env.body.motors) | _written(module, env)
+    """Keys an input may be bound to: the body's sensors and what some atom writes (a motor key
+    no atom writes only ever holds its start target, so a reader of it reads a constant)."""
+    keys = set(env.body.sensors) | _written(module, env)
     return sorted(keys - set(exclude))
 
 
@@ -148,7 +150,8 @@ def _sibling_key(key: str, module: n.Module, env: Env, rng: np.random.Generator,
         pool = sorted(s for s, spec in env.body.sensors.items()
                       if s.startswith(family) and spec.shape == shaped and s not in exclude)
     elif k in env.body.motors and rng.random() < 0.7:
-        pool = sorted(m for m in env.body.motors if m not in exclude)
+        written = _written(module, env)
+        pool = sorted(m for m in env.body.motors if m not in exclude and m in written)
     else:
         pool = _readable_keys(module, env, exclude)
     return _pick(rng, pool or _readable_keys(module, env, exclude))
@@ -338,6 +341,16 @@ def _paths(e: n.Expr, path: tuple[int, ...] = ()) -> list[tuple[tuple[int, ...],
     return out
 
 
+def _value_paths(e: n.Expr, path: tuple[int, ...] = ()) -> list[tuple[tuple[int, ...], n.Expr]]:
+    """:func:`_paths` without what lies inside an index: in `v[0]` the 0 is a position, not a
+    constant to perturb or a subtree to replace (`v[0.02169]` means nothing)."""
+    out = [(path, e)]
+    for i, c in enumerate(_kids(e)):
+        if not (isinstance(e, n.Index) and i == 1):
+            out.extend(_value_paths(c, path + (i,)))
+    return out
+
+
 def _kids(e: n.Expr) -> list[n.Expr]:
     if isinstance(e, n.Binary):
         return [e.left, e.right]
@@ -410,20 +423,29 @@ def gp_point(e: n.Expr, scope: Sequence[str], rng: np.random.Generator) -> tuple
 
 
 def gp_subtree(e: n.Expr, scope: Sequence[str], rng: np.random.Generator) -> tuple[n.Expr, str]:
-    """Subtree mutation: a random subtree replaced by a new random one."""
-    path, node = _pick(rng, _paths(e))
-    new = random_expr(rng, scope, depth=2)
-    return _replace_at(e, path, new), f"subtree: `{expr_text(node)}` -> `{expr_text(new)}`"
+    """Subtree mutation: a random subtree (not an index) replaced by a new, different one."""
+    path, node = _pick(rng, _value_paths(e))
+    for _ in range(REDRAWS):
+        new = random_expr(rng, scope, depth=2)
+        if new != node:
+            return _replace_at(e, path, new), f"subtree: `{expr_text(node)}` -> `{expr_text(new)}`"
+    raise NotApplicable(f"no new subtree for `{expr_text(node)}`")
 
 
 def gp_constant(e: n.Expr, scope: Sequence[str], rng: np.random.Generator) -> tuple[n.Expr, str]:
-    """Constant perturbation: one number moved by a Gaussian step."""
-    sites = [(p, x) for p, x in _paths(e) if isinstance(x, n.Num)]
+    """Constant perturbation: one number (never an index) moved by a Gaussian step."""
+    sites = [(p, x) for p, x in _value_paths(e) if isinstance(x, n.Num)]
     path, node = _pick(rng, sites)
-    value = _round(node.value + float(rng.normal(0.0, 0.1 * abs(node.value) + 0.1)))
-    new = n.Num(value)
-    return _replace_at(e, path, new), f"constant: {expr_text(node)} -> {expr_text(new)}"
+    for _ in range(REDRAWS):
+        value = _round(node.value + float(rng.normal(0.0, 0.1 * abs(node.value) + 0.1)))
+        if value != node.value:
+            new = n.Num(value)
+            return _replace_at(e, path, new), f"constant: {expr_text(node)} -> {expr_text(new)}"
+    raise NotApplicable(f"the constant {expr_text(node)} does not move")
 
+
+#: How many times an operator redraws a change that would change nothing before it gives up.
+REDRAWS = 16
 
 GP_OPS = {"gp_point": gp_point, "gp_subtree": gp_subtree, "gp_constant": gp_constant}
 
@@ -500,7 +522,9 @@ def op_atom_copy(module: n.Module, rng: np.random.Generator, env: Env,
 
 def _specific(atom: n.Atom, env: Env, rng: np.random.Generator) -> tuple[n.Transfer, str]:
     """The atom's transfer after its type's specific mutation: a GP operator for an expression
-    (subtree replacement when the one drawn has no site), the type's own operator otherwise."""
+    (subtree replacement when the one drawn has no site), the type's own operator otherwise.
+    A mutation that leaves every parameter's value as it was is redrawn; :class:`NotApplicable`
+    if none changes anything (a type without mutable parameters)."""
     if isinstance(atom.transfer, n.ExprTransfer):
         fn = GP_OPS[_pick(rng, sorted(GP_OPS))]
         try:
@@ -509,8 +533,12 @@ def _specific(atom: n.Atom, env: Env, rng: np.random.Generator) -> tuple[n.Trans
             new_expr, what = gp_subtree(atom.transfer.expr, _scope(atom), rng)
         return n.ExprTransfer(new_expr), what
     t = env.registry[atom.transfer.type_name]
-    result = t.mutate(_params_of(atom, t), rng, env.body.joints)
-    return _with_params(atom.transfer, t, dict(result.params)), result.description
+    before = _params_of(atom, t)
+    for _ in range(REDRAWS):
+        result = t.mutate(before, rng, env.body.joints)
+        if t.with_defaults(dict(result.params)) != t.with_defaults(before):
+            return _with_params(atom.transfer, t, dict(result.params)), result.description
+    raise NotApplicable(f"the specific mutation of {atom.name} changes nothing")
 
 
 def op_atom_specific(module: n.Module, rng: np.random.Generator, env: Env,
@@ -533,7 +561,7 @@ def _gp_operator(name: str):
         sites = _atom_sites(module, lambda m, a: isinstance(a.transfer, n.ExprTransfer), target)
         if name == "gp_constant":
             sites = [(m, a) for m, a in sites if any(isinstance(x, n.Num)
-                                                     for x in a.transfer.expr.walk())]
+                                                     for _, x in _value_paths(a.transfer.expr))]
         if name == "gp_point":
             sites = [(m, a) for m, a in sites if any(isinstance(x, (n.Binary, n.Call))
                                                      for x in a.transfer.expr.walk())
@@ -557,28 +585,48 @@ def op_crossover(module: n.Module, rng: np.random.Generator, env: Env,
     pairs = [(m, a, b) for m, a in sites for m2, b in
              ((mm, bb) for mm in module.molecules for bb in mm.atoms)
              if b is not a and a.transfer.type_name == b.transfer.type_name]
+    # only pairs that can make a copy unlike its parent: expressions that differ somewhere (or
+    # have several subtrees to swap), types whose parameters differ in value somewhere
+    pairs = [(m, a, b) for m, a, b in pairs if _crossable(a, b, env)]
     mol, a, b = _pick(rng, pairs)
     copy, renames = _copy_atom(module, mol, a, env, "x", f"crossover of {a.name} and {b.name}")
     if isinstance(a.transfer, n.ExprTransfer):
         scope = _scope(a)
-        path, _ = _pick(rng, _paths(a.transfer.expr))
-        _, donor = _pick(rng, _paths(b.transfer.expr))
-        donor = n.transform(donor, lambda x: n.Var(_pick(rng, scope))
-                            if isinstance(x, n.Var) and x.name not in scope else x)
+        for _ in range(REDRAWS):
+            path, node = _pick(rng, _value_paths(a.transfer.expr))
+            _, donor = _pick(rng, _paths(b.transfer.expr))
+            donor = n.transform(donor, lambda x: n.Var(_pick(rng, scope))
+                                if isinstance(x, n.Var) and x.name not in scope else x)
+            if donor != node:
+                break
+        else:
+            raise NotApplicable(f"no subtree of {b.name} changes {a.name}")
         new_expr = _replace_at(a.transfer.expr, path, donor)
         copy = n.replace(copy, transfer=n.ExprTransfer(new_expr))
         what = f"took `{expr_text(donor)}` from {b.name}"
     else:
         t = env.registry[a.transfer.type_name]
         pa, pb = _params_of(a, t), _params_of(b, t)
-        mixed = {k: (pb[k] if k in pb and rng.random() < 0.5 else v) for k, v in pa.items()}
-        mixed.update({k: v for k, v in pb.items() if k not in pa and rng.random() < 0.5})
+        fa, fb = t.with_defaults(pa), t.with_defaults(pb)
+        differ = sorted(k for k in fb if fb[k] != fa.get(k))
+        # each differing parameter from b with probability 1/2, at least one
+        taken = [k for k in differ if rng.random() < 0.5] or [_pick(rng, differ)]
+        mixed = dict(pa) | {k: fb[k] for k in taken}
         copy = n.replace(copy, transfer=_with_params(a.transfer, t, mixed))
-        taken = sorted(k for k in mixed if k in pb and (k not in pa or mixed[k] == pb[k]))
-        what = f"parameters {', '.join(taken) or 'none'} from {b.name}"
+        what = f"parameters {', '.join(taken)} from {b.name}"
     module, mol = _insert_copy(module, mol, a, copy, renames)
     return _finish(module, mol.name, "crossover",
                    f"crossed atom {a.name} of {mol.name} with {b.name} as {copy.name}; {what}")
+
+
+def _crossable(a: n.Atom, b: n.Atom, env: Env) -> bool:
+    """Whether a crossover of ``a`` with ``b`` can change ``a``."""
+    if isinstance(a.transfer, n.ExprTransfer):
+        return a.transfer.expr != b.transfer.expr or len(_value_paths(a.transfer.expr)) > 1
+    t = env.registry.get(a.transfer.type_name)
+    if t is None:
+        return False
+    return t.with_defaults(_params_of(a, t)) != t.with_defaults(_params_of(b, t))
 
 
 # ---------------------------------------------------------------- M-type: duplication and divergence
@@ -703,7 +751,7 @@ def _removable(module: n.Module, env: Env, atoms: Sequence[n.Atom]) -> bool:
     lost -= still
     if not lost:
         return True
-    readable = still | set(env.body.sensors) | set(env.body.motors)
+    readable = still | set(env.body.sensors)  # a motor key nothing writes holds a constant
     for m in module.molecules:
         if m.fitness and m.fitness.key in lost and not all(id(a) in gone for a in m.atoms):
             return False
