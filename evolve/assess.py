@@ -326,7 +326,9 @@ def _run_unit(job: _Job, worker: _Worker,
         atoms = [a for a in program.atoms if a.molecule == m]
         states[m] = {
             "atoms": {a.name: st for a in atoms if (st := runner.atom_state(a.id)) is not None},
-            "strengths": {a.name: s for a in atoms if (s := runner.strengths(a.id))}}
+            "strengths": {a.name: s for a in atoms if (s := runner.strengths(a.id))},
+            # what defines the individual in text (``reg`` lines of its dumps)
+            "registers": {a.name: r for a in atoms if (r := runner.atom_registers(a.id))}}
     return UnitResult(unit.key, tuple(runner.trials),
                       {m: scores.get(m, {}) for m in unit.molecules}, tuple(runner.faults),
                       states, done, any(not done[m] and live(m) for m in unit.molecules))

@@ -15,8 +15,12 @@ researcher can read, diff, check, run, and seed into another run.
   population that write keys they read (transitively): it checks and runs on its own.
 
 Every file is written whole (temporary file, then ``os.replace``) and its bytes depend on the
-store only, so a resumed run leaves the same dumps as one that never stopped. Learned state
-stays in the store (``RunStore.state``): dumps carry no ``reg`` lines.
+store only, so a resumed run leaves the same dumps as one that never stopped. ``ltm.mol`` and
+``best.mol`` carry their molecules' learned registers as ``reg`` lines (from the latest state
+in the store: what the LTM froze, what the best actors had learned), so they run, or seed
+another run (``--ltm``), from what was learned. The per-generation population files carry none
+(a file written late, after a resume, would otherwise hold a later state than its generation
+had); the full learned state stays in the store (``RunStore.state``).
 
 Cost: parsing is most of it, so molecules are parsed one by one from the stored population
 text (canonical text puts a blank line between molecules and none inside one) and kept in
@@ -115,7 +119,7 @@ def ltm_dump(store: RunStore, parser: _Parser | None = None) -> str:
     parser = parser or _Parser()
     last = store.last_generation()
     found = _assessed(store, 0 if last is None else last, parser)
-    return _module_text([_stamp(store, i, _source(store, i, found, parser), {}, True)
+    return _module_text([_stamp(store, i, _source(store, i, found, parser), {}, True, True)
                          for i in store.alive()[2]])
 
 
@@ -142,7 +146,7 @@ def best_dump(store: RunStore, parser: _Parser | None = None) -> str:
 
     def stamped(i: str, extra: dict[str, Any] | None = None) -> n.Molecule:
         return _stamp(store, i, _source(store, i, found, parser),
-                      {**measured.get(i, {}), **(extra or {})}, i in ltm)
+                      {**measured.get(i, {}), **(extra or {})}, i in ltm, True)
 
     mols = [stamped(a, {"best_on": on}) for a, on in winners.items()]
     mols += [stamped(g) for g in games if g in best]
@@ -222,9 +226,11 @@ def _measured(store: RunStore, generation: int) -> dict[str, dict[str, Any]]:
 
 
 def _stamp(store: RunStore, id: str, mol: n.Molecule, measured: dict[str, Any],
-           ltm: bool) -> n.Molecule:
+           ltm: bool, learned: bool = False) -> n.Molecule:
     """``mol`` with the store's lineage of ``id`` and ``measured`` as meta (``frozen`` in
-    LTM)."""
+    LTM); with ``learned``, its atoms' learned registers from its latest stored state as
+    ``reg`` lines (``ltm.mol`` and ``best.mol``, rewritten whole every generation, so their
+    bytes follow the store; values text cannot carry, NaN or inf, are left out)."""
     row = store.molecule(id)
     if ltm and "frozen" not in mol.tags:
         mol = n.replace(mol, tags=mol.tags + ("frozen",))
@@ -236,7 +242,15 @@ def _stamp(store: RunStore, id: str, mol: n.Molecule, measured: dict[str, Any],
     if row["ltm_at"] is not None:
         meta["ltm"] = row["ltm_at"]
     meta.update(measured)
-    return with_learned(n.Module((mol,)), {}, {mol.name: meta}).molecules[0]
+    registers: dict[str, dict[str, Any]] = {}
+    if learned:
+        from molc.api import _finite
+        state = store.state(id) or {}
+        for atom, regs in sorted((state.get("registers") or {}).items()):
+            kept = {k: v for k, v in regs.items() if _finite(v)}
+            if kept and mol.atom(atom) is not None:
+                registers[f"{mol.name}.{atom}"] = kept
+    return with_learned(n.Module((mol,)), registers, {mol.name: meta}).molecules[0]
 
 
 def _module_text(molecules: list[n.Molecule]) -> str:
