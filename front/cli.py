@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import shutil
 import stat
 import sys
 import tempfile
@@ -882,8 +881,8 @@ def plot(trace_file: str, keys: Sequence[str], mol_file: str | None, body: str,
 @cli.command()
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--format", "fmt", type=click.Choice(["dot", "png", "svg"]), default="dot",
-              show_default=True, help="DOT text, or PNG/SVG drawn by Graphviz's `dot` program "
-              "(which must be on PATH).")
+              show_default=True, help="DOT text, or a PNG/SVG picture: drawn by Graphviz's `dot` "
+              "where it is on PATH, else by matplotlib in layers (stderr says which).")
 @click.option("--out", "out_path", type=click.Path(dir_okay=False),
               help="Write here instead of standard output.")
 @click.option("--body", default="nao", show_default=True, help="Body of the molecules.")
@@ -892,22 +891,23 @@ def graph(file: str, fmt: str, out_path: str | None, body: str) -> None:
     molecules as boxes, keys as edges from writer to reader, competing sources with their
     strengths, body keys as grey nodes.
 
+    PNG and SVG are drawn by Graphviz's `dot` where it is on PATH; without it, by matplotlib,
+    in layers from the body's sensors (left) to its motors (right), games below the actors.
+    One line on standard error says which renderer drew the picture.
+
     \b
     Example:
       molc graph molecules/reacting_to_resistance.mol > fig4.dot
-      molc graph molecules/reacting_to_resistance.mol --format svg --out fig4.svg
+      molc graph molecules/reacting_to_resistance.mol --format png --out fig4.png
     """
     pic = _pictures()
-    if fmt != "dot" and shutil.which("dot") is None:
-        raise _picture_usage(pic.PictureError(
-            f"--format {fmt} needs Graphviz's `dot` program, which is not on PATH; install "
-            "Graphviz, or use --format dot for the DOT text"))
     if fmt != "dot" and out_path is None and sys.stdout.isatty():
         raise click.UsageError(f"--format {fmt} writes an image: give --out FILE.{fmt}")
     if out_path is not None:
         _check_writable(out_path, "--out")
     program, path = _load_program([file], _body_spec(body), _registry())
-    dot = pic.graph_dot(program, title=os.path.basename(path))
+    model = pic.graph_model(program, title=os.path.basename(path))
+    dot = pic.model_dot(model)
     if fmt == "dot":
         if out_path is None:
             click.echo(dot, nl=False)
@@ -915,9 +915,10 @@ def graph(file: str, fmt: str, out_path: str | None, body: str) -> None:
             _write_new(out_path, dot, "--out")
         return
     try:
-        data = pic.render_dot(dot, fmt)
+        data, renderer = pic.render_graph(model, fmt, dot)
     except pic.PictureError as exc:
         raise _picture_usage(exc) from None
+    click.echo(f"drawn by {renderer}", err=True)
     if out_path is None:
         sys.stdout.buffer.write(data)
         sys.stdout.flush()

@@ -254,14 +254,55 @@ def test_dot_quote_escapes() -> None:
     assert P.dot_quote('a"b\\c\nd') == '"a\\"b\\\\c\\nd"'
 
 
-def test_graph_png_without_dot_is_one_line_exit_2(tmp_path: Path, monkeypatch) -> None:
+def test_graph_png_without_dot_is_drawn_by_matplotlib(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setenv("PATH", str(tmp_path))  # no `dot` here
-    done = run("graph", str(FIG4), "--format", "png", "--out", str(tmp_path / "g.png"))
-    assert done.exit_code == 2
+    out = tmp_path / "g.png"
+    done = run("graph", str(FIG4), "--format", "png", "--out", str(out))
+    assert done.exit_code == 0, done.output
     assert done.stderr.strip().splitlines() == [
-        "Error: --format png needs Graphviz's `dot` program, which is not on PATH; install "
-        "Graphviz, or use --format dot for the DOT text"]
-    assert not (tmp_path / "g.png").exists()
+        "drawn by matplotlib (Graphviz's `dot` is not on PATH)"]
+    assert out.read_bytes().startswith(PNG)
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "molecules").glob("*.mol")), ids=lambda p: p.stem)
+def test_graph_fallback_png_and_svg_of_every_packaged_molecule(path: Path, tmp_path: Path,
+                                                                monkeypatch) -> None:
+    """Without `dot`, matplotlib draws every packaged molecule: a PNG with content (not a
+    blank page) and an SVG that parses, with a text element naming each atom."""
+    import xml.etree.ElementTree as ET
+    monkeypatch.setenv("PATH", str(tmp_path))
+    program = build(load_strict(path.read_bytes(), str(path)).module, "nao")
+    model = P.graph_model(program, path.name)
+    data, renderer = P.render_graph(model, "png", P.model_dot(model))
+    assert renderer.startswith("matplotlib") and data.startswith(PNG)
+    (tmp_path / "g.png").write_bytes(data)
+    img = _image(tmp_path / "g.png")[..., :3].astype(float)
+    assert img.shape[0] > 200 and img.shape[1] > 400 and img.std() > 20
+    svg, _ = P.render_graph(model, "svg", "")
+    texts = [el.text or "" for el in ET.fromstring(svg).iter("{http://www.w3.org/2000/svg}text")]
+    for a in program.atoms:
+        assert any(t.startswith(f"{a.name} = {a.type_name}") for t in texts), a.id
+    for g in program.games:
+        assert any(g.fitness_key in t for t in texts), g.name
+
+
+def test_graph_layers_follow_the_data_flow() -> None:
+    """Sensors left, each atom right of what it reads, motors right after their writers,
+    and a cycle (error -> climb -> model -> error in Fig. 4) still gets columns."""
+    program = build(load_strict(WAVE, "wave.mol", body="arm").module, "arm")
+    model = P.graph_model(program)
+    layer = P._graph_layers(model)
+    assert layer["key:sense/time"] == 0 and layer["key:sense/hand"] == 0
+    assert layer["atom:wave.drive"] == 1 and layer["atom:wave.slow"] == 2
+    assert layer["atom:wave.shoulder"] == 3 == layer["atom:wave.elbow"] + 1
+    assert layer["key:motor/Shoulder"] == layer["key:motor/Elbow"] == 4
+    assert layer["fitness:hand_path"] == layer["atom:hand_path.moved"] + 1
+    fig4 = P.graph_model(build(load_strict(FIG4.read_bytes(), str(FIG4)).module, "nao"))
+    layer = P._graph_layers(fig4)
+    for src, dst, *_ in fig4.edges:
+        if fig4.nodes[dst].role == "motor" or fig4.nodes[src].role == "sensor":
+            assert layer[dst] > layer[src], (src, dst)
+    assert len({layer[n] for n in fig4.nodes}) >= 5
 
 
 def test_graph_svg_goes_through_dot(tmp_path: Path, monkeypatch) -> None:
@@ -275,6 +316,7 @@ def test_graph_svg_goes_through_dot(tmp_path: Path, monkeypatch) -> None:
     assert done.exit_code == 0, done.output
     text = out.read_text()
     assert text.startswith("<svg>digraph molecules {") and text.endswith("}\n</svg>")
+    assert done.stderr.strip().splitlines() == ["drawn by Graphviz dot"]
 
 
 # ---------------------------------------------------------------- molc video
