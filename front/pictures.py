@@ -539,7 +539,7 @@ def _graph_layers(model: GraphModel) -> dict[str, int]:
             elif nxt not in state:
                 state[nxt] = 1
                 stack.append((nxt, iter(succ[nxt])))
-    depth = {n: 0 for n in model.nodes}
+    depth = {n: 1 if n in inner else 0 for n in model.nodes}  # column 0: the body's
     for n in reversed(order):  # a topological order of the graph without its back edges
         for m in succ[n]:
             if (n, m) not in back and m in inner:
@@ -608,7 +608,9 @@ def graph_figure(model: GraphModel, dpi: int = 110) -> Any:
     ncols = max(layer.values(), default=0) + 1
     labels = {(s, d): (lab if w is None else f"{lab}\ns={w:.2f}")
               for s, d, lab, w in model.edges}
-    lab_w = {e: (_text_inches(fig, renderer, t, 7)[0] if t else 0.0) for e, t in labels.items()}
+    lab_size = {e: (_text_inches(fig, renderer, t, 7) if t else (0.0, 0.0))
+                for e, t in labels.items()}
+    lab_w = {e: wh[0] for e, wh in lab_size.items()}
     col_w = [max([size[n][0] for n in model.nodes if layer[n] == c] + [0.5]) for c in range(ncols)]
     gap = [max([lab_w[(s, d)] for s, d in lab_w if layer[s] == c and layer[d] > c] + [0.3])
            + _COL_GAP for c in range(ncols)]
@@ -661,6 +663,7 @@ def graph_figure(model: GraphModel, dpi: int = 110) -> Any:
     if model.title:
         ax.text(0, 0.2, model.title, fontsize=11, fontweight="bold", va="center")
 
+    titles: list[tuple[float, float, float, float]] = []  # the molecules' titles, as boxes
     for ci, (y0, y1) in band.items():
         cl = model.clusters[ci]
         members = [n for n, v in model.nodes.items() if v.cluster == ci]
@@ -668,7 +671,9 @@ def graph_figure(model: GraphModel, dpi: int = 110) -> Any:
             continue
         x0 = min(x_at[layer[n]] - size[n][0] / 2 for n in members) - _PAD
         x1 = max(x_at[layer[n]] + size[n][0] / 2 for n in members) + _PAD
-        x1 = max(x1, x0 + _text_inches(fig, renderer, cl.label, 9)[0] + 0.1)
+        title_w = _text_inches(fig, renderer, cl.label, 9)[0]
+        x1 = max(x1, x0 + title_w + 0.1)
+        titles.append((x0 + 0.08 + title_w / 2, y0 + 0.14, title_w / 2, 0.08))
         colour = "#cb181d" if cl.game else "#2171b5"
         ax.add_patch(FancyBboxPatch((x0, y0), x1 - x0, y1 - y0, boxstyle="round,pad=0,rounding_size=0.08",
                                     facecolor="#fff5f0" if cl.game else "#f7fbff",
@@ -681,6 +686,7 @@ def graph_figure(model: GraphModel, dpi: int = 110) -> Any:
              for n in model.nodes}
 
     def others(s: str, d: str) -> list[tuple[float, float, float, float]]:
+        """The boxes an edge from ``s`` to ``d`` should not cross: the other nodes."""
         return [r for n, r in rects.items() if n not in (s, d)]
 
     for n, v in model.nodes.items():
@@ -693,6 +699,7 @@ def graph_figure(model: GraphModel, dpi: int = 110) -> Any:
                           "linestyle": "--" if a.get("style") == "dashed" else "-",
                           "linewidth": 0 if a.get("shape") == "plaintext" else 1.0})
         boxes[n] = t.get_bbox_patch()
+    placed: list[tuple[float, float, float, float]] = []  # edge labels drawn so far
     for s, d, lab, w in model.edges:
         x0, y0, x1, y1 = x_at[layer[s]], y[s], x_at[layer[d]], y[d]
         forward = layer[d] > layer[s]
@@ -716,7 +723,15 @@ def graph_figure(model: GraphModel, dpi: int = 110) -> Any:
             if forward:
                 at = int(np.argmin(np.abs(px - (x_at[layer[s]] + col_w[layer[s]] / 2
                                                 + gap[layer[s]] / 2))))
+            # the point along the edge where the label covers fewest other labels, nodes and
+            # titles, the nearest such to the preferred one
+            hw, hh = lab_size[(s, d)][0] / 2, lab_size[(s, d)][1] / 2
+            grown = [(cx, cy, rw + hw, rh + hh) for cx, cy, rw, rh in
+                     placed + list(rects.values()) + titles]
+            at = min(range(5, len(px) - 5), key=lambda i: (_crossings(
+                (px[i:i + 1], py[i:i + 1]), grown), abs(i - at)))
             lx, ly = px[at], py[at]
+            placed.append((lx, ly, hw, hh))
             ax.text(lx, ly, text, fontsize=7, ha="center", va="center", color=colour, zorder=5,
                     bbox={"boxstyle": "round,pad=0.1", "facecolor": "white", "edgecolor": "none",
                           "alpha": 0.85})
