@@ -644,7 +644,7 @@ def graph_figure(model: GraphModel, dpi: int = 110) -> Any:
             near[s].append(y[d])
         if d in near and s in y:
             near[d].append(y[s])
-    for c in {layer[n] for n in outside}:
+    for c in sorted({layer[n] for n in outside}):
         col = sorted((n for n in outside if layer[n] == c),
                      key=lambda n: float(np.mean(near[n])) if near[n] else height)
         need = sum(size[n][1] + _ROW_GAP for n in col)
