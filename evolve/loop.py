@@ -133,11 +133,11 @@ class Summary:
     transfers: int
     faults: int
     seconds: float = field(compare=False)
+    best_actor: float = math.nan  # the best f_a (a sum of centred ranks over its games)
 
     def line(self) -> str:
-        best = max((v for v in self.best.values() if math.isfinite(v)), default=math.nan)
         return (f"generation {self.generation}: {self.actors} actors, {self.games} games, "
-                f"LTM {self.ltm}; {self.trials} trials; best F {best:.4g}; "
+                f"LTM {self.ltm}; {self.trials} trials; best f_a {self.best_actor:.3g}; "
                 f"{self.births} born, {self.deaths} removed, {self.transfers} to LTM, "
                 f"{self.faults} faults ({self.seconds:.1f} s)")
 
@@ -393,7 +393,8 @@ class Evolution:
                        {k: max(v) for k, v in by_game.items()},
                        {k: float(np.mean(v)) for k, v in by_game.items()},
                        len(born), len(removed), len(transfers), len(faults),
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0,
+                       max((v for v in fit_a.values() if math.isfinite(v)), default=math.nan))
 
 
 def _stamp_born(module: n.Module, names: Sequence[str], generation: int) -> n.Module:
