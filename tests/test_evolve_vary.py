@@ -170,18 +170,19 @@ def test_fill_replicates_the_innate_molecules_round_robin(innate, env) -> None:
 
 
 def test_offspring_lineage_is_one_step_from_the_parent(innate, env) -> None:
-    v = fill(innate, np.random.default_rng(2), env, VaryParams(actors=6, games=10))
     ops = set()
-    for o in v.born:
-        mol, parent = v.module.molecule(o.name), v.module.molecule(o.parent)
-        parent_id = n.meta_get(parent.meta, "id")
-        parent_id = parent_id.value if parent_id else parent.name
-        assert n.meta_get(mol.meta, "parents") == n.ListLit((n.String(parent_id),))
-        assert n.meta_get(mol.meta, "op") == n.String(o.op)
-        assert n.meta_get(mol.meta, "change") == n.String(o.change)
-        assert n.meta_get(mol.meta, "generation") == n.Number(1)
-        assert "reflex" not in mol.tags
-        ops.add(o.op)
+    for seed in range(2, 6):  # several fills, so that both families are drawn
+        v = fill(innate, np.random.default_rng(seed), env, VaryParams(actors=6, games=10))
+        for o in v.born:
+            mol, parent = v.module.molecule(o.name), v.module.molecule(o.parent)
+            parent_id = n.meta_get(parent.meta, "id")
+            parent_id = parent_id.value if parent_id else parent.name
+            assert n.meta_get(mol.meta, "parents") == n.ListLit((n.String(parent_id),))
+            assert n.meta_get(mol.meta, "op") == n.String(o.op)
+            assert n.meta_get(mol.meta, "change") == n.String(o.change)
+            assert n.meta_get(mol.meta, "generation") == n.Number(1)
+            assert "reflex" not in mol.tags
+            ops.add(o.op)
     assert "duplicate" in ops and ops & {"atom_copy", "atom_specific", "crossover"}
 
 
