@@ -252,6 +252,9 @@ def measure_reset(repeats: int) -> dict[str, dict[str, float]]:
                 times[label].append((time.perf_counter() - t0) * 1e3)
         body.close()
         out[f"nao {mode}"] = {k: sorted(v)[len(v) // 2] for k, v in times.items()}
+    return out
+
+
 def _chain(n: int) -> str:
     """An arm molecule of ``n`` chained expr atoms (a big program)."""
     atoms = "".join(f"  atom e{i} = expr x * 0.5 + 1 {{ in x <- c/e{i - 1}  out value -> c/e{i} }}\n"
