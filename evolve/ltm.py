@@ -144,8 +144,10 @@ def ltm_text(molecules: Sequence[n.Molecule],
     return print_module(module)
 
 
-def load_ltm(path: str | Path, registry, body) -> list[n.Molecule]:
-    """The molecules of the LTM file ``path``, checked with the language's own loader against
+def load_ltm(path: str | Path, registry, body,
+             text: bytes | str | None = None) -> list[n.Molecule]:
+    """The molecules of the LTM file ``path`` (``text``: its content, already read, e.g. kept
+    by a sweep; ``path`` then only names it in diagnostics), checked with the language's own loader against
     ``registry`` and ``body`` (a body name or spec; None for either: the standard registry, the
     NAO) and returned tagged ``frozen``. Raises :class:`MolError` (its diagnostics say where and
     why) for a file that does not parse or check; ``OSError`` when it cannot be read.
@@ -164,7 +166,7 @@ def load_ltm(path: str | Path, registry, body) -> list[n.Molecule]:
         from molc.stdlib_atoms import standard_registry
         registry = standard_registry()
     filename = str(path)
-    loaded = load(read_source(filename), filename, registry, body)
+    loaded = load(read_source(filename) if text is None else text, filename, registry, body)
     if loaded.module is not None:
         outside = _outside_reads(loaded.module, registry, body)
         errors = tuple(d for d in loaded.errors

@@ -1,0 +1,135 @@
+"""``molc.evolve.sweep`` and ``molc sweep`` (issue 11, item 2): grids, runs identical to
+``molc evolve`` alone, resume run by run, refusals, the summary."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner, Result
+
+from molc.cli import cli
+from molc.evolve.loop import Options
+from molc.evolve.store import RunStore, dump_for_identity
+from molc.evolve.sweep import (BackendError, RunSpec, SweepError, grid, summaries, sweep)
+
+ROOT = Path(__file__).parent.parent
+ARM = str(ROOT / "molecules" / "arm" / "sweep.mol")
+ARM_TEXT = Path(ARM).read_text("utf-8")
+#: the small arm run of tests/test_evolve_loop.py, as Options and as `molc evolve` flags
+BASE = Options(body="arm", seconds=0.5, actors=4, games=3, min_trials=2, max_trials=3)
+SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
+         "--min-trials", "2", "--max-trials", "3"]
+
+
+def _identity(directory: Path) -> str:
+    with RunStore.open(directory) as store:
+        return dump_for_identity(store)
+
+
+def _dumps(directory: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(directory)): p.read_bytes()
+            for p in sorted(directory.rglob("*.mol"))}
+
+
+def _cli(*args: str) -> Result:
+    return CliRunner().invoke(cli, list(args), catch_exceptions=False)
+
+
+def test_grid_is_the_cross_product_with_seeds_last() -> None:
+    specs = grid(BASE, [0, 3], [(ARM, ARM_TEXT)], game_fitness=["variance", "normalised"],
+                 similarity_weight=[0, 0.5])
+    assert [s.name for s in specs] == [
+        f"game_fitness={g},similarity_weight={w},seed={s}"
+        for g in ("variance", "normalised") for w in ("0", "0.5") for s in (0, 3)]
+    first = specs[0].options
+    assert (first.game_fitness, first.similarity_weight, first.seed) == ("variance", 0.0, 0)
+    assert isinstance(first.similarity_weight, float)  # recorded as molc evolve records 0
+    assert specs[-1].options.seed == 3 and specs[-1].sources == ((ARM, ARM_TEXT),)
+    assert [s.name for s in grid(BASE, range(2))] == ["seed=0", "seed=1"]
+    with pytest.raises(ValueError, match="unknown grid field 'colour'.*game_fitness"):
+        grid(BASE, [0], colour=["red"])
+    with pytest.raises(ValueError, match="non-empty"):
+        grid(BASE, [0], actors=[])
+    for bad in ("", "..", "a/b", ".hidden", "sweep.json"):
+        with pytest.raises(ValueError, match="path-safe"):
+            RunSpec(bad, BASE)
+
+
+def test_a_run_of_a_sweep_is_the_run_alone(tmp_path: Path) -> None:
+    alone = tmp_path / "alone"
+    r = _cli("evolve", ARM, "--out", str(alone), "--generations", "2", "--seed", "4",
+             "--workers", "1", *SMALL)
+    assert r.exit_code == 0, r.output
+    specs = grid(BASE, [4, 5], [(ARM, ARM_TEXT)])
+    seen: dict[str, int] = {}
+    out = sweep(tmp_path / "sw", specs, 2, progress=lambda name, k: seen.__setitem__(name, k))
+    assert [s.name for s in out] == ["seed=4", "seed=5"]
+    assert all(s.status == "finished" and s.generations == 2 and s.error is None for s in out)
+    assert seen == {"seed=4": 2, "seed=5": 2}
+    assert _identity(tmp_path / "sw" / "seed=4") == _identity(alone)
+    assert _dumps(tmp_path / "sw" / "seed=4") == _dumps(alone)
+    assert _identity(tmp_path / "sw" / "seed=5") != _identity(alone)
+    s = out[0]
+    with RunStore.open(alone, readonly=True) as store:
+        gens = store.generations()
+        assert s.trials == sum(g["trials"] for g in gens) > 0
+        assert s.best_actor == gens[-1]["f_a_best"]
+        assert s.options == store.options
+    assert s.seconds > 0 and s.ltm == 0
+    assert summaries(tmp_path / "sw") == out
+
+
+def test_a_failed_run_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
+    bad = RunSpec("bad", dataclasses.replace(BASE, seed=1), (("bad.mol", "actor x {"),))
+    nao_default = RunSpec("arm_without_sources", BASE)  # the packaged molecules are the NAO's
+    good = RunSpec("good", BASE, ((ARM, ARM_TEXT),))
+    out = sweep(tmp_path / "sw", [bad, nao_default, good], 1)
+    by = {s.name: s for s in out}
+    assert by["good"].status == "finished" and by["good"].generations == 1
+    assert by["bad"].status == "failed" and by["bad"].error.startswith("bad.mol:1:")
+    assert "\n" not in by["bad"].error
+    assert by["arm_without_sources"].status == "failed"
+    assert summaries(tmp_path / "sw") == out
+
+
+def test_a_changed_spec_is_refused(tmp_path: Path) -> None:
+    root = tmp_path / "sw"
+    specs = grid(BASE, [0], [(ARM, ARM_TEXT)])
+    sweep(root, specs, 1)
+    before = (root / "sweep.json").read_bytes()
+    changed = [dataclasses.replace(specs[0], options=dataclasses.replace(BASE, seconds=1.0))]
+    with pytest.raises(SweepError, match=r"run seed=0 differs.*`seconds` is 0\.5 in the sweep, "
+                                         r"1\.0 here"):
+        sweep(root, changed, 2)
+    with pytest.raises(SweepError, match="runs not in it: seed=1"):
+        sweep(root, grid(BASE, [0, 1], [(ARM, ARM_TEXT)]), 2)
+    other_text = [RunSpec("seed=0", BASE, ((ARM, ARM_TEXT + "\n# changed\n"),))]
+    with pytest.raises(SweepError, match="sources"):
+        sweep(root, other_text, 2)
+    assert (root / "sweep.json").read_bytes() == before
+    assert summaries(root)[0].generations == 1
+
+
+def test_ray_without_the_backend_is_one_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(BackendError, match=r'pip install "molc\[ray\]"'):
+        sweep(tmp_path / "sw", grid(BASE, [0], [(ARM, ARM_TEXT)]), 1, backend="ray")
+    assert not (tmp_path / "sw").exists()
+
+
+@pytest.mark.slow
+def test_runs_on_a_process_pool_are_the_runs_alone(tmp_path: Path) -> None:
+    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)], game_fitness=["variance"])
+    alone = sweep(tmp_path / "alone", specs, 2)  # one worker: in this process
+    seen: dict[str, int] = {}
+    pooled = sweep(tmp_path / "pool", specs, 2, workers=2,
+                   progress=lambda name, k: seen.__setitem__(name, max(k, seen.get(name, 0))))
+    assert seen == {s.name: 2 for s in specs}
+    for a, p in zip(alone, pooled):
+        assert (a.name, a.generations, a.trials, a.best_actor) == \
+            (p.name, p.generations, p.trials, p.best_actor)
+        assert _identity(a.directory) == _identity(p.directory)
+    assert all(math.isfinite(s.best_actor) for s in pooled)
+    assert json.loads((tmp_path / "pool" / "sweep.json").read_text())["generations"] == 2
