@@ -21,6 +21,7 @@ runs a stopped sweep had not reached; a resumed sweep given other specs is refus
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import hashlib
 import itertools
 import json
@@ -28,7 +29,6 @@ import logging
 import math
 import multiprocessing
 import os
-import queue as _queue
 import threading
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -45,6 +45,8 @@ __all__ = ["RunSpec", "RunSummary", "SweepError", "BackendError", "grid", "sweep
 log = logging.getLogger(__name__)
 
 SWEEP_FILE = "sweep.json"
+#: the root's lock file (held by the sweep writing the root)
+LOCK_FILE = ".sweep.lock"
 FORMAT = 1
 BACKENDS = ("process", "ray")
 #: how many times a run is started again when the worker running it dies
@@ -293,6 +295,8 @@ def run_one(root: Path, spec: RunSpec, generations: int,
                 last = store.last_generation()
             done = 0 if last is None else last + 1
         else:
+            for stale in directory.glob(f".{FILENAME}.tmp-*"):  # a start killed midway (the
+                stale.unlink()                                  # sweep's lock is held)
             ltm = []
             if spec.ltm is not None:
                 from .ltm import load_ltm
@@ -373,8 +377,30 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
                         for _, t in (*s.sources, *([s.ltm] if s.ltm else []))}}
     data["generations"] = generations
     root.mkdir(parents=True, exist_ok=True)
-    _write_sweep(root, data)
+    lock = _lock(root)
+    try:
+        return _locked_sweep(root, data, specs, generations, workers, backend, address,
+                             progress)
+    finally:
+        os.close(lock)
 
+
+def _lock(root: Path) -> int:
+    """An fd holding the exclusive flock of the sweep root (one sweep writes a root at a
+    time); SweepError when another holds it."""
+    fd = os.open(root / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise SweepError(f"{root}: the sweep is in use by another molc process") from None
+    return fd
+
+
+def _locked_sweep(root: Path, data: dict[str, Any], specs: Sequence[RunSpec],
+                  generations: int, workers: int, backend: str, address: str | None,
+                  progress: Callable[[str, int], None] | None) -> list[RunSummary]:
+    _write_sweep(root, data)
     if workers == 1 or len(specs) == 1:
         errors = {s.name: run_one(root, s, generations, progress) for s in specs}
     else:

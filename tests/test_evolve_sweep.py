@@ -25,7 +25,7 @@ SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
 
 
 def _identity(directory: Path) -> str:
-    with RunStore.open(directory) as store:
+    with RunStore.open(directory, readonly=True) as store:
         return dump_for_identity(store)
 
 
@@ -133,3 +133,100 @@ def test_runs_on_a_process_pool_are_the_runs_alone(tmp_path: Path) -> None:
         assert _identity(a.directory) == _identity(p.directory)
     assert all(math.isfinite(s.best_actor) for s in pooled)
     assert json.loads((tmp_path / "pool" / "sweep.json").read_text())["generations"] == 2
+
+
+def test_an_interrupted_sweep_resumes_run_by_run(tmp_path: Path) -> None:
+    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
+    whole = sweep(tmp_path / "whole", specs, 2)
+
+    def stop_in_the_second_run(name: str, k: int) -> None:
+        if (name, k) == ("seed=1", 1):  # seed=0 done, seed=1 has one of two, seed=2 none
+            raise KeyboardInterrupt
+
+    root = tmp_path / "parts"
+    with pytest.raises(KeyboardInterrupt):
+        sweep(root, specs, 2, progress=stop_in_the_second_run)
+    assert [(s.status, s.generations) for s in summaries(root)] == \
+        [("finished", 2), ("stopped", 1), ("pending", 0)]
+    with RunStore.open(root / "seed=0", readonly=True) as store:
+        sessions = len(store.sessions())
+    r = _cli("sweep", "--resume", str(root), "--generations", "2", "--workers", "1", "--json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["ok"] and [x["status"] for x in out["runs"]] == ["finished"] * 3
+    for a, b in zip(whole, summaries(root)):
+        assert _identity(a.directory) == _identity(b.directory)
+    with RunStore.open(root / "seed=0", readonly=True) as store:
+        assert len(store.sessions()) == sessions  # a finished run is skipped, not reopened
+
+
+def test_cli_sweep_runs_a_grid_and_summarises(tmp_path: Path) -> None:
+    root = tmp_path / "sw"
+    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0,3", "--grid",
+             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1", "--json")
+    assert r.exit_code == 0, r.output
+    runs = json.loads(r.stdout)["runs"]
+    assert [x["name"] for x in runs] == [f"similarity_weight={w},seed={s}"
+                                         for w in ("0", "0.5") for s in (0, 3)]
+    assert runs[0]["options"]["similarity_weight"] == 0.0
+    assert runs[0]["options"]["sources"] == [ARM] and runs[0]["options"]["actors"] == 4
+    assert all(x["generations"] == 1 and x["trials"] > 0 for x in runs)
+    r = _cli("sweep", "--summary", str(root))
+    assert r.exit_code == 0 and r.stdout.count("finished") == 4 and "seed=3" in r.stdout
+    r = _cli("sweep", "--summary", str(root), "--json")
+    assert json.loads(r.stdout)["runs"] == runs
+    # the same grid on the same root resumes it; another one is refused
+    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0,3", "--grid",
+             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1")
+    assert r.exit_code == 0, r.output
+    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0-3", "--grid",
+             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1")
+    assert r.exit_code == 2 and "holds a sweep of other runs" in r.output
+
+
+def test_cli_sweep_exits_1_when_a_run_fails(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mol"
+    bad.write_text("actor x {\n")
+    r = _cli("sweep", str(bad), "--body", "arm", "--out", str(tmp_path / "sw"),
+             "--generations", "1", "--workers", "1", "--json")
+    assert r.exit_code == 1
+    (run,) = json.loads(r.stdout)["runs"]
+    assert run["status"] == "failed" and run["error"].startswith(f"{bad}:1:")
+    r = _cli("sweep", "--summary", str(tmp_path / "sw"))
+    assert r.exit_code == 1 and "failed" in r.stdout and f"run seed=0 failed: {bad}:1:" in r.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--grid", "colour=red"], "the fields: a_rate, actors, body"),
+    (["--grid", "actors"], "FIELD=V1,V2"),
+    (["--grid", "seed=1,2"], "use --seeds"),
+    (["--grid", "actors=4,x"], "actors='x'"),
+    (["--grid", "actors=0"], "actors='0'"),
+    (["--grid", "game_fitness=best"], "'best' is not one of 'variance'"),
+    (["--grid", "seconds=nan"], "not a finite number"),
+    (["--grid", "body=legs"], "legs"),
+    (["--grid", "actors=4", "--grid", "actors=5"], "actors is given twice"),
+    (["--grid", "actors=4,4"], "gives a value twice"),
+    (["--grid", "seconds=0.5,1", "--seconds", "2"], "--seconds given both"),
+    (["--seeds", "a-b"], "give seeds as 0-9"),
+    (["--seeds", "5-2"], "LOW-HIGH"),
+    (["--seeds", "1,1"], "a seed twice"),
+])
+def test_cli_sweep_usage_errors(tmp_path: Path, args: list[str], message: str) -> None:
+    r = _cli("sweep", ARM, "--body", "arm", "--out", str(tmp_path / "sw"), *args)
+    assert r.exit_code == 2, r.output
+    assert message in r.output
+    assert not (tmp_path / "sw").exists()
+
+
+def test_cli_sweep_resume_and_summary_refusals(tmp_path: Path) -> None:
+    r = _cli("sweep", "--resume", str(tmp_path / "none"))
+    assert r.exit_code == 2 and "no sweep here" in r.output
+    r = _cli("sweep", "--summary", str(tmp_path / "none"))
+    assert r.exit_code == 2 and "no sweep here" in r.output
+    r = _cli("sweep", "--resume", str(tmp_path), "--actors", "4")
+    assert r.exit_code == 2 and "--actors cannot be given with it" in r.output
+    r = _cli("sweep", ARM, "--summary", str(tmp_path))
+    assert r.exit_code == 2 and "FILES cannot be given with it" in r.output
+    r = _cli("sweep", "--body", "arm", "--out", str(tmp_path / "sw"))
+    assert r.exit_code == 2 and "give innate molecules" in r.output
