@@ -37,6 +37,14 @@ generation should not pay again). Each worker keeps the built program of the las
 BLAKE2b of the text) and one body per (body, options), reused across units (the Runner resets
 the body at every trial). A worker that dies (``BrokenProcessPool``) is replaced with a new
 pool, and the units that had not come back are run again (at most :data:`ATTEMPTS` times each).
+
+Wall-time limit: with ``unit_timeout`` a unit still running that many seconds after a worker
+began it is cancelled (its worker is killed; on the process pool that ends the pool, and the
+other unfinished units run again on a new one, not charged an attempt) and counted as a fault
+of each of its molecules: no scores this generation, their learned states
+unchanged. The one result that depends on the machine's speed, so it is never needed for
+identity. :func:`make_pool` chooses the backend (this module's pool, or Ray's:
+:mod:`molc.evolve.ray_pool`).
 """
 from __future__ import annotations
 
@@ -45,7 +53,11 @@ import json
 import logging
 import math
 import multiprocessing
+import os
 import pickle
+import queue
+import signal
+import time
 from collections import OrderedDict
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -58,7 +70,8 @@ from molc.dsl import nodes
 from molc.dsl.params import written_keys
 from molc.interpreter.runtime import AtomFault, Runner, TrialResult
 
-__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "Pool", "units", "assess", "ATTEMPTS"]
+__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "BackendError", "Pool", "make_pool",
+           "units", "assess", "ATTEMPTS"]
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +83,11 @@ KEPT_PROGRAMS = 2
 
 class AssessError(RuntimeError):
     """The assessment could not be completed (workers kept dying under the same units)."""
+
+
+class BackendError(RuntimeError):
+    """A backend that cannot be used here (Ray not installed, a cluster not reachable, an
+    unknown name): one line that says what to do (the CLI's usage error)."""
 
 
 @dataclass(frozen=True)
@@ -339,16 +357,62 @@ def _run_unit(job: _Job, worker: _Worker,
 #: the worker's caches in a pool process (set by :func:`_init_worker`; a pool's tasks can reach
 #: nothing else that outlives one task). Never set in the process that calls :func:`assess`.
 _WORKER: _Worker | None = None
+#: where a pool process says which unit it begins (a pool with a wall-time limit), or None
+_STARTED: Any = None
 
 
-def _init_worker() -> None:
-    global _WORKER
+def _init_worker(started: Any = None) -> None:
+    global _WORKER, _STARTED
     _WORKER = _Worker()
+    _STARTED = started
 
 
-def _pool_job(job: _Job) -> UnitResult:
+def _pool_job(job: _Job, index: int | None = None) -> UnitResult:
     assert _WORKER is not None, "a pool task runs in a worker made by _init_worker"
+    if _STARTED is not None and index is not None:  # (unit, process, when) for the time limit
+        _STARTED.put((index, os.getpid(), time.monotonic()))
     return _run_unit(job, _WORKER)
+
+
+def _timed_out(job: _Job, seconds: float) -> UnitResult:
+    """The result of a unit cancelled at its wall-time limit (module doc): a fault per
+    molecule, no trials or scores, the learned states it was given."""
+    message = f"unit {job.unit.key} exceeded its wall-time limit of {seconds:g} s"
+    mols = job.unit.molecules
+    return UnitResult(job.unit.key, (), {m: {} for m in mols},
+                      tuple(AtomFault(m, "", None, None, 0, message) for m in mols),
+                      {m: dict(job.states[m]) for m in mols if m in job.states},
+                      dict.fromkeys(mols, False), False)
+
+
+def _check_timeout(unit_timeout: float | None) -> float | None:
+    if unit_timeout is None:
+        return None
+    if isinstance(unit_timeout, bool) or not isinstance(unit_timeout, (int, float)) \
+            or not math.isfinite(unit_timeout) or unit_timeout <= 0:
+        raise ValueError(f"unit_timeout must be None or seconds > 0, not {unit_timeout!r}")
+    return float(unit_timeout)
+
+
+def make_pool(backend: str = "process", workers: int = 1, address: str | None = None,
+              unit_timeout: float | None = None) -> "Pool | Any | None":
+    """The pool that runs a run's units on ``backend`` ("process": :class:`Pool`; "ray":
+    :class:`~molc.evolve.ray_pool.RayPool`, at ``address`` or on a local Ray), kept across
+    generations; None where the units run in this process (one worker, process backend, no
+    time limit: a limit needs a process that can be killed). :class:`BackendError` for an
+    unknown backend, an address without Ray, or Ray not installed."""
+    if backend == "ray":
+        from .ray_pool import RayPool
+        return RayPool(workers, address, unit_timeout)
+    if backend != "process":
+        raise BackendError(f"unknown backend {backend!r} (process or ray)")
+    if address is not None:
+        raise BackendError("an address is for the ray backend (--backend ray)")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1, not {workers!r}")
+    if workers == 1 and _check_timeout(unit_timeout) is None:
+        return None
+    return Pool(workers, unit_timeout)
 
 
 def _jobs(text: str, unit_list: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
@@ -400,14 +464,20 @@ def assess(text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, A
 class Pool:
     """A ``spawn`` process pool of ``workers`` workers, kept across calls (generations) so
     that each starts once, makes its bodies once and keeps its programs (module doc). A pool
-    whose worker died is replaced by a new one. Use as a context manager, or :meth:`close`."""
+    whose worker died is replaced by a new one. ``unit_timeout``: seconds of wall time a unit
+    may run (None: no limit; module doc). Use as a context manager, or :meth:`close`."""
 
-    def __init__(self, workers: int) -> None:
+    #: how often (s) a pool with a time limit looks at its running units
+    POLL = 0.05
+
+    def __init__(self, workers: int, unit_timeout: float | None = None) -> None:
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be an int >= 1, not {workers!r}")
         self.workers = workers
+        self.unit_timeout = _check_timeout(unit_timeout)
         self._context = multiprocessing.get_context("spawn")
         self._executor: ProcessPoolExecutor | None = None
+        self._started: Any = None     # the executor's queue of units begun (with a limit)
 
     def __enter__(self) -> "Pool":
         return self
@@ -420,6 +490,10 @@ class Pool:
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
+        if self._started is not None:
+            self._started.close()
+            self._started.join_thread()
+            self._started = None
 
     def assess(self, text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
                settings: Settings, seed: int,
@@ -429,9 +503,12 @@ class Pool:
 
     def _pool(self) -> ProcessPoolExecutor:
         if self._executor is None:
+            if self.unit_timeout is not None:  # a new queue: no word from a dead pool's units
+                self._started = self._context.Queue()
             self._executor = ProcessPoolExecutor(max_workers=self.workers,
                                                  mp_context=self._context,
-                                                 initializer=_init_worker)
+                                                 initializer=_init_worker,
+                                                 initargs=(self._started,))
         return self._executor
 
     def _run(self, jobs: Sequence[_Job],
@@ -450,28 +527,76 @@ class Pool:
                 attempts[i] += 1
             pool = self._pool()
             futures: dict[Future, int] = {}
+            began: dict[int, tuple[int, float]] = {}   # unit -> (process, when) it began
+            late: list[int] = []
             try:
                 try:  # the longest first (by trial share), so that workers end together
                     for i in sorted(pending, key=lambda i: (-jobs[i].share, i)):
-                        futures[pool.submit(_pool_job, jobs[i])] = i
+                        futures[pool.submit(_pool_job, jobs[i], i)] = i
                 except BrokenProcessPool:  # a worker died before all were submitted
                     pass
                 waiting = set(futures)
                 while waiting:
-                    done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
+                    done, waiting = wait(waiting, timeout=self._poll(began, results),
+                                         return_when=FIRST_COMPLETED)
                     for fut in sorted(done, key=futures.__getitem__):
                         try:
                             result = fut.result()
                         except BrokenProcessPool:
                             continue
-                        results[futures[fut]] = result
-                        if progress is not None:
-                            progress(len(result.trials))
+                        if results[futures[fut]] is None:
+                            results[futures[fut]] = result
+                            if progress is not None:
+                                progress(len(result.trials))
+                    if not late:
+                        late = self._late(began, results)
+                        for i in late:  # the pool breaks: the others come back broken
+                            log.warning("unit %s exceeded its wall-time limit of %g s: "
+                                        "cancelled", jobs[i].unit.key, self.unit_timeout)
+                            results[i] = _timed_out(jobs[i], self.unit_timeout)
+                            try:
+                                os.kill(began[i][0], signal.SIGKILL)
+                            except ProcessLookupError:
+                                pass
             except BaseException:
                 for fut in futures:
                     fut.cancel()
                 raise
+            if late:  # the units the cancellation interrupted are not charged an attempt
+                for i in pending:
+                    if results[i] is None:
+                        attempts[i] -= 1
             missing = sum(r is None for r in results)
-            if missing:
-                log.warning("a worker died: %d unit(s) to assess again on a new pool", missing)
+            if missing or late:
+                if not late:
+                    log.warning("a worker died: %d unit(s) to assess again on a new pool",
+                                missing)
                 self.close()
+
+    def _poll(self, began: dict[int, tuple[int, float]],
+              results: Sequence[UnitResult | None]) -> float | None:
+        """How long to wait for a unit to come back before looking at the time limit."""
+        if self.unit_timeout is None:
+            return None
+        self._drain(began)
+        now = time.monotonic()
+        ends = [t + self.unit_timeout - now for i, (_, t) in began.items() if results[i] is None]
+        return max(0.0, min([self.POLL, *ends]))
+
+    def _drain(self, began: dict[int, tuple[int, float]]) -> None:
+        while True:
+            try:
+                i, pid, t = self._started.get_nowait()
+            except queue.Empty:
+                return
+            began[i] = (pid, t)
+
+    def _late(self, began: dict[int, tuple[int, float]],
+              results: Sequence[UnitResult | None]) -> list[int]:
+        """The units still running past the time limit."""
+        if self.unit_timeout is None:
+            return []
+        self._drain(began)
+        now = time.monotonic()
+        return sorted(i for i, (_, t) in began.items()
+                      if results[i] is None and now - t > self.unit_timeout)

@@ -234,13 +234,16 @@ def start(directory: Path, options: Options, sources: Sequence[tuple[str, bytes 
 class Evolution:
     """A run in progress: its store, and what the next generation starts from."""
 
-    def __init__(self, store: RunStore, workers: int = 1) -> None:
+    def __init__(self, store: RunStore, workers: int = 1, backend: str = "process",
+                 address: str | None = None, unit_timeout: float | None = None) -> None:
         self.store = store
         self.options = Options.from_json(store.options)
         self.workers = max(1, int(workers))
-        #: the process pool, kept across generations (its workers keep their bodies); none
-        #: with one worker. :meth:`close` stops it.
-        self.pool = _assess.Pool(self.workers) if self.workers > 1 else None
+        #: where the units run (:func:`~molc.evolve.assess.make_pool`: a process pool, Ray
+        #: actors), kept across generations (its workers keep their bodies); None: in this
+        #: process. Execution settings: the results do not depend on them, except a unit that
+        #: hits ``unit_timeout`` (a fault). :meth:`close` stops it.
+        self.pool = _assess.make_pool(backend, self.workers, address, unit_timeout)
         #: molecule text -> parsed molecule (the dumps' parse cache)
         self._parsed: dict[str, n.Molecule] = {}
         self.registry, self.spec, self.env = _env(self.options.body)
@@ -448,12 +451,14 @@ def _inherit(state: Mapping[str, Any], off: Any) -> dict[str, Any]:
 
 def evolve(directory: Path, generations: int, workers: int = 1,
            on_generation: Callable[[Summary], None] | None = None,
-           progress: Callable[[int], None] | None = None) -> list[Summary]:
-    """Continue the run in ``directory`` to ``generations`` generations in total."""
+           progress: Callable[[int], None] | None = None, backend: str = "process",
+           address: str | None = None, unit_timeout: float | None = None) -> list[Summary]:
+    """Continue the run in ``directory`` to ``generations`` generations in total (the
+    execution settings as :class:`Evolution` takes them)."""
     store = RunStore.open(directory)
     run = None
     try:
-        run = Evolution(store, workers)
+        run = Evolution(store, workers, backend, address, unit_timeout)
         out = []
         while run.next < generations:
             s = run.step(progress)

@@ -728,7 +728,8 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
               show_default=True, help="The new run's directory (must not hold anything yet).")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               metavar="DIR", help="Continue the run in DIR to --generations in total, with "
-              "its own options (only --generations, --workers and --json apply).")
+              "its own options (only --generations, --json and the execution settings "
+              "--workers, --backend, --address, --unit-timeout apply).")
 @click.option("--generations", default=10, show_default=True, type=click.IntRange(1, 10**6),
               help="Generations in total (a resumed run counts the ones it has).")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
@@ -745,6 +746,19 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
 @click.option("--workers", default=None, type=click.IntRange(1, 1024),
               help="Processes that run trials (default: the machine's cores); results do not "
               "depend on it.")
+@click.option("--backend", type=click.Choice(["process", "ray"]), default="process",
+              show_default=True, help="Where the trials run: process, a pool of local "
+              "processes; ray, Ray actors (pip install \"molc[ray]\"), on a local Ray started "
+              "for the run or on the cluster given by --address. Results do not depend on it.")
+@click.option("--address", default=None, metavar="ADDR",
+              help="With --backend ray: the Ray cluster to use, as Ray names it (auto: the one "
+              "`ray start --head` started on this machine; HOST:6379: a head node). Default: a "
+              "local Ray with --workers CPUs, stopped at the end.")
+@click.option("--unit-timeout", "unit_timeout", default=None, metavar="SECONDS",
+              type=click.FloatRange(0, None, min_open=True),
+              help="Wall-time limit of a unit of work (one memory-connected group of actors' "
+              "trials): a unit still running after it is cancelled and counted as a fault of "
+              "its molecules (no scores that generation); the run goes on. Default: no limit.")
 @click.option("--game-fitness", "game_fitness", default="normalised", show_default=True,
               type=click.Choice(["variance", "normalised", "rechenberg", "entropy", "random"]),
               help="How a game's fitness is computed from the actors' scores on it.")
@@ -772,7 +786,8 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
            seed: int, body_name: str, mode: str, seconds: float, actors: int, games: int,
            workers: int | None, game_fitness: str, selection: str, min_trials: int,
            max_trials: int, budget: int | None, ltm_file: str | None, as_json: bool,
-           fixation: int = 5, similarity_weight: float = 0.5) -> None:
+           fixation: int = 5, similarity_weight: float = 0.5, backend: str = "process",
+           address: str | None = None, unit_timeout: float | None = None) -> None:
     """Evolve populations of actor and game molecules (the paper's Darwinian loop).
 
     FILES hold the innate molecules (actors tagged `reflex` are never erased); without FILES,
@@ -782,16 +797,25 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
     (run.sqlite), with the population of the last generation, the LTM and the best actor per
     game as .mol text; `molc report DIR` reads it. A run stopped at any moment (even kill -9)
     loses at most the generation in progress: `molc evolve --resume DIR` continues it exactly.
+    The trials run on --workers local processes, or with --backend ray on Ray actors, on this
+    machine or a cluster (--address); the results are the same.
     """
     from molc.dsl.diagnostics import MolError, render_all
     from molc.evolve import loop
+    from molc.evolve.assess import BackendError
     from molc.evolve.store import StoreError
     ctx = click.get_current_context()
     workers = workers or os.cpu_count() or 1
+    if address is not None and backend != "ray":
+        raise click.UsageError("--address is for --backend ray")
     try:
+        if backend == "ray":  # before anything is made
+            from molc.evolve.ray_pool import require_ray
+            require_ray()
         if resume_dir is not None:
             given = [p.name for p in ctx.command.params
-                     if p.name not in ("resume_dir", "generations", "workers", "as_json")
+                     if p.name not in ("resume_dir", "generations", "workers", "as_json",
+                                       "backend", "address", "unit_timeout")
                      and ctx.get_parameter_source(p.name) is not None
                      and ctx.get_parameter_source(p.name).name == "COMMANDLINE"]
             if given or files:
@@ -846,8 +870,9 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
                 bar.update(task, completed=s.generation + 1)
                 if not as_json:
                     click.echo(s.line())
-            loop.evolve(directory, generations, workers, generation_done, trials_done)
-    except StoreError as exc:
+            loop.evolve(directory, generations, workers, generation_done, trials_done,
+                        backend, address, unit_timeout)
+    except (StoreError, BackendError) as exc:
         raise click.UsageError(str(exc)) from None
     except loop.UsageError as exc:
         raise click.UsageError(str(exc)) from None
