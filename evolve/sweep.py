@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from .assess import BackendError
 from .loop import DEFAULT_SOURCES, Options
 from .store import FILENAME, RunStore, StoreError, _differences, canonical_json
 
@@ -56,10 +57,6 @@ ATTEMPTS = 3
 class SweepError(ValueError):
     """A sweep that cannot be run as asked (specs that clash with the root's, a bad root):
     one line for the user (the CLI exits 2). Nothing on disk was changed."""
-
-
-class BackendError(RuntimeError):
-    """A backend that cannot be used here (Ray not installed): one line saying how to fix it."""
 
 
 @dataclass(frozen=True)
@@ -359,6 +356,8 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise ValueError(f"run names given twice: {', '.join(twice)}")
+    if address is not None and backend != "ray":
+        raise ValueError("an address is for the ray backend")
     if backend == "ray":
         _ray_available()
     if root.exists() and not root.is_dir():
@@ -401,7 +400,9 @@ def _locked_sweep(root: Path, data: dict[str, Any], specs: Sequence[RunSpec],
                   generations: int, workers: int, backend: str, address: str | None,
                   progress: Callable[[str, int], None] | None) -> list[RunSummary]:
     _write_sweep(root, data)
-    if workers == 1 or len(specs) == 1:
+    if backend == "ray":
+        errors = _ray_sweep(root, specs, generations, workers, address, progress)
+    elif workers == 1 or len(specs) == 1:
         errors = {s.name: run_one(root, s, generations, progress) for s in specs}
     else:
         errors = _process_sweep(root, specs, generations, workers, progress)
@@ -474,7 +475,59 @@ def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, worke
 
 def _ray_available() -> None:
     """Refuse the Ray backend where it cannot run (BackendError, one line)."""
-    raise BackendError('--backend ray needs Ray: pip install "molc[ray]"')
+    from .ray_pool import require_ray
+    require_ray()
+
+
+def _ray_task(root: str, spec: RunSpec, generations: int, q: Any) -> str | None:
+    return run_one(Path(root), spec, generations, lambda name, k: q.put_nowait((name, k)))
+
+
+def _ray_sweep(root: Path, specs: Sequence[RunSpec], generations: int, workers: int,
+               address: str | None,
+               progress: Callable[[str, int], None] | None) -> dict[str, str | None]:
+    """The runs as Ray tasks (1 CPU each), at most ``workers`` at a time, on a local Ray with
+    ``workers`` CPUs or the cluster at ``address`` (whose nodes must see ``root``: a shared
+    file system). A task whose worker died is retried by Ray and resumes its run."""
+    from .ray_pool import RayPool
+    connection = RayPool(workers, address)  # starts (and at close stops) Ray as molc evolve does
+    try:
+        ray = connection._connect()
+        from ray.exceptions import RayTaskError, WorkerCrashedError
+        from ray.util.queue import Empty, Queue
+        q = Queue(actor_options={"num_cpus": 0})
+        task = ray.remote(num_cpus=1, max_retries=ATTEMPTS - 1)(_ray_task)
+        todo = list(specs)
+        running: dict[Any, RunSpec] = {}
+        errors: dict[str, str | None] = {}
+
+        def drain() -> None:
+            while True:
+                try:
+                    item = q.get_nowait()
+                except Empty:
+                    return
+                if progress is not None:
+                    progress(*item)
+        while todo or running:
+            while todo and len(running) < workers:
+                s = todo.pop(0)
+                running[task.remote(str(root), s, generations, q)] = s
+            done, _ = ray.wait(list(running), num_returns=1, timeout=0.2)
+            drain()
+            for ref in done:
+                s = running.pop(ref)
+                try:
+                    errors[s.name] = ray.get(ref)
+                except WorkerCrashedError:
+                    errors[s.name] = f"its worker died {ATTEMPTS} times"
+                except RayTaskError as exc:  # a bug in molc: as on the process pool
+                    cause = getattr(exc, "cause", None)
+                    raise (cause if isinstance(cause, BaseException) else exc) from None
+        drain()
+        return errors
+    finally:
+        connection.close()
 
 
 # ---------------------------------------------------------------- reading

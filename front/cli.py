@@ -1081,6 +1081,8 @@ def sweep_command(ctx: click.Context, files: Sequence[str], out_dir: str, seeds:
             raise click.UsageError(str(exc)) from None
         _sweep_out(Path(summary_dir), runs, as_json)
     workers = workers or os.cpu_count() or 1
+    if address is not None and backend != "ray":
+        raise click.UsageError("--address is for --backend ray")
     if resume_dir is not None:
         extra = _from_command_line(ctx, [*run_names, "out_dir", "seeds", "axes"])
         if extra or files:

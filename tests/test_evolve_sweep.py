@@ -113,6 +113,12 @@ def test_a_changed_spec_is_refused(tmp_path: Path) -> None:
     assert summaries(root)[0].generations == 1
 
 
+def _has_ray() -> bool:
+    import importlib.util
+    return importlib.util.find_spec("ray") is not None
+
+
+@pytest.mark.skipif(_has_ray(), reason="Ray is installed: the refusal is for where it is not")
 def test_ray_without_the_backend_is_one_clear_error(tmp_path: Path) -> None:
     with pytest.raises(BackendError, match=r'pip install "molc\[ray\]"'):
         sweep(tmp_path / "sw", grid(BASE, [0], [(ARM, ARM_TEXT)]), 1, backend="ray")
@@ -211,6 +217,7 @@ def test_cli_sweep_exits_1_when_a_run_fails(tmp_path: Path) -> None:
     (["--seeds", "a-b"], "give seeds as 0-9"),
     (["--seeds", "5-2"], "LOW-HIGH"),
     (["--seeds", "1,1"], "a seed twice"),
+    (["--address", "auto"], "--address is for --backend ray"),
 ])
 def test_cli_sweep_usage_errors(tmp_path: Path, args: list[str], message: str) -> None:
     r = _cli("sweep", ARM, "--body", "arm", "--out", str(tmp_path / "sw"), *args)
@@ -230,3 +237,19 @@ def test_cli_sweep_resume_and_summary_refusals(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "FILES cannot be given with it" in r.output
     r = _cli("sweep", "--body", "arm", "--out", str(tmp_path / "sw"))
     assert r.exit_code == 2 and "give innate molecules" in r.output
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _has_ray(), reason='Ray is not installed (pip install "molc[ray]")')
+def test_runs_as_ray_tasks_are_the_runs_alone(tmp_path: Path) -> None:
+    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
+    bad = RunSpec("bad", BASE, (("bad.mol", "actor x {"),))
+    alone = sweep(tmp_path / "alone", specs, 2)
+    seen: dict[str, int] = {}
+    on_ray = sweep(tmp_path / "ray", [*specs, bad], 2, workers=2, backend="ray",
+                   progress=lambda name, k: seen.__setitem__(name, max(k, seen.get(name, 0))))
+    assert seen == {s.name: 2 for s in specs}
+    assert on_ray[-1].status == "failed" and on_ray[-1].error.startswith("bad.mol:1:")
+    for a, r in zip(alone, on_ray):
+        assert r.status == "finished"
+        assert _identity(a.directory) == _identity(r.directory)
