@@ -253,3 +253,58 @@ def test_runs_as_ray_tasks_are_the_runs_alone(tmp_path: Path) -> None:
     for a, r in zip(alone, on_ray):
         assert r.status == "finished"
         assert _identity(a.directory) == _identity(r.directory)
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
+    import multiprocessing
+    import os
+    import signal
+    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
+    alone = sweep(tmp_path / "alone", specs, 3)
+    killed: list[int] = []
+
+    def kill_a_worker(name: str, k: int) -> None:
+        if k == 1 and not killed:
+            (child, *_) = multiprocessing.active_children()
+            killed.append(child.pid)
+            os.kill(child.pid, signal.SIGKILL)
+    pooled = sweep(tmp_path / "pool", specs, 3, workers=2, progress=kill_a_worker)
+    assert killed
+    for a, p in zip(alone, pooled):
+        assert p.status == "finished"
+        assert _identity(a.directory) == _identity(p.directory)
+
+
+@pytest.mark.slow
+def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    args = [ARM, *SMALL, "--seeds", "0-1", "--generations", "3", "--workers", "2"]
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    assert _cli("sweep", *args, "--out", str(whole)).exit_code == 0
+    proc = subprocess.Popen([sys.executable, "-m", "molc", "sweep", *args, "--out",
+                             str(killed)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (killed / "sweep.json").exists() and \
+                    sum(s.generations for s in summaries(killed)) >= 2:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the sweep ended before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, mid-generation
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert sum(s.generations for s in summaries(killed)) < 6
+    r = _cli("sweep", "--resume", str(killed), "--generations", "3", "--workers", "2")
+    assert r.exit_code == 0, r.output
+    for a, b in zip(summaries(whole), summaries(killed)):
+        assert _identity(a.directory) == _identity(b.directory)
+        assert _dumps(a.directory) == _dumps(b.directory)
