@@ -308,3 +308,29 @@ def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
     for a, b in zip(summaries(whole), summaries(killed)):
         assert _identity(a.directory) == _identity(b.directory)
         assert _dumps(a.directory) == _dumps(b.directory)
+
+
+LTM_TEXT = """language 1
+
+game elbow_kept {
+  atom moved = accumulate(op=path) {
+    in x <- sense/Elbow
+    out value -> elbow_kept/path
+  }
+  fitness max <- elbow_kept/path
+}
+"""
+
+
+def test_a_run_with_an_ltm_file_is_the_run_alone(tmp_path: Path) -> None:
+    ltm = tmp_path / "ltm.mol"
+    ltm.write_text(LTM_TEXT)
+    alone = tmp_path / "alone"
+    r = _cli("evolve", ARM, "--out", str(alone), "--generations", "1", "--seed", "2",
+             "--workers", "1", "--ltm", str(ltm), *SMALL)
+    assert r.exit_code == 0, r.output
+    spec = RunSpec("kept", dataclasses.replace(BASE, seed=2), ((ARM, ARM_TEXT),),
+                   (str(ltm), LTM_TEXT))
+    (s,) = sweep(tmp_path / "sw", [spec], 1)
+    assert s.status == "finished" and s.ltm == 1 and s.options["ltm"] == str(ltm)
+    assert _identity(s.directory) == _identity(alone)
