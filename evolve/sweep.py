@@ -286,6 +286,7 @@ def run_one(root: Path, spec: RunSpec, generations: int,
     from . import loop
     directory = Path(root) / spec.name
     try:
+        spec.options.settings()  # options no assessment accepts fail before a store is made
         if (directory / FILENAME).exists():
             with RunStore.open(directory, expect_options=spec.options.to_json(),
                                readonly=True) as store:

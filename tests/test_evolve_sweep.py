@@ -86,12 +86,16 @@ def test_a_failed_run_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
     bad = RunSpec("bad", dataclasses.replace(BASE, seed=1), (("bad.mol", "actor x {"),))
     nao_default = RunSpec("arm_without_sources", BASE)  # the packaged molecules are the NAO's
     good = RunSpec("good", BASE, ((ARM, ARM_TEXT),))
-    out = sweep(tmp_path / "sw", [bad, nao_default, good], 1)
+    few = RunSpec("few", dataclasses.replace(BASE, min_trials=4, max_trials=2),
+                  ((ARM, ARM_TEXT),))
+    out = sweep(tmp_path / "sw", [bad, nao_default, good, few], 1)
     by = {s.name: s for s in out}
     assert by["good"].status == "finished" and by["good"].generations == 1
     assert by["bad"].status == "failed" and by["bad"].error.startswith("bad.mol:1:")
     assert "\n" not in by["bad"].error
     assert by["arm_without_sources"].status == "failed"
+    assert by["few"].status == "failed" and "max_trials" in by["few"].error
+    assert not (tmp_path / "sw" / "few").exists()
     assert summaries(tmp_path / "sw") == out
 
 
