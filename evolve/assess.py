@@ -53,10 +53,8 @@ import json
 import logging
 import math
 import multiprocessing
-import os
 import pickle
 import queue
-import signal
 import time
 from collections import OrderedDict
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -367,10 +365,10 @@ def _init_worker(started: Any = None) -> None:
     _STARTED = started
 
 
-def _pool_job(job: _Job, index: int | None = None) -> UnitResult:
+def _pool_job(job: _Job, token: Any = None) -> UnitResult:
     assert _WORKER is not None, "a pool task runs in a worker made by _init_worker"
-    if _STARTED is not None and index is not None:  # (unit, process, when) for the time limit
-        _STARTED.put((index, os.getpid(), time.monotonic()))
+    if _STARTED is not None and token is not None:  # (which unit, when) for the time limit
+        _STARTED.put((token, time.monotonic()))
     return _run_unit(job, _WORKER)
 
 
@@ -478,6 +476,7 @@ class Pool:
         self._context = multiprocessing.get_context("spawn")
         self._executor: ProcessPoolExecutor | None = None
         self._started: Any = None     # the executor's queue of units begun (with a limit)
+        self._round = 0               # the rounds of submissions, counted
 
     def __enter__(self) -> "Pool":
         return self
@@ -526,17 +525,18 @@ class Pool:
             for i in pending:
                 attempts[i] += 1
             pool = self._pool()
+            self._round += 1  # a unit's word that it began names its round: none is stale
             futures: dict[Future, int] = {}
-            began: dict[int, tuple[int, float]] = {}   # unit -> (process, when) it began
+            began: dict[int, float] = {}   # unit -> when a worker began it
             late: list[int] = []
             try:
                 try:  # the longest first (by trial share), so that workers end together
                     for i in sorted(pending, key=lambda i: (-jobs[i].share, i)):
-                        futures[pool.submit(_pool_job, jobs[i], i)] = i
+                        futures[pool.submit(_pool_job, jobs[i], (self._round, i))] = i
                 except BrokenProcessPool:  # a worker died before all were submitted
                     pass
                 waiting = set(futures)
-                while waiting:
+                while waiting and not late:
                     done, waiting = wait(waiting, timeout=self._poll(began, results),
                                          return_when=FIRST_COMPLETED)
                     for fut in sorted(done, key=futures.__getitem__):
@@ -544,59 +544,66 @@ class Pool:
                             result = fut.result()
                         except BrokenProcessPool:
                             continue
-                        if results[futures[fut]] is None:
-                            results[futures[fut]] = result
-                            if progress is not None:
-                                progress(len(result.trials))
-                    if not late:
-                        late = self._late(began, results)
-                        for i in late:  # the pool breaks: the others come back broken
-                            log.warning("unit %s exceeded its wall-time limit of %g s: "
-                                        "cancelled", jobs[i].unit.key, self.unit_timeout)
-                            results[i] = _timed_out(jobs[i], self.unit_timeout)
-                            try:
-                                os.kill(began[i][0], signal.SIGKILL)
-                            except ProcessLookupError:
-                                pass
+                        results[futures[fut]] = result
+                        if progress is not None:
+                            progress(len(result.trials))
+                    late = self._late(began, results)
             except BaseException:
                 for fut in futures:
                     fut.cancel()
                 raise
-            if late:  # the units the cancellation interrupted are not charged an attempt
-                for i in pending:
+            if late:  # cancelled: this pool's processes end, the units they had run again
+                for i in late:
+                    log.warning("unit %s exceeded its wall-time limit of %g s: cancelled",
+                                jobs[i].unit.key, self.unit_timeout)
+                    results[i] = _timed_out(jobs[i], self.unit_timeout)
+                for i in pending:  # the units the cancellation interrupted: no attempt spent
                     if results[i] is None:
                         attempts[i] -= 1
-            missing = sum(r is None for r in results)
-            if missing or late:
-                if not late:
-                    log.warning("a worker died: %d unit(s) to assess again on a new pool",
-                                missing)
+                self._terminate()
+            elif any(r is None for r in results):
+                log.warning("a worker died: %d unit(s) to assess again on a new pool",
+                            sum(r is None for r in results))
                 self.close()
 
-    def _poll(self, began: dict[int, tuple[int, float]],
+    def _terminate(self) -> None:
+        """Kill this pool's processes now (a unit past its limit may never return) and let
+        the executor go without waiting for it; the next call starts a new pool."""
+        executor, self._executor = self._executor, None
+        if executor is not None:
+            # the executor's own processes (private: it has no public way to kill them)
+            for process in list(getattr(executor, "_processes", {}).values()):
+                process.kill()
+            executor.shutdown(wait=False, cancel_futures=True)
+        if self._started is not None:
+            self._started.close()
+            self._started = None
+
+    def _poll(self, began: Mapping[int, float],
               results: Sequence[UnitResult | None]) -> float | None:
         """How long to wait for a unit to come back before looking at the time limit."""
         if self.unit_timeout is None:
             return None
         self._drain(began)
         now = time.monotonic()
-        ends = [t + self.unit_timeout - now for i, (_, t) in began.items() if results[i] is None]
+        ends = [t + self.unit_timeout - now for i, t in began.items() if results[i] is None]
         return max(0.0, min([self.POLL, *ends]))
 
-    def _drain(self, began: dict[int, tuple[int, float]]) -> None:
+    def _drain(self, began: dict[int, float]) -> None:
+        """The units of this round that workers began since the last look."""
         while True:
             try:
-                i, pid, t = self._started.get_nowait()
+                (round_, i), t = self._started.get_nowait()
             except queue.Empty:
                 return
-            began[i] = (pid, t)
+            if round_ == self._round:
+                began[i] = t
 
-    def _late(self, began: dict[int, tuple[int, float]],
-              results: Sequence[UnitResult | None]) -> list[int]:
+    def _late(self, began: dict[int, float], results: Sequence[UnitResult | None]) -> list[int]:
         """The units still running past the time limit."""
         if self.unit_timeout is None:
             return []
         self._drain(began)
         now = time.monotonic()
-        return sorted(i for i, (_, t) in began.items()
+        return sorted(i for i, t in began.items()
                       if results[i] is None and now - t > self.unit_timeout)

@@ -1,0 +1,166 @@
+"""The Ray backend of ``molc evolve`` (issue 11, items 1 and 3): the same results as the process
+pool and as one worker, a Ray worker killed mid-generation changes nothing, a unit over its
+wall-time limit is a fault and the run goes on (on both backends), and without Ray a one-line
+usage error. On the planar arm, on a local Ray with 2 CPUs started once for the module."""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner, Result
+
+from molc.cli import cli
+from molc.evolve import assess as A
+from molc.evolve import loop
+from molc.evolve.store import RunStore, dump_for_identity
+
+ROOT = Path(__file__).parent.parent
+ARM = str(ROOT / "molecules" / "arm" / "sweep.mol")
+#: a small run on the arm: 8 actors (8 units), 3 games, 0.5 s trials
+RUN = ["--body", "arm", "--seconds", "0.5", "--games", "3", "--seed", "7"]
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A local Ray with 2 CPUs for the module's tests (the pools use it and leave it running)."""
+    ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install \"molc[ray]\"")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             logging_level=logging.WARNING)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _evolve(*args: str) -> Result:
+    return CliRunner().invoke(cli, ["evolve", *args], catch_exceptions=False)
+
+
+def _identity(directory: Path) -> str:
+    store = RunStore.open(directory, readonly=True)
+    try:
+        return dump_for_identity(store)
+    finally:
+        store.close()
+
+
+def _dumps(directory: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(directory)): p.read_bytes()
+            for p in sorted(directory.rglob("*.mol"))}
+
+
+def _start(directory: Path, **options) -> RunStore:
+    opts = loop.Options(body="arm", seconds=0.5, games=3, seed=7, sources=("sweep.mol",),
+                        **options)
+    return loop.start(directory, opts, [("sweep.mol", Path(ARM).read_bytes())])
+
+
+def test_without_ray_the_backend_is_a_one_line_usage_error(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails, as where it is absent
+    out = tmp_path / "run"
+    r = _evolve(ARM, "--out", str(out), "--backend", "ray", *RUN)
+    assert r.exit_code == 2
+    assert 'pip install "molc[ray]"' in r.output and "Traceback" not in r.output
+    assert len([line for line in r.output.splitlines() if line.startswith("Error")]) == 1
+    assert not out.exists()  # refused before the run was made
+    from molc.evolve.ray_pool import RayPool
+    with pytest.raises(A.BackendError, match=r'pip install "molc\[ray\]"'):
+        RayPool(2)
+    with pytest.raises(A.BackendError, match="needs Ray"):
+        A.make_pool("ray", 2)
+
+
+def test_backend_choices_are_checked(tmp_path: Path) -> None:
+    assert A.make_pool("process", 1) is None  # one worker, no limit: in this process
+    with A.make_pool("process", 1, unit_timeout=5) as pool:  # a limit needs a process
+        assert isinstance(pool, A.Pool) and pool.unit_timeout == 5.0
+    with pytest.raises(A.BackendError, match="unknown backend"):
+        A.make_pool("dask", 2)
+    with pytest.raises(A.BackendError, match="ray backend"):
+        A.make_pool("process", 2, address="auto")
+    for bad in (0, -1.0, float("nan"), float("inf"), True, "5"):
+        with pytest.raises(ValueError, match="unit_timeout"):
+            A.Pool(2, unit_timeout=bad)
+    r = _evolve(ARM, "--out", str(tmp_path / "run"), "--address", "auto", *RUN)
+    assert r.exit_code == 2 and "--address is for --backend ray" in r.output
+    r = _evolve(ARM, "--out", str(tmp_path / "run"), "--unit-timeout", "0", *RUN)
+    assert r.exit_code == 2 and not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_ray_gives_the_results_of_the_process_pool_and_of_one_worker(local_ray,
+                                                                    tmp_path: Path) -> None:
+    seen = {}
+    for name, extra in (("one", ["--workers", "1"]), ("process", ["--workers", "2"]),
+                        ("ray", ["--workers", "2", "--backend", "ray"])):
+        r = _evolve(ARM, "--out", str(tmp_path / name), "--generations", "3", *RUN, *extra)
+        assert r.exit_code == 0, r.output
+        seen[name] = (_identity(tmp_path / name), _dumps(tmp_path / name))
+    assert seen["one"] == seen["process"] == seen["ray"]
+    # the backend is an execution setting: a process run resumed on Ray continues it exactly
+    part = tmp_path / "part"
+    assert _evolve(ARM, "--out", str(part), "--generations", "2", *RUN, "--workers", "2")\
+        .exit_code == 0
+    r = _evolve("--resume", str(part), "--generations", "3", "--backend", "ray",
+                "--workers", "2", "--unit-timeout", "600")
+    assert r.exit_code == 0, r.output
+    assert (_identity(part), _dumps(part)) == seen["one"]
+
+
+@pytest.mark.slow
+def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, tmp_path: Path,
+                                                            caplog) -> None:
+    from molc.evolve.ray_pool import RayPool
+    _start(tmp_path / "calm").close()
+    loop.evolve(tmp_path / "calm", 2, workers=1)
+    store = _start(tmp_path / "hit")
+    run = loop.Evolution(store, workers=2, backend="ray")
+    killed: list[int] = []
+
+    def kill_one(n: int) -> None:  # once a unit of generation 1 came back, an actor dies
+        if run.next == 1 and not killed:
+            killed.append(run.pool.pids[0])
+            os.kill(killed[0], signal.SIGKILL)
+
+    try:
+        assert isinstance(run.pool, RayPool)
+        run.step()
+        before = set(run.pool.pids)
+        with caplog.at_level(logging.WARNING, logger="molc.evolve.ray_pool"):
+            run.step(kill_one)
+        after = set(run.pool.pids)
+    finally:
+        run.close()
+        store.close()
+    assert killed and killed[0] in before and killed[0] not in after
+    assert len(before) == 2 and before - set(killed) <= after  # only the dead one replaced
+    assert "a Ray worker died under unit" in caplog.text
+    assert _identity(tmp_path / "hit") == _identity(tmp_path / "calm")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["process", "ray"])
+def test_a_unit_over_its_time_limit_is_a_fault_and_the_run_goes_on(local_ray, tmp_path: Path,
+                                                                   backend: str) -> None:
+    # hour-long trials: no unit can end in 1 s, so every one is cancelled, on either backend
+    out = tmp_path / backend
+    r = _evolve(ARM, "--out", str(out), "--generations", "2", "--body", "arm", "--seconds",
+                "3600", "--actors", "2", "--games", "2", "--workers", "2", "--backend", backend,
+                "--unit-timeout", "1")
+    assert r.exit_code == 0, r.output
+    store = RunStore.open(out, readonly=True)
+    try:
+        assert store.last_generation() == 1
+        for g in (0, 1):  # every actor of the generation, one fault each, no trials
+            faults = store.faults(g)
+            assert sorted(f["molecule"] for f in faults) == sorted(store.members(g)[0])
+            assert not store.trials(g)
+            for f in faults:
+                assert f["message"].startswith("unit ")
+                assert f["message"].endswith(" exceeded its wall-time limit of 1 s")
+    finally:
+        store.close()
