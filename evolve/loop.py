@@ -80,6 +80,9 @@ class Options:
     max_atoms: int = 16
     max_sources: int = 4
     max_molecule_bytes: int = 8192
+    #: False: the innate games stay the game population (never removed, varied or moved to
+    #: LTM; still assessed and crediting actors): the control without game evolution
+    evolve_games: bool = True
     sources: tuple[str, ...] = ()      # the files the innate molecules came from (for the record)
     ltm: str | None = None             # the LTM file loaded at the start, if any
 
@@ -110,7 +113,7 @@ class Options:
                                 m_rate=self.m_rate, delete_rate=self.delete_rate,
                                 max_atoms=self.max_atoms, max_sources=self.max_sources,
                                 max_molecule_bytes=self.max_molecule_bytes,
-                                selection=self.selection)
+                                selection=self.selection, evolve_games=self.evolve_games)
 
 
 class UsageError(ValueError):
@@ -311,7 +314,8 @@ class Evolution:
         # 3. long-term memory
         reflex = {ids[m.name] for m in module.molecules if m.reflex}.__contains__
         best = {"actor": _best({ids[k]: v for k, v in sel_a.items()}, reflex),
-                "game": _best({ids[k]: v for k, v in sel_g.items()}, reflex)}
+                "game": _best({ids[k]: v for k, v in sel_g.items()}, reflex)
+                if o.evolve_games else None}  # fixed games never move to LTM
         transfers = self.fixation.update(best)
         moved = {names[t] for t in transfers}
         module = n.replace(module, molecules=tuple(to_ltm(m) if m.name in moved else m

@@ -36,6 +36,9 @@ the working memory):
    short until the next generation.
 
 ``selection="random"`` is the control: removal and parents uniform at random (fitness unused).
+``evolve_games=False`` is the control without game evolution (issue 12, experiment 3): the game
+population is left as it is (no removal, no offspring, no filling at generation 0), so the
+innate games stay the only games; they are still assessed and still credit the actors.
 
 **Bloat control** (issue 10, item 5): the bounds are checked on every offspring molecule:
 at most ``max_atoms`` atoms, at most ``max_sources`` competing sources on any of its inputs,
@@ -99,6 +102,7 @@ class VaryParams:
     max_sources: int = 4
     max_molecule_bytes: int = 8192   # bloat bounds
     selection: str = "tournament"    # or "random": the control (uniform survivors/parents)
+    evolve_games: bool = True        # False: the game population is never varied (a control)
 
     def __post_init__(self) -> None:
         if self.actors < 0 or self.games < 0:
@@ -118,6 +122,10 @@ class VaryParams:
 
     def size(self, kind: str) -> int:
         return self.actors if kind == "actor" else self.games
+
+    def kinds(self) -> tuple[str, ...]:
+        """The populations that are varied."""
+        return KINDS if self.evolve_games else ("actor",)
 
 
 @dataclass(frozen=True)
@@ -349,11 +357,11 @@ def vary(module: n.Module, actor_fitness: Mapping[str, float], game_fitness: Map
     counts = _counts()
     fitness = {"actor": actor_fitness, "game": game_fitness}
     removed: list[str] = []
-    for kind in KINDS:
+    for kind in params.kinds():
         module, gone = _remove(module, kind, fitness[kind], rng, env, params, counts)
         removed += gone
     born: list[Offspring] = []
-    for kind in KINDS:
+    for kind in params.kinds():
         module, made = _breed(module, kind, None, fitness[kind], rng, env, params, counts)
         born += made
     return Varied(module, tuple(born), tuple(removed), counts)
@@ -365,7 +373,7 @@ def fill(module: n.Module, rng: np.random.Generator, env: Env, params: VaryParam
     removed; a population at or above its size is left as it is."""
     counts = _counts()
     born: list[Offspring] = []
-    for kind in KINDS:
+    for kind in params.kinds():
         innate = [m.name for m in population(module, kind)]
         module, made = _breed(module, kind, innate, {}, rng, env, params, counts)
         born += made

@@ -766,13 +766,17 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
               "similarity to LTM times its population's fitness spread.")
 @click.option("--ltm", "ltm_file", type=click.Path(dir_okay=False), default=None,
               help="A long-term memory exported by an earlier run (its ltm.mol): loaded frozen.")
+@click.option("--fixed-games", "fixed_games", is_flag=True,
+              help="No game evolution: the innate games stay the game population (still "
+              "assessed and crediting actors; a control).")
 @click.option("--json", "as_json", is_flag=True,
               help="Print one JSON object with a summary per generation.")
 def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generations: int,
            seed: int, body_name: str, mode: str, seconds: float, actors: int, games: int,
            workers: int | None, game_fitness: str, selection: str, min_trials: int,
            max_trials: int, budget: int | None, ltm_file: str | None, as_json: bool,
-           fixation: int = 5, similarity_weight: float = 0.5) -> None:
+           fixation: int = 5, similarity_weight: float = 0.5,
+           fixed_games: bool = False) -> None:
     """Evolve populations of actor and game molecules (the paper's Darwinian loop).
 
     FILES hold the innate molecules (actors tagged `reflex` are never erased); without FILES,
@@ -822,6 +826,7 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
                                    selection=selection, min_trials=min_trials,
                                    max_trials=max(max_trials, min_trials), budget=budget,
                                    fixation=fixation, similarity_weight=similarity_weight,
+                                   evolve_games=not fixed_games,
                                    sources=tuple(f for f, _ in sources), ltm=ltm_file)
             directory = Path(out_dir)
             loop.start(directory, options, sources, ltm).close()

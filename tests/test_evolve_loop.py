@@ -213,3 +213,41 @@ actor boom {
         assert faults and all(f["molecule"] for f in faults)
     finally:
         store.close()
+
+
+def test_fixed_games_leave_the_innate_games_alone(tmp_path: Path) -> None:
+    """--fixed-games (issue 12's control without game evolution): the game population is the
+    innate games in every generation (no filling, removal, offspring or move to LTM), they
+    still credit the actors, the actors still evolve, and the option is stored with the run."""
+    out = tmp_path / "fixed"
+    r = _evolve(ARM, "--out", str(out), "--generations", "4", "--seed", "3", "--fixation", "1",
+                "--fixed-games", *SMALL)
+    assert r.exit_code == 0, r.output
+    store = RunStore.open(out)
+    try:
+        assert store.options["evolve_games"] is False
+        innate = [i for i in store.members(0)[1]]
+        assert sorted(store.molecule(i)["name"] for i in innate) == ["elbow_motion",
+                                                                     "hand_motion"]
+        born = set()
+        for g in range(4):
+            actors, games, ltm = store.members(g)
+            assert games == innate
+            assert not [i for i in ltm if store.molecule(i)["kind"] == "game"]
+            credited = {c[1] for c in store.cells(g)}
+            assert set(innate) <= credited
+            born |= {i for i in actors if store.molecule(i)["born"] == g and g > 0}
+        assert born  # the actors still vary
+        assert all(store.molecule(i)["kind"] == "actor" for _, i in store.transfers())
+    finally:
+        store.close()
+    # the same run with games evolving fills and varies the game population
+    on = tmp_path / "on"
+    assert _evolve(ARM, "--out", str(on), "--generations", "2", "--seed", "3",
+                   *SMALL).exit_code == 0
+    store = RunStore.open(on)
+    try:
+        assert store.options["evolve_games"] is True
+        assert len(store.members(0)[1]) == 3
+    finally:
+        store.close()
