@@ -1,0 +1,248 @@
+"""What experiments 3-5 of issue 12 share: the command line, running a grid through the sweep,
+bootstrap intervals over seeds, counting distinct molecules by the similarity measure, and
+reading molecules out of a run store.
+
+Imported by ``experiments/game_selection.py``, ``ltm_accumulates.py`` and
+``adjacent_possible.py`` (run as scripts: their directory is on ``sys.path``)."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from molc.dsl import nodes as n
+from molc.dsl.parser import parse
+from molc.evolve.similarity import Canonical, canonical, similarity_of
+from molc.evolve.store import RunStore
+
+ROOT = Path(__file__).resolve().parent.parent
+ARM = ROOT / "molecules" / "arm" / "sweep.mol"
+MOLECULES = ROOT / "molecules"
+
+#: two molecules are the same behaviour when their similarity is at least this (1 - a tree edit
+#: distance over the canonical trees, normalised by the larger tree): a one-step mutant of a
+#: small molecule (one parameter or one source changed) is typically above it, a molecule with
+#: an atom more or a different sensor below (see the docs of the experiments)
+THRESHOLD = 0.9
+#: the thresholds every count is also reported at (1.0: distinct canonical trees)
+THRESHOLDS = (0.8, 0.9, 1.0)
+#: bootstrap resamples per interval
+RESAMPLES = 9999
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0-4`` or ``1,3,5`` (or a mix: ``0-2,7``) as a list of seeds."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            if "-" in part:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                out.extend(range(lo, hi + 1))
+            elif part.strip():
+                out.append(int(part))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must look like 0-4 or 1,3,5, not {text!r}")
+    if not out or min(out) < 0:
+        raise argparse.ArgumentTypeError(f"seeds must be whole numbers >= 0, not {text!r}")
+    return sorted(set(out))
+
+
+def arguments(name: str, doc: str, seeds: str, quick_seeds: str,
+              argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line every experiment takes: ``--quick``, ``--out``, ``--workers``,
+    ``--seeds`` (default ``seeds``, or ``quick_seeds`` with ``--quick``)."""
+    p = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc)
+    p.add_argument("--quick", action="store_true",
+                   help="The same pipeline on a tiny grid (seconds, for the tests).")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"Output directory (default experiments/out/{name}/).")
+    p.add_argument("--workers", type=int, default=1, help="Runs in parallel (one per worker).")
+    p.add_argument("--seeds", type=parse_seeds, default=None,
+                   help=f"Seeds, e.g. 0-4 (default {seeds}; with --quick {quick_seeds}).")
+    args = p.parse_args(argv)
+    if args.workers < 1:
+        p.error("--workers must be >= 1")
+    if args.seeds is None:
+        args.seeds = parse_seeds(quick_seeds if args.quick else seeds)
+    if args.out is None:
+        args.out = ROOT / "experiments" / "out" / name
+    return args
+
+
+def run_grid(root: Path, specs: Sequence[Any], generations: int, workers: int) -> list[Any]:
+    """Every spec run (or resumed) to ``generations`` under ``root`` by the sweep; a line on
+    stderr per finished run."""
+    from molc.evolve import sweep
+
+    def progress(name: str, generation: int) -> None:
+        if generation + 1 >= generations:
+            print(f"  {name}: {generation + 1} generations", file=sys.stderr, flush=True)
+    root.mkdir(parents=True, exist_ok=True)
+    return sweep.sweep(root, specs, generations, workers=workers, progress=progress)
+
+
+def source(path: Path) -> tuple[str, str]:
+    """(file name, text) of an innate molecule file, as a RunSpec takes it."""
+    return (path.name, path.read_text())
+
+
+# ---------------------------------------------------------------- statistics
+
+@dataclass(frozen=True)
+class Estimate:
+    """A median over seeds with its bootstrap 95 % interval."""
+
+    median: float
+    lo: float
+    hi: float
+    n: int
+
+    def json(self) -> dict[str, float | int]:
+        return {"median": self.median, "lo": self.lo, "hi": self.hi, "n": self.n}
+
+    def __str__(self) -> str:
+        return f"{self.median:.3g} [{self.lo:.3g}, {self.hi:.3g}]"
+
+
+def median_ci(values: Iterable[float], seed: int = 0) -> Estimate:
+    """The median of the finite ``values`` and its percentile-bootstrap 95 % interval
+    (``scipy.stats.bootstrap``, seeded; resampling seeds). All values equal: a point; one
+    value: the value with an interval of itself; none: NaN."""
+    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if x.size == 0:
+        return Estimate(math.nan, math.nan, math.nan, 0)
+    med = float(np.median(x))
+    if x.size == 1 or np.all(x == x[0]):
+        return Estimate(med, med, med, int(x.size))
+    from scipy.stats import bootstrap
+    res = bootstrap((x,), np.median, n_resamples=RESAMPLES, method="percentile",
+                    confidence_level=0.95, random_state=np.random.default_rng(seed))
+    return Estimate(med, float(res.confidence_interval.low),
+                    float(res.confidence_interval.high), int(x.size))
+
+
+def band(curves: Sequence[Sequence[float]], seed: int = 0) -> dict[str, list[float]]:
+    """Per generation, the median over seeds and its bootstrap interval (curves of one length)."""
+    est = [median_ci(col, seed) for col in zip(*curves)]
+    return {"median": [e.median for e in est], "lo": [e.lo for e in est],
+            "hi": [e.hi for e in est]}
+
+
+def finite(x: float) -> float | None:
+    """A number for JSON: NaN and infinities as null."""
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def clean(value: Any) -> Any:
+    """``value`` with every non-finite float (anywhere in dicts, lists, tuples) as None, NumPy
+    numbers as Python ones: what JSON can hold."""
+    if isinstance(value, Mapping):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return finite(float(value))
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def write_json(path: Path, data: Mapping[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (no display)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+# ---------------------------------------------------------------- molecules of a run
+
+def molecule(store: RunStore, id: str, cache: dict[str, n.Molecule] | None = None) -> n.Molecule:
+    """The molecule ``id`` of ``store`` as parsed from its stored canonical text."""
+    if cache is not None and id in cache:
+        return cache[id]
+    rec = store.molecule(id)
+    mod = parse(rec["text"], f"<{id}>")
+    mol = next(m for m in mod.molecules if m.name == rec["name"])
+    if cache is not None:
+        cache[id] = mol
+    return mol
+
+
+class Distinct:
+    """Molecules counted as they arrive (in LTM order): one is new when its similarity to every
+    molecule of its kind that arrived before it is below ``threshold``. The count never falls,
+    and it does not depend on anything but the arrival order."""
+
+    def __init__(self, body: Any, threshold: float = THRESHOLD) -> None:
+        self.body = body
+        self.threshold = threshold
+        self.seen: dict[str, list[Canonical]] = {}
+        self.count: dict[str, int] = {}
+        self.cache: dict = {}
+
+    def add(self, mol: n.Molecule) -> bool:
+        """Count ``mol``; True when it is new."""
+        c = canonical(mol, self.body)
+        same = self.seen.setdefault(mol.kind, [])
+        new = all(similarity_of(c, o, self.cache) < self.threshold for o in same)
+        same.append(c)
+        if new:
+            self.count[mol.kind] = self.count.get(mol.kind, 0) + 1
+        return new
+
+    def total(self, kind: str | None = None) -> int:
+        return sum(self.count.values()) if kind is None else self.count.get(kind, 0)
+
+
+def ltm_curves(store: RunStore, body: Any, thresholds: Sequence[float] = THRESHOLDS,
+               cache: dict[str, n.Molecule] | None = None
+               ) -> dict[float, dict[str, list[int]]]:
+    """Threshold -> kind (``actor``, ``game``, ``all``) -> per generation, the distinct LTM
+    molecules after it (molecules loaded at creation count from generation 0)."""
+    last = store.last_generation()
+    G = 0 if last is None else last + 1
+    moved: dict[int, list[str]] = {}
+    for g, i in store.transfers():
+        moved.setdefault(max(g, -1), []).append(i)
+    out = {}
+    for t in thresholds:
+        d = Distinct(body, t)
+        for i in moved.get(-1, []):
+            d.add(molecule(store, i, cache))
+        curves: dict[str, list[int]] = {"actor": [], "game": [], "all": []}
+        for g in range(G):
+            for i in moved.get(g, []):
+                d.add(molecule(store, i, cache))
+            for k in ("actor", "game"):
+                curves[k].append(d.total(k))
+            curves["all"].append(d.total())
+        out[t] = curves
+    return out
+
+
+def body_spec(name: str) -> Any:
+    from molc.interpreter.bodies import get_body_spec
+    return get_body_spec(name)
+
+
+def cpu_seconds() -> float:
+    """This process's CPU time and that of its waited-for children (the sweep's workers)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
