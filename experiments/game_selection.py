@@ -234,7 +234,7 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
             ys = [y for y in ys if y is not None]
             ax.scatter(np.full(len(ys), i) + np.linspace(-0.15, 0.15, len(ys)), ys, s=12,
                        color="0.6", zorder=2)
-            if e["median"] is not None and math.isfinite(e["median"]):
+            if e["median"] is not None:
                 ax.errorbar(i, e["median"], yerr=[[e["median"] - e["lo"]], [e["hi"] - e["median"]]],
                             fmt="o", color="C3" if c in ("fixed", "random") else "C0",
                             capsize=4, zorder=3)
@@ -247,8 +247,8 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
     for i, c in enumerate(conds):
         b = res[c]["curve_best"][game]
         gens = np.arange(len(b["median"]))
-        ax.plot(gens, b["median"], label=c, color=f"C{i}")
-        ax.fill_between(gens, b["lo"], b["hi"], color=f"C{i}", alpha=0.12)
+        ax.plot(gens, L.array(b["median"]), label=c, color=f"C{i}")
+        ax.fill_between(gens, L.array(b["lo"]), L.array(b["hi"]), color=f"C{i}", alpha=0.12)
     ax.set_xlabel("generation")
     ax.set_ylabel(f"best F on {game} in the run (median, 95 % CI)")
     ax.legend(fontsize=7)
@@ -273,7 +273,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "threshold": L.THRESHOLD, "yardstick": {"trials": YARDSTICK_TRIALS,
                                                     "seed": YARDSTICK_SEED},
             "results": results, "cpu_seconds": L.cpu_seconds() - cpu0}
-    L.write_json(args.out / f"{NAME}.json", L.clean(data))
+    data = L.clean(data)
+    L.write_json(args.out / f"{NAME}.json", data)
     plot(data, args.out / f"{NAME}.png")
     print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)
     return 0

@@ -156,6 +156,11 @@ def clean(value: Any) -> Any:
     return value
 
 
+def array(values: Sequence[float | None]) -> np.ndarray:
+    """A float array of JSON numbers (null as NaN), for plotting."""
+    return np.array([math.nan if v is None else v for v in values], dtype=float)
+
+
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
