@@ -79,15 +79,19 @@ def arguments(name: str, doc: str, seeds: str, quick_seeds: str,
 
 
 def run_grid(root: Path, specs: Sequence[Any], generations: int, workers: int) -> list[Any]:
-    """Every spec run (or resumed) to ``generations`` under ``root`` by the sweep; a line on
-    stderr per finished run."""
+    """Every spec run (or resumed) to ``generations`` under ``root`` by the sweep (a rerun
+    skips finished runs); a line on stderr per finished run. SystemExit(1) if a run failed."""
     from molc.evolve import sweep
 
-    def progress(name: str, generation: int) -> None:
-        if generation + 1 >= generations:
-            print(f"  {name}: {generation + 1} generations", file=sys.stderr, flush=True)
+    def progress(name: str, k: int) -> None:
+        if k >= generations:
+            print(f"  {name}: {k} generations", file=sys.stderr, flush=True)
     root.mkdir(parents=True, exist_ok=True)
-    return sweep.sweep(root, specs, generations, workers=workers, progress=progress)
+    done = sweep.sweep(root, specs, generations, workers=workers, progress=progress)
+    failed = [f"{r.name}: {r.error}" for r in done if r.status == "failed"]
+    if failed:
+        raise SystemExit("runs failed: " + "; ".join(failed))
+    return done
 
 
 def source(path: Path) -> tuple[str, str]:
