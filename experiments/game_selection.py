@@ -15,8 +15,8 @@ change), which is invariant to the game's units; a run's progress is its mean ov
 games. The best actor's F on each innate game at G relative to generation 0 is reported too.
 
 **Distinct behaviours**: the LTM's actor molecules counted in the order they entered, one new
-when its similarity (``molc.evolve.similarity``) to every earlier one is below 0.9 (0.8 and 1.0
-reported too).
+when its similarity (``molc.evolve.similarity``) to every earlier one is below 0.5 (0.7, 0.9
+and 1.0 reported too; the JSON records how similar one-step mutants are to their parent).
 
 Medians over seeds with bootstrap 95 % intervals, and the paired (same seed, same generation-0
 population) differences from the fixed-games and the random-rule runs.
@@ -270,8 +270,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     data = {"experiment": NAME, "quick": args.quick, "generations": generations,
             "seeds": args.seeds, "conditions": {c: f for c, f in CONDITIONS.items()},
             "options": {**base_options(args.quick), "sources": [L.ARM.name]},
-            "threshold": L.THRESHOLD, "yardstick": {"trials": YARDSTICK_TRIALS,
-                                                    "seed": YARDSTICK_SEED},
+            "threshold": L.THRESHOLD,
+            "one_step_similarity": L.one_step_similarity(L.ARM, "sweep", "arm"),
+            "yardstick": {"trials": YARDSTICK_TRIALS, "seed": YARDSTICK_SEED},
             "results": results, "cpu_seconds": L.cpu_seconds() - cpu0}
     data = L.clean(data)
     L.write_json(args.out / f"{NAME}.json", data)

@@ -8,8 +8,8 @@ population in proportion to their similarity to molecules already in long-term m
 new games and solutions".
 
 **Distinct** LTM molecules: counted in the order they entered LTM, one new when its similarity
-(``molc.evolve.similarity``) to every earlier LTM molecule of its kind is below 0.9 (0.8 and
-1.0 reported too). **Growth without plateau**: the rate of new distinct molecules per 10
+(``molc.evolve.similarity``) to every earlier LTM molecule of its kind is below 0.5 (0.7, 0.9
+and 1.0 reported too; the JSON records how similar one-step mutants are to their parent). **Growth without plateau**: the rate of new distinct molecules per 10
 generations in the last third of the run, with its interval (a plateau is a rate whose interval
 reaches 0). **Population diversity**: the mean pairwise distance (1 - similarity) between the
 actor molecules of a generation's population (and the same for the games), averaged over the
@@ -177,7 +177,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     data = L.clean({"experiment": NAME, "quick": args.quick, "generations": generations,
                     "seeds": args.seeds, "weights": list(WEIGHTS),
                     "options": {**base_options(args.quick), "sources": [L.ARM.name]},
-                    "threshold": L.THRESHOLD, "results": results,
+                    "threshold": L.THRESHOLD,
+                    "one_step_similarity": L.one_step_similarity(L.ARM, "sweep", "arm"),
+                    "results": results,
                     "cpu_seconds": L.cpu_seconds() - cpu0})
     L.write_json(args.out / f"{NAME}.json", data)
     plot(data, args.out / f"{NAME}.png")

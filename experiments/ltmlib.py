@@ -13,7 +13,7 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -27,12 +27,14 @@ ARM = ROOT / "molecules" / "arm" / "sweep.mol"
 MOLECULES = ROOT / "molecules"
 
 #: two molecules are the same behaviour when their similarity is at least this (1 - a tree edit
-#: distance over the canonical trees, normalised by the larger tree): a one-step mutant of a
-#: small molecule (one parameter or one source changed) is typically above it, a molecule with
-#: an atom more or a different sensor below (see the docs of the experiments)
-THRESHOLD = 0.9
+#: distance over the canonical trees, normalised by the larger tree). The innate molecules are
+#: small, so one variation moves a copy far: one-step mutants of the arm's sweep actor are at
+#: 0.47-1.0 of their parent (median 0.58), of the Fig. 4 actor at 0.6-1.0 (median 0.63)
+#: (:func:`one_step_similarity`, written into each experiment's JSON). At 0.5 a molecule is new
+#: when it is further from every earlier one than about one variation step.
+THRESHOLD = 0.5
 #: the thresholds every count is also reported at (1.0: distinct canonical trees)
-THRESHOLDS = (0.8, 0.9, 1.0)
+THRESHOLDS = (0.5, 0.7, 0.9, 1.0)
 #: bootstrap resamples per interval
 RESAMPLES = 9999
 
@@ -244,6 +246,34 @@ def ltm_curves(store: RunStore, body: Any, thresholds: Sequence[float] = THRESHO
             curves["all"].append(d.total())
         out[t] = curves
     return out
+
+
+def one_step_similarity(path: Path, name: str, body: str, n_mutants: int = 60,
+                        seed: int = 0) -> dict[str, Any]:
+    """How similar a one-step mutant of molecule ``name`` of ``path`` is to it: quantiles of
+    the similarity over ``n_mutants`` mutants in place (any operator but duplication, which
+    leaves the molecule itself unchanged), the basis of :data:`THRESHOLD`."""
+    from molc.dsl.mutate import Env, NotApplicable, mutate
+    from molc.evolve.similarity import similarity
+    from molc.stdlib_atoms import standard_registry
+    spec = body_spec(body)
+    env = Env(standard_registry(), spec)
+    module = parse(path.read_text(), path.name)
+    parent = module.molecule(name)
+    rng = np.random.default_rng(seed)
+    sims = []
+    while len(sims) < n_mutants:
+        try:
+            m = mutate(module, rng, None, env, molecule=name)
+        except NotApplicable:
+            continue
+        if m.op != "duplicate":
+            sims.append(similarity(parent, m.module.molecule(name), spec))
+    q = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)
+    return {"molecule": name, "mutants": n_mutants,
+            "quantiles": dict(zip(map(str, q), np.quantile(sims, q).tolist())),
+            "share_at_or_above": {str(t): float(np.mean(np.asarray(sims) >= t))
+                                  for t in THRESHOLDS}}
 
 
 def body_spec(name: str) -> Any:
