@@ -780,14 +780,18 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
               "similarity to LTM times its population's fitness spread.")
 @click.option("--ltm", "ltm_file", type=click.Path(dir_okay=False), default=None,
               help="A long-term memory exported by an earlier run (its ltm.mol): loaded frozen.")
+@click.option("--evolve-games/--fixed-games", "evolve_games", default=True,
+              help="--fixed-games: no game evolution, the innate games stay the game "
+              "population (still assessed and crediting actors; a control).")
 @click.option("--json", "as_json", is_flag=True,
               help="Print one JSON object with a summary per generation.")
 def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generations: int,
            seed: int, body_name: str, mode: str, seconds: float, actors: int, games: int,
            workers: int | None, game_fitness: str, selection: str, min_trials: int,
            max_trials: int, budget: int | None, ltm_file: str | None, as_json: bool,
-           fixation: int = 5, similarity_weight: float = 0.5, backend: str = "process",
-           address: str | None = None, unit_timeout: float | None = None) -> None:
+           fixation: int = 5, similarity_weight: float = 0.5, evolve_games: bool = True,
+           backend: str = "process", address: str | None = None,
+           unit_timeout: float | None = None) -> None:
     """Evolve populations of actor and game molecules (the paper's Darwinian loop).
 
     FILES hold the innate molecules (actors tagged `reflex` are never erased); without FILES,
