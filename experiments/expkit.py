@@ -1,0 +1,198 @@
+"""What the game-fitness experiments share (``fisher.py``, ``scale_invariance.py``): the command
+line, the grid of arm runs through :func:`molc.evolve.sweep.sweep`, reading a run's
+per-generation tables from its store, and seeded percentile-bootstrap intervals.
+
+Imported by the scripts from their own directory (``python experiments/NAME.py`` puts it on
+``sys.path``); nothing here runs at import."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from scipy import stats
+
+from molc.evolve import rules
+from molc.evolve.loop import Options
+from molc.evolve.rules import Cell
+from molc.evolve.store import RunStore
+
+#: every game-fitness rule ``molc evolve`` offers, the null ``random`` last
+RULES = rules.RULES
+#: percentile-bootstrap resamples of a full run (the 2.5 % and 97.5 % quantiles of 2000
+#: resamples move by well under the intervals' widths)
+RESAMPLES = 2000
+QUICK_RESAMPLES = 200
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-9"``, ``"3"`` or ``"0,2,5-7"`` -> the seeds, in order, without repeats."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        lo, sep, hi = part.partition("-")
+        try:
+            values = range(int(lo), int(hi) + 1) if sep else [int(lo)]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"seeds: {text!r} is not like 0-9 or 0,3,5")
+        if sep and int(hi) < int(lo):
+            raise argparse.ArgumentTypeError(f"seeds: empty range {part!r}")
+        out.extend(s for s in values if s not in out)
+    if not out or any(s < 0 for s in out):
+        raise argparse.ArgumentTypeError(f"seeds: {text!r} gives no non-negative seed")
+    return out
+
+
+def arguments(name: str, doc: str, argv: Sequence[str] | None) -> argparse.Namespace:
+    """The experiments' common command line (argparse: a usage error exits 2 with one line)."""
+    p = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true",
+                   help="the same pipeline on a tiny grid (a test of the pipeline, not a result)")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output directory (default: experiments/out/{name}/)")
+    p.add_argument("--workers", type=int, default=1, help="runs in parallel (default 1)")
+    p.add_argument("--seeds", type=parse_seeds, default=None, help="e.g. 0-9 or 0,3,5")
+    p.add_argument("--generations", type=int, default=None, help="generations per run")
+    args = p.parse_args(argv)
+    if args.workers < 1:
+        p.error("--workers must be at least 1")
+    if args.generations is not None and args.generations < 2:
+        p.error("--generations must be at least 2")
+    if args.out is None:
+        args.out = Path(__file__).resolve().parent / "out" / name
+    return args
+
+
+def arm_base(seconds: float = 0.5) -> Options:
+    """The runs' options: the planar arm, half-second trials, everything else the default."""
+    return Options(body="arm", seconds=seconds)
+
+
+def run_grid(root: Path, specs: Sequence[Any], generations: int, workers: int) -> list[Any]:
+    """Every spec run (or resumed) to ``generations`` under ``root`` by the sweep (a run that
+    finished is skipped), each run's end on stderr; exits with the errors of runs that failed.
+    Returns the sweep's summaries."""
+    from molc.evolve import sweep
+    done: set[str] = set()
+
+    def progress(name: str, generation: int) -> None:
+        if generation >= generations and name not in done:
+            done.add(name)
+            print(f"  {len(done)}/{len(specs)} {name}: {generation} generations",
+                  file=sys.stderr, flush=True)
+    out = sweep.sweep(root, specs, generations, workers=workers, progress=progress)
+    failed = [f"{s.name}: {s.error}" for s in out if s.status != "finished"]
+    if failed:
+        raise SystemExit("runs that did not finish:\n  " + "\n  ".join(failed))
+    return out
+
+
+def table(cells: Sequence[tuple]) -> dict[str, dict[str, Cell]]:
+    """Actor -> game -> :class:`Cell` from a store's ``cells(generation)`` rows."""
+    out: dict[str, dict[str, Cell]] = {}
+    for actor, game, mean, sem, n, stable in cells:
+        out.setdefault(actor, {})[game] = Cell(mean, sem, n, stable)
+    return out
+
+
+@dataclass(frozen=True)
+class GenerationData:
+    """What one generation of a run assessed, from its store."""
+
+    actors: tuple[str, ...]
+    games: tuple[str, ...]
+    F: dict[str, dict[str, Cell]]             # actor -> game -> cell
+    parents: dict[str, str]                   # actor born this generation -> its parent
+    previous: dict[str, dict[str, float]]     # parent -> game -> its last F before
+    stored: dict[str, float]                  # game -> f_g as the run recorded it
+
+
+def generations(store: RunStore) -> list[GenerationData]:
+    """Every recorded generation of ``store``, as the loop saw it when it computed f_g (the
+    parents and previous F the offspring rules compare with)."""
+    last = store.last_generation()
+    out = []
+    for t in range(0 if last is None else last + 1):
+        actors, games, _ = store.members(t)
+        parents = {}
+        if t > 0:
+            for a in actors:
+                rec = store.molecule(a)
+                if rec["born"] == t and rec["parents"]:
+                    parents[a] = rec["parents"][0]
+        out.append(GenerationData(
+            tuple(actors), tuple(games), table(store.cells(t)), parents,
+            store.previous_cells(sorted(set(parents.values())), before=t),
+            {g: f for g, (f, _) in store.fitness(t)["games"].items()}))
+    return out
+
+
+def game_fitness(rule: str, data: GenerationData,
+                 rng: np.random.Generator | None = None) -> dict[str, float]:
+    """f_g of every game of ``data`` under ``rule`` (:func:`molc.evolve.rules.game_fitness`
+    on the stored cells; NaN for a game without a value)."""
+    scores = {a: {g: [] for g in data.games} for a in data.actors}
+    f = rules.game_fitness(rule, data.F, scores, data.parents, data.previous, rng)
+    return {g: f.get(g, math.nan) for g in data.games}
+
+
+def interval(values: Sequence[float], statistic: Callable[..., Any] = np.median,
+             seed: int = 0, resamples: int = RESAMPLES) -> dict[str, float]:
+    """``statistic`` of ``values`` (NaN left out) with a seeded percentile-bootstrap 95 % CI:
+    ``{"value", "lo", "hi", "n"}``; the interval is the value itself when all values are equal
+    and NaN with fewer than 2 values."""
+    x = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    value = float(statistic(x)) if x.size else math.nan
+    if x.size < 2 or np.all(x == x[0]):
+        lo = hi = value if x.size >= 2 else math.nan
+    else:
+        res = stats.bootstrap((x,), statistic, n_resamples=resamples, method="percentile",
+                              random_state=np.random.default_rng(seed))
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return {"value": value, "lo": lo, "hi": hi, "n": int(x.size)}
+
+
+def cluster_interval(n_clusters: int, statistic: Callable[[np.ndarray], float],
+                     seed: int = 0, resamples: int = RESAMPLES) -> dict[str, float]:
+    """``statistic(clusters)`` (an index array into ``n_clusters`` clusters: the runs) with a
+    seeded percentile-bootstrap 95 % CI that resamples whole clusters (observations within one
+    run are not independent); NaN resamples (a statistic undefined on that draw) are left out
+    and counted as ``undefined``."""
+    idx = np.arange(n_clusters)
+    value = float(statistic(idx))
+    rng = np.random.default_rng(seed)
+    draws = np.array([statistic(rng.integers(0, n_clusters, n_clusters))
+                      for _ in range(resamples if n_clusters >= 2 else 0)], dtype=float)
+    ok = draws[np.isfinite(draws)]
+    lo, hi = (float(np.quantile(ok, 0.025)), float(np.quantile(ok, 0.975))) if ok.size \
+        else (math.nan, math.nan)
+    return {"value": value, "lo": lo, "hi": hi, "clusters": n_clusters,
+            "undefined": int(draws.size - ok.size)}
+
+
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, np.generic):
+        return _json_safe(value.item())
+    return value
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Strict JSON (NaN and inf as null), keys in the order given, indented."""
+    path.write_text(json.dumps(_json_safe(data), indent=1, allow_nan=False) + "\n")
+
+
+def arm_sources(name: str) -> tuple[tuple[str, str], ...]:
+    """``((file name, text),)`` of a packaged molecule file (``arm/sweep.mol``)."""
+    from importlib import resources
+    return ((Path(name).name, resources.files("molc.molecules").joinpath(name).read_text()),)

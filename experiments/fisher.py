@@ -1,0 +1,252 @@
+"""Fisher's prediction (issue 12, experiment 1): does a game's fitness at generation t predict
+the actors' progress on that game over the next k generations?
+
+The paper chooses which games survive by "how much variance there is on that game in the actor
+population" (Fisher's fundamental theorem: the rate of increase in fitness is the variance in
+fitness). Runs on the planar arm (``molecules/arm/sweep.mol``, 0.5 s trials), seeds x every
+game-fitness rule; for every game alive at t and at t + k (k = 1, 3, 5), its f_g at t under
+*every* rule (recomputed from the stored cells with :mod:`molc.evolve.rules`, so that each rule
+is a predictor on the same observations, whichever rule the run selected with) against its
+progress::
+
+    progress = (mean_a F(a, g)[t+k] - mean_a F(a, g)[t]) / sd(all F(a, g) at t and t+k)
+
+(means over the actors the game credits at each generation; sd with ddof 0 over the pooled
+actor means; 0 when nothing varies: a game on which every actor scores the same at both times
+saw no progress). Dividing by the game's own spread makes progress comparable across games of
+unrelated units and unchanged by a positive affine change of a game's score; pooling both
+generations keeps it defined (bounded by 2 in absolute value for equal actor counts) where a
+game had no spread at t. A rank version (Cliff's delta of the t + k means against the t means)
+is reported too.
+
+Statistics: Spearman's rho of predictor and progress, pooled over all observations, and the
+within-generation rho (ranks centred within each run and generation: does the rule order the
+games that compete in one tournament?), each with a percentile-bootstrap 95 % CI resampling
+whole runs. ``random`` (an independent uniform draw per game) is the null: its CI must cover
+0. Writes ``OUT/fisher.json`` and ``OUT/fisher.png``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.stats import rankdata, spearmanr
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import expkit  # noqa: E402
+
+from molc.evolve.store import RunStore  # noqa: E402
+from molc.interpreter import seeds as _seeds  # noqa: E402
+
+NAME = "fisher"
+KS = (1, 3, 5)
+FULL = {"seeds": list(range(10)), "generations": 30}
+QUICK = {"seeds": [0], "generations": 8}
+#: the predictors: every rule recomputed on the stored cells (``random``: an independent draw)
+PREDICTORS = expkit.RULES
+#: the seed of the analysis' own random numbers (the null predictor, the bootstrap)
+ANALYSIS_SEED = 12
+
+
+def progress(before: Sequence[float], after: Sequence[float]) -> tuple[float, float]:
+    """(standardised change of the mean, Cliff's delta) from the actors' F at t to t + k."""
+    b, a = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
+    sd = float(np.concatenate([b, a]).std())
+    change = float(a.mean() - b.mean())
+    standardised = 0.0 if sd == 0.0 else change / sd
+    delta = float(np.sign(a[:, None] - b[None, :]).mean())
+    return standardised, delta
+
+
+def _means(data: expkit.GenerationData) -> dict[str, list[float]]:
+    out: dict[str, list[float]] = {}
+    for actor in sorted(data.F):
+        for game, c in data.F[actor].items():
+            if math.isfinite(c.mean):
+                out.setdefault(game, []).append(c.mean)
+    return out
+
+
+def observations(store: RunStore, run: int) -> tuple[list[dict], dict[str, Any]]:
+    """One dict per (t, k, game alive at t and t + k): the predictors at t and the progress;
+    and the check that the run's own rule recomputed gives what the run stored."""
+    gens = expkit.generations(store)
+    rule, seed = store.options["game_fitness"], store.seed
+    preds, worst, compared = [], 0.0, 0
+    for t, data in enumerate(gens):
+        p = {r: expkit.game_fitness(r, data, np.random.default_rng([ANALYSIS_SEED, run, t]))
+             for r in PREDICTORS}
+        own = expkit.game_fitness(rule, data, _seeds.generator(
+            _seeds.stream(seed, "generation", t, "rules")))
+        for g, stored in data.stored.items():
+            mine = own.get(g, math.nan)
+            if math.isnan(stored) != math.isnan(mine):
+                worst = math.inf
+            elif not math.isnan(stored):
+                worst = max(worst, abs(stored - mine) / max(1.0, abs(stored)))
+            compared += 1
+        preds.append(p)
+    means = [_means(d) for d in gens]
+    obs = []
+    for k in KS:
+        for t in range(len(gens) - k):
+            for g in gens[t].games:
+                if g not in gens[t + k].games or g not in means[t] or g not in means[t + k]:
+                    continue
+                values = {r: preds[t][r].get(g, math.nan) for r in PREDICTORS}
+                if not all(math.isfinite(v) for v in values.values()):
+                    continue          # the same observations for every predictor
+                std, delta = progress(means[t][g], means[t + k][g])
+                obs.append({"run": run, "t": t, "k": k, "game": g, "progress": std,
+                            "progress_rank": delta, **{f"f_{r}": v for r, v in values.items()}})
+    return obs, {"rule": rule, "seed": seed, "compared": compared, "max_rel_diff": worst}
+
+
+def _pooled_rho(x: np.ndarray, y: np.ndarray) -> float:
+    if x.size < 3 or np.all(x == x[0]) or np.all(y == y[0]):
+        return math.nan
+    return float(spearmanr(x, y).statistic)
+
+
+def correlations(obs: list[dict], runs: Sequence[int], k: int, predictor: str, outcome: str,
+                 seed: int, resamples: int) -> dict[str, dict]:
+    """Pooled and within-generation Spearman rho of ``f_predictor`` and ``outcome`` at lag k,
+    each with a bootstrap CI over whole runs."""
+    by_run: dict[int, list[dict]] = {r: [] for r in runs}
+    for o in obs:
+        if o["k"] == k and o["run"] in by_run:
+            by_run[o["run"]].append(o)
+    order = list(by_run)
+    xs = [np.array([o[f"f_{predictor}"] for o in by_run[r]], dtype=float) for r in order]
+    ys = [np.array([o[outcome] for o in by_run[r]], dtype=float) for r in order]
+    # within-generation: centred ranks in each (run, t); a run's sums add up
+    sxy, sxx, syy = np.zeros(len(order)), np.zeros(len(order)), np.zeros(len(order))
+    for i, r in enumerate(order):
+        for t in sorted({o["t"] for o in by_run[r]}):
+            m = np.array([o["t"] == t for o in by_run[r]])
+            if m.sum() < 2:
+                continue
+            rx, ry = rankdata(xs[i][m]), rankdata(ys[i][m])
+            rx, ry = rx - rx.mean(), ry - ry.mean()
+            sxy[i] += rx @ ry
+            sxx[i] += rx @ rx
+            syy[i] += ry @ ry
+
+    def pooled(idx: np.ndarray) -> float:
+        return _pooled_rho(np.concatenate([xs[i] for i in idx]),
+                           np.concatenate([ys[i] for i in idx]))
+
+    def within(idx: np.ndarray) -> float:
+        d = math.sqrt(sxx[idx].sum() * syy[idx].sum())
+        return float(sxy[idx].sum() / d) if d > 0 else math.nan
+
+    n = int(sum(x.size for x in xs))
+    out = {}
+    for name, stat in (("pooled", pooled), ("within", within)):
+        est = expkit.cluster_interval(len(order), stat, seed=seed, resamples=resamples)
+        out[name] = {**est, "n": n}
+    return out
+
+
+def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
+    """Every run under ``root`` named in ``names``: the observations and the correlations, for
+    all runs together and for the runs of each selecting rule."""
+    obs: list[dict] = []
+    runs: list[dict] = []
+    for i, name in enumerate(names):
+        with RunStore.open(root / name, readonly=True) as store:
+            o, check = observations(store, i)
+            generations = store.last_generation() + 1
+        obs.extend(o)
+        runs.append({"name": name, "generations": generations, "observations": len(o), **check})
+    subsets = {"all": list(range(len(runs)))}
+    for rule in expkit.RULES:
+        subsets[f"selected_with_{rule}"] = [i for i, r in enumerate(runs) if r["rule"] == rule]
+    results: dict[str, Any] = {}
+    for subset, members in subsets.items():
+        if not members:
+            continue
+        results[subset] = {}
+        for outcome in ("progress", "progress_rank"):
+            results[subset][outcome] = {}
+            for k in KS:
+                results[subset][outcome][f"k={k}"] = {
+                    p: correlations(obs, members, k, p, outcome,
+                                    seed=ANALYSIS_SEED + 100 * k, resamples=resamples)
+                    for p in PREDICTORS}
+    mean_progress = {}
+    for k in KS:
+        vals = [o["progress"] for o in obs if o["k"] == k]
+        mean_progress[f"k={k}"] = {"median": float(np.median(vals)) if vals else math.nan,
+                                   "mean": float(np.mean(vals)) if vals else math.nan,
+                                   "n": len(vals)}
+    return {"runs": runs, "observations": len(obs), "progress": mean_progress,
+            "correlations": results}
+
+
+def plot(result: dict[str, Any], path: Path) -> None:
+    """Pooled and within-generation rho per rule and k, with the runs-bootstrap CIs."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    corr = result["correlations"]["all"]["progress"]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    colours = plt.get_cmap("tab10")
+    for ax, kind, title in zip(axes, ("pooled", "within"),
+                               ("pooled over all observations", "within each generation")):
+        for j, rule in enumerate(PREDICTORS):
+            for i, k in enumerate(KS):
+                e = corr[f"k={k}"][rule][kind]
+                x = i + (j - (len(PREDICTORS) - 1) / 2) * 0.15
+                v, lo, hi = (np.nan if e[key] is None else e[key] for key in ("value", "lo", "hi"))
+                ax.errorbar([x], [v], yerr=[[v - lo], [hi - v]], fmt="o", ms=4, capsize=2,
+                            color=colours(j), label=rule if i == 0 else None)
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set_xticks(range(len(KS)), [f"k = {k}" for k in KS])
+        ax.set_title(f"Spearman ρ, {title}", fontsize=10)
+    axes[0].set_ylabel("ρ(f_g at t, progress over t..t+k)")
+    axes[1].legend(fontsize=8, title="game fitness rule", title_fontsize=8)
+    n = len(result["runs"])
+    fig.suptitle(f"Does game fitness predict the actors' progress? ({n} arm runs, "
+                 "95 % CI resampling runs)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = expkit.arguments(NAME, __doc__, argv)
+    grid = QUICK if args.quick else FULL
+    seeds = args.seeds if args.seeds is not None else grid["seeds"]
+    generations = args.generations or grid["generations"]
+    resamples = expkit.QUICK_RESAMPLES if args.quick else expkit.RESAMPLES
+    from molc.evolve import sweep
+    base = expkit.arm_base()
+    sources = expkit.arm_sources("arm/sweep.mol")
+    base = dataclasses.replace(base, sources=tuple(f for f, _ in sources))
+    specs = sweep.grid(base, seeds, sources, game_fitness=list(expkit.RULES))
+    args.out.mkdir(parents=True, exist_ok=True)
+    root = args.out / "runs"
+    t0, c0 = time.time(), time.process_time()
+    summaries = expkit.run_grid(root, specs, generations, args.workers)
+    wall = time.time() - t0
+    result = analyse(root, [s.name for s in specs], resamples)
+    result = {"experiment": NAME, "quick": args.quick, "seeds": seeds,
+              "rules": list(expkit.RULES), "generations": generations, "ks": list(KS),
+              "body": "arm", "seconds": base.seconds,
+              "run_seconds": {"wall": wall, "runs": float(sum(s.seconds for s in summaries)),
+                              "analysis_cpu": time.process_time() - c0},
+              **result}
+    expkit.write_json(args.out / f"{NAME}.json", result)
+    plot(result, args.out / f"{NAME}.png")
+    print(f"wrote {args.out / (NAME + '.json')} and {args.out / (NAME + '.png')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Experiments 1 and 2 of issue 12 (``experiments/fisher.py``, ``experiments/scale_invariance.py``):
+their ``--quick`` pipelines end to end (the output's form, not a scientific outcome), and the
+pieces whose properties the results rest on (progress is affine-invariant, the runs bootstrap)."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _module(name: str):
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        spec = importlib.util.spec_from_file_location(f"experiments_{name}",
+                                                      EXPERIMENTS / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = mod           # a dataclass looks its module up there
+        spec.loader.exec_module(mod)
+        return mod
+    finally:
+        sys.path.remove(str(EXPERIMENTS))
+
+
+def _run(script: str, out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(EXPERIMENTS / script), *extra, "--out", str(out)],
+                          capture_output=True, text=True, timeout=900)
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)
+
+
+def test_progress_is_affine_invariant_and_bounded():
+    fisher = _module("fisher")
+    rng = np.random.default_rng(3)
+    before, after = rng.normal(0, 1, 8), rng.normal(0.7, 1, 6)
+    p, d = fisher.progress(before, after)
+    q, e = fisher.progress(1000 * before + 5, 1000 * after + 5)
+    assert math.isclose(p, q, rel_tol=1e-9) and d == e
+    assert p > 0 and 0 < d <= 1
+    assert fisher.progress(after, before)[0] == pytest.approx(-p)
+    assert fisher.progress([0.0, 0.0], [0.0, 0.0, 0.0]) == (0.0, 0.0)   # nothing varies
+    assert fisher.progress([0.0] * 4, [1.0] * 4) == (2.0, 1.0)          # the bound
+
+
+def test_seeds_and_usage_errors():
+    expkit = _module("expkit")
+    assert expkit.parse_seeds("0-3,7,2") == [0, 1, 2, 3, 7]
+    for bad in ("x", "5-2", "-1"):
+        with pytest.raises(Exception):
+            expkit.parse_seeds(bad)
+    r = subprocess.run([sys.executable, str(EXPERIMENTS / "fisher.py"), "--seeds", "a-b"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "seeds" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_cluster_bootstrap_resamples_whole_runs():
+    expkit = _module("expkit")
+    # three runs whose observations are identical within a run: a statistic of the runs
+    values = np.array([1.0, 2.0, 10.0])
+    est = expkit.cluster_interval(3, lambda idx: float(values[idx].mean()), seed=1,
+                                  resamples=500)
+    assert est["value"] == pytest.approx(13 / 3)
+    assert 1.0 <= est["lo"] < est["value"] < est["hi"] <= 10.0
+    again = expkit.cluster_interval(3, lambda idx: float(values[idx].mean()), seed=1,
+                                    resamples=500)
+    assert again == est                                                  # seeded
+
+
+@pytest.mark.slow
+def test_fisher_quick(tmp_path):
+    r = _run("fisher.py", tmp_path, "--quick", "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    data = json.loads((tmp_path / "fisher.json").read_text())
+    assert (tmp_path / "fisher.png").read_bytes().startswith(PNG)
+    assert data["quick"] and data["ks"] == [1, 3, 5]
+    assert data["rules"] == ["variance", "normalised", "rechenberg", "entropy", "random"]
+    assert len(data["runs"]) == 5 and all(run["max_rel_diff"] == 0 for run in data["runs"])
+    assert data["observations"] > 0
+    corr = data["correlations"]
+    assert set(corr) == {"all"} | {f"selected_with_{r}" for r in data["rules"]}
+    for outcome in ("progress", "progress_rank"):
+        for k in ("k=1", "k=3", "k=5"):
+            for rule in data["rules"]:
+                for kind in ("pooled", "within"):
+                    e = corr["all"][outcome][k][rule][kind]
+                    assert e["clusters"] == 5 and e["n"] > 0
+                    if e["value"] is not None:
+                        assert -1 <= e["value"] <= 1
+    assert _finite(corr["all"]["progress"]["k=1"]["variance"]["pooled"]["value"])
+    # a rerun finds every run finished and writes the same numbers
+    again = _run("fisher.py", tmp_path, "--quick", "--workers", "1")
+    assert again.returncode == 0, again.stderr
+    assert json.loads((tmp_path / "fisher.json").read_text())["correlations"] == corr
+
+
+@pytest.mark.slow
+def test_scale_invariance_quick(tmp_path):
+    r = _run("scale_invariance.py", tmp_path, "--quick", "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    data = json.loads((tmp_path / "scale_invariance.json").read_text())
+    assert (tmp_path / "scale_invariance.png").read_bytes().startswith(PNG)
+    assert set(data["rules"]) == set(data["summary"])
+    G = data["generations"]
+    for run in data["runs"]:
+        assert len(run["share"]) == G and all(0 <= s <= 1 for s in run["share"])
+        assert 1 <= sum(run["final"].values()) <= 6                      # the game population
+    for rule, s in data["summary"].items():
+        assert len(s["median"]) == G and len(s["mean"]) == G
+        assert all(_finite(e["value"]) for e in s["median"])
+        assert sum(s["final"].values()) == s["seeds"] == len(data["seeds"])
