@@ -82,6 +82,9 @@ def finite(v: Value) -> Value:
     if isinstance(v, np.ndarray):
         if v.ndim == 0 or v.size == 1 and v.ndim == 0:
             v = float(v)
+        elif v.ndim == 1 and v.dtype == np.float64 and 0 < v.size <= 8 and \
+                all(-BIG <= x <= BIG for x in v.tolist()):
+            return v.copy()  # what the clipping below gives a short finite in-range vector
         else:
             return np.clip(np.nan_to_num(v.astype(float, copy=False).ravel(), nan=0.0,
                                          posinf=BIG, neginf=-BIG), -BIG, BIG)

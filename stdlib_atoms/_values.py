@@ -15,6 +15,23 @@ import numpy as np
 BIG = 1e12
 
 
+def fits(x: np.ndarray) -> bool:
+    """Whether a 1-D float64 array is non-empty, finite and within +-BIG: what :func:`value`
+    passes on as it is (a short one is tested in Python floats: cheaper than two ufuncs)."""
+    if x.size <= 8:
+        for v in x.tolist():
+            if not -BIG <= v <= BIG:  # NaN fails too
+                return False
+        return x.size > 0
+    return float(np.abs(x).max()) <= BIG
+
+
+def norm(x: np.ndarray) -> float:
+    """``float(np.linalg.norm(x))`` of a 1-D float64 array, bit for bit (it is the square root
+    of ``x.dot(x)``), without its dispatch."""
+    return math.sqrt(float(x.dot(x)))
+
+
 def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
     """``x`` as a finite float (0-d) or finite 1-D float array: NaN -> ``fallback``,
     +-inf -> +-BIG. Anything that is not numeric becomes ``fallback``."""
@@ -24,9 +41,8 @@ def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
         if x != x:
             return float(fallback)
         return min(BIG, max(-BIG, x))
-    if type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64 and x.size:
-        if float(np.abs(x).max()) <= BIG:  # finite and in range: the common case, no copy
-            return x
+    if type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64 and fits(x):
+        return x  # finite and in range: the common case, no copy
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError):
@@ -44,6 +60,8 @@ def is_bad(x: Any) -> bool:
     """Whether ``x`` holds any NaN or inf (or is not numeric at all)."""
     if isinstance(x, float):
         return not math.isfinite(x)
+    if type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64 and fits(x):
+        return False
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError):
@@ -86,6 +104,8 @@ def shaped(v: np.ndarray, as_scalar: bool) -> float | np.ndarray:
     """``v`` (1-D) as a float when ``as_scalar`` and it has one element, else a finite copy."""
     if as_scalar and getattr(v, "size", 0) == 1:  # the per-tick common case: no array work
         return clipped(float(v.reshape(-1)[0]) if isinstance(v, np.ndarray) else float(v))
+    if type(v) is np.ndarray and v.ndim == 1 and v.dtype == np.float64 and fits(v):
+        return v.copy()  # what the clipping below gives a finite in-range vector
     v = np.clip(np.nan_to_num(np.asarray(v, dtype=float).ravel(), nan=0.0, posinf=BIG,
                               neginf=-BIG), -BIG, BIG)
     if as_scalar and v.size == 1:

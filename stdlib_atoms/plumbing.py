@@ -14,7 +14,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ._values import (BIG, FloatWindow, clipped, is_bad, like, ordered_extras, out, scalar,
+from ._values import (BIG, FloatWindow, clipped, is_bad, like, norm, ordered_extras, out, scalar,
                       shaped, value, vector)
 from .contract import (ALL_STATE, AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
                        RegisterSpec, _show, floats, perturb)
@@ -501,7 +501,7 @@ class Accumulate(AtomType):
             if op == "path" and self._buf:
                 d = x - self._buf[-1]
                 # sqrt(d*d) is np.linalg.norm of a 1-element array, bit for bit
-                self._steps.append(math.sqrt(d * d) if one else float(np.linalg.norm(d)))
+                self._steps.append(math.sqrt(d * d) if one else norm(d))
             self._buf.append(x)
             if op == "rate":
                 self._times.append(t)
@@ -515,7 +515,7 @@ class Accumulate(AtomType):
             self._first, self._t_first = x, t
         elif op == "path":
             step = x - self._prev
-            self._path += abs(step) if one else float(np.linalg.norm(step))
+            self._path += abs(step) if one else norm(step)
         self._prev, self._t_last = x, t
         if op == "sum":
             self._sum = self._sum + x
@@ -586,7 +586,7 @@ class Accumulate(AtomType):
             return out(float(sum(self._steps))) if self._n > 1 else 0.0
         first, last = (self._buf[0], self._buf[-1]) if w > 0 else (self._first, self._prev)
         diff = last - first
-        delta = diff if self._dim == 1 else float(np.linalg.norm(diff))
+        delta = diff if self._dim == 1 else norm(diff)
         if op == "delta":
             return out(delta)
         dt = self._times[-1] - self._times[0] if w > 0 else self._t_last - self._t_first
