@@ -25,7 +25,8 @@ from ..dsl.bodyspec import BodySpec
 
 #: the writer id of values the body publishes (sensor readings, initial motor commands)
 BODY = "body"
-_NO_WRITER = -1
+#: the writer id of a slot never written (what :meth:`WorkingMemory.tick_lists` holds for it)
+NO_WRITER = -1
 
 
 class Entry(NamedTuple):
@@ -79,7 +80,7 @@ class WorkingMemory:
                 s = self._slots[k] = len(self._names)
                 self._names.append(k)
                 self._values.append(None)
-                self._writer.append(_NO_WRITER)
+                self._writer.append(NO_WRITER)
                 self._tick.append(-1)
                 self._seen.append(None)
                 self._subs.append(None)
@@ -110,19 +111,19 @@ class WorkingMemory:
     def get_entry(self, key: str) -> Entry:
         with self._lock:
             s = self._slots.get(self.resolve(key))
-            if s is None or self._writer[s] == _NO_WRITER:
+            if s is None or self._writer[s] == NO_WRITER:
                 raise KeyError(key)
             return Entry(_copy(self._values[s]), self.writer_name(self._writer[s]), self._tick[s])
 
     def __contains__(self, key: object) -> bool:
         with self._lock:
             s = self._slots.get(self.resolve(str(key)))
-            return s is not None and self._writer[s] != _NO_WRITER
+            return s is not None and self._writer[s] != NO_WRITER
 
     def keys(self) -> list[str]:
         """``getDataListName``: every key written so far, in slot order."""
         with self._lock:
-            return [k for k, w in zip(self._names, self._writer) if w != _NO_WRITER]
+            return [k for k, w in zip(self._names, self._writer) if w != NO_WRITER]
 
     def subscribe(self, key: str, callback: Callable[[str, Any], None]) -> Callable[[], None]:
         """Call ``callback(key, value)`` after every write of ``key``; returns an unsubscribe
@@ -212,7 +213,7 @@ class WorkingMemory:
         return self._values[s]
 
     def slot_written(self, s: int) -> bool:
-        return self._writer[s] != _NO_WRITER
+        return self._writer[s] != NO_WRITER
 
     def slot_entry(self, s: int) -> tuple[Any, int, int]:
         with self._lock:
@@ -225,14 +226,14 @@ class WorkingMemory:
     def clear_provenance(self) -> None:
         """Forget which writers were seen (start of a trial); values and last writers stay."""
         with self._lock:
-            self._seen = [None if w == _NO_WRITER else {w} for w in self._writer]
+            self._seen = [None if w == NO_WRITER else {w} for w in self._writer]
 
     def clear(self) -> None:
         """Forget every value (keys and slots stay valid)."""
         with self._lock:
             n = len(self._names)
             self._values = [None] * n
-            self._writer = [_NO_WRITER] * n
+            self._writer = [NO_WRITER] * n
             self._tick = [-1] * n
             self._seen = [None] * n
 

@@ -104,7 +104,7 @@ from . import seeds
 from .bodies.protocol import Body, sensor_reader
 from ..stdlib_atoms.contract import AtomType
 from .compiler import LiveAtom, Program
-from .memory import BODY
+from .memory import BODY, NO_WRITER
 from .tickcode import TickState, build_trial, output_ports
 from .trace import as_writer
 
@@ -285,6 +285,8 @@ class Runner:
         read = {s for a in program.atoms for ci in a.inputs for s in ci.slots}
         self._sensor_slots = [(k, s) for k, s in program.sensor_slots if s in read]
         self._sensor_keys = [k for k, _ in self._sensor_slots]
+        self._reader: tuple[Body, Callable[[], list[Any]]] | None = None  # (body, its reader)
+        self._slot_lists = self.mem.tick_lists()[:2]  # memory's values and writers (a trial's)
         self._competing = any(len(ci.slots) > 1 for a in program.atoms for ci in a.inputs)
         #: slot -> the body's spec of its key, for the shape an output into it must have
         self._body_keys = {self.mem.slot(k): ks for k, ks in
@@ -517,14 +519,19 @@ class Runner:
         plan = self._plans.get(a.index)
         if plan is None:
             plan = self._plans[a.index] = self._plan(a, learn)
-        read, written = self._read, self._written
+        values, writers = self._slot_lists  # memory's, read as read_slot and slot_written do
         env: dict[str, Any] = {}
         for name, kind, what in plan:
             if kind == 0:  # one source
-                v = read(what)
+                v = values[what]
                 env[name] = NAN if v is None else v
             elif kind == 1:  # a game's: the strongest written source
-                env[name] = next((read(s) for s in what if written(s)), NAN)
+                v = NAN
+                for s in what:
+                    if writers[s] != NO_WRITER:
+                        v = values[s]
+                        break
+                env[name] = v
             else:  # an actor's: drawn by strength, held for an episode
                 env[name] = self._route(a, *what)
         return env
@@ -605,6 +612,7 @@ class Runner:
         body.reset(body_seed(self.seed, trial))
         mem.clear()
         mem.clear_provenance()
+        self._slot_lists = mem.tick_lists()[:2]  # valid until the next clear
         # the trial's initiator, its molecule, and the games that can observe it
         allowed = self._allowed
         live = [i for i in p.initiators if not self.disabled[i]
@@ -643,7 +651,9 @@ class Runner:
         sensor_keys = self._sensor_keys
         trace = self.trace
         state = TickState()
-        helpers = {"body": body, "read": sensor_reader(body, sensor_keys),
+        if self._reader is None or self._reader[0] is not body:  # valid across resets
+            self._reader = (body, sensor_reader(body, sensor_keys))
+        helpers = {"body": body, "read": self._reader[1],
                    "inputs": self._inputs, "raised": self._raised, "fault": self._fault,
                    "mapping": self._mapping, "problem": self._problem, "timed": self._timed,
                    "budgets": self._budgets, "holds": holds, "jsonable": _jsonable, "saw": _saw,

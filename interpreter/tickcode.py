@@ -343,7 +343,8 @@ def _code(source: str) -> Any:
 def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
                 state: TickState, helpers: dict[str, Any], trace: bool, episodes: bool,
                 progress: bool) -> Callable[[int], tuple[int, str | None]]:
-    """Compile (cached by source) and bind the tick loop of one trial. ``helpers`` gives the
+    """Compile (cached by source; the source itself kept by the program, see
+    :attr:`Program.trial_sources`) and bind the tick loop of one trial. ``helpers`` gives the
     Runner's objects and callbacks: ``body``, ``read``, ``inputs``, ``raised``, ``fault``,
     ``mapping``, ``problem``, ``timed``, ``budgets``, ``holds``, ``jsonable``, ``saw``,
     ``disabled``, ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``, ``STEP_BUDGET``, and as wanted
@@ -367,6 +368,10 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         ns.update({f"A{a.index}": a, f"STEP{a.index}": a.instance.step,
                    f"COND{a.index}": a.condition, f"REGS{a.index}": dict(a.registers),
                    f"PORTS{a.index}": output_ports(a)})
-    exec(_code(trial_source(p, starters, sensor_slots, body_writer, trace, episodes, progress)),
-         ns)
+    key = (tuple(starters), p.games, tuple(sensor_slots), body_writer, trace, episodes, progress)
+    source = p.trial_sources.get(key)
+    if source is None:
+        source = p.trial_sources[key] = trial_source(p, starters, sensor_slots, body_writer,
+                                                     trace, episodes, progress)
+    exec(_code(source), ns)
     return ns["run"]
