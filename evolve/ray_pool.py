@@ -27,13 +27,14 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import time
 from typing import Any, Callable, Mapping, Sequence
 
 from .assess import (ATTEMPTS, AssessError, BackendError, Settings, Unit, UnitResult, _Job,
                      _Worker, _check_timeout, _jobs, _run_unit, _timed_out)
 
-__all__ = ["RayPool", "require_ray"]
+__all__ = ["RayPool", "check_address", "require_ray"]
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +132,8 @@ class RayPool:
     def _connect(self) -> Any:
         ray = self._ray
         if not ray.is_initialized():
+            if self.address is not None:
+                check_address(self.address)
             quiet = {"include_dashboard": False, "log_to_driver": False,
                      "logging_level": logging.WARNING}
             try:
@@ -252,6 +255,21 @@ class RayPool:
             return []
         now = time.monotonic()
         return [ref for ref, (_, _, t) in running.items() if now - t > self.unit_timeout]
+
+
+def check_address(address: str) -> None:
+    """:class:`BackendError` for an address that is not one, or a HOST:PORT where nothing
+    listens (Ray itself would keep trying to connect for minutes)."""
+    if "://" in address or address in ("auto", "local"):
+        return
+    host, sep, port = address.rpartition(":")
+    if not (sep and host and port.isdigit()):
+        raise BackendError(f"a Ray address is auto or HOST:PORT, not {address!r}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=10).close()
+    except OSError as exc:
+        raise BackendError(f"cannot connect to the Ray cluster at {address}: "
+                           f"{exc.strerror or exc}") from None
 
 
 def _first_line(exc: BaseException) -> str:

@@ -6,6 +6,7 @@ plug-in), 3 an internal error of molc itself (a bug: please report it).
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -810,8 +811,10 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
         raise click.UsageError("--address is for --backend ray")
     try:
         if backend == "ray":  # before anything is made
-            from molc.evolve.ray_pool import require_ray
+            from molc.evolve.ray_pool import check_address, require_ray
             require_ray()
+            if address is not None:
+                check_address(address)
         if resume_dir is not None:
             given = [p.name for p in ctx.command.params
                      if p.name not in ("resume_dir", "generations", "workers", "as_json",
@@ -870,8 +873,10 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
                 bar.update(task, completed=s.generation + 1)
                 if not as_json:
                     click.echo(s.line())
-            loop.evolve(directory, generations, workers, generation_done, trials_done,
-                        backend, address, unit_timeout)
+            # with --json stdout holds the JSON alone (Ray prints a worker's death to stdout)
+            with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
+                loop.evolve(directory, generations, workers, generation_done, trials_done,
+                            backend, address, unit_timeout)
     except (StoreError, BackendError) as exc:
         raise click.UsageError(str(exc)) from None
     except loop.UsageError as exc:

@@ -28,7 +28,7 @@ RUN = ["--body", "arm", "--seconds", "0.5", "--games", "3", "--seed", "7"]
 def local_ray():
     """A local Ray with 2 CPUs for the module's tests (the pools use it and leave it running)."""
     ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install \"molc[ray]\"")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
              logging_level=logging.WARNING)
     try:
         yield ray
@@ -89,6 +89,12 @@ def test_backend_choices_are_checked(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "--address is for --backend ray" in r.output
     r = _evolve(ARM, "--out", str(tmp_path / "run"), "--unit-timeout", "0", *RUN)
     assert r.exit_code == 2 and not (tmp_path / "run").exists()
+    from molc.evolve.ray_pool import check_address  # needs no Ray
+    with pytest.raises(A.BackendError, match="auto or HOST:PORT"):
+        check_address("nonsense")
+    with pytest.raises(A.BackendError, match="cannot connect to the Ray cluster at 127.0.0.1:1"):
+        check_address("127.0.0.1:1")  # nothing listens on port 1
+    check_address("auto")  # Ray's to find
 
 
 @pytest.mark.slow
