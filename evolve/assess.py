@@ -42,8 +42,8 @@ Wall-time limit: with ``unit_timeout`` a unit still running that many seconds af
 began it is cancelled (its worker is killed; on the process pool that ends the pool, and the
 other unfinished units run again on a new one, not charged an attempt) and counted as a fault
 of each of its molecules: no scores this generation, their learned states
-unchanged. The one result that depends on the machine's speed, so it is never needed for
-identity. :func:`make_pool` chooses the backend (this module's pool, or Ray's:
+unchanged. Whether a unit hits the limit depends on the machine's speed: the one way the
+backend can change a result. :func:`make_pool` chooses the backend (this module's pool, or Ray's:
 :mod:`molc.evolve.ray_pool`).
 """
 from __future__ import annotations

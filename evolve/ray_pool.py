@@ -14,7 +14,8 @@ needs it (no dashboard, quiet logs) and shuts it down at :meth:`RayPool.close`; 
 connects to a running cluster by Ray's conventions (``ray start --head`` on one machine,
 ``ray start --address HEAD:6379`` on the others, then ``auto`` or ``HEAD:6379`` here; every
 node needs molc installed), which is only disconnected at the end, never shut down. A Ray
-already initialised in this process is used as it is and left running.
+already initialised in this process is used as it is and left running (so pools that are to
+share one Ray, one after another or at once, should be given one: ``ray.init(...)`` first).
 
 Faults: an actor that dies under a unit (``RayActorError``: its process killed, its node
 lost) is replaced by a new one and only that unit runs again, at most
@@ -237,7 +238,8 @@ class RayPool:
                     starting[slot.ready] = slot
         except BaseException:
             for slot, _, _ in running.values():  # abandoned work: those actors are not free
-                self._replace(slot)
+                self._kill(slot)
+                self._slots.remove(slot)
             raise
         return [r for r in results if r is not None]
 

@@ -745,8 +745,9 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
 @click.option("--games", default=6, show_default=True, type=click.IntRange(1, 4096),
               help="Size of the game population (reflexes count).")
 @click.option("--workers", default=None, type=click.IntRange(1, 1024),
-              help="Processes that run trials (default: the machine's cores); results do not "
-              "depend on it.")
+              help="Processes (or Ray actors) that run trials (default: this machine's cores; "
+              "on a Ray cluster, say how many of its cores to use); results do not depend on "
+              "it.")
 @click.option("--backend", type=click.Choice(["process", "ray"]), default="process",
               show_default=True, help="Where the trials run: process, a pool of local "
               "processes; ray, Ray actors (pip install \"molc[ray]\"), on a local Ray started "
