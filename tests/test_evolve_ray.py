@@ -54,8 +54,8 @@ def _dumps(directory: Path) -> dict[str, bytes]:
 
 
 def _start(directory: Path, **options) -> RunStore:
-    opts = loop.Options(body="arm", seconds=0.5, games=3, seed=7, sources=("sweep.mol",),
-                        **options)
+    opts = loop.Options(**{"body": "arm", "seconds": 0.5, "games": 3, "seed": 7,
+                           "sources": ("sweep.mol",), **options})
     return loop.start(directory, opts, [("sweep.mol", Path(ARM).read_bytes())])
 
 
@@ -149,9 +149,44 @@ def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, tmp_path:
 
 
 @pytest.mark.slow
+def test_ray_workers_that_keep_dying_end_in_an_assess_error(local_ray, tmp_path: Path) -> None:
+    import threading
+    from molc.dsl.parser import parse
+    from molc.evolve.ray_pool import RayPool
+    store = _start(tmp_path / "run", actors=1, seconds=3600)  # a unit that cannot end first
+    try:
+        text, options = store.population_text(), loop.Options.from_json(store.options)
+    finally:
+        store.close()
+    registry, spec, _ = loop._env("arm")
+    units = A.units(parse(text, "<population>"), registry, spec)
+    stop = threading.Event()
+    with RayPool(1) as pool:
+        def killer() -> None:  # every actor dies as soon as it has started
+            while not stop.is_set():
+                for pid in pool.pids:
+                    try:
+                        os.kill(pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+                stop.wait(0.01)
+
+        thread = threading.Thread(target=killer)
+        thread.start()
+        try:
+            with pytest.raises(A.AssessError, match=f"died {A.ATTEMPTS} times"):
+                pool.assess(text, units, {}, options.settings(), 1)
+        finally:
+            stop.set()
+            thread.join()
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["process", "ray"])
-def test_a_unit_over_its_time_limit_is_a_fault_and_the_run_goes_on(local_ray, tmp_path: Path,
+def test_a_unit_over_its_time_limit_is_a_fault_and_the_run_goes_on(request, tmp_path: Path,
                                                                    backend: str) -> None:
+    if backend == "ray":  # the process pool's limit is tested without Ray too
+        request.getfixturevalue("local_ray")
     # hour-long trials: no unit can end in 1 s, so every one is cancelled, on either backend
     out = tmp_path / backend
     r = _evolve(ARM, "--out", str(out), "--generations", "2", "--body", "arm", "--seconds",
