@@ -759,8 +759,9 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
 @click.option("--unit-timeout", "unit_timeout", default=None, metavar="SECONDS",
               type=click.FloatRange(0, None, min_open=True),
               help="Wall-time limit of a unit of work (one memory-connected group of actors' "
-              "trials): a unit still running after it is cancelled and counted as a fault of "
-              "its molecules (no scores that generation); the run goes on. Default: no limit.")
+              "trials), from when a worker begins it (a worker's first unit also makes its "
+              "body): a unit still running after it is cancelled and counted as a fault of its "
+              "molecules (no scores that generation); the run goes on. Default: no limit.")
 @click.option("--game-fitness", "game_fitness", default="normalised", show_default=True,
               type=click.Choice(["variance", "normalised", "rechenberg", "entropy", "random"]),
               help="How a game's fitness is computed from the actors' scores on it.")
