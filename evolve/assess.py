@@ -60,13 +60,16 @@ from collections import OrderedDict
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from molc.dsl import nodes
 from molc.dsl.params import written_keys
 from molc.interpreter.runtime import AtomFault, Runner, TrialResult
+
+if TYPE_CHECKING:
+    from .ray_pool import RayPool
 
 __all__ = ["Settings", "Unit", "UnitResult", "AssessError", "BackendError", "Pool", "make_pool",
            "units", "assess", "ATTEMPTS"]
@@ -393,7 +396,7 @@ def _check_timeout(unit_timeout: float | None) -> float | None:
 
 
 def make_pool(backend: str = "process", workers: int = 1, address: str | None = None,
-              unit_timeout: float | None = None) -> "Pool | Any | None":
+              unit_timeout: float | None = None) -> "Pool | RayPool | None":
     """The pool that runs a run's units on ``backend`` ("process": :class:`Pool`; "ray":
     :class:`~molc.evolve.ray_pool.RayPool`, at ``address`` or on a local Ray), kept across
     generations; None where the units run in this process (one worker, process backend, no

@@ -228,7 +228,7 @@ class RayPool:
                     if progress is not None:
                         progress(len(result.trials))
                 for ref in self._late(running):
-                    if ray.wait([ref], timeout=0)[0]:  # back in time, not yet looked at
+                    if ray.wait([ref], timeout=0)[0]:  # its result is here: taken next look
                         continue
                     slot, i, _ = running.pop(ref)
                     log.warning("unit %s exceeded its wall-time limit of %g s: cancelled",
