@@ -574,9 +574,11 @@ class Pool:
         the executor go without waiting for it; the next call starts a new pool."""
         executor, self._executor = self._executor, None
         if executor is not None:
-            # the executor's own processes (private: it has no public way to kill them)
-            for process in list(getattr(executor, "_processes", {}).values()):
-                process.kill()
+            if hasattr(executor, "kill_workers"):  # Python >= 3.14
+                executor.kill_workers()
+            else:  # the executor's own processes (private: no public way to kill them)
+                for process in list(getattr(executor, "_processes", {}).values()):
+                    process.kill()
             executor.shutdown(wait=False, cancel_futures=True)
         if self._started is not None:
             self._started.close()
