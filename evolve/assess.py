@@ -42,8 +42,8 @@ Wall-time limit: with ``unit_timeout`` a unit still running that many seconds af
 began it is cancelled (its worker is killed; on the process pool that ends the pool, and the
 other unfinished units run again on a new one, not charged an attempt) and counted as a fault
 of each of its molecules: no scores this generation, their learned states
-unchanged. The one result that depends on the machine's speed, so it is never needed for
-identity. :func:`make_pool` chooses the backend (this module's pool, or Ray's:
+unchanged. Whether a unit hits the limit depends on the machine's speed: the one way the
+backend can change a result. :func:`make_pool` chooses the backend (this module's pool, or Ray's:
 :mod:`molc.evolve.ray_pool`).
 """
 from __future__ import annotations
@@ -60,13 +60,16 @@ from collections import OrderedDict
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from molc.dsl import nodes
 from molc.dsl.params import written_keys
 from molc.interpreter.runtime import AtomFault, Runner, TrialResult
+
+if TYPE_CHECKING:
+    from .ray_pool import RayPool
 
 __all__ = ["Settings", "Unit", "UnitResult", "AssessError", "BackendError", "Pool", "make_pool",
            "units", "assess", "ATTEMPTS"]
@@ -393,7 +396,7 @@ def _check_timeout(unit_timeout: float | None) -> float | None:
 
 
 def make_pool(backend: str = "process", workers: int = 1, address: str | None = None,
-              unit_timeout: float | None = None) -> "Pool | Any | None":
+              unit_timeout: float | None = None) -> "Pool | RayPool | None":
     """The pool that runs a run's units on ``backend`` ("process": :class:`Pool`; "ray":
     :class:`~molc.evolve.ray_pool.RayPool`, at ``address`` or on a local Ray), kept across
     generations; None where the units run in this process (one worker, process backend, no
@@ -571,9 +574,11 @@ class Pool:
         the executor go without waiting for it; the next call starts a new pool."""
         executor, self._executor = self._executor, None
         if executor is not None:
-            # the executor's own processes (private: it has no public way to kill them)
-            for process in list(getattr(executor, "_processes", {}).values()):
-                process.kill()
+            if hasattr(executor, "kill_workers"):  # Python >= 3.14
+                executor.kill_workers()
+            else:  # the executor's own processes (private: no public way to kill them)
+                for process in list(getattr(executor, "_processes", {}).values()):
+                    process.kill()
             executor.shutdown(wait=False, cancel_futures=True)
         if self._started is not None:
             self._started.close()

@@ -14,7 +14,8 @@ needs it (no dashboard, quiet logs) and shuts it down at :meth:`RayPool.close`; 
 connects to a running cluster by Ray's conventions (``ray start --head`` on one machine,
 ``ray start --address HEAD:6379`` on the others, then ``auto`` or ``HEAD:6379`` here; every
 node needs molc installed), which is only disconnected at the end, never shut down. A Ray
-already initialised in this process is used as it is and left running.
+already initialised in this process is used as it is and left running (so pools that are to
+share one Ray, one after another or at once, should be given one: ``ray.init(...)`` first).
 
 Faults: an actor that dies under a unit (``RayActorError``: its process killed, its node
 lost) is replaced by a new one and only that unit runs again, at most
@@ -27,13 +28,14 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 import time
 from typing import Any, Callable, Mapping, Sequence
 
 from .assess import (ATTEMPTS, AssessError, BackendError, Settings, Unit, UnitResult, _Job,
                      _Worker, _check_timeout, _jobs, _run_unit, _timed_out)
 
-__all__ = ["RayPool", "require_ray"]
+__all__ = ["RayPool", "check_address", "require_ray"]
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +133,8 @@ class RayPool:
     def _connect(self) -> Any:
         ray = self._ray
         if not ray.is_initialized():
+            if self.address is not None:
+                check_address(self.address)
             quiet = {"include_dashboard": False, "log_to_driver": False,
                      "logging_level": logging.WARNING}
             try:
@@ -224,7 +228,7 @@ class RayPool:
                     if progress is not None:
                         progress(len(result.trials))
                 for ref in self._late(running):
-                    if ray.wait([ref], timeout=0)[0]:  # back in time, not yet looked at
+                    if ray.wait([ref], timeout=0)[0]:  # its result is here: taken next look
                         continue
                     slot, i, _ = running.pop(ref)
                     log.warning("unit %s exceeded its wall-time limit of %g s: cancelled",
@@ -234,7 +238,8 @@ class RayPool:
                     starting[slot.ready] = slot
         except BaseException:
             for slot, _, _ in running.values():  # abandoned work: those actors are not free
-                self._replace(slot)
+                self._kill(slot)
+                self._slots.remove(slot)
             raise
         return [r for r in results if r is not None]
 
@@ -252,6 +257,21 @@ class RayPool:
             return []
         now = time.monotonic()
         return [ref for ref, (_, _, t) in running.items() if now - t > self.unit_timeout]
+
+
+def check_address(address: str) -> None:
+    """:class:`BackendError` for an address that is not one, or a HOST:PORT where nothing
+    listens (Ray itself would keep trying to connect for minutes)."""
+    if "://" in address or address in ("auto", "local"):
+        return
+    host, sep, port = address.rpartition(":")
+    if not (sep and host and port.isdigit()):
+        raise BackendError(f"a Ray address is auto or HOST:PORT, not {address!r}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=10).close()
+    except OSError as exc:
+        raise BackendError(f"cannot connect to the Ray cluster at {address}: "
+                           f"{exc.strerror or exc}") from None
 
 
 def _first_line(exc: BaseException) -> str:

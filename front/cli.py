@@ -6,6 +6,7 @@ plug-in), 3 an internal error of molc itself (a bug: please report it).
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -744,8 +745,9 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
 @click.option("--games", default=6, show_default=True, type=click.IntRange(1, 4096),
               help="Size of the game population (reflexes count).")
 @click.option("--workers", default=None, type=click.IntRange(1, 1024),
-              help="Processes that run trials (default: the machine's cores); results do not "
-              "depend on it.")
+              help="Processes (or Ray actors) that run trials (default: this machine's cores; "
+              "on a Ray cluster, say how many of its cores to use); results do not depend on "
+              "it.")
 @click.option("--backend", type=click.Choice(["process", "ray"]), default="process",
               show_default=True, help="Where the trials run: process, a pool of local "
               "processes; ray, Ray actors (pip install \"molc[ray]\"), on a local Ray started "
@@ -757,8 +759,9 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
 @click.option("--unit-timeout", "unit_timeout", default=None, metavar="SECONDS",
               type=click.FloatRange(0, None, min_open=True),
               help="Wall-time limit of a unit of work (one memory-connected group of actors' "
-              "trials): a unit still running after it is cancelled and counted as a fault of "
-              "its molecules (no scores that generation); the run goes on. Default: no limit.")
+              "trials), from when a worker begins it (a worker's first unit also makes its "
+              "body): a unit still running after it is cancelled and counted as a fault of its "
+              "molecules (no scores that generation); the run goes on. Default: no limit.")
 @click.option("--game-fitness", "game_fitness", default="normalised", show_default=True,
               type=click.Choice(["variance", "normalised", "rechenberg", "entropy", "random"]),
               help="How a game's fitness is computed from the actors' scores on it.")
@@ -814,8 +817,10 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
         raise click.UsageError("--address is for --backend ray")
     try:
         if backend == "ray":  # before anything is made
-            from molc.evolve.ray_pool import require_ray
+            from molc.evolve.ray_pool import check_address, require_ray
             require_ray()
+            if address is not None:
+                check_address(address)
         if resume_dir is not None:
             given = [p.name for p in ctx.command.params
                      if p.name not in ("resume_dir", "generations", "workers", "as_json",
@@ -869,8 +874,10 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
                 bar.update(task, completed=s.generation + 1)
                 if not as_json:
                     click.echo(s.line())
-            loop.evolve(directory, generations, workers, generation_done, trials_done,
-                        backend, address, unit_timeout)
+            # with --json stdout holds the JSON alone (Ray prints a worker's death to stdout)
+            with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
+                loop.evolve(directory, generations, workers, generation_done, trials_done,
+                            backend, address, unit_timeout)
     except (StoreError, BackendError) as exc:
         raise click.UsageError(str(exc)) from None
     except loop.UsageError as exc:
