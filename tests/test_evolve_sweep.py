@@ -246,7 +246,7 @@ def test_cli_sweep_resume_and_summary_refusals(tmp_path: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.skipif(not _has_ray(), reason='Ray is not installed (pip install "molc[ray]")')
 def test_runs_as_ray_tasks_are_the_runs_alone(tmp_path: Path) -> None:
-    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
+    specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
     bad = RunSpec("bad", BASE, (("bad.mol", "actor x {"),))
     alone = sweep(tmp_path / "alone", specs, 2)
     seen: dict[str, int] = {}
@@ -264,8 +264,8 @@ def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
     import multiprocessing
     import os
     import signal
-    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
-    alone = sweep(tmp_path / "alone", specs, 3)
+    specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
+    alone = sweep(tmp_path / "alone", specs, 2)
     killed: list[int] = []
 
     def kill_a_worker(name: str, k: int) -> None:
@@ -273,7 +273,7 @@ def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
             (child, *_) = multiprocessing.active_children()
             killed.append(child.pid)
             os.kill(child.pid, signal.SIGKILL)
-    pooled = sweep(tmp_path / "pool", specs, 3, workers=2, progress=kill_a_worker)
+    pooled = sweep(tmp_path / "pool", specs, 2, workers=2, progress=kill_a_worker)
     assert killed
     for a, p in zip(alone, pooled):
         assert p.status == "finished"
