@@ -276,11 +276,14 @@ def _recorded(directory: Path) -> int:
 
 
 def run_one(root: Path, spec: RunSpec, generations: int,
-            report: Callable[[str, int], None] | None = None) -> str | None:
+            report: Callable[[str, int], None] | None = None,
+            unit_timeout: float | None = None) -> str | None:
     """Start or resume the run of (resolved) ``spec`` in ``root/name`` up to ``generations``,
     in this process with one worker; None when it got there, else its one-line error (bad
     input: molecules that do not check, a store holding another run). ``report(name, k)``:
-    the run has k generations (once at the start, then after each)."""
+    the run has k generations (once at the start, then after each). ``unit_timeout``: the
+    wall-time limit of a unit, as ``molc evolve --unit-timeout`` (its units then run on a pool
+    of one process, which can be stopped)."""
     from molc.api import BodyError
     from molc.dsl.diagnostics import MolError
     from . import loop
@@ -305,7 +308,8 @@ def run_one(root: Path, spec: RunSpec, generations: int,
             report(spec.name, done)
         if done < generations:
             loop.evolve(directory, generations, 1,
-                        None if report is None else lambda s: report(spec.name, s.generation + 1))
+                        None if report is None else lambda s: report(spec.name, s.generation + 1),
+                        unit_timeout=unit_timeout)
         return None
     except (MolError, loop.UsageError, StoreError, BodyError, ValueError, OSError,
             KeyError) as exc:
@@ -326,15 +330,17 @@ def _report(name: str, k: int) -> None:
     _QUEUE.put((name, k))
 
 
-def _pool_run(root: str, spec: RunSpec, generations: int) -> str | None:
-    return run_one(Path(root), spec, generations, _report)
+def _pool_run(root: str, spec: RunSpec, generations: int,
+              unit_timeout: float | None) -> str | None:
+    return run_one(Path(root), spec, generations, _report, unit_timeout)
 
 
 # ---------------------------------------------------------------- the sweep
 
 def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: int = 1,
           backend: str = "process", address: str | None = None,
-          progress: Callable[[str, int], None] | None = None) -> list[RunSummary]:
+          progress: Callable[[str, int], None] | None = None,
+          unit_timeout: float | None = None) -> list[RunSummary]:
     """Run every spec into ``root/name`` up to ``generations`` generations: started, or
     resumed (a finished run is skipped), ``workers`` runs at a time (each run on one worker),
     and return their summaries in ``specs`` order. A run whose input is bad is reported
@@ -342,7 +348,8 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
     root made with other specs is refused (:class:`SweepError`). ``backend``: ``process`` (a
     spawn process pool; ``workers`` 1 runs here) or ``ray`` (each run a Ray task on the local
     Ray or the cluster at ``address``). ``progress(name, k)``: run ``name`` has k generations
-    (called from this process)."""
+    (called from this process). ``unit_timeout``: each run's wall-time limit per unit of work
+    (``molc evolve --unit-timeout``; a late unit is a fault of its molecules)."""
     root = Path(root)
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r} (one of {', '.join(BACKENDS)})")
@@ -350,6 +357,8 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
         raise ValueError(f"workers must be an int >= 1, not {workers!r}")
     if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
         raise ValueError(f"generations must be an int >= 1, not {generations!r}")
+    from .assess import _check_timeout
+    unit_timeout = _check_timeout(unit_timeout)
     specs = [_resolved(s) for s in specs]
     if not specs:
         raise ValueError("no runs to sweep")
@@ -380,7 +389,7 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
     lock = _lock(root)
     try:
         return _locked_sweep(root, data, specs, generations, workers, backend, address,
-                             progress)
+                             progress, unit_timeout)
     finally:
         os.close(lock)
 
@@ -399,14 +408,15 @@ def _lock(root: Path) -> int:
 
 def _locked_sweep(root: Path, data: dict[str, Any], specs: Sequence[RunSpec],
                   generations: int, workers: int, backend: str, address: str | None,
-                  progress: Callable[[str, int], None] | None) -> list[RunSummary]:
+                  progress: Callable[[str, int], None] | None,
+                  unit_timeout: float | None) -> list[RunSummary]:
     _write_sweep(root, data)
     if backend == "ray":
-        errors = _ray_sweep(root, specs, generations, workers, address, progress)
+        errors = _ray_sweep(root, specs, generations, workers, address, progress, unit_timeout)
     elif workers == 1 or len(specs) == 1:
-        errors = {s.name: run_one(root, s, generations, progress) for s in specs}
+        errors = {s.name: run_one(root, s, generations, progress, unit_timeout) for s in specs}
     else:
-        errors = _process_sweep(root, specs, generations, workers, progress)
+        errors = _process_sweep(root, specs, generations, workers, progress, unit_timeout)
     failed = {k: v for k, v in data.get("failed", {}).items() if k not in errors}
     failed.update({k: v for k, v in errors.items() if v is not None})
     data["failed"] = dict(sorted(failed.items()))
@@ -415,7 +425,8 @@ def _locked_sweep(root: Path, data: dict[str, Any], specs: Sequence[RunSpec],
 
 
 def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, workers: int,
-                   progress: Callable[[str, int], None] | None) -> dict[str, str | None]:
+                   progress: Callable[[str, int], None] | None,
+                   unit_timeout: float | None) -> dict[str, str | None]:
     """The runs on a spawn process pool, one run per task; a run whose worker died is resumed
     on a new pool (at most :data:`ATTEMPTS` times)."""
     context = multiprocessing.get_context("spawn")
@@ -450,7 +461,8 @@ def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, worke
                 futures: dict[Future, RunSpec] = {}
                 try:
                     for s in pending:
-                        futures[pool.submit(_pool_run, str(root), s, generations)] = s
+                        futures[pool.submit(_pool_run, str(root), s, generations,
+                                            unit_timeout)] = s
                 except BrokenProcessPool:
                     pass
                 waiting = set(futures)
@@ -480,13 +492,16 @@ def _ray_available() -> None:
     require_ray()
 
 
-def _ray_task(root: str, spec: RunSpec, generations: int, q: Any) -> str | None:
-    return run_one(Path(root), spec, generations, lambda name, k: q.put_nowait((name, k)))
+def _ray_task(root: str, spec: RunSpec, generations: int, q: Any,
+              unit_timeout: float | None) -> str | None:
+    return run_one(Path(root), spec, generations, lambda name, k: q.put_nowait((name, k)),
+                   unit_timeout)
 
 
 def _ray_sweep(root: Path, specs: Sequence[RunSpec], generations: int, workers: int,
                address: str | None,
-               progress: Callable[[str, int], None] | None) -> dict[str, str | None]:
+               progress: Callable[[str, int], None] | None,
+               unit_timeout: float | None) -> dict[str, str | None]:
     """The runs as Ray tasks (1 CPU each), at most ``workers`` at a time, on a local Ray with
     ``workers`` CPUs or the cluster at ``address`` (whose nodes must see ``root``: a shared
     file system). A task whose worker died is retried by Ray and resumes its run."""
@@ -513,7 +528,7 @@ def _ray_sweep(root: Path, specs: Sequence[RunSpec], generations: int, workers: 
         while todo or running:
             while todo and len(running) < workers:
                 s = todo.pop(0)
-                running[task.remote(str(root), s, generations, q)] = s
+                running[task.remote(str(root), s, generations, q, unit_timeout)] = s
             done, _ = ray.wait(list(running), num_returns=1, timeout=0.2)
             drain()
             for ref in done:

@@ -901,7 +901,7 @@ def _run_options(params: dict[str, Any], sources: Sequence[str], ltm_file: str |
 
 #: `molc evolve`'s parameters that `molc sweep` does not share (it has its own, or none)
 _NOT_SHARED = frozenset({"files", "out_dir", "resume_dir", "generations", "seed", "workers",
-                         "as_json", "backend", "address", "unit_timeout"})
+                         "as_json", "backend", "address"})
 #: Options fields a grid cannot vary (seeds are --seeds; sources and LTM are files)
 _NOT_GRIDDED = frozenset({"seed", "sources", "ltm"})
 
@@ -1035,8 +1035,8 @@ def _summary_table(runs: Sequence[Any], root: Path) -> None:
               help="Generations in total per run (a resumed run counts the ones it has).")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               metavar="DIR", help="Continue every run of the sweep in DIR to --generations, "
-              "with its own specs (only --generations, --workers, --backend, --address and "
-              "--json apply).")
+              "with its own specs (only --generations, --json and the execution settings "
+              "--workers, --backend, --address, --unit-timeout apply).")
 @click.option("--summary", "summary_dir", type=click.Path(file_okay=False), default=None,
               metavar="DIR", help="Print the table across the runs of the sweep in DIR (read "
               "only: also while it runs) and exit.")
@@ -1067,6 +1067,7 @@ def sweep_command(ctx: click.Context, files: Sequence[str], out_dir: str, seeds:
     from molc.evolve.store import StoreError
     shared = {_OPTION_ALIASES.get(p.name, p.name): p for p in ctx.command.params
               if p.name in run_flags}
+    unit_timeout = run_flags.pop("unit_timeout", None)
     run_names = list(run_flags)
     if summary_dir is not None:
         extra = _from_command_line(ctx, [p for p in ctx.params
@@ -1118,7 +1119,8 @@ def sweep_command(ctx: click.Context, files: Sequence[str], out_dir: str, seeds:
             ltm = (ltm_file, _utf8(ltm_file))
             specs = [dataclasses.replace(s, ltm=ltm) for s in specs]
     try:
-        runs = _sweep_with_bar(root, specs, generations, workers, backend, address, as_json)
+        runs = _sweep_with_bar(root, specs, generations, workers, backend, address, as_json,
+                               unit_timeout)
     except (sw.SweepError, sw.BackendError) as exc:
         raise click.UsageError(str(exc)) from None
     _sweep_out(root, runs, as_json)
@@ -1134,7 +1136,8 @@ def _utf8(path: str) -> str:
 
 
 def _sweep_with_bar(root: Path, specs: Sequence[Any], generations: int, workers: int,
-                    backend: str, address: str | None, as_json: bool) -> list[Any]:
+                    backend: str, address: str | None, as_json: bool,
+                    unit_timeout: float | None) -> list[Any]:
     """:func:`molc.evolve.sweep.sweep` under one progress bar over all runs' generations
     (on a terminal, without --json)."""
     from rich.console import Console
@@ -1155,7 +1158,7 @@ def _sweep_with_bar(root: Path, specs: Sequence[Any], generations: int, workers:
             bar.update(task, completed=sum(counts.values()),
                        runs=sum(v == generations for v in counts.values()))
         return sw.sweep(root, specs, generations, workers=workers, backend=backend,
-                        address=address, progress=progress)
+                        address=address, progress=progress, unit_timeout=unit_timeout)
 
 
 def _sweep_out(root: Path, runs: Sequence[Any], as_json: bool) -> None:

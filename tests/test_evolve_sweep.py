@@ -338,3 +338,12 @@ def test_a_run_with_an_ltm_file_is_the_run_alone(tmp_path: Path) -> None:
     (s,) = sweep(tmp_path / "sw", [spec], 1)
     assert s.status == "finished" and s.ltm == 1 and s.options["ltm"] == str(ltm)
     assert _identity(s.directory) == _identity(alone)
+
+
+@pytest.mark.slow
+def test_a_unit_timeout_reaches_every_run(tmp_path: Path) -> None:
+    specs = grid(dataclasses.replace(BASE, actors=3, games=2), [0], [(ARM, ARM_TEXT)])
+    (s,) = sweep(tmp_path / "sw", specs, 1, unit_timeout=0.001)
+    assert s.status == "finished" and s.trials == 0 and s.faults == 3  # every unit late
+    with pytest.raises(ValueError, match="unit_timeout"):
+        sweep(tmp_path / "other", specs, 1, unit_timeout=0)
