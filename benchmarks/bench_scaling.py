@@ -355,13 +355,13 @@ def report(out: dict[str, Any]) -> None:
             print(f"  {b:8s} pool of 1: wall {o[f'{b}_ms']:.2f} ms per unit, overhead "
                   f"{o[f'{b}_overhead_ms']:.2f} ms; CPU {o[f'{b}_cpu_ms']:.2f} ms, overhead "
                   f"{o[f'{b}_overhead_cpu_ms']:.2f} ms")
-    print("\none generation, one process, CPU s (fixed NAO, 6 games):")
+    print("\none generation, one process, CPU s (fixed NAO, 6 games; wall: its wall time):")
     print(f"{'actors':>6} {'s/trial':>7} {'trials':>6} {'units':>5} {'gen':>7} {'assess':>7} "
-          f"{'serial':>7} {'per actor':>9} {'per trial':>9}")
+          f"{'serial':>7} {'per actor':>9} {'per trial':>9} {'wall':>7}")
     for r in [*out["population"], *out["length"]]:
         print(f"{r['actors']:>6} {r['seconds']:>7g} {r['trials']:>6} {r['units']:>5} "
               f"{r['cpu']:>7.2f} {r['assess']:>7.2f} {r['serial']:>7.2f} "
-              f"{r['cpu'] / r['actors']:>9.3f} {r['per_trial']:>9.4f}")
+              f"{r['cpu'] / r['actors']:>9.3f} {r['per_trial']:>9.4f} {r['wall']:>7.2f}")
     f = out["length_fit"]
     print(f"CPU per trial = {f['setup'] * 1e3:.1f} ms + {f['per_second'] * 1e3:.1f} ms per "
           "simulated second (fit over the trial lengths)")
