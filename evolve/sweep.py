@@ -421,7 +421,8 @@ def _locked_sweep(root: Path, data: dict[str, Any], specs: Sequence[RunSpec],
     failed.update({k: v for k, v in errors.items() if v is not None})
     data["failed"] = dict(sorted(failed.items()))
     _write_sweep(root, data)
-    return summaries(root)
+    by_name = {s.name: s for s in summaries(root)}
+    return [by_name[s.name] for s in specs]
 
 
 def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, workers: int,

@@ -80,6 +80,7 @@ def test_a_run_of_a_sweep_is_the_run_alone(tmp_path: Path) -> None:
         assert s.options == store.options
     assert s.seconds > 0 and s.ltm == 0
     assert summaries(tmp_path / "sw") == out
+    assert sweep(tmp_path / "sw", specs[::-1], 2) == out[::-1]  # done: skipped, as given
 
 
 def test_a_failed_run_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
