@@ -247,17 +247,43 @@ def test_cli_sweep_resume_and_summary_refusals(tmp_path: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.skipif(not _has_ray(), reason='Ray is not installed (pip install "molc[ray]")')
 def test_runs_as_ray_tasks_are_the_runs_alone(tmp_path: Path) -> None:
+    """Also when the Ray worker of a run is killed mid-run: Ray runs its task again, which
+    resumes the run from its store."""
+    import os
+    import signal
     specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
     bad = RunSpec("bad", BASE, (("bad.mol", "actor x {"),))
-    alone = sweep(tmp_path / "alone", specs, 2)
+    alone = sweep(tmp_path / "alone", specs, 3)
     seen: dict[str, int] = {}
-    on_ray = sweep(tmp_path / "ray", [*specs, bad], 2, workers=2, backend="ray",
-                   progress=lambda name, k: seen.__setitem__(name, max(k, seen.get(name, 0))))
-    assert seen == {s.name: 2 for s in specs}
+    killed: list[int] = []
+
+    def kill_the_writer_of_seed_0(name: str, k: int) -> None:
+        seen[name] = max(k, seen.get(name, 0))
+        if (name, k) == ("seed=0", 1) and not killed:
+            pid = _writer(tmp_path / "ray" / name / "run.sqlite")
+            if pid is not None:
+                killed.append(pid)
+                os.kill(pid, signal.SIGKILL)
+    on_ray = sweep(tmp_path / "ray", [*specs, bad], 3, workers=2, backend="ray",
+                   progress=kill_the_writer_of_seed_0)
+    assert killed, "the run ended before its worker could be killed"
+    assert seen == {s.name: 3 for s in specs}
     assert on_ray[-1].status == "failed" and on_ray[-1].error.startswith("bad.mol:1:")
     for a, r in zip(alone, on_ray):
         assert r.status == "finished"
         assert _identity(a.directory) == _identity(r.directory)
+
+
+def _writer(path: Path) -> int | None:
+    """The process holding the writer's flock on a run store (Linux ``/proc/locks``)."""
+    import os
+    st = os.stat(path)
+    where = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in Path("/proc/locks").read_text().splitlines():
+        f = line.split()
+        if len(f) >= 6 and f[1] == "FLOCK" and f[3] == "WRITE" and f[5] == where:
+            return int(f[4])
+    return None
 
 
 @pytest.mark.slow
