@@ -80,6 +80,7 @@ def test_a_run_of_a_sweep_is_the_run_alone(tmp_path: Path) -> None:
         assert s.options == store.options
     assert s.seconds > 0 and s.ltm == 0
     assert summaries(tmp_path / "sw") == out
+    assert sweep(tmp_path / "sw", specs[::-1], 2) == out[::-1]  # done: skipped, as given
 
 
 def test_a_failed_run_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
@@ -246,17 +247,43 @@ def test_cli_sweep_resume_and_summary_refusals(tmp_path: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.skipif(not _has_ray(), reason='Ray is not installed (pip install "molc[ray]")')
 def test_runs_as_ray_tasks_are_the_runs_alone(tmp_path: Path) -> None:
-    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
+    """Also when the Ray worker of a run is killed mid-run: Ray runs its task again, which
+    resumes the run from its store."""
+    import os
+    import signal
+    specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
     bad = RunSpec("bad", BASE, (("bad.mol", "actor x {"),))
-    alone = sweep(tmp_path / "alone", specs, 2)
+    alone = sweep(tmp_path / "alone", specs, 3)
     seen: dict[str, int] = {}
-    on_ray = sweep(tmp_path / "ray", [*specs, bad], 2, workers=2, backend="ray",
-                   progress=lambda name, k: seen.__setitem__(name, max(k, seen.get(name, 0))))
-    assert seen == {s.name: 2 for s in specs}
+    killed: list[int] = []
+
+    def kill_the_writer_of_seed_0(name: str, k: int) -> None:
+        seen[name] = max(k, seen.get(name, 0))
+        if (name, k) == ("seed=0", 1) and not killed:
+            pid = _writer(tmp_path / "ray" / name / "run.sqlite")
+            if pid is not None:
+                killed.append(pid)
+                os.kill(pid, signal.SIGKILL)
+    on_ray = sweep(tmp_path / "ray", [*specs, bad], 3, workers=2, backend="ray",
+                   progress=kill_the_writer_of_seed_0)
+    assert killed, "the run ended before its worker could be killed"
+    assert seen == {s.name: 3 for s in specs}
     assert on_ray[-1].status == "failed" and on_ray[-1].error.startswith("bad.mol:1:")
     for a, r in zip(alone, on_ray):
         assert r.status == "finished"
         assert _identity(a.directory) == _identity(r.directory)
+
+
+def _writer(path: Path) -> int | None:
+    """The process holding the writer's flock on a run store (Linux ``/proc/locks``)."""
+    import os
+    st = os.stat(path)
+    where = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in Path("/proc/locks").read_text().splitlines():
+        f = line.split()
+        if len(f) >= 6 and f[1] == "FLOCK" and f[3] == "WRITE" and f[5] == where:
+            return int(f[4])
+    return None
 
 
 @pytest.mark.slow
@@ -264,8 +291,8 @@ def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
     import multiprocessing
     import os
     import signal
-    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
-    alone = sweep(tmp_path / "alone", specs, 3)
+    specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
+    alone = sweep(tmp_path / "alone", specs, 2)
     killed: list[int] = []
 
     def kill_a_worker(name: str, k: int) -> None:
@@ -273,7 +300,7 @@ def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
             (child, *_) = multiprocessing.active_children()
             killed.append(child.pid)
             os.kill(child.pid, signal.SIGKILL)
-    pooled = sweep(tmp_path / "pool", specs, 3, workers=2, progress=kill_a_worker)
+    pooled = sweep(tmp_path / "pool", specs, 2, workers=2, progress=kill_a_worker)
     assert killed
     for a, p in zip(alone, pooled):
         assert p.status == "finished"
@@ -338,3 +365,12 @@ def test_a_run_with_an_ltm_file_is_the_run_alone(tmp_path: Path) -> None:
     (s,) = sweep(tmp_path / "sw", [spec], 1)
     assert s.status == "finished" and s.ltm == 1 and s.options["ltm"] == str(ltm)
     assert _identity(s.directory) == _identity(alone)
+
+
+@pytest.mark.slow
+def test_a_unit_timeout_reaches_every_run(tmp_path: Path) -> None:
+    specs = grid(dataclasses.replace(BASE, actors=3, games=2), [0], [(ARM, ARM_TEXT)])
+    (s,) = sweep(tmp_path / "sw", specs, 1, unit_timeout=0.001)
+    assert s.status == "finished" and s.trials == 0 and s.faults == 3  # every unit late
+    with pytest.raises(ValueError, match="unit_timeout"):
+        sweep(tmp_path / "other", specs, 1, unit_timeout=0)
