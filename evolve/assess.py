@@ -308,17 +308,20 @@ def _run_unit(job: _Job, worker: _Worker,
     def stable(m: str, scores: Mapping[str, Mapping[str, Sequence[float]]]) -> bool:
         return taken[m] >= settings.min_trials and _stable(scores.get(m, {}), settings)
 
-    while len(runner.trials) < job.share:
-        scores = runner.fitness_scores()
-        need = [m for m in unit.molecules
-                if taken[m] < settings.max_trials and live(m) and not stable(m, scores)]
-        if not need:
-            break
-        runner.initiators = need
-        (trial,) = runner.run(1, settings.seconds)
-        taken[trial.molecule] += 1
-        if progress is not None:
-            progress(1)
+    try:  # trial by trial (run_trial), so that the memory reserve is taken once per unit
+        while len(runner.trials) < job.share:
+            scores = runner.fitness_scores()
+            need = [m for m in unit.molecules
+                    if taken[m] < settings.max_trials and live(m) and not stable(m, scores)]
+            if not need:
+                break
+            runner.initiators = need
+            trial = runner.run_trial(settings.seconds)
+            taken[trial.molecule] += 1
+            if progress is not None:
+                progress(1)
+    finally:
+        runner.run(0, settings.seconds)  # no trial: gives the reserve back for what follows
     scores = runner.fitness_scores()
     done = {m: stable(m, scores) for m in unit.molecules}
     states: dict[str, dict[str, Any]] = {}

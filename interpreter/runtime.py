@@ -187,6 +187,8 @@ def stably_approximated(scores: list[float], n_min: int = 3, rel_sem: float = 0.
 def _finite(v: Any) -> bool:
     if isinstance(v, float):
         return math.isfinite(v)
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.size <= 8:
+        return all(x - x == 0.0 for x in v.ravel().tolist())  # a short vector: no ufuncs
     if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
         return True
     try:
