@@ -13,7 +13,9 @@ tick loop, trial setup, programs built per generation, learned state set and tak
 
 Then the same population's assessment of one generation runs in this process and on a pool of
 2 workers (started beforehand, as a run keeps its pool across generations), side by side,
-``--repeats`` times each (wall time: a pool's point is to use both cores), for the speed-up.
+``--repeats`` times each, the text new to the workers each time as a new generation's is (wall
+time: a pool's point is to use both cores), for the speed-up; and, from the workers' own CPU
+seconds (/proc), the speed-up two free cores would give, which a loaded machine cannot show.
 
     python benchmarks/bench_evolve.py [--generations 3] [--repeats 2] [--json]
 """
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import tempfile
 import time
@@ -102,8 +105,20 @@ def generations(directory: Path, count: int) -> list[dict[str, float]]:
     return rows
 
 
+def _cpu(pid: int) -> float:
+    """CPU seconds (user + system) a process has used so far (Linux /proc)."""
+    with open(f"/proc/{pid}/stat", "rb") as f:
+        fields = f.read().rsplit(b")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def pool(directory: Path, repeats: int) -> dict[str, Any]:
-    """One generation's assessment of the run's current population on 1 and 2 workers."""
+    """One generation's assessment of the run's current population in this process and on 2
+    workers, as a run does it: the text is new to the workers every time (a comment line
+    appended, so each repeat is a new generation's text to them, which they load, check and
+    build), the workers are started beforehand and keep their bodies. Wall time is the
+    speed-up on this machine; on a shared one the workers' own CPU seconds tell what it would
+    be on two free cores: one process's CPU against the busier worker's (``cpu_speedup``)."""
     store = RunStore.open(directory)
     try:
         run = loop.Evolution(store, workers=1)
@@ -114,17 +129,30 @@ def pool(directory: Path, repeats: int) -> dict[str, Any]:
                   for m in module.molecules if loop._id(m) in run.states}
     finally:
         store.close()
-    best: dict[int, float] = {}
+    best: dict[str, float] = {}
+
+    def keep(key: str, value: float) -> None:
+        best[key] = min(best.get(key, float("inf")), value)
+
     with assess.Pool(2) as two:
         assess.assess(run.text, units, states, settings, 1, pool=two)  # start its workers
-        for _ in range(repeats):
-            for workers in (1, 2):
-                t = time.perf_counter()
-                assess.assess(run.text, units, states, settings, 1, pool=two if workers == 2
-                              else None)
-                best[workers] = min(best.get(workers, float("inf")), time.perf_counter() - t)
-    return {"units": len(units), "wall_1": best[1], "wall_2": best[2],
-            "speedup": best[1] / best[2]}
+        pids = list(two._pool()._processes)  # noqa: SLF001 - the benchmark reads their CPU
+        for r in range(repeats):
+            text = f"{run.text}# repeat {r}\n"
+            t, c = time.perf_counter(), time.process_time()
+            assess.assess(text, units, states, settings, 1)
+            keep("wall_1", time.perf_counter() - t)
+            keep("cpu_1", time.process_time() - c)
+            before = [_cpu(p) for p in pids]
+            t, c = time.perf_counter(), time.process_time()
+            assess.assess(text, units, states, settings, 1, pool=two)
+            keep("wall_2", time.perf_counter() - t)
+            keep("parent_cpu_2", time.process_time() - c)
+            spent = sorted(_cpu(p) - b for p, b in zip(pids, before))
+            keep("worker_cpu_max", spent[-1])
+            keep("worker_cpu_sum", sum(spent))
+    return {"units": len(units), **best, "speedup": best["wall_1"] / best["wall_2"],
+            "cpu_speedup": best["cpu_1"] / best["worker_cpu_max"]}
 
 
 def main() -> None:
@@ -157,7 +185,10 @@ def main() -> None:
           f"{100 * tot['interpreter'] / tot['total']:.1f} %, the rest "
           f"{100 * rest / tot['total']:.1f} %)")
     print(f"assessment of {speed['units']} units, wall: 1 worker {speed['wall_1']:.2f} s, "
-          f"2 workers {speed['wall_2']:.2f} s: x{speed['speedup']:.2f}")
+          f"2 workers {speed['wall_2']:.2f} s: x{speed['speedup']:.2f}; CPU: 1 worker "
+          f"{speed['cpu_1']:.2f} s, the busier of 2 workers {speed['worker_cpu_max']:.2f} s "
+          f"(both {speed['worker_cpu_sum']:.2f} s): x{speed['cpu_speedup']:.2f} on two free "
+          "cores")
 
 
 if __name__ == "__main__":
