@@ -515,9 +515,10 @@ class Runner:
             return _rss()
 
     def _inputs(self, a: LiveAtom, learn: bool) -> dict[str, Any]:
-        """The environment of an atom with a competing input (module doc, "Competing
+        """The environment of an actor atom with a competing input (module doc, "Competing
         sources"), by a plan made once per trial: only the sources the trial may write are
-        candidates (the others stay unwritten), a game's in the order it prefers them."""
+        candidates (the others stay unwritten). A game atom's are read by the tick loop itself,
+        in the order :meth:`_order` gives."""
         plan = self._plans.get(a.index)
         if plan is None:
             plan = self._plans[a.index] = self._plan(a, learn)
@@ -537,6 +538,11 @@ class Runner:
             else:  # an actor's: drawn by strength, held for an episode
                 env[name] = self._route(a, *what)
         return env
+
+    def _order(self, a: LiveAtom, k: int) -> tuple[int, ...]:
+        """The slots game atom ``a``'s competing input ``k`` reads in this trial, in the order
+        it prefers them (the tick loop reads the first written)."""
+        return tuple(self._plan(a, False)[k][2])
 
     def _plan(self, a: LiveAtom, learn: bool) -> list[tuple[str, int, Any]]:
         plan: list[tuple[str, int, Any]] = []
@@ -661,7 +667,8 @@ class Runner:
                    "budgets": self._budgets, "holds": holds, "jsonable": _jsonable, "saw": _saw,
                    "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
                    "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
-                   "path_tick": lambda: self._path_tick(trial), "progress": self.progress}
+                   "path_tick": lambda: self._path_tick(trial), "progress": self.progress,
+                   "order": self._order}
         if trace is not None:  # the schema is :mod:`.trace`'s
             record = trace.recorder(trial, sensor_keys, body, self.seed)
 

@@ -149,8 +149,21 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                     f"if x{k} is None:",
                     f"    x{k} = NAN"]
         env = "{" + ", ".join(f"{name!r}: x{k}" for k, name in enumerate(names)) + "}"
-    else:  # a competing input: drawn by strength, held per episode (Runner._inputs)
-        out.append(f"env = inputs(A{i}, {a.kind == 'actor'})")
+    elif a.kind != "actor":  # a game's competing input: its strongest written source, in the
+        for k, ci in enumerate(a.inputs):  # trial's order (ORDER{i}_{k}, the Runner's plan)
+            if len(ci.slots) == 1:
+                out += [f"x{k} = values[{ci.slots[0]}]",
+                        f"if x{k} is None:",
+                        f"    x{k} = NAN"]
+            else:
+                out += [f"x{k} = NAN",
+                        f"for s in ORDER{i}_{k}:",
+                        "    if last_writer[s] != -1:",
+                        f"        x{k} = values[s]",
+                        "        break"]
+        env = "{" + ", ".join(f"{name!r}: x{k}" for k, name in enumerate(names)) + "}"
+    else:  # an actor's competing input: drawn by strength, held per episode (Runner._inputs)
+        out.append(f"env = inputs(A{i}, True)")
         env = "env"
     body: list[str] = []  # what runs when the condition holds
     if env != "env":
@@ -347,7 +360,8 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
     :attr:`Program.trial_sources`) and bind the tick loop of one trial. ``helpers`` gives the
     Runner's objects and callbacks: ``body``, ``read``, ``inputs``, ``raised``, ``fault``,
     ``mapping``, ``problem``, ``timed``, ``budgets``, ``holds``, ``jsonable``, ``saw``,
-    ``disabled``, ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``, ``STEP_BUDGET``, and as wanted
+    ``disabled``, ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``, ``STEP_BUDGET``, ``order`` (a game
+    atom's competing input -> its sources' slots in the order it reads them), and as wanted
     ``path_tick``, ``trace_tick``, ``progress``."""
     mem = p.memory
     body = helpers["body"]
@@ -368,6 +382,12 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         ns.update({f"A{a.index}": a, f"STEP{a.index}": a.instance.step,
                    f"COND{a.index}": a.condition, f"REGS{a.index}": dict(a.registers),
                    f"PORTS{a.index}": output_ports(a)})
+    order = helpers["order"]
+    for g in p.games:  # the trial's order of each competing game input's sources
+        for gi in g.atoms:
+            for k, ci in enumerate(p.atoms[gi].inputs):
+                if len(ci.slots) > 1:
+                    ns[f"ORDER{gi}_{k}"] = order(p.atoms[gi], k)
     key = (tuple(starters), p.games, tuple(sensor_slots), body_writer, trace, episodes, progress)
     source = p.trial_sources.get(key)
     if source is None:
