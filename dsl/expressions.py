@@ -192,6 +192,8 @@ def _index(v: Value, i: Value) -> Value:
 
 
 def _vector(items: list[Value]) -> np.ndarray:
+    if items and all(type(x) is float for x in items):  # scalars (the usual case): one array
+        return np.array(items)
     return np.concatenate([_arr(x).reshape(-1) for x in items]) if items else np.zeros(0)
 
 
