@@ -24,9 +24,9 @@ from molc.evolve.store import RunStore
 
 #: every game-fitness rule ``molc evolve`` offers, the null ``random`` last
 RULES = rules.RULES
-#: percentile-bootstrap resamples of a full run (the 2.5 % and 97.5 % quantiles of 2000
+#: percentile-bootstrap resamples of a full run (the 2.5 % and 97.5 % quantiles of 1000
 #: resamples move by well under the intervals' widths)
-RESAMPLES = 2000
+RESAMPLES = 1000
 QUICK_RESAMPLES = 200
 
 
@@ -175,21 +175,22 @@ def cluster_interval(n_clusters: int, statistic: Callable[[np.ndarray], float],
             "undefined": int(draws.size - ok.size)}
 
 
-def _json_safe(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
+    """``value`` with NaN and inf floats as None and NumPy numbers as Python ones."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     if isinstance(value, np.generic):
-        return _json_safe(value.item())
+        return json_safe(value.item())
     return value
 
 
 def write_json(path: Path, data: Any) -> None:
     """Strict JSON (NaN and inf as null), keys in the order given, indented."""
-    path.write_text(json.dumps(_json_safe(data), indent=1, allow_nan=False) + "\n")
+    path.write_text(json.dumps(json_safe(data), indent=1, allow_nan=False) + "\n")
 
 
 def arm_sources(name: str) -> tuple[tuple[str, str], ...]:

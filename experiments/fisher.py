@@ -9,15 +9,19 @@ game-fitness rule; for every game alive at t and at t + k (k = 1, 3, 5), its f_g
 is a predictor on the same observations, whichever rule the run selected with) against its
 progress::
 
-    progress = (mean_a F(a, g)[t+k] - mean_a F(a, g)[t]) / sd(all F(a, g) at t and t+k)
+    progress = (mean_a F(a, g)[t+k] - mean_a F(a, g)[t]) / sd_g
 
-(means over the actors the game credits at each generation; sd with ddof 0 over the pooled
-actor means; 0 when nothing varies: a game on which every actor scores the same at both times
-saw no progress). Dividing by the game's own spread makes progress comparable across games of
-unrelated units and unchanged by a positive affine change of a game's score; pooling both
-generations keeps it defined (bounded by 2 in absolute value for equal actor counts) where a
-game had no spread at t. A rank version (Cliff's delta of the t + k means against the t means)
-is reported too.
+(means over the actors the game credits at each generation; ``sd_g`` the standard deviation,
+ddof 0, of every F(a, g) of the game over its whole life in the run; 0 when it never varied).
+Dividing by the game's own spread makes progress comparable across games of unrelated units
+and unchanged by a positive affine change of a game's score; taking the spread over the game's
+life rather than at t keeps the predictor out of the outcome: with the spread at t as the unit
+(``progress_at_t``, reported too; undefined where nothing varied at t) a game with a larger
+variance at t has a smaller progress for the same change, a bias against the variance rule built
+into the measure. ``progress_rank`` is Cliff's delta of the t + k means against the t means (a
+rank version, but with the same coupling to the spread at t). ``past_progress`` (t - k to t, in
+``sd_g``) is a diagnostic: a rule that is high where the mean has just risen by luck will look
+anti-predictive through regression to the mean.
 
 Statistics: Spearman's rho of predictor and progress, pooled over all observations, and the
 within-generation rho (ranks centred within each run and generation: does the rule order the
@@ -53,14 +57,21 @@ PREDICTORS = expkit.RULES
 ANALYSIS_SEED = 12
 
 
-def progress(before: Sequence[float], after: Sequence[float]) -> tuple[float, float]:
-    """(standardised change of the mean, Cliff's delta) from the actors' F at t to t + k."""
+#: the outcomes each predictor is correlated with (see the module doc); the first is the result
+OUTCOMES = ("progress", "progress_rank", "progress_at_t", "past_progress")
+
+
+def progress(before: Sequence[float], after: Sequence[float], unit: float) -> float:
+    """The change of the mean from the actors' F at t to t + k, in ``unit`` (0 when the unit
+    is 0: a game whose F never varied saw no progress)."""
+    change = float(np.mean(after) - np.mean(before))
+    return 0.0 if unit == 0.0 else change / unit
+
+
+def cliffs_delta(before: Sequence[float], after: Sequence[float]) -> float:
+    """P(an after value > a before value) - P(<): in [-1, 1], invariant to any increasing map."""
     b, a = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
-    sd = float(np.concatenate([b, a]).std())
-    change = float(a.mean() - b.mean())
-    standardised = 0.0 if sd == 0.0 else change / sd
-    delta = float(np.sign(a[:, None] - b[None, :]).mean())
-    return standardised, delta
+    return float(np.sign(a[:, None] - b[None, :]).mean())
 
 
 def _means(data: expkit.GenerationData) -> dict[str, list[float]]:
@@ -92,6 +103,11 @@ def observations(store: RunStore, run: int) -> tuple[list[dict], dict[str, Any]]
             compared += 1
         preds.append(p)
     means = [_means(d) for d in gens]
+    life: dict[str, list[float]] = {}
+    for m in means:
+        for g, values in m.items():
+            life.setdefault(g, []).extend(values)
+    unit = {g: float(np.std(v)) for g, v in life.items()}
     obs = []
     for k in KS:
         for t in range(len(gens) - k):
@@ -101,9 +117,16 @@ def observations(store: RunStore, run: int) -> tuple[list[dict], dict[str, Any]]
                 values = {r: preds[t][r].get(g, math.nan) for r in PREDICTORS}
                 if not all(math.isfinite(v) for v in values.values()):
                     continue          # the same observations for every predictor
-                std, delta = progress(means[t][g], means[t + k][g])
-                obs.append({"run": run, "t": t, "k": k, "game": g, "progress": std,
-                            "progress_rank": delta, **{f"f_{r}": v for r, v in values.items()}})
+                before, after = means[t][g], means[t + k][g]
+                sd_t = float(np.std(before))
+                past = (progress(means[t - k][g], before, unit[g])
+                        if t >= k and g in means[t - k] else math.nan)
+                obs.append({"run": run, "t": t, "k": k, "game": g,
+                            "progress": progress(before, after, unit[g]),
+                            "progress_rank": cliffs_delta(before, after),
+                            "progress_at_t": progress(before, after, sd_t) if sd_t else math.nan,
+                            "past_progress": past,
+                            **{f"f_{r}": v for r, v in values.items()}})
     return obs, {"rule": rule, "seed": seed, "compared": compared, "max_rel_diff": worst}
 
 
@@ -119,7 +142,7 @@ def correlations(obs: list[dict], runs: Sequence[int], k: int, predictor: str, o
     each with a bootstrap CI over whole runs."""
     by_run: dict[int, list[dict]] = {r: [] for r in runs}
     for o in obs:
-        if o["k"] == k and o["run"] in by_run:
+        if o["k"] == k and o["run"] in by_run and math.isfinite(o[outcome]):
             by_run[o["run"]].append(o)
     order = list(by_run)
     xs = [np.array([o[f"f_{predictor}"] for o in by_run[r]], dtype=float) for r in order]
@@ -172,7 +195,7 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
         if not members:
             continue
         results[subset] = {}
-        for outcome in ("progress", "progress_rank"):
+        for outcome in OUTCOMES if subset == "all" else OUTCOMES[:1]:
             results[subset][outcome] = {}
             for k in KS:
                 results[subset][outcome][f"k={k}"] = {
@@ -190,33 +213,72 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
 
 
 def plot(result: dict[str, Any], path: Path) -> None:
-    """Pooled and within-generation rho per rule and k, with the runs-bootstrap CIs."""
+    """rho per rule and k with the runs-bootstrap CIs: pooled and within-generation against
+    the progress that follows, and pooled against the progress that led to t."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    corr = result["correlations"]["all"]["progress"]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    corr = result["correlations"]["all"]
+    panels = (("progress", "pooled", "progress t → t+k, pooled"),
+              ("progress", "within", "progress t → t+k, within generations"),
+              ("past_progress", "pooled", "diagnostic: progress t−k → t, pooled"))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4), sharey=True)
     colours = plt.get_cmap("tab10")
-    for ax, kind, title in zip(axes, ("pooled", "within"),
-                               ("pooled over all observations", "within each generation")):
+    for ax, (outcome, kind, title) in zip(axes, panels):
         for j, rule in enumerate(PREDICTORS):
             for i, k in enumerate(KS):
-                e = corr[f"k={k}"][rule][kind]
+                e = corr[outcome][f"k={k}"][rule][kind]
                 x = i + (j - (len(PREDICTORS) - 1) / 2) * 0.15
                 v, lo, hi = (np.nan if e[key] is None else e[key] for key in ("value", "lo", "hi"))
                 ax.errorbar([x], [v], yerr=[[v - lo], [hi - v]], fmt="o", ms=4, capsize=2,
                             color=colours(j), label=rule if i == 0 else None)
         ax.axhline(0.0, color="0.6", lw=0.8)
         ax.set_xticks(range(len(KS)), [f"k = {k}" for k in KS])
-        ax.set_title(f"Spearman ρ, {title}", fontsize=10)
-    axes[0].set_ylabel("ρ(f_g at t, progress over t..t+k)")
-    axes[1].legend(fontsize=8, title="game fitness rule", title_fontsize=8)
+        ax.set_title(title, fontsize=10)
+    axes[0].set_ylabel("Spearman ρ (f_g at t, progress)")
+    axes[-1].legend(fontsize=8, title="f_g at t by rule", title_fontsize=8)
     n = len(result["runs"])
-    fig.suptitle(f"Does game fitness predict the actors' progress? ({n} arm runs, "
-                 "95 % CI resampling runs)", fontsize=10)
+    fig.suptitle(f"Does a game's fitness predict the actors' progress on it? ({n} arm runs; "
+                 "95 % CIs resample whole runs)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _fmt(e: dict) -> str:
+    v, lo, hi = e["value"], e["lo"], e["hi"]
+    if v is None or not math.isfinite(v):
+        return "n/a"
+    if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
+        return f"{v:+.2f}"
+    return f"{v:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """The result tables (Markdown): rho [95 % CI] per rule and k, for the main outcome pooled
+    and within generations, every outcome pooled, and the runs of each selecting rule."""
+    corr = result["correlations"]
+    head = "| f_g at t | " + " | ".join(f"k = {k}" for k in KS) + " |"
+    rule = "|---|" + "---|" * len(KS)
+
+    def block(title: str, get) -> list[str]:
+        lines = [f"**{title}**", "", head, rule]
+        for p in PREDICTORS:
+            lines.append(f"| {p} | " + " | ".join(_fmt(get(f"k={k}", p)) for k in KS) + " |")
+        return lines + [""]
+    out: list[str] = []
+    for outcome in OUTCOMES:
+        out += block(f"{outcome}, pooled ({corr['all'][outcome]['k=1']['random']['pooled']['n']}"
+                     " observations at k = 1)",
+                     lambda k, p, o=outcome: corr["all"][o][k][p]["pooled"])
+    out += block("progress, within generations",
+                 lambda k, p: corr["all"]["progress"][k][p]["within"])
+    for r in expkit.RULES:
+        sub = corr.get(f"selected_with_{r}")
+        if sub:
+            out += block(f"progress, pooled, only the runs that selected games with {r}",
+                         lambda k, p, s=sub: s["progress"][k][p]["pooled"])
+    return "\n".join(out)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -244,6 +306,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               **result}
     expkit.write_json(args.out / f"{NAME}.json", result)
     plot(result, args.out / f"{NAME}.png")
+    print(markdown(expkit.json_safe(result)))
     print(f"wrote {args.out / (NAME + '.json')} and {args.out / (NAME + '.png')}")
     return 0
 

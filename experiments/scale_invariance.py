@@ -179,6 +179,34 @@ def plot(result: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+def _fmt(e: dict) -> str:
+    v, lo, hi = e["value"], e["lo"], e["hi"]
+    if v is None:
+        return "n/a"
+    return f"{v:.2f}" if lo is None or hi is None else f"{v:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """The result table (Markdown): per rule, the x1000 lineage's share at the start and the
+    end (median and mean over seeds, 95 % CI), its change, the outcomes, and how often the rule
+    reorders a game against another when the game's cells are multiplied by 1000."""
+    lines = ["| rule | seeds | share at gen 0 (median) | final share, median | final share, mean "
+             "| change, mean | took over / mixed / lost | order changes under ×1000 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for rule in expkit.RULES:
+        s = result["summary"].get(rule)
+        if s is None:
+            continue
+        c = result["order_changes_x1000"].get(rule)
+        changes = "n/a (no data read)" if c is None else \
+            f"{c['changed']} of {c['pairs']} ({c['ties_broken']} from a tie)"
+        f = s["final"]
+        lines.append(f"| {rule} | {s['seeds']} | {_fmt(s['median'][0])} | {_fmt(s['median'][-1])} "
+                     f"| {_fmt(s['mean'][-1])} | {_fmt(s['change']['mean'])} "
+                     f"| {f['took_over']} / {f['mixed']} / {f['lost']} | {changes} |")
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = expkit.arguments(NAME, __doc__, argv)
     grid = QUICK if args.quick else FULL
@@ -206,6 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               **result}
     expkit.write_json(args.out / f"{NAME}.json", result)
     plot(result, args.out / f"{NAME}.png")
+    print(markdown(expkit.json_safe(result)))
     print(f"wrote {args.out / (NAME + '.json')} and {args.out / (NAME + '.png')}")
     return 0
 

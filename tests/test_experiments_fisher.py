@@ -39,17 +39,19 @@ def _finite(x) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)
 
 
-def test_progress_is_affine_invariant_and_bounded():
+def test_progress_is_affine_invariant():
     fisher = _module("fisher")
     rng = np.random.default_rng(3)
     before, after = rng.normal(0, 1, 8), rng.normal(0.7, 1, 6)
-    p, d = fisher.progress(before, after)
-    q, e = fisher.progress(1000 * before + 5, 1000 * after + 5)
-    assert math.isclose(p, q, rel_tol=1e-9) and d == e
+    unit = float(np.std(np.concatenate([before, after])))
+    p, d = fisher.progress(before, after, unit), fisher.cliffs_delta(before, after)
+    q = fisher.progress(1000 * before + 5, 1000 * after + 5, 1000 * unit)
+    assert math.isclose(p, q, rel_tol=1e-9)
+    assert fisher.cliffs_delta(1000 * before + 5, 1000 * after + 5) == d
     assert p > 0 and 0 < d <= 1
-    assert fisher.progress(after, before)[0] == pytest.approx(-p)
-    assert fisher.progress([0.0, 0.0], [0.0, 0.0, 0.0]) == (0.0, 0.0)   # nothing varies
-    assert fisher.progress([0.0] * 4, [1.0] * 4) == (2.0, 1.0)          # the bound
+    assert fisher.progress(after, before, unit) == pytest.approx(-p)
+    assert fisher.progress([0.0, 0.0], [0.0, 0.0, 0.0], 0.0) == 0.0        # never varied
+    assert fisher.cliffs_delta([0.0] * 4, [1.0] * 3) == 1.0
 
 
 def test_seeds_and_usage_errors():
@@ -87,8 +89,10 @@ def test_fisher_quick(tmp_path):
     assert len(data["runs"]) == 5 and all(run["max_rel_diff"] == 0 for run in data["runs"])
     assert data["observations"] > 0
     corr = data["correlations"]
+    fisher_outcomes = ("progress", "progress_rank", "progress_at_t", "past_progress")
+    assert set(corr["all"]) == set(fisher_outcomes)
     assert set(corr) == {"all"} | {f"selected_with_{r}" for r in data["rules"]}
-    for outcome in ("progress", "progress_rank"):
+    for outcome in fisher_outcomes:
         for k in ("k=1", "k=3", "k=5"):
             for rule in data["rules"]:
                 for kind in ("pooled", "within"):
