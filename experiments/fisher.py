@@ -36,7 +36,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from scipy.stats import rankdata, spearmanr
@@ -50,7 +50,7 @@ from molc.interpreter import seeds as _seeds  # noqa: E402
 NAME = "fisher"
 KS = (1, 3, 5)
 FULL = {"seeds": list(range(10)), "generations": 30}
-QUICK = {"seeds": [0], "generations": 8}
+QUICK = {"seeds": [0, 1], "generations": 7}
 #: the predictors: every rule recomputed on the stored cells (``random``: an independent draw)
 PREDICTORS = expkit.RULES
 #: the seed of the analysis' own random numbers (the null predictor, the bootstrap)
@@ -136,29 +136,37 @@ def _pooled_rho(x: np.ndarray, y: np.ndarray) -> float:
     return float(spearmanr(x, y).statistic)
 
 
-def correlations(obs: list[dict], runs: Sequence[int], k: int, predictor: str, outcome: str,
-                 seed: int, resamples: int) -> dict[str, dict]:
+def correlations(obs: list[dict], runs: Mapping[int, int], k: int, predictor: str,
+                 outcome: str, seed: int, resamples: int) -> dict[str, dict]:
     """Pooled and within-generation Spearman rho of ``f_predictor`` and ``outcome`` at lag k,
-    each with a bootstrap CI over whole runs."""
+    each with a bootstrap CI that resamples whole clusters; ``runs``: run -> its cluster (the
+    seed: runs of one seed under different rules share their actors for many generations, so
+    they are not independent either)."""
     by_run: dict[int, list[dict]] = {r: [] for r in runs}
     for o in obs:
         if o["k"] == k and o["run"] in by_run and math.isfinite(o[outcome]):
             by_run[o["run"]].append(o)
-    order = list(by_run)
-    xs = [np.array([o[f"f_{predictor}"] for o in by_run[r]], dtype=float) for r in order]
-    ys = [np.array([o[outcome] for o in by_run[r]], dtype=float) for r in order]
-    # within-generation: centred ranks in each (run, t); a run's sums add up
+    order = sorted(set(runs.values()))
+    members = [[r for r in by_run if runs[r] == c] for c in order]
+    xs = [np.array([o[f"f_{predictor}"] for r in m for o in by_run[r]], dtype=float)
+          for m in members]
+    ys = [np.array([o[outcome] for r in m for o in by_run[r]], dtype=float) for m in members]
+    # within-generation: centred ranks in each (run, t); a cluster's sums add up
     sxy, sxx, syy = np.zeros(len(order)), np.zeros(len(order)), np.zeros(len(order))
-    for i, r in enumerate(order):
-        for t in sorted({o["t"] for o in by_run[r]}):
-            m = np.array([o["t"] == t for o in by_run[r]])
-            if m.sum() < 2:
-                continue
-            rx, ry = rankdata(xs[i][m]), rankdata(ys[i][m])
-            rx, ry = rx - rx.mean(), ry - ry.mean()
-            sxy[i] += rx @ ry
-            sxx[i] += rx @ rx
-            syy[i] += ry @ ry
+    for i, m in enumerate(members):
+        for r in m:
+            x = np.array([o[f"f_{predictor}"] for o in by_run[r]], dtype=float)
+            y = np.array([o[outcome] for o in by_run[r]], dtype=float)
+            ts = np.array([o["t"] for o in by_run[r]])
+            for t in np.unique(ts):
+                sel = ts == t
+                if sel.sum() < 2:
+                    continue
+                rx, ry = rankdata(x[sel]), rankdata(y[sel])
+                rx, ry = rx - rx.mean(), ry - ry.mean()
+                sxy[i] += rx @ ry
+                sxx[i] += rx @ rx
+                syy[i] += ry @ ry
 
     def pooled(idx: np.ndarray) -> float:
         return _pooled_rho(np.concatenate([xs[i] for i in idx]),
@@ -178,18 +186,23 @@ def correlations(obs: list[dict], runs: Sequence[int], k: int, predictor: str, o
 
 def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
     """Every run under ``root`` named in ``names``: the observations and the correlations, for
-    all runs together and for the runs of each selecting rule."""
+    all runs together (clusters: seeds) and for the runs of each selecting rule (clusters:
+    runs); how long the runs of one seed keep the same actors whatever the rule."""
     obs: list[dict] = []
     runs: list[dict] = []
+    actors: dict[int, list[list[tuple[str, ...]]]] = {}
     for i, name in enumerate(names):
         with RunStore.open(root / name, readonly=True) as store:
             o, check = observations(store, i)
             generations = store.last_generation() + 1
+            actors.setdefault(store.seed, []).append(
+                [tuple(sorted(store.members(t)[0])) for t in range(generations)])
         obs.extend(o)
         runs.append({"name": name, "generations": generations, "observations": len(o), **check})
-    subsets = {"all": list(range(len(runs)))}
+    seed_of = {i: r["seed"] for i, r in enumerate(runs)}
+    subsets = {"all": seed_of}
     for rule in expkit.RULES:
-        subsets[f"selected_with_{rule}"] = [i for i, r in enumerate(runs) if r["rule"] == rule]
+        subsets[f"selected_with_{rule}"] = {i: i for i, r in enumerate(runs) if r["rule"] == rule}
     results: dict[str, Any] = {}
     for subset, members in subsets.items():
         if not members:
@@ -208,8 +221,27 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
         mean_progress[f"k={k}"] = {"median": float(np.median(vals)) if vals else math.nan,
                                    "mean": float(np.mean(vals)) if vals else math.nan,
                                    "n": len(vals)}
+    by_rule: dict[str, dict[str, dict]] = {}
+    for rule in expkit.RULES:
+        members = [i for i, r in enumerate(runs) if r["rule"] == rule]
+        if not members:
+            continue
+        by_rule[rule] = {}
+        for k in KS:
+            per_run = [float(np.mean(v)) for v in
+                       ([o["progress"] for o in obs if o["run"] == i and o["k"] == k]
+                        for i in members) if v]
+            by_rule[rule][f"k={k}"] = expkit.interval(per_run, np.median, seed=k,
+                                                      resamples=resamples)
+    same = {}
+    for seed, sets in sorted(actors.items()):
+        n = min(len(x) for x in sets)
+        split = [t for t in range(n) if len({x[t] for x in sets}) > 1]
+        same[str(seed)] = {"runs": len(sets), "generations": n,
+                           "same_actors_until": split[0] if split else n}
     return {"runs": runs, "observations": len(obs), "progress": mean_progress,
-            "correlations": results}
+            "same_actors_across_rules": same,
+            "progress_by_selecting_rule": by_rule, "correlations": results}
 
 
 def plot(result: dict[str, Any], path: Path) -> None:
@@ -273,6 +305,11 @@ def markdown(result: dict[str, Any]) -> str:
                      lambda k, p, o=outcome: corr["all"][o][k][p]["pooled"])
     out += block("progress, within generations",
                  lambda k, p: corr["all"]["progress"][k][p]["within"])
+    out += ["**progress per run (mean over its games), median over the runs of each selecting "
+            "rule**", "", head.replace("f_g at t", "selected with"), rule]
+    for r, row in result["progress_by_selecting_rule"].items():
+        out.append(f"| {r} | " + " | ".join(_fmt(row[f"k={k}"]) for k in KS) + " |")
+    out.append("")
     for r in expkit.RULES:
         sub = corr.get(f"selected_with_{r}")
         if sub:

@@ -86,7 +86,7 @@ def test_fisher_quick(tmp_path):
     assert (tmp_path / "fisher.png").read_bytes().startswith(PNG)
     assert data["quick"] and data["ks"] == [1, 3, 5]
     assert data["rules"] == ["variance", "normalised", "rechenberg", "entropy", "random"]
-    assert len(data["runs"]) == 5 and all(run["max_rel_diff"] == 0 for run in data["runs"])
+    assert len(data["runs"]) == 10 and all(run["max_rel_diff"] == 0 for run in data["runs"])
     assert data["observations"] > 0
     corr = data["correlations"]
     fisher_outcomes = ("progress", "progress_rank", "progress_at_t", "past_progress")
@@ -97,7 +97,7 @@ def test_fisher_quick(tmp_path):
             for rule in data["rules"]:
                 for kind in ("pooled", "within"):
                     e = corr["all"][outcome][k][rule][kind]
-                    assert e["clusters"] == 5 and e["n"] > 0
+                    assert e["clusters"] == 2 and e["n"] > 0                # the seeds
                     if e["value"] is not None:
                         assert -1 <= e["value"] <= 1
     assert _finite(corr["all"]["progress"]["k=1"]["variance"]["pooled"]["value"])
