@@ -21,6 +21,7 @@ runs a stopped sweep had not reached; a resumed sweep given other specs is refus
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import hashlib
 import itertools
 import json
@@ -28,7 +29,6 @@ import logging
 import math
 import multiprocessing
 import os
-import queue as _queue
 import threading
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from .assess import BackendError
 from .loop import DEFAULT_SOURCES, Options
 from .store import FILENAME, RunStore, StoreError, _differences, canonical_json
 
@@ -45,6 +46,8 @@ __all__ = ["RunSpec", "RunSummary", "SweepError", "BackendError", "grid", "sweep
 log = logging.getLogger(__name__)
 
 SWEEP_FILE = "sweep.json"
+#: the root's lock file (held by the sweep writing the root)
+LOCK_FILE = ".sweep.lock"
 FORMAT = 1
 BACKENDS = ("process", "ray")
 #: how many times a run is started again when the worker running it dies
@@ -54,10 +57,6 @@ ATTEMPTS = 3
 class SweepError(ValueError):
     """A sweep that cannot be run as asked (specs that clash with the root's, a bad root):
     one line for the user (the CLI exits 2). Nothing on disk was changed."""
-
-
-class BackendError(RuntimeError):
-    """A backend that cannot be used here (Ray not installed): one line saying how to fix it."""
 
 
 @dataclass(frozen=True)
@@ -277,22 +276,28 @@ def _recorded(directory: Path) -> int:
 
 
 def run_one(root: Path, spec: RunSpec, generations: int,
-            report: Callable[[str, int], None] | None = None) -> str | None:
+            report: Callable[[str, int], None] | None = None,
+            unit_timeout: float | None = None) -> str | None:
     """Start or resume the run of (resolved) ``spec`` in ``root/name`` up to ``generations``,
     in this process with one worker; None when it got there, else its one-line error (bad
     input: molecules that do not check, a store holding another run). ``report(name, k)``:
-    the run has k generations (once at the start, then after each)."""
+    the run has k generations (once at the start, then after each). ``unit_timeout``: the
+    wall-time limit of a unit, as ``molc evolve --unit-timeout`` (its units then run on a pool
+    of one process, which can be stopped)."""
     from molc.api import BodyError
     from molc.dsl.diagnostics import MolError
     from . import loop
     directory = Path(root) / spec.name
     try:
+        spec.options.settings()  # options no assessment accepts fail before a store is made
         if (directory / FILENAME).exists():
             with RunStore.open(directory, expect_options=spec.options.to_json(),
                                readonly=True) as store:
                 last = store.last_generation()
             done = 0 if last is None else last + 1
         else:
+            for stale in directory.glob(f".{FILENAME}.tmp-*"):  # a start killed midway (the
+                stale.unlink()                                  # sweep's lock is held)
             ltm = []
             if spec.ltm is not None:
                 from .ltm import load_ltm
@@ -303,7 +308,8 @@ def run_one(root: Path, spec: RunSpec, generations: int,
             report(spec.name, done)
         if done < generations:
             loop.evolve(directory, generations, 1,
-                        None if report is None else lambda s: report(spec.name, s.generation + 1))
+                        None if report is None else lambda s: report(spec.name, s.generation + 1),
+                        unit_timeout=unit_timeout)
         return None
     except (MolError, loop.UsageError, StoreError, BodyError, ValueError, OSError,
             KeyError) as exc:
@@ -324,15 +330,17 @@ def _report(name: str, k: int) -> None:
     _QUEUE.put((name, k))
 
 
-def _pool_run(root: str, spec: RunSpec, generations: int) -> str | None:
-    return run_one(Path(root), spec, generations, _report)
+def _pool_run(root: str, spec: RunSpec, generations: int,
+              unit_timeout: float | None) -> str | None:
+    return run_one(Path(root), spec, generations, _report, unit_timeout)
 
 
 # ---------------------------------------------------------------- the sweep
 
 def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: int = 1,
           backend: str = "process", address: str | None = None,
-          progress: Callable[[str, int], None] | None = None) -> list[RunSummary]:
+          progress: Callable[[str, int], None] | None = None,
+          unit_timeout: float | None = None) -> list[RunSummary]:
     """Run every spec into ``root/name`` up to ``generations`` generations: started, or
     resumed (a finished run is skipped), ``workers`` runs at a time (each run on one worker),
     and return their summaries in ``specs`` order. A run whose input is bad is reported
@@ -340,7 +348,8 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
     root made with other specs is refused (:class:`SweepError`). ``backend``: ``process`` (a
     spawn process pool; ``workers`` 1 runs here) or ``ray`` (each run a Ray task on the local
     Ray or the cluster at ``address``). ``progress(name, k)``: run ``name`` has k generations
-    (called from this process)."""
+    (called from this process). ``unit_timeout``: each run's wall-time limit per unit of work
+    (``molc evolve --unit-timeout``; a late unit is a fault of its molecules)."""
     root = Path(root)
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r} (one of {', '.join(BACKENDS)})")
@@ -348,6 +357,8 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
         raise ValueError(f"workers must be an int >= 1, not {workers!r}")
     if isinstance(generations, bool) or not isinstance(generations, int) or generations < 1:
         raise ValueError(f"generations must be an int >= 1, not {generations!r}")
+    from .assess import _check_timeout
+    unit_timeout = _check_timeout(unit_timeout)
     specs = [_resolved(s) for s in specs]
     if not specs:
         raise ValueError("no runs to sweep")
@@ -355,6 +366,8 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise ValueError(f"run names given twice: {', '.join(twice)}")
+    if address is not None and backend != "ray":
+        raise ValueError("an address is for the ray backend")
     if backend == "ray":
         _ray_available()
     if root.exists() and not root.is_dir():
@@ -373,21 +386,48 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
                         for _, t in (*s.sources, *([s.ltm] if s.ltm else []))}}
     data["generations"] = generations
     root.mkdir(parents=True, exist_ok=True)
-    _write_sweep(root, data)
+    lock = _lock(root)
+    try:
+        return _locked_sweep(root, data, specs, generations, workers, backend, address,
+                             progress, unit_timeout)
+    finally:
+        os.close(lock)
 
-    if workers == 1 or len(specs) == 1:
-        errors = {s.name: run_one(root, s, generations, progress) for s in specs}
+
+def _lock(root: Path) -> int:
+    """An fd holding the exclusive flock of the sweep root (one sweep writes a root at a
+    time); SweepError when another holds it."""
+    fd = os.open(root / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise SweepError(f"{root}: the sweep is in use by another molc process") from None
+    return fd
+
+
+def _locked_sweep(root: Path, data: dict[str, Any], specs: Sequence[RunSpec],
+                  generations: int, workers: int, backend: str, address: str | None,
+                  progress: Callable[[str, int], None] | None,
+                  unit_timeout: float | None) -> list[RunSummary]:
+    _write_sweep(root, data)
+    if backend == "ray":
+        errors = _ray_sweep(root, specs, generations, workers, address, progress, unit_timeout)
+    elif workers == 1 or len(specs) == 1:
+        errors = {s.name: run_one(root, s, generations, progress, unit_timeout) for s in specs}
     else:
-        errors = _process_sweep(root, specs, generations, workers, progress)
+        errors = _process_sweep(root, specs, generations, workers, progress, unit_timeout)
     failed = {k: v for k, v in data.get("failed", {}).items() if k not in errors}
     failed.update({k: v for k, v in errors.items() if v is not None})
     data["failed"] = dict(sorted(failed.items()))
     _write_sweep(root, data)
-    return summaries(root)
+    by_name = {s.name: s for s in summaries(root)}
+    return [by_name[s.name] for s in specs]
 
 
 def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, workers: int,
-                   progress: Callable[[str, int], None] | None) -> dict[str, str | None]:
+                   progress: Callable[[str, int], None] | None,
+                   unit_timeout: float | None) -> dict[str, str | None]:
     """The runs on a spawn process pool, one run per task; a run whose worker died is resumed
     on a new pool (at most :data:`ATTEMPTS` times)."""
     context = multiprocessing.get_context("spawn")
@@ -422,7 +462,8 @@ def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, worke
                 futures: dict[Future, RunSpec] = {}
                 try:
                     for s in pending:
-                        futures[pool.submit(_pool_run, str(root), s, generations)] = s
+                        futures[pool.submit(_pool_run, str(root), s, generations,
+                                            unit_timeout)] = s
                 except BrokenProcessPool:
                     pass
                 waiting = set(futures)
@@ -448,7 +489,62 @@ def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, worke
 
 def _ray_available() -> None:
     """Refuse the Ray backend where it cannot run (BackendError, one line)."""
-    raise BackendError('--backend ray needs Ray: pip install "molc[ray]"')
+    from .ray_pool import require_ray
+    require_ray()
+
+
+def _ray_task(root: str, spec: RunSpec, generations: int, q: Any,
+              unit_timeout: float | None) -> str | None:
+    return run_one(Path(root), spec, generations, lambda name, k: q.put_nowait((name, k)),
+                   unit_timeout)
+
+
+def _ray_sweep(root: Path, specs: Sequence[RunSpec], generations: int, workers: int,
+               address: str | None,
+               progress: Callable[[str, int], None] | None,
+               unit_timeout: float | None) -> dict[str, str | None]:
+    """The runs as Ray tasks (1 CPU each), at most ``workers`` at a time, on a local Ray with
+    ``workers`` CPUs or the cluster at ``address`` (whose nodes must see ``root``: a shared
+    file system). A task whose worker died is retried by Ray and resumes its run."""
+    from .ray_pool import RayPool
+    connection = RayPool(workers, address)  # starts (and at close stops) Ray as molc evolve does
+    try:
+        ray = connection._connect()
+        from ray.exceptions import RayTaskError, WorkerCrashedError
+        from ray.util.queue import Empty, Queue
+        q = Queue(actor_options={"num_cpus": 0})
+        task = ray.remote(num_cpus=1, max_retries=ATTEMPTS - 1)(_ray_task)
+        todo = list(specs)
+        running: dict[Any, RunSpec] = {}
+        errors: dict[str, str | None] = {}
+
+        def drain() -> None:
+            while True:
+                try:
+                    item = q.get_nowait()
+                except Empty:
+                    return
+                if progress is not None:
+                    progress(*item)
+        while todo or running:
+            while todo and len(running) < workers:
+                s = todo.pop(0)
+                running[task.remote(str(root), s, generations, q, unit_timeout)] = s
+            done, _ = ray.wait(list(running), num_returns=1, timeout=0.2)
+            drain()
+            for ref in done:
+                s = running.pop(ref)
+                try:
+                    errors[s.name] = ray.get(ref)
+                except WorkerCrashedError:
+                    errors[s.name] = f"its worker died {ATTEMPTS} times"
+                except RayTaskError as exc:  # a bug in molc: as on the process pool
+                    cause = getattr(exc, "cause", None)
+                    raise (cause if isinstance(cause, BaseException) else exc) from None
+        drain()
+        return errors
+    finally:
+        connection.close()
 
 
 # ---------------------------------------------------------------- reading

@@ -25,7 +25,7 @@ SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
 
 
 def _identity(directory: Path) -> str:
-    with RunStore.open(directory) as store:
+    with RunStore.open(directory, readonly=True) as store:
         return dump_for_identity(store)
 
 
@@ -80,18 +80,23 @@ def test_a_run_of_a_sweep_is_the_run_alone(tmp_path: Path) -> None:
         assert s.options == store.options
     assert s.seconds > 0 and s.ltm == 0
     assert summaries(tmp_path / "sw") == out
+    assert sweep(tmp_path / "sw", specs[::-1], 2) == out[::-1]  # done: skipped, as given
 
 
 def test_a_failed_run_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
     bad = RunSpec("bad", dataclasses.replace(BASE, seed=1), (("bad.mol", "actor x {"),))
     nao_default = RunSpec("arm_without_sources", BASE)  # the packaged molecules are the NAO's
     good = RunSpec("good", BASE, ((ARM, ARM_TEXT),))
-    out = sweep(tmp_path / "sw", [bad, nao_default, good], 1)
+    few = RunSpec("few", dataclasses.replace(BASE, min_trials=4, max_trials=2),
+                  ((ARM, ARM_TEXT),))
+    out = sweep(tmp_path / "sw", [bad, nao_default, good, few], 1)
     by = {s.name: s for s in out}
     assert by["good"].status == "finished" and by["good"].generations == 1
     assert by["bad"].status == "failed" and by["bad"].error.startswith("bad.mol:1:")
     assert "\n" not in by["bad"].error
     assert by["arm_without_sources"].status == "failed"
+    assert by["few"].status == "failed" and "max_trials" in by["few"].error
+    assert not (tmp_path / "sw" / "few").exists()
     assert summaries(tmp_path / "sw") == out
 
 
@@ -113,6 +118,12 @@ def test_a_changed_spec_is_refused(tmp_path: Path) -> None:
     assert summaries(root)[0].generations == 1
 
 
+def _has_ray() -> bool:
+    import importlib.util
+    return importlib.util.find_spec("ray") is not None
+
+
+@pytest.mark.skipif(_has_ray(), reason="Ray is installed: the refusal is for where it is not")
 def test_ray_without_the_backend_is_one_clear_error(tmp_path: Path) -> None:
     with pytest.raises(BackendError, match=r'pip install "molc\[ray\]"'):
         sweep(tmp_path / "sw", grid(BASE, [0], [(ARM, ARM_TEXT)]), 1, backend="ray")
@@ -133,3 +144,233 @@ def test_runs_on_a_process_pool_are_the_runs_alone(tmp_path: Path) -> None:
         assert _identity(a.directory) == _identity(p.directory)
     assert all(math.isfinite(s.best_actor) for s in pooled)
     assert json.loads((tmp_path / "pool" / "sweep.json").read_text())["generations"] == 2
+
+
+def test_an_interrupted_sweep_resumes_run_by_run(tmp_path: Path) -> None:
+    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
+    whole = sweep(tmp_path / "whole", specs, 2)
+
+    def stop_in_the_second_run(name: str, k: int) -> None:
+        if (name, k) == ("seed=1", 1):  # seed=0 done, seed=1 has one of two, seed=2 none
+            raise KeyboardInterrupt
+
+    root = tmp_path / "parts"
+    with pytest.raises(KeyboardInterrupt):
+        sweep(root, specs, 2, progress=stop_in_the_second_run)
+    assert [(s.status, s.generations) for s in summaries(root)] == \
+        [("finished", 2), ("stopped", 1), ("pending", 0)]
+    with RunStore.open(root / "seed=0", readonly=True) as store:
+        sessions = len(store.sessions())
+    r = _cli("sweep", "--resume", str(root), "--generations", "2", "--workers", "1", "--json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert out["ok"] and [x["status"] for x in out["runs"]] == ["finished"] * 3
+    for a, b in zip(whole, summaries(root)):
+        assert _identity(a.directory) == _identity(b.directory)
+    with RunStore.open(root / "seed=0", readonly=True) as store:
+        assert len(store.sessions()) == sessions  # a finished run is skipped, not reopened
+
+
+def test_cli_sweep_runs_a_grid_and_summarises(tmp_path: Path) -> None:
+    root = tmp_path / "sw"
+    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0,3", "--grid",
+             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1", "--json")
+    assert r.exit_code == 0, r.output
+    runs = json.loads(r.stdout)["runs"]
+    assert [x["name"] for x in runs] == [f"similarity_weight={w},seed={s}"
+                                         for w in ("0", "0.5") for s in (0, 3)]
+    assert runs[0]["options"]["similarity_weight"] == 0.0
+    assert runs[0]["options"]["sources"] == [ARM] and runs[0]["options"]["actors"] == 4
+    assert all(x["generations"] == 1 and x["trials"] > 0 for x in runs)
+    r = _cli("sweep", "--summary", str(root))
+    assert r.exit_code == 0 and r.stdout.count("finished") == 4 and "seed=3" in r.stdout
+    r = _cli("sweep", "--summary", str(root), "--json")
+    assert json.loads(r.stdout)["runs"] == runs
+    # the same grid on the same root resumes it; another one is refused
+    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0,3", "--grid",
+             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1")
+    assert r.exit_code == 0, r.output
+    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0-3", "--grid",
+             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1")
+    assert r.exit_code == 2 and "holds a sweep of other runs" in r.output
+
+
+def test_cli_sweep_exits_1_when_a_run_fails(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.mol"
+    bad.write_text("actor x {\n")
+    r = _cli("sweep", str(bad), "--body", "arm", "--out", str(tmp_path / "sw"),
+             "--generations", "1", "--workers", "1", "--json")
+    assert r.exit_code == 1
+    (run,) = json.loads(r.stdout)["runs"]
+    assert run["status"] == "failed" and run["error"].startswith(f"{bad}:1:")
+    r = _cli("sweep", "--summary", str(tmp_path / "sw"))
+    assert r.exit_code == 1 and "failed" in r.stdout and f"run seed=0 failed: {bad}:1:" in r.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--grid", "colour=red"], "the fields: a_rate, actors, body"),
+    (["--grid", "actors"], "FIELD=V1,V2"),
+    (["--grid", "seed=1,2"], "use --seeds"),
+    (["--grid", "actors=4,x"], "actors='x'"),
+    (["--grid", "actors=0"], "actors='0'"),
+    (["--grid", "game_fitness=best"], "'best' is not one of 'variance'"),
+    (["--grid", "seconds=nan"], "not a finite number"),
+    (["--grid", "body=legs"], "legs"),
+    (["--grid", "actors=4", "--grid", "actors=5"], "actors is given twice"),
+    (["--grid", "actors=4,4"], "gives a value twice"),
+    (["--grid", "seconds=0.5,1", "--seconds", "2"], "--seconds given both"),
+    (["--seeds", "a-b"], "give seeds as 0-9"),
+    (["--seeds", "5-2"], "LOW-HIGH"),
+    (["--seeds", "1,1"], "a seed twice"),
+    (["--address", "auto"], "--address is for --backend ray"),
+])
+def test_cli_sweep_usage_errors(tmp_path: Path, args: list[str], message: str) -> None:
+    r = _cli("sweep", ARM, "--body", "arm", "--out", str(tmp_path / "sw"), *args)
+    assert r.exit_code == 2, r.output
+    assert message in r.output
+    assert not (tmp_path / "sw").exists()
+
+
+def test_cli_sweep_resume_and_summary_refusals(tmp_path: Path) -> None:
+    r = _cli("sweep", "--resume", str(tmp_path / "none"))
+    assert r.exit_code == 2 and "no sweep here" in r.output
+    r = _cli("sweep", "--summary", str(tmp_path / "none"))
+    assert r.exit_code == 2 and "no sweep here" in r.output
+    r = _cli("sweep", "--resume", str(tmp_path), "--actors", "4")
+    assert r.exit_code == 2 and "--actors cannot be given with it" in r.output
+    r = _cli("sweep", ARM, "--summary", str(tmp_path))
+    assert r.exit_code == 2 and "FILES cannot be given with it" in r.output
+    r = _cli("sweep", "--body", "arm", "--out", str(tmp_path / "sw"))
+    assert r.exit_code == 2 and "give innate molecules" in r.output
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _has_ray(), reason='Ray is not installed (pip install "molc[ray]")')
+def test_runs_as_ray_tasks_are_the_runs_alone(tmp_path: Path) -> None:
+    """Also when the Ray worker of a run is killed mid-run: Ray runs its task again, which
+    resumes the run from its store."""
+    import os
+    import signal
+    specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
+    bad = RunSpec("bad", BASE, (("bad.mol", "actor x {"),))
+    alone = sweep(tmp_path / "alone", specs, 3)
+    seen: dict[str, int] = {}
+    killed: list[int] = []
+
+    def kill_the_writer_of_seed_0(name: str, k: int) -> None:
+        seen[name] = max(k, seen.get(name, 0))
+        if (name, k) == ("seed=0", 1) and not killed:
+            pid = _writer(tmp_path / "ray" / name / "run.sqlite")
+            if pid is not None:
+                killed.append(pid)
+                os.kill(pid, signal.SIGKILL)
+    on_ray = sweep(tmp_path / "ray", [*specs, bad], 3, workers=2, backend="ray",
+                   progress=kill_the_writer_of_seed_0)
+    assert killed, "the run ended before its worker could be killed"
+    assert seen == {s.name: 3 for s in specs}
+    assert on_ray[-1].status == "failed" and on_ray[-1].error.startswith("bad.mol:1:")
+    for a, r in zip(alone, on_ray):
+        assert r.status == "finished"
+        assert _identity(a.directory) == _identity(r.directory)
+
+
+def _writer(path: Path) -> int | None:
+    """The process holding the writer's flock on a run store (Linux ``/proc/locks``)."""
+    import os
+    st = os.stat(path)
+    where = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in Path("/proc/locks").read_text().splitlines():
+        f = line.split()
+        if len(f) >= 6 and f[1] == "FLOCK" and f[3] == "WRITE" and f[5] == where:
+            return int(f[4])
+    return None
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
+    import multiprocessing
+    import os
+    import signal
+    specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
+    alone = sweep(tmp_path / "alone", specs, 2)
+    killed: list[int] = []
+
+    def kill_a_worker(name: str, k: int) -> None:
+        if k == 1 and not killed:
+            (child, *_) = multiprocessing.active_children()
+            killed.append(child.pid)
+            os.kill(child.pid, signal.SIGKILL)
+    pooled = sweep(tmp_path / "pool", specs, 2, workers=2, progress=kill_a_worker)
+    assert killed
+    for a, p in zip(alone, pooled):
+        assert p.status == "finished"
+        assert _identity(a.directory) == _identity(p.directory)
+
+
+@pytest.mark.slow
+def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    args = [ARM, *SMALL, "--seeds", "0-1", "--generations", "3", "--workers", "2"]
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    assert _cli("sweep", *args, "--out", str(whole)).exit_code == 0
+    proc = subprocess.Popen([sys.executable, "-m", "molc", "sweep", *args, "--out",
+                             str(killed)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (killed / "sweep.json").exists() and \
+                    sum(s.generations for s in summaries(killed)) >= 2:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the sweep ended before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, mid-generation
+        proc.wait()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert sum(s.generations for s in summaries(killed)) < 6
+    r = _cli("sweep", "--resume", str(killed), "--generations", "3", "--workers", "2")
+    assert r.exit_code == 0, r.output
+    for a, b in zip(summaries(whole), summaries(killed)):
+        assert _identity(a.directory) == _identity(b.directory)
+        assert _dumps(a.directory) == _dumps(b.directory)
+
+
+LTM_TEXT = """language 1
+
+game elbow_kept {
+  atom moved = accumulate(op=path) {
+    in x <- sense/Elbow
+    out value -> elbow_kept/path
+  }
+  fitness max <- elbow_kept/path
+}
+"""
+
+
+def test_a_run_with_an_ltm_file_is_the_run_alone(tmp_path: Path) -> None:
+    ltm = tmp_path / "ltm.mol"
+    ltm.write_text(LTM_TEXT)
+    alone = tmp_path / "alone"
+    r = _cli("evolve", ARM, "--out", str(alone), "--generations", "1", "--seed", "2",
+             "--workers", "1", "--ltm", str(ltm), *SMALL)
+    assert r.exit_code == 0, r.output
+    spec = RunSpec("kept", dataclasses.replace(BASE, seed=2), ((ARM, ARM_TEXT),),
+                   (str(ltm), LTM_TEXT))
+    (s,) = sweep(tmp_path / "sw", [spec], 1)
+    assert s.status == "finished" and s.ltm == 1 and s.options["ltm"] == str(ltm)
+    assert _identity(s.directory) == _identity(alone)
+
+
+@pytest.mark.slow
+def test_a_unit_timeout_reaches_every_run(tmp_path: Path) -> None:
+    specs = grid(dataclasses.replace(BASE, actors=3, games=2), [0], [(ARM, ARM_TEXT)])
+    (s,) = sweep(tmp_path / "sw", specs, 1, unit_timeout=0.001)
+    assert s.status == "finished" and s.trials == 0 and s.faults == 3  # every unit late
+    with pytest.raises(ValueError, match="unit_timeout"):
+        sweep(tmp_path / "other", specs, 1, unit_timeout=0)
