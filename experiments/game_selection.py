@@ -72,18 +72,33 @@ def _innate_games() -> list[Any]:
 
 def yardstick_module(text: str, innate: Sequence[Any], registry: Any, spec: Any) -> Any:
     """The actors of a population text (LTM actors included) with the innate games instead of
-    the population's games; a game is kept only when an actor reads one of its keys."""
+    the population's games; another game is kept only when a kept molecule reads one of its
+    keys (an actor, or a game built on another game's output)."""
     from molc.dsl import nodes as n
     from molc.dsl.params import written_keys
     from molc.dsl.parser import parse
     module = parse(text, "<population>")
-    actors = [m for m in module.molecules if m.kind == "actor"]
-    reads = {spec.resolve(s.key) for m in actors for a in m.atoms for i in a.inputs
-             for s in i.sources}
     names = {g.name for g in innate}
-    kept = [m for m in module.molecules if m.kind == "game" and m.name not in names
-            and reads & {spec.resolve(k) for a in m.atoms for k in written_keys(a, registry)}]
-    return n.replace(module, molecules=tuple(actors) + tuple(kept) + tuple(innate))
+
+    def reads(m: Any) -> set[str]:
+        return {spec.resolve(s.key) for a in m.atoms for i in a.inputs for s in i.sources}
+
+    def writes(m: Any) -> set[str]:
+        return {spec.resolve(k) for a in m.atoms for k in written_keys(a, registry)}
+    kept = [m for m in module.molecules if m.kind == "actor"] + list(innate)
+    others = [m for m in module.molecules if m.kind == "game" and m.name not in names]
+    wanted = set().union(*map(reads, kept))
+    grown = True
+    while grown:
+        grown = False
+        for m in others:
+            if m not in kept and writes(m) & wanted:
+                kept.append(m)
+                wanted |= reads(m)
+                grown = True
+    order = {m.name: i for i, m in enumerate(module.molecules)}
+    return n.replace(module, molecules=tuple(sorted(
+        kept, key=lambda m: (m.name in names, order.get(m.name, 0)))))
 
 
 def yardstick(store: Any, generation: int, innate: Sequence[Any], registry: Any, spec: Any,
