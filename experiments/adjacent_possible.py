@@ -7,7 +7,8 @@ quasi-species of games evolution produces. Every game that ever lived is classif
 computes, i.e. by the atoms its fitness line depends on (the atoms upstream of the key it
 reads, within the game): the body keys they read (CoG, vision coordinates or visibility, joint
 angles, joint velocities or motor commands as the energy proxies, other sensors), keys of other
-molecules, the fitness's sign, and the accumulation (path, sum, delta, ...). The classes are
+molecules, the fitness's sign, and the accumulation (path, delta, rate and variance measure
+motion; sum, mean, min, max and last a level, which no expected class is). The classes are
 the five games the paper expects (minimise CoG motion; CoG motion with a face in view; CoG
 motion with little energy; retinal motion of an object; joint-space motion of a subset of
 joints), the innate CoG game itself, and "other". Per class: when it first appeared, how many
@@ -49,6 +50,8 @@ EXPECTED = {
     "cog_motion": "the innate game: maximize distance moved of the CoG",
     "other": "anything else",
 }
+#: the accumulations that measure motion (a change of what is read), not a level
+MOTION_OPS = ("path", "delta", "rate", "variance")
 #: how many representative games per class are dumped as text
 SHOWN = 2
 
@@ -117,13 +120,16 @@ def features(game: Any, registry: Any, spec: Any) -> dict[str, Any]:
     body = [k for k in keys if spec.owns(k)]
     joints = sorted({m.group(1) for k in body if (m := _JOINT.match(k))
                      and m.group(1) in spec.joints})
-    ops = []
+    ops, motion = [], False
     for a in atoms:
         if isinstance(a.transfer, n.TypedTransfer):
             params = {p.name: p.value for p in a.transfer.params}
             op = params.get("op")
-            ops.append(a.transfer.type_name + (f"({op.value})" if isinstance(
-                op, (n.Symbol, n.String)) else ""))
+            op = op.value if isinstance(op, (n.Symbol, n.String)) else None
+            if a.transfer.type_name == "accumulate":
+                op = op or "sum"
+                motion |= op in MOTION_OPS
+            ops.append(a.transfer.type_name + (f"({op})" if op else ""))
         else:
             ops.append("expr")
     return {
@@ -138,28 +144,28 @@ def features(game: Any, registry: Any, spec: Any) -> dict[str, Any]:
         "joints": joints,
         "energy": sorted(k for k in body if k.startswith("motor/") or k.endswith("/velocity")),
         "atoms": ops,
+        "motion": motion,
     }
 
 
 def classify(f: Mapping[str, Any]) -> str:
-    """The class of a game from its :func:`features` (module doc)."""
-    if f["goal"] is None:
+    """The class of a game from its :func:`features` (module doc). The five the paper expects
+    and the innate one all measure motion (an accumulation of :data:`MOTION_OPS` upstream of
+    the fitness); a game that scores a level (a sum or mean of the CoG) is "other"."""
+    if f["goal"] is None or not f["motion"]:
         return "other"
+    vision = f["vision_visible"] or f["vision_coordinates"]
     if f["cog"]:
         if f["goal"] == "min":
-            only = not (f["vision_visible"] or f["vision_coordinates"] or f["joints"]
-                        or f["energy"])
-            return "min_cog_motion" if only else "other"
+            return "other" if vision or f["joints"] or f["energy"] else "min_cog_motion"
         if f["vision_visible"]:
             return "cog_motion_face_in_view"
         if f["energy"]:
             return "cog_motion_little_energy"
-        if not (f["vision_coordinates"] or f["joints"]):
-            return "cog_motion"
-        return "other"
+        return "other" if vision or f["joints"] else "cog_motion"
     if f["goal"] == "max" and f["vision_coordinates"]:
         return "retinal_motion_of_object"
-    if f["goal"] == "max" and f["joints"] and not f["vision_coordinates"]:
+    if f["goal"] == "max" and f["joints"] and not vision:
         return "joint_space_motion"
     return "other"
 

@@ -144,6 +144,8 @@ def test_the_classes_of_games() -> None:
     assert game(path.format(key="vision/red_ball")) == "retinal_motion_of_object"
     assert game(path.format(key="sense/LElbowRoll")) == "joint_space_motion"
     assert game(path.format(key="sense/imu/angle")) == "other"
+    level = path.replace("op=path", "op=mean")  # the CoG's mean height: a level, not motion
+    assert game(level.format(key="sense/com"), "min") == "other"
     two = ("  atom a = expr c * v {\n    in c <- sense/com\n    in v <- {key}\n"
            "    out value -> g/x\n  }\n  atom b = accumulate(op=path) {\n    in x <- g/x\n"
            "    out value -> g/out\n  }")
