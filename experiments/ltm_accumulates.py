@@ -74,7 +74,8 @@ def analyse_run(directory: Path, spec: Any, generations: int) -> dict[str, Any]:
     store = RunStore.open(directory, readonly=True)
     try:
         curves = L.ltm_curves(store, spec)
-        size = [len(store.members(g)[2]) for g in range(generations)]
+        moved = [g for g, _ in store.transfers()]  # -1: loaded at creation
+        size = [sum(1 for m in moved if m <= g) for g in range(generations)]  # after g
         trees: dict[str, Any] = {}
         cache: dict = {}
         div = {k: [diversity(store, g, k, spec, trees, cache) for g in range(generations)]
