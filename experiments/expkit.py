@@ -110,6 +110,7 @@ class GenerationData:
     parents: dict[str, str]                   # actor born this generation -> its parent
     previous: dict[str, dict[str, float]]     # parent -> game -> its last F before
     stored: dict[str, float]                  # game -> f_g as the run recorded it
+    scored: frozenset[str] = frozenset()      # games that credited an actor in some trial
 
 
 def generations(store: RunStore) -> list[GenerationData]:
@@ -119,6 +120,9 @@ def generations(store: RunStore) -> list[GenerationData]:
     out = []
     for t in range(0 if last is None else last + 1):
         actors, games, _ = store.members(t)
+        ids = {store.molecule(g)["name"]: g for g in games}
+        scored = frozenset(ids[name] for trial in store.trials(t)
+                           for name, who in trial["credited"].items() if who and name in ids)
         parents = {}
         if t > 0:
             for a in actors:
@@ -128,15 +132,16 @@ def generations(store: RunStore) -> list[GenerationData]:
         out.append(GenerationData(
             tuple(actors), tuple(games), table(store.cells(t)), parents,
             store.previous_cells(sorted(set(parents.values())), before=t),
-            {g: f for g, (f, _) in store.fitness(t)["games"].items()}))
+            {g: f for g, (f, _) in store.fitness(t)["games"].items()}, scored))
     return out
 
 
 def game_fitness(rule: str, data: GenerationData,
                  rng: np.random.Generator | None = None) -> dict[str, float]:
     """f_g of every game of ``data`` under ``rule`` (:func:`molc.evolve.rules.game_fitness`
-    on the stored cells; NaN for a game without a value)."""
-    scores = {a: {g: [] for g in data.games} for a in data.actors}
+    on the stored cells; NaN for a game without a value). The games the rule lists are those
+    that credited an actor, as in the loop (the order of ``random``'s draws depends on it)."""
+    scores = {"": {g: [] for g in data.scored}}
     f = rules.game_fitness(rule, data.F, scores, data.parents, data.previous, rng)
     return {g: f.get(g, math.nan) for g in data.games}
 

@@ -187,16 +187,17 @@ def correlations(obs: list[dict], runs: Mapping[int, int], k: int, predictor: st
 def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
     """Every run under ``root`` named in ``names``: the observations and the correlations, for
     all runs together (clusters: seeds) and for the runs of each selecting rule (clusters:
-    runs); how long the runs of one seed keep the same actors whatever the rule."""
+    runs); for each pair of rules, how many generations the runs of one seed keep the same
+    actors (the first generation in which they differ)."""
     obs: list[dict] = []
     runs: list[dict] = []
-    actors: dict[int, list[list[tuple[str, ...]]]] = {}
+    actors: dict[int, dict[str, list[tuple[str, ...]]]] = {}
     for i, name in enumerate(names):
         with RunStore.open(root / name, readonly=True) as store:
             o, check = observations(store, i)
             generations = store.last_generation() + 1
-            actors.setdefault(store.seed, []).append(
-                [tuple(sorted(store.members(t)[0])) for t in range(generations)])
+            actors.setdefault(store.seed, {})[store.options["game_fitness"]] = [
+                tuple(sorted(store.members(t)[0])) for t in range(generations)]
         obs.extend(o)
         runs.append({"name": name, "generations": generations, "observations": len(o), **check})
     seed_of = {i: r["seed"] for i, r in enumerate(runs)}
@@ -233,12 +234,18 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
                         for i in members) if v]
             by_rule[rule][f"k={k}"] = expkit.interval(per_run, np.median, seed=k,
                                                       resamples=resamples)
-    same = {}
-    for seed, sets in sorted(actors.items()):
-        n = min(len(x) for x in sets)
-        split = [t for t in range(n) if len({x[t] for x in sets}) > 1]
-        same[str(seed)] = {"runs": len(sets), "generations": n,
-                           "same_actors_until": split[0] if split else n}
+    same: dict[str, dict] = {}
+    for i, a in enumerate(expkit.RULES):
+        for b in expkit.RULES[i + 1:]:
+            until = []
+            for seed, sets in sorted(actors.items()):
+                if a in sets and b in sets:
+                    x, y = sets[a], sets[b]
+                    n = min(len(x), len(y))
+                    until.append(next((t for t in range(n) if x[t] != y[t]), n))
+            if until:
+                same[f"{a}/{b}"] = {"median": float(np.median(until)), "min": min(until),
+                                    "max": max(until), "seeds": len(until)}
     return {"runs": runs, "observations": len(obs), "progress": mean_progress,
             "same_actors_across_rules": same,
             "progress_by_selecting_rule": by_rule, "correlations": results}
