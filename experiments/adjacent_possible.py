@@ -248,7 +248,16 @@ def analyse(root: Path, names: Sequence[str], generations: int) -> dict[str, Any
         for x in r["games"]:
             for k in x["features"]["body_keys"]:
                 feature_counts[k] = feature_counts.get(k, 0) + 1
+    others: dict[str, int] = {}  # what the games of no expected class compute
+    for r in runs.values():
+        for x in r["games"]:
+            if x["class"] == "other":
+                f = x["features"]
+                what = (f"{f['goal']} {' + '.join(f['body_keys'] + f['other_keys'])} by "
+                        f"{', '.join(f['atoms'])}")
+                others[what] = others.get(what, 0) + 1
     return {"classes": classes, "runs": table, "body_keys_read": feature_counts,
+            "other_games": dict(sorted(others.items(), key=lambda kv: (-kv[1], kv[0]))),
             "games": {name: [{k: x[k] for k in ("id", "name", "class", "born", "removed",
                                                 "ltm_at", "generations_alive", "op",
                                                 "change")} | {"features": x["features"]}

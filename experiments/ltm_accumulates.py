@@ -160,7 +160,11 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
             ax.fill_between(gens, L.array(b["lo"]), L.array(b["hi"]), color=f"C{i}", alpha=0.15)
         ax.set_xlabel("generation")
         ax.set_ylabel(label)
-        ax.legend(fontsize=8)
+    for i, (name, c) in enumerate(res.items()):  # all LTM molecules, distinct or not
+        axes[0].plot(L.array(c["ltm_size_curve"]["median"]), color=f"C{i}", ls="--", lw=0.9,
+                     label=f"{name}: all LTM molecules")
+    for ax in axes:
+        ax.legend(fontsize=7)
     fig.suptitle(f"LTM accumulation on the planar arm: {len(data['seeds'])} seeds, "
                  f"{data['generations']} generations (median, 95 % bootstrap CI)")
     fig.tight_layout()
