@@ -118,6 +118,8 @@ def analyse(root: Path, seeds: Sequence[int], generations: int) -> dict[str, Any
                                             for r in rs).json(),
             "rate_last_third": L.median_ci(rate(r["distinct"][t]["all"], generations - third,
                                                 generations) for r in rs).json(),
+            "size_rate_last_third": L.median_ci(rate(r["ltm_size"], generations - third,
+                                                     generations) for r in rs).json(),
             "diversity_second_half": {k: L.median_ci(float(np.nanmean(r["diversity"][k][half:]))
                                                      for r in rs).json()
                                       for k in ("actor", "game")},
@@ -132,6 +134,14 @@ def analyse(root: Path, seeds: Sequence[int], generations: int) -> dict[str, Any
         "distinct_final_on_minus_off": L.median_ci(
             runs[on][s]["distinct"][t]["all"][-1] - runs[off][s]["distinct"][t]["all"][-1]
             for s in seeds).json(),
+        "distinct_final_on_minus_off_by_threshold": {th: L.median_ci(
+            runs[on][s]["distinct"][th]["all"][-1] - runs[off][s]["distinct"][th]["all"][-1]
+            for s in seeds).json() for th in map(str, L.THRESHOLDS)},
+        "ltm_size_final_on_minus_off": L.median_ci(
+            runs[on][s]["ltm_size"][-1] - runs[off][s]["ltm_size"][-1] for s in seeds).json(),
+        "seeds_with_more_distinct_on": sum(
+            runs[on][s]["distinct"][t]["all"][-1] > runs[off][s]["distinct"][t]["all"][-1]
+            for s in seeds),
         "diversity_actor_on_minus_off": L.median_ci(
             float(np.nanmean(runs[on][s]["diversity"]["actor"][half:]))
             - float(np.nanmean(runs[off][s]["diversity"]["actor"][half:])) for s in seeds).json(),
@@ -173,7 +183,7 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = L.arguments(NAME, __doc__.split("\n\n")[0], seeds="0-3", quick_seeds="0-1",
+    args = L.arguments(NAME, __doc__.split("\n\n")[0], seeds="0-5", quick_seeds="0-1",
                        argv=argv)
     generations = 4 if args.quick else 90
     cpu0 = L.cpu_seconds()
