@@ -48,7 +48,9 @@ does not appear, and the caller treats it as unassessed (NaN).
   Var(true means) / (Var(true means) + mean noise variance): Fisher's variance in fitness,
   counted in units of what the game can tell apart. With equal trial counts it is the one-way
   ANOVA reliability of the means, 1 - MSW / MSB (ICC(1, n)). A ratio of variances of the scores,
-  it is unchanged by any positive affine change ``a * x + b`` of the game's scores. NaN with
+  it is unchanged by any positive affine change ``a * x + b`` of the game's scores (rounded to
+  :data:`NORMALISED_DIGITS` decimals, so that the last-bit rounding of ``a * x + b`` cannot
+  reorder two games that differ only in their units: experiments/scale_invariance.py). NaN with
   fewer than 2 associated actors, or when no associated actor has 2 scores (the noise cannot
   be estimated); 0 when ``s2`` is 0 (all means equal, including all scores equal).
 - ``rechenberg`` (Rechenberg 1994, the paper's first alternative): the share of the
@@ -85,6 +87,10 @@ from molc.interpreter.runtime import stably_approximated
 
 RULES = ("variance", "normalised", "rechenberg", "entropy", "random")
 ENTROPY_BINS = 10
+#: decimals ``normalised`` is rounded to: a game and its copy scaled by 1000 (not a power of
+#: two) get reliabilities that differ in the last bit, and selection breaks ties by that bit;
+#: 1e-10 is far below any difference the rule can resolve and far above the rounding
+NORMALISED_DIGITS = 10
 _EDGE_TOLERANCE = 1e-6
 
 Scores = Mapping[str, Mapping[str, Sequence[float]]]
@@ -191,7 +197,7 @@ def _normalised(row: Mapping[str, Cell]) -> float:
     pooled = (sum((c.n - 1) * c.n * ei for c, ei, h in zip(cs, e, has) if h)
               / sum(c.n - 1 for c, h in zip(cs, has) if h))
     noise = [ei if h else pooled / c.n for c, ei, h in zip(cs, e, has)]
-    return float(min(1.0, max(0.0, 1.0 - float(np.mean(noise)) / s2)))
+    return round(min(1.0, max(0.0, 1.0 - float(np.mean(noise)) / s2)), NORMALISED_DIGITS)
 
 
 def _parent_value(parent: str, game: str, row: Mapping[str, Cell],

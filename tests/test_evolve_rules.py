@@ -509,3 +509,17 @@ def test_doing_better_on_a_game_never_lowers_actor_fitness(pop, data):
     better = {b: {h: [x + data.draw(st.integers(1, 50)) if (b, h) == (a, g) else x for x in xs]
                   for h, xs in row.items()} for b, row in scores.items()}
     assert actor_fitness(cells(better))[a] >= actor_fitness(cells(scores))[a]
+
+
+def test_normalised_orders_a_game_and_its_scaled_copy_as_equal():
+    """Real-valued scores times 1000 (or any a that is not a power of two) round differently in
+    the last bit; selection breaks ties by that bit, so the reliability must not carry it."""
+    rng = np.random.default_rng(5)
+    for i in range(300):
+        a, b = (1000.0, 0.0) if i % 2 else (3.7, -12.5)
+        scores = {f"a{j}": {"g": list(rng.gamma(2.0, 0.01, size=int(rng.integers(2, 7)))),
+                            "h": []} for j in range(8)}
+        for row in scores.values():
+            row["h"] = [a * x + b for x in row["g"]]
+        got = game_fitness("normalised", cells(scores), scores, {}, {})
+        assert got["g"] == got["h"], (i, got)
