@@ -48,6 +48,14 @@ def parse_seeds(text: str) -> list[int]:
     return out
 
 
+def _rules(text: str) -> list[str]:
+    chosen = [r.strip() for r in text.split(",") if r.strip()]
+    unknown = [r for r in chosen if r not in RULES]
+    if unknown or not chosen:
+        raise argparse.ArgumentTypeError(f"rules: {text!r}; give some of {','.join(RULES)}")
+    return [r for r in RULES if r in chosen]
+
+
 def arguments(name: str, doc: str, argv: Sequence[str] | None) -> argparse.Namespace:
     """The experiments' common command line (argparse: a usage error exits 2 with one line)."""
     p = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc.split("\n\n")[0])
@@ -58,6 +66,9 @@ def arguments(name: str, doc: str, argv: Sequence[str] | None) -> argparse.Names
     p.add_argument("--workers", type=int, default=1, help="runs in parallel (default 1)")
     p.add_argument("--seeds", type=parse_seeds, default=None, help="e.g. 0-9 or 0,3,5")
     p.add_argument("--generations", type=int, default=None, help="generations per run")
+    p.add_argument("--rules", type=_rules, default=list(RULES),
+                   help=f"the game-fitness rules to run, comma-separated (default: all: "
+                        f"{','.join(RULES)})")
     args = p.parse_args(argv)
     if args.workers < 1:
         p.error("--workers must be at least 1")
@@ -85,7 +96,10 @@ def run_grid(root: Path, specs: Sequence[Any], generations: int, workers: int) -
             done.add(name)
             print(f"  {len(done)}/{len(specs)} {name}: {generation} generations",
                   file=sys.stderr, flush=True)
-    out = sweep.sweep(root, specs, generations, workers=workers, progress=progress)
+    try:
+        out = sweep.sweep(root, specs, generations, workers=workers, progress=progress)
+    except sweep.SweepError as exc:      # e.g. an --out made with another grid
+        raise SystemExit(f"error: {exc}")
     failed = [f"{s.name}: {s.error}" for s in out if s.status != "finished"]
     if failed:
         raise SystemExit("runs that did not finish:\n  " + "\n  ".join(failed))

@@ -276,9 +276,9 @@ def plot(result: dict[str, Any], path: Path) -> None:
         ax.set_title(title, fontsize=10)
     axes[0].set_ylabel("Spearman ρ (f_g at t, progress)")
     axes[-1].legend(fontsize=8, title="f_g at t by rule", title_fontsize=8)
-    n = len(result["runs"])
-    fig.suptitle(f"Does a game's fitness predict the actors' progress on it? ({n} arm runs; "
-                 "95 % CIs resample whole runs)", fontsize=10)
+    n, seeds = len(result["runs"]), len(result["seeds"])
+    fig.suptitle(f"Does a game's fitness predict the actors' progress on it? ({n} arm runs, "
+                 f"{seeds} seeds; 95 % CIs resample whole seeds)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -335,7 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     base = expkit.arm_base()
     sources = expkit.arm_sources("arm/sweep.mol")
     base = dataclasses.replace(base, sources=tuple(f for f, _ in sources))
-    specs = sweep.grid(base, seeds, sources, game_fitness=list(expkit.RULES))
+    specs = sweep.grid(base, seeds, sources, game_fitness=args.rules)
     args.out.mkdir(parents=True, exist_ok=True)
     root = args.out / "runs"
     t0, c0 = time.time(), time.process_time()
@@ -343,7 +343,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     wall = time.time() - t0
     result = analyse(root, [s.name for s in specs], resamples)
     result = {"experiment": NAME, "quick": args.quick, "seeds": seeds,
-              "rules": list(expkit.RULES), "generations": generations, "ks": list(KS),
+              "rules": args.rules, "generations": generations, "ks": list(KS),
               "body": "arm", "seconds": base.seconds,
               "run_seconds": {"wall": wall, "runs": float(sum(s.seconds for s in summaries)),
                               "analysis_cpu": time.process_time() - c0},

@@ -220,14 +220,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         base = dataclasses.replace(expkit.arm_base(), sources=(file,))
         chosen = [s for s in seeds if s % 2 == parity]
         if chosen:
-            specs += sweep.grid(base, chosen, sources, game_fitness=list(expkit.RULES))
+            specs += sweep.grid(base, chosen, sources, game_fitness=args.rules)
     args.out.mkdir(parents=True, exist_ok=True)
     root = args.out / "runs"
     t0 = time.time()
     summaries = expkit.run_grid(root, specs, generations, args.workers)
     result = analyse(root, [s.name for s in specs], resamples)
     result = {"experiment": NAME, "quick": args.quick, "seeds": seeds,
-              "rules": list(expkit.RULES), "generations": generations, "body": "arm",
+              "rules": args.rules, "generations": generations, "body": "arm",
               "seconds": expkit.arm_base().seconds, "molecules": list(VARIANTS),
               "run_seconds": {"wall": time.time() - t0,
                               "runs": float(sum(s.seconds for s in summaries))},
