@@ -282,10 +282,11 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
         ax.set_ylabel("games alive, by class")
     for k in range(len(names), rows * cols):
         axes[k // cols][k % cols].axis("off")
-    axes[0][0].legend(fontsize=6, loc="lower left")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles[::-1], labels[::-1], fontsize=7, loc="center right")
     fig.suptitle(f"Games descended from the CoG game\n(fixed NAO, {data['options']['seconds']:g} s "
                  f"trials, {data['generations']} generations)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 0.84, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
