@@ -728,7 +728,8 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
               show_default=True, help="The new run's directory (must not hold anything yet).")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               metavar="DIR", help="Continue the run in DIR to --generations in total, with "
-              "its own options (only --generations, --workers and --json apply).")
+              "its own options (only --generations, --json and the execution settings "
+              "--workers, --backend, --address, --unit-timeout apply).")
 @click.option("--generations", default=10, show_default=True, type=click.IntRange(1, 10**6),
               help="Generations in total (a resumed run counts the ones it has).")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0),
@@ -745,6 +746,19 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
 @click.option("--workers", default=None, type=click.IntRange(1, 1024),
               help="Processes that run trials (default: the machine's cores); results do not "
               "depend on it.")
+@click.option("--backend", type=click.Choice(["process", "ray"]), default="process",
+              show_default=True, help="Where the trials run: process, a pool of local "
+              "processes; ray, Ray actors (pip install \"molc[ray]\"), on a local Ray started "
+              "for the run or on the cluster given by --address. Results do not depend on it.")
+@click.option("--address", default=None, metavar="ADDR",
+              help="With --backend ray: the Ray cluster to use, as Ray names it (auto: the one "
+              "`ray start --head` started on this machine; HOST:6379: a head node). Default: a "
+              "local Ray with --workers CPUs, stopped at the end.")
+@click.option("--unit-timeout", "unit_timeout", default=None, metavar="SECONDS",
+              type=click.FloatRange(0, None, min_open=True),
+              help="Wall-time limit of a unit of work (one memory-connected group of actors' "
+              "trials): a unit still running after it is cancelled and counted as a fault of "
+              "its molecules (no scores that generation); the run goes on. Default: no limit.")
 @click.option("--game-fitness", "game_fitness", default="normalised", show_default=True,
               type=click.Choice(["variance", "normalised", "rechenberg", "entropy", "random"]),
               help="How a game's fitness is computed from the actors' scores on it.")
@@ -775,7 +789,8 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
            seed: int, body_name: str, mode: str, seconds: float, actors: int, games: int,
            workers: int | None, game_fitness: str, selection: str, min_trials: int,
            max_trials: int, budget: int | None, ltm_file: str | None, as_json: bool,
-           fixation: int = 5, similarity_weight: float = 0.5,
+           fixation: int = 5, similarity_weight: float = 0.5, backend: str = "process",
+           address: str | None = None, unit_timeout: float | None = None,
            evolve_games: bool = True) -> None:
     """Evolve populations of actor and game molecules (the paper's Darwinian loop).
 
@@ -786,16 +801,25 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
     (run.sqlite), with the population of the last generation, the LTM and the best actor per
     game as .mol text; `molc report DIR` reads it. A run stopped at any moment (even kill -9)
     loses at most the generation in progress: `molc evolve --resume DIR` continues it exactly.
+    The trials run on --workers local processes, or with --backend ray on Ray actors, on this
+    machine or a cluster (--address); the results are the same.
     """
     from molc.dsl.diagnostics import MolError, render_all
     from molc.evolve import loop
+    from molc.evolve.assess import BackendError
     from molc.evolve.store import StoreError
     ctx = click.get_current_context()
     workers = workers or os.cpu_count() or 1
+    if address is not None and backend != "ray":
+        raise click.UsageError("--address is for --backend ray")
     try:
+        if backend == "ray":  # before anything is made
+            from molc.evolve.ray_pool import require_ray
+            require_ray()
         if resume_dir is not None:
             given = [p.name for p in ctx.command.params
-                     if p.name not in ("resume_dir", "generations", "workers", "as_json")
+                     if p.name not in ("resume_dir", "generations", "workers", "as_json",
+                                       "backend", "address", "unit_timeout")
                      and ctx.get_parameter_source(p.name) is not None
                      and ctx.get_parameter_source(p.name).name == "COMMANDLINE"]
             if given or files:
@@ -845,8 +869,9 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
                 bar.update(task, completed=s.generation + 1)
                 if not as_json:
                     click.echo(s.line())
-            loop.evolve(directory, generations, workers, generation_done, trials_done)
-    except StoreError as exc:
+            loop.evolve(directory, generations, workers, generation_done, trials_done,
+                        backend, address, unit_timeout)
+    except (StoreError, BackendError) as exc:
         raise click.UsageError(str(exc)) from None
     except loop.UsageError as exc:
         raise click.UsageError(str(exc)) from None
@@ -880,7 +905,7 @@ def _run_options(params: dict[str, Any], sources: Sequence[str], ltm_file: str |
 
 #: `molc evolve`'s parameters that `molc sweep` does not share (it has its own, or none)
 _NOT_SHARED = frozenset({"files", "out_dir", "resume_dir", "generations", "seed", "workers",
-                         "as_json", "backend", "address", "unit_timeout"})
+                         "as_json", "backend", "address"})
 #: Options fields a grid cannot vary (seeds are --seeds; sources and LTM are files)
 _NOT_GRIDDED = frozenset({"seed", "sources", "ltm"})
 
@@ -1014,8 +1039,8 @@ def _summary_table(runs: Sequence[Any], root: Path) -> None:
               help="Generations in total per run (a resumed run counts the ones it has).")
 @click.option("--resume", "resume_dir", type=click.Path(file_okay=False), default=None,
               metavar="DIR", help="Continue every run of the sweep in DIR to --generations, "
-              "with its own specs (only --generations, --workers, --backend, --address and "
-              "--json apply).")
+              "with its own specs (only --generations, --json and the execution settings "
+              "--workers, --backend, --address, --unit-timeout apply).")
 @click.option("--summary", "summary_dir", type=click.Path(file_okay=False), default=None,
               metavar="DIR", help="Print the table across the runs of the sweep in DIR (read "
               "only: also while it runs) and exit.")
@@ -1046,6 +1071,7 @@ def sweep_command(ctx: click.Context, files: Sequence[str], out_dir: str, seeds:
     from molc.evolve.store import StoreError
     shared = {_OPTION_ALIASES.get(p.name, p.name): p for p in ctx.command.params
               if p.name in run_flags}
+    unit_timeout = run_flags.pop("unit_timeout", None)
     run_names = list(run_flags)
     if summary_dir is not None:
         extra = _from_command_line(ctx, [p for p in ctx.params
@@ -1060,6 +1086,8 @@ def sweep_command(ctx: click.Context, files: Sequence[str], out_dir: str, seeds:
             raise click.UsageError(str(exc)) from None
         _sweep_out(Path(summary_dir), runs, as_json)
     workers = workers or os.cpu_count() or 1
+    if address is not None and backend != "ray":
+        raise click.UsageError("--address is for --backend ray")
     if resume_dir is not None:
         extra = _from_command_line(ctx, [*run_names, "out_dir", "seeds", "axes"])
         if extra or files:
@@ -1095,7 +1123,8 @@ def sweep_command(ctx: click.Context, files: Sequence[str], out_dir: str, seeds:
             ltm = (ltm_file, _utf8(ltm_file))
             specs = [dataclasses.replace(s, ltm=ltm) for s in specs]
     try:
-        runs = _sweep_with_bar(root, specs, generations, workers, backend, address, as_json)
+        runs = _sweep_with_bar(root, specs, generations, workers, backend, address, as_json,
+                               unit_timeout)
     except (sw.SweepError, sw.BackendError) as exc:
         raise click.UsageError(str(exc)) from None
     _sweep_out(root, runs, as_json)
@@ -1111,7 +1140,8 @@ def _utf8(path: str) -> str:
 
 
 def _sweep_with_bar(root: Path, specs: Sequence[Any], generations: int, workers: int,
-                    backend: str, address: str | None, as_json: bool) -> list[Any]:
+                    backend: str, address: str | None, as_json: bool,
+                    unit_timeout: float | None) -> list[Any]:
     """:func:`molc.evolve.sweep.sweep` under one progress bar over all runs' generations
     (on a terminal, without --json)."""
     from rich.console import Console
@@ -1132,7 +1162,7 @@ def _sweep_with_bar(root: Path, specs: Sequence[Any], generations: int, workers:
             bar.update(task, completed=sum(counts.values()),
                        runs=sum(v == generations for v in counts.values()))
         return sw.sweep(root, specs, generations, workers=workers, backend=backend,
-                        address=address, progress=progress)
+                        address=address, progress=progress, unit_timeout=unit_timeout)
 
 
 def _sweep_out(root: Path, runs: Sequence[Any], as_json: bool) -> None:
