@@ -288,7 +288,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "threshold": L.THRESHOLD,
             "one_step_similarity": L.one_step_similarity(L.ARM, "sweep", "arm"),
             "yardstick": {"trials": YARDSTICK_TRIALS, "seed": YARDSTICK_SEED},
-            "results": results, "cpu_seconds": L.cpu_seconds() - cpu0}
+            "results": results, "cpu_seconds_this_call": L.cpu_seconds() - cpu0}
     data = L.clean(data)
     L.write_json(args.out / f"{NAME}.json", data)
     plot(data, args.out / f"{NAME}.png")

@@ -195,7 +195,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "threshold": L.THRESHOLD,
                     "one_step_similarity": L.one_step_similarity(L.ARM, "sweep", "arm"),
                     "results": results,
-                    "cpu_seconds": L.cpu_seconds() - cpu0})
+                    "cpu_seconds_this_call": L.cpu_seconds() - cpu0})
     L.write_json(args.out / f"{NAME}.json", data)
     plot(data, args.out / f"{NAME}.png")
     print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)

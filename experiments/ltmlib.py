@@ -282,6 +282,7 @@ def body_spec(name: str) -> Any:
 
 
 def cpu_seconds() -> float:
-    """This process's CPU time and that of its waited-for children (the sweep's workers)."""
+    """This process's CPU time and that of its waited-for children (the sweep's workers):
+    what the JSON's ``cpu_seconds_this_call`` reports (runs a rerun skipped are not in it)."""
     t = os.times()
     return t.user + t.system + t.children_user + t.children_system
