@@ -282,10 +282,11 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
         ax.set_ylabel("games alive, by class")
     for k in range(len(names), rows * cols):
         axes[k // cols][k % cols].axis("off")
-    axes[0][0].legend(fontsize=6, loc="lower left")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles[::-1], labels[::-1], fontsize=7, loc="center right")
     fig.suptitle(f"Games descended from the CoG game\n(fixed NAO, {data['options']['seconds']:g} s "
                  f"trials, {data['generations']} generations)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 0.84, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -304,7 +305,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 "actors_from": list(ACTOR_FILES)},
                     "stand_ins": {"face in view": "any vision/*/visible key",
                                   "energy": "any motor/* or */velocity key"},
-                    "results": results, "cpu_seconds": L.cpu_seconds() - cpu0})
+                    "results": results, "cpu_seconds_this_call": L.cpu_seconds() - cpu0})
     L.write_json(args.out / f"{NAME}.json", data)
     plot(data, args.out / f"{NAME}.png")
     print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)
