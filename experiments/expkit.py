@@ -56,9 +56,14 @@ def _rules(text: str) -> list[str]:
     return [r for r in RULES if r in chosen]
 
 
-def arguments(name: str, doc: str, argv: Sequence[str] | None) -> argparse.Namespace:
-    """The experiments' common command line (argparse: a usage error exits 2 with one line)."""
+def arguments(name: str, doc: str, argv: Sequence[str] | None,
+              extra: Callable[[argparse.ArgumentParser], None] | None = None
+              ) -> argparse.Namespace:
+    """The experiments' common command line (argparse: a usage error exits 2 with one line);
+    ``extra`` adds a script's own options."""
     p = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc.split("\n\n")[0])
+    if extra is not None:
+        extra(p)
     p.add_argument("--quick", action="store_true",
                    help="the same pipeline on a tiny grid (a test of the pipeline, not a result)")
     p.add_argument("--out", type=Path, default=None,

@@ -21,6 +21,7 @@ Writes ``OUT/scale_invariance.json`` and ``OUT/scale_invariance.png``.
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import sys
@@ -42,6 +43,8 @@ HERE = Path(__file__).resolve().parent
 VARIANTS = {"scale_invariance.mol": "hand_motion_x1",
             "scale_invariance_swapped.mol": "hand_motion"}
 GAMES = frozenset({"hand_motion", "hand_motion_x1"})
+#: the copy's multiplier in the molecule files (``--factor`` replaces it)
+FACTOR = 1000.0
 #: the rules whose invariance is checked on the data (``random`` does not read the data)
 CHECKED = tuple(r for r in expkit.RULES if r != "random")
 FULL = {"seeds": list(range(10)), "generations": 15}
@@ -138,6 +141,11 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
                                                  resamples=resamples),
                        "mean": expkit.interval(final - m[:, 0], np.mean, seed=2,
                                                resamples=resamples)},
+            "change_by_molecules": {
+                v: float(np.mean([r["share"][-1] - r["share"][0] for r in runs
+                                  if r["rule"] == rule and r["molecules"] == v]))
+                for v in VARIANTS if any(r["rule"] == rule and r["molecules"] == v
+                                         for r in runs)},
             "final": {"took_over": int((final == 1.0).sum()), "lost": int((final == 0.0).sum()),
                       "mixed": int(((final > 0) & (final < 1)).sum())},
         }
@@ -207,8 +215,21 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _positive(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (x > 0 and math.isfinite(x)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number")
+    return x
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = expkit.arguments(NAME, __doc__, argv)
+    args = expkit.arguments(NAME, __doc__, argv, lambda p: p.add_argument(
+        "--factor", type=_positive, default=FACTOR,
+        help=f"the copy's multiplier (default {FACTOR:g}; 1: a control of the copy's extra "
+             "atom without a change of scale)"))
     grid = QUICK if args.quick else FULL
     seeds = args.seeds if args.seeds is not None else grid["seeds"]
     generations = args.generations or grid["generations"]
@@ -216,7 +237,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from molc.evolve import sweep
     specs = []
     for parity, file in enumerate(VARIANTS):
-        sources = ((file, (HERE / file).read_text()),)
+        text = (HERE / file).read_text()
+        if args.factor != FACTOR:
+            text = text.replace(f"expr {FACTOR:g} * x", f"expr {args.factor:g} * x")
+        sources = ((file, text),)
         base = dataclasses.replace(expkit.arm_base(), sources=(file,))
         chosen = [s for s in seeds if s % 2 == parity]
         if chosen:
@@ -229,6 +253,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = {"experiment": NAME, "quick": args.quick, "seeds": seeds,
               "rules": args.rules, "generations": generations, "body": "arm",
               "seconds": expkit.arm_base().seconds, "molecules": list(VARIANTS),
+              "factor": args.factor,
               "run_seconds": {"wall": time.time() - t0,
                               "runs": float(sum(s.seconds for s in summaries))},
               **result}
