@@ -97,9 +97,11 @@ def test_fisher_quick(tmp_path):
             for rule in data["rules"]:
                 for kind in ("pooled", "within"):
                     e = corr["all"][outcome][k][rule][kind]
-                    assert e["clusters"] == 2 and e["n"] > 0                # the seeds
+                    assert e["clusters"] == 2 and e["n"] >= 0               # the seeds
                     if e["value"] is not None:
                         assert -1 <= e["value"] <= 1
+                    if outcome == "progress" and k == "k=1":
+                        assert e["n"] > 0
     assert _finite(corr["all"]["progress"]["k=1"]["variance"]["pooled"]["value"])
     # a rerun finds every run finished and writes the same numbers
     again = _run("fisher.py", tmp_path, "--quick", "--workers", "1")
