@@ -183,8 +183,8 @@ def interval(values: Sequence[float], statistic: Callable[..., Any] = np.median,
 
 def cluster_interval(n_clusters: int, statistic: Callable[[np.ndarray], float],
                      seed: int = 0, resamples: int = RESAMPLES) -> dict[str, float]:
-    """``statistic(clusters)`` (an index array into ``n_clusters`` clusters: the runs) with a
-    seeded percentile-bootstrap 95 % CI that resamples whole clusters (observations within one
+    """``statistic(clusters)`` (an index array into ``n_clusters`` clusters: seeds or runs) with
+    a seeded percentile-bootstrap 95 % CI that resamples whole clusters (observations within one
     run are not independent); NaN resamples (a statistic undefined on that draw) are left out
     and counted as ``undefined``."""
     idx = np.arange(n_clusters)

@@ -26,7 +26,8 @@ anti-predictive through regression to the mean.
 Statistics: Spearman's rho of predictor and progress, pooled over all observations, and the
 within-generation rho (ranks centred within each run and generation: does the rule order the
 games that compete in one tournament?), each with a percentile-bootstrap 95 % CI resampling
-whole runs. ``random`` (an independent uniform draw per game) is the null: its CI must cover
+whole seeds (the runs of one seed under different rules share their actors for generations; in
+the runs of one selecting rule, whole runs). ``random`` (an independent uniform draw per game) is the null: its CI must cover
 0. Writes ``OUT/fisher.json`` and ``OUT/fisher.png``.
 """
 from __future__ import annotations
