@@ -56,9 +56,14 @@ def _rules(text: str) -> list[str]:
     return [r for r in RULES if r in chosen]
 
 
-def arguments(name: str, doc: str, argv: Sequence[str] | None) -> argparse.Namespace:
-    """The experiments' common command line (argparse: a usage error exits 2 with one line)."""
+def arguments(name: str, doc: str, argv: Sequence[str] | None,
+              extra: Callable[[argparse.ArgumentParser], None] | None = None
+              ) -> argparse.Namespace:
+    """The experiments' common command line (argparse: a usage error exits 2 with one line);
+    ``extra`` adds a script's own options."""
     p = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc.split("\n\n")[0])
+    if extra is not None:
+        extra(p)
     p.add_argument("--quick", action="store_true",
                    help="the same pipeline on a tiny grid (a test of the pipeline, not a result)")
     p.add_argument("--out", type=Path, default=None,
@@ -178,8 +183,8 @@ def interval(values: Sequence[float], statistic: Callable[..., Any] = np.median,
 
 def cluster_interval(n_clusters: int, statistic: Callable[[np.ndarray], float],
                      seed: int = 0, resamples: int = RESAMPLES) -> dict[str, float]:
-    """``statistic(clusters)`` (an index array into ``n_clusters`` clusters: the runs) with a
-    seeded percentile-bootstrap 95 % CI that resamples whole clusters (observations within one
+    """``statistic(clusters)`` (an index array into ``n_clusters`` clusters: seeds or runs) with
+    a seeded percentile-bootstrap 95 % CI that resamples whole clusters (observations within one
     run are not independent); NaN resamples (a statistic undefined on that draw) are left out
     and counted as ``undefined``."""
     idx = np.arange(n_clusters)
