@@ -24,6 +24,7 @@ run resumed after a crash continues exactly as if it had never stopped.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import pickle
 import time
@@ -43,10 +44,12 @@ from molc.interpreter import seeds
 from . import assess as _assess
 from . import rules as _rules
 from . import vary as _vary
-from .ltm import Fixation, to_ltm
+from .ltm import Fixation, fit_ltm, to_ltm
 from .similarity import penalties
 from .dumps import write_dumps
 from .store import Born, Generation, RunStore
+
+log = logging.getLogger(__name__)
 
 #: the innate molecules ``molc evolve`` starts from without a file: the paper's Fig. 4 actor and
 #: its games, and the innate games of the paper's examples, on the fixed-torso NAO
@@ -64,7 +67,7 @@ class Options:
     seed: int = 0
     actors: int = 8
     games: int = 6
-    game_fitness: str = "normalised"
+    game_fitness: str = "entropy"
     selection: str = "tournament"
     min_trials: int = 3
     max_trials: int = 6
@@ -183,7 +186,13 @@ def innate_module(sources: Sequence[tuple[str, bytes | str]], ltm: Sequence[n.Mo
                 raise UsageError(f"molecule `{mol.name}` is in both {where[mol.name]} and {name}")
             where[mol.name] = name
             molecules.append(_with_id(n.strip_spans(mol), "innate"))
-    for mol in ltm:
+    fitted, notes = fit_ltm(ltm, molecules, env.registry, env.body)
+    for note in notes:
+        log.warning("%s", note)
+    for mol in fitted:
+        if all(mol is not given for given in ltm):  # changed to fit: a molecule of its own
+            mol = n.replace(mol, meta=n.meta_set(mol.meta, "id", n.String(
+                molecule_id(mol, _id(mol), "fit_ltm"))))
         mol = _with_id(n.strip_spans(mol), "ltm")
         if mol.name in where:
             same = next(i for i, m in enumerate(molecules) if m.name == mol.name)

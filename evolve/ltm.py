@@ -184,3 +184,60 @@ def _outside_reads(module: n.Module, registry, body) -> set[tuple[int, int]]:
     return {(s.span.line, s.span.col) for m in module.molecules for a in m.atoms
             for i in a.inputs for s in i.sources
             if s.span is not None and body.resolve(s.key) not in written and not body.owns(s.key)}
+
+
+def fit_ltm(ltm: Sequence[n.Molecule], others: Sequence[n.Molecule], registry,
+            body) -> tuple[list[n.Molecule], list[str]]:
+    """The LTM molecules ``ltm`` (loaded from an earlier run) made to run beside ``others`` (the
+    new run's innate molecules): what :func:`load_ltm` let through, reads of keys that only the
+    earlier run's population wrote, cannot be satisfied here, so those sources are dropped; an
+    atom left with an input that reads nothing is dropped (its outputs are then unwritten too,
+    to a fixed point); a molecule whose fitness key is no longer written, or with no atom left,
+    is left out. Returns the molecules kept (unchanged where nothing dangled) and one line per
+    change, for the user. ``body``: the body spec."""
+    def writes(atom: n.Atom) -> set[str]:
+        return {body.resolve(k) for k in written_keys(atom, registry)}
+
+    outside = {k for m in others for a in m.atoms for k in writes(a)}
+    kept = list(ltm)
+    notes: list[str] = []
+    changed = True
+    while changed:
+        changed = False
+        written = outside | {k for m in kept for a in m.atoms for k in writes(a)}
+
+        def readable(key: str) -> bool:
+            return body.resolve(key) in written or body.owns(key)
+
+        fitted = []
+        for mol in kept:
+            atoms = []
+            for atom in mol.atoms:
+                inputs = []
+                for i in atom.inputs:
+                    live = tuple(s for s in i.sources if readable(s.key))
+                    if len(live) < len(i.sources):
+                        gone = ", ".join(s.key for s in i.sources if not readable(s.key))
+                        notes.append(f"LTM molecule `{mol.name}`: input `{i.name}` of atom "
+                                     f"`{atom.name}` no longer reads {gone} (nothing in this run "
+                                     "writes it)")
+                    inputs.append(n.replace(i, sources=live))
+                if all(i.sources for i in inputs):
+                    atoms.append(atom if inputs == list(atom.inputs)
+                                 else n.replace(atom, inputs=tuple(inputs)))
+                else:
+                    notes.append(f"LTM molecule `{mol.name}`: atom `{atom.name}` left out (an "
+                                 "input of it reads nothing in this run)")
+            if len(atoms) < len(mol.atoms) or any(a is not b for a, b in zip(atoms, mol.atoms)):
+                changed = True
+            fitness_lost = mol.fitness is not None and not readable(mol.fitness.key)
+            if not atoms or fitness_lost:
+                notes.append(f"LTM molecule `{mol.name}` left out: nothing of it can run in "
+                             "this run" if not atoms else
+                             f"LTM molecule `{mol.name}` left out: its fitness key "
+                             f"{mol.fitness.key} is no longer written")
+                changed = True
+                continue
+            fitted.append(mol if atoms == list(mol.atoms) else n.replace(mol, atoms=tuple(atoms)))
+        kept = fitted
+    return kept, notes

@@ -762,7 +762,7 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
               "trials), from when a worker begins it (a worker's first unit also makes its "
               "body): a unit still running after it is cancelled and counted as a fault of its "
               "molecules (no scores that generation); the run goes on. Default: no limit.")
-@click.option("--game-fitness", "game_fitness", default="normalised", show_default=True,
+@click.option("--game-fitness", "game_fitness", default="entropy", show_default=True,
               type=click.Choice(["variance", "normalised", "rechenberg", "entropy", "random"]),
               help="How a game's fitness is computed from the actors' scores on it.")
 @click.option("--selection", type=click.Choice(["tournament", "random"]), default="tournament",

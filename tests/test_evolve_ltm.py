@@ -16,7 +16,7 @@ from molc.dsl import nodes as n
 from molc.dsl.diagnostics import MolError
 from molc.dsl.mutate import Env, NotApplicable, mutate
 from molc.dsl.parser import parse
-from molc.evolve.ltm import Fixation, load_ltm, ltm_text, to_ltm, winners
+from molc.evolve.ltm import Fixation, fit_ltm, load_ltm, ltm_text, to_ltm, winners
 from molc.interpreter.bodies.nao_spec import nao_body_spec
 from molc.stdlib_atoms import standard_registry
 
@@ -214,6 +214,64 @@ def test_a_game_fixed_without_its_actor_loads(tmp_path: Path) -> None:
     game = _plain(_module().molecule("elbow_surprise"), "es-1")
     loaded = load_ltm(_write(tmp_path, "g.mol", ltm_text([game], None)), None, "nao")
     assert loaded == [to_ltm(game)]
+
+
+
+#: an LTM exported from a run on the arm: a game part of which read a key of that run's
+#: population (`gone/...`), an actor with a competing source there, and a game built on it alone
+FOREIGN = """language 1
+actor act frozen {
+  atom drive = motor(joints=[Shoulder]) {
+    in command <- act/command | gone/command
+  }
+  atom make = expr 0.1 {
+    out value -> act/command
+  }
+}
+game half frozen {
+  atom own = accumulate(op=path) {
+    in x <- sense/hand
+    out value -> half/path
+  }
+  atom theirs = accumulate(op=path) {
+    in x <- gone/path
+    out value -> half/theirs
+  }
+  fitness max <- half/path
+}
+game built frozen {
+  atom step = accumulate(op=sum) {
+    in x <- half/theirs
+    out value -> built/sum
+  }
+  fitness max <- built/sum
+}
+"""
+
+
+def test_an_ltm_read_of_a_past_population_is_dropped_to_what_runs_here(tmp_path: Path) -> None:
+    from molc.interpreter.bodies import get_body_spec
+    registry, body = standard_registry(), get_body_spec("arm")
+    loaded = load_ltm(_write(tmp_path, "ltm.mol", FOREIGN), registry, body)
+    kept, notes = fit_ltm(loaded, [], registry, body)
+    by_name = {m.name: m for m in kept}
+    assert sorted(by_name) == ["act", "half"]  # `built` read only what `theirs` wrote
+    (drive, _) = by_name["act"].atoms
+    assert [s.key for s in drive.inputs[0].sources] == ["act/command"]
+    assert [a.name for a in by_name["half"].atoms] == ["own"]
+    assert any("gone/command" in x for x in notes) and any("`built` left out" in x for x in notes)
+    # what is left checks as a module of its own, and nothing is changed a second time
+    from molc.api import check
+    assert not [d for d in check(n.Module(molecules=tuple(kept)), registry, body, "<ltm>")
+                if d.is_error]
+    again, more = fit_ltm(kept, [], registry, body)
+    assert again == kept and more == []
+    # a molecule of the new run that writes the key keeps the read
+    writer = parse("language 1\ngame w {\n  atom p = accumulate(op=path) {\n"
+                   "    in x <- sense/hand\n    out value -> gone/path\n  }\n"
+                   "  fitness max <- gone/path\n}\n").molecules[0]
+    kept, _ = fit_ltm(loaded, [writer], registry, body)
+    assert sorted(m.name for m in kept) == ["act", "built", "half"]
 
 
 BROKEN = {
