@@ -71,7 +71,7 @@ from molc.interpreter.runtime import AtomFault, Runner, TrialResult
 if TYPE_CHECKING:
     from .ray_pool import RayPool
 
-__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "BackendError", "Pool", "make_pool",
+__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "BackendError", "Pool", "InProcess", "make_pool",
            "units", "assess", "ATTEMPTS"]
 
 log = logging.getLogger(__name__)
@@ -399,11 +399,11 @@ def _check_timeout(unit_timeout: float | None) -> float | None:
 
 
 def make_pool(backend: str = "process", workers: int = 1, address: str | None = None,
-              unit_timeout: float | None = None) -> "Pool | RayPool | None":
+              unit_timeout: float | None = None) -> "InProcess | Pool | RayPool":
     """The pool that runs a run's units on ``backend`` ("process": :class:`Pool`; "ray":
     :class:`~molc.evolve.ray_pool.RayPool`, at ``address`` or on a local Ray), kept across
-    generations; None where the units run in this process (one worker, process backend, no
-    time limit: a limit needs a process that can be killed). :class:`BackendError` for an
+    generations; :class:`InProcess` for one worker on the process backend without a time
+    limit (a limit needs a process that can be killed). :class:`BackendError` for an
     unknown backend, an address without Ray, or Ray not installed."""
     if backend == "ray":
         from .ray_pool import RayPool
@@ -415,7 +415,7 @@ def make_pool(backend: str = "process", workers: int = 1, address: str | None = 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an int >= 1, not {workers!r}")
     if workers == 1 and _check_timeout(unit_timeout) is None:
-        return None
+        return InProcess()
     return Pool(workers, unit_timeout)
 
 
@@ -454,15 +454,46 @@ def assess(text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, A
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an int >= 1, not {workers!r}")
     jobs = _jobs(text, tuple(units), states, settings, seed)
-    if workers == 1 or len(jobs) <= 1:
-        worker = _Worker()
-        try:  # through pickle, as from a worker: no object shared between units' results
-            return [pickle.loads(pickle.dumps(_run_unit(job, worker, progress)))
-                    for job in jobs]
-        finally:
-            worker.close()
-    with Pool(min(workers, len(jobs))) as temporary:
+    with (InProcess() if workers == 1 or len(jobs) <= 1
+          else Pool(min(workers, len(jobs)))) as temporary:
         return temporary._run(jobs, progress)
+
+
+class InProcess:
+    """The units one after another in this process, on one worker kept across calls (its body
+    made once, its last programs kept, as a pool's worker does): one worker without a time
+    limit. The same methods as :class:`Pool`."""
+
+    workers = 1
+
+    def __init__(self) -> None:
+        self._worker: _Worker | None = None
+
+    def __enter__(self) -> "InProcess":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Close the worker's bodies (made again if used again)."""
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
+
+    def assess(self, text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
+               settings: Settings, seed: int,
+               progress: Callable[[int], None] | None = None) -> list[UnitResult]:
+        """:func:`assess` in this process."""
+        return self._run(_jobs(text, tuple(units), states, settings, seed), progress)
+
+    def _run(self, jobs: Sequence[_Job],
+             progress: Callable[[int], None] | None) -> list[UnitResult]:
+        if self._worker is None:
+            self._worker = _Worker()
+        # through pickle, as from a worker: no object shared between units' results
+        return [pickle.loads(pickle.dumps(_run_unit(job, self._worker, progress)))
+                for job in jobs]
 
 
 class Pool:

@@ -251,9 +251,9 @@ class Evolution:
         self.store = store
         self.options = Options.from_json(store.options)
         self.workers = max(1, int(workers))
-        #: where the units run (:func:`~molc.evolve.assess.make_pool`: a process pool, Ray
-        #: actors), kept across generations (its workers keep their bodies); None: in this
-        #: process. Execution settings: the results do not depend on them, except a unit that
+        #: where the units run (:func:`~molc.evolve.assess.make_pool`: this process, a process
+        #: pool, Ray actors), kept across generations (its workers keep their bodies).
+        #: Execution settings: the results do not depend on them, except a unit that
         #: hits ``unit_timeout`` (a fault). :meth:`close` stops it.
         self.pool = _assess.make_pool(backend, self.workers, address, unit_timeout)
         #: molecule text -> parsed molecule (the dumps' parse cache)
@@ -275,8 +275,7 @@ class Evolution:
 
     def close(self) -> None:
         """Stop the pool's workers (the store is the caller's to close)."""
-        if self.pool is not None:
-            self.pool.close()
+        self.pool.close()
 
     def step(self, progress: Callable[[int], None] | None = None) -> Summary:
         """Run generation ``self.next`` and commit it."""

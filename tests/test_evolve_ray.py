@@ -75,7 +75,7 @@ def test_without_ray_the_backend_is_a_one_line_usage_error(tmp_path: Path, monke
 
 
 def test_backend_choices_are_checked(tmp_path: Path) -> None:
-    assert A.make_pool("process", 1) is None  # one worker, no limit: in this process
+    assert isinstance(A.make_pool("process", 1), A.InProcess)  # one worker, no limit: here
     with A.make_pool("process", 1, unit_timeout=5) as pool:  # a limit needs a process
         assert isinstance(pool, A.Pool) and pool.unit_timeout == 5.0
     with pytest.raises(A.BackendError, match="unknown backend"):
