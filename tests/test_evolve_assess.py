@@ -494,9 +494,9 @@ def test_workers_that_keep_dying_end_in_an_assess_error() -> None:
 
     thread = threading.Thread(target=killer)
     thread.start()
-    try:
+    try:  # units of many long trials: none can finish before the killer sees its worker
         with pytest.raises(A.AssessError, match=f"died {A.ATTEMPTS} times"):
-            _run(module, workers=2)
+            _run(module, _settings(seconds=600.0, min_trials=8, max_trials=8), workers=2)
     finally:
         stop.set()
         thread.join()
