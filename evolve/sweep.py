@@ -40,7 +40,7 @@ from .assess import BackendError
 from .loop import DEFAULT_SOURCES, Options
 from .store import FILENAME, RunStore, StoreError, _differences, canonical_json
 
-__all__ = ["RunSpec", "RunSummary", "SweepError", "BackendError", "grid", "sweep",
+__all__ = ["RunSpec", "RunSummary", "SweepError", "BackendError", "grid", "parse_seeds", "sweep",
            "summaries", "SWEEP_FILE", "BACKENDS"]
 
 log = logging.getLogger(__name__)
@@ -133,6 +133,24 @@ def _coerce(field: str, v: Any) -> Any:
     if isinstance(v, int) and not isinstance(v, bool) and ftype.startswith("float"):
         return float(v)
     return v
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0-9``, ``1,5,7``, ``0-3,10``: the seeds, in order; ``ValueError`` (one line) for
+    anything else, a seed given twice included."""
+    out: list[int] = []
+    for part in text.split(","):
+        lo, dash, hi = part.strip().partition("-")
+        try:
+            a, b = int(lo), int(hi) if dash else int(lo)
+        except ValueError:
+            raise ValueError(f"{text!r}: give seeds as 0-9, 1,5,7 or 0-3,10") from None
+        if a < 0 or b < a or b - a > 100_000:
+            raise ValueError(f"{part.strip()!r}: a range is LOW-HIGH with 0 <= LOW <= HIGH")
+        out.extend(range(a, b + 1))
+    if len(set(out)) != len(out):
+        raise ValueError(f"{text!r} gives a seed twice")
+    return out
 
 
 def grid(base: Options, seeds: Iterable[int], sources: Sequence[tuple[str, str | bytes]] = (),

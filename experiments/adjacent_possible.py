@@ -29,6 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common as C  # noqa: E402
 import ltmlib as L  # noqa: E402
 
 NAME = "adjacent_possible"
@@ -265,7 +266,7 @@ def analyse(root: Path, names: Sequence[str], generations: int) -> dict[str, Any
 
 
 def plot(data: Mapping[str, Any], path: Path) -> None:
-    plt = L.pyplot()
+    plt = C.pyplot()
     runs = data["results"]["runs"]
     names = list(runs)
     cols = min(3, len(names))
@@ -292,21 +293,21 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = L.arguments(NAME, __doc__.split("\n\n")[0], seeds="0-1", quick_seeds="0",
+    args = C.arguments(NAME, __doc__.split("\n\n")[0], seeds="0-1", quick_seeds="0",
                        argv=argv)
     generations = 2 if args.quick else 30
     cpu0 = L.cpu_seconds()
     specs_ = specs(args.seeds, args.quick)
-    L.run_grid(args.out / "runs", specs_, generations, args.workers)
+    C.run_grid(args.out / "runs", specs_, generations, args.workers)
     results = analyse(args.out / "runs", [s.name for s in specs_], generations)
-    data = L.clean({"experiment": NAME, "quick": args.quick, "generations": generations,
+    data = C.clean({"experiment": NAME, "quick": args.quick, "generations": generations,
                     "seeds": args.seeds, "rules": sorted({s.options.game_fitness for s in specs_}),
                     "options": {**base_options(args.quick), "sources": [innate_source()[0]],
                                 "actors_from": list(ACTOR_FILES)},
                     "stand_ins": {"face in view": "any vision/*/visible key",
                                   "energy": "any motor/* or */velocity key"},
                     "results": results, "cpu_seconds_this_call": L.cpu_seconds() - cpu0})
-    L.write_json(args.out / f"{NAME}.json", data)
+    C.write_json(args.out / f"{NAME}.json", data)
     plot(data, args.out / f"{NAME}.png")
     print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)
     return 0

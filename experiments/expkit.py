@@ -7,9 +7,7 @@ Imported by the scripts from their own directory (``python experiments/NAME.py``
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -17,6 +15,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from scipy import stats
 
+import common  # noqa: E402 (the scripts' directory is on sys.path)
 from molc.evolve import rules
 from molc.evolve.loop import Options
 from molc.evolve.rules import Cell
@@ -30,24 +29,6 @@ RESAMPLES = 1000
 QUICK_RESAMPLES = 200
 
 
-def parse_seeds(text: str) -> list[int]:
-    """``"0-9"``, ``"3"`` or ``"0,2,5-7"`` -> the seeds, in order, without repeats."""
-    out: list[int] = []
-    for part in text.split(","):
-        part = part.strip()
-        lo, sep, hi = part.partition("-")
-        try:
-            values = range(int(lo), int(hi) + 1) if sep else [int(lo)]
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"seeds: {text!r} is not like 0-9 or 0,3,5")
-        if sep and int(hi) < int(lo):
-            raise argparse.ArgumentTypeError(f"seeds: empty range {part!r}")
-        out.extend(s for s in values if s not in out)
-    if not out or any(s < 0 for s in out):
-        raise argparse.ArgumentTypeError(f"seeds: {text!r} gives no non-negative seed")
-    return out
-
-
 def _rules(text: str) -> list[str]:
     chosen = [r.strip() for r in text.split(",") if r.strip()]
     unknown = [r for r in chosen if r not in RULES]
@@ -56,59 +37,35 @@ def _rules(text: str) -> list[str]:
     return [r for r in RULES if r in chosen]
 
 
+def _generations(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"generations: {text!r} is not a whole number >= 2")
+    return value
+
+
 def arguments(name: str, doc: str, argv: Sequence[str] | None,
               extra: Callable[[argparse.ArgumentParser], None] | None = None
               ) -> argparse.Namespace:
-    """The experiments' common command line (argparse: a usage error exits 2 with one line);
-    ``extra`` adds a script's own options."""
-    p = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc.split("\n\n")[0])
-    if extra is not None:
-        extra(p)
-    p.add_argument("--quick", action="store_true",
-                   help="the same pipeline on a tiny grid (a test of the pipeline, not a result)")
-    p.add_argument("--out", type=Path, default=None,
-                   help=f"output directory (default: experiments/out/{name}/)")
-    p.add_argument("--workers", type=int, default=1, help="runs in parallel (default 1)")
-    p.add_argument("--seeds", type=parse_seeds, default=None, help="e.g. 0-9 or 0,3,5")
-    p.add_argument("--generations", type=int, default=None, help="generations per run")
-    p.add_argument("--rules", type=_rules, default=list(RULES),
-                   help=f"the game-fitness rules to run, comma-separated (default: all: "
-                        f"{','.join(RULES)})")
-    args = p.parse_args(argv)
-    if args.workers < 1:
-        p.error("--workers must be at least 1")
-    if args.generations is not None and args.generations < 2:
-        p.error("--generations must be at least 2")
-    if args.out is None:
-        args.out = Path(__file__).resolve().parent / "out" / name
-    return args
+    """The experiments' command line (:func:`common.arguments`) with ``--generations`` and
+    ``--rules``; ``extra`` adds a script's own options."""
+    def more(p: argparse.ArgumentParser) -> None:
+        if extra is not None:
+            extra(p)
+        p.add_argument("--generations", type=_generations, default=None,
+                       help="generations per run")
+        p.add_argument("--rules", type=_rules, default=list(RULES),
+                       help=f"the game-fitness rules to run, comma-separated (default: all: "
+                            f"{','.join(RULES)})")
+    return common.arguments(name, doc, argv, extra=more)
 
 
 def arm_base(seconds: float = 0.5) -> Options:
     """The runs' options: the planar arm, half-second trials, everything else the default."""
     return Options(body="arm", seconds=seconds)
-
-
-def run_grid(root: Path, specs: Sequence[Any], generations: int, workers: int) -> list[Any]:
-    """Every spec run (or resumed) to ``generations`` under ``root`` by the sweep (a run that
-    finished is skipped), each run's end on stderr; exits with the errors of runs that failed.
-    Returns the sweep's summaries."""
-    from molc.evolve import sweep
-    done: set[str] = set()
-
-    def progress(name: str, generation: int) -> None:
-        if generation >= generations and name not in done:
-            done.add(name)
-            print(f"  {len(done)}/{len(specs)} {name}: {generation} generations",
-                  file=sys.stderr, flush=True)
-    try:
-        out = sweep.sweep(root, specs, generations, workers=workers, progress=progress)
-    except sweep.SweepError as exc:      # e.g. an --out made with another grid
-        raise SystemExit(f"error: {exc}")
-    failed = [f"{s.name}: {s.error}" for s in out if s.status != "finished"]
-    if failed:
-        raise SystemExit("runs that did not finish:\n  " + "\n  ".join(failed))
-    return out
 
 
 def table(cells: Sequence[tuple]) -> dict[str, dict[str, Cell]]:
@@ -197,24 +154,6 @@ def cluster_interval(n_clusters: int, statistic: Callable[[np.ndarray], float],
         else (math.nan, math.nan)
     return {"value": value, "lo": lo, "hi": hi, "clusters": n_clusters,
             "undefined": int(draws.size - ok.size)}
-
-
-def json_safe(value: Any) -> Any:
-    """``value`` with NaN and inf floats as None and NumPy numbers as Python ones."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if isinstance(value, np.generic):
-        return json_safe(value.item())
-    return value
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Strict JSON (NaN and inf as null), keys in the order given, indented."""
-    path.write_text(json.dumps(json_safe(data), indent=1, allow_nan=False) + "\n")
 
 
 def arm_sources(name: str) -> tuple[tuple[str, str], ...]:

@@ -43,6 +43,7 @@ import numpy as np
 from scipy.stats import rankdata, spearmanr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
 import expkit  # noqa: E402
 
 from molc.evolve.store import RunStore  # noqa: E402
@@ -255,9 +256,7 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
 def plot(result: dict[str, Any], path: Path) -> None:
     """rho per rule and k with the runs-bootstrap CIs: pooled and within-generation against
     the progress that follows, and pooled against the progress that led to t."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
     corr = result["correlations"]["all"]
     panels = (("progress", "pooled", "progress t → t+k, pooled"),
               ("progress", "within", "progress t → t+k, within generations"),
@@ -340,7 +339,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     root = args.out / "runs"
     t0, c0 = time.time(), time.process_time()
-    summaries = expkit.run_grid(root, specs, generations, args.workers)
+    summaries = common.run_grid(root, specs, generations, args.workers)
     wall = time.time() - t0
     result = analyse(root, [s.name for s in specs], resamples)
     result = {"experiment": NAME, "quick": args.quick, "seeds": seeds,
@@ -349,9 +348,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               "run_seconds": {"wall": wall, "runs": float(sum(s.seconds for s in summaries)),
                               "analysis_cpu": time.process_time() - c0},
               **result}
-    expkit.write_json(args.out / f"{NAME}.json", result)
+    common.write_json(args.out / f"{NAME}.json", result)
     plot(result, args.out / f"{NAME}.png")
-    print(markdown(expkit.json_safe(result)))
+    print(markdown(common.clean(result)))
     print(f"wrote {args.out / (NAME + '.json')} and {args.out / (NAME + '.png')}")
     return 0
 

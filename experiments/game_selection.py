@@ -32,6 +32,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common as C  # noqa: E402
 import ltmlib as L  # noqa: E402
 
 NAME = "game_selection"
@@ -205,12 +206,12 @@ def analyse(root: Path, seeds: Sequence[int], generations: int) -> dict[str, Any
             "ltm_distinct_games": {t: L.median_ci(r["ltm_games"][t] for r in rs).json()
                                    for t in map(str, L.THRESHOLDS)},
             "curve_best": {g: L.band([r["curve_best"][g] for r in rs]) for g in games},
-            "by_seed": {str(s): {"progress": L.finite(by_seed[s]["progress_mean"]),
-                                 "progress_by_game": {g: L.finite(v) for g, v in
+            "by_seed": {str(s): {"progress": C.finite(by_seed[s]["progress_mean"]),
+                                 "progress_by_game": {g: C.finite(v) for g, v in
                                                       by_seed[s]["progress"].items()},
-                                 "best_before": {g: L.finite(v) for g, v in
+                                 "best_before": {g: C.finite(v) for g, v in
                                                  by_seed[s]["best_before"].items()},
-                                 "best_after": {g: L.finite(v) for g, v in
+                                 "best_after": {g: C.finite(v) for g, v in
                                                 by_seed[s]["best_after"].items()},
                                  "ltm_distinct_actors": by_seed[s]["ltm_actors"][str(L.THRESHOLD)]}
                         for s in seeds},
@@ -232,7 +233,7 @@ def analyse(root: Path, seeds: Sequence[int], generations: int) -> dict[str, Any
 
 
 def plot(data: Mapping[str, Any], path: Path) -> None:
-    plt = L.pyplot()
+    plt = C.pyplot()
     conds = list(CONDITIONS)
     res = data["results"]["conditions"]
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
@@ -275,12 +276,12 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = L.arguments(NAME, __doc__.split("\n\n")[0], seeds="0-4", quick_seeds="0-1",
+    args = C.arguments(NAME, __doc__.split("\n\n")[0], seeds="0-4", quick_seeds="0-1",
                        argv=argv)
     generations = 2 if args.quick else 30
     cpu0 = L.cpu_seconds()
     specs_ = specs(args.seeds, args.quick)
-    L.run_grid(args.out / "runs", specs_, generations, args.workers)
+    C.run_grid(args.out / "runs", specs_, generations, args.workers)
     results = analyse(args.out / "runs", args.seeds, generations)
     data = {"experiment": NAME, "quick": args.quick, "generations": generations,
             "seeds": args.seeds, "conditions": {c: f for c, f in CONDITIONS.items()},
@@ -289,8 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             "one_step_similarity": L.one_step_similarity(L.ARM, "sweep", "arm"),
             "yardstick": {"trials": YARDSTICK_TRIALS, "seed": YARDSTICK_SEED},
             "results": results, "cpu_seconds_this_call": L.cpu_seconds() - cpu0}
-    data = L.clean(data)
-    L.write_json(args.out / f"{NAME}.json", data)
+    data = C.clean(data)
+    C.write_json(args.out / f"{NAME}.json", data)
     plot(data, args.out / f"{NAME}.png")
     print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)
     return 0

@@ -28,6 +28,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common as C  # noqa: E402
 import ltmlib as L  # noqa: E402
 
 NAME = "ltm_accumulates"
@@ -125,7 +126,7 @@ def analyse(root: Path, seeds: Sequence[int], generations: int) -> dict[str, Any
                                       for k in ("actor", "game")},
             "by_seed": {str(s): {"distinct_final": by_seed[s]["distinct"][t]["all"][-1],
                                  "ltm_size_final": by_seed[s]["ltm_size"][-1],
-                                 "diversity_actor_second_half": L.finite(float(np.nanmean(
+                                 "diversity_actor_second_half": C.finite(float(np.nanmean(
                                      by_seed[s]["diversity"]["actor"][half:])))}
                         for s in seeds},
         }
@@ -153,7 +154,7 @@ def analyse(root: Path, seeds: Sequence[int], generations: int) -> dict[str, Any
 
 
 def plot(data: Mapping[str, Any], path: Path) -> None:
-    plt = L.pyplot()
+    plt = C.pyplot()
     res = data["results"]["conditions"]
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
     panels = ((axes[0], lambda c: c["distinct_curve"]["all"],
@@ -183,20 +184,20 @@ def plot(data: Mapping[str, Any], path: Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = L.arguments(NAME, __doc__.split("\n\n")[0], seeds="0-5", quick_seeds="0-1",
+    args = C.arguments(NAME, __doc__.split("\n\n")[0], seeds="0-5", quick_seeds="0-1",
                        argv=argv)
     generations = 4 if args.quick else 90
     cpu0 = L.cpu_seconds()
-    L.run_grid(args.out / "runs", specs(args.seeds, args.quick), generations, args.workers)
+    C.run_grid(args.out / "runs", specs(args.seeds, args.quick), generations, args.workers)
     results = analyse(args.out / "runs", args.seeds, generations)
-    data = L.clean({"experiment": NAME, "quick": args.quick, "generations": generations,
+    data = C.clean({"experiment": NAME, "quick": args.quick, "generations": generations,
                     "seeds": args.seeds, "weights": list(WEIGHTS),
                     "options": {**base_options(args.quick), "sources": [L.ARM.name]},
                     "threshold": L.THRESHOLD,
                     "one_step_similarity": L.one_step_similarity(L.ARM, "sweep", "arm"),
                     "results": results,
                     "cpu_seconds_this_call": L.cpu_seconds() - cpu0})
-    L.write_json(args.out / f"{NAME}.json", data)
+    C.write_json(args.out / f"{NAME}.json", data)
     plot(data, args.out / f"{NAME}.png")
     print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)
     return 0

@@ -6,14 +6,11 @@ Imported by ``experiments/game_selection.py``, ``ltm_accumulates.py`` and
 ``adjacent_possible.py`` (run as scripts: their directory is on ``sys.path``)."""
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -22,7 +19,7 @@ from molc.dsl.parser import parse
 from molc.evolve.similarity import Canonical, canonical, similarity_of
 from molc.evolve.store import RunStore
 
-ROOT = Path(__file__).resolve().parent.parent
+from common import ROOT  # noqa: E402 (the scripts' directory is on sys.path)
 ARM = ROOT / "molecules" / "arm" / "sweep.mol"
 MOLECULES = ROOT / "molecules"
 
@@ -37,63 +34,6 @@ THRESHOLD = 0.5
 THRESHOLDS = (0.5, 0.7, 0.9, 1.0)
 #: bootstrap resamples per interval
 RESAMPLES = 9999
-
-
-def parse_seeds(text: str) -> list[int]:
-    """``0-4`` or ``1,3,5`` (or a mix: ``0-2,7``) as a list of seeds."""
-    out: list[int] = []
-    try:
-        for part in text.split(","):
-            if "-" in part:
-                lo, hi = (int(x) for x in part.split("-", 1))
-                if hi < lo:
-                    raise ValueError
-                out.extend(range(lo, hi + 1))
-            elif part.strip():
-                out.append(int(part))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must look like 0-4 or 1,3,5, not {text!r}")
-    if not out or min(out) < 0:
-        raise argparse.ArgumentTypeError(f"seeds must be whole numbers >= 0, not {text!r}")
-    return sorted(set(out))
-
-
-def arguments(name: str, doc: str, seeds: str, quick_seeds: str,
-              argv: Sequence[str] | None = None) -> argparse.Namespace:
-    """The command line every experiment takes: ``--quick``, ``--out``, ``--workers``,
-    ``--seeds`` (default ``seeds``, or ``quick_seeds`` with ``--quick``)."""
-    p = argparse.ArgumentParser(prog=f"experiments/{name}.py", description=doc)
-    p.add_argument("--quick", action="store_true",
-                   help="The same pipeline on a tiny grid (seconds, for the tests).")
-    p.add_argument("--out", type=Path, default=None,
-                   help=f"Output directory (default experiments/out/{name}/).")
-    p.add_argument("--workers", type=int, default=1, help="Runs in parallel (one per worker).")
-    p.add_argument("--seeds", type=parse_seeds, default=None,
-                   help=f"Seeds, e.g. 0-4 (default {seeds}; with --quick {quick_seeds}).")
-    args = p.parse_args(argv)
-    if args.workers < 1:
-        p.error("--workers must be >= 1")
-    if args.seeds is None:
-        args.seeds = parse_seeds(quick_seeds if args.quick else seeds)
-    if args.out is None:
-        args.out = ROOT / "experiments" / "out" / name
-    return args
-
-
-def run_grid(root: Path, specs: Sequence[Any], generations: int, workers: int) -> list[Any]:
-    """Every spec run (or resumed) to ``generations`` under ``root`` by the sweep (a rerun
-    skips finished runs); a line on stderr per finished run. SystemExit(1) if a run failed."""
-    from molc.evolve import sweep
-
-    def progress(name: str, k: int) -> None:
-        if k >= generations:
-            print(f"  {name}: {k} generations", file=sys.stderr, flush=True)
-    root.mkdir(parents=True, exist_ok=True)
-    done = sweep.sweep(root, specs, generations, workers=workers, progress=progress)
-    failed = [f"{r.name}: {r.error}" for r in done if r.status == "failed"]
-    if failed:
-        raise SystemExit("runs failed: " + "; ".join(failed))
-    return done
 
 
 def source(path: Path) -> tuple[str, str]:
@@ -143,43 +83,9 @@ def band(curves: Sequence[Sequence[float]], seed: int = 0) -> dict[str, list[flo
             "hi": [e.hi for e in est]}
 
 
-def finite(x: float) -> float | None:
-    """A number for JSON: NaN and infinities as null."""
-    return float(x) if x is not None and math.isfinite(x) else None
-
-
-def clean(value: Any) -> Any:
-    """``value`` with every non-finite float (anywhere in dicts, lists, tuples) as None, NumPy
-    numbers as Python ones: what JSON can hold."""
-    if isinstance(value, Mapping):
-        return {str(k): clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [clean(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return finite(float(value))
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
-
 def array(values: Sequence[float | None]) -> np.ndarray:
     """A float array of JSON numbers (null as NaN), for plotting."""
     return np.array([math.nan if v is None else v for v in values], dtype=float)
-
-
-def write_json(path: Path, data: Mapping[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-
-
-def pyplot():
-    """matplotlib's pyplot on the Agg backend (no display)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
 
 
 # ---------------------------------------------------------------- molecules of a run

@@ -32,6 +32,7 @@ from typing import Any, Sequence
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
 import expkit  # noqa: E402
 
 from molc.evolve.rules import Cell  # noqa: E402
@@ -156,9 +157,7 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
 
 def plot(result: dict[str, Any], path: Path) -> None:
     """One panel per rule: each seed's share (thin) and the median with its CI."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = common.pyplot()
     rules = [r for r in expkit.RULES if r in result["summary"]]
     fig, axes = plt.subplots(1, len(rules), figsize=(2.6 * len(rules), 3.2), sharey=True,
                              squeeze=False)
@@ -248,7 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     root = args.out / "runs"
     t0 = time.time()
-    summaries = expkit.run_grid(root, specs, generations, args.workers)
+    summaries = common.run_grid(root, specs, generations, args.workers)
     result = analyse(root, [s.name for s in specs], resamples)
     result = {"experiment": NAME, "quick": args.quick, "seeds": seeds,
               "rules": args.rules, "generations": generations, "body": "arm",
@@ -257,9 +256,9 @@ def main(argv: Sequence[str] | None = None) -> int:
               "run_seconds": {"wall": time.time() - t0,
                               "runs": float(sum(s.seconds for s in summaries))},
               **result}
-    expkit.write_json(args.out / f"{NAME}.json", result)
+    common.write_json(args.out / f"{NAME}.json", result)
     plot(result, args.out / f"{NAME}.png")
-    print(markdown(expkit.json_safe(result)))
+    print(markdown(common.clean(result)))
     print(f"wrote {args.out / (NAME + '.json')} and {args.out / (NAME + '.png')}")
     return 0
 

@@ -934,22 +934,12 @@ failed (its input: the table says why), 2 usage error.
 
 
 def _parse_seeds(text: str) -> list[int]:
-    """``0-9``, ``1,5,7``, ``0-3,10``: the seeds, in order; BadParameter for anything else."""
-    out: list[int] = []
-    for part in text.split(","):
-        lo, dash, hi = part.strip().partition("-")
-        try:
-            a, b = int(lo), int(hi) if dash else int(lo)
-        except ValueError:
-            raise click.BadParameter(f"{text!r}: give seeds as 0-9, 1,5,7 or 0-3,10",
-                                     param_hint="--seeds") from None
-        if a < 0 or b < a or b - a > 100_000:
-            raise click.BadParameter(f"{part.strip()!r}: a range is LOW-HIGH with 0 <= LOW "
-                                     "<= HIGH", param_hint="--seeds")
-        out.extend(range(a, b + 1))
-    if len(set(out)) != len(out):
-        raise click.BadParameter(f"{text!r} gives a seed twice", param_hint="--seeds")
-    return out
+    """``--seeds``: :func:`molc.evolve.sweep.parse_seeds`, its error a BadParameter."""
+    from molc.evolve.sweep import parse_seeds
+    try:
+        return parse_seeds(text)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--seeds") from None
 
 
 def _grid_value(field: Any, text: str, shared: dict[str, click.Parameter],

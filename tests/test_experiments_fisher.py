@@ -3,6 +3,8 @@ their ``--quick`` pipelines end to end (the output's form, not a scientific outc
 pieces whose properties the results rest on (progress is affine-invariant, the runs bootstrap)."""
 from __future__ import annotations
 
+import argparse
+
 import importlib.util
 import json
 import math
@@ -55,11 +57,11 @@ def test_progress_is_affine_invariant():
 
 
 def test_seeds_and_usage_errors():
-    expkit = _module("expkit")
-    assert expkit.parse_seeds("0-3,7,2") == [0, 1, 2, 3, 7]
-    for bad in ("x", "5-2", "-1"):
-        with pytest.raises(Exception):
-            expkit.parse_seeds(bad)
+    common = _module("common")
+    assert common.parse_seeds("0-3,7") == [0, 1, 2, 3, 7]
+    for bad in ("x", "5-2", "-1", "0-3,2"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            common.parse_seeds(bad)
     r = subprocess.run([sys.executable, str(EXPERIMENTS / "fisher.py"), "--seeds", "a-b"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "seeds" in r.stderr and "Traceback" not in r.stderr
