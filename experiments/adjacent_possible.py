@@ -307,9 +307,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "stand_ins": {"face in view": "any vision/*/visible key",
                                   "energy": "any motor/* or */velocity key"},
                     "results": results, "cpu_seconds_this_call": L.cpu_seconds() - cpu0})
-    C.write_json(args.out / f"{NAME}.json", data)
-    plot(data, args.out / f"{NAME}.png")
-    print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)
+    C.write_outputs(args.out, NAME, data, plot)
     return 0
 
 

@@ -107,6 +107,17 @@ def write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def write_outputs(out: Path, name: str, data: Any,
+                  plot: Callable[[Any, Path], None]) -> Any:
+    """An experiment's results: ``out/NAME.json`` (``data``, made :func:`clean`) and
+    ``out/NAME.png`` (``plot(clean data, path)``), named on stderr; returns the clean data."""
+    data = clean(data)
+    write_json(out / f"{name}.json", data)
+    plot(data, out / f"{name}.png")
+    print(f"wrote {out / (name + '.json')} and {name}.png", file=sys.stderr)
+    return data
+
+
 def pyplot():
     """matplotlib's pyplot on the Agg backend (no display)."""
     import matplotlib

@@ -348,10 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "run_seconds": {"wall": wall, "runs": float(sum(s.seconds for s in summaries)),
                               "analysis_cpu": time.process_time() - c0},
               **result}
-    common.write_json(args.out / f"{NAME}.json", result)
-    plot(result, args.out / f"{NAME}.png")
-    print(markdown(common.clean(result)))
-    print(f"wrote {args.out / (NAME + '.json')} and {args.out / (NAME + '.png')}")
+    print(markdown(common.write_outputs(args.out, NAME, result, plot)))
     return 0
 
 

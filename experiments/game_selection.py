@@ -290,10 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "one_step_similarity": L.one_step_similarity(L.ARM, "sweep", "arm"),
             "yardstick": {"trials": YARDSTICK_TRIALS, "seed": YARDSTICK_SEED},
             "results": results, "cpu_seconds_this_call": L.cpu_seconds() - cpu0}
-    data = C.clean(data)
-    C.write_json(args.out / f"{NAME}.json", data)
-    plot(data, args.out / f"{NAME}.png")
-    print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)
+    C.write_outputs(args.out, NAME, data, plot)
     return 0
 
 

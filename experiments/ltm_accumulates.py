@@ -197,9 +197,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "one_step_similarity": L.one_step_similarity(L.ARM, "sweep", "arm"),
                     "results": results,
                     "cpu_seconds_this_call": L.cpu_seconds() - cpu0})
-    C.write_json(args.out / f"{NAME}.json", data)
-    plot(data, args.out / f"{NAME}.png")
-    print(f"wrote {args.out / (NAME + '.json')} and {NAME}.png", file=sys.stderr)
+    C.write_outputs(args.out, NAME, data, plot)
     return 0
 
 
