@@ -15,7 +15,8 @@ Layout of a sweep root::
     ROOT/NAME/           one run directory per spec (run.sqlite and its dumps)
 
 ``sweep.json`` keeps the source texts (by hash), so ``molc sweep --resume ROOT`` can start the
-runs a stopped sweep had not reached; a resumed sweep given other specs is refused
+runs a stopped sweep had not reached. Given again with more runs (more seeds, more values of
+an axis), a sweep adds them; a run of the same name given with another spec is refused
 (:class:`SweepError`), never mixed into the old one.
 """
 from __future__ import annotations
@@ -245,27 +246,26 @@ def specs_of(root: Path) -> list[RunSpec]:
     return out
 
 
-def _compare(root: Path, recorded: Sequence[Mapping[str, Any]],
-             given: Sequence[Mapping[str, Any]]) -> None:
-    """Refuse (SweepError) specs other than the ones the root was made with."""
+def _merge(root: Path, recorded: Sequence[Mapping[str, Any]],
+           given: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The sweep's specs after ``given`` joins the ``recorded`` ones: a run of a recorded name
+    must be the same run (else :class:`SweepError`); new names are added (a grid grown by more
+    seeds or values); recorded runs not given stay as they are."""
     old = {r["name"]: r for r in recorded}
-    new = {r["name"]: r for r in given}
-    if set(old) != set(new):
-        gone, added = sorted(set(old) - set(new)), sorted(set(new) - set(old))
-        what = "; ".join(([f"runs not given here: {', '.join(gone[:3])}"] if gone else []) +
-                         ([f"runs not in it: {', '.join(added[:3])}"] if added else []))
-        raise SweepError(f"{root}: holds a sweep of other runs ({what}); give a new root or "
-                         "the same specs")
-    for name in sorted(old):
-        o, n = json.loads(canonical_json(old[name])), json.loads(canonical_json(new[name]))
+    for rec in given:
+        if rec["name"] not in old:
+            continue
+        o = json.loads(canonical_json(old[rec["name"]]))
+        n = json.loads(canonical_json(rec))
         diffs = _differences(o["options"], n["options"])
         for key, what in (("sources", "innate molecules"), ("ltm", "LTM file")):
             if o[key] != n[key]:
                 diffs.append(f"its {what} ({key}: names and SHA-256) are not the same")
         if diffs:
             more = f" (and {len(diffs) - 1} more)" if len(diffs) > 1 else ""
-            raise SweepError(f"{root}: run {name} differs from the one the sweep was made with: "
-                             f"{diffs[0].replace(' in the store', ' in the sweep')}{more}")
+            raise SweepError(f"{root}: run {rec['name']} differs from the one the sweep was made "
+                             f"with: {diffs[0].replace(' in the store', ' in the sweep')}{more}")
+    return [*recorded, *(r for r in given if r["name"] not in old)]
 
 
 # ---------------------------------------------------------------- one run
@@ -362,8 +362,9 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
     """Run every spec into ``root/name`` up to ``generations`` generations: started, or
     resumed (a finished run is skipped), ``workers`` runs at a time (each run on one worker),
     and return their summaries in ``specs`` order. A run whose input is bad is reported
-    ``failed`` with its error; the others go on. ``root/sweep.json`` records the specs; a
-    root made with other specs is refused (:class:`SweepError`). ``backend``: ``process`` (a
+    ``failed`` with its error; the others go on. ``root/sweep.json`` records the specs; new
+    runs are added to a root's, and a run of a recorded name with another spec is refused
+    (:class:`SweepError`). ``backend``: ``process`` (a
     spawn process pool; ``workers`` 1 runs here) or ``ray`` (each run a Ray task on the local
     Ray or the cluster at ``address``). ``progress(name, k)``: run ``name`` has k generations
     (called from this process). ``unit_timeout``: each run's wall-time limit per unit of work
@@ -398,7 +399,7 @@ def sweep(root: Path, specs: Sequence[RunSpec], generations: int, *, workers: in
                              "root")
         data = {"format": FORMAT, "specs": records, "failed": {}}
     else:
-        _compare(root, data["specs"], records)
+        data["specs"] = _merge(root, data["specs"], records)
     data["texts"] = {**data.get("texts", {}),
                      **{_sha(t): t for s in specs
                         for _, t in (*s.sources, *([s.ltm] if s.ltm else []))}}

@@ -928,7 +928,8 @@ Runs are named by their grid values and seed (`game_fitness=variance,seed=3`), e
 directory of DIR that `molc report` reads; DIR/sweep.json records the specs. --grid takes any
 run option (its field name: game_fitness, similarity_weight, actors, seconds, ..., also
 rel_sem, tournament, a_rate, m_rate, ...); the run flags set the rest. Giving the same DIR
-and grid again resumes it; other specs are refused. Exit codes: 0 every run finished, 1 a run
+and grid again resumes it; a grid with more seeds or values adds those runs; a run given
+with other options than it was made with is refused. Exit codes: 0 every run finished, 1 a run
 failed (its input: the table says why), 2 usage error.
 """
 

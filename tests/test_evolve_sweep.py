@@ -109,13 +109,17 @@ def test_a_changed_spec_is_refused(tmp_path: Path) -> None:
     with pytest.raises(SweepError, match=r"run seed=0 differs.*`seconds` is 0\.5 in the sweep, "
                                          r"1\.0 here"):
         sweep(root, changed, 2)
-    with pytest.raises(SweepError, match="runs not in it: seed=1"):
-        sweep(root, grid(BASE, [0, 1], [(ARM, ARM_TEXT)]), 2)
+    grown = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
+    with pytest.raises(SweepError, match="run seed=0 differs"):  # a new run beside a changed one
+        sweep(root, [changed[0], grown[1]], 2)
     other_text = [RunSpec("seed=0", BASE, ((ARM, ARM_TEXT + "\n# changed\n"),))]
     with pytest.raises(SweepError, match="sources"):
         sweep(root, other_text, 2)
     assert (root / "sweep.json").read_bytes() == before
     assert summaries(root)[0].generations == 1
+    # more seeds: the new run is added, the old one left as it is (not given here)
+    assert [s.name for s in sweep(root, grown[1:], 1)] == ["seed=1"]
+    assert [(s.name, s.generations) for s in summaries(root)] == [("seed=0", 1), ("seed=1", 1)]
 
 
 def _has_ray() -> bool:
@@ -186,13 +190,24 @@ def test_cli_sweep_runs_a_grid_and_summarises(tmp_path: Path) -> None:
     assert r.exit_code == 0 and r.stdout.count("finished") == 4 and "seed=3" in r.stdout
     r = _cli("sweep", "--summary", str(root), "--json")
     assert json.loads(r.stdout)["runs"] == runs
-    # the same grid on the same root resumes it; another one is refused
+    # the same grid on the same root resumes it; more seeds add runs, and the runs already
+    # there are left as they were; a run of a known name with other options is refused
+    stores = {x["name"]: _identity(root / x["name"]) for x in runs}
     r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0,3", "--grid",
              "similarity_weight=0,0.5", "--generations", "1", "--workers", "1")
     assert r.exit_code == 0, r.output
-    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0-3", "--grid",
-             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1")
-    assert r.exit_code == 2 and "holds a sweep of other runs" in r.output
+    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0,3,5", "--grid",
+             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1", "--json")
+    assert r.exit_code == 0, r.output
+    grown = json.loads(r.stdout)["runs"]
+    assert len(grown) == 6 and {x["name"] for x in runs} < {x["name"] for x in grown}
+    assert all(_identity(root / name) == b for name, b in stores.items())
+    r = _cli("sweep", "--summary", str(root), "--json")
+    assert len(json.loads(r.stdout)["runs"]) == 6
+    r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0", "--grid",
+             "similarity_weight=0,0.5", "--generations", "1", "--workers", "1",
+             "--actors", "5")
+    assert r.exit_code == 2 and "differs from the one the sweep was made with" in r.output
 
 
 def test_cli_sweep_exits_1_when_a_run_fails(tmp_path: Path) -> None:
