@@ -10,10 +10,11 @@ import time
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner, Result
 
-from molc.cli import cli
-from molc.evolve.store import RunStore, dump_for_identity
+from molc.evolve.store import RunStore
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import runs as R  # noqa: E402
 
 ROOT = Path(__file__).parent.parent
 ARM = str(ROOT / "molecules" / "arm" / "sweep.mol")
@@ -22,26 +23,15 @@ SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
          "--min-trials", "2", "--max-trials", "3", "--workers", "1"]
 
 
-def _evolve(*args: str) -> Result:
-    return CliRunner().invoke(cli, ["evolve", *args], catch_exceptions=False)
 
 
-def _identity(directory: Path) -> str:
-    store = RunStore.open(directory)
-    try:
-        return dump_for_identity(store)
-    finally:
-        store.close()
 
 
-def _dumps(directory: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(directory)): p.read_bytes()
-            for p in sorted(directory.rglob("*.mol"))}
 
 
 def test_a_run_leaves_a_store_and_dumps(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    r = _evolve(ARM, "--out", str(out), "--generations", "3", "--seed", "1", *SMALL)
+    r = R.evolve(ARM, "--out", str(out), "--generations", "3", "--seed", "1", *SMALL)
     assert r.exit_code == 0, r.output
     assert r.output.count("generation ") == 3
     store = RunStore.open(out)
@@ -62,20 +52,20 @@ def test_a_run_leaves_a_store_and_dumps(tmp_path: Path) -> None:
 
 def test_resume_continues_exactly(tmp_path: Path) -> None:
     whole, parts = tmp_path / "whole", tmp_path / "parts"
-    assert _evolve(ARM, "--out", str(whole), "--generations", "4", "--seed", "2",
+    assert R.evolve(ARM, "--out", str(whole), "--generations", "4", "--seed", "2",
                    *SMALL).exit_code == 0
-    assert _evolve(ARM, "--out", str(parts), "--generations", "2", "--seed", "2",
+    assert R.evolve(ARM, "--out", str(parts), "--generations", "2", "--seed", "2",
                    *SMALL).exit_code == 0
-    r = _evolve("--resume", str(parts), "--generations", "4", "--workers", "1")
+    r = R.evolve("--resume", str(parts), "--generations", "4", "--workers", "1")
     assert r.exit_code == 0, r.output
-    assert _identity(parts) == _identity(whole)
-    assert _dumps(parts) == _dumps(whole)
+    assert R.identity(parts) == R.identity(whole)
+    assert R.dumps(parts) == R.dumps(whole)
 
 
 def test_resume_refuses_run_options(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    assert _evolve(ARM, "--out", str(out), "--generations", "1", *SMALL).exit_code == 0
-    r = _evolve("--resume", str(out), "--generations", "2", "--seed", "5")
+    assert R.evolve(ARM, "--out", str(out), "--generations", "1", *SMALL).exit_code == 0
+    r = R.evolve("--resume", str(out), "--generations", "2", "--seed", "5")
     assert r.exit_code == 2 and "--seed" in r.output
 
 
@@ -83,7 +73,7 @@ def test_out_must_be_new(tmp_path: Path) -> None:
     out = tmp_path / "run"
     out.mkdir()
     (out / "notes.txt").write_text("mine")
-    r = _evolve(ARM, "--out", str(out), "--generations", "1", *SMALL)
+    r = R.evolve(ARM, "--out", str(out), "--generations", "1", *SMALL)
     assert r.exit_code == 2
     assert (out / "notes.txt").read_text() == "mine"
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
@@ -92,10 +82,10 @@ def test_out_must_be_new(tmp_path: Path) -> None:
 def test_bad_input_is_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "bad.mol"
     bad.write_text("actor a {\n  atom x = hill_climbr() {}\n}\n")
-    r = _evolve(str(bad), "--out", str(tmp_path / "run"), *SMALL)
+    r = R.evolve(str(bad), "--out", str(tmp_path / "run"), *SMALL)
     assert r.exit_code == 1 and "E0101" in r.output
     assert not (tmp_path / "run").exists()
-    r = _evolve(str(tmp_path / "missing.mol"), "--out", str(tmp_path / "run2"), *SMALL)
+    r = R.evolve(str(tmp_path / "missing.mol"), "--out", str(tmp_path / "run2"), *SMALL)
     assert r.exit_code == 2 and "Traceback" not in r.output
 
 
@@ -105,9 +95,9 @@ def test_workers_do_not_change_the_result(tmp_path: Path) -> None:
     for workers in (1, 2, 3):
         out = tmp_path / f"w{workers}"
         args = SMALL[:-2] + ["--workers", str(workers)]  # SMALL ends with --workers 1
-        r = _evolve(ARM, "--out", str(out), "--generations", "3", "--seed", "3", *args)
+        r = R.evolve(ARM, "--out", str(out), "--generations", "3", "--seed", "3", *args)
         assert r.exit_code == 0, r.output
-        seen.append((_identity(out), _dumps(out)))
+        seen.append((R.identity(out), R.dumps(out)))
     assert seen[0] == seen[1] == seen[2]
 
 
@@ -126,7 +116,7 @@ def _generations(directory: Path) -> int:
 def test_kill_9_in_a_generation_loses_only_it(tmp_path: Path) -> None:
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     args = ["--generations", "5", "--seed", "4", *SMALL]
-    assert _evolve(ARM, "--out", str(whole), *args).exit_code == 0
+    assert R.evolve(ARM, "--out", str(whole), *args).exit_code == 0
     proc = subprocess.Popen([sys.executable, "-m", "molc", "evolve", ARM, "--out", str(killed),
                              *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -140,10 +130,10 @@ def test_kill_9_in_a_generation_loses_only_it(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
     assert 2 <= _generations(killed) < 5
-    r = _evolve("--resume", str(killed), "--generations", "5", "--workers", "1")
+    r = R.evolve("--resume", str(killed), "--generations", "5", "--workers", "1")
     assert r.exit_code == 0, r.output
-    assert _identity(killed) == _identity(whole)
-    assert _dumps(killed) == _dumps(whole)
+    assert R.identity(killed) == R.identity(whole)
+    assert R.dumps(killed) == R.dumps(whole)
 
 
 def test_ltm_is_immutable_penalises_and_travels(tmp_path: Path) -> None:
@@ -151,7 +141,7 @@ def test_ltm_is_immutable_penalises_and_travels(tmp_path: Path) -> None:
     they stay in every later population as they were (text and learned state), molecules
     like them pay a penalty, and the exported ltm.mol seeds another run."""
     out = tmp_path / "run"
-    r = _evolve(ARM, "--out", str(out), "--generations", "4", "--seed", "6", "--fixation", "1",
+    r = R.evolve(ARM, "--out", str(out), "--generations", "4", "--seed", "6", "--fixation", "1",
                 *SMALL)
     assert r.exit_code == 0, r.output
     store = RunStore.open(out)
@@ -175,7 +165,7 @@ def test_ltm_is_immutable_penalises_and_travels(tmp_path: Path) -> None:
     ltm = out / "ltm.mol"
     assert "frozen" in ltm.read_text()
     again = tmp_path / "again"
-    r = _evolve(ARM, "--out", str(again), "--generations", "1", "--ltm", str(ltm), *SMALL)
+    r = R.evolve(ARM, "--out", str(again), "--generations", "1", "--ltm", str(ltm), *SMALL)
     assert r.exit_code == 0, r.output
     store = RunStore.open(again)
     try:
@@ -204,7 +194,7 @@ actor boom {
 }
 """)
     out = tmp_path / "run"
-    r = _evolve(str(src), "--out", str(out), "--generations", "2", *SMALL)
+    r = R.evolve(str(src), "--out", str(out), "--generations", "2", *SMALL)
     assert r.exit_code == 0, r.output
     store = RunStore.open(out)
     try:
@@ -220,7 +210,7 @@ def test_fixed_games_leave_the_innate_games_alone(tmp_path: Path) -> None:
     innate games in every generation (no filling, removal, offspring or move to LTM), they
     still credit the actors, the actors still evolve, and the option is stored with the run."""
     out = tmp_path / "fixed"
-    r = _evolve(ARM, "--out", str(out), "--generations", "4", "--seed", "3", "--fixation", "1",
+    r = R.evolve(ARM, "--out", str(out), "--generations", "4", "--seed", "3", "--fixation", "1",
                 "--fixed-games", *SMALL)
     assert r.exit_code == 0, r.output
     store = RunStore.open(out)
@@ -243,7 +233,7 @@ def test_fixed_games_leave_the_innate_games_alone(tmp_path: Path) -> None:
         store.close()
     # the same run with games evolving fills and varies the game population
     on = tmp_path / "on"
-    assert _evolve(ARM, "--out", str(on), "--generations", "2", "--seed", "3",
+    assert R.evolve(ARM, "--out", str(on), "--generations", "2", "--seed", "3",
                    *SMALL).exit_code == 0
     store = RunStore.open(on)
     try:

@@ -11,12 +11,13 @@ import sys
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner, Result
 
-from molc.cli import cli
 from molc.evolve import assess as A
 from molc.evolve import loop
-from molc.evolve.store import RunStore, dump_for_identity
+from molc.evolve.store import RunStore
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import runs as R  # noqa: E402
 
 ROOT = Path(__file__).parent.parent
 ARM = str(ROOT / "molecules" / "arm" / "sweep.mol")
@@ -36,21 +37,10 @@ def local_ray():
         ray.shutdown()
 
 
-def _evolve(*args: str) -> Result:
-    return CliRunner().invoke(cli, ["evolve", *args], catch_exceptions=False)
 
 
-def _identity(directory: Path) -> str:
-    store = RunStore.open(directory, readonly=True)
-    try:
-        return dump_for_identity(store)
-    finally:
-        store.close()
 
 
-def _dumps(directory: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(directory)): p.read_bytes()
-            for p in sorted(directory.rglob("*.mol"))}
 
 
 def _start(directory: Path, **options) -> RunStore:
@@ -62,7 +52,7 @@ def _start(directory: Path, **options) -> RunStore:
 def test_without_ray_the_backend_is_a_one_line_usage_error(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails, as where it is absent
     out = tmp_path / "run"
-    r = _evolve(ARM, "--out", str(out), "--backend", "ray", *RUN)
+    r = R.evolve(ARM, "--out", str(out), "--backend", "ray", *RUN)
     assert r.exit_code == 2
     assert 'pip install "molc[ray]"' in r.output and "Traceback" not in r.output
     assert len([line for line in r.output.splitlines() if line.startswith("Error")]) == 1
@@ -85,9 +75,9 @@ def test_backend_choices_are_checked(tmp_path: Path) -> None:
     for bad in (0, -1.0, float("nan"), float("inf"), True, "5"):
         with pytest.raises(ValueError, match="unit_timeout"):
             A.Pool(2, unit_timeout=bad)
-    r = _evolve(ARM, "--out", str(tmp_path / "run"), "--address", "auto", *RUN)
+    r = R.evolve(ARM, "--out", str(tmp_path / "run"), "--address", "auto", *RUN)
     assert r.exit_code == 2 and "--address is for --backend ray" in r.output
-    r = _evolve(ARM, "--out", str(tmp_path / "run"), "--unit-timeout", "0", *RUN)
+    r = R.evolve(ARM, "--out", str(tmp_path / "run"), "--unit-timeout", "0", *RUN)
     assert r.exit_code == 2 and not (tmp_path / "run").exists()
     from molc.evolve.ray_pool import check_address  # needs no Ray
     with pytest.raises(A.BackendError, match="auto or HOST:PORT"):
@@ -103,18 +93,18 @@ def test_ray_gives_the_results_of_the_process_pool_and_of_one_worker(local_ray,
     seen = {}
     for name, extra in (("one", ["--workers", "1"]), ("process", ["--workers", "2"]),
                         ("ray", ["--workers", "2", "--backend", "ray"])):
-        r = _evolve(ARM, "--out", str(tmp_path / name), "--generations", "3", *RUN, *extra)
+        r = R.evolve(ARM, "--out", str(tmp_path / name), "--generations", "3", *RUN, *extra)
         assert r.exit_code == 0, r.output
-        seen[name] = (_identity(tmp_path / name), _dumps(tmp_path / name))
+        seen[name] = (R.identity(tmp_path / name), R.dumps(tmp_path / name))
     assert seen["one"] == seen["process"] == seen["ray"]
     # the backend is an execution setting: a process run resumed on Ray continues it exactly
     part = tmp_path / "part"
-    assert _evolve(ARM, "--out", str(part), "--generations", "2", *RUN, "--workers", "2")\
+    assert R.evolve(ARM, "--out", str(part), "--generations", "2", *RUN, "--workers", "2")\
         .exit_code == 0
-    r = _evolve("--resume", str(part), "--generations", "3", "--backend", "ray",
+    r = R.evolve("--resume", str(part), "--generations", "3", "--backend", "ray",
                 "--workers", "2", "--unit-timeout", "600")
     assert r.exit_code == 0, r.output
-    assert (_identity(part), _dumps(part)) == seen["one"]
+    assert (R.identity(part), R.dumps(part)) == seen["one"]
 
 
 @pytest.mark.slow
@@ -145,7 +135,7 @@ def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, tmp_path:
     assert killed and killed[0] in before and killed[0] not in after
     assert len(before) == 2 and before - set(killed) <= after  # only the dead one replaced
     assert "a Ray worker died under unit" in caplog.text
-    assert _identity(tmp_path / "hit") == _identity(tmp_path / "calm")
+    assert R.identity(tmp_path / "hit") == R.identity(tmp_path / "calm")
 
 
 @pytest.mark.slow
@@ -189,7 +179,7 @@ def test_a_unit_over_its_time_limit_is_a_fault_and_the_run_goes_on(request, tmp_
         request.getfixturevalue("local_ray")
     # hour-long trials: no unit can end in 1 s, so every one is cancelled, on either backend
     out = tmp_path / backend
-    r = _evolve(ARM, "--out", str(out), "--generations", "2", "--body", "arm", "--seconds",
+    r = R.evolve(ARM, "--out", str(out), "--generations", "2", "--body", "arm", "--seconds",
                 "3600", "--actors", "2", "--games", "2", "--workers", "2", "--backend", backend,
                 "--unit-timeout", "1")
     assert r.exit_code == 0, r.output

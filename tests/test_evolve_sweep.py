@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,8 +13,11 @@ from click.testing import CliRunner, Result
 
 from molc.cli import cli
 from molc.evolve.loop import Options
-from molc.evolve.store import RunStore, dump_for_identity
+from molc.evolve.store import RunStore
 from molc.evolve.sweep import (BackendError, RunSpec, SweepError, grid, summaries, sweep)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import runs as R  # noqa: E402
 
 ROOT = Path(__file__).parent.parent
 ARM = str(ROOT / "molecules" / "arm" / "sweep.mol")
@@ -24,14 +28,8 @@ SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
          "--min-trials", "2", "--max-trials", "3"]
 
 
-def _identity(directory: Path) -> str:
-    with RunStore.open(directory, readonly=True) as store:
-        return dump_for_identity(store)
 
 
-def _dumps(directory: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(directory)): p.read_bytes()
-            for p in sorted(directory.rglob("*.mol"))}
 
 
 def _cli(*args: str) -> Result:
@@ -69,9 +67,9 @@ def test_a_run_of_a_sweep_is_the_run_alone(tmp_path: Path) -> None:
     assert [s.name for s in out] == ["seed=4", "seed=5"]
     assert all(s.status == "finished" and s.generations == 2 and s.error is None for s in out)
     assert seen == {"seed=4": 2, "seed=5": 2}
-    assert _identity(tmp_path / "sw" / "seed=4") == _identity(alone)
-    assert _dumps(tmp_path / "sw" / "seed=4") == _dumps(alone)
-    assert _identity(tmp_path / "sw" / "seed=5") != _identity(alone)
+    assert R.identity(tmp_path / "sw" / "seed=4") == R.identity(alone)
+    assert R.dumps(tmp_path / "sw" / "seed=4") == R.dumps(alone)
+    assert R.identity(tmp_path / "sw" / "seed=5") != R.identity(alone)
     s = out[0]
     with RunStore.open(alone, readonly=True) as store:
         gens = store.generations()
@@ -145,7 +143,7 @@ def test_runs_on_a_process_pool_are_the_runs_alone(tmp_path: Path) -> None:
     for a, p in zip(alone, pooled):
         assert (a.name, a.generations, a.trials, a.best_actor) == \
             (p.name, p.generations, p.trials, p.best_actor)
-        assert _identity(a.directory) == _identity(p.directory)
+        assert R.identity(a.directory) == R.identity(p.directory)
     assert all(math.isfinite(s.best_actor) for s in pooled)
     assert json.loads((tmp_path / "pool" / "sweep.json").read_text())["generations"] == 2
 
@@ -170,7 +168,7 @@ def test_an_interrupted_sweep_resumes_run_by_run(tmp_path: Path) -> None:
     out = json.loads(r.stdout)
     assert out["ok"] and [x["status"] for x in out["runs"]] == ["finished"] * 3
     for a, b in zip(whole, summaries(root)):
-        assert _identity(a.directory) == _identity(b.directory)
+        assert R.identity(a.directory) == R.identity(b.directory)
     with RunStore.open(root / "seed=0", readonly=True) as store:
         assert len(store.sessions()) == sessions  # a finished run is skipped, not reopened
 
@@ -192,7 +190,7 @@ def test_cli_sweep_runs_a_grid_and_summarises(tmp_path: Path) -> None:
     assert json.loads(r.stdout)["runs"] == runs
     # the same grid on the same root resumes it; more seeds add runs, and the runs already
     # there are left as they were; a run of a known name with other options is refused
-    stores = {x["name"]: _identity(root / x["name"]) for x in runs}
+    stores = {x["name"]: R.identity(root / x["name"]) for x in runs}
     r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0,3", "--grid",
              "similarity_weight=0,0.5", "--generations", "1", "--workers", "1")
     assert r.exit_code == 0, r.output
@@ -201,7 +199,7 @@ def test_cli_sweep_runs_a_grid_and_summarises(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     grown = json.loads(r.stdout)["runs"]
     assert len(grown) == 6 and {x["name"] for x in runs} < {x["name"] for x in grown}
-    assert all(_identity(root / name) == b for name, b in stores.items())
+    assert all(R.identity(root / name) == b for name, b in stores.items())
     r = _cli("sweep", "--summary", str(root), "--json")
     assert len(json.loads(r.stdout)["runs"]) == 6
     r = _cli("sweep", ARM, *SMALL, "--out", str(root), "--seeds", "0", "--grid",
@@ -286,7 +284,7 @@ def test_runs_as_ray_tasks_are_the_runs_alone(tmp_path: Path) -> None:
     assert on_ray[-1].status == "failed" and on_ray[-1].error.startswith("bad.mol:1:")
     for a, r in zip(alone, on_ray):
         assert r.status == "finished"
-        assert _identity(a.directory) == _identity(r.directory)
+        assert R.identity(a.directory) == R.identity(r.directory)
 
 
 def _writer(path: Path) -> int | None:
@@ -319,7 +317,7 @@ def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
     assert killed
     for a, p in zip(alone, pooled):
         assert p.status == "finished"
-        assert _identity(a.directory) == _identity(p.directory)
+        assert R.identity(a.directory) == R.identity(p.directory)
 
 
 @pytest.mark.slow
@@ -352,8 +350,8 @@ def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
     r = _cli("sweep", "--resume", str(killed), "--generations", "3", "--workers", "2")
     assert r.exit_code == 0, r.output
     for a, b in zip(summaries(whole), summaries(killed)):
-        assert _identity(a.directory) == _identity(b.directory)
-        assert _dumps(a.directory) == _dumps(b.directory)
+        assert R.identity(a.directory) == R.identity(b.directory)
+        assert R.dumps(a.directory) == R.dumps(b.directory)
 
 
 LTM_TEXT = """language 1
@@ -379,7 +377,7 @@ def test_a_run_with_an_ltm_file_is_the_run_alone(tmp_path: Path) -> None:
                    (str(ltm), LTM_TEXT))
     (s,) = sweep(tmp_path / "sw", [spec], 1)
     assert s.status == "finished" and s.ltm == 1 and s.options["ltm"] == str(ltm)
-    assert _identity(s.directory) == _identity(alone)
+    assert R.identity(s.directory) == R.identity(alone)
 
 
 @pytest.mark.slow
