@@ -4,8 +4,11 @@
 Why actors, not tasks: a worker's PyBullet body and built programs are worth keeping (a body
 takes ~0.1-1 s to make, a program a few ms per molecule), and an actor is a process that
 keeps them across units and generations, as a process pool worker does. One actor per
-worker (1 CPU each); the units go longest first (by trial share) to whichever actor is free,
-so the actors end together; their results come back in the units' order. A unit's result
+worker (1 CPU each); the units go longest first (by trial share) to the actors, up to
+:attr:`RayPool.DEPTH` (2) in flight on each (Ray runs an actor's calls in the order sent), so
+that an actor begins its next unit as it ends one instead of waiting a round trip to the
+driver (~3 ms a unit); the last units (fewer left than actors) go one at a time to whichever
+actor is free, so the actors end together. Results come back in the units' order. A unit's result
 depends on nothing but its job (the :mod:`~molc.evolve.assess` module doc), so they are
 byte-identical to the process pool's and to one worker's for the same seed.
 
@@ -18,11 +21,14 @@ already initialised in this process is used as it is and left running (so pools 
 share one Ray, one after another or at once, should be given one: ``ray.init(...)`` first).
 
 Faults: an actor that dies under a unit (``RayActorError``: its process killed, its node
-lost) is replaced by a new one and only that unit runs again, at most
-:data:`~molc.evolve.assess.ATTEMPTS` times (then :class:`~molc.evolve.assess.AssessError`);
-the others go on. A unit still running ``unit_timeout`` seconds after its actor began it is
-cancelled (the actor is killed and replaced) and counted as a fault of its molecules, as on
-the process pool.
+lost) is replaced by a new one; the unit it was running runs again, at most
+:data:`~molc.evolve.assess.ATTEMPTS` times (then :class:`~molc.evolve.assess.AssessError`),
+and the unit queued behind it runs again too, without an attempt charged (it never began);
+the other actors go on. A unit still running ``unit_timeout`` seconds after its actor began it
+is cancelled (the actor is killed and replaced, the unit queued behind it runs elsewhere, free)
+and counted as a fault of its molecules, as on the process pool. When an actor began a queued
+unit is not reported: its clock starts when the unit before it came back to the driver (or
+when it was sent, to an idle actor), a few ms late, so a queued unit may run that much over.
 """
 from __future__ import annotations
 
@@ -66,12 +72,14 @@ class _RayWorker:
 
 
 class _Slot:
-    """One of the pool's actors: its handle, and its process id once it has started."""
+    """One of the pool's actors: its handle, its process id once it has started, and the
+    units sent to it that have not come back (their refs, in the order sent)."""
 
     def __init__(self, handle: Any) -> None:
         self.handle = handle
         self.ready = handle.pid.remote()
         self.pid: int | None = None
+        self.queue: list[Any] = []
 
 
 class RayPool:
@@ -82,6 +90,9 @@ class RayPool:
 
     #: how often (s) a pool with a time limit looks at its running units
     POLL = 0.05
+    #: units in flight per actor: its next one waits there, not on a round trip (Ray runs an
+    #: actor's calls in the order sent)
+    DEPTH = 2
 
     def __init__(self, workers: int, address: str | None = None,
                  unit_timeout: float | None = None) -> None:
@@ -164,7 +175,7 @@ class RayPool:
     def _replace(self, slot: _Slot) -> None:
         self._kill(slot)
         fresh = _Slot(self._actor.remote())
-        slot.handle, slot.ready, slot.pid = fresh.handle, fresh.ready, None
+        slot.handle, slot.ready, slot.pid, slot.queue = fresh.handle, fresh.ready, None, []
 
     # ------------------------------------------------------------ scheduling
 
@@ -173,25 +184,71 @@ class RayPool:
         if not jobs:
             return []
         ray = self._connect()
-        from ray.exceptions import RayActorError, RayTaskError
+        from ray.exceptions import RayActorError
         while len(self._slots) < min(self.workers, len(jobs)):
             self._slots.append(_Slot(self._actor.remote()))
         results: list[UnitResult | None] = [None] * len(jobs)
         attempts = [0] * len(jobs)
         order = sorted(range(len(jobs)), key=lambda i: (-jobs[i].share, i))  # longest first
+        rank = {i: r for r, i in enumerate(order)}
         todo = list(order)
-        idle = [s for s in self._slots if s.pid is not None]
+        live = [s for s in self._slots if s.pid is not None]       # started actors
         starting = {s.ready: s for s in self._slots if s.pid is None}
-        running: dict[Any, tuple[_Slot, int, float]] = {}   # ref -> (actor, unit, began)
+        sent: dict[Any, _Sent] = {}                                  # ref -> its unit
         failed_starts = 0
+
+        def done(ref: Any, result: UnitResult) -> None:
+            item = sent.pop(ref)
+            item.slot.queue.remove(ref)
+            if item.slot.queue and sent[item.slot.queue[0]].began is None:
+                sent[item.slot.queue[0]].began = time.monotonic()  # the next one begins
+            results[item.i] = result
+            if progress is not None:
+                progress(len(result.trials))
+
+        def recall(slot: _Slot, timed_out: Any = None,
+                   exc: BaseException | None = None) -> None:
+            """Take back the units sent to an actor that is gone (dead, or killed for
+            ``timed_out``, the unit it was running) and replace it. The results that came
+            back are kept; the unit it died under (the first without one) runs again and
+            is charged an attempt; the units queued behind it had not begun: they run again
+            free of charge."""
+            back: list[int] = []
+            died: int | None = None    # the unit it was running when it died
+            for ref in list(slot.queue):
+                item = sent[ref]
+                if ref != timed_out and ray.wait([ref], timeout=0)[0]:
+                    try:
+                        result = _get(ray, ref)
+                    except RayActorError:
+                        pass
+                    else:
+                        done(ref, result)
+                        continue
+                del sent[ref]
+                if ref == timed_out:
+                    continue  # its result is its fault: it does not run again
+                if timed_out is None and died is None:
+                    died = item.i
+                    log.warning("a Ray worker died under unit %s (%s): it runs again on a "
+                                "new one", jobs[item.i].unit.key, _first_line(exc))
+                else:
+                    attempts[item.i] -= 1
+                back.append(item.i)
+            slot.queue.clear()
+            live.remove(slot)
+            self._replace(slot)
+            starting[slot.ready] = slot
+            todo[:] = sorted([*todo, *back], key=rank.__getitem__)
+            if died is not None and attempts[died] >= ATTEMPTS:
+                raise AssessError(f"workers died {ATTEMPTS} times while assessing unit(s) "
+                                  f"{jobs[died].unit.key}")
+
         try:
-            while todo or running:
-                while todo and idle:
-                    slot, i = idle.pop(0), todo.pop(0)
-                    attempts[i] += 1
-                    running[slot.handle.run.remote(jobs[i])] = (slot, i, time.monotonic())
-                ready, _ = ray.wait([*running, *starting], num_returns=1,
-                                    timeout=self._poll(running))
+            while todo or sent:
+                self._submit(jobs, todo, live, sent, attempts)
+                ready, _ = ray.wait([*sent, *starting], num_returns=1,
+                                    timeout=self._poll(sent))
                 for ref in ready:
                     if ref in starting:
                         slot = starting.pop(ref)
@@ -205,58 +262,84 @@ class RayPool:
                             self._replace(slot)
                             starting[slot.ready] = slot
                         else:
-                            idle.append(slot)
+                            live.append(slot)
                         continue
-                    slot, i, _ = running.pop(ref)
+                    if ref not in sent:  # taken back with its dead actor's other units
+                        continue
                     try:
-                        result = ray.get(ref)
-                    except RayTaskError as exc:  # the unit's own error (MolError, ...)
-                        cause = getattr(exc, "cause", None)
-                        raise (cause if isinstance(cause, BaseException) else exc) from None
+                        result = _get(ray, ref)
                     except RayActorError as exc:
-                        log.warning("a Ray worker died under unit %s (%s): it runs again on "
-                                    "a new one", jobs[i].unit.key, _first_line(exc))
-                        if attempts[i] >= ATTEMPTS:
-                            raise AssessError(f"workers died {ATTEMPTS} times while assessing "
-                                              f"unit(s) {jobs[i].unit.key}") from None
-                        todo = sorted([*todo, i], key=order.index)
-                        self._replace(slot)
-                        starting[slot.ready] = slot
+                        recall(sent[ref].slot, exc=exc)
                         continue
-                    results[i] = result
-                    idle.append(slot)
-                    if progress is not None:
-                        progress(len(result.trials))
-                for ref in self._late(running):
-                    if ray.wait([ref], timeout=0)[0]:  # its result is here: taken next look
-                        continue
-                    slot, i, _ = running.pop(ref)
+                    done(ref, result)
+                for ref in self._late(sent):
+                    if ref not in sent or ray.wait([ref], timeout=0)[0]:
+                        continue  # taken back, or its result is here: taken next look
+                    item = sent[ref]
                     log.warning("unit %s exceeded its wall-time limit of %g s: cancelled",
-                                jobs[i].unit.key, self.unit_timeout)
-                    results[i] = _timed_out(jobs[i], self.unit_timeout)
-                    self._replace(slot)
-                    starting[slot.ready] = slot
+                                jobs[item.i].unit.key, self.unit_timeout)
+                    results[item.i] = _timed_out(jobs[item.i], self.unit_timeout)
+                    recall(item.slot, timed_out=ref)
         except BaseException:
-            for slot, _, _ in running.values():  # abandoned work: those actors are not free
+            for slot in {item.slot for item in sent.values()}:  # abandoned work: not free
                 self._kill(slot)
                 self._slots.remove(slot)
             raise
         return [r for r in results if r is not None]
 
-    def _poll(self, running: Mapping[Any, tuple[_Slot, int, float]]) -> float | None:
+    def _submit(self, jobs: Sequence[_Job], todo: list[int], live: Sequence[_Slot],
+                sent: dict[Any, "_Sent"], attempts: list[int]) -> None:
+        """Send the next units (longest first) to the actors with room, an idle one first:
+        up to :data:`DEPTH` per actor while at least as many units wait as there are
+        actors, so that an actor has its next unit when it ends one; then one, so that
+        the last units go to whichever actor is free first (as one queue would)."""
+        while todo:
+            depth = self.DEPTH if len(todo) >= len(live) else 1
+            free = [s for s in live if len(s.queue) < depth]
+            if not free:
+                return
+            slot = min(free, key=lambda s: len(s.queue))
+            i = todo.pop(0)
+            attempts[i] += 1
+            ref = slot.handle.run.remote(jobs[i])
+            sent[ref] = _Sent(slot, i, None if slot.queue else time.monotonic())
+            slot.queue.append(ref)
+
+    def _poll(self, sent: Mapping[Any, "_Sent"]) -> float | None:
         """How long to wait for a unit to come back before looking at the time limit."""
         if self.unit_timeout is None:
             return None
         now = time.monotonic()
-        ends = [t + self.unit_timeout - now for _, _, t in running.values()]
+        ends = [s.began + self.unit_timeout - now for s in sent.values() if s.began is not None]
         return max(0.0, min([self.POLL, *ends]))
 
-    def _late(self, running: Mapping[Any, tuple[_Slot, int, float]]) -> list[Any]:
+    def _late(self, sent: Mapping[Any, "_Sent"]) -> list[Any]:
         """The units still running past the time limit."""
         if self.unit_timeout is None:
             return []
         now = time.monotonic()
-        return [ref for ref, (_, _, t) in running.items() if now - t > self.unit_timeout]
+        return [ref for ref, s in sent.items()
+                if s.began is not None and now - s.began > self.unit_timeout]
+
+
+class _Sent:
+    """A unit sent to an actor: which actor, which unit, and when it can have begun (None
+    while it waits behind another unit on that actor)."""
+
+    __slots__ = ("slot", "i", "began")
+
+    def __init__(self, slot: _Slot, i: int, began: float | None) -> None:
+        self.slot, self.i, self.began = slot, i, began
+
+
+def _get(ray: Any, ref: Any) -> UnitResult:
+    """A unit's result; the unit's own error (MolError, ...) raised as itself."""
+    from ray.exceptions import RayTaskError
+    try:
+        return ray.get(ref)
+    except RayTaskError as exc:
+        cause = getattr(exc, "cause", None)
+        raise (cause if isinstance(cause, BaseException) else exc) from None
 
 
 def check_address(address: str) -> None:

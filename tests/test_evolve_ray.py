@@ -205,3 +205,39 @@ def test_a_unit_over_its_time_limit_is_a_fault_and_the_run_goes_on(request, tmp_
                 assert f["message"].endswith(" exceeded its wall-time limit of 1 s")
     finally:
         store.close()
+
+
+@pytest.mark.slow
+def test_an_actor_killed_with_units_queued_loses_none_and_charges_only_the_running_one(
+        local_ray, tmp_path: Path, monkeypatch, caplog) -> None:
+    """Up to DEPTH units are in flight on an actor; when it dies, the one it was running is
+    charged an attempt and the ones queued behind it are not. With 2 attempts, one actor
+    and 3 units in flight, killed twice (after the 1st and 2nd results): the unit queued at
+    the first death runs at the second one; were it charged there too, it would be out of
+    attempts."""
+    import pickle
+    from molc.dsl.parser import parse
+    from molc.evolve import ray_pool
+    store = _start(tmp_path / "run")
+    try:
+        text, options = store.population_text(), loop.Options.from_json(store.options)
+    finally:
+        store.close()
+    registry, spec, _ = loop._env("arm")
+    units = A.units(parse(text, "<population>"), registry, spec)
+    assert len(units) >= 5
+    calm = A.assess(text, units, {}, options.settings(), 1)
+    monkeypatch.setattr(ray_pool, "ATTEMPTS", 2)
+    killed: list[int] = []
+    with ray_pool.RayPool(1) as pool:
+        pool.DEPTH = 3
+
+        def kill(n: int) -> None:  # after each of the first two results, the actor dies
+            if len(killed) < 2 and pool.pids and pool.pids[0] not in killed:
+                killed.append(pool.pids[0])
+                os.kill(killed[-1], signal.SIGKILL)
+
+        with caplog.at_level(logging.WARNING, logger="molc.evolve.ray_pool"):
+            hit = pool.assess(text, units, {}, options.settings(), 1, progress=kill)
+    assert len(killed) == 2 and caplog.text.count("a Ray worker died under unit") == 2
+    assert pickle.dumps(hit) == pickle.dumps(calm)
