@@ -60,7 +60,7 @@ from collections import OrderedDict
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -68,11 +68,8 @@ from molc.dsl import nodes
 from molc.dsl.params import written_keys
 from molc.interpreter.runtime import AtomFault, Runner, TrialResult
 
-if TYPE_CHECKING:
-    from .ray_pool import RayPool
-
-__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "BackendError", "Pool", "InProcess", "make_pool",
-           "units", "assess", "ATTEMPTS"]
+__all__ = ["Settings", "Unit", "UnitResult", "AssessError", "BackendError", "Backend", "Pool",
+           "InProcess", "make_pool", "units", "assess", "ATTEMPTS"]
 
 log = logging.getLogger(__name__)
 
@@ -399,7 +396,7 @@ def _check_timeout(unit_timeout: float | None) -> float | None:
 
 
 def make_pool(backend: str = "process", workers: int = 1, address: str | None = None,
-              unit_timeout: float | None = None) -> "InProcess | Pool | RayPool":
+              unit_timeout: float | None = None) -> Backend:
     """The pool that runs a run's units on ``backend`` ("process": :class:`Pool`; "ray":
     :class:`~molc.evolve.ray_pool.RayPool`, at ``address`` or on a local Ray), kept across
     generations; :class:`InProcess` for one worker on the process backend without a time
@@ -459,7 +456,33 @@ def assess(text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, A
         return temporary._run(jobs, progress)
 
 
-class InProcess:
+class Backend:
+    """What every place that runs units offers (:class:`InProcess`, :class:`Pool`,
+    :class:`~molc.evolve.ray_pool.RayPool`): :meth:`assess` of a population, kept across calls
+    (generations) until :meth:`close`; a context manager. Subclasses give ``_run`` and
+    ``close``."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def assess(self, text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
+               settings: Settings, seed: int,
+               progress: Callable[[int], None] | None = None) -> list[UnitResult]:
+        """:func:`assess` on this backend."""
+        return self._run(_jobs(text, tuple(units), states, settings, seed), progress)
+
+    def _run(self, jobs: Sequence[_Job],
+             progress: Callable[[int], None] | None) -> list[UnitResult]:
+        raise NotImplementedError
+
+
+class InProcess(Backend):
     """The units one after another in this process, on one worker kept across calls (its body
     made once, its last programs kept, as a pool's worker does): one worker without a time
     limit. The same methods as :class:`Pool`."""
@@ -469,23 +492,11 @@ class InProcess:
     def __init__(self) -> None:
         self._worker: _Worker | None = None
 
-    def __enter__(self) -> "InProcess":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
     def close(self) -> None:
         """Close the worker's bodies (made again if used again)."""
         if self._worker is not None:
             self._worker.close()
             self._worker = None
-
-    def assess(self, text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
-               settings: Settings, seed: int,
-               progress: Callable[[int], None] | None = None) -> list[UnitResult]:
-        """:func:`assess` in this process."""
-        return self._run(_jobs(text, tuple(units), states, settings, seed), progress)
 
     def _run(self, jobs: Sequence[_Job],
              progress: Callable[[int], None] | None) -> list[UnitResult]:
@@ -496,7 +507,7 @@ class InProcess:
                 for job in jobs]
 
 
-class Pool:
+class Pool(Backend):
     """A ``spawn`` process pool of ``workers`` workers, kept across calls (generations) so
     that each starts once, makes its bodies once and keeps its programs (module doc). A pool
     whose worker died is replaced by a new one. ``unit_timeout``: seconds of wall time a unit
@@ -515,12 +526,6 @@ class Pool:
         self._started: Any = None     # the executor's queue of units begun (with a limit)
         self._round = 0               # the rounds of submissions, counted
 
-    def __enter__(self) -> "Pool":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
     def close(self) -> None:
         """Stop the workers (waiting for them); the pool starts new ones if used again."""
         if self._executor is not None:
@@ -530,12 +535,6 @@ class Pool:
             self._started.close()
             self._started.join_thread()
             self._started = None
-
-    def assess(self, text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
-               settings: Settings, seed: int,
-               progress: Callable[[int], None] | None = None) -> list[UnitResult]:
-        """:func:`assess` on this pool's workers."""
-        return self._run(_jobs(text, tuple(units), states, settings, seed), progress)
 
     def _pool(self) -> ProcessPoolExecutor:
         if self._executor is None:

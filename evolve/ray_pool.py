@@ -38,8 +38,8 @@ import socket
 import time
 from typing import Any, Callable, Mapping, Sequence
 
-from .assess import (ATTEMPTS, AssessError, BackendError, Settings, Unit, UnitResult, _Job,
-                     _Worker, _check_timeout, _jobs, _run_unit, _timed_out)
+from .assess import (ATTEMPTS, AssessError, Backend, BackendError, UnitResult, _Job, _Worker,
+                     _check_timeout, _run_unit, _timed_out)
 
 __all__ = ["RayPool", "check_address", "require_ray"]
 
@@ -82,7 +82,7 @@ class _Slot:
         self.queue: list[Any] = []
 
 
-class RayPool:
+class RayPool(Backend):
     """``workers`` Ray actors that assess units (module doc), kept across calls (generations);
     the same methods as :class:`~molc.evolve.assess.Pool`. ``address``: a Ray cluster to
     connect to (None: a local Ray, started on demand); ``unit_timeout``: seconds of wall time
@@ -108,12 +108,6 @@ class RayPool:
         self._actor: Any = None       # the actor class, made on the first use
         self._slots: list[_Slot] = []
 
-    def __enter__(self) -> "RayPool":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
     @property
     def pids(self) -> list[int]:
         """The process ids of the actors that have started (for monitoring and fault drills)."""
@@ -132,12 +126,6 @@ class RayPool:
             self._owner = False
             if ray.is_initialized():
                 ray.shutdown()
-
-    def assess(self, text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
-               settings: Settings, seed: int,
-               progress: Callable[[int], None] | None = None) -> list[UnitResult]:
-        """:func:`~molc.evolve.assess.assess` on this pool's actors."""
-        return self._run(_jobs(text, tuple(units), states, settings, seed), progress)
 
     # ------------------------------------------------------------ Ray
 
