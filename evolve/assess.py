@@ -569,7 +569,8 @@ class Pool(Backend):
                 try:  # the longest first (by trial share), so that workers end together
                     for i in sorted(pending, key=lambda i: (-jobs[i].share, i)):
                         futures[pool.submit(_pool_job, jobs[i], (self._round, i))] = i
-                except BrokenProcessPool:  # a worker died before all were submitted
+                except (BrokenProcessPool, OSError):  # a worker died before all were submitted
+                    # (its death can close the queue under a submit: "handle is closed")
                     pass
                 waiting = set(futures)
                 while waiting and not late:
