@@ -17,7 +17,7 @@ from typing import Sequence
 import click
 
 from molc.cli import atoms, body, check, draw, evolve, fmt, mutants, report, run, sweep
-from molc.cli.common import EXIT_INTERNAL, EXIT_PROBLEMS, _echo_err
+from molc.cli.common import EXIT_INTERNAL, EXIT_PROBLEMS, _echo_err, _problems
 
 
 @click.group(commands=[check.check, fmt.fmt, mutants.mutants, atoms.atoms, body.body, run.run,
@@ -43,7 +43,7 @@ def cli() -> None:
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Console entry: run the CLI; turn an internal bug into exit 3 with a report."""
-    from molc.dsl.diagnostics import MolError, render_all
+    from molc.dsl.diagnostics import MolError
     try:
         cli.main(args=list(argv) if argv is not None else None, prog_name="molc",
                  standalone_mode=True)
@@ -53,8 +53,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         _echo_err("molc: interrupted")
         sys.exit(130)
     except MolError as exc:  # a problem in the user's text that a command did not catch
-        _echo_err(render_all(exc.diagnostics, exc.source))
-        sys.exit(EXIT_PROBLEMS)
+        _problems(exc)
     except MemoryError:  # outside any atom (those are faulted): the molecules' demand, not a bug
         _echo_err("molc: out of memory: the molecules need more than this machine gives "
                   "(`molc check` estimates their cost; use smaller windows or fewer atoms)")

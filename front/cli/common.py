@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any, TextIO
+import sys
+from typing import Any, NoReturn, Sequence, TextIO
 
 import click
 
@@ -104,41 +105,69 @@ def _write_new(path: str, text: str, option: str) -> None:
             raise FileUsageError(f"cannot write {option} {path}: {_os_reason(exc)}") from None
 
 
-def _start_pose(text: str, spec: Any = None) -> dict[str, float]:
-    """``--start-pose`` 'Joint=angle,...' as a mapping; a malformed entry, a non-finite angle or
-    one outside the joint's limits (when ``spec`` knows them) is a usage error."""
-    pose: dict[str, float] = {}
-    for item in (x.strip() for x in text.replace(";", ",").split(",")):
-        if not item:
-            continue
-        name, eq, value = item.partition("=")
-        name = name.strip()
-        try:
-            if not eq or not name:
-                raise ValueError
-            angle = float(value)
-        except ValueError:
-            raise click.BadParameter(f"{item!r} is not JOINT=ANGLE",
-                                     param_hint="--start-pose") from None
-        if not math.isfinite(angle):
-            raise click.BadParameter(f"{item!r}: the angle is not a finite number",
-                                     param_hint="--start-pose")
-        limits = _joint_limits(spec, name)
-        if limits is not None and not limits[0] <= angle <= limits[1]:
-            raise click.BadParameter(f"{item!r}: {name} moves within [{limits[0]:g}, "
-                                     f"{limits[1]:g}] rad", param_hint="--start-pose")
-        pose[name] = angle
-    return pose
-
-
-def _joint_limits(spec: Any, joint: str) -> tuple[float, float] | None:
-    if spec is None or joint not in spec.joints:
-        return None  # an unknown joint is the body's to refuse, with its list of joints
-    ks = spec.motors.get(spec.motor_key(joint))
-    if ks is None or ks.low is None or ks.high is None:
-        return None
-    return float(ks.low), float(ks.high)
-
-
 def _shape(s) -> str:
     return "any" if s is None else ("scalar" if s == () else f"vector{list(s)}")
+
+
+def _problems(exc: Any) -> NoReturn:
+    """Show a :class:`MolError`'s diagnostics on stderr and exit 1 (problems in the
+    molecules)."""
+    from molc.dsl.diagnostics import render_all
+    _echo_err(render_all(exc.diagnostics, exc.source))
+    sys.exit(EXIT_PROBLEMS)
+
+
+#: the molecules `molc run`, `molc graph` and `molc video` take without FILE (the paper's Fig. 4)
+PACKAGED_RUN = "reacting_to_resistance.mol"
+
+
+def _packaged(name: str) -> bytes:
+    """The bytes of a molecule file packaged with molc (what a command runs without FILES)."""
+    from importlib import resources
+    return resources.files("molc.molecules").joinpath(name).read_bytes()
+
+
+def _from_command_line(ctx: click.Context, names: Sequence[str]) -> list[str]:
+    """Which of the parameters ``names`` were given on the command line, as flags."""
+    out = []
+    for p in ctx.command.params:
+        source = ctx.get_parameter_source(p.name) if p.name in names else None
+        if source is not None and source.name == "COMMANDLINE":
+            out.append(p.opts[0] if p.opts else p.name)
+    return out
+
+
+def _alone(ctx: click.Context, files: Sequence[str], names: Sequence[str], why: str) -> None:
+    """A usage error (``why``; what cannot be given with it) when FILES or any of the
+    parameters ``names`` were given on the command line with an option that takes none."""
+    extra = _from_command_line(ctx, names)
+    if extra or files:
+        raise click.UsageError(f"{why}; {', '.join(['FILES'] * bool(files) + extra)} cannot be "
+                               "given with it")
+
+
+def _workers(workers: int | None, backend: str, address: str | None) -> int:
+    """``--workers`` (default: this machine's cores), after checking that ``--address`` comes
+    with ``--backend ray``."""
+    if address is not None and backend != "ray":
+        raise click.UsageError("--address is for --backend ray")
+    return workers or os.cpu_count() or 1
+
+
+def _progress_bar(as_json: bool, *columns: Any) -> Any:
+    """A transient rich progress bar on stderr (``columns``, or rich's default ones), shown on
+    a terminal only and never with --json, so that piped output holds the results alone."""
+    from rich.console import Console
+    from rich.progress import Progress
+    console = Console(stderr=True)
+    return Progress(*columns, console=console, disable=not console.is_terminal or as_json,
+                    transient=True)
+
+
+def _generations_bar(as_json: bool, counted: str) -> Any:
+    """The progress bar of `molc evolve` and `molc sweep`: generations done of all, and the
+    text ``counted`` (a format of the task's fields)."""
+    from rich.progress import BarColumn, TextColumn, TimeRemainingColumn
+    return _progress_bar(as_json, TextColumn("{task.description}"), BarColumn(),
+                         TextColumn("{task.completed}/{task.total} generations"),
+                         TextColumn(counted), TimeRemainingColumn())

@@ -9,9 +9,10 @@ from typing import Any, Sequence
 
 import click
 
-from molc.cli.common import EXIT_PROBLEMS, EXIT_USAGE, FileUsageError, _body_spec, \
-    _check_writable, _echo_err, _os_reason, _read, _registry, _start_pose, _write_new
-from molc.cli.run import run
+from molc.cli.common import EXIT_PROBLEMS, EXIT_USAGE, PACKAGED_RUN, FileUsageError, \
+    _body_spec, _check_writable, _echo_err, _os_reason, _packaged, _problems, _progress_bar, \
+    _read, _registry, _write_new
+from molc.cli.run import _body_options, run
 from molc.jsonout import dumps
 
 
@@ -32,16 +33,14 @@ def _load_program(files: Sequence[str], spec: Any, registry: Any, seed: int = 0)
     from molc.dsl.diagnostics import MolError, render_all
     from molc.interpreter.compiler import CompileError
     if not files:
-        from importlib import resources
-        path = "reacting_to_resistance.mol"
-        data = resources.files("molc.molecules").joinpath(path).read_bytes()
+        path = PACKAGED_RUN
+        data = _packaged(path)
     else:
         path = files[0]
         try:
             data = _read(path)
         except MolError as exc:  # too large
-            _echo_err(render_all(exc.diagnostics, exc.source))
-            sys.exit(EXIT_PROBLEMS)
+            _problems(exc)
     loaded = load(data, path, registry=registry, body=spec)
     if not loaded.ok:
         _echo_err(render_all(loaded.errors, loaded.text))
@@ -211,23 +210,14 @@ def video(file: str | None, out_path: str, fps: float, size: str, camera: str, a
         raise click.BadParameter(f"{out_path}: the video must be .mp4 or .gif",
                                  param_hint="--out")
     _check_writable(out_path, "--out")
-    body_name = run_options.get("body_name", "nao")
+    body_name = run_options["body_name"]
     spec = _body_spec(body_name)
-    opts: dict[str, Any] = {"obstacle": run_options.get("obstacle", True)}
-    if body_name == "nao":
-        opts.update({k: run_options[k] for k in ("mode", "vision", "balls") if k in run_options})
-        if str(run_options.get("start_pose") or "").strip():
-            opts["start_pose"] = _start_pose(run_options["start_pose"], spec)
-    seed, trials = run_options.get("seed", 0), run_options.get("trials", 1)
-    seconds = run_options.get("seconds", 10.0)
+    opts = _body_options(body_name, spec, *(run_options[k] for k in _VIDEO_BODY_OPTIONS))
+    seed, trials, seconds = run_options["seed"], run_options["trials"], run_options["seconds"]
     program, path = _load_program([file] if file else [], spec, _registry(), seed=seed)
-    from rich.console import Console
-    from rich.progress import Progress
-    console = Console(stderr=True)
     total = trials * int(round(seconds / spec.tick_seconds))
     try:
-        with Progress(console=console, disable=not console.is_terminal or as_json,
-                      transient=True) as progress:
+        with _progress_bar(as_json) as progress:
             task = progress.add_task("rendering", total=total)
             info = pic.record_video(program, opts, Path(out_path), seed=seed, trials=trials,
                                     seconds=seconds, fps=fps, size=(width, height),
@@ -250,6 +240,6 @@ def video(file: str | None, out_path: str, fps: float, size: str, camera: str, a
 
 
 #: the options of `molc run` that `molc video` takes as they are (help, defaults, checks)
-_VIDEO_RUN_OPTIONS = ("body_name", "seconds", "trials", "seed", "obstacle", "mode", "vision",
-                      "balls", "start_pose")
+_VIDEO_BODY_OPTIONS = ("obstacle", "mode", "vision", "balls", "start_pose")
+_VIDEO_RUN_OPTIONS = ("body_name", "seconds", "trials", "seed", *_VIDEO_BODY_OPTIONS)
 video.params.extend(p for p in run.params if p.name in _VIDEO_RUN_OPTIONS)

@@ -3,15 +3,14 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 import click
 
-from molc.cli.common import EXIT_OK, EXIT_PROBLEMS, _body_spec, _echo_err, _finite_seconds, \
-    _read, _registry
+from molc.cli.common import EXIT_OK, _alone, _body_spec, _echo_err, _finite_seconds, \
+    _generations_bar, _packaged, _problems, _read, _registry, _workers
 from molc.jsonout import dumps
 
 
@@ -99,14 +98,12 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
     The trials run on --workers local processes, or with --backend ray on Ray actors, on this
     machine or a cluster (--address); the results are the same.
     """
-    from molc.dsl.diagnostics import MolError, render_all
+    from molc.dsl.diagnostics import MolError
     from molc.evolve import loop
     from molc.evolve.assess import BackendError
     from molc.evolve.store import StoreError
     ctx = click.get_current_context()
-    workers = workers or os.cpu_count() or 1
-    if address is not None and backend != "ray":
-        raise click.UsageError("--address is for --backend ray")
+    workers = _workers(workers, backend, address)
     try:
         if backend == "ray":  # before anything is made
             from molc.evolve.ray_pool import check_address, require_ray
@@ -114,16 +111,8 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
             if address is not None:
                 check_address(address)
         if resume_dir is not None:
-            given = [p.name for p in ctx.command.params
-                     if p.name not in ("resume_dir", "generations", "workers", "as_json",
-                                       "backend", "address", "unit_timeout")
-                     and ctx.get_parameter_source(p.name) is not None
-                     and ctx.get_parameter_source(p.name).name == "COMMANDLINE"]
-            if given or files:
-                what = ", ".join(["FILES"] * bool(files) + [f"--{g.replace('_', '-')}"
-                                                             for g in given])
-                raise click.UsageError(f"--resume continues a run with its own options; "
-                                       f"{what} cannot be given with it")
+            _alone(ctx, files, [p for p in ctx.params if p not in _RESUME_TAKES],
+                   "--resume continues a run with its own options")
             directory = Path(resume_dir)
         else:
             spec = _body_spec(body_name)
@@ -134,9 +123,7 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
                     raise click.UsageError("without FILES molc evolve runs the packaged NAO "
                                            "molecules; give innate molecules for --body "
                                            f"{body_name}")
-                from importlib import resources
-                sources = [(f, resources.files("molc.molecules").joinpath(f).read_bytes())
-                           for f in loop.DEFAULT_SOURCES]
+                sources = [(f, _packaged(f)) for f in loop.DEFAULT_SOURCES]
             ltm = []
             if ltm_file is not None:
                 from molc.evolve.ltm import load_ltm
@@ -145,15 +132,8 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
             options = _run_options(ctx.params, tuple(f for f, _ in sources), ltm_file)
             directory = Path(out_dir)
             loop.start(directory, options, sources, ltm).close()
-        from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-        console = Console(stderr=True)
-        show = console.is_terminal and not as_json
         summaries = []
-        with Progress(TextColumn("{task.description}"), BarColumn(),
-                      TextColumn("{task.completed}/{task.total} generations"),
-                      TextColumn("{task.fields[trials]} trials"), TimeRemainingColumn(),
-                      console=console, disable=not show, transient=True) as bar:
+        with _generations_bar(as_json, "{task.fields[trials]} trials") as bar:
             task = bar.add_task("evolving", total=generations, trials=0)
             done = {"trials": 0}
 
@@ -170,13 +150,10 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
             with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
                 loop.evolve(directory, generations, workers, generation_done, trials_done,
                             backend, address, unit_timeout)
-    except (StoreError, BackendError) as exc:
-        raise click.UsageError(str(exc)) from None
-    except loop.UsageError as exc:
+    except (StoreError, BackendError, loop.UsageError) as exc:
         raise click.UsageError(str(exc)) from None
     except MolError as exc:
-        _echo_err(render_all(exc.diagnostics, exc.source))
-        sys.exit(EXIT_PROBLEMS)
+        _problems(exc)
     if as_json:
         click.echo(dumps({"directory": str(directory), "generations":
                           [dataclasses.asdict(s) for s in summaries]}, indent=2))
@@ -184,6 +161,10 @@ def evolve(files: Sequence[str], out_dir: str, resume_dir: str | None, generatio
         _echo_err(f"run in {directory}: `molc report {directory}` for the table and plots")
     sys.exit(EXIT_OK)
 
+
+#: what `molc evolve --resume` takes besides (the run's own options are fixed)
+_RESUME_TAKES = frozenset({"files", "resume_dir", "generations", "workers", "as_json", "backend",
+                           "address", "unit_timeout"})
 
 #: `molc evolve` parameters named otherwise than the run Options field they set
 _OPTION_ALIASES = {"body_name": "body", "ltm_file": "ltm"}

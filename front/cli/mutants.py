@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from molc.cli.common import EXIT_PROBLEMS, FileUsageError, _body_spec, _echo_err, _os_reason, \
-    _read, _registry, _writable_dir
+    _problems, _read, _registry, _writable_dir
 
 
 @click.command()
@@ -32,7 +32,7 @@ def mutants(file: str | None, count: int, seed: int, op: str | None, out_dir: st
     specific mutation, GP point/subtree/constant, crossover; M-type duplication; deletion.
     """
     from molc.api import load_module
-    from molc.dsl.diagnostics import MolError, render_all
+    from molc.dsl.diagnostics import MolError
     from molc.dsl.mutate import OPERATORS, Env, NotApplicable, mutate
     from molc.dsl.printer import print_module
     import numpy as np
@@ -52,8 +52,7 @@ def mutants(file: str | None, count: int, seed: int, op: str | None, out_dir: st
         module, text = load_module(_read(file), file, registry=env.registry, body=env.body,
                                    strict=True)
     except MolError as exc:
-        _echo_err(render_all(exc.diagnostics, exc.source))
-        sys.exit(EXIT_PROBLEMS)
+        _problems(exc)
     children = np.random.SeedSequence(seed).spawn(count)
     if out_dir:
         _writable_dir(out_dir, "--out")

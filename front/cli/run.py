@@ -10,9 +10,9 @@ from typing import Any, Sequence, TextIO
 
 import click
 
-from molc.cli.common import EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, FileUsageError, _body_spec, \
-    _check_writable, _echo_err, _finite_seconds, _open_for_writing, _read, _registry, \
-    _start_pose, _write_new
+from molc.cli.common import EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, PACKAGED_RUN, FileUsageError, \
+    _body_spec, _check_writable, _echo_err, _finite_seconds, _open_for_writing, _packaged, \
+    _progress_bar, _read, _registry, _write_new
 from molc.jsonout import dumps
 
 
@@ -141,24 +141,21 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
 
     spec = _body_spec(body_name)
     registry = _registry()
-    opts: dict[str, Any] = {"obstacle": obstacle}
     nao = body_name == "nao"
+    problem = _no_display() if nao and gui else None
+    if problem:
+        raise FileUsageError(f"--gui needs a display ({problem}); run without --gui")
+    opts = _body_options(body_name, spec, obstacle, mode, vision, balls, start_pose)
     if nao:
-        problem = _no_display() if gui else None
-        if problem:
-            raise FileUsageError(f"--gui needs a display ({problem}); run without --gui")
-        opts.update(mode=mode, gui=gui, vision=vision, balls=balls)
-        if start_pose.strip():
-            opts["start_pose"] = _start_pose(start_pose, spec)
+        opts["gui"] = gui
     if trace_path == "-" and as_json:
         raise click.UsageError("--trace - and --json would both write to standard output; "
                                "write the trace to a file")
     if dump_path is not None:
         _check_writable(dump_path, "--dump")
     if not files:
-        from importlib import resources
-        names = ["reacting_to_resistance.mol"]
-        sources = [(names[0], resources.files("molc.molecules").joinpath(names[0]).read_bytes())]
+        names = [PACKAGED_RUN]
+        sources = [(PACKAGED_RUN, _packaged(PACKAGED_RUN))]
     else:
         names = list(files)
         sources = []
@@ -196,12 +193,8 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
         stream = _open_for_writing(trace_path, "--trace") if trace_path else None
     trace = TraceWriter(stream, keys, trace_pose, settings) if stream is not None else None
     ticks_total = trials * int(round(seconds / spec.tick_seconds))
-    from rich.console import Console
-    from rich.progress import Progress
-    console = Console(stderr=True)
-    show = console.is_terminal and not as_json
     try:
-        with Progress(console=console, disable=not show, transient=True) as progress:
+        with _progress_bar(as_json) as progress:
             task = progress.add_task("running", total=ticks_total)
             result = evaluate(program, opts, seed=seed, trials=trials, seconds=seconds,
                               trace=trace, progress=lambda k: progress.advance(task, k))
@@ -238,6 +231,53 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
     if dump_path is not None:
         _dump(dump_path, print_module(result.dump(module)))
     sys.exit(EXIT_OK)
+
+
+def _body_options(body_name: str, spec: Any, obstacle: bool, mode: str, vision: str, balls: str,
+                  start_pose: str) -> dict[str, Any]:
+    """The simulation options of `molc run` and `molc video` (the NAO's only for the NAO)."""
+    opts: dict[str, Any] = {"obstacle": obstacle}
+    if body_name == "nao":
+        opts.update(mode=mode, vision=vision, balls=balls)
+        if start_pose.strip():
+            opts["start_pose"] = _start_pose(start_pose, spec)
+    return opts
+
+
+def _start_pose(text: str, spec: Any = None) -> dict[str, float]:
+    """``--start-pose`` 'Joint=angle,...' as a mapping; a malformed entry, a non-finite angle or
+    one outside the joint's limits (when ``spec`` knows them) is a usage error."""
+    pose: dict[str, float] = {}
+    for item in (x.strip() for x in text.replace(";", ",").split(",")):
+        if not item:
+            continue
+        name, eq, value = item.partition("=")
+        name = name.strip()
+        try:
+            if not eq or not name:
+                raise ValueError
+            angle = float(value)
+        except ValueError:
+            raise click.BadParameter(f"{item!r} is not JOINT=ANGLE",
+                                     param_hint="--start-pose") from None
+        if not math.isfinite(angle):
+            raise click.BadParameter(f"{item!r}: the angle is not a finite number",
+                                     param_hint="--start-pose")
+        limits = _joint_limits(spec, name)
+        if limits is not None and not limits[0] <= angle <= limits[1]:
+            raise click.BadParameter(f"{item!r}: {name} moves within [{limits[0]:g}, "
+                                     f"{limits[1]:g}] rad", param_hint="--start-pose")
+        pose[name] = angle
+    return pose
+
+
+def _joint_limits(spec: Any, joint: str) -> tuple[float, float] | None:
+    if spec is None or joint not in spec.joints:
+        return None  # an unknown joint is the body's to refuse, with its list of joints
+    ks = spec.motors.get(spec.motor_key(joint))
+    if ks is None or ks.low is None or ks.high is None:
+        return None
+    return float(ks.low), float(ks.high)
 
 
 def _cell(scores: Sequence[float]) -> dict[str, Any]:

@@ -3,14 +3,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 import click
 
-from molc.cli.common import EXIT_OK, EXIT_PROBLEMS, _body_spec, _echo_err, _read
+from molc.cli.common import EXIT_OK, EXIT_PROBLEMS, _alone, _body_spec, _echo_err, \
+    _from_command_line, _generations_bar, _read, _workers
 from molc.cli.evolve import _OPTION_ALIASES, _run_options, evolve
 from molc.jsonout import dumps
 
@@ -100,16 +100,6 @@ def _parse_grid(axes: Sequence[str], shared: dict[str, click.Parameter],
     return out
 
 
-def _from_command_line(ctx: click.Context, names: Sequence[str]) -> list[str]:
-    """Which of the parameters ``names`` were given on the command line, as flags."""
-    out = []
-    for p in ctx.command.params:
-        source = ctx.get_parameter_source(p.name) if p.name in names else None
-        if source is not None and source.name == "COMMANDLINE":
-            out.append(p.opts[0] if p.opts else p.name)
-    return out
-
-
 def _summary_table(runs: Sequence[Any], root: Path) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -177,26 +167,18 @@ def sweep_command(ctx: click.Context, files: Sequence[str], out_dir: str, seeds:
     unit_timeout = run_flags.pop("unit_timeout", None)
     run_names = list(run_flags)
     if summary_dir is not None:
-        extra = _from_command_line(ctx, [p for p in ctx.params
-                                         if p not in ("summary_dir", "as_json", "files")])
-        if extra or files:
-            raise click.UsageError("--summary only reads a sweep; "
-                                   f"{', '.join(['FILES'] * bool(files) + extra)} cannot be "
-                                   "given with it")
+        _alone(ctx, files, [p for p in ctx.params
+                            if p not in ("summary_dir", "as_json", "files")],
+               "--summary only reads a sweep")
         try:
             runs = sw.summaries(Path(summary_dir))
         except (sw.SweepError, StoreError) as exc:
             raise click.UsageError(str(exc)) from None
         _sweep_out(Path(summary_dir), runs, as_json)
-    workers = workers or os.cpu_count() or 1
-    if address is not None and backend != "ray":
-        raise click.UsageError("--address is for --backend ray")
+    workers = _workers(workers, backend, address)
     if resume_dir is not None:
-        extra = _from_command_line(ctx, [*run_names, "out_dir", "seeds", "axes"])
-        if extra or files:
-            raise click.UsageError("--resume continues a sweep with its own specs; "
-                                   f"{', '.join(['FILES'] * bool(files) + extra)} cannot be "
-                                   "given with it")
+        _alone(ctx, files, [*run_names, "out_dir", "seeds", "axes"],
+               "--resume continues a sweep with its own specs")
         root = Path(resume_dir)
         try:
             specs = sw.specs_of(root)
@@ -247,16 +229,9 @@ def _sweep_with_bar(root: Path, specs: Sequence[Any], generations: int, workers:
                     unit_timeout: float | None) -> list[Any]:
     """:func:`molc.evolve.sweep.sweep` under one progress bar over all runs' generations
     (on a terminal, without --json)."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
     from molc.evolve import sweep as sw
-    console = Console(stderr=True)
     counts: dict[str, int] = {}
-    with Progress(TextColumn("{task.description}"), BarColumn(),
-                  TextColumn("{task.completed}/{task.total} generations"),
-                  TextColumn("{task.fields[runs]} run(s) done"), TimeRemainingColumn(),
-                  console=console, disable=not console.is_terminal or as_json,
-                  transient=True) as bar:
+    with _generations_bar(as_json, "{task.fields[runs]} run(s) done") as bar:
         task = bar.add_task(f"sweep of {len(specs)} run(s)", total=len(specs) * generations,
                             runs=0)
 
