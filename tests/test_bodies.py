@@ -499,6 +499,39 @@ def test_nao_reader_with_rendered_vision():
         body.close()
 
 
+def _full_com(body) -> np.ndarray:
+    """The centre of mass from one query of every link (the definition the fast path keeps)."""
+    pb = body._pb
+    rows = [pb.getBasePositionAndOrientation(body.robot)[0]] + [
+        s[0] for s in pb.getLinkStates(body.robot, list(range(pb.getNumJoints(body.robot))),
+                                       computeForwardKinematics=1)]
+    return body._masses @ np.array(rows) / body.total_mass
+
+
+@pytest.mark.parametrize("mode", ["fixed", "free"])
+def test_nao_com_is_bitwise_the_full_query(mode):
+    """Fixed mode reads only the links below a revolute joint and keeps the others' rows: the
+    value stays bitwise that of a query of every link, while the arms and head move, across
+    resets and after a rebuilt world."""
+    with make_body("nao", mode=mode, seed=1) as body:
+        reader = body.reader(["sense/LElbowRoll", "sense/com"])
+        moved = []
+        for episode in range(3):
+            if episode == 2:
+                body.rebuild(5)
+            else:
+                body.reset(episode)
+            for tick in range(40):
+                body.write({"motor/LShoulderPitch": -1.0 + 0.05 * tick, "motor/HeadYaw": 0.5,
+                            "motor/RElbowRoll": 0.8, "motor/LElbowRoll": -1.2})
+                body.step()
+                full = _full_com(body)
+                assert body.read(["sense/com"])["sense/com"].tobytes() == full.tobytes()
+                assert reader()[1].tobytes() == full.tobytes()
+                moved.append(full)
+        assert not np.array_equal(moved[0], moved[39])  # the arms moved the centre of mass
+
+
 def test_nao_reader_values_are_plain():
     """Joint angles stay Python floats (not numpy scalars); arrays are arrays."""
     with make_body("nao", mode="fixed") as body:

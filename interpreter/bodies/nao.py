@@ -192,6 +192,8 @@ class NaoBody:
         self._closed = False
         self._builds = 0  # worlds built so far: readers re-resolve body and joint ids on change
         self._saved: int | None = None  # the saved state of the world as built, see reset
+        #: fixed mode's CoM rows: (build, the rows array, moving links, their rows); see _com
+        self._com_rows: tuple[int, np.ndarray, list[int], list[int]] | None = None
         self.reset(seed)
 
     # -- world construction -------------------------------------------------------------------
@@ -477,6 +479,40 @@ class NaoBody:
             cells += f * np.array([s * t, s * (1 - t), (1 - s) * t, (1 - s) * (1 - t)])
         return cells
 
+    def _com(self) -> np.ndarray:
+        """``sense/com``: the mass-weighted mean of the base's and every link's CoM. In fixed
+        mode the base and the links that only fixed joints tie to it never move, so their rows
+        are read once per world built and only the links below a revolute joint are asked for
+        (the query's cost grows with the links it reports); the rows go into the same array
+        the full query fills, so the value is bitwise the one of a full query (tested)."""
+        if not self._fixed:
+            return self._masses @ self._com_array() / self.total_mass
+        if self._com_rows is None or self._com_rows[0] != self._builds:
+            moving = [i for i in self._all_links if self._moves(i)]
+            self._com_rows = (self._builds, self._com_array(), moving, [i + 1 for i in moving])
+        else:
+            _, coms, moving, rows = self._com_rows
+            coms[rows] = [s[0] for s in self._pb.getLinkStates(self.robot, moving,
+                                                               computeForwardKinematics=1)]
+        return self._masses @ self._com_rows[1] / self.total_mass
+
+    def _com_array(self) -> np.ndarray:
+        """The CoMs of the base and of every link (world), one row each."""
+        c = self._pb
+        return np.array([c.getBasePositionAndOrientation(self.robot)[0]] +
+                        [s[0] for s in c.getLinkStates(self.robot, self._all_links,
+                                                       computeForwardKinematics=1)])
+
+    def _moves(self, link: int) -> bool:
+        """Whether a joint that is not fixed lies between ``link`` and the base."""
+        c, fixed = self._pb, self._p.JOINT_FIXED
+        while link != -1:
+            info = c.getJointInfo(self.robot, link)
+            if info[2] != fixed:
+                return True
+            link = info[16]
+        return False
+
     def read(self, keys: Collection[str] | None = None) -> Readings:
         """Every key of :func:`nao_body_spec` (or, with ``keys``, at least those), from the
         current simulator state. Asking only for what a program reads is the interpreter's fast
@@ -494,11 +530,10 @@ class NaoBody:
                 out[f"sense/{n}/velocity"] = float(st[1]) if st else 0.0
         out["sense/time"] = self.time
         links = None
-        if want.links:
+        if want.hands or want.vision:
             links = c.getLinkStates(self.robot, self._all_links, computeForwardKinematics=1)
         if want.com:
-            coms = np.array([c.getBasePositionAndOrientation(self.robot)[0]] + [s[0] for s in links])
-            out["sense/com"] = self._masses @ coms / self.total_mass
+            out["sense/com"] = self._com()
         if want.imu:
             pos, rot = self.torso_pose()
             roll = math.atan2(rot[2, 1], rot[2, 2])
@@ -539,8 +574,8 @@ class NaoBody:
         The interpreter reads the same keys every tick, and ``read`` pays ~13 µs for one joint
         (all joint states and a ~50-entry dict): the reader asks PyBullet only for the wanted
         joints (one ``getJointState(s)`` call), ``sense/time`` and ``sense/fall`` cost nothing,
-        and every other key (IMU, FSRs, CoM, hands, vision) is computed by one ``read`` of just
-        those keys per call. It stays valid across ``reset`` (body and joint ids are looked up
+        ``sense/com`` is read's own function, and every other key (IMU, FSRs, hands, vision) is
+        computed by one ``read`` of just those keys per call. It stays valid across ``reset`` (body and joint ids are looked up
         again after a rebuild) and raises like ``read`` once the body is closed.
         """
         canon = sensor_keys(self.spec, keys)
@@ -561,7 +596,7 @@ class NaoBody:
         revolute = set(self._revolute)
         plan: list[tuple[str, Any, int]] = []  # (kind, joint index / constant / key, column)
         wanted: list[int] = []  # PyBullet indices of the revolute joints read, in query order
-        slow: list[str] = []  # keys left to read(): IMU, FSRs, CoM, hands, vision
+        slow: list[str] = []  # keys left to read(): IMU, FSRs, hands, vision
         for key in canon:
             name = key[len("sense/"):] if key.startswith("sense/") else ""
             col = 0  # getJointState's column: 0 angle, 1 velocity
@@ -576,6 +611,8 @@ class NaoBody:
                 plan.append(("joint", wanted.index(j), col))
             elif name in self._facts:  # a leg joint made rigid in fixed mode: read's constants
                 plan.append(("const", self._q0[name] if col == 0 else 0.0, 0))
+            elif key == "sense/com":  # read's own function, without read's dict around it
+                plan.append(("com", None, 0))
             else:
                 slow.append(key)
                 plan.append(("slow", key, 0))
@@ -592,6 +629,8 @@ class NaoBody:
                 items.append("(1.0 if body._fallen else 0.0)")
             elif kind == "joint":
                 items.append(f"s[{col}]" if single else f"s[{what}][{col}]")
+            elif kind == "com":
+                items.append("com()")
             elif kind == "const":
                 consts[f"c{len(consts)}"] = what
                 items.append(f"c{len(consts) - 1}")
@@ -606,7 +645,7 @@ class NaoBody:
         ns: dict[str, Any] = {"__builtins__": {}, "body": self, "TICK": TICK, "rid": rid,
                               "query": pb.getJointState if single else pb.getJointStates,
                               "arg": wanted[0] if single else wanted, "read": self.read,
-                              "slow": slow, **consts}
+                              "slow": slow, "com": self._com, **consts}
         exec(compile("\n".join(lines) + "\n", "<molc nao reader>", "exec"), ns)
         run: Callable[[], list[Value]] = ns["run"]
         return run
@@ -663,7 +702,7 @@ def nao_spec_joints() -> list[dict[str, Any]]:
 class _Groups:
     """Which families of sensor keys a read must compute (all of them when ``keys`` is None)."""
 
-    __slots__ = ("joints", "com", "imu", "fsr", "hands", "vision", "links")
+    __slots__ = ("joints", "com", "imu", "fsr", "hands", "vision")
 
     def __init__(self, keys: Collection[str] | None) -> None:
         if keys is None:
@@ -676,7 +715,6 @@ class _Groups:
             self.hands = "hand" in roots
             self.vision = "vision" in roots
             self.joints = bool(roots - {"com", "imu", "fsr", "hand", "vision", "time", "fall"})
-        self.links = self.com or self.hands or self.vision
 
 
 __all__ = ["NaoBody", "HFOV_DEG", "VFOV_DEG", "salient_from_image"]
