@@ -77,6 +77,8 @@ log = logging.getLogger(__name__)
 ATTEMPTS = 3
 #: how many built programs a worker keeps (a generation's text, and the one before)
 KEPT_PROGRAMS = 2
+#: the name a worker gives the population's text in its diagnostics
+_FILENAME = "population.mol"
 
 
 class AssessError(RuntimeError):
@@ -211,6 +213,8 @@ def units(module: nodes.Module, registry, spec) -> list[Unit]:
 @dataclass(frozen=True)
 class _Job:
     text: str
+    #: ``text`` parsed, pickled (the caller's parse; None: the worker parses ``text``)
+    parsed: bytes | None
     unit: Unit
     states: Mapping[str, Mapping[str, Any]]
     settings: Settings
@@ -226,8 +230,11 @@ class _Worker:
         self.bodies: dict[tuple[str, str], Any] = {}
         self._registry = None
 
-    def program(self, text: str, body: str) -> Any:
-        from molc.api import build, load_strict
+    def program(self, text: str, body: str, parsed: bytes | None = None) -> Any:
+        """The built program of ``text`` on ``body``; ``parsed``: ``text`` parsed and pickled,
+        which saves the parse (most of a new text's cost: ~30 ms of the ~40 ms of a
+        population of 14 molecules), not the check."""
+        from molc.api import Loaded, build, check, load_strict
         from molc.interpreter.bodies import get_body_spec
         key = (hashlib.blake2b(text.encode("utf-8"), digest_size=16).hexdigest(), body)
         program = self.programs.get(key)
@@ -236,7 +243,12 @@ class _Worker:
                 from molc.stdlib_atoms import standard_registry
                 self._registry = standard_registry()
             spec = get_body_spec(body)
-            module = load_strict(text, "population.mol", self._registry, spec).module
+            if parsed is None:
+                module = load_strict(text, _FILENAME, self._registry, spec).module
+            else:
+                module = pickle.loads(parsed)
+                Loaded(_FILENAME, text, module,
+                       tuple(check(module, self._registry, spec, _FILENAME))).raise_for_errors()
             program = self.programs[key] = build(module, spec, self._registry)
             while len(self.programs) > KEPT_PROGRAMS:
                 self.programs.popitem(last=False)
@@ -305,7 +317,7 @@ def _run_unit(job: _Job, worker: _Worker,
               progress: Callable[[int], None] | None = None) -> UnitResult:
     """The unit's trials (module doc), on the worker's program and body."""
     settings, unit = job.settings, job.unit
-    program = worker.program(job.text, settings.body)
+    program = worker.program(job.text, settings.body, job.parsed)
     body = worker.body(settings.body, settings.body_options)
     runner = Runner(program, body, seed=job.seed, initiators=unit.molecules,
                     **dict(settings.runner))
@@ -417,40 +429,43 @@ def make_pool(backend: str = "process", workers: int = 1, address: str | None = 
 
 
 def _jobs(text: str, unit_list: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
-          settings: Settings, seed: int) -> list[_Job]:
+          settings: Settings, seed: int, parsed: nodes.Module | None = None) -> list[_Job]:
     total = sum(len(u.molecules) for u in unit_list)
     budget = settings.max_trials * total if settings.budget is None else settings.budget
     named = {m for u in unit_list for m in u.molecules}
     shared = {k: v for k, v in states.items() if k not in named}  # LTM molecules' (and others')
+    packed = None if parsed is None else pickle.dumps(parsed, protocol=pickle.HIGHEST_PROTOCOL)
     jobs = []
     for u in unit_list:
         size = len(u.molecules)
         share = max(settings.min_trials * size, budget * size // total if total else 0)
         share = min(share, settings.max_trials * size)
         mine = {m: states[m] for m in u.molecules if m in states}
-        jobs.append(_Job(text, u, {**shared, **mine}, settings, int(seed), share))
+        jobs.append(_Job(text, packed, u, {**shared, **mine}, settings, int(seed), share))
     return jobs
 
 
 def assess(text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
            settings: Settings, seed: int, workers: int = 1,
            progress: Callable[[int], None] | None = None,
-           pool: "Pool | None" = None) -> list[UnitResult]:
+           pool: "Pool | None" = None, parsed: nodes.Module | None = None) -> list[UnitResult]:
     """Assess every unit of the population ``text`` (its canonical text) and return their
     results in ``units`` order (module doc). ``states``: molecule name -> learned state, for
     actors and LTM molecules that have one. ``seed``: the generation's assessment seed (the
     Runner seed of every unit). ``workers``: 1 runs here, more on a pool made for this call;
     ``pool``: a :class:`Pool` kept across calls instead (its workers keep their bodies and
     programs; ``workers`` is then ignored). ``progress(n)``: n more trials done (per trial in
-    this process, per unit that came back on a pool). Raises :class:`~molc.api.MolError` for
+    this process, per unit that came back on a pool). ``parsed``: ``text`` as the caller parsed it
+    (exactly that text's tree, spans included: the loop has it), sent to the workers so that
+    none parses the text again; None: each worker parses it. Raises :class:`~molc.api.MolError` for
     a text with errors, :class:`~molc.api.BodyError` for body options that cannot make a body,
     ``ValueError`` for a state naming an atom the molecule lacks, :class:`AssessError` when
     workers keep dying under the same units."""
     if pool is not None:
-        return pool.assess(text, units, states, settings, seed, progress)
+        return pool.assess(text, units, states, settings, seed, progress, parsed)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an int >= 1, not {workers!r}")
-    jobs = _jobs(text, tuple(units), states, settings, seed)
+    jobs = _jobs(text, tuple(units), states, settings, seed, parsed)
     with (InProcess() if workers == 1 or len(jobs) <= 1
           else Pool(min(workers, len(jobs)))) as temporary:
         return temporary._run(jobs, progress)
@@ -472,10 +487,10 @@ class Backend:
         raise NotImplementedError
 
     def assess(self, text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
-               settings: Settings, seed: int,
-               progress: Callable[[int], None] | None = None) -> list[UnitResult]:
+               settings: Settings, seed: int, progress: Callable[[int], None] | None = None,
+               parsed: nodes.Module | None = None) -> list[UnitResult]:
         """:func:`assess` on this backend."""
-        return self._run(_jobs(text, tuple(units), states, settings, seed), progress)
+        return self._run(_jobs(text, tuple(units), states, settings, seed, parsed), progress)
 
     def _run(self, jobs: Sequence[_Job],
              progress: Callable[[int], None] | None) -> list[UnitResult]:

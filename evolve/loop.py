@@ -294,7 +294,7 @@ class Evolution:
                   for m in (*actors, *frozen) if ids[m.name] in self.states}
         results = _assess.assess(self.text, units, states, o.settings(),
                                  _seed_int(o.seed, "generation", g, "assess"), self.workers,
-                                 progress, self.pool)
+                                 progress, self.pool, module)
         t1 = time.perf_counter()
 
         # 2. F(a, g), f_a, f_g, the LTM penalty

@@ -510,3 +510,35 @@ def test_settings_and_workers_are_checked() -> None:
     module = load_strict(REACH, body="arm", registry=REGISTRY).module
     with pytest.raises(ValueError, match="workers"):
         _run(module, workers=0)
+
+
+def test_the_callers_parse_gives_the_same_results_and_is_checked() -> None:
+    """``parsed`` (the text as the caller parsed it) spares the workers the parse, not the
+    check: the results are byte for byte those of the text alone, and a tree with an error is
+    refused as the text would be."""
+    from molc.api import MolError, parse
+    module = _population(duplicates=1)
+    text = print_module(module)
+    us = units(module, REGISTRY, ARM)
+    plain = assess(text, us, {}, _settings(), 5)
+    given = assess(text, us, {}, _settings(), 5, parsed=parse(text, "<population>"))
+    assert _bytes(given) == _bytes(plain)
+    # the tree given is what runs (a caller must give the text's own)
+    other = parse(text.replace("sigma=0.3", "sigma=0.05"), "<population>")
+    assert _bytes(assess(text, us, {}, _settings(), 5, parsed=other)) != _bytes(plain)
+    wrong = text.replace("in s <- sense/Elbow", "in s <- sense/Nowhere", 1)
+    assert wrong != text
+    with pytest.raises(MolError, match="Nowhere"):
+        assess(wrong, us, {}, _settings(), 5, parsed=parse(wrong, "<population>"))
+
+
+@pytest.mark.slow
+def test_the_callers_parse_reaches_the_pool_workers() -> None:
+    from molc.api import parse
+    module = _population(duplicates=2)
+    text = print_module(module)
+    us = units(module, REGISTRY, ARM)
+    plain = assess(text, us, {}, _settings(), 7)
+    with A.Pool(2) as pool:
+        given = pool.assess(text, us, {}, _settings(), 7, parsed=parse(text, "<population>"))
+    assert _bytes(given) == _bytes(plain)
