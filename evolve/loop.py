@@ -317,8 +317,8 @@ class Evolution:
                **penalties(games, ltm_games, self.spec)}
         fit_a = {a.name: f_a.get(ids[a.name], math.nan) for a in actors}
         fit_g = {m.name: f_g.get(ids[m.name], math.nan) for m in games}
-        pen_a = _penalty(fit_a, pen, o.similarity_weight)
-        pen_g = _penalty(fit_g, pen, o.similarity_weight)
+        pen_a = _penalty(fit_a, pen, o.similarity_weight, _rules.actor_range(cells))
+        pen_g = _penalty(fit_g, pen, o.similarity_weight, _rules.RANGES.get(o.game_fitness))
         sel_a = {k: v - pen_a[k] for k, v in fit_a.items()}
         sel_g = {k: v - pen_g[k] for k, v in fit_g.items()}
 
@@ -432,14 +432,16 @@ def _stamp_born(module: n.Module, names: Sequence[str], generation: int) -> n.Mo
     return n.replace(module, molecules=tuple(out))
 
 
-def _penalty(fitness: Mapping[str, float], similarity: Mapping[str, float],
-             weight: float) -> dict[str, float]:
+def _penalty(fitness: Mapping[str, float], similarity: Mapping[str, float], weight: float,
+             known: float | None) -> dict[str, float]:
     """The LTM penalty of each molecule in its population's own units: ``weight`` × its
-    similarity to LTM × the spread (max - min) of the population's fitness this generation, so
-    that the penalty means the same whatever a rule's scale."""
-    finite = [v for v in fitness.values() if math.isfinite(v)]
-    spread = (max(finite) - min(finite)) if len(finite) > 1 else 0.0
-    return {k: weight * float(similarity.get(k, 0.0)) * spread for k in fitness}
+    similarity to LTM × the fitness rule's scale (:func:`molc.evolve.rules.penalty_scale`: the
+    rule's ``known`` range, or for a rule without one the population's largest |fitness|), so
+    that the penalty means the same whatever a rule's or a game's units, and does not vanish
+    when the population ties (the spread of its fitness, the scale before, did: a population
+    that had converged on an LTM molecule's solution was not penalised at all)."""
+    scale = _rules.penalty_scale(list(fitness.values()), known)
+    return {k: weight * float(similarity.get(k, 0.0)) * scale for k in fitness}
 
 
 def _best(fitness: Mapping[str, float], reflex: Callable[[str], bool]) -> str | None:

@@ -174,6 +174,33 @@ def actor_fitness(F: Table) -> dict[str, float]:
     return out
 
 
+#: the width of the interval each game fitness rule's values lie in, where the rule bounds them
+#: (``variance`` does not: it grows with the square of a game's units)
+RANGES: dict[str, float] = {"normalised": 1.0, "rechenberg": 1.0,
+                            "entropy": math.log2(ENTROPY_BINS), "random": 1.0}
+
+
+def actor_range(F: Table) -> float:
+    """The width f_a can span this generation: each game that ranks at least two actors adds
+    exactly 1 (its centred ranks run from -0.5 to 0.5); at least 1, one game's width, so that
+    a generation in which no game tells two actors apart still has a unit."""
+    return float(max(1, sum(1 for row in _by_game(F).values() if len(row) >= 2)))
+
+
+def penalty_scale(values: Sequence[float], known: float | None) -> float:
+    """The unit the LTM penalty is counted in for a population whose (raw) fitness values are
+    ``values``: the rule's ``known`` range where it has one (:data:`RANGES`, :func:`actor_range`),
+    else the largest finite |value| (``variance``: it scales with the values, so the penalty
+    keeps its meaning whatever the games' units), else 1 (every value is 0: there are no units
+    to respect, and only the order the penalty makes counts). Never 0: a population tied on an
+    LTM molecule's solution is penalised too (the spread of the values, the unit before, was 0
+    exactly then)."""
+    if known is not None:
+        return float(known)
+    top = max((abs(float(v)) for v in values if math.isfinite(v)), default=0.0)
+    return top if top > 0 else 1.0
+
+
 def _variance(row: Mapping[str, Cell]) -> float:
     if len(row) < 2:
         return math.nan

@@ -780,7 +780,8 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
               "long-term memory.")
 @click.option("--similarity-weight", "similarity_weight", default=0.5, show_default=True,
               type=click.FloatRange(0, None), help="LTM penalty: this times a molecule's "
-              "similarity to LTM times its population's fitness spread.")
+              "similarity to LTM times the range of its fitness rule (the largest |f_g| for "
+              "the variance rule).")
 @click.option("--ltm", "ltm_file", type=click.Path(dir_okay=False), default=None,
               help="A long-term memory exported by an earlier run (its ltm.mol): loaded frozen.")
 @click.option("--evolve-games/--fixed-games", "evolve_games", default=True,
