@@ -36,7 +36,7 @@ from .expressions import ARITHMETIC_OPS, BUILTIN_NAMES, COMPARISON_OPS, FUNCTION
 from .parser import MAX_BYTES
 from .printer import expr as expr_text
 from .printer import print_molecule, print_module
-from .shapes import shape_errors
+from .shapes import Shape, compatible, shape_errors, typed_params
 
 KEYWORDS = frozenset("language actor game atom meta fitness expr in out reg when max min true "
                      "false and or not".split())
@@ -139,22 +139,53 @@ def _readable_keys(module: n.Module, env: Env, exclude: Iterable[str] = ()) -> l
 
 
 def _sibling_key(key: str, module: n.Module, env: Env, rng: np.random.Generator,
-                 exclude: Iterable[str]) -> str:
-    """Another readable key, preferably of the same family (sensor for sensor, motor for motor:
-    the paper's "input from shoulder angle not elbow angle, or from foot motor")."""
+                 exclude: Iterable[str], accepts: tuple[Shape, ...] | None) -> str:
+    """Another readable key, preferably of the same kind (a sensor for a sensor, a motor for a
+    motor: the paper's "input from shoulder angle not elbow angle, or from foot motor"). A
+    sensor is replaced, 70 % of the time, by another sensor of any family (``sense/``,
+    ``vision/``) that the reading port takes: ``accepts`` are the shapes it takes (None: any,
+    as an ``accumulate`` measures the motion of a vector of any length; empty: the old key's
+    shape, for an ``expr`` atom whose result shape follows its inputs). So the CoG game's
+    ``sense/com`` can become a ball's retinal position or a joint angle (the paper's adjacent
+    games 4 and 5) in one step; before session 6 the draw kept the old key's first path
+    component and its exact shape, which left only the other 3-vector sensors. The other 30 %
+    draw uniformly over every readable key, whatever its shape (``mutate`` redraws a mutant
+    with a shape error)."""
     exclude = set(exclude) | {key}
     k = env.body.resolve(key)
     if k in env.body.sensors and rng.random() < 0.7:
-        family = k.split("/")[0] + "/"
-        shaped = env.body.sensors[k].shape
-        pool = sorted(s for s, spec in env.body.sensors.items()
-                      if s.startswith(family) and spec.shape == shaped and s not in exclude)
+        pool = _sensor_pool(k, env, exclude, accepts)
     elif k in env.body.motors and rng.random() < 0.7:
         written = _written(module, env)
         pool = sorted(m for m in env.body.motors if m not in exclude and m in written)
     else:
         pool = _readable_keys(module, env, exclude)
     return _pick(rng, pool or _readable_keys(module, env, exclude))
+
+
+def _sensor_pool(key: str, env: Env, exclude: set[str],
+                 accepts: tuple[Shape, ...] | None) -> list[str]:
+    """The sensors :func:`_sibling_key` prefers for the sensor ``key``: those not excluded whose
+    shape ``accepts`` takes (None: any; empty: ``key``'s own shape), of every family."""
+    wanted = accepts if accepts is None or accepts else (tuple(env.body.sensors[key].shape),)
+    return sorted(s for s, spec in env.body.sensors.items() if s not in exclude and (
+        wanted is None or any(compatible(tuple(spec.shape), w) for w in wanted)))
+
+
+def _accepted_shapes(atom: n.Atom, name: str, env: Env) -> tuple[Shape, ...] | None:
+    """The shapes input ``name`` of ``atom`` takes by its type (None: any), or ``()`` where the
+    type does not say (an ``expr`` atom, an undeclared input, parameters written wrongly)."""
+    t = env.registry.get(atom.transfer.type_name)
+    if t is None or not isinstance(atom.transfer, n.TypedTransfer):
+        return ()
+    params = typed_params(t, atom, tuple(env.body.joints))
+    if params is None:
+        return ()
+    try:
+        accepted = t.input_shapes(params)
+    except Exception:  # noqa: BLE001 - a hook that trips says nothing (as in the checker)
+        return ()
+    return accepted[name] if name in accepted else ()
 
 
 def _mutable_molecules(module: n.Module, target: Target = Target()) -> list[n.Molecule]:
@@ -485,7 +516,8 @@ def _generic(atom: n.Atom, module: n.Module, env: Env, rng: np.random.Generator,
         inp = _pick(rng, atom.inputs)
         k = int(rng.integers(len(inp.sources)))
         old = inp.sources[k]
-        key = _sibling_key(old.key, module, env, rng, own | {s.key for s in inp.sources})
+        key = _sibling_key(old.key, module, env, rng, own | {s.key for s in inp.sources},
+                           _accepted_shapes(atom, inp.name, env))
         sources = inp.sources[:k] + (n.Source(key, old.strength),) + inp.sources[k + 1:]
         new_inp = n.replace(inp, sources=sources)
         return (n.replace(atom, inputs=tuple(new_inp if i is inp else i for i in atom.inputs)),

@@ -333,3 +333,49 @@ def test_no_operator_makes_a_molecule_of_too_many_atoms(env: Env) -> None:
                    "fitness max <- g/t }\n")
     with pytest.raises(TooLarge, match="atoms"):
         mutate(module, np.random.default_rng(0), "atom_copy", env, molecule="m")
+
+
+def test_a_sensor_is_rebound_to_any_sensor_its_port_takes(env: Env) -> None:
+    """The key mutation's preferred pool (session 6): sensors of every family whose shape the
+    reading port takes, not only those of the old key's family and exact shape."""
+    body, none = env.body, set()
+    scalars = sorted(k for k, s in body.sensors.items() if mutate_module.compatible(
+        tuple(s.shape), ()))
+    assert mutate_module._sensor_pool("sense/LElbowRoll", env, none, ((),)) == scalars
+    assert any(k.startswith("vision/") for k in scalars)      # a ball's visibility, too
+    assert mutate_module._sensor_pool("sense/com", env, none, None) == sorted(body.sensors)
+    # an expr atom (its result shape follows its inputs): the old key's shape, any family
+    same = mutate_module._sensor_pool("vision/red_ball", env, {"vision/red_ball"}, ())
+    assert same and all(tuple(body.sensors[k].shape) == (2,) for k in same)
+    # what the types say: accumulate measures any vector, a hill climber's reward is one number
+    games = parse((Path(__file__).parent.parent / "molecules" / "innate_games.mol").read_text())
+    moved = games.molecule("cog_motion").atom("moved")
+    assert mutate_module._accepted_shapes(moved, "x", env) is None
+    expr_atom = games.molecule("arm_motion").atom("angles")
+    assert mutate_module._accepted_shapes(expr_atom, "pitch", env) == ()
+
+
+def test_the_cog_game_reaches_the_papers_adjacent_games_in_one_step(env: Env) -> None:
+    """Diverging the CoG game (its one input rebound) gives a game of a ball's retinal motion
+    (the paper's game 4) and of a joint's angle (game 5) among its one-step variants (before
+    session 6, 70 % of the draws kept to the other 3-vector sensors), and every variant
+    checks."""
+    from molc.dsl.mutate import diverge
+    games = parse((Path(__file__).parent.parent / "molecules" / "innate_games.mol").read_text())
+    module = n.Module(molecules=(games.molecule("cog_motion"),))
+    rebound = []
+    for seed in range(300):
+        out, what = diverge(module, "cog_motion", env, np.random.default_rng(seed))
+        m = re.search(r"input x: sense/com -> (\S+)", what)
+        if m:
+            rebound.append(m.group(1))
+            _closed(out, env)
+    keys = set(rebound)
+    assert any(k.startswith("vision/") and tuple(env.body.sensors[k].shape) == (2,) for k in keys)
+    assert any(k in env.body.sensors and env.body.sensors[k].shape == () and
+               k.startswith("sense/L") for k in keys)
+    # most rebinds leave the 3-vectors (uniform over the 93 sensors the port takes: 6 % stay);
+    # the family-and-shape draw kept 66 % of them there (68 of 103 with these seeds)
+    other = sum(1 for k in rebound
+                if k not in env.body.sensors or tuple(env.body.sensors[k].shape) != (3,))
+    assert other > 0.5 * len(rebound)
