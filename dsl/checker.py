@@ -24,7 +24,7 @@ from .expressions import BUILTIN_NAMES, FUNCTIONS
 from .params import param_value, written_keys
 from .limits import MAX_ATOMS_PER_MOLECULE, MAX_EXPR_DEPTH, MAX_EXPR_NODES, expr_depth
 from .parser import MAX_INT as _parser_max_int
-from .shapes import ShapeInfo, infer, initiator_problems, shape_problems
+from .shapes import ShapeInfo, ShapeMemo, infer, initiator_problems, shape_problems
 
 KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
               "frozen": "in long-term memory: callable, never mutated"}
@@ -66,6 +66,8 @@ class Context:
     #: how many diagnostics of each code the rules raised (shown or not)
     counts: dict[str, int] = field(default_factory=dict)
     budget: Budget = field(default_factory=Budget)
+    #: per-atom shapes kept across the modules of a batch (:class:`~molc.dsl.shapes.ShapeMemo`)
+    shape_memo: ShapeMemo | None = None
 
     def diag(self, code: str, message: str, node: n.Node | None, *, severity: str = ERROR,
              help: str | Callable[[], str | None] | None = None,
@@ -514,11 +516,15 @@ RULES.extend((shape_problems, initiator_problems, budget_problems))  # in their 
 # ---------------------------------------------------------------- entry points
 
 def check(module: n.Module, registry: AtomRegistry, body: BodySpec,
-          filename: str = "<string>", budget: Budget | None = None) -> list[Diagnostic]:
+          filename: str = "<string>", budget: Budget | None = None,
+          shape_memo: ShapeMemo | None = None) -> list[Diagnostic]:
     """Every problem in ``module`` on ``body`` with the types of ``registry``, errors and
     warnings, sorted by position. The language has no default body: ``molc.api`` supplies one.
-    ``budget`` bounds the estimated memory and tick time (default :class:`Budget`)."""
-    ctx = Context(module, registry, body, filename, budget=budget or Budget())
+    ``budget`` bounds the estimated memory and tick time (default :class:`Budget`);
+    ``shape_memo`` (for a caller that checks many modules sharing most of their atoms, as
+    variation does) saves work, never changes the result."""
+    ctx = Context(module, registry, body, filename, budget=budget or Budget(),
+                  shape_memo=shape_memo)
     found: list[Diagnostic] = []
     for r in RULES:
         found.extend(d for d in r(ctx) if d is not _HIDDEN)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
@@ -36,7 +36,7 @@ from .expressions import ARITHMETIC_OPS, BUILTIN_NAMES, COMPARISON_OPS, FUNCTION
 from .parser import MAX_BYTES
 from .printer import expr as expr_text
 from .printer import print_molecule, print_module
-from .shapes import Shape, compatible, shape_errors, typed_params
+from .shapes import Shape, ShapeMemo, compatible, shape_errors, typed_params
 
 KEYWORDS = frozenset("language actor game atom meta fitness expr in out reg when max min true "
                      "false and or not".split())
@@ -76,10 +76,13 @@ class Mutant:
 
 @dataclass(frozen=True)
 class Env:
-    """What operators need to know beyond the tree: atom types and the body's keys."""
+    """What operators need to know beyond the tree: atom types and the body's keys; and,
+    optionally, a memo of atom shapes for a batch of mutants of one population
+    (:class:`~molc.dsl.shapes.ShapeMemo`: it saves work, never changes a mutant)."""
 
     registry: AtomRegistry
     body: BodySpec
+    shape_memo: ShapeMemo | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -918,7 +921,7 @@ def mutate(module: n.Module, rng: np.random.Generator, op: str | None, env: Env,
     target = _target(module, molecule, atom)
     names = [op] if op else sorted(OPERATORS)
     too_large: TooLarge | None = None
-    clean = not shape_errors(module, env.registry, env.body)
+    clean = not shape_errors(module, env.registry, env.body, env.shape_memo)
     for _ in range(attempts):
         name = names[int(rng.integers(len(names)))] if op is None else op
         try:
@@ -933,7 +936,7 @@ def mutate(module: n.Module, rng: np.random.Generator, op: str | None, env: Env,
             continue
         except NotApplicable:
             continue
-        if clean and shape_errors(new, env.registry, env.body):
+        if clean and shape_errors(new, env.registry, env.body, env.shape_memo):
             continue  # e.g. a vector rewired into a scalar port: try another site
         return Mutant(new, name, description, changed)
     if too_large is not None:

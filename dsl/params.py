@@ -5,16 +5,19 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..stdlib_atoms.contract import ParamKind, ParamSpec
+from ..stdlib_atoms.contract import AtomType, ParamKind, ParamSpec
 from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
+
+
+_NO_IMPLICIT_WRITES = AtomType.implicit_writes.__func__
 
 
 def written_keys(atom: n.Atom, registry: AtomRegistry) -> list[str]:
     """The keys an atom writes: its ``out`` lines and what its type writes implicitly."""
     keys = [o.key for o in atom.outputs]
     t = registry.get(atom.transfer.type_name)
-    if t is not None and isinstance(atom.transfer, n.TypedTransfer):
+    if t is not None and isinstance(atom.transfer, n.TypedTransfer) and _writes_implicitly(t):
         values = {p.name: v for p in atom.transfer.params
                   if (spec := t.param(p.name)) is not None
                   and (v := param_value(spec, p.value)[0]) is not None}
@@ -23,6 +26,13 @@ def written_keys(atom: n.Atom, registry: AtomRegistry) -> list[str]:
         except Exception:  # a bad parameter is reported by the parameter rule
             pass
     return keys
+
+
+def _writes_implicitly(t: type[AtomType]) -> bool:
+    """Whether ``t`` overrides :meth:`AtomType.implicit_writes` (whose default writes nothing
+    whatever the parameters): only then are its parameters read, which the checker and the
+    mutator would otherwise do for every atom of a module, many times per offspring."""
+    return getattr(t.implicit_writes, "__func__", None) is not _NO_IMPLICIT_WRITES
 
 
 def param_value(spec: ParamSpec, lit: n.Literal) -> tuple[Any, str | None]:

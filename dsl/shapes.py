@@ -167,6 +167,33 @@ class AtomShapes:
     index_problems: list[IndexProblem]
 
 
+class ShapeMemo:
+    """What one atom's shapes are for given input shapes, kept across the modules of a batch
+    (the variation of a generation checks one module per offspring, each differing from the
+    last in a molecule or two: trees are immutable and copied on write, so every atom that was
+    not changed is the same node object). Keyed by the atom node's identity (the node is held,
+    so its id is not reused) and its input shapes; the result is a pure function of those and
+    of the registry and body, so a memo serves one registry and body (others ignore it) and
+    never changes a result, only how often it is computed."""
+
+    def __init__(self, registry: Any, body: Any) -> None:
+        self.registry, self.body = registry, body
+        self._atoms: dict[int, tuple[n.Atom, dict[tuple, tuple]]] = {}
+
+    def serves(self, ctx: "Context") -> bool:
+        return ctx.registry is self.registry and ctx.body is self.body
+
+    def get(self, atom: n.Atom, ins: tuple) -> tuple | None:
+        held = self._atoms.get(id(atom))
+        return held[1].get(ins) if held is not None and held[0] is atom else None
+
+    def put(self, atom: n.Atom, ins: tuple, value: tuple) -> None:
+        held = self._atoms.get(id(atom))
+        if held is None or held[0] is not atom:
+            held = self._atoms[id(atom)] = (atom, {})
+        held[1][ins] = value
+
+
 @dataclass
 class ShapeInfo:
     """Shapes of every key and of every atom's ports after inference."""
@@ -227,6 +254,36 @@ def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
             got = keys.get(body.resolve(s.key), UNKNOWN)
             shape = got if k == 0 else join(shape, got)
         ins[inp.name] = shape
+    memo = ctx.shape_memo if ctx.shape_memo is not None and ctx.shape_memo.serves(ctx) else None
+    seen = tuple(ins.items())
+    known = memo.get(atom, seen) if memo is not None else None
+    if known is None:
+        known = _atom_shapes(ctx, atom, ins)
+        if memo is not None:
+            memo.put(atom, seen, known)
+    outs, params, problems = dict(known[0]), known[1], list(known[2])
+    old = result.get(id(atom))
+    if old is not None:  # monotone: a recomputation can only make an output less known
+        outs = {k: join(v, old.outputs.get(k, v)) for k, v in outs.items()}
+    result[id(atom)] = AtomShapes(ins, outs, params, problems)
+    changed = []
+    for o in atom.outputs:
+        key = body.resolve(o.key)
+        if key in body_keys:
+            continue
+        shape = outs.get(o.name, UNKNOWN)
+        if key in keys:  # another writer, or this one before
+            shape = join(keys[key], shape)
+        if key not in keys or keys[key] != shape:
+            keys[key] = shape
+            changed.append(key)
+    return changed
+
+
+def _atom_shapes(ctx: "Context", atom: n.Atom, ins: dict[str, Shape | None]) -> tuple:
+    """One atom's output shapes, parameters and index problems for input shapes ``ins`` (a
+    function of the atom, ``ins``, the registry and the body only: :class:`ShapeMemo`)."""
+    body = ctx.body
     cls = ctx.atom_type(atom)
     outs: dict[str, Shape | None] = {}
     params = None
@@ -252,22 +309,7 @@ def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
                                             for r in atom.registers}})
             inferer.of(atom.condition)
             problems = inferer.problems
-    old = result.get(id(atom))
-    if old is not None:  # monotone: a recomputation can only make an output less known
-        outs = {k: join(v, old.outputs.get(k, v)) for k, v in outs.items()}
-    result[id(atom)] = AtomShapes(ins, outs, params, problems)
-    changed = []
-    for o in atom.outputs:
-        key = body.resolve(o.key)
-        if key in body_keys:
-            continue
-        shape = outs.get(o.name, UNKNOWN)
-        if key in keys:  # another writer, or this one before
-            shape = join(keys[key], shape)
-        if key not in keys or keys[key] != shape:
-            keys[key] = shape
-            changed.append(key)
-    return changed
+    return outs, params, problems
 
 
 # ---------------------------------------------------------------- the rules
@@ -356,8 +398,9 @@ def initiator_problems(ctx: "Context") -> Iterator[Diagnostic]:
                        "together with a file of games")
 
 
-def shape_errors(module: n.Module, registry: Any, body: Any) -> list[Diagnostic]:
+def shape_errors(module: n.Module, registry: Any, body: Any,
+                 memo: ShapeMemo | None = None) -> list[Diagnostic]:
     """The shape errors of ``module`` alone (E0122-E0125), for the mutator: a mutant that
-    would add one is not made."""
+    would add one is not made. ``memo``: see :class:`ShapeMemo`."""
     from .checker import Context
-    return list(shape_problems(Context(module, registry, body)))
+    return list(shape_problems(Context(module, registry, body, shape_memo=memo)))

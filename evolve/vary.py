@@ -61,6 +61,7 @@ parent's keys to the copy's (learned strengths are keyed by source key).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -73,6 +74,7 @@ from ..dsl.mutate import (OPERATORS, Env, NotApplicable, TooLarge, diverge, muta
                           remove_molecule, replicate, stamp_offspring)
 from ..dsl.params import written_keys
 from ..dsl.printer import print_molecule, transfer_text
+from ..dsl.shapes import ShapeMemo
 from ..dsl.printer import source as source_text
 
 __all__ = ["VaryParams", "Offspring", "Varied", "vary", "fill", "own_bytes", "population",
@@ -308,7 +310,8 @@ def _offspring(module: n.Module, parent: str, rng: np.random.Generator, env: Env
         out = n.replace(out, molecules=tuple(mol if m.name == child else m
                                              for m in out.molecules))
         reason = _bloat(out, mol, env, params)
-        if reason is None and any(d.is_error for d in check(out, env.registry, env.body)):
+        if reason is None and any(d.is_error for d in check(out, env.registry, env.body,
+                                                            shape_memo=env.shape_memo)):
             reason = "check"
     if reason is not None:
         counts["redraws"] += 1
@@ -319,6 +322,14 @@ def _offspring(module: n.Module, parent: str, rng: np.random.Generator, env: Env
     counts["offspring"] += 1
     counts[f"family_{family}"] += 1
     return out, Offspring(child, parent, op, change, *_inherited(mol, parent_mol))
+
+
+def _batch(env: Env) -> Env:
+    """``env`` with a shape memo for one generation's variation: each offspring is checked in
+    a module that shares all but a molecule or two with the last, so the shapes of the atoms
+    not changed are not inferred again (the same results, a fraction of the work)."""
+    return env if env.shape_memo is not None else \
+        dataclasses.replace(env, shape_memo=ShapeMemo(env.registry, env.body))
 
 
 def _breed(module: n.Module, kind: str, parents: Sequence[str] | None,
@@ -355,6 +366,7 @@ def vary(module: n.Module, actor_fitness: Mapping[str, float], game_fitness: Map
     molecule name -> penalised fitness, higher is better (NaN or absent: unassessed, ranks
     last). Deterministic for a generator state."""
     counts = _counts()
+    env = _batch(env)
     fitness = {"actor": actor_fitness, "game": game_fitness}
     removed: list[str] = []
     for kind in params.kinds():
@@ -372,6 +384,7 @@ def fill(module: n.Module, rng: np.random.Generator, env: Env, params: VaryParam
     varied as in :func:`vary`) of its innate molecules, round-robin in module order. Nothing is
     removed; a population at or above its size is left as it is."""
     counts = _counts()
+    env = _batch(env)
     born: list[Offspring] = []
     for kind in params.kinds():
         innate = [m.name for m in population(module, kind)]
