@@ -412,6 +412,13 @@ _FAST_CALLS: dict[tuple[str, int], str] = {
 }
 
 
+#: "/" and "%" by a constant: (the value when it is within _EPS of 0, the value otherwise)
+_BY_CONSTANT: dict[str, tuple[str, str]] = {
+    "/": ("1.0", "{0} / {1}"),
+    "%": ("0.0", "_fmod({0}, {1}) if -_INF < {0} < _INF else _NAN"),
+}
+
+
 class _NoFastPath(Exception):
     """The expression has no scalar meaning (it builds a vector)."""
 
@@ -466,6 +473,10 @@ def _write(e: n.Expr, w: _Writer) -> str:
         template, args = _FAST_UNARY[e.op], (e.operand,)
     elif isinstance(e, n.Binary):
         template, args = _FAST_BINARY[e.op], (e.left, e.right)
+        if e.op in _BY_CONSTANT and isinstance(e.right, n.Num):  # the guard on the divisor
+            near_zero, otherwise = _BY_CONSTANT[e.op]      # decided here, not every tick
+            d = float(e.right.value)
+            template = near_zero if -_EPS < d < _EPS else otherwise
     elif isinstance(e, n.Call):
         template, args = _FAST_CALLS[e.func, len(e.args)], tuple(e.args)
     else:
@@ -492,8 +503,16 @@ def scalar_source(e: n.Expr, bind: Mapping[str, str], prefix: str
         result = _write(e, w)
     except _NoFastPath:
         return None
+    if _is_truth(e):  # 0.0 or 1.0: finite already
+        return list(w.body), result
     r = f"{prefix}r"
     return [*w.body, f"{r} = {result}", f"{r} = {_finite_source(r)}"], r
+
+
+def _is_truth(e: n.Expr) -> bool:
+    """Whether ``e``'s fast path value is always 0.0 or 1.0 (a comparison or a logical op)."""
+    return isinstance(e, n.Binary) and (e.op in COMPARISON_OPS or e.op in ("and", "or")) or \
+        isinstance(e, n.Unary) and e.op == "not"
 
 
 def _fast_path(e: n.Expr) -> Callable[[Env], Any] | None:

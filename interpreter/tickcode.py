@@ -75,6 +75,11 @@ def reachable(p: Program, starters: list[int]) -> set[int]:
     return seen
 
 
+def _lines_read(k: int, slot: int) -> list[str]:
+    """Input ``k`` into its local ``x{k}`` from ``slot`` (NaN while unwritten)."""
+    return [f"x{k} = values[{slot}]", f"if x{k} is None:", f"    x{k} = NAN"]
+
+
 def _lines_write(slot: int, wid: int, v: str, pad: str) -> list[str]:
     """Store ``v`` in ``slot`` with its provenance (as WorkingMemory.write_slot does)."""
     return [f"{pad}values[{slot}] = {v}",
@@ -86,10 +91,11 @@ def _lines_write(slot: int, wid: int, v: str, pad: str) -> list[str]:
             f"{pad}    notify.append(({slot}, {v}))"]
 
 
-def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[str, list[str]] | None:
+def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[list[int], str, list[str]] | None:
     """The condition of ``a`` as inline code over its input locals (``x0``...) and ``t`` when
-    those it reads hold Python floats: (the guard testing that, the lines setting ``c``), or
-    None (a vector expression, or one reading a register)."""
+    those it reads hold Python floats: (the inputs it reads, the guard testing that they are
+    floats, the lines setting ``c``, a finite float), or None (a vector expression, or one
+    reading a register)."""
     cond = a.node.condition
     bind = {"t": "t", **{name: f"x{k}" for k, name in enumerate(names)}}
     used = names_used(cond)
@@ -101,7 +107,7 @@ def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[str, list[str]
     lines, result = src
     floats = sorted({bind[x] for x in used if x in bind})
     guard = " and ".join(f"type({v}) is float" for v in floats) or "True"
-    return guard, [*lines, f"c = {result}"]
+    return [k for k, name in enumerate(names) if name in used], guard, [*lines, f"c = {result}"]
 
 
 def _port_write(a: CompiledAtom, p: Program, port: str, s: int, starters: set[int],
@@ -143,18 +149,19 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
     i = a.index
     out: list[str] = []
     names = [ci.name for ci in a.inputs]
+    inline = None
     if all(len(ci.slots) == 1 for ci in a.inputs):
-        for k, ci in enumerate(a.inputs):
-            out += [f"x{k} = values[{ci.slots[0]}]",
-                    f"if x{k} is None:",
-                    f"    x{k} = NAN"]
+        # a condition inlined over floats reads its own inputs first: the others are read
+        # only when it holds (a gated atom's condition fails on most ticks)
+        inline = _inline_condition(a, names) if a.condition is not None else None
+        first = inline[0] if inline is not None else list(range(len(a.inputs)))
+        for k in first:
+            out += _lines_read(k, a.inputs[k].slots[0])
         env = "{" + ", ".join(f"{name!r}: x{k}" for k, name in enumerate(names)) + "}"
     elif a.kind != "actor":  # a game's competing input: its strongest written source, in the
         for k, ci in enumerate(a.inputs):  # trial's order (ORDER{i}_{k}, the Runner's plan)
             if len(ci.slots) == 1:
-                out += [f"x{k} = values[{ci.slots[0]}]",
-                        f"if x{k} is None:",
-                        f"    x{k} = NAN"]
+                out += _lines_read(k, ci.slots[0])
             else:
                 out += [f"x{k} = NAN",
                         f"for s in ORDER{i}_{k}:",
@@ -209,15 +216,21 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
             regs = f"**REGS{i}, " if a.registers else ""
             cenv = f"{{'t': t, {regs}**{env}}}"
         call = f"COND{i}({cenv})"
-        inline = _inline_condition(a, names) if env != "env" else None
+        test = ["if not (c != 0.0 and c == c if type(c) is float else holds(c)):",
+                "    out = SKIP"]
         if inline is None:
-            out.append(f"c = {call}")
-        else:
-            guard, lines = inline
-            out += [f"if {guard}:", *("    " + line for line in lines), "else:", f"    c = {call}"]
-        out += ["if not (c != 0.0 and c == c if type(c) is float else holds(c)):",
-                "    out = SKIP",
-                "else:", *("    " + line for line in body)]
+            out += [f"c = {call}", *test, "else:", *("    " + line for line in body)]
+        else:  # the inline value is a finite float: the condition holds unless it is 0
+            first, guard, lines = inline
+            rest = [line for k in range(len(names)) if k not in first
+                    for line in _lines_read(k, a.inputs[k].slots[0])]
+            out += [f"if {guard}:", *("    " + line for line in lines),
+                    "else:", *("    " + line for line in rest), f"    c = {call}",
+                    "    c = 1.0 if (c != 0.0 and c == c if type(c) is float else holds(c)) "
+                    "else 0.0",
+                    "if c == 0.0:", "    out = SKIP",
+                    "else:", *("    " + line for line in rest),
+                    *("    " + line for line in body)]
     out = [_where(a), "try:", *("    " + line for line in out),
            "except BaseException as exc:",
            f"    out = raised(A{i}, tick, exc)"]
