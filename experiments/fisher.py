@@ -28,7 +28,11 @@ within-generation rho (ranks centred within each run and generation: does the ru
 games that compete in one tournament?), each with a percentile-bootstrap 95 % CI resampling
 whole seeds (the runs of one seed under different rules share their actors for generations; in
 the runs of one selecting rule, whole runs). ``random`` (an independent uniform draw per game) is the null: its CI must cover
-0. Writes ``OUT/fisher.json`` and ``OUT/fisher.png``.
+0. Whether a rule predicts better than the default is answered by the difference of the two rhos
+with a paired CI (``against_default``). Whether the intervals are wide enough for the dependence
+between observations is checked with a null that is as persistent as the rules' values (drawn
+once per seed and game): its CIs must exclude 0 in about 5 % of its draws (``null_calibration``).
+Writes ``OUT/fisher.json`` and ``OUT/fisher.png``.
 """
 from __future__ import annotations
 
@@ -37,15 +41,15 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
-from scipy.stats import rankdata, spearmanr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 import expkit  # noqa: E402
 
+from molc.evolve.loop import Options  # noqa: E402
 from molc.evolve.store import RunStore  # noqa: E402
 from molc.interpreter import seeds as _seeds  # noqa: E402
 
@@ -58,6 +62,10 @@ PREDICTORS = expkit.RULES
 #: the seed of the analysis' own random numbers (the null predictor, the bootstrap)
 ANALYSIS_SEED = 12
 
+
+#: the persistent null's draws and their bootstrap resamples (see :func:`null_calibration`)
+CALIBRATION = (100, 400)
+QUICK_CALIBRATION = (3, 50)
 
 #: the outcomes each predictor is correlated with (see the module doc); the first is the result
 OUTCOMES = ("progress", "progress_rank", "progress_at_t", "past_progress")
@@ -132,10 +140,93 @@ def observations(store: RunStore, run: int) -> tuple[list[dict], dict[str, Any]]
     return obs, {"rule": rule, "seed": seed, "compared": compared, "max_rel_diff": worst}
 
 
-def _pooled_rho(x: np.ndarray, y: np.ndarray) -> float:
-    if x.size < 3 or np.all(x == x[0]) or np.all(y == y[0]):
-        return math.nan
-    return float(spearmanr(x, y).statistic)
+def _tie_groups(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The order that sorts ``v`` and, in that order, the index of each value's group of equal
+    values (for ranks of a weighted sample)."""
+    order = np.argsort(v, kind="stable")
+    s = v[order]
+    return order, np.concatenate(([0], np.cumsum(s[1:] != s[:-1]))) if s.size else s.astype(int)
+
+
+def _weighted_ranks(order: np.ndarray, group: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The average ranks each value would have in the sample that holds it ``w`` times."""
+    ws = w[order]
+    size = np.bincount(group, ws)
+    mid = np.cumsum(size) - size + (size + 1) / 2
+    out = np.empty(w.size)
+    out[order] = mid[group]
+    return out
+
+
+def _ranks(v: np.ndarray) -> np.ndarray:
+    """Average ranks (1 to n), as ``scipy.stats.rankdata`` gives, at a fraction of its cost on
+    the few values of one generation."""
+    return _weighted_ranks(*_tie_groups(v), np.ones(v.size))
+
+
+def weighted_spearman(x: np.ndarray, y: np.ndarray) -> Callable[[np.ndarray], float]:
+    """rho(w): Spearman's rho of the sample that holds observation i ``w[i]`` times (NaN below
+    3 values or for a constant variable), without building it: a bootstrap resample of whole
+    clusters is a weighting of the observations, and this costs O(n) per resample, not a sort
+    of the concatenated resample."""
+    tx, ty = _tie_groups(x), _tie_groups(y)
+
+    def rho(w: np.ndarray) -> float:
+        n = w.sum()
+        if n < 3:
+            return math.nan
+        rx, ry = _weighted_ranks(*tx, w), _weighted_ranks(*ty, w)
+        mx, my = (w @ rx) / n, (w @ ry) / n
+        dx, dy = rx - mx, ry - my
+        sxx, syy = w @ (dx * dx), w @ (dy * dy)
+        if sxx <= 1e-12 * n or syy <= 1e-12 * n:
+            return math.nan
+        return float((w @ (dx * dy)) / math.sqrt(sxx * syy))
+    return rho
+
+
+def _statistics(obs: list[dict], runs: Mapping[int, int], k: int,
+                x_of: Callable[[dict], float], outcome: str
+                ) -> tuple[int, dict[str, Callable[[np.ndarray], float]], int]:
+    """The pooled and within-generation Spearman rho of ``x_of(observation)`` and ``outcome``
+    at lag k as functions of an index array of clusters (``runs``: run -> its cluster), so that
+    a bootstrap can resample whole clusters; with the number of clusters and observations."""
+    by_run: dict[int, list[dict]] = {r: [] for r in runs}
+    for o in obs:
+        if o["k"] == k and o["run"] in by_run and math.isfinite(o[outcome]):
+            by_run[o["run"]].append(o)
+    order = sorted(set(runs.values()))
+    members = [[r for r in by_run if runs[r] == c] for c in order]
+    xs = [np.array([x_of(o) for r in m for o in by_run[r]], dtype=float) for m in members]
+    ys = [np.array([o[outcome] for r in m for o in by_run[r]], dtype=float) for m in members]
+    # within-generation: centred ranks in each (run, t); a cluster's sums add up
+    sxy, sxx, syy = np.zeros(len(order)), np.zeros(len(order)), np.zeros(len(order))
+    for i, m in enumerate(members):
+        for r in m:
+            x = np.array([x_of(o) for o in by_run[r]], dtype=float)
+            y = np.array([o[outcome] for o in by_run[r]], dtype=float)
+            ts = np.array([o["t"] for o in by_run[r]])
+            for t in np.unique(ts):
+                sel = ts == t
+                if sel.sum() < 2:
+                    continue
+                rx, ry = _ranks(x[sel]), _ranks(y[sel])
+                rx, ry = rx - rx.mean(), ry - ry.mean()
+                sxy[i] += rx @ ry
+                sxx[i] += rx @ rx
+                syy[i] += ry @ ry
+
+    cluster = np.concatenate([np.full(x.size, i) for i, x in enumerate(xs)]).astype(int)
+    rho = weighted_spearman(np.concatenate(xs), np.concatenate(ys))
+
+    def pooled(idx: np.ndarray) -> float:
+        return rho(np.bincount(idx, minlength=len(order))[cluster].astype(float))
+
+    def within(idx: np.ndarray) -> float:
+        d = math.sqrt(sxx[idx].sum() * syy[idx].sum())
+        return float(sxy[idx].sum() / d) if d > 0 else math.nan
+
+    return len(order), {"pooled": pooled, "within": within}, int(sum(x.size for x in xs))
 
 
 def correlations(obs: list[dict], runs: Mapping[int, int], k: int, predictor: str,
@@ -144,53 +235,78 @@ def correlations(obs: list[dict], runs: Mapping[int, int], k: int, predictor: st
     each with a bootstrap CI that resamples whole clusters; ``runs``: run -> its cluster (the
     seed: runs of one seed under different rules share their actors for many generations, so
     they are not independent either)."""
-    by_run: dict[int, list[dict]] = {r: [] for r in runs}
-    for o in obs:
-        if o["k"] == k and o["run"] in by_run and math.isfinite(o[outcome]):
-            by_run[o["run"]].append(o)
-    order = sorted(set(runs.values()))
-    members = [[r for r in by_run if runs[r] == c] for c in order]
-    xs = [np.array([o[f"f_{predictor}"] for r in m for o in by_run[r]], dtype=float)
-          for m in members]
-    ys = [np.array([o[outcome] for r in m for o in by_run[r]], dtype=float) for m in members]
-    # within-generation: centred ranks in each (run, t); a cluster's sums add up
-    sxy, sxx, syy = np.zeros(len(order)), np.zeros(len(order)), np.zeros(len(order))
-    for i, m in enumerate(members):
-        for r in m:
-            x = np.array([o[f"f_{predictor}"] for o in by_run[r]], dtype=float)
-            y = np.array([o[outcome] for o in by_run[r]], dtype=float)
-            ts = np.array([o["t"] for o in by_run[r]])
-            for t in np.unique(ts):
-                sel = ts == t
-                if sel.sum() < 2:
-                    continue
-                rx, ry = rankdata(x[sel]), rankdata(y[sel])
-                rx, ry = rx - rx.mean(), ry - ry.mean()
-                sxy[i] += rx @ ry
-                sxx[i] += rx @ rx
-                syy[i] += ry @ ry
+    clusters, stats, n = _statistics(obs, runs, k, lambda o: o[f"f_{predictor}"], outcome)
+    return {name: {**expkit.cluster_interval(clusters, stat, seed=seed, resamples=resamples),
+                   "n": n} for name, stat in stats.items()}
 
-    def pooled(idx: np.ndarray) -> float:
-        return _pooled_rho(np.concatenate([xs[i] for i in idx]),
-                           np.concatenate([ys[i] for i in idx]))
 
-    def within(idx: np.ndarray) -> float:
-        d = math.sqrt(sxx[idx].sum() * syy[idx].sum())
-        return float(sxy[idx].sum() / d) if d > 0 else math.nan
-
-    n = int(sum(x.size for x in xs))
-    out = {}
-    for name, stat in (("pooled", pooled), ("within", within)):
-        est = expkit.cluster_interval(len(order), stat, seed=seed, resamples=resamples)
-        out[name] = {**est, "n": n}
+def differences(obs: list[dict], runs: Mapping[int, int], k: int, reference: str,
+                outcome: str, seed: int, resamples: int) -> dict[str, dict[str, dict]]:
+    """rho(predictor) - rho(``reference``) for every other predictor, pooled and within
+    generations, with a *paired* cluster-bootstrap CI (both rhos on the same resampled
+    clusters): whether one rule predicts better than another is a question about their
+    difference, which two overlapping intervals do not answer."""
+    clusters, ref, _ = _statistics(obs, runs, k, lambda o: o[f"f_{reference}"], outcome)
+    out: dict[str, dict[str, dict]] = {}
+    for p in PREDICTORS:
+        if p == reference:
+            continue
+        _, other, n = _statistics(obs, runs, k, lambda o, p=p: o[f"f_{p}"], outcome)
+        out[p] = {name: {**expkit.cluster_interval(
+            clusters, lambda idx, a=other[name], b=ref[name]: a(idx) - b(idx),
+            seed=seed, resamples=resamples), "n": n} for name in ref}
     return out
 
 
-def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
+def null_calibration(obs: list[dict], seed_of: Mapping[int, int], k: int, draws: int,
+                     resamples: int) -> dict[str, dict]:
+    """How often the 95 % CI of a predictor that predicts nothing excludes 0 (a sound interval:
+    about 5 %). The null is drawn once per (seed, game) and kept for the game's whole life and
+    in every run of the seed, so it is as persistent over generations and as shared between the
+    runs of a seed as the rules' values are: unlike ``random`` (a fresh draw per game and
+    generation, which an interval that ignores the clustering would also cover), it exposes an
+    interval too narrow for the dependence between observations. ``draws`` nulls; the
+    intervals resample whole seeds (``seed_of``: run -> seed), as the results' do."""
+    keys = sorted({(seed_of[o["run"]], o["game"]) for o in obs if o["run"] in seed_of})
+    out: dict[str, dict] = {}
+    excluded: dict[str, int] = {}
+    defined: dict[str, int] = {}
+    for d in range(draws):
+        rng = np.random.default_rng([ANALYSIS_SEED, 1000 + k, d])
+        value = dict(zip(keys, rng.random(len(keys))))
+        clusters, stats, _ = _statistics(
+            obs, seed_of, k, lambda o, v=value: v[(seed_of[o["run"]], o["game"])], "progress")
+        for name, stat in stats.items():
+            e = expkit.cluster_interval(clusters, stat, seed=d, resamples=resamples)
+            if e["lo"] is None or not (math.isfinite(e["lo"]) and math.isfinite(e["hi"])):
+                continue
+            defined[name] = defined.get(name, 0) + 1
+            excluded[name] = excluded.get(name, 0) + int(e["lo"] > 0 or e["hi"] < 0)
+    for name in ("pooled", "within"):
+        n, x = defined.get(name, 0), excluded.get(name, 0)
+        out[name] = {"draws": n, "excluded_0": x, "rate": x / n if n else math.nan,
+                     **dict(zip(("lo", "hi"), _wilson(x, n)))}
+    return out
+
+
+def _wilson(x: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson 95 % interval of a proportion x / n (NaN for n = 0)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = x / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def analyse(root: Path, names: Sequence[str], resamples: int,
+            calibration: tuple[int, int] = (0, 0)) -> dict[str, Any]:
     """Every run under ``root`` named in ``names``: the observations and the correlations, for
     all runs together (clusters: seeds) and for the runs of each selecting rule (clusters:
-    runs); for each pair of rules, how many generations the runs of one seed keep the same
-    actors (the first generation in which they differ)."""
+    runs); each rule's rho against the default rule's (paired); the rate at which the CI of a
+    persistent null excludes 0 (``calibration``: its draws and resamples); for each pair of
+    rules, how many generations the runs of one seed keep the same actors (the first
+    generation in which they differ)."""
     obs: list[dict] = []
     runs: list[dict] = []
     actors: dict[int, dict[str, list[tuple[str, ...]]]] = {}
@@ -218,6 +334,13 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
                     p: correlations(obs, members, k, p, outcome,
                                     seed=ANALYSIS_SEED + 100 * k, resamples=resamples)
                     for p in PREDICTORS}
+    reference = Options().game_fitness
+    contrasts = {f"k={k}": differences(obs, seed_of, k, reference, "progress",
+                                       seed=ANALYSIS_SEED + 100 * k, resamples=resamples)
+                 for k in KS} if reference in PREDICTORS else {}
+    draws, null_resamples = calibration
+    null = {f"k={k}": null_calibration(obs, seed_of, k, draws, null_resamples)
+            for k in KS}
     mean_progress = {}
     for k in KS:
         vals = [o["progress"] for o in obs if o["k"] == k]
@@ -250,7 +373,9 @@ def analyse(root: Path, names: Sequence[str], resamples: int) -> dict[str, Any]:
                                     "max": max(until), "seeds": len(until)}
     return {"runs": runs, "observations": len(obs), "progress": mean_progress,
             "same_actors_across_rules": same,
-            "progress_by_selecting_rule": by_rule, "correlations": results}
+            "progress_by_selecting_rule": by_rule, "correlations": results,
+            "against_default": {"reference": reference, "progress": contrasts},
+            "null_calibration": null}
 
 
 def plot(result: dict[str, Any], path: Path) -> None:
@@ -312,6 +437,27 @@ def markdown(result: dict[str, Any]) -> str:
                      lambda k, p, o=outcome: corr["all"][o][k][p]["pooled"])
     out += block("progress, within generations",
                  lambda k, p: corr["all"]["progress"][k][p]["within"])
+    contrast = result["against_default"]
+    for kind in ("pooled", "within") if contrast["progress"] else ():
+        ref = contrast["reference"]
+        lines = [f"**rho(rule) - rho({ref}), progress, {kind} (paired: the same resampled "
+                 "seeds)**", "", head.replace("f_g at t", "rule"), rule]
+        for p in PREDICTORS:
+            if p != ref:
+                lines.append(f"| {p} | " + " | ".join(
+                    _fmt(contrast["progress"][f"k={k}"][p][kind]) for k in KS) + " |")
+        out += lines + [""]
+    out += ["**a persistent null (drawn once per seed and game): the share of its 95 % CIs "
+            "that exclude 0 (sound: about 0.05) [Wilson 95 %]**", "",
+            head.replace("f_g at t", "rho"), rule]
+    for kind in ("pooled", "within"):
+        cells = []
+        for k in KS:
+            c = result["null_calibration"][f"k={k}"][kind]
+            cells.append("n/a" if not c["draws"] else
+                         f"{c['rate']:.2f} [{c['lo']:.2f}, {c['hi']:.2f}] of {c['draws']}")
+        out.append(f"| {kind} | " + " | ".join(cells) + " |")
+    out.append("")
     out += ["**progress per run (mean over its games), median over the runs of each selecting "
             "rule**", "", head.replace("f_g at t", "selected with"), rule]
     for r, row in result["progress_by_selecting_rule"].items():
@@ -341,7 +487,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0, c0 = time.time(), time.process_time()
     summaries = common.run_grid(root, specs, generations, args.workers)
     wall = time.time() - t0
-    result = analyse(root, [s.name for s in specs], resamples)
+    result = analyse(root, [s.name for s in specs], resamples,
+                     QUICK_CALIBRATION if args.quick else CALIBRATION)
     result = {"experiment": NAME, "quick": args.quick, "seeds": seeds,
               "rules": args.rules, "generations": generations, "ks": list(KS),
               "body": "arm", "seconds": base.seconds,

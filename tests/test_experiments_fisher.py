@@ -105,6 +105,21 @@ def test_fisher_quick(tmp_path):
                     if outcome == "progress" and k == "k=1":
                         assert e["n"] > 0
     assert _finite(corr["all"]["progress"]["k=1"]["variance"]["pooled"]["value"])
+    contrast = data["against_default"]
+    assert contrast["reference"] == "entropy"
+    for k in ("k=1", "k=3", "k=5"):
+        assert set(contrast["progress"][k]) == set(data["rules"]) - {"entropy"}
+        for rule, kinds in contrast["progress"][k].items():
+            for kind in ("pooled", "within"):
+                e, a, b = kinds[kind], corr["all"]["progress"][k][rule][kind], \
+                    corr["all"]["progress"][k]["entropy"][kind]
+                if e["value"] is not None:                    # the difference of the two rhos
+                    assert e["value"] == pytest.approx(a["value"] - b["value"])
+        for kind in ("pooled", "within"):
+            c = data["null_calibration"][k][kind]
+            assert 0 <= c["excluded_0"] <= c["draws"] <= 3
+            if c["draws"]:
+                assert c["lo"] <= c["rate"] <= c["hi"]
     # a rerun finds every run finished and writes the same numbers
     again = _run("fisher.py", tmp_path, "--quick", "--workers", "1")
     assert again.returncode == 0, again.stderr
@@ -126,3 +141,43 @@ def test_scale_invariance_quick(tmp_path):
         assert len(s["median"]) == G and len(s["mean"]) == G
         assert all(_finite(e["value"]) for e in s["median"])
         assert sum(s["final"].values()) == s["seeds"] == len(data["seeds"])
+
+
+def test_persistent_null_is_calibrated_on_clustered_data():
+    """Observations with a strong per-(seed, game) progress effect, shared by the seed's runs:
+    a null drawn once per seed and game correlates with progress within a seed, so only
+    intervals that resample whole seeds keep its CIs off 0 at about the nominal rate."""
+    fisher = _module("fisher")
+    rng = np.random.default_rng(5)
+    obs, seed_of = [], {}
+    for seed in range(12):
+        effect = {g: rng.normal() for g in "abcd"}
+        for rule in range(3):
+            run = 3 * seed + rule
+            seed_of[run] = seed
+            for t in range(8):
+                for g in "abcd":
+                    obs.append({"run": run, "t": t, "k": 1, "game": g,
+                                "progress": effect[g] + 0.3 * rng.normal()})
+    cal = fisher.null_calibration(obs, seed_of, 1, draws=20, resamples=200)
+    assert cal == fisher.null_calibration(obs, seed_of, 1, draws=20, resamples=200)   # seeded
+    for kind in ("pooled", "within"):
+        assert cal[kind]["draws"] == 20
+        assert cal[kind]["rate"] <= 0.2
+
+
+def test_weighted_spearman_is_spearman_of_the_repeated_sample():
+    from scipy.stats import spearmanr
+    fisher = _module("fisher")
+    rng = np.random.default_rng(8)
+    x = rng.integers(0, 6, 40).astype(float)           # many ties
+    y = x + rng.integers(0, 3, 40)
+    rho = fisher.weighted_spearman(x, y)
+    for _ in range(5):
+        w = rng.integers(0, 3, 40)                     # a resample: 0, 1 or 2 copies
+        expect = spearmanr(np.repeat(x, w), np.repeat(y, w)).statistic
+        assert rho(w.astype(float)) == pytest.approx(expect, abs=1e-12)
+    assert math.isnan(rho(np.eye(40)[0] * 2))          # fewer than 3 values
+    assert math.isnan(fisher.weighted_spearman(np.ones(5), np.arange(5.0))(np.ones(5)))
+    from scipy.stats import rankdata
+    assert np.array_equal(fisher._ranks(x), rankdata(x))
