@@ -115,8 +115,8 @@ def _cpu(pid: int) -> float:
 def pool(directory: Path, repeats: int) -> dict[str, Any]:
     """One generation's assessment of the run's current population in this process and on 2
     workers, as a run does it: the text is new to the workers every time (a comment line
-    appended, so each repeat is a new generation's text to them, which they load, check and
-    build), the workers are started beforehand and keep their bodies. Wall time is the
+    appended, so each repeat is a new generation's text to them, which they check and build
+    from the loop's parse of it), the workers are started beforehand and keep their bodies. Wall time is the
     speed-up on this machine; on a shared one the workers' own CPU seconds tell what it would
     be on two free cores: one process's CPU against the busier worker's (``cpu_speedup``)."""
     store = RunStore.open(directory)
@@ -139,13 +139,14 @@ def pool(directory: Path, repeats: int) -> dict[str, Any]:
         pids = list(two._pool()._processes)  # noqa: SLF001 - the benchmark reads their CPU
         for r in range(repeats):
             text = f"{run.text}# repeat {r}\n"
+            parsed = loop.parse(text, "<population>")  # the loop's own parse, given to assess
             t, c = time.perf_counter(), time.process_time()
-            assess.assess(text, units, states, settings, 1)
+            assess.assess(text, units, states, settings, 1, parsed=parsed)
             keep("wall_1", time.perf_counter() - t)
             keep("cpu_1", time.process_time() - c)
             before = [_cpu(p) for p in pids]
             t, c = time.perf_counter(), time.process_time()
-            assess.assess(text, units, states, settings, 1, pool=two)
+            assess.assess(text, units, states, settings, 1, pool=two, parsed=parsed)
             keep("wall_2", time.perf_counter() - t)
             keep("parent_cpu_2", time.process_time() - c)
             spent = sorted(_cpu(p) - b for p, b in zip(pids, before))

@@ -53,6 +53,7 @@ import json
 import logging
 import math
 import multiprocessing
+import os
 import pickle
 import queue
 import time
@@ -370,7 +371,8 @@ def _run_unit(job: _Job, worker: _Worker,
 #: the worker's caches in a pool process (set by :func:`_init_worker`; a pool's tasks can reach
 #: nothing else that outlives one task). Never set in the process that calls :func:`assess`.
 _WORKER: _Worker | None = None
-#: where a pool process says which unit it begins (a pool with a wall-time limit), or None
+#: where a pool process says its pid and which unit it begins (a pool with a wall-time
+#: limit, which may have to kill it), or None
 _STARTED: Any = None
 
 
@@ -378,13 +380,19 @@ def _init_worker(started: Any = None) -> None:
     global _WORKER, _STARTED
     _WORKER = _Worker()
     _STARTED = started
+    if started is not None:
+        started.put(("pid", os.getpid()))
 
 
-def _pool_job(job: _Job, token: Any = None) -> UnitResult:
+def _pool_job(job: _Job, token: Any = None) -> tuple[UnitResult, float]:
+    """A unit's result, and the CPU seconds the worker spent on it (the pool's estimate of
+    what the unit's molecules cost next generation)."""
     assert _WORKER is not None, "a pool task runs in a worker made by _init_worker"
     if _STARTED is not None and token is not None:  # (which unit, when) for the time limit
-        _STARTED.put((token, time.monotonic()))
-    return _run_unit(job, _WORKER)
+        _STARTED.put(("began", token, time.monotonic()))
+    cpu = time.process_time()
+    result = _run_unit(job, _WORKER)
+    return result, time.process_time() - cpu
 
 
 def _timed_out(job: _Job, seconds: float) -> UnitResult:
@@ -539,7 +547,10 @@ class Pool(Backend):
         self._context = multiprocessing.get_context("spawn")
         self._executor: ProcessPoolExecutor | None = None
         self._started: Any = None     # the executor's queue of units begun (with a limit)
+        self._pids: set[int] = set()  # the processes that said so on it (to kill them)
         self._round = 0               # the rounds of submissions, counted
+        #: molecule -> CPU seconds its unit took a worker last call, per molecule of the unit
+        self._costs: dict[str, float] = {}
 
     def close(self) -> None:
         """Stop the workers (waiting for them); the pool starts new ones if used again."""
@@ -555,6 +566,7 @@ class Pool(Backend):
         if self._executor is None:
             if self.unit_timeout is not None:  # a new queue: no word from a dead pool's units
                 self._started = self._context.Queue()
+                self._pids = set()
             self._executor = ProcessPoolExecutor(max_workers=self.workers,
                                                  mp_context=self._context,
                                                  initializer=_init_worker,
@@ -565,9 +577,11 @@ class Pool(Backend):
              progress: Callable[[int], None] | None) -> list[UnitResult]:
         results: list[UnitResult | None] = [None] * len(jobs)
         attempts = [0] * len(jobs)
+        costs: dict[str, float] = {}  # this call's, for the next one (_longest_first)
         while True:
             pending = [i for i, r in enumerate(results) if r is None]
             if not pending:
+                self._costs = costs
                 return [r for r in results if r is not None]
             lost = [jobs[i].unit.key for i in pending if attempts[i] >= ATTEMPTS]
             if lost:
@@ -581,8 +595,8 @@ class Pool(Backend):
             began: dict[int, float] = {}   # unit -> when a worker began it
             late: list[int] = []
             try:
-                try:  # the longest first (by trial share), so that workers end together
-                    for i in sorted(pending, key=lambda i: (-jobs[i].share, i)):
+                try:  # the longest first, so that workers end together
+                    for i in self._longest_first(jobs, pending):
                         futures[pool.submit(_pool_job, jobs[i], (self._round, i))] = i
                 except (BrokenProcessPool, OSError):  # a worker died before all were submitted
                     # (its death can close the queue under a submit: "handle is closed")
@@ -593,10 +607,12 @@ class Pool(Backend):
                                          return_when=FIRST_COMPLETED)
                     for fut in sorted(done, key=futures.__getitem__):
                         try:
-                            result = fut.result()
+                            result, cpu = fut.result()
                         except BrokenProcessPool:
                             continue
                         results[futures[fut]] = result
+                        mols = jobs[futures[fut]].unit.molecules
+                        costs.update(dict.fromkeys(mols, cpu / len(mols)))
                         if progress is not None:
                             progress(len(result.trials))
                     late = self._late(began, results)
@@ -618,15 +634,30 @@ class Pool(Backend):
                             sum(r is None for r in results))
                 self.close()
 
+    def _longest_first(self, jobs: Sequence[_Job], pending: Sequence[int]) -> list[int]:
+        """``pending`` in the order to submit them: the longest first, so that the workers
+        end together. The estimate is the CPU a unit's molecules took a worker last call (the
+        last generation: most molecules carry over, and a molecule's trials cost what its
+        atoms and games do), a molecule not seen then at the mean of those seen; with none
+        seen, the unit's trial share. Only the order depends on it, never a result."""
+        if not self._costs:
+            return sorted(pending, key=lambda i: (-jobs[i].share, i))
+        mean = sum(self._costs.values()) / len(self._costs)
+        cost = {i: sum(self._costs.get(m, mean) for m in jobs[i].unit.molecules)
+                for i in pending}
+        return sorted(pending, key=lambda i: (-cost[i], i))
+
     def _terminate(self) -> None:
         """Kill this pool's processes now (a unit past its limit may never return) and let
-        the executor go without waiting for it; the next call starts a new pool."""
+        the executor go without waiting for it; the next call starts a new pool. The processes
+        are the ones that gave their pid at start (the executor keeps its own list private); one
+        still starting has begun no unit, and the executor ends it when it sees the others
+        die (a broken pool's processes are terminated)."""
         executor, self._executor = self._executor, None
         if executor is not None:
-            if hasattr(executor, "kill_workers"):  # Python >= 3.14
-                executor.kill_workers()
-            else:  # the executor's own processes (private: no public way to kill them)
-                for process in list(getattr(executor, "_processes", {}).values()):
+            self._drain({})
+            for process in multiprocessing.active_children():  # ours, never a reused pid
+                if process.pid in self._pids:
                     process.kill()
             executor.shutdown(wait=False, cancel_futures=True)
         if self._started is not None:
@@ -644,12 +675,17 @@ class Pool(Backend):
         return max(0.0, min([self.POLL, *ends]))
 
     def _drain(self, began: dict[int, float]) -> None:
-        """The units of this round that workers began since the last look."""
+        """The units of this round that workers began since the last look (and the pids of
+        the workers that started)."""
         while True:
             try:
-                (round_, i), t = self._started.get_nowait()
+                word = self._started.get_nowait()
             except queue.Empty:
                 return
+            if word[0] == "pid":
+                self._pids.add(word[1])
+                continue
+            _, (round_, i), t = word
             if round_ == self._round:
                 began[i] = t
 

@@ -453,7 +453,7 @@ def test_a_unit_in_a_worker_equals_the_unit_in_process() -> None:
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
                              initializer=A._init_worker) as pool:
         # one worker, its program and body reused from one unit to the next
-        there = list(pool.map(A._pool_job, jobs[::-1]))[::-1]
+        there = [r for r, _ in pool.map(A._pool_job, jobs[::-1])][::-1]
     assert [_bytes(r) for r in there] == [_bytes(r) for r in here]
 
 
@@ -541,4 +541,43 @@ def test_the_callers_parse_reaches_the_pool_workers() -> None:
     plain = assess(text, us, {}, _settings(), 7)
     with A.Pool(2) as pool:
         given = pool.assess(text, us, {}, _settings(), 7, parsed=parse(text, "<population>"))
-    assert _bytes(given) == _bytes(plain)
+        # what each unit cost its worker, per molecule: the next call's order (not its results)
+        assert set(pool._costs) == {m for u in us for m in u.molecules}
+        assert all(c > 0 for c in pool._costs.values())
+        again = pool.assess(text, us, {}, _settings(), 7)
+    assert _bytes(given) == _bytes(plain) == _bytes(again)
+
+
+def test_units_are_sent_longest_first_by_last_calls_cost() -> None:
+    """Without a cost seen, by trial share (then unit order); then by the CPU the molecules
+    took last call, a molecule not seen at the mean of those seen."""
+    def job(name: str, share: int, *mols: str) -> A._Job:
+        return A._Job("", None, Unit(name, mols), {}, _settings(), 0, share)
+    jobs = [job("u0", 3, "a"), job("u1", 6, "b"), job("u2", 3, "c", "d"), job("u3", 6, "e")]
+    pool = A.Pool(2)  # no worker starts before a unit is submitted
+    assert pool._longest_first(jobs, [0, 1, 2, 3]) == [1, 3, 0, 2]
+    pool._costs = {"a": 0.5, "b": 0.1, "c": 0.2, "d": 0.2, "x": 0.2}  # mean 0.24 for "e"
+    assert pool._longest_first(jobs, [0, 1, 2, 3]) == [0, 2, 3, 1]
+    assert pool._longest_first(jobs, [1, 3]) == [3, 1]
+
+
+@pytest.mark.slow
+def test_a_unit_past_its_limit_has_its_workers_killed() -> None:
+    """Hour-long trials on a pool with a 0.5 s limit: every unit is a fault, and the pool's
+    processes end (those that gave their pid at start killed, one still starting ended by
+    the executor), none left running its hour."""
+    import time
+    module = _population(duplicates=1)
+    us = units(module, REGISTRY, ARM)
+    before = {p.pid for p in multiprocessing.active_children()}
+    with A.Pool(2, unit_timeout=0.5) as pool:
+        got = pool.assess(print_module(module), us, {}, _settings(seconds=3600.0), 3)
+        assert pool._pids  # the worker that began a unit said its pid
+        assert all(r.faults and not r.trials for r in got)
+        left = set()
+        for _ in range(400):  # they leave the children as soon as they are reaped
+            left = {p.pid for p in multiprocessing.active_children()} - before
+            if not left:
+                break
+            time.sleep(0.05)
+        assert not left
