@@ -37,16 +37,21 @@ def local_ray():
         ray.shutdown()
 
 
-
-
-
-
+@pytest.fixture(scope="module")
+def one(tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict[str, bytes]]:
+    """RUN for 2 generations on one worker (in this process), made once for the module: the
+    store as text and the dumps that every other backend must give."""
+    out = tmp_path_factory.mktemp("one") / "run"
+    r = R.evolve(ARM, "--out", str(out), "--generations", "2", *RUN, "--workers", "1")
+    assert r.exit_code == 0, r.output
+    return R.identity(out), R.dumps(out)
 
 
 def _start(directory: Path, **options) -> RunStore:
+    """RUN (with ``options`` changed) started as `molc evolve` starts it."""
     opts = loop.Options(**{"body": "arm", "seconds": 0.5, "games": 3, "seed": 7,
-                           "sources": ("sweep.mol",), **options})
-    return loop.start(directory, opts, [("sweep.mol", Path(ARM).read_bytes())])
+                           "sources": (ARM,), **options})
+    return loop.start(directory, opts, [(ARM, Path(ARM).read_bytes())])
 
 
 def test_without_ray_the_backend_is_a_one_line_usage_error(tmp_path: Path, monkeypatch) -> None:
@@ -88,31 +93,28 @@ def test_backend_choices_are_checked(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_ray_gives_the_results_of_the_process_pool_and_of_one_worker(local_ray,
+def test_ray_gives_the_results_of_the_process_pool_and_of_one_worker(local_ray, one,
                                                                     tmp_path: Path) -> None:
-    seen = {}
-    for name, extra in (("one", ["--workers", "1"]), ("process", ["--workers", "2"]),
-                        ("ray", ["--workers", "2", "--backend", "ray"])):
-        r = R.evolve(ARM, "--out", str(tmp_path / name), "--generations", "3", *RUN, *extra)
-        assert r.exit_code == 0, r.output
-        seen[name] = (R.identity(tmp_path / name), R.dumps(tmp_path / name))
-    assert seen["one"] == seen["process"] == seen["ray"]
-    # the backend is an execution setting: a process run resumed on Ray continues it exactly
+    on_ray = tmp_path / "ray"
+    r = R.evolve(ARM, "--out", str(on_ray), "--generations", "2", *RUN, "--workers", "2",
+                 "--backend", "ray")
+    assert r.exit_code == 0, r.output
+    assert (R.identity(on_ray), R.dumps(on_ray)) == one
+    # the backend is an execution setting: a run of the process pool (its first generation,
+    # so the pool's results are one worker's too) resumed on Ray continues it exactly
     part = tmp_path / "part"
-    assert R.evolve(ARM, "--out", str(part), "--generations", "2", *RUN, "--workers", "2")\
+    assert R.evolve(ARM, "--out", str(part), "--generations", "1", *RUN, "--workers", "2")\
         .exit_code == 0
-    r = R.evolve("--resume", str(part), "--generations", "3", "--backend", "ray",
+    r = R.evolve("--resume", str(part), "--generations", "2", "--backend", "ray",
                 "--workers", "2", "--unit-timeout", "600")
     assert r.exit_code == 0, r.output
-    assert (R.identity(part), R.dumps(part)) == seen["one"]
+    assert (R.identity(part), R.dumps(part)) == one
 
 
 @pytest.mark.slow
-def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, tmp_path: Path,
+def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, one, tmp_path: Path,
                                                             caplog) -> None:
     from molc.evolve.ray_pool import RayPool
-    _start(tmp_path / "calm").close()
-    loop.evolve(tmp_path / "calm", 2, workers=1)
     store = _start(tmp_path / "hit")
     run = loop.Evolution(store, workers=2, backend="ray")
     killed: list[int] = []
@@ -135,7 +137,7 @@ def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, tmp_path:
     assert killed and killed[0] in before and killed[0] not in after
     assert len(before) == 2 and before - set(killed) <= after  # only the dead one replaced
     assert "a Ray worker died under unit" in caplog.text
-    assert R.identity(tmp_path / "hit") == R.identity(tmp_path / "calm")
+    assert R.identity(tmp_path / "hit") == one[0]
 
 
 @pytest.mark.slow
@@ -231,3 +233,45 @@ def test_an_actor_killed_with_units_queued_loses_none_and_charges_only_the_runni
             hit = pool.assess(text, units, {}, options.settings(), 1, progress=kill)
     assert len(killed) == 2 and caplog.text.count("a Ray worker died under unit") == 2
     assert pickle.dumps(hit) == pickle.dumps(calm)
+
+
+@pytest.mark.slow
+def test_sweep_runs_as_ray_tasks_are_the_runs_alone(local_ray, tmp_path: Path) -> None:
+    """`molc.evolve.sweep` with ``backend="ray"`` (on this module's Ray), also when the Ray
+    worker of a run is killed mid-run: Ray runs its task again, which resumes the run from its
+    store."""
+    from molc.evolve.sweep import RunSpec, grid, sweep
+    base = loop.Options(body="arm", seconds=0.5, actors=4, games=3, min_trials=2, max_trials=3)
+    text = Path(ARM).read_text("utf-8")
+    specs = grid(base, [0, 1], [(ARM, text)])
+    bad = RunSpec("bad", base, (("bad.mol", "actor x {"),))
+    alone = sweep(tmp_path / "alone", specs, 3)
+    seen: dict[str, int] = {}
+    killed: list[int] = []
+
+    def kill_the_writer_of_seed_0(name: str, k: int) -> None:
+        seen[name] = max(k, seen.get(name, 0))
+        if (name, k) == ("seed=0", 1) and not killed:
+            pid = _writer(tmp_path / "ray" / name / "run.sqlite")
+            if pid is not None:
+                killed.append(pid)
+                os.kill(pid, signal.SIGKILL)
+    on_ray = sweep(tmp_path / "ray", [*specs, bad], 3, workers=2, backend="ray",
+                   progress=kill_the_writer_of_seed_0)
+    assert killed, "the run ended before its worker could be killed"
+    assert seen == {s.name: 3 for s in specs}
+    assert on_ray[-1].status == "failed" and on_ray[-1].error.startswith("bad.mol:1:")
+    for a, r in zip(alone, on_ray):
+        assert r.status == "finished"
+        assert R.identity(a.directory) == R.identity(r.directory)
+
+
+def _writer(path: Path) -> int | None:
+    """The process holding the writer's flock on a run store (Linux ``/proc/locks``)."""
+    st = os.stat(path)
+    where = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    for line in Path("/proc/locks").read_text().splitlines():
+        f = line.split()
+        if len(f) >= 6 and f[1] == "FLOCK" and f[3] == "WRITE" and f[5] == where:
+            return int(f[4])
+    return None

@@ -26,6 +26,29 @@ ARM_TEXT = Path(ARM).read_text("utf-8")
 BASE = Options(body="arm", seconds=0.5, actors=4, games=3, min_trials=2, max_trials=3)
 SMALL = ["--body", "arm", "--seconds", "0.5", "--actors", "4", "--games", "3",
          "--min-trials", "2", "--max-trials", "3"]
+#: the runs the tests compare with: three seeds of BASE with a gridded option (so that a run
+#: on a pool or on Ray is seen to get it), swept once for the module by :func:`alone`
+SPECS = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)], game_fitness=["variance"])
+GENERATIONS = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class Alone:
+    """SPECS swept for GENERATIONS in this process, one run after the other: the summaries,
+    and the generations each run reported to ``progress``."""
+    root: Path
+    runs: list
+    seen: dict
+
+
+@pytest.fixture(scope="module")
+def alone(tmp_path_factory: pytest.TempPathFactory) -> Alone:
+    """The reference runs, made once: every test that compares a sweep with the runs alone
+    compares with these (read-only) instead of making its own."""
+    root = tmp_path_factory.mktemp("alone") / "sw"
+    seen: dict[str, int] = {}
+    runs = sweep(root, SPECS, GENERATIONS, progress=lambda name, k: seen.__setitem__(name, k))
+    return Alone(root, runs, seen)
 
 
 
@@ -56,29 +79,27 @@ def test_grid_is_the_cross_product_with_seeds_last() -> None:
             RunSpec(bad, BASE)
 
 
-def test_a_run_of_a_sweep_is_the_run_alone(tmp_path: Path) -> None:
-    alone = tmp_path / "alone"
-    r = _cli("evolve", ARM, "--out", str(alone), "--generations", "2", "--seed", "4",
-             "--workers", "1", *SMALL)
+def test_a_run_of_a_sweep_is_the_run_alone(alone: Alone, tmp_path: Path) -> None:
+    solo = tmp_path / "solo"
+    r = _cli("evolve", ARM, "--out", str(solo), "--generations", "2", "--seed", "1",
+             "--game-fitness", "variance", "--workers", "1", *SMALL)
     assert r.exit_code == 0, r.output
-    specs = grid(BASE, [4, 5], [(ARM, ARM_TEXT)])
-    seen: dict[str, int] = {}
-    out = sweep(tmp_path / "sw", specs, 2, progress=lambda name, k: seen.__setitem__(name, k))
-    assert [s.name for s in out] == ["seed=4", "seed=5"]
+    out = alone.runs
+    assert [s.name for s in out] == [f"game_fitness=variance,seed={k}" for k in (0, 1, 2)]
     assert all(s.status == "finished" and s.generations == 2 and s.error is None for s in out)
-    assert seen == {"seed=4": 2, "seed=5": 2}
-    assert R.identity(tmp_path / "sw" / "seed=4") == R.identity(alone)
-    assert R.dumps(tmp_path / "sw" / "seed=4") == R.dumps(alone)
-    assert R.identity(tmp_path / "sw" / "seed=5") != R.identity(alone)
-    s = out[0]
-    with RunStore.open(alone, readonly=True) as store:
+    assert alone.seen == {s.name: 2 for s in out}
+    assert R.identity(out[1].directory) == R.identity(solo)
+    assert R.dumps(out[1].directory) == R.dumps(solo)
+    assert R.identity(out[2].directory) != R.identity(solo)
+    s = out[1]
+    with RunStore.open(solo, readonly=True) as store:
         gens = store.generations()
         assert s.trials == sum(g["trials"] for g in gens) > 0
         assert s.best_actor == gens[-1]["f_a_best"]
         assert s.options == store.options
     assert s.seconds > 0 and s.ltm == 0
-    assert summaries(tmp_path / "sw") == out
-    assert sweep(tmp_path / "sw", specs[::-1], 2) == out[::-1]  # done: skipped, as given
+    assert summaries(alone.root) == out
+    assert sweep(alone.root, SPECS[::-1], 2) == out[::-1]  # done: skipped, as given
 
 
 def test_a_failed_run_is_reported_and_the_others_go_on(tmp_path: Path) -> None:
@@ -133,14 +154,12 @@ def test_ray_without_the_backend_is_one_clear_error(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_runs_on_a_process_pool_are_the_runs_alone(tmp_path: Path) -> None:
-    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)], game_fitness=["variance"])
-    alone = sweep(tmp_path / "alone", specs, 2)  # one worker: in this process
+def test_runs_on_a_process_pool_are_the_runs_alone(alone: Alone, tmp_path: Path) -> None:
     seen: dict[str, int] = {}
-    pooled = sweep(tmp_path / "pool", specs, 2, workers=2,
+    pooled = sweep(tmp_path / "pool", SPECS, 2, workers=2,
                    progress=lambda name, k: seen.__setitem__(name, max(k, seen.get(name, 0))))
-    assert seen == {s.name: 2 for s in specs}
-    for a, p in zip(alone, pooled):
+    assert seen == {s.name: 2 for s in SPECS}
+    for a, p in zip(alone.runs, pooled):
         assert (a.name, a.generations, a.trials, a.best_actor) == \
             (p.name, p.generations, p.trials, p.best_actor)
         assert R.identity(a.directory) == R.identity(p.directory)
@@ -148,28 +167,25 @@ def test_runs_on_a_process_pool_are_the_runs_alone(tmp_path: Path) -> None:
     assert json.loads((tmp_path / "pool" / "sweep.json").read_text())["generations"] == 2
 
 
-def test_an_interrupted_sweep_resumes_run_by_run(tmp_path: Path) -> None:
-    specs = grid(BASE, [0, 1, 2], [(ARM, ARM_TEXT)])
-    whole = sweep(tmp_path / "whole", specs, 2)
-
+def test_an_interrupted_sweep_resumes_run_by_run(alone: Alone, tmp_path: Path) -> None:
     def stop_in_the_second_run(name: str, k: int) -> None:
-        if (name, k) == ("seed=1", 1):  # seed=0 done, seed=1 has one of two, seed=2 none
+        if (name, k) == (SPECS[1].name, 1):  # seed 0 done, seed 1 has one of two, seed 2 none
             raise KeyboardInterrupt
 
     root = tmp_path / "parts"
     with pytest.raises(KeyboardInterrupt):
-        sweep(root, specs, 2, progress=stop_in_the_second_run)
+        sweep(root, SPECS, 2, progress=stop_in_the_second_run)
     assert [(s.status, s.generations) for s in summaries(root)] == \
         [("finished", 2), ("stopped", 1), ("pending", 0)]
-    with RunStore.open(root / "seed=0", readonly=True) as store:
+    with RunStore.open(root / SPECS[0].name, readonly=True) as store:
         sessions = len(store.sessions())
     r = _cli("sweep", "--resume", str(root), "--generations", "2", "--workers", "1", "--json")
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
     assert out["ok"] and [x["status"] for x in out["runs"]] == ["finished"] * 3
-    for a, b in zip(whole, summaries(root)):
+    for a, b in zip(alone.runs, summaries(root)):
         assert R.identity(a.directory) == R.identity(b.directory)
-    with RunStore.open(root / "seed=0", readonly=True) as store:
+    with RunStore.open(root / SPECS[0].name, readonly=True) as store:
         assert len(store.sessions()) == sessions  # a finished run is skipped, not reopened
 
 
@@ -258,54 +274,10 @@ def test_cli_sweep_resume_and_summary_refusals(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not _has_ray(), reason='Ray is not installed (pip install "molc[ray]")')
-def test_runs_as_ray_tasks_are_the_runs_alone(tmp_path: Path) -> None:
-    """Also when the Ray worker of a run is killed mid-run: Ray runs its task again, which
-    resumes the run from its store."""
-    import os
-    import signal
-    specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
-    bad = RunSpec("bad", BASE, (("bad.mol", "actor x {"),))
-    alone = sweep(tmp_path / "alone", specs, 3)
-    seen: dict[str, int] = {}
-    killed: list[int] = []
-
-    def kill_the_writer_of_seed_0(name: str, k: int) -> None:
-        seen[name] = max(k, seen.get(name, 0))
-        if (name, k) == ("seed=0", 1) and not killed:
-            pid = _writer(tmp_path / "ray" / name / "run.sqlite")
-            if pid is not None:
-                killed.append(pid)
-                os.kill(pid, signal.SIGKILL)
-    on_ray = sweep(tmp_path / "ray", [*specs, bad], 3, workers=2, backend="ray",
-                   progress=kill_the_writer_of_seed_0)
-    assert killed, "the run ended before its worker could be killed"
-    assert seen == {s.name: 3 for s in specs}
-    assert on_ray[-1].status == "failed" and on_ray[-1].error.startswith("bad.mol:1:")
-    for a, r in zip(alone, on_ray):
-        assert r.status == "finished"
-        assert R.identity(a.directory) == R.identity(r.directory)
-
-
-def _writer(path: Path) -> int | None:
-    """The process holding the writer's flock on a run store (Linux ``/proc/locks``)."""
-    import os
-    st = os.stat(path)
-    where = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
-    for line in Path("/proc/locks").read_text().splitlines():
-        f = line.split()
-        if len(f) >= 6 and f[1] == "FLOCK" and f[3] == "WRITE" and f[5] == where:
-            return int(f[4])
-    return None
-
-
-@pytest.mark.slow
-def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
+def test_a_worker_killed_mid_run_costs_only_time(alone: Alone, tmp_path: Path) -> None:
     import multiprocessing
     import os
     import signal
-    specs = grid(BASE, [0, 1], [(ARM, ARM_TEXT)])
-    alone = sweep(tmp_path / "alone", specs, 2)
     killed: list[int] = []
 
     def kill_a_worker(name: str, k: int) -> None:
@@ -313,23 +285,24 @@ def test_a_worker_killed_mid_run_costs_only_time(tmp_path: Path) -> None:
             (child, *_) = multiprocessing.active_children()
             killed.append(child.pid)
             os.kill(child.pid, signal.SIGKILL)
-    pooled = sweep(tmp_path / "pool", specs, 2, workers=2, progress=kill_a_worker)
+    pooled = sweep(tmp_path / "pool", SPECS[:2], 2, workers=2, progress=kill_a_worker)
     assert killed
-    for a, p in zip(alone, pooled):
+    for a, p in zip(alone.runs, pooled):
         assert p.status == "finished"
         assert R.identity(a.directory) == R.identity(p.directory)
 
 
 @pytest.mark.slow
-def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
+def test_a_sweep_killed_with_kill_9_resumes_exactly(alone: Alone, tmp_path: Path) -> None:
     import os
     import signal
     import subprocess
     import sys
     import time
-    args = [ARM, *SMALL, "--seeds", "0-1", "--generations", "3", "--workers", "2"]
-    whole, killed = tmp_path / "whole", tmp_path / "killed"
-    assert _cli("sweep", *args, "--out", str(whole)).exit_code == 0
+    # SPECS[:2] on two workers, killed once two of the four generations are written
+    args = [ARM, *SMALL, "--grid", "game_fitness=variance", "--seeds", "0-1", "--generations",
+            str(GENERATIONS), "--workers", "2"]
+    killed = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "molc", "sweep", *args, "--out",
                              str(killed)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
@@ -346,10 +319,12 @@ def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert sum(s.generations for s in summaries(killed)) < 6
-    r = _cli("sweep", "--resume", str(killed), "--generations", "3", "--workers", "2")
+    assert sum(s.generations for s in summaries(killed)) < 2 * GENERATIONS
+    r = _cli("sweep", "--resume", str(killed), "--generations", str(GENERATIONS),
+             "--workers", "1")  # here: the workers change no result (the pool test)
     assert r.exit_code == 0, r.output
-    for a, b in zip(summaries(whole), summaries(killed)):
+    assert [s.name for s in summaries(killed)] == [s.name for s in SPECS[:2]]
+    for a, b in zip(alone.runs, summaries(killed)):
         assert R.identity(a.directory) == R.identity(b.directory)
         assert R.dumps(a.directory) == R.dumps(b.directory)
 
