@@ -141,10 +141,13 @@ def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, one, tmp_
 
 
 @pytest.mark.slow
-def test_ray_workers_that_keep_dying_end_in_an_assess_error(local_ray, tmp_path: Path) -> None:
+def test_ray_workers_that_keep_dying_end_in_an_assess_error(local_ray, tmp_path: Path,
+                                                            monkeypatch) -> None:
     import threading
     from molc.dsl.parser import parse
+    from molc.evolve import ray_pool
     from molc.evolve.ray_pool import RayPool
+    monkeypatch.setattr(ray_pool, "ATTEMPTS", 2)  # each attempt starts an actor: two suffice
     store = _start(tmp_path / "run", actors=1, seconds=3600)  # a unit that cannot end first
     try:
         text, options = store.population_text(), loop.Options.from_json(store.options)
@@ -166,7 +169,7 @@ def test_ray_workers_that_keep_dying_end_in_an_assess_error(local_ray, tmp_path:
         thread = threading.Thread(target=killer)
         thread.start()
         try:
-            with pytest.raises(A.AssessError, match=f"died {A.ATTEMPTS} times"):
+            with pytest.raises(A.AssessError, match="died 2 times"):
                 pool.assess(text, units, {}, options.settings(), 1)
         finally:
             stop.set()
