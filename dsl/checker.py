@@ -24,7 +24,8 @@ from .expressions import BUILTIN_NAMES, FUNCTIONS
 from .params import param_value, written_keys
 from .limits import MAX_ATOMS_PER_MOLECULE, MAX_EXPR_DEPTH, MAX_EXPR_NODES, expr_depth
 from .parser import MAX_INT as _parser_max_int
-from .shapes import ShapeInfo, ShapeMemo, infer, initiator_problems, shape_problems
+from .memo import Memo
+from .shapes import ShapeInfo, infer, initiator_problems, shape_problems
 
 KNOWN_TAGS = {"reflex": "innate: can never be erased from the population",
               "frozen": "in long-term memory: callable, never mutated"}
@@ -66,8 +67,14 @@ class Context:
     #: how many diagnostics of each code the rules raised (shown or not)
     counts: dict[str, int] = field(default_factory=dict)
     budget: Budget = field(default_factory=Budget)
-    #: per-atom shapes kept across the modules of a batch (:class:`~molc.dsl.shapes.ShapeMemo`)
-    shape_memo: ShapeMemo | None = None
+    #: per-node work kept across the modules of a batch (:class:`~molc.dsl.memo.Memo`)
+    memo: Memo | None = None
+
+    @property
+    def usable_memo(self) -> Memo | None:
+        """The memo if it serves this registry and body, else None."""
+        m = self.memo
+        return m if m is not None and m.serves(self.registry, self.body) else None
 
     def diag(self, code: str, message: str, node: n.Node | None, *, severity: str = ERROR,
              help: str | Callable[[], str | None] | None = None,
@@ -494,20 +501,30 @@ def _expr_names(ctx: Context, atom: n.Atom, e: n.Expr, what: str) -> Iterator[Di
 
 @rule
 def expressions(ctx: Context) -> Iterator[Diagnostic]:
+    memo = ctx.usable_memo
     for w in ctx.atoms():
-        atom = w.atom
-        used: set[str] = set()
-        if isinstance(atom.transfer, n.ExprTransfer):
-            yield from _expr_names(ctx, atom, atom.transfer.expr, "expression")
-            used |= {x.name for x in atom.transfer.expr.walk() if isinstance(x, n.Var)}
-        if atom.condition is not None:
-            yield from _expr_names(ctx, atom, atom.condition, "condition")
-            used |= {x.name for x in atom.condition.walk() if isinstance(x, n.Var)}
-        if isinstance(atom.transfer, n.ExprTransfer):
-            for i in atom.inputs:
-                if i.name not in used:
-                    yield ctx.diag("W0202", f"input `{i.name}` of atom `{atom.name}` is never "
-                                   "used", i, severity=WARNING)
+        if memo is not None and memo.get("expressions", w.atom):
+            continue  # an atom this rule found nothing in (a function of the atom alone)
+        found = list(_atom_expressions(ctx, w.atom))
+        if memo is not None and not found:
+            memo.put("expressions", w.atom, True)
+        yield from found
+
+
+def _atom_expressions(ctx: Context, atom: n.Atom) -> Iterator[Diagnostic]:
+    """The expression rule for one atom (names, arities, size and depth; unused inputs)."""
+    used: set[str] = set()
+    if isinstance(atom.transfer, n.ExprTransfer):
+        yield from _expr_names(ctx, atom, atom.transfer.expr, "expression")
+        used |= {x.name for x in atom.transfer.expr.walk() if isinstance(x, n.Var)}
+    if atom.condition is not None:
+        yield from _expr_names(ctx, atom, atom.condition, "condition")
+        used |= {x.name for x in atom.condition.walk() if isinstance(x, n.Var)}
+    if isinstance(atom.transfer, n.ExprTransfer):
+        for i in atom.inputs:
+            if i.name not in used:
+                yield ctx.diag("W0202", f"input `{i.name}` of atom `{atom.name}` is never "
+                               "used", i, severity=WARNING)
 
 
 RULES.extend((shape_problems, initiator_problems, budget_problems))  # in their own modules
@@ -517,14 +534,13 @@ RULES.extend((shape_problems, initiator_problems, budget_problems))  # in their 
 
 def check(module: n.Module, registry: AtomRegistry, body: BodySpec,
           filename: str = "<string>", budget: Budget | None = None,
-          shape_memo: ShapeMemo | None = None) -> list[Diagnostic]:
+          memo: Memo | None = None) -> list[Diagnostic]:
     """Every problem in ``module`` on ``body`` with the types of ``registry``, errors and
     warnings, sorted by position. The language has no default body: ``molc.api`` supplies one.
     ``budget`` bounds the estimated memory and tick time (default :class:`Budget`);
-    ``shape_memo`` (for a caller that checks many modules sharing most of their atoms, as
-    variation does) saves work, never changes the result."""
-    ctx = Context(module, registry, body, filename, budget=budget or Budget(),
-                  shape_memo=shape_memo)
+    ``memo`` (for a caller that checks many modules sharing most of their nodes, as variation
+    does: :class:`~molc.dsl.memo.Memo`) saves work, never changes the result."""
+    ctx = Context(module, registry, body, filename, budget=budget or Budget(), memo=memo)
     found: list[Diagnostic] = []
     for r in RULES:
         found.extend(d for d in r(ctx) if d is not _HIDDEN)

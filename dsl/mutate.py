@@ -19,6 +19,7 @@ Fresh names keep one counter suffix whatever the depth of the lineage (a copy of
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import re
 from dataclasses import dataclass, field
@@ -35,8 +36,9 @@ from .params import param_value, written_keys
 from .expressions import ARITHMETIC_OPS, BUILTIN_NAMES, COMPARISON_OPS, FUNCTIONS, LOGIC_OPS
 from .parser import MAX_BYTES
 from .printer import expr as expr_text
-from .printer import print_molecule, print_module
-from .shapes import Shape, ShapeMemo, compatible, shape_errors, typed_params
+from .printer import print_molecule, printed_size
+from .memo import Memo
+from .shapes import Shape, compatible, shape_errors, typed_params
 
 KEYWORDS = frozenset("language actor game atom meta fitness expr in out reg when max min true "
                      "false and or not".split())
@@ -78,11 +80,11 @@ class Mutant:
 class Env:
     """What operators need to know beyond the tree: atom types and the body's keys; and,
     optionally, a memo of atom shapes for a batch of mutants of one population
-    (:class:`~molc.dsl.shapes.ShapeMemo`: it saves work, never changes a mutant)."""
+    (:class:`~molc.dsl.memo.Memo`: it saves work, never changes a mutant)."""
 
     registry: AtomRegistry
     body: BodySpec
-    shape_memo: ShapeMemo | None = field(default=None, compare=False, repr=False)
+    memo: Memo | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -304,7 +306,7 @@ def _clean(x: n.Node) -> n.Node:
     return x if x.span is None else n.replace(x)
 
 
-def _canonical(module: n.Module, parent: n.Module) -> n.Module:
+def _canonical(module: n.Module, parent: n.Module, memo: Memo | None = None) -> n.Module:
     """``module`` without spans and with negated numbers folded (so that it prints and re-parses
     to itself: :func:`n.strip_spans` and :func:`n.normalize` in one pass that keeps clean
     subtrees as they are). A molecule the operator left as it was in ``parent`` and that has no
@@ -312,8 +314,19 @@ def _canonical(module: n.Module, parent: n.Module) -> n.Module:
     what changed, not for the whole file at every step (a hand-built tree should be
     :func:`n.normalize` d)."""
     kept = {id(m) for m in parent.molecules if m.span is None}
-    mols = tuple(m if id(m) in kept else n.transform(m, _clean) for m in module.molecules)
+    mols = tuple(m if id(m) in kept else _clean_molecule(m, memo) for m in module.molecules)
     return n.replace(n.transform(n.replace(module, molecules=()), _clean), molecules=mols)
+
+
+def _clean_molecule(mol: n.Molecule, memo: Memo | None) -> n.Molecule:
+    """``n.transform(mol, _clean)``, kept in ``memo`` (a parsed population's molecules carry
+    spans, and each mutant of it would walk every one of them again)."""
+    clean = memo.get("canonical", mol) if memo is not None else None
+    if clean is None:
+        clean = n.transform(mol, _clean)
+        if memo is not None:
+            memo.put("canonical", mol, clean)
+    return clean
 
 
 def literal_for(kind: ParamKind, value) -> n.Literal:
@@ -738,11 +751,11 @@ def replicate(module: n.Module, name: str, env: Env) -> tuple[n.Module, str]:
     if mol is None:
         raise KeyError(f"no molecule {name!r} in this module")
     out, copy, renames = _replicate(module, mol, env)
-    out = _canonical(out, module)
+    out = _canonical(out, module, env.memo)
     copy = out.molecule(copy.name)
     out = _set_molecule(out, copy, _lineage(copy, "replicate", (
         f"replicated molecule {name} as {copy.name} ({len(renames)} keys renamed)")))
-    _refuse_oversize(out, "replicate", module)
+    _refuse_oversize(out, "replicate", module, env.memo)
     return out, copy.name
 
 
@@ -768,7 +781,7 @@ def diverge(module: n.Module, name: str, env: Env,
     if "frozen" in mol.tags:
         raise NotApplicable(f"molecule {name} is frozen")
     new, what = _diverge(mol, module, env, rng)
-    return _canonical(_set_molecule(module, mol, new), module), what
+    return _canonical(_set_molecule(module, mol, new), module, env.memo), what
 
 
 def op_duplicate(module: n.Module, rng: np.random.Generator, env: Env,
@@ -858,13 +871,22 @@ def _removable(module: n.Module, env: Env, atoms: Sequence[n.Atom]) -> bool:
     return True
 
 
-def _drop_sources(module: n.Module, lost: set[str]) -> n.Module:
-    def fix(node: n.Node) -> n.Node:
-        if isinstance(node, n.Input) and any(s.key in lost for s in node.sources):
-            kept = tuple(s for s in node.sources if s.key not in lost)
-            return n.replace(node, sources=kept or node.sources)
+def _drop_sources(node: n.Module | n.Molecule, lost: set[str]) -> n.Module | n.Molecule:
+    def fix(x: n.Node) -> n.Node:
+        if isinstance(x, n.Input) and any(s.key in lost for s in x.sources):
+            kept = tuple(s for s in x.sources if s.key not in lost)
+            return n.replace(x, sources=kept or x.sources)
+        return x
+    if not isinstance(node, n.Module):
+        return n.transform(node, fix)
+    # only the molecules that read a lost key change (the same tree as transforming the whole
+    # module, without walking every molecule of a population)
+    mols = tuple(n.transform(m, fix) if any(s.key in lost for a in m.atoms for i in a.inputs
+                                            for s in i.sources) else m
+                 for m in node.molecules)
+    if all(a is b for a, b in zip(mols, node.molecules)):
         return node
-    return n.transform(module, fix)
+    return dataclasses.replace(node, molecules=mols)
 
 
 def remove_molecule(module: n.Module, name: str, env: Env) -> n.Module:
@@ -921,22 +943,22 @@ def mutate(module: n.Module, rng: np.random.Generator, op: str | None, env: Env,
     target = _target(module, molecule, atom)
     names = [op] if op else sorted(OPERATORS)
     too_large: TooLarge | None = None
-    clean = not shape_errors(module, env.registry, env.body, env.shape_memo)
+    clean = not shape_errors(module, env.registry, env.body, env.memo)
     for _ in range(attempts):
         name = names[int(rng.integers(len(names)))] if op is None else op
         try:
             new, description, changed = OPERATORS[name].apply(module, rng, env, target)
-            new = _canonical(new, module)
+            new = _canonical(new, module, env.memo)
             if changed:
                 new = _set_molecule(new, new.molecule(changed),
                                     _lineage(new.molecule(changed), name, description))
-            _refuse_oversize(new, name, module)
+            _refuse_oversize(new, name, module, env.memo)
         except TooLarge as exc:
             too_large = exc
             continue
         except NotApplicable:
             continue
-        if clean and shape_errors(new, env.registry, env.body, env.shape_memo):
+        if clean and shape_errors(new, env.registry, env.body, env.memo):
             continue  # e.g. a vector rewired into a scalar port: try another site
         return Mutant(new, name, description, changed)
     if too_large is not None:
@@ -965,7 +987,16 @@ def _target(module: n.Module, molecule: str | None, atom: str | None) -> Target:
     return Target(molecule, atom)
 
 
-def _refuse_oversize(module: n.Module, op: str, parent: n.Module) -> None:
+def _molecule_bytes(mol: n.Molecule, memo: Memo) -> int:
+    size = memo.get("bytes", mol)
+    if size is None:
+        size = len(print_molecule(mol).encode("utf-8"))
+        memo.put("bytes", mol, size)
+    return size
+
+
+def _refuse_oversize(module: n.Module, op: str, parent: n.Module,
+                     memo: Memo | None = None) -> None:
     """Raise :class:`TooLarge` if ``check`` would refuse ``module`` for its size (E0009, E0014,
     E0010) or its printed text would pass :data:`MAX_MUTANT_BYTES` (molecules the operator left
     as they were in ``parent`` are not measured again)."""
@@ -985,7 +1016,7 @@ def _refuse_oversize(module: n.Module, op: str, parent: n.Module) -> None:
                     raise TooLarge(f"{op}: an expression of atom {a.name} of {mol.name} would "
                                    f"have {size} nodes, {expr_depth(e)} deep (limits "
                                    f"{MAX_EXPR_NODES}, {MAX_EXPR_DEPTH})")
-    size = len(print_module(module).encode("utf-8"))
+    size = printed_size(module, None if memo is None else lambda m: _molecule_bytes(m, memo))
     if size > MAX_MUTANT_BYTES:
         raise TooLarge(f"{op}: the mutant would print to {size:,} bytes (operators stop at "
                        f"{MAX_MUTANT_BYTES:,}; files are limited to {MAX_BYTES:,})")

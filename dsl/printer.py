@@ -8,6 +8,7 @@ negative zero keeps its sign (``-0``, ``-0.0``). A whole-number literal has no s
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 from . import nodes as n
 
@@ -33,6 +34,23 @@ def print_module(module: n.Module) -> str:
         out.append("")
         out.extend(module.footer)
     return "\n".join(out) + "\n"
+
+
+def printed_size(module: n.Module,
+                 molecule_bytes: Callable[[n.Molecule], int] | None = None) -> int:
+    """``len(print_module(module).encode("utf-8"))`` without printing the module: the lines
+    :func:`print_module` joins, each molecule's from ``molecule_bytes`` (default: the size of
+    :func:`print_molecule`, which a caller measuring many modules that share molecules can
+    keep)."""
+    size = molecule_bytes or (lambda m: len(print_molecule(m).encode("utf-8")))
+    head = [*module.comments, *([f"language {module.version}"] if module.version is not None
+                                 else [])]
+    total = sum(len(line.encode("utf-8")) + 1 for line in head)
+    for i, mol in enumerate(module.molecules):
+        total += size(mol) + (1 if head or i else 0)   # the blank line before it
+    if module.footer:
+        total += 1 + sum(len(line.encode("utf-8")) + 1 for line in module.footer)
+    return total or 1
 
 
 def print_molecule(mol: n.Molecule) -> str:

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Iterator, Mapping
 
 from . import nodes as n
 from .diagnostics import Diagnostic
+from .memo import Memo
 from .params import param_value
 
 if TYPE_CHECKING:
@@ -167,33 +168,6 @@ class AtomShapes:
     index_problems: list[IndexProblem]
 
 
-class ShapeMemo:
-    """What one atom's shapes are for given input shapes, kept across the modules of a batch
-    (the variation of a generation checks one module per offspring, each differing from the
-    last in a molecule or two: trees are immutable and copied on write, so every atom that was
-    not changed is the same node object). Keyed by the atom node's identity (the node is held,
-    so its id is not reused) and its input shapes; the result is a pure function of those and
-    of the registry and body, so a memo serves one registry and body (others ignore it) and
-    never changes a result, only how often it is computed."""
-
-    def __init__(self, registry: Any, body: Any) -> None:
-        self.registry, self.body = registry, body
-        self._atoms: dict[int, tuple[n.Atom, dict[tuple, tuple]]] = {}
-
-    def serves(self, ctx: "Context") -> bool:
-        return ctx.registry is self.registry and ctx.body is self.body
-
-    def get(self, atom: n.Atom, ins: tuple) -> tuple | None:
-        held = self._atoms.get(id(atom))
-        return held[1].get(ins) if held is not None and held[0] is atom else None
-
-    def put(self, atom: n.Atom, ins: tuple, value: tuple) -> None:
-        held = self._atoms.get(id(atom))
-        if held is None or held[0] is not atom:
-            held = self._atoms[id(atom)] = (atom, {})
-        held[1][ins] = value
-
-
 @dataclass
 class ShapeInfo:
     """Shapes of every key and of every atom's ports after inference."""
@@ -225,9 +199,11 @@ def infer(ctx: "Context") -> ShapeInfo:
         return all(body.resolve(s.key) in keys for inp in where[i].atom.inputs
                    for s in inp.sources)
 
+    body_keys = body.sensors.keys() | body.motors.keys()
+
     def run(i: int) -> None:
         done.add(i)
-        for key in _update(ctx, where[i].atom, keys, result):
+        for key in _update(ctx, where[i].atom, keys, result, body_keys):
             queue.extend(readers.get(key, ()))
 
     while True:
@@ -243,10 +219,10 @@ def infer(ctx: "Context") -> ShapeInfo:
 
 
 def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
-            result: dict[int, AtomShapes]) -> list[str]:
-    """(Re)compute one atom's shapes; the keys whose shape changed."""
+            result: dict[int, AtomShapes], body_keys: set[str]) -> list[str]:
+    """(Re)compute one atom's shapes; the keys whose shape changed (``body_keys``: the body's
+    sensors and motors, whose shapes are the body's)."""
     body = ctx.body
-    body_keys = body.sensors.keys() | body.motors.keys()
     ins: dict[str, Shape | None] = {}
     for inp in atom.inputs:
         shape: Shape | None = ()
@@ -254,13 +230,13 @@ def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
             got = keys.get(body.resolve(s.key), UNKNOWN)
             shape = got if k == 0 else join(shape, got)
         ins[inp.name] = shape
-    memo = ctx.shape_memo if ctx.shape_memo is not None and ctx.shape_memo.serves(ctx) else None
+    memo = ctx.usable_memo
     seen = tuple(ins.items())
-    known = memo.get(atom, seen) if memo is not None else None
+    known = memo.get("shapes", atom, seen) if memo is not None else None
     if known is None:
         known = _atom_shapes(ctx, atom, ins)
         if memo is not None:
-            memo.put(atom, seen, known)
+            memo.put("shapes", atom, known, seen)
     outs, params, problems = dict(known[0]), known[1], list(known[2])
     old = result.get(id(atom))
     if old is not None:  # monotone: a recomputation can only make an output less known
@@ -282,7 +258,7 @@ def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
 
 def _atom_shapes(ctx: "Context", atom: n.Atom, ins: dict[str, Shape | None]) -> tuple:
     """One atom's output shapes, parameters and index problems for input shapes ``ins`` (a
-    function of the atom, ``ins``, the registry and the body only: :class:`ShapeMemo`)."""
+    function of the atom, ``ins``, the registry and the body only: :class:`~molc.dsl.memo.Memo`)."""
     body = ctx.body
     cls = ctx.atom_type(atom)
     outs: dict[str, Shape | None] = {}
@@ -399,8 +375,8 @@ def initiator_problems(ctx: "Context") -> Iterator[Diagnostic]:
 
 
 def shape_errors(module: n.Module, registry: Any, body: Any,
-                 memo: ShapeMemo | None = None) -> list[Diagnostic]:
+                 memo: Memo | None = None) -> list[Diagnostic]:
     """The shape errors of ``module`` alone (E0122-E0125), for the mutator: a mutant that
-    would add one is not made. ``memo``: see :class:`ShapeMemo`."""
+    would add one is not made. ``memo``: see :class:`~molc.dsl.memo.Memo`."""
     from .checker import Context
-    return list(shape_problems(Context(module, registry, body, shape_memo=memo)))
+    return list(shape_problems(Context(module, registry, body, memo=memo)))

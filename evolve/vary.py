@@ -74,7 +74,7 @@ from ..dsl.mutate import (OPERATORS, Env, NotApplicable, TooLarge, diverge, muta
                           remove_molecule, replicate, stamp_offspring)
 from ..dsl.params import written_keys
 from ..dsl.printer import print_molecule, transfer_text
-from ..dsl.shapes import ShapeMemo
+from ..dsl.memo import Memo
 from ..dsl.printer import source as source_text
 
 __all__ = ["VaryParams", "Offspring", "Varied", "vary", "fill", "own_bytes", "population",
@@ -311,7 +311,7 @@ def _offspring(module: n.Module, parent: str, rng: np.random.Generator, env: Env
                                              for m in out.molecules))
         reason = _bloat(out, mol, env, params)
         if reason is None and any(d.is_error for d in check(out, env.registry, env.body,
-                                                            shape_memo=env.shape_memo)):
+                                                            memo=env.memo)):
             reason = "check"
     if reason is not None:
         counts["redraws"] += 1
@@ -328,8 +328,8 @@ def _batch(env: Env) -> Env:
     """``env`` with a shape memo for one generation's variation: each offspring is checked in
     a module that shares all but a molecule or two with the last, so the shapes of the atoms
     not changed are not inferred again (the same results, a fraction of the work)."""
-    return env if env.shape_memo is not None else \
-        dataclasses.replace(env, shape_memo=ShapeMemo(env.registry, env.body))
+    return env if env.memo is not None else \
+        dataclasses.replace(env, memo=Memo(env.registry, env.body))
 
 
 def _breed(module: n.Module, kind: str, parents: Sequence[str] | None,
