@@ -125,6 +125,11 @@ def _port_write(a: CompiledAtom, p: Program, port: str, s: int, starters: set[in
     for r in p.readers.get(s, ()):
         if r in starters:
             continue
+        if a.index in starters:  # the starters fire first: no reader has fired yet this tick
+            lines += [f"if not disabled[{r}] and queued_at[{r}] != tick:",
+                      f"    queue.append({r})",
+                      f"    queued_at[{r}] = tick"]
+            continue
         lines += [f"if not disabled[{r}]:",
                   f"    if fired_at[{r}] == tick:",
                   f"        if pending_at[{r}] != tick + 1:",

@@ -242,18 +242,16 @@ class ForwardModel(AtomType):
         d = lam + dot
         if d == 0.0 or lam == 0.0:  # (Python floats raise where NumPy gives inf)
             return None
-        s0 = float(s[0])
-        e = s0 - float(self._pred[0])
+        e = float(s[0]) - self._pred.item()
         err = e * e
         k = [v / d for v in q]
-        w = [wj + e * kj for wj, kj in zip(W[0].tolist(), k)]
+        w = [wj + e * kj for wj, kj in zip(W.tolist()[0], k)]
         rows = P.tolist()
         half = [[(rows[i][j] - k[i] * q[j]) / lam for j in range(n)] for i in range(n)]
         P2 = [[0.5 * (half[i][j] + half[j][i]) for j in range(n)] for i in range(n)]
-        s2 = self._scale2.tolist()
-        tr = P2[0][0] * s2[0]
+        tr = P2[0][0] * (sc[0] * sc[0])  # _scale2 is scale * scale
         for i in range(1, n):
-            tr = tr + P2[i][i] * s2[i]
+            tr = tr + P2[i][i] * (sc[i] * sc[i])
         if tr > RLS_MAX_TRACE:
             f = RLS_MAX_TRACE / tr
             P2 = [[v * f for v in row] for row in P2]

@@ -482,6 +482,8 @@ class Accumulate(AtomType):
             x, self._scalar = raw, True
             if self._dim != 1:
                 self._restart(1)
+            if self._w == 0:
+                return {"value": self._add_float(x, t)}
         else:
             if is_bad(raw):
                 return {"value": self._result()} if self._n > 0 else None
@@ -493,6 +495,36 @@ class Accumulate(AtomType):
             x = float(v if self._scalar else v[0]) if size == 1 else v.copy()
         self._add(x, t)
         return {"value": self._result()}
+
+    def _add_float(self, x: float, t: float) -> float:
+        """:meth:`_add` then :meth:`_result` for a float over the whole trial (window 0), in
+        one call: the per-tick case of a game's accumulator (a third of the bytecodes)."""
+        n = self._n = self._n + 1
+        op = self._op
+        if self._first is None:
+            self._first, self._t_first = x, t
+        elif op == "path":
+            self._path += abs(x - self._prev)
+        self._prev, self._t_last = x, t
+        if op == "sum":
+            v = self._sum = self._sum + x
+        elif op == "mean" or op == "variance":
+            d = x - self._mean
+            v = self._mean = self._mean + d / n
+            if op == "variance":
+                self._m2 = self._m2 + d * (x - v)
+                v = self._m2 / n
+        elif op == "min":  # np.minimum's choice between equal values (0.0, -0.0): the second
+            m = self._min
+            v = self._min = m if m < x else x
+        elif op == "max":
+            m = self._max
+            v = self._max = m if m > x else x
+        elif op == "last":
+            v = x
+        else:
+            return self._motion()
+        return v if -BIG < v < BIG else clipped(v)
 
     def _add(self, x: float | np.ndarray, t: float) -> None:
         one = self._dim == 1  # x is a float

@@ -193,6 +193,34 @@ def test_accumulate_on_floats_is_numpy_on_one_element_arrays(op: str, window: in
         assert [bits(v) for v in outs] == [bits(v) for v in accumulate_on_arrays(op, window, xs)]
 
 
+@pytest.mark.parametrize("seconds", [0.0, 2.0])
+@pytest.mark.parametrize("op", ["sum", "mean", "min", "max", "delta", "variance", "rate",
+                                "path", "last"])
+def test_accumulate_one_call_per_float_is_add_then_result(op: str, seconds: float,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """The per-tick path of a whole-trial accumulator on floats (``_add_float``) against the
+    general one it shortcuts (``_add``, then ``_result``): the same outputs and state, bit for
+    bit, NaN inputs and vectors in between included."""
+    from molc.stdlib_atoms import plumbing
+    xs: list = awkward_floats(400, seed=3)
+    xs[50], xs[51], xs[200] = math.nan, math.inf, np.array([1.0, 2.0])
+    zeros = [[0.0, -0.0, 1.0][i] for i in np.random.default_rng(4).integers(0, 3, 100)]
+
+    def run() -> tuple[list, list]:
+        outs, states = [], []
+        for stream in (xs, zeros):  # the second: min/max ties between signed zeros
+            acc = atom("accumulate", op=op, seconds=seconds)
+            outs += [acc.step({"x": x}, 0.01 * i) for i, x in enumerate(stream)]
+            states.append(acc.get_state())
+        return [None if o is None else bits(o["value"]) for o in outs], states
+    fast = run()
+    monkeypatch.setattr(plumbing.Accumulate, "_add_float",
+                        lambda self, x, t: (self._add(x, t), self._result())[1])
+    slow = run()
+    assert fast[0] == slow[0]
+    assert repr(fast[1]) == repr(slow[1])
+
+
 @pytest.mark.parametrize("window", [0, 4])
 @pytest.mark.parametrize("op", ["sum", "mean", "min", "max", "delta", "variance", "rate",
                                 "path", "last"])
