@@ -2,10 +2,11 @@
 read or write, the body and atom registry a command names, and checks of shared options."""
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
-from typing import Any, NoReturn, Sequence, TextIO
+from typing import Any, Callable, Iterator, NoReturn, Sequence, TextIO
 
 import click
 
@@ -162,6 +163,16 @@ def _progress_bar(as_json: bool, *columns: Any) -> Any:
     console = Console(stderr=True)
     return Progress(*columns, console=console, disable=not console.is_terminal or as_json,
                     transient=True)
+
+
+@contextlib.contextmanager
+def _ticks_bar(as_json: bool, label: str, spec: Any, trials: int,
+               seconds: float) -> Iterator[Callable[[int], None]]:
+    """The progress bar of `molc run` and `molc video` over the ticks of every trial: yields
+    the callback that advances it by k ticks."""
+    with _progress_bar(as_json) as bar:
+        task = bar.add_task(label, total=trials * int(round(seconds / spec.tick_seconds)))
+        yield lambda k: bar.advance(task, k)
 
 
 def _generations_bar(as_json: bool, counted: str) -> Any:

@@ -10,8 +10,8 @@ from typing import Any, Sequence
 import click
 
 from molc.cli.common import EXIT_PROBLEMS, EXIT_USAGE, PACKAGED_RUN, FileUsageError, \
-    _body_spec, _check_writable, _echo_err, _os_reason, _packaged, _problems, _progress_bar, \
-    _read, _registry, _write_new
+    _body_spec, _check_writable, _echo_err, _os_reason, _packaged, _problems, _read, \
+    _registry, _ticks_bar, _write_new
 from molc.cli.run import _body_options, run
 from molc.jsonout import dumps
 
@@ -215,13 +215,11 @@ def video(file: str | None, out_path: str, fps: float, size: str, camera: str, a
     opts = _body_options(body_name, spec, *(run_options[k] for k in _VIDEO_BODY_OPTIONS))
     seed, trials, seconds = run_options["seed"], run_options["trials"], run_options["seconds"]
     program, path = _load_program([file] if file else [], spec, _registry(), seed=seed)
-    total = trials * int(round(seconds / spec.tick_seconds))
     try:
-        with _progress_bar(as_json) as progress:
-            task = progress.add_task("rendering", total=total)
+        with _ticks_bar(as_json, "rendering", spec, trials, seconds) as advance:
             info = pic.record_video(program, opts, Path(out_path), seed=seed, trials=trials,
                                     seconds=seconds, fps=fps, size=(width, height),
-                                    camera=cam, progress=lambda k: progress.advance(task, k))
+                                    camera=cam, progress=advance)
     except NoInitiator as exc:
         _echo_err(f"{path}: {exc}")
         sys.exit(EXIT_PROBLEMS)

@@ -12,7 +12,7 @@ import click
 
 from molc.cli.common import EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, PACKAGED_RUN, FileUsageError, \
     _body_spec, _check_writable, _echo_err, _finite_seconds, _open_for_writing, _packaged, \
-    _progress_bar, _read, _registry, _write_new
+    _read, _registry, _ticks_bar, _write_new
 from molc.jsonout import dumps
 
 
@@ -192,12 +192,10 @@ def _run(files: Sequence[str], body_name: str, seconds: float, trials: int, seed
     else:
         stream = _open_for_writing(trace_path, "--trace") if trace_path else None
     trace = TraceWriter(stream, keys, trace_pose, settings) if stream is not None else None
-    ticks_total = trials * int(round(seconds / spec.tick_seconds))
     try:
-        with _progress_bar(as_json) as progress:
-            task = progress.add_task("running", total=ticks_total)
+        with _ticks_bar(as_json, "running", spec, trials, seconds) as advance:
             result = evaluate(program, opts, seed=seed, trials=trials, seconds=seconds,
-                              trace=trace, progress=lambda k: progress.advance(task, k))
+                              trace=trace, progress=advance)
     except NoInitiator:
         message = (f"{label}: no actor molecule can start a trial: an initiator is an actor "
                    "atom whose inputs are all sensor or motor keys (or none)")
