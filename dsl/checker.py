@@ -106,7 +106,7 @@ class Context:
         """Each key written in the module, with the atoms that write it."""
         out: dict[str, list[Where]] = {}
         for w in self.atoms():
-            for key in written_keys(w.atom, self.registry):
+            for key in written_keys(w.atom, self.registry, self.memo):
                 out.setdefault(self.body.resolve(key), []).append(w)
         return out
 

@@ -22,6 +22,7 @@ class Memo:
     def __init__(self, registry: Any, body: Any) -> None:
         self.registry, self.body = registry, body
         self._tables: dict[str, dict[int, tuple[n.Node, dict[Hashable, Any]]]] = {}
+        self._groups: dict[str, dict[tuple[int, ...], tuple[tuple[n.Node, ...], Any]]] = {}
 
     def serves(self, registry: Any, body: Any) -> bool:
         return registry is self.registry and body is self.body
@@ -37,3 +38,13 @@ class Memo:
         if held is None or held[0] is not node:
             held = rows[id(node)] = (node, {})
         held[1][key] = value
+
+    def get_group(self, table: str, nodes: tuple[n.Node, ...]) -> Any:
+        """The result stored for exactly these node objects in this order (e.g. the shapes of
+        a module's atoms, which a mutant and its stamped offspring share), or None."""
+        held = self._groups.get(table, {}).get(tuple(map(id, nodes)))
+        return held[1] if held is not None and all(
+            a is b for a, b in zip(held[0], nodes)) else None
+
+    def put_group(self, table: str, nodes: tuple[n.Node, ...], value: Any) -> None:
+        self._groups.setdefault(table, {})[tuple(map(id, nodes))] = (nodes, value)

@@ -107,7 +107,7 @@ def _all_keys(module: n.Module, env: Env) -> set[str]:
     keys = set(env.body.sensors) | set(env.body.motors) | set(env.body.aliases)
     for mol in module.molecules:
         for atom in mol.atoms:
-            keys.update(written_keys(atom, env.registry))
+            keys.update(written_keys(atom, env.registry, env.memo))
             keys.update(s.key for i in atom.inputs for s in i.sources)
         if mol.fitness:
             keys.add(mol.fitness.key)
@@ -133,7 +133,7 @@ def _fresh(base: str, taken: set[str], tag: str) -> str:
 
 def _written(module: n.Module, env: Env) -> set[str]:
     return {env.body.resolve(k) for mol in module.molecules for atom in mol.atoms
-            for k in written_keys(atom, env.registry)}
+            for k in written_keys(atom, env.registry, env.memo)}
 
 
 def _readable_keys(module: n.Module, env: Env, exclude: Iterable[str] = ()) -> list[str]:
@@ -852,7 +852,7 @@ def _removable(module: n.Module, env: Env, atoms: Sequence[n.Atom]) -> bool:
     gone = {id(a) for a in atoms}
     lost = _keys_of(atoms, env)
     still = {env.body.resolve(k) for m in module.molecules for a in m.atoms if id(a) not in gone
-             for k in written_keys(a, env.registry)}
+             for k in written_keys(a, env.registry, env.memo)}
     lost -= still
     if not lost:
         return True

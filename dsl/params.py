@@ -8,13 +8,25 @@ from typing import Any
 from ..stdlib_atoms.contract import AtomType, ParamKind, ParamSpec
 from ..stdlib_atoms.registry import AtomRegistry
 from . import nodes as n
+from .memo import Memo
 
 
 _NO_IMPLICIT_WRITES = AtomType.implicit_writes.__func__
 
 
-def written_keys(atom: n.Atom, registry: AtomRegistry) -> list[str]:
-    """The keys an atom writes: its ``out`` lines and what its type writes implicitly."""
+def written_keys(atom: n.Atom, registry: AtomRegistry, memo: Memo | None = None) -> list[str]:
+    """The keys an atom writes: its ``out`` lines and what its type writes implicitly
+    (``memo``: kept there for a batch of modules, :class:`~molc.dsl.memo.Memo`)."""
+    if memo is not None and memo.registry is registry:
+        known = memo.get("written", atom)
+        if known is None:
+            known = tuple(_written_keys(atom, registry))
+            memo.put("written", atom, known)
+        return list(known)
+    return _written_keys(atom, registry)
+
+
+def _written_keys(atom: n.Atom, registry: AtomRegistry) -> list[str]:
     keys = [o.key for o in atom.outputs]
     t = registry.get(atom.transfer.type_name)
     if t is not None and isinstance(atom.transfer, n.TypedTransfer) and _writes_implicitly(t):

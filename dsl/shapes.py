@@ -179,10 +179,22 @@ class ShapeInfo:
 def infer(ctx: "Context") -> ShapeInfo:
     """Propagate shapes over the key graph until nothing changes (a worklist: a key's shape
     only moves from unset to a shape to unknown, so it ends)."""
+    where = list(ctx.atoms())
+    memo = ctx.usable_memo
+    if memo is None:
+        return _infer(ctx, where)
+    atoms = tuple(w.atom for w in where)   # the result is a function of these, in this order
+    info = memo.get_group("shapes", atoms)
+    if info is None:
+        info = _infer(ctx, where)
+        memo.put_group("shapes", atoms, info)
+    return info
+
+
+def _infer(ctx: "Context", where: list) -> ShapeInfo:
     body = ctx.body
     keys: dict[str, Shape | None] = {k: tuple(s.shape) for k, s in
                                      (*body.sensors.items(), *body.motors.items())}
-    where = list(ctx.atoms())
     readers: dict[str, list[int]] = {}
     for i, w in enumerate(where):
         for inp in w.atom.inputs:

@@ -213,7 +213,7 @@ def _tournament(pool: Sequence[str], fitness: Mapping[str, float], rng: np.rando
 
 def _other_written(module: n.Module, name: str, env: Env) -> set[str]:
     return {env.body.resolve(k) for m in module.molecules if m.name != name for a in m.atoms
-            for k in written_keys(a, env.registry)}
+            for k in written_keys(a, env.registry, env.memo)}
 
 
 def _bloat(module: n.Module, mol: n.Molecule, env: Env, params: VaryParams) -> str | None:
