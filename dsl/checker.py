@@ -198,6 +198,22 @@ def _suggest(word: str, candidates: Iterable[str] | _Nearby) -> str | None:
 
 # ---------------------------------------------------------------- rules
 
+def _per_atom(ctx: Context, table: str, rule_of: Callable[[Context, Where], Iterable[Diagnostic]],
+              key: Callable[[Where], Any] = lambda w: None) -> Iterator[Diagnostic]:
+    """A rule that is a function of each atom (and ``key``) alone, run on every atom of the
+    module but those the context's memo has seen it find nothing in (a batch of mutants shares
+    almost all its atoms: :class:`~molc.dsl.memo.Memo`)."""
+    memo = ctx.usable_memo
+    for w in ctx.atoms():
+        k = key(w)
+        if memo is not None and memo.get(table, w.atom, k):
+            continue
+        found = list(rule_of(ctx, w))
+        if memo is not None and not found:
+            memo.put(table, w.atom, True, k)
+        yield from found
+
+
 Rule = Callable[[Context], Iterable[Diagnostic]]
 RULES: list[Rule] = []
 
@@ -291,115 +307,122 @@ def metadata(ctx: Context) -> Iterator[Diagnostic]:
 
 @rule
 def atom_types_and_params(ctx: Context) -> Iterator[Diagnostic]:
-    for w in ctx.atoms():
-        atom, tr = w.atom, w.atom.transfer
-        t = ctx.atom_type(atom)
-        if t is None:
-            yield ctx.diag("E0101", f"unknown atom type `{tr.type_name}`", tr,
-                           help=lambda: _suggest(tr.type_name, ctx.registry.names())
-                           or "`molc atoms` lists the types")
+    # a function of the atom and its molecule's kind (the types' roles)
+    yield from _per_atom(ctx, "types_and_params", _types_and_params, lambda w: w.molecule.kind)
+
+
+def _types_and_params(ctx: Context, w: Where) -> Iterator[Diagnostic]:
+    atom, tr = w.atom, w.atom.transfer
+    t = ctx.atom_type(atom)
+    if t is None:
+        yield ctx.diag("E0101", f"unknown atom type `{tr.type_name}`", tr,
+                       help=lambda: _suggest(tr.type_name, ctx.registry.names())
+                       or "`molc atoms` lists the types")
+        return
+    if w.molecule.kind not in t.roles:
+        article = "an" if w.molecule.kind[:1] in "aeiou" else "a"
+        yield ctx.diag("E0118", f"atom type `{t.name}` cannot stand in {article} "
+                       f"{w.molecule.kind} molecule", tr, help="it may be used in: " + ", ".join(sorted(t.roles)))
+    if not isinstance(tr, n.TypedTransfer):
+        return
+    given: dict[str, n.Param] = {}
+    for p in tr.params:
+        if p.name in given:
+            yield ctx.diag("E0120", f"parameter `{p.name}` is given twice", p)
             continue
-        if w.molecule.kind not in t.roles:
-            article = "an" if w.molecule.kind[:1] in "aeiou" else "a"
-            yield ctx.diag("E0118", f"atom type `{t.name}` cannot stand in {article} "
-                           f"{w.molecule.kind} molecule", tr, help="it may be used in: " + ", ".join(sorted(t.roles)))
-        if not isinstance(tr, n.TypedTransfer):
+        given[p.name] = p
+        spec = t.param(p.name)
+        if spec is None:
+            names = [s.name for s in t.params]
+            yield ctx.diag("E0102", f"`{t.name}` has no parameter `{p.name}`", p,
+                           help=lambda: _suggest(p.name, names) or
+                           ("its parameters: " + ", ".join(names) if names else
+                            f"`{t.name}` takes no parameters"))
             continue
-        given: dict[str, n.Param] = {}
-        for p in tr.params:
-            if p.name in given:
-                yield ctx.diag("E0120", f"parameter `{p.name}` is given twice", p)
+        value, problem = param_value(spec, p.value)
+        if problem is None:
+            problem = spec.problem(value, ctx.body.joints) or _magnitude_problem(spec, value)
+            if problem is not None and spec.kind in (ParamKind.JOINT, ParamKind.JOINTS):
+                bad = value if isinstance(value, str) else next(
+                    (j for j in value if j not in ctx.body.joints), None)
+                yield ctx.diag("E0110", f"`{t.name}` parameter `{p.name}`: the "
+                               f"{ctx.body.name} has no joint `{bad}`" if bad else
+                               f"`{t.name}` parameter `{p.name}` {problem}", p.value,
+                               help=lambda: _suggest(str(bad), ctx.body.joints) if bad else None)
                 continue
-            given[p.name] = p
-            spec = t.param(p.name)
-            if spec is None:
-                names = [s.name for s in t.params]
-                yield ctx.diag("E0102", f"`{t.name}` has no parameter `{p.name}`", p,
-                               help=lambda: _suggest(p.name, names) or
-                               ("its parameters: " + ", ".join(names) if names else
-                                f"`{t.name}` takes no parameters"))
-                continue
-            value, problem = param_value(spec, p.value)
-            if problem is None:
-                problem = spec.problem(value, ctx.body.joints) or _magnitude_problem(spec, value)
-                if problem is not None and spec.kind in (ParamKind.JOINT, ParamKind.JOINTS):
-                    bad = value if isinstance(value, str) else next(
-                        (j for j in value if j not in ctx.body.joints), None)
-                    yield ctx.diag("E0110", f"`{t.name}` parameter `{p.name}`: the "
-                                   f"{ctx.body.name} has no joint `{bad}`" if bad else
-                                   f"`{t.name}` parameter `{p.name}` {problem}", p.value,
-                                   help=lambda: _suggest(str(bad), ctx.body.joints) if bad else None)
-                    continue
-                if problem is not None:
-                    yield ctx.diag("E0105", f"`{t.name}` parameter `{p.name}` {problem}", p.value,
-                                   help=lambda: (spec.kind is ParamKind.ENUM and
-                                                 _suggest(value, spec.choices)) or
-                                   f"{p.name}: {spec.describe()}")
-                continue
-            yield ctx.diag("E0104", f"`{t.name}` parameter `{p.name}` {problem}", p.value,
-                           help=lambda: (spec.kind is ParamKind.ENUM and
-                                         isinstance(p.value, n.Symbol) and
-                                         _suggest(p.value.value, spec.choices)) or
-                           f"{p.name}: {spec.describe()}")
-        for spec in t.params:
-            if spec.required and spec.name not in given:
-                yield ctx.diag("E0103", f"`{t.name}` needs parameter `{spec.name}`", tr,
-                               help=f"{spec.name}: {spec.doc or spec.describe()}")
+            if problem is not None:
+                yield ctx.diag("E0105", f"`{t.name}` parameter `{p.name}` {problem}", p.value,
+                               help=lambda: (spec.kind is ParamKind.ENUM and
+                                             _suggest(value, spec.choices)) or
+                               f"{p.name}: {spec.describe()}")
+            continue
+        yield ctx.diag("E0104", f"`{t.name}` parameter `{p.name}` {problem}", p.value,
+                       help=lambda: (spec.kind is ParamKind.ENUM and
+                                     isinstance(p.value, n.Symbol) and
+                                     _suggest(p.value.value, spec.choices)) or
+                       f"{p.name}: {spec.describe()}")
+    for spec in t.params:
+        if spec.required and spec.name not in given:
+            yield ctx.diag("E0103", f"`{t.name}` needs parameter `{spec.name}`", tr,
+                           help=f"{spec.name}: {spec.doc or spec.describe()}")
 
 
 @rule
 def ports(ctx: Context) -> Iterator[Diagnostic]:
-    for w in ctx.atoms():
-        atom = w.atom
-        for kind, items in (("input", atom.inputs), ("output", atom.outputs),
-                            ("register", atom.registers)):
-            seen = set()
-            for item in items:
-                if item.name in seen:
-                    yield ctx.diag("E0120", f"{kind} `{item.name}` is given twice in atom "
-                                   f"`{atom.name}`", item)
-                seen.add(item.name)
-        t = ctx.atom_type(atom)
-        if t is None:
+    yield from _per_atom(ctx, "ports", _ports)
+
+
+def _ports(ctx: Context, w: Where) -> Iterator[Diagnostic]:
+    atom = w.atom
+    for kind, items in (("input", atom.inputs), ("output", atom.outputs),
+                        ("register", atom.registers)):
+        seen = set()
+        for item in items:
+            if item.name in seen:
+                yield ctx.diag("E0120", f"{kind} `{item.name}` is given twice in atom "
+                               f"`{atom.name}`", item)
+            seen.add(item.name)
+    t = ctx.atom_type(atom)
+    if t is None:
+        return
+    if isinstance(atom.transfer, n.ExprTransfer):
+        if len(atom.outputs) != 1:
+            yield ctx.diag("E0115", f"expr atom `{atom.name}` must write exactly one output "
+                           f"(it has {len(atom.outputs)})", atom,
+                           help="add `out value -> KEY`" if not atom.outputs else
+                           "split it into one expr atom per output")
+        return
+    declared_in = [p.name for p in t.inputs]
+    for i in atom.inputs:
+        if t.input(i.name) is None and not t.variadic_inputs:
+            yield ctx.diag("E0115", f"`{t.name}` has no input `{i.name}`", i,
+                           help=lambda: _suggest(i.name, declared_in) or
+                           ("its inputs: " + ", ".join(declared_in) if declared_in
+                            else f"`{t.name}` reads no inputs"))
+    for p in t.inputs:
+        if not p.optional and atom.input(p.name) is None:
+            yield ctx.diag("E0115", f"atom `{atom.name}` ({t.name}) needs input `{p.name}`",
+                           atom, help=f"add `in {p.name} <- KEY`")
+    declared_out = [p.name for p in t.outputs]
+    for o in atom.outputs:
+        if t.output(o.name) is None:
+            yield ctx.diag("E0115", f"`{t.name}` has no output `{o.name}`", o,
+                           help=lambda: _suggest(o.name, declared_out) or
+                           ("its outputs: " + ", ".join(declared_out) if declared_out
+                            else f"`{t.name}` writes no `out` keys"))
+    for r in atom.registers:
+        spec = t.register_spec(r.name)
+        if spec is None:
+            names = [x.name for x in t.registers]
+            yield ctx.diag("E0119", f"`{t.name}` has no register `{r.name}`", r,
+                           help=lambda: _suggest(r.name, names) or
+                           ("its registers: " + ", ".join(names) if names
+                            else f"`{t.name}` keeps no registers"))
             continue
-        if isinstance(atom.transfer, n.ExprTransfer):
-            if len(atom.outputs) != 1:
-                yield ctx.diag("E0115", f"expr atom `{atom.name}` must write exactly one output "
-                               f"(it has {len(atom.outputs)})", atom,
-                               help="add `out value -> KEY`" if not atom.outputs else
-                               "split it into one expr atom per output")
-            continue
-        declared_in = [p.name for p in t.inputs]
-        for i in atom.inputs:
-            if t.input(i.name) is None and not t.variadic_inputs:
-                yield ctx.diag("E0115", f"`{t.name}` has no input `{i.name}`", i,
-                               help=lambda: _suggest(i.name, declared_in) or
-                               ("its inputs: " + ", ".join(declared_in) if declared_in
-                                else f"`{t.name}` reads no inputs"))
-        for p in t.inputs:
-            if not p.optional and atom.input(p.name) is None:
-                yield ctx.diag("E0115", f"atom `{atom.name}` ({t.name}) needs input `{p.name}`",
-                               atom, help=f"add `in {p.name} <- KEY`")
-        declared_out = [p.name for p in t.outputs]
-        for o in atom.outputs:
-            if t.output(o.name) is None:
-                yield ctx.diag("E0115", f"`{t.name}` has no output `{o.name}`", o,
-                               help=lambda: _suggest(o.name, declared_out) or
-                               ("its outputs: " + ", ".join(declared_out) if declared_out
-                                else f"`{t.name}` writes no `out` keys"))
-        for r in atom.registers:
-            spec = t.register_spec(r.name)
-            if spec is None:
-                names = [x.name for x in t.registers]
-                yield ctx.diag("E0119", f"`{t.name}` has no register `{r.name}`", r,
-                               help=lambda: _suggest(r.name, names) or
-                               ("its registers: " + ", ".join(names) if names
-                                else f"`{t.name}` keeps no registers"))
-                continue
-            fake = ParamSpec(r.name, spec.kind)
-            _, problem = param_value(fake, r.value)
-            if problem:
-                yield ctx.diag("E0119", f"register `{r.name}` of `{t.name}` {problem}", r.value)
+        fake = ParamSpec(r.name, spec.kind)
+        _, problem = param_value(fake, r.value)
+        if problem:
+            yield ctx.diag("E0119", f"register `{r.name}` of `{t.name}` {problem}", r.value)
 
 
 @rule
@@ -501,18 +524,12 @@ def _expr_names(ctx: Context, atom: n.Atom, e: n.Expr, what: str) -> Iterator[Di
 
 @rule
 def expressions(ctx: Context) -> Iterator[Diagnostic]:
-    memo = ctx.usable_memo
-    for w in ctx.atoms():
-        if memo is not None and memo.get("expressions", w.atom):
-            continue  # an atom this rule found nothing in (a function of the atom alone)
-        found = list(_atom_expressions(ctx, w.atom))
-        if memo is not None and not found:
-            memo.put("expressions", w.atom, True)
-        yield from found
+    yield from _per_atom(ctx, "expressions", _expressions)
 
 
-def _atom_expressions(ctx: Context, atom: n.Atom) -> Iterator[Diagnostic]:
+def _expressions(ctx: Context, w: Where) -> Iterator[Diagnostic]:
     """The expression rule for one atom (names, arities, size and depth; unused inputs)."""
+    atom = w.atom
     used: set[str] = set()
     if isinstance(atom.transfer, n.ExprTransfer):
         yield from _expr_names(ctx, atom, atom.transfer.expr, "expression")
