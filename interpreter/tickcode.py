@@ -259,6 +259,7 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
               "    global timing",
               "    tick = 0",
               "    end = None",
+              "    acts = 0  # the trial's activations, counted in a local",
               "    last = clock()",
               "    for tick in range(ticks):",
               "        t = body.time",
@@ -282,14 +283,14 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
                   f"{pad}    budget -= 1",
                   *_atom_block(a, p, starter_set, trace, pad + "    "),
                   f"{pad}    if out is not SKIP:",
-                  f"{pad}        activations[0] += 1"]
+                  f"{pad}        acts += 1"]
         if a.ends_trial:
             lines += [f"{pad}        if out is not None:",
                       f"{pad}            end = {a.id!r}"]
-    lines += [f"{pad}head = 0",
-              f"{pad}while head < len(queue) and budget > 0:",
-              f"{pad}    i = queue[head]",
-              f"{pad}    head += 1",
+    # (iterating over the queue sees what the atoms it calls append to it)
+    lines += [f"{pad}for i in queue:",
+              f"{pad}    if budget <= 0:",
+              f"{pad}        break",
               f"{pad}    queued_at[i] = -1",
               f"{pad}    if fired_at[i] == tick or disabled[i]:",
               f"{pad}        continue",
@@ -298,7 +299,7 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
               f"{pad}    if out is SKIP:",
               f"{pad}        continue",
               f"{pad}    fired_at[i] = tick",
-              f"{pad}    activations[0] += 1",
+              f"{pad}    acts += 1",
               f"{pad}    if ENDS[i] and out is not None:",
               f"{pad}        end = A[i].id",
               f"{pad}if next_pending:",
@@ -335,6 +336,7 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
               f"{pad}last = now",
               f"{pad}if end is not None:",
               f"{pad}    break",
+              "    activations[0] += acts",
               "    return tick, end"]
     return "\n".join(lines) + "\n"
 
