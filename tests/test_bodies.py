@@ -363,10 +363,14 @@ def test_gui_without_display_is_a_clear_error(monkeypatch):
 
 def test_closed_body_refuses_work():
     body = make_body("nao", mode="fixed", scene="none")
+    reader = body.reader(["sense/LElbowRoll", "sense/time"])
+    reader()
     body.close()
     body.close()
     with pytest.raises(RuntimeError, match="closed"):
         body.step()
+    with pytest.raises(RuntimeError, match="closed"):
+        reader()
 
 
 def test_balls_are_within_left_arm_reach(nao_fixed):
@@ -461,6 +465,11 @@ def _assert_reader_is_read(body, keys, ticks=5, seed=3):
     for _ in range(ticks):
         body.step()
         same()
+    if hasattr(body, "rebuild"):  # a new world: the reader built before it reads the new one
+        body.rebuild(seed)
+        for _ in range(2):
+            same()
+            body.step()
 
 
 NAO_SUBSETS = [

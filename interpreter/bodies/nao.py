@@ -544,19 +544,23 @@ class NaoBody:
         again after a rebuild) and raises like ``read`` once the body is closed.
         """
         canon = sensor_keys(self.spec, keys)
-        compiled: list[Any] = [None, None]  # [the world it was built for, its function]
+        current: list[Callable[[], list[Value]]] = []  # the function for the latest world
 
-        def read_keys() -> list[Value]:
-            if self._closed:
-                self._check_open()
-            if compiled[0] != self._builds:
-                compiled[0], compiled[1] = self._builds, self._compile_reader(canon)
-            return compiled[1]()
+        def again() -> list[Value]:
+            """A closed body raises; a rebuilt world gets its function (the first one returned
+            keeps coming here, a check more per call, after a rebuild)."""
+            self._check_open()
+            if current[0].world != self._builds:  # type: ignore[attr-defined]
+                current[0] = self._compile_reader(canon, again)
+            return current[0]()
 
-        return read_keys
+        current.append(self._compile_reader(canon, again))
+        return current[0]
 
-    def _compile_reader(self, canon: Sequence[str]) -> Callable[[], list[Value]]:
-        """The reader's function for the current world (robot id and joint indices baked in)."""
+    def _compile_reader(self, canon: Sequence[str], again: Callable[[], list[Value]]
+                        ) -> Callable[[], list[Value]]:
+        """The reader's function for the current world (robot id and joint indices baked in):
+        while the body is open and that world stands, one call reads; else ``again()``."""
         rid, pb = self.robot, self._pb
         revolute = set(self._revolute)
         plan: list[tuple[str, Any, int]] = []  # (kind, joint index / constant / key, column)
@@ -597,7 +601,8 @@ class NaoBody:
                 items.append(f"c{len(consts) - 1}")
             else:
                 items.append(f"r[{what!r}]")
-        lines = ["def run():"]
+        lines = ["def run():", "    if body._closed or body._builds != WORLD:",
+                 "        return again()"]
         if wanted:
             lines.append("    s = query(rid, arg)")
         if slow:
@@ -606,9 +611,10 @@ class NaoBody:
         ns: dict[str, Any] = {"__builtins__": {}, "body": self, "TICK": TICK, "rid": rid,
                               "query": pb.getJointState if single else pb.getJointStates,
                               "arg": wanted[0] if single else wanted, "read": self.read,
-                              "slow": slow, **consts}
+                              "slow": slow, "WORLD": self._builds, "again": again, **consts}
         exec(compile("\n".join(lines) + "\n", "<molc nao reader>", "exec"), ns)
         run: Callable[[], list[Value]] = ns["run"]
+        run.world = self._builds  # type: ignore[attr-defined]
         return run
 
     def vision(self, objects: Mapping[str, np.ndarray] | None = None, head_state: Any = None) -> Readings:
