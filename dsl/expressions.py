@@ -385,7 +385,7 @@ _FAST_BINARY: dict[str, str] = {
     "+": "{0} + {1}", "-": "{0} - {1}", "*": "{0} * {1}",
     "/": f"1.0 if -{_E} < {{1}} < {_E} else {{0}} / {{1}}",
     # np.fmod: math.fmod(inf, b) raises where np.fmod gives NaN
-    "%": f"0.0 if -{_E} < {{1}} < {_E} else _fmod({{0}}, {{1}}) if -_INF < {{0}} < _INF else _NAN",
+    "%": f"0.0 if -{_E} < {{1}} < {_E} else _fmod({{0}}, {{1}}) if {{0}} - {{0}} == 0.0 else _NAN",
     "**": "_pow({0}, {1})",
     **{op: _COMPARE % op for op in COMPARISON_OPS},
     "and": "1.0 if {0} != 0.0 and {1} != 0.0 else 0.0",  # NaN holds
@@ -396,8 +396,9 @@ _FAST_CALLS: dict[tuple[str, int], str] = {
     ("exp", 1): "_exp({0})", ("tanh", 1): "_tanh({0})",
     ("log", 1): f"0.0 if -{_E} < {{0}} < {_E} else _log(_abs({{0}}))",
     ("sigmoid", 1): "1.0 / (1.0 + _exp(-{0}))",
-    ("sin", 1): "_sin({0}) if -_INF < {0} < _INF else _NAN",  # math.sin(inf) raises
-    ("cos", 1): "_cos({0}) if -_INF < {0} < _INF else _NAN",
+    # math.sin(inf) raises; x - x is 0.0 exactly when x is finite (the cheapest test of it)
+    ("sin", 1): "_sin({0}) if {0} - {0} == 0.0 else _NAN",
+    ("cos", 1): "_cos({0}) if {0} - {0} == 0.0 else _NAN",
     ("sign", 1): "1.0 if {0} > 0.0 else -1.0 if {0} < 0.0 else 0.0 if {0} == 0.0 else {0}",
     # reductions of a scalar: np.sum adds to +0.0 (sum(-0.0) is 0.0), np.linalg.norm is sqrt(x.x)
     ("min", 1): "{0}", ("max", 1): "{0}",
@@ -415,7 +416,7 @@ _FAST_CALLS: dict[tuple[str, int], str] = {
 #: "/" and "%" by a constant: (the value when it is within _EPS of 0, the value otherwise)
 _BY_CONSTANT: dict[str, tuple[str, str]] = {
     "/": ("1.0", "{0} / {1}"),
-    "%": ("0.0", "_fmod({0}, {1}) if -_INF < {0} < _INF else _NAN"),
+    "%": ("0.0", "_fmod({0}, {1}) if {0} - {0} == 0.0 else _NAN"),
 }
 
 
