@@ -6,9 +6,9 @@ A run on the embedded default (the packaged innate molecules on the fixed-torso 
 phase is timed in CPU seconds of this process (the machine is shared: wall time would count the
 other processes' slices): the loop's own phase timings (``assess``, ``rules``, ``vary``,
 ``record`` with the dumps) are read with ``time.process_time`` instead of the wall clock, and
-the body's ``step`` and ``read`` and every atom type's ``step`` are wrapped to sum the physics,
-the body's sensor queries (joint states, the link states behind the centre of mass) and the
-atoms' own work inside ``assess``. The interpreter is what ``assess`` spends beside those (the
+the body's ``step``, its sensor reads (``read`` and the per-tick reader) and every atom
+type's ``step`` are wrapped to sum the physics, the body's sensor queries (joint states, the
+link states behind the centre of mass) and the atoms' own work inside ``assess``. The interpreter is what ``assess`` spends beside those (the
 tick loop, trial setup, programs built per generation, learned state set and taken).
 
 Then the same population's assessment of one generation runs in this process and on a pool of
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import shutil
 import tempfile
@@ -50,15 +51,44 @@ def _timed(cls: type, counter: str, spent: dict[str, float], method: str = "step
     return lambda: setattr(cls, method, step)
 
 
+def _timed_reads(cls: type, spent: dict[str, float]) -> Any:
+    """Add to ``spent["body reads"]`` the CPU of every sensor read of ``cls``: each call of a
+    reader (the interpreter's per-tick read: joint states, the centre of mass, ...) and of
+    ``read`` (a trial's reset; a reader's other keys, counted once); returns the undo."""
+    read, reader = cls.__dict__["read"], cls.__dict__["reader"]
+    depth = [0]
+
+    def timed(fn: Any) -> Any:
+        def call(*a: Any, **k: Any) -> Any:
+            if depth[0]:
+                return fn(*a, **k)
+            depth[0] += 1
+            t = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                depth[0] -= 1
+                spent["body reads"] += time.process_time() - t
+                spent["body reads calls"] += 1
+        return call
+
+    cls.read = timed(read)
+    cls.reader = lambda self, keys: timed(reader(self, keys))
+
+    def undo() -> None:
+        cls.read, cls.reader = read, reader
+    return undo
+
+
 def _timed_work() -> tuple[dict[str, float], Any]:
-    """Sum the NAO's step (physics) and every atom type's step (the atoms' own work); returns
-    the counters and an undo. The two clock calls per wrapped step (about 0.2 us each) are
-    counted in the atoms' share, so that share is an upper bound."""
+    """Sum the NAO's step (physics), its sensor reads and every atom type's step (the atoms'
+    own work); returns the counters and an undo. The two clock calls per wrapped step (about
+    0.2 us each) are counted in the atoms' share, so that share is an upper bound."""
     from molc.interpreter.bodies.nao import NaoBody
     from molc.stdlib_atoms import standard_registry
     spent = {"physics": 0.0, "physics calls": 0, "atoms": 0.0, "atoms calls": 0,
              "body reads": 0.0, "body reads calls": 0}
-    undo = [_timed(NaoBody, "physics", spent), _timed(NaoBody, "body reads", spent, "read")]
+    undo = [_timed(NaoBody, "physics", spent), _timed_reads(NaoBody, spent)]
     registry = standard_registry()
     for name in registry.names():
         cls = registry[name]
@@ -116,9 +146,11 @@ def pool(directory: Path, repeats: int) -> dict[str, Any]:
     """One generation's assessment of the run's current population in this process and on 2
     workers, as a run does it: the text is new to the workers every time (a comment line
     appended, so each repeat is a new generation's text to them, which they check and build
-    from the loop's parse of it), the workers are started beforehand and keep their bodies. Wall time is the
-    speed-up on this machine; on a shared one the workers' own CPU seconds tell what it would
-    be on two free cores: one process's CPU against the busier worker's (``cpu_speedup``)."""
+    from the loop's parse of it), the workers are started beforehand and keep their bodies,
+    and the pool orders the units by what it measured on the previous generation's population
+    (assessed first, fresh: as a run's pool has just assessed it). Wall time is the speed-up
+    on this machine; on a shared one the workers' own CPU seconds tell what it would be on
+    two free cores: one process's CPU against the busier worker's (``cpu_speedup``)."""
     store = RunStore.open(directory)
     try:
         run = loop.Evolution(store, workers=1)
@@ -127,6 +159,7 @@ def pool(directory: Path, repeats: int) -> dict[str, Any]:
         settings = run.options.settings()
         states = {m.name: loop.pickle.loads(run.states[loop._id(m)])
                   for m in module.molecules if loop._id(m) in run.states}
+        before = store.population_text(store.last_generation())
     finally:
         store.close()
     best: dict[str, float] = {}
@@ -135,9 +168,13 @@ def pool(directory: Path, repeats: int) -> dict[str, Any]:
         best[key] = min(best.get(key, float("inf")), value)
 
     with assess.Pool(2) as two:
-        assess.assess(run.text, units, states, settings, 1, pool=two)  # start its workers
-        pids = list(two._pool()._processes)  # noqa: SLF001 - the benchmark reads their CPU
+        # start its workers on the previous generation, whose costs order this one's units
+        assess.assess(before, assess.units(loop.parse(before, "<population>"), run.registry,
+                                           run.spec), {}, settings, 1, pool=two)
+        costs = dict(two._costs)  # noqa: SLF001 - each repeat starts from them, as a run would
+        pids = [p.pid for p in multiprocessing.active_children()]  # the pool's: CPU read
         for r in range(repeats):
+            two._costs = dict(costs)  # noqa: SLF001
             text = f"{run.text}# repeat {r}\n"
             parsed = loop.parse(text, "<population>")  # the loop's own parse, given to assess
             t, c = time.perf_counter(), time.process_time()

@@ -509,12 +509,14 @@ def _full_com(body) -> np.ndarray:
 
 
 @pytest.mark.parametrize("mode", ["fixed", "free"])
-def test_nao_com_is_bitwise_the_full_query(mode):
-    """Fixed mode reads only the links below a revolute joint and keeps the others' rows: the
-    value stays bitwise that of a query of every link, while the arms and head move, across
-    resets and after a rebuilt world."""
+def test_nao_link_reads_are_bitwise_the_full_query(mode):
+    """The centre of mass (fixed mode reads only the links below a revolute joint and keeps
+    the others' rows), the hands and the vision (only their links asked for): bitwise the
+    values from a query of every link, while the arms and head move, across resets and after
+    a rebuilt world."""
     with make_body("nao", mode=mode, seed=1) as body:
         reader = body.reader(["sense/LElbowRoll", "sense/com"])
+        seen = ["sense/hand/L", "sense/hand/R", "vision/red_ball", "vision/LHand"]
         moved = []
         for episode in range(3):
             if episode == 2:
@@ -528,6 +530,16 @@ def test_nao_com_is_bitwise_the_full_query(mode):
                 full = _full_com(body)
                 assert body.read(["sense/com"])["sense/com"].tobytes() == full.tobytes()
                 assert reader()[1].tobytes() == full.tobytes()
+                links = body._pb.getLinkStates(body.robot, body._all_links,
+                                               computeForwardKinematics=1)
+                hands = {f"{h}Hand": np.array(links[body._hands[h]][4]) for h in "LR"}
+                balls = {n: np.array(body._pb.getBasePositionAndOrientation(b)[0])
+                         for n, b in body.scene.balls.items()}
+                want = {"sense/hand/L": hands["LHand"], "sense/hand/R": hands["RHand"],
+                        **body.vision({**hands, **balls}, links[body._head])}
+                got = body.read(seen)
+                assert all(np.asarray(got[k]).tobytes() == np.asarray(want[k]).tobytes()
+                           for k in seen)
                 moved.append(full)
         assert not np.array_equal(moved[0], moved[39])  # the arms moved the centre of mass
 

@@ -529,9 +529,6 @@ class NaoBody:
                 out[f"sense/{n}"] = float(st[0]) if st else self._q0[n]
                 out[f"sense/{n}/velocity"] = float(st[1]) if st else 0.0
         out["sense/time"] = self.time
-        links = None
-        if want.hands or want.vision:
-            links = c.getLinkStates(self.robot, self._all_links, computeForwardKinematics=1)
         if want.com:
             out["sense/com"] = self._com()
         if want.imu:
@@ -554,14 +551,16 @@ class NaoBody:
                 for cell, v in zip(FSR_CELLS, cells):
                     out[f"sense/fsr/{foot}/{cell}"] = float(v)
         out["sense/fall"] = 1.0 if self._fallen else 0.0
-        if want.hands or want.vision:
-            objects = {name: np.array(links[idx][4]) for name, idx in
-                       (("LHand", self._hands["L"]), ("RHand", self._hands["R"]))}
+        if want.hands or want.vision:  # only the links wanted: the query costs per link
+            links = c.getLinkStates(self.robot, [self._hands["L"], self._hands["R"], self._head]
+                                    if want.vision else [self._hands["L"], self._hands["R"]],
+                                    computeForwardKinematics=1)
+            objects = {"LHand": np.array(links[0][4]), "RHand": np.array(links[1][4])}
             out["sense/hand/L"], out["sense/hand/R"] = objects["LHand"], objects["RHand"]
             if want.vision:
                 for name, bid in self.scene.balls.items():
                     objects[name] = np.array(c.getBasePositionAndOrientation(bid)[0])
-                out.update(self.vision(objects, links[self._head]))
+                out.update(self.vision(objects, links[2]))
                 if self.vision_mode == "render":
                     out.update(self.salient_from_image(self.camera_image(160, 120)))
         return out
