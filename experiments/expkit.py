@@ -142,18 +142,20 @@ def cluster_interval(n_clusters: int, statistic: Callable[[np.ndarray], float],
                      seed: int = 0, resamples: int = RESAMPLES) -> dict[str, float]:
     """``statistic(clusters)`` (an index array into ``n_clusters`` clusters: seeds or runs) with
     a seeded percentile-bootstrap 95 % CI that resamples whole clusters (observations within one
-    run are not independent); NaN resamples (a statistic undefined on that draw) are left out
-    and counted as ``undefined``."""
+    run are not independent), and the 99 % one (``lo_99``, ``hi_99``: with few clusters the
+    percentile interval is too narrow, and experiment 1's calibration calls for the wider one);
+    NaN resamples (a statistic undefined on that draw) are left out and counted as
+    ``undefined``."""
     idx = np.arange(n_clusters)
     value = float(statistic(idx))
     rng = np.random.default_rng(seed)
     draws = np.array([statistic(rng.integers(0, n_clusters, n_clusters))
                       for _ in range(resamples if n_clusters >= 2 else 0)], dtype=float)
     ok = draws[np.isfinite(draws)]
-    lo, hi = (float(np.quantile(ok, 0.025)), float(np.quantile(ok, 0.975))) if ok.size \
-        else (math.nan, math.nan)
-    return {"value": value, "lo": lo, "hi": hi, "clusters": n_clusters,
-            "undefined": int(draws.size - ok.size)}
+    q = [float(x) for x in np.quantile(ok, [0.025, 0.975, 0.005, 0.995])] if ok.size \
+        else [math.nan] * 4
+    return {"value": value, "lo": q[0], "hi": q[1], "lo_99": q[2], "hi_99": q[3],
+            "clusters": n_clusters, "undefined": int(draws.size - ok.size)}
 
 
 def arm_sources(name: str) -> tuple[tuple[str, str], ...]:

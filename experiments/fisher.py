@@ -266,10 +266,12 @@ def null_calibration(obs: list[dict], seed_of: Mapping[int, int], k: int, draws:
     runs of a seed as the rules' values are: unlike ``random`` (a fresh draw per game and
     generation, which an interval that ignores the clustering would also cover), it exposes an
     interval too narrow for the dependence between observations. ``draws`` nulls; the
-    intervals resample whole seeds (``seed_of``: run -> seed), as the results' do."""
+    intervals resample whole seeds (``seed_of``: run -> seed), as the results' do; the rates
+    for the 95 % and the 99 % intervals."""
     keys = sorted({(seed_of[o["run"]], o["game"]) for o in obs if o["run"] in seed_of})
     out: dict[str, dict] = {}
     excluded: dict[str, int] = {}
+    excluded_99: dict[str, int] = {}
     defined: dict[str, int] = {}
     for d in range(draws):
         rng = np.random.default_rng([ANALYSIS_SEED, 1000 + k, d])
@@ -282,10 +284,13 @@ def null_calibration(obs: list[dict], seed_of: Mapping[int, int], k: int, draws:
                 continue
             defined[name] = defined.get(name, 0) + 1
             excluded[name] = excluded.get(name, 0) + int(e["lo"] > 0 or e["hi"] < 0)
+            excluded_99[name] = excluded_99.get(name, 0) + int(e["lo_99"] > 0 or e["hi_99"] < 0)
     for name in ("pooled", "within"):
-        n, x = defined.get(name, 0), excluded.get(name, 0)
+        n, x, x99 = defined.get(name, 0), excluded.get(name, 0), excluded_99.get(name, 0)
         out[name] = {"draws": n, "excluded_0": x, "rate": x / n if n else math.nan,
-                     **dict(zip(("lo", "hi"), _wilson(x, n)))}
+                     **dict(zip(("lo", "hi"), _wilson(x, n))),
+                     "excluded_0_99": x99, "rate_99": x99 / n if n else math.nan,
+                     **dict(zip(("lo_99", "hi_99"), _wilson(x99, n)))}
     return out
 
 
@@ -418,6 +423,11 @@ def _fmt(e: dict) -> str:
     return f"{v:+.2f} [{lo:+.2f}, {hi:+.2f}]"
 
 
+def _wide(e: dict) -> dict:
+    """An estimate with its 99 % interval in place of the 95 % one (for :func:`_fmt`)."""
+    return {**e, "lo": e.get("lo_99"), "hi": e.get("hi_99")}
+
+
 def markdown(result: dict[str, Any]) -> str:
     """The result tables (Markdown): rho [95 % CI] per rule and k, for the main outcome pooled
     and within generations, every outcome pooled, and the runs of each selecting rule."""
@@ -437,26 +447,32 @@ def markdown(result: dict[str, Any]) -> str:
                      lambda k, p, o=outcome: corr["all"][o][k][p]["pooled"])
     out += block("progress, within generations",
                  lambda k, p: corr["all"]["progress"][k][p]["within"])
+    for kind in ("pooled", "within"):
+        out += block(f"progress, {kind}, 99 % CI (the level the persistent null calls for)",
+                     lambda k, p, s=kind: _wide(corr["all"]["progress"][k][p][s]))
     contrast = result["against_default"]
     for kind in ("pooled", "within") if contrast["progress"] else ():
-        ref = contrast["reference"]
-        lines = [f"**rho(rule) - rho({ref}), progress, {kind} (paired: the same resampled "
-                 "seeds)**", "", head.replace("f_g at t", "rule"), rule]
-        for p in PREDICTORS:
-            if p != ref:
-                lines.append(f"| {p} | " + " | ".join(
-                    _fmt(contrast["progress"][f"k={k}"][p][kind]) for k in KS) + " |")
-        out += lines + [""]
-    out += ["**a persistent null (drawn once per seed and game): the share of its 95 % CIs "
-            "that exclude 0 (sound: about 0.05) [Wilson 95 %]**", "",
-            head.replace("f_g at t", "rho"), rule]
+        for level, get in (("95 %", dict), ("99 %", _wide)):
+            ref = contrast["reference"]
+            lines = [f"**rho(rule) - rho({ref}), progress, {kind}, {level} CI (paired: the "
+                     "same resampled seeds)**", "", head.replace("f_g at t", "rule"), rule]
+            for p in PREDICTORS:
+                if p != ref:
+                    lines.append(f"| {p} | " + " | ".join(
+                        _fmt(get(contrast["progress"][f"k={k}"][p][kind])) for k in KS) + " |")
+            out += lines + [""]
+    out += ["**a persistent null (drawn once per seed and game): the share of its CIs that "
+            "exclude 0 (sound: 0.05 for the 95 % CI, 0.01 for the 99 % one) [Wilson 95 %]**",
+            "", head.replace("f_g at t", "rho, CI"), rule]
     for kind in ("pooled", "within"):
-        cells = []
-        for k in KS:
-            c = result["null_calibration"][f"k={k}"][kind]
-            cells.append("n/a" if not c["draws"] else
-                         f"{c['rate']:.2f} [{c['lo']:.2f}, {c['hi']:.2f}] of {c['draws']}")
-        out.append(f"| {kind} | " + " | ".join(cells) + " |")
+        for level, s in (("95 %", ""), ("99 %", "_99")):
+            cells = []
+            for k in KS:
+                c = result["null_calibration"][f"k={k}"][kind]
+                cells.append("n/a" if not c["draws"] else
+                             f"{c['rate' + s]:.2f} [{c['lo' + s]:.2f}, {c['hi' + s]:.2f}] "
+                             f"of {c['draws']}")
+            out.append(f"| {kind}, {level} | " + " | ".join(cells) + " |")
     out.append("")
     out += ["**progress per run (mean over its games), median over the runs of each selecting "
             "rule**", "", head.replace("f_g at t", "selected with"), rule]

@@ -78,6 +78,7 @@ def test_cluster_bootstrap_resamples_whole_runs():
     again = expkit.cluster_interval(3, lambda idx: float(values[idx].mean()), seed=1,
                                     resamples=500)
     assert again == est                                                  # seeded
+    assert est["lo_99"] <= est["lo"] and est["hi"] <= est["hi_99"]
 
 
 @pytest.mark.slow
@@ -118,6 +119,7 @@ def test_fisher_quick(tmp_path):
         for kind in ("pooled", "within"):
             c = data["null_calibration"][k][kind]
             assert 0 <= c["excluded_0"] <= c["draws"] <= 3
+            assert 0 <= c["excluded_0_99"] <= c["excluded_0"]      # the 99 % CI is wider
             if c["draws"]:
                 assert c["lo"] <= c["rate"] <= c["hi"]
     # a rerun finds every run finished and writes the same numbers
@@ -164,6 +166,7 @@ def test_persistent_null_is_calibrated_on_clustered_data():
     for kind in ("pooled", "within"):
         assert cal[kind]["draws"] == 20
         assert cal[kind]["rate"] <= 0.2
+        assert cal[kind]["rate_99"] <= cal[kind]["rate"]
 
 
 def test_weighted_spearman_is_spearman_of_the_repeated_sample():
