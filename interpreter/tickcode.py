@@ -149,8 +149,9 @@ def _where(a: CompiledAtom) -> str:
 def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                 pad: str) -> list[str]:
     """Fire atom ``a``, leaving in ``out`` its outputs mapping (or None), or SKIP if it did not
-    fire: gather its inputs, test its condition, step it, check its outputs can be written,
-    write them with their provenance, trigger their readers; all inside the fault boundary."""
+    fire: gather its inputs (a condition inlined over floats first reads only its own), test
+    its condition, step it, check its outputs can be written, write them with their
+    provenance, trigger their readers; all inside the fault boundary."""
     i = a.index
     out: list[str] = []
     names = [ci.name for ci in a.inputs]
