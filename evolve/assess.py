@@ -658,7 +658,8 @@ class Pool(Backend):
         die (a broken pool's processes are terminated)."""
         executor, self._executor = self._executor, None
         if executor is not None:
-            self._drain({})
+            if self._started is not None:  # the pids said since the last look
+                self._drain({})
             for process in multiprocessing.active_children():  # ours, never a reused pid
                 if process.pid in self._pids:
                     process.kill()
