@@ -293,15 +293,16 @@ def test_a_worker_killed_mid_run_costs_only_time(alone: Alone, tmp_path: Path) -
 
 
 @pytest.mark.slow
-def test_a_sweep_killed_with_kill_9_resumes_exactly(alone: Alone, tmp_path: Path) -> None:
+def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
     import os
     import signal
     import subprocess
     import sys
     import time
-    # SPECS[:2] on two workers, killed once two of the four generations are written
-    args = [ARM, *SMALL, "--grid", "game_fitness=variance", "--seeds", "0-1", "--generations",
-            str(GENERATIONS), "--workers", "2"]
+    # two runs of three generations on two workers, killed once two generations are written
+    # (three, not GENERATIONS: two left per run is time enough to kill it on a loaded machine)
+    args = [ARM, *SMALL, "--seeds", "0-1", "--generations", "3", "--workers", "2"]
+    whole = sweep(tmp_path / "whole", grid(BASE, [0, 1], [(ARM, ARM_TEXT)]), 3)  # here
     killed = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "molc", "sweep", *args, "--out",
                              str(killed)], stdout=subprocess.DEVNULL,
@@ -319,12 +320,12 @@ def test_a_sweep_killed_with_kill_9_resumes_exactly(alone: Alone, tmp_path: Path
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert sum(s.generations for s in summaries(killed)) < 2 * GENERATIONS
-    r = _cli("sweep", "--resume", str(killed), "--generations", str(GENERATIONS),
+    assert sum(s.generations for s in summaries(killed)) < 6
+    r = _cli("sweep", "--resume", str(killed), "--generations", "3",
              "--workers", "1")  # here: the workers change no result (the pool test)
     assert r.exit_code == 0, r.output
-    assert [s.name for s in summaries(killed)] == [s.name for s in SPECS[:2]]
-    for a, b in zip(alone.runs, summaries(killed)):
+    assert [s.name for s in summaries(killed)] == [s.name for s in whole]
+    for a, b in zip(whole, summaries(killed)):
         assert R.identity(a.directory) == R.identity(b.directory)
         assert R.dumps(a.directory) == R.dumps(b.directory)
 
