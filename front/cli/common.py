@@ -1,5 +1,6 @@
 """What the ``molc`` commands share: exit codes, one-line usage errors for files molc cannot
-read or write, the body and atom registry a command names, and checks of shared options."""
+read or write, the body and atom registry a command names, checks of shared options, the
+packaged molecules, and the progress bars (on a terminal only, never with --json)."""
 from __future__ import annotations
 
 import contextlib
