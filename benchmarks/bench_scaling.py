@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import heapq
 import json
+import multiprocessing
 import os
 import statistics
 import sys
@@ -182,10 +183,11 @@ def _cpu_of(pids: Sequence[int]) -> float:
 
 
 def _worker_pids(pool: Any) -> list[int]:
-    """The worker processes of a pool: a Ray pool says; a process pool's executor knows."""
+    """The worker processes of a pool: a Ray pool says; a process pool's are this process's
+    multiprocessing children (the pool is the only one this benchmark starts)."""
     if hasattr(pool, "pids"):
         return list(pool.pids)
-    return list(pool._executor._processes) if pool._executor is not None else []
+    return [p.pid for p in multiprocessing.active_children()]
 
 
 def overhead(directory: Path, repeats: int, makers: dict[str, Callable[[int], Any]],
