@@ -317,6 +317,8 @@ def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
         assert proc.poll() is None, "the sweep ended before it could be killed"
         os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers, mid-generation
         proc.wait()
+        while not _group_gone(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.02)  # a killed worker holds its run's lock until it has exited
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -328,6 +330,19 @@ def test_a_sweep_killed_with_kill_9_resumes_exactly(tmp_path: Path) -> None:
     for a, b in zip(whole, summaries(killed)):
         assert R.identity(a.directory) == R.identity(b.directory)
         assert R.dumps(a.directory) == R.dumps(b.directory)
+
+
+def _group_gone(pgid: int) -> bool:
+    """Whether every process of the process group ``pgid`` has exited (Linux ``/proc``; a
+    zombie holds no file locks)."""
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, _, group = stat.read_text().rsplit(")", 1)[1].split()[:3]
+        except (OSError, IndexError):
+            continue
+        if int(group) == pgid and state != "Z":
+            return False
+    return True
 
 
 LTM_TEXT = """language 1
