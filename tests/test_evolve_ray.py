@@ -112,9 +112,13 @@ def test_ray_gives_the_results_of_the_process_pool_and_of_one_worker(local_ray, 
 
 
 @pytest.mark.slow
-def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, one, tmp_path: Path,
+def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, tmp_path: Path,
                                                             caplog) -> None:
     from molc.evolve.ray_pool import RayPool
+    # its own calm run, not the module's `one`: the seconds it takes let Ray start the workers
+    # of the actors below, so that both actors are started in generation 0 (`before`)
+    _start(tmp_path / "calm").close()
+    loop.evolve(tmp_path / "calm", 2, workers=1)
     store = _start(tmp_path / "hit")
     run = loop.Evolution(store, workers=2, backend="ray")
     killed: list[int] = []
@@ -137,7 +141,7 @@ def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, one, tmp_
     assert killed and killed[0] in before and killed[0] not in after
     assert len(before) == 2 and before - set(killed) <= after  # only the dead one replaced
     assert "a Ray worker died under unit" in caplog.text
-    assert R.identity(tmp_path / "hit") == one[0]
+    assert R.identity(tmp_path / "hit") == R.identity(tmp_path / "calm")
 
 
 @pytest.mark.slow
