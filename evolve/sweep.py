@@ -448,13 +448,28 @@ def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, worke
                    progress: Callable[[str, int], None] | None,
                    unit_timeout: float | None) -> dict[str, str | None]:
     """The runs on a spawn process pool, one run per task; a run whose worker died is resumed
-    on a new pool (at most :data:`ATTEMPTS` times)."""
-    context = multiprocessing.get_context("spawn")
-    q = context.Queue()
+    on a new pool (at most :data:`ATTEMPTS` times).
 
+    The workers report progress through a manager's queue, where each process talks over its
+    own connection: a ``multiprocessing.Queue`` shares one write lock between its writers, and
+    a worker killed while holding it left every later pool's workers unable to exit (a sweep
+    hung once that way in the tests)."""
+    context = multiprocessing.get_context("spawn")
+    with context.Manager() as manager:
+        return _process_runs(root, specs, generations, workers, progress, unit_timeout,
+                             context, manager.Queue())
+
+
+def _process_runs(root: Path, specs: Sequence[RunSpec], generations: int, workers: int,
+                  progress: Callable[[str, int], None] | None, unit_timeout: float | None,
+                  context: Any, q: Any) -> dict[str, str | None]:
+    """:func:`_process_sweep`'s loop, given its context and progress queue."""
     def drain() -> None:
         while True:
-            item = q.get()
+            try:
+                item = q.get()
+            except (EOFError, OSError):  # the manager is gone (an interrupt): no more words
+                return
             if item is None:
                 return
             if progress is not None:
@@ -501,9 +516,11 @@ def _process_sweep(root: Path, specs: Sequence[RunSpec], generations: int, worke
             if any(s.name not in errors for s in pending):
                 log.warning("a sweep worker died: its runs are resumed on a new pool")
     finally:
-        q.put(None)
+        try:
+            q.put(None)
+        except (EOFError, OSError):
+            pass
         reader.join()
-        q.close()
 
 
 def _ray_available() -> None:
