@@ -345,7 +345,11 @@ def _init_worker(q: Any) -> None:
 
 
 def _report(name: str, k: int) -> None:
-    _QUEUE.put((name, k))
+    """A run's progress to the sweep; lost if the sweep's manager is gone: the run goes on."""
+    try:
+        _QUEUE.put((name, k))
+    except (EOFError, OSError):
+        pass
 
 
 def _pool_run(root: str, spec: RunSpec, generations: int,

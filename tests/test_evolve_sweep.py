@@ -282,7 +282,8 @@ def test_a_worker_killed_mid_run_costs_only_time(alone: Alone, tmp_path: Path) -
 
     def kill_a_worker(name: str, k: int) -> None:
         if k == 1 and not killed:
-            (child, *_) = multiprocessing.active_children()
+            (child, *_) = [c for c in multiprocessing.active_children()
+                           if "Manager" not in c.name]  # a pool worker, not the sweep's manager
             killed.append(child.pid)
             os.kill(child.pid, signal.SIGKILL)
     pooled = sweep(tmp_path / "pool", SPECS[:2], 2, workers=2, progress=kill_a_worker)
