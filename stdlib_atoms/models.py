@@ -25,8 +25,6 @@ RLS_DELTA = 0.01
 #: the trace, in units of the regressors' scale, at which RLS's covariance is shrunk back
 #: (guards against wind-up without excitation)
 RLS_MAX_TRACE = 1e6
-#: the most regressors RLS steps in Python floats (:meth:`ForwardModel._step_small`)
-SMALL_RLS = 3
 
 
 def _fit(v: np.ndarray, n: int) -> np.ndarray:
@@ -193,11 +191,6 @@ class ForwardModel(AtomType):
             self._phi = None
         assert self._W is not None and self._P is not None
         err = 0.0
-        if m == 1 and n <= SMALL_RLS and self._phi is not None and as_scalar and \
-                self.p["algorithm"] == "rls":
-            small = self._step_small(s, phi)
-            if small is not None:
-                return small
         with np.errstate(all="ignore"):
             learned = self._phi is not None
             if learned:
@@ -214,69 +207,6 @@ class ForwardModel(AtomType):
         if as_scalar and m == 1:
             return {"prediction": clipped(float(pred[0])), "error": BIG if BIG < err else err}
         return {"prediction": shaped(pred, as_scalar), "error": min(err, BIG)}
-
-    def _step_small(self, s: np.ndarray, phi: np.ndarray) -> dict[str, float] | None:
-        """One learning step of RLS for a scalar state and at most :data:`SMALL_RLS`
-        regressors in Python floats: Fig. 4's model (n = 3) steps in a fifth of the time of
-        the NumPy path, whose every operation on 3-vectors is a ufunc call. The results are
-        NumPy's bit for bit: the same elementwise operations in the same order (exact either
-        way), NumPy's dot products of so few elements sum left to right (as here; the strided
-        ``P.diagonal() @ x`` only up to 3), and ``P @ phi`` stays in NumPy's BLAS (its kernel
-        fuses multiply-adds, which Python cannot). None (nothing learned) where a division
-        by 0 would raise: the NumPy path then takes the step."""
-        W, P = self._W, self._P
-        assert W is not None and P is not None
-        lam = float(self.p["forgetting"])
-        x = self._phi.tolist()  # the regressors the last prediction was made from
-        n = len(x)
-        sc = self._scale.tolist()
-        for v, c in zip(x, sc):
-            if abs(v) > c:
-                self._rescale(np.abs(self._phi))
-                P, sc = self._P, self._scale.tolist()
-                break
-        q = P.dot(self._phi).tolist()  # P @ phi, bit for bit, at a third of its cost
-        dot = x[0] * q[0]
-        for i in range(1, n):
-            dot = dot + x[i] * q[i]
-        d = lam + dot
-        if d == 0.0 or lam == 0.0:  # (Python floats raise where NumPy gives inf)
-            return None
-        e = float(s[0]) - self._pred.item()
-        err = e * e
-        k = [v / d for v in q]
-        w = [wj + e * kj for wj, kj in zip(W.tolist()[0], k)]
-        rows = P.tolist()
-        half = [[(rows[i][j] - k[i] * q[j]) / lam for j in range(n)] for i in range(n)]
-        P2 = [[0.5 * (half[i][j] + half[j][i]) for j in range(n)] for i in range(n)]
-        tr = P2[0][0] * (sc[0] * sc[0])  # _scale2 is scale * scale
-        for i in range(1, n):
-            tr = tr + P2[i][i] * (sc[i] * sc[i])
-        if tr > RLS_MAX_TRACE:
-            f = RLS_MAX_TRACE / tr
-            P2 = [[v * f for v in row] for row in P2]
-        if self._unseen:
-            for i in range(n):
-                if sc[i] == 0.0:
-                    P2[i][i] = 1.0 / RLS_DELTA
-        W[0] = w
-        self._P = np.array(P2)
-        if not math.isfinite(err):
-            err = BIG
-        y = phi.tolist()
-        pred = w[0] * y[0]
-        for i in range(1, n):
-            pred = pred + w[i] * y[i]
-        total = 0.0
-        for row in P2:
-            for v in row:
-                total = total + v
-        if not (math.isfinite(pred) or _finite(W)) or \
-                not (math.isfinite(total) or _finite(self._P)):  # diverged: start again
-            self._start(1, n)
-            pred = float((self._W @ phi)[0])
-        self._phi, self._pred = phi, np.array([pred])
-        return {"prediction": clipped(pred), "error": BIG if BIG < err else err}
 
     def _diverged(self, pred: np.ndarray) -> bool:
         """Whether learning left W or P non-finite. A finite prediction W @ phi from finite

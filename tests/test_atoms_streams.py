@@ -349,55 +349,6 @@ def test_rls_forward_model_with_a_constant_command_and_state_gaps() -> None:
         assert np.allclose(relative_errors(scale), unit, rtol=1e-6, atol=1e-12)
 
 
-def _rls_stream(kind: str, n: int, seed: int) -> list[dict]:
-    """Inputs that visit the small RLS path's corners: a command first zero then moving (an
-    unseen regressor gets its prior late), NaN and huge states, no excitation for long (the
-    covariance winds up to its trace cap), no command at all."""
-    rng = np.random.default_rng(seed)
-    rows = []
-    for t in range(n):
-        s = float(np.sin(0.05 * t) + 0.1 * rng.standard_normal())
-        if kind == "gaps" and t % 17 == 0:
-            s = math.nan
-        if kind == "huge" and t % 29 == 0:
-            s = 1e200 * (1 if t % 2 else -1)
-        row = {"state": s * (1e4 if kind == "units" else 1.0)}
-        if kind != "no command":
-            c = 0.0 if t < 40 else float(rng.uniform(-1, 1))
-            row["command"] = 0.3 if kind == "still" else c
-        rows.append(row)
-    return rows
-
-
-@pytest.mark.parametrize("bias", [True, False])
-@pytest.mark.parametrize("forgetting", [1.0, 0.9, 0.5])
-@pytest.mark.parametrize("kind", ["plain", "gaps", "huge", "units", "still", "no command"])
-def test_small_rls_is_the_numpy_rls_bit_for_bit(kind: str, forgetting: float, bias: bool,
-                                                monkeypatch: pytest.MonkeyPatch) -> None:
-    """ForwardModel._step_small (Python floats, n <= 3) against the NumPy path it shortcuts:
-    the same outputs and the same state, bit for bit, at every step."""
-    from molc.stdlib_atoms import models
-    rows = _rls_stream(kind, 400, 21)
-    fast = atom("forward_model", forgetting=forgetting, bias=bias)
-    fast_out = [fast.step(r, 0.01 * t) for t, r in enumerate(rows)]
-    monkeypatch.setattr(models.ForwardModel, "_step_small", lambda self, s, phi: None)
-    ref = atom("forward_model", forgetting=forgetting, bias=bias)
-    ref_out = [ref.step(r, 0.01 * t) for t, r in enumerate(rows)]
-    assert [repr(o) for o in fast_out] == [repr(o) for o in ref_out]
-    for k in ("_W", "_P", "_scale", "_phi", "_pred"):
-        a, b = getattr(fast, k), getattr(ref, k)
-        assert a.shape == b.shape and a.tobytes() == b.tobytes(), k
-    monkeypatch.undo()
-    calls = []
-    monkeypatch.setattr(models.ForwardModel, "_step_small",
-                        lambda self, s, phi, f=models.ForwardModel._step_small:
-                        calls.append(1) or f(self, s, phi))
-    again = atom("forward_model", forgetting=forgetting, bias=bias)
-    for t, r in enumerate(rows):
-        again.step(r, 0.01 * t)
-    assert len(calls) > 300  # the small path did the work
-
-
 # -- 4. kmeans follows its window --------------------------------------------------------------
 
 def blob_stream(n: int, shift_at: int, d: int, seed: int) -> np.ndarray:
