@@ -55,6 +55,7 @@ import os
 import pickle
 import re
 import sqlite3
+import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -301,18 +302,30 @@ def _differences(stored: Any, given: Any, path: str = "") -> list[str]:
     return []
 
 
+#: how long (s) a writer waits for the run's lock before refusing: a reader holds it only while
+#: it opens the store (milliseconds: ``molc sweep --summary``, ``molc report`` on a live run), a
+#: writer for its whole session, so a short wait tells the two apart
+WRITER_WAIT = 2.0
+
+
 def _lock(path: Path, readonly: bool) -> tuple[int, bool]:
     """An fd holding an exclusive flock on ``path`` (independent of SQLite's own locks) and
-    True; a reader may go on without it (False) while a writer holds it; StoreError else."""
+    True; a reader may go on without it (False) while a writer holds it; a writer waits up to
+    :data:`WRITER_WAIT` for it, then StoreError."""
     fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        if readonly:
-            return fd, False
-        os.close(fd)
-        raise StoreError(f"{path.parent}: the run store is in use by another molc process")
-    return fd, True
+    give_up = time.monotonic() + WRITER_WAIT
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return fd, True
+        except OSError:
+            if readonly:
+                return fd, False
+            if time.monotonic() >= give_up:
+                os.close(fd)
+                raise StoreError(f"{path.parent}: the run store is in use by another molc "
+                                 "process") from None
+            time.sleep(0.02)
 
 
 def _connect(path: Path) -> sqlite3.Connection:

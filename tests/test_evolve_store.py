@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import pickle
 import signal
 import sqlite3
@@ -357,6 +358,22 @@ def test_open_refuses_another_run(tmp_path: Path, run, options, seed, message: s
         RunStore.open(d, expect_options=options, expect_seed=seed)
     assert _hashes(d) == before
     RunStore.open(d, expect_options=OPTIONS, expect_seed=7).close()
+
+
+def test_a_writer_waits_out_a_reader_opening_the_store(tmp_path: Path, run) -> None:
+    """A reader holds the run's lock while it opens the store (``molc sweep --summary`` on a
+    live sweep): a writer opening then waits for it instead of failing the run."""
+    import fcntl
+    import threading
+    RunStore.create(tmp_path / "r", OPTIONS, 7, run["initial"]).close()
+    fd = os.open(tmp_path / "r" / "run.sqlite", os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # as a reader's open holds it
+    release = threading.Timer(0.3, os.close, (fd,))
+    release.start()
+    try:
+        RunStore.open(tmp_path / "r").close()
+    finally:
+        release.join()
 
 
 def test_one_writer_at_a_time_and_readers_beside_it(tmp_path: Path, run) -> None:
