@@ -115,32 +115,35 @@ def test_ray_gives_the_results_of_the_process_pool_and_of_one_worker(local_ray, 
 def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, tmp_path: Path,
                                                             caplog) -> None:
     from molc.evolve.ray_pool import RayPool
-    # its own calm run, not the module's `one`: the seconds it takes let Ray start the workers
-    # of the actors below, so that both actors are started in generation 0 (`before`)
-    _start(tmp_path / "calm").close()
-    loop.evolve(tmp_path / "calm", 2, workers=1)
     store = _start(tmp_path / "hit")
     run = loop.Evolution(store, workers=2, backend="ray")
     killed: list[int] = []
-
-    def kill_one(n: int) -> None:  # once a unit of generation 1 came back, an actor dies
-        if run.next == 1 and not killed:
-            killed.append(run.pool.pids[0])
-            os.kill(killed[0], signal.SIGKILL)
-
     try:
         assert isinstance(run.pool, RayPool)
         run.step()
+        while len(run.pool.pids) < 2 and run.next < 8:  # Ray may start the second actor late
+            run.step()
         before = set(run.pool.pids)
+        target = run.next  # the first generation with both actors started
+
+        def kill_one(n: int) -> None:  # once a unit of that generation came back, one dies
+            if run.next == target and not killed:
+                killed.append(run.pool.pids[0])
+                os.kill(killed[0], signal.SIGKILL)
+
         with caplog.at_level(logging.WARNING, logger="molc.evolve.ray_pool"):
             run.step(kill_one)
         after = set(run.pool.pids)
+        generations = run.next
     finally:
         run.close()
         store.close()
+    assert len(before) == 2, "the second Ray actor never started"
     assert killed and killed[0] in before and killed[0] not in after
-    assert len(before) == 2 and before - set(killed) <= after  # only the dead one replaced
+    assert before - set(killed) <= after  # only the dead one replaced
     assert "a Ray worker died under unit" in caplog.text
+    _start(tmp_path / "calm").close()  # the same run, undisturbed, in this process
+    loop.evolve(tmp_path / "calm", generations, workers=1)
     assert R.identity(tmp_path / "hit") == R.identity(tmp_path / "calm")
 
 
