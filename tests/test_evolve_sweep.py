@@ -374,7 +374,10 @@ def test_a_run_with_an_ltm_file_is_the_run_alone(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_a_unit_timeout_reaches_every_run(tmp_path: Path) -> None:
-    specs = grid(dataclasses.replace(BASE, actors=3, games=2), [0], [(ARM, ARM_TEXT)])
+    # 600 s trials: no unit can come back before the pool's first look at the clock (a unit of
+    # a short arm trial takes milliseconds and may, and then counts as finished)
+    specs = grid(dataclasses.replace(BASE, actors=3, games=2, seconds=600.0), [0],
+                 [(ARM, ARM_TEXT)])
     (s,) = sweep(tmp_path / "sw", specs, 1, unit_timeout=0.001)
     assert s.status == "finished" and s.trials == 0 and s.faults == 3  # every unit late
     with pytest.raises(ValueError, match="unit_timeout"):
