@@ -54,6 +54,17 @@ def _start(directory: Path, **options) -> RunStore:
     return loop.start(directory, opts, [(ARM, Path(ARM).read_bytes())])
 
 
+def _population(store: RunStore) -> tuple[str, loop.Options, list]:
+    """A started run's population text, options and units (the store closed)."""
+    from molc.dsl.parser import parse
+    try:
+        text, options = store.population_text(), loop.Options.from_json(store.options)
+    finally:
+        store.close()
+    registry, spec, _ = loop._env("arm")
+    return text, options, A.units(parse(text, "<population>"), registry, spec)
+
+
 def test_without_ray_the_backend_is_a_one_line_usage_error(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails, as where it is absent
     out = tmp_path / "run"
@@ -151,17 +162,11 @@ def test_a_ray_worker_killed_mid_generation_changes_nothing(local_ray, tmp_path:
 def test_ray_workers_that_keep_dying_end_in_an_assess_error(local_ray, tmp_path: Path,
                                                             monkeypatch) -> None:
     import threading
-    from molc.dsl.parser import parse
     from molc.evolve import ray_pool
     from molc.evolve.ray_pool import RayPool
     monkeypatch.setattr(ray_pool, "ATTEMPTS", 2)  # each attempt starts an actor: two suffice
-    store = _start(tmp_path / "run", actors=1, seconds=3600)  # a unit that cannot end first
-    try:
-        text, options = store.population_text(), loop.Options.from_json(store.options)
-    finally:
-        store.close()
-    registry, spec, _ = loop._env("arm")
-    units = A.units(parse(text, "<population>"), registry, spec)
+    text, options, units = _population(_start(tmp_path / "run", actors=1, seconds=3600))
+    # (hour-long trials: a unit that cannot end first)
     stop = threading.Event()
     with RayPool(1) as pool:
         def killer() -> None:  # every actor dies as soon as it has started
@@ -218,15 +223,8 @@ def test_an_actor_killed_with_units_queued_loses_none_and_charges_only_the_runni
     the first death runs at the second one; were it charged there too, it would be out of
     attempts."""
     import pickle
-    from molc.dsl.parser import parse
     from molc.evolve import ray_pool
-    store = _start(tmp_path / "run")
-    try:
-        text, options = store.population_text(), loop.Options.from_json(store.options)
-    finally:
-        store.close()
-    registry, spec, _ = loop._env("arm")
-    units = A.units(parse(text, "<population>"), registry, spec)
+    text, options, units = _population(_start(tmp_path / "run"))
     assert len(units) >= 5
     calm = A.assess(text, units, {}, options.settings(), 1)
     monkeypatch.setattr(ray_pool, "ATTEMPTS", 2)
