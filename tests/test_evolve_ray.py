@@ -8,6 +8,7 @@ import logging
 import os
 import signal
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -256,16 +257,31 @@ def test_sweep_runs_as_ray_tasks_are_the_runs_alone(local_ray, tmp_path: Path) -
     alone = sweep(tmp_path / "alone", specs, 3)
     seen: dict[str, int] = {}
     killed: list[int] = []
+    stop = threading.Event()
+    run0 = tmp_path / "ray" / "seed=0"
 
-    def kill_the_writer_of_seed_0(name: str, k: int) -> None:
+    def kill_the_writer_of_seed_0() -> None:
+        """Polls (every 5 ms, not on the sweep's progress, which comes up to 0.2 s late: a run
+        of 3 short generations could end before it) for seed 0's first committed generation
+        while its run still holds the writer's lock, and kills the lock's holder."""
+        while not stop.wait(0.005):
+            if (run0 / "population" / "gen-0000.mol").exists():
+                pid = _writer(run0 / "run.sqlite")
+                if pid is not None and pid != os.getpid():
+                    killed.append(pid)
+                    os.kill(pid, signal.SIGKILL)
+                    return
+
+    def note(name: str, k: int) -> None:
         seen[name] = max(k, seen.get(name, 0))
-        if (name, k) == ("seed=0", 1) and not killed:
-            pid = _writer(tmp_path / "ray" / name / "run.sqlite")
-            if pid is not None:
-                killed.append(pid)
-                os.kill(pid, signal.SIGKILL)
-    on_ray = sweep(tmp_path / "ray", [*specs, bad], 3, workers=2, backend="ray",
-                   progress=kill_the_writer_of_seed_0)
+    killer = threading.Thread(target=kill_the_writer_of_seed_0, daemon=True)
+    killer.start()
+    try:
+        on_ray = sweep(tmp_path / "ray", [*specs, bad], 3, workers=2, backend="ray",
+                       progress=note)
+    finally:
+        stop.set()
+        killer.join()
     assert killed, "the run ended before its worker could be killed"
     assert seen == {s.name: 3 for s in specs}
     assert on_ray[-1].status == "failed" and on_ray[-1].error.startswith("bad.mol:1:")
