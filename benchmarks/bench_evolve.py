@@ -171,10 +171,10 @@ def pool(directory: Path, repeats: int) -> dict[str, Any]:
         # start its workers on the previous generation, whose costs order this one's units
         assess.assess(before, assess.units(loop.parse(before, "<population>"), run.registry,
                                            run.spec), {}, settings, 1, pool=two)
-        costs = dict(two._costs)  # noqa: SLF001 - each repeat starts from them, as a run would
+        costs = dict(two.costs.last)  # each repeat starts from them, as a run would
         pids = [p.pid for p in multiprocessing.active_children()]  # the pool's: CPU read
         for r in range(repeats):
-            two._costs = dict(costs)  # noqa: SLF001
+            two.costs.last = dict(costs)
             text = f"{run.text}# repeat {r}\n"
             parsed = loop.parse(text, "<population>")  # the loop's own parse, given to assess
             t, c = time.perf_counter(), time.process_time()

@@ -393,8 +393,13 @@ def _pool_job(job: _Job, token: Any = None) -> tuple[UnitResult, float]:
     assert _WORKER is not None, "a pool task runs in a worker made by _init_worker"
     if _STARTED is not None and token is not None:  # (which unit, when) for the time limit
         _STARTED.put(("began", token, time.monotonic()))
+    return timed_unit(job, _WORKER)
+
+
+def timed_unit(job: _Job, worker: _Worker) -> tuple[UnitResult, float]:
+    """A unit's result on ``worker``, and the CPU seconds it took there (:class:`UnitCosts`)."""
     cpu = time.process_time()
-    result = _run_unit(job, _WORKER)
+    result = _run_unit(job, worker)
     return result, time.process_time() - cpu
 
 
@@ -533,6 +538,37 @@ class InProcess(Backend):
                 for job in jobs]
 
 
+class UnitCosts:
+    """The order a pool sends a generation's units in: the longest first, so that the workers
+    end together. The estimate is the CPU a unit's molecules took a worker the call before (the
+    last generation: most molecules carry over, and a molecule's trials cost what its atoms and
+    games do), a molecule not seen then at the mean of those seen; with none seen, the unit's
+    trial share. Only the order depends on it, never a result."""
+
+    def __init__(self) -> None:
+        #: molecule -> CPU seconds its unit took a worker last call, per molecule of the unit
+        self.last: dict[str, float] = {}
+        self._now: dict[str, float] = {}
+
+    def order(self, jobs: Sequence[_Job], pending: Sequence[int]) -> list[int]:
+        """``pending`` (indices into ``jobs``), the longest first."""
+        if not self.last:
+            return sorted(pending, key=lambda i: (-jobs[i].share, i))
+        mean = sum(self.last.values()) / len(self.last)
+        cost = {i: sum(self.last.get(m, mean) for m in jobs[i].unit.molecules)
+                for i in pending}
+        return sorted(pending, key=lambda i: (-cost[i], i))
+
+    def note(self, job: _Job, cpu: float) -> None:
+        """What ``job``'s unit cost its worker in this call."""
+        mols = job.unit.molecules
+        self._now.update(dict.fromkeys(mols, cpu / len(mols)))
+
+    def end(self) -> None:
+        """This call is done: its costs order the next one."""
+        self.last, self._now = self._now, {}
+
+
 class Pool(Backend):
     """A ``spawn`` process pool of ``workers`` workers, kept across calls (generations) so
     that each starts once, makes its bodies once and keeps its programs (module doc). A pool
@@ -552,8 +588,7 @@ class Pool(Backend):
         self._started: Any = None     # the executor's queue of units begun (with a limit)
         self._pids: set[int] = set()  # the processes that said so on it (to kill them)
         self._round = 0               # the rounds of submissions, counted
-        #: molecule -> CPU seconds its unit took a worker last call, per molecule of the unit
-        self._costs: dict[str, float] = {}
+        self.costs = UnitCosts()      # the order units are sent in
 
     def close(self) -> None:
         """Stop the workers (waiting for them); the pool starts new ones if used again."""
@@ -580,11 +615,10 @@ class Pool(Backend):
              progress: Callable[[int], None] | None) -> list[UnitResult]:
         results: list[UnitResult | None] = [None] * len(jobs)
         attempts = [0] * len(jobs)
-        costs: dict[str, float] = {}  # this call's, for the next one (_longest_first)
         while True:
             pending = [i for i, r in enumerate(results) if r is None]
             if not pending:
-                self._costs = costs
+                self.costs.end()
                 return [r for r in results if r is not None]
             lost = [jobs[i].unit.key for i in pending if attempts[i] >= ATTEMPTS]
             if lost:
@@ -599,7 +633,7 @@ class Pool(Backend):
             late: list[int] = []
             try:
                 try:  # the longest first, so that workers end together
-                    for i in self._longest_first(jobs, pending):
+                    for i in self.costs.order(jobs, pending):
                         futures[pool.submit(_pool_job, jobs[i], (self._round, i))] = i
                 except (BrokenProcessPool, OSError):  # a worker died before all were submitted
                     # (its death can close the queue under a submit: "handle is closed")
@@ -614,8 +648,7 @@ class Pool(Backend):
                         except BrokenProcessPool:
                             continue
                         results[futures[fut]] = result
-                        mols = jobs[futures[fut]].unit.molecules
-                        costs.update(dict.fromkeys(mols, cpu / len(mols)))
+                        self.costs.note(jobs[futures[fut]], cpu)
                         if progress is not None:
                             progress(len(result.trials))
                     late = self._late(began, results)
@@ -636,19 +669,6 @@ class Pool(Backend):
                 log.warning("a worker died: %d unit(s) to assess again on a new pool",
                             sum(r is None for r in results))
                 self.close()
-
-    def _longest_first(self, jobs: Sequence[_Job], pending: Sequence[int]) -> list[int]:
-        """``pending`` in the order to submit them: the longest first, so that the workers
-        end together. The estimate is the CPU a unit's molecules took a worker last call (the
-        last generation: most molecules carry over, and a molecule's trials cost what its
-        atoms and games do), a molecule not seen then at the mean of those seen; with none
-        seen, the unit's trial share. Only the order depends on it, never a result."""
-        if not self._costs:
-            return sorted(pending, key=lambda i: (-jobs[i].share, i))
-        mean = sum(self._costs.values()) / len(self._costs)
-        cost = {i: sum(self._costs.get(m, mean) for m in jobs[i].unit.molecules)
-                for i in pending}
-        return sorted(pending, key=lambda i: (-cost[i], i))
 
     def _terminate(self) -> None:
         """Kill this pool's processes now (a unit past its limit may never return) and let

@@ -4,7 +4,8 @@
 Why actors, not tasks: a worker's PyBullet body and built programs are worth keeping (a body
 takes ~0.1-1 s to make, a program a few ms per molecule), and an actor is a process that
 keeps them across units and generations, as a process pool worker does. One actor per
-worker (1 CPU each); the units go longest first (by trial share) to the actors, up to
+worker (1 CPU each); the units go longest first (:class:`~molc.evolve.assess.UnitCosts`: by
+what their molecules cost a worker the generation before) to the actors, up to
 :attr:`RayPool.DEPTH` (2) in flight on each (Ray runs an actor's calls in the order sent), so
 that an actor begins its next unit as it ends one instead of waiting a round trip to the
 driver (~3 ms a unit); the last units (fewer left than actors) go one at a time to whichever
@@ -38,8 +39,8 @@ import socket
 import time
 from typing import Any, Callable, Mapping, Sequence
 
-from .assess import (ATTEMPTS, AssessError, Backend, BackendError, UnitResult, _Job, _Worker,
-                     _check_timeout, _run_unit, _timed_out)
+from .assess import (ATTEMPTS, AssessError, Backend, BackendError, UnitCosts, UnitResult, _Job,
+                     _Worker, _check_timeout, _timed_out, timed_unit)
 
 __all__ = ["RayPool", "check_address", "require_ray"]
 
@@ -67,8 +68,8 @@ class _RayWorker:
     def pid(self) -> int:
         return os.getpid()
 
-    def run(self, job: _Job) -> UnitResult:
-        return _run_unit(job, self.worker)
+    def run(self, job: _Job) -> tuple[UnitResult, float]:
+        return timed_unit(job, self.worker)
 
 
 class _Slot:
@@ -107,6 +108,7 @@ class RayPool(Backend):
         self._owner = False           # this pool called ray.init (and so ends it)
         self._actor: Any = None       # the actor class, made on the first use
         self._slots: list[_Slot] = []
+        self.costs = UnitCosts()      # the order units are sent in
 
     @property
     def pids(self) -> list[int]:
@@ -177,7 +179,7 @@ class RayPool(Backend):
             self._slots.append(_Slot(self._actor.remote()))
         results: list[UnitResult | None] = [None] * len(jobs)
         attempts = [0] * len(jobs)
-        order = sorted(range(len(jobs)), key=lambda i: (-jobs[i].share, i))  # longest first
+        order = self.costs.order(jobs, range(len(jobs)))  # longest first
         rank = {i: r for r, i in enumerate(order)}
         todo = list(order)
         live = [s for s in self._slots if s.pid is not None]       # started actors
@@ -185,8 +187,10 @@ class RayPool(Backend):
         sent: dict[Any, _Sent] = {}                                  # ref -> its unit
         failed_starts = 0
 
-        def done(ref: Any, result: UnitResult) -> None:
+        def done(ref: Any, timed: tuple[UnitResult, float]) -> None:
             item = sent.pop(ref)
+            result, cpu = timed
+            self.costs.note(jobs[item.i], cpu)
             item.slot.queue.remove(ref)
             if item.slot.queue and sent[item.slot.queue[0]].began is None:
                 sent[item.slot.queue[0]].began = time.monotonic()  # the next one begins
@@ -207,11 +211,11 @@ class RayPool(Backend):
                 item = sent[ref]
                 if ref != timed_out and ray.wait([ref], timeout=0)[0]:
                     try:
-                        result = _get(ray, ref)
+                        timed = _get(ray, ref)
                     except RayActorError:
                         pass
                     else:
-                        done(ref, result)
+                        done(ref, timed)
                         continue
                 del sent[ref]
                 if ref == timed_out:
@@ -255,11 +259,11 @@ class RayPool(Backend):
                     if ref not in sent:  # taken back with its dead actor's other units
                         continue
                     try:
-                        result = _get(ray, ref)
+                        timed = _get(ray, ref)
                     except RayActorError as exc:
                         recall(sent[ref].slot, exc=exc)
                         continue
-                    done(ref, result)
+                    done(ref, timed)
                 for ref in self._late(sent):
                     if ref not in sent or ray.wait([ref], timeout=0)[0]:
                         continue  # taken back, or its result is here: taken next look
@@ -273,6 +277,7 @@ class RayPool(Backend):
                 self._kill(slot)
                 self._slots.remove(slot)
             raise
+        self.costs.end()
         return [r for r in results if r is not None]
 
     def _submit(self, jobs: Sequence[_Job], todo: list[int], live: Sequence[_Slot],
@@ -320,8 +325,8 @@ class _Sent:
         self.slot, self.i, self.began = slot, i, began
 
 
-def _get(ray: Any, ref: Any) -> UnitResult:
-    """A unit's result; the unit's own error (MolError, ...) raised as itself."""
+def _get(ray: Any, ref: Any) -> tuple[UnitResult, float]:
+    """A unit's result and its CPU seconds; the unit's own error (MolError, ...) raised as itself."""
     from ray.exceptions import RayTaskError
     try:
         return ray.get(ref)

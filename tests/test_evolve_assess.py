@@ -542,8 +542,8 @@ def test_the_callers_parse_reaches_the_pool_workers() -> None:
     with A.Pool(2) as pool:
         given = pool.assess(text, us, {}, _settings(), 7, parsed=parse(text, "<population>"))
         # what each unit cost its worker, per molecule: the next call's order (not its results)
-        assert set(pool._costs) == {m for u in us for m in u.molecules}
-        assert all(c > 0 for c in pool._costs.values())
+        assert set(pool.costs.last) == {m for u in us for m in u.molecules}
+        assert all(c > 0 for c in pool.costs.last.values())
         again = pool.assess(text, us, {}, _settings(), 7)
     assert _bytes(given) == _bytes(plain) == _bytes(again)
 
@@ -554,11 +554,16 @@ def test_units_are_sent_longest_first_by_last_calls_cost() -> None:
     def job(name: str, share: int, *mols: str) -> A._Job:
         return A._Job("", None, Unit(name, mols), {}, _settings(), 0, share)
     jobs = [job("u0", 3, "a"), job("u1", 6, "b"), job("u2", 3, "c", "d"), job("u3", 6, "e")]
-    pool = A.Pool(2)  # no worker starts before a unit is submitted
-    assert pool._longest_first(jobs, [0, 1, 2, 3]) == [1, 3, 0, 2]
-    pool._costs = {"a": 0.5, "b": 0.1, "c": 0.2, "d": 0.2, "x": 0.2}  # mean 0.24 for "e"
-    assert pool._longest_first(jobs, [0, 1, 2, 3]) == [0, 2, 3, 1]
-    assert pool._longest_first(jobs, [1, 3]) == [3, 1]
+    costs = A.UnitCosts()
+    assert costs.order(jobs, [0, 1, 2, 3]) == [1, 3, 0, 2]
+    for job, cpu in zip(jobs, [0.5, 0.1, 0.4]):  # "c" and "d" share u2's 0.4
+        costs.note(job, cpu)
+    costs.note(A._Job("", None, Unit("ux", ("x",)), {}, _settings(), 0, 1), 0.2)
+    assert costs.order(jobs, [0, 1, 2, 3]) == [1, 3, 0, 2]  # this call's costs: the next's order
+    costs.end()
+    assert costs.last == {"a": 0.5, "b": 0.1, "c": 0.2, "d": 0.2, "x": 0.2}  # mean 0.24 for "e"
+    assert costs.order(jobs, [0, 1, 2, 3]) == [0, 2, 3, 1]
+    assert costs.order(jobs, [1, 3]) == [3, 1]
 
 
 @pytest.mark.slow

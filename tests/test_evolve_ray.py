@@ -240,6 +240,9 @@ def test_an_actor_killed_with_units_queued_loses_none_and_charges_only_the_runni
 
         with caplog.at_level(logging.WARNING, logger="molc.evolve.ray_pool"):
             hit = pool.assess(text, units, {}, options.settings(), 1, progress=kill)
+        # what each unit cost its actor, per molecule: the next call's order (not its results)
+        assert set(pool.costs.last) == {m for u in units for m in u.molecules}
+        assert all(c > 0 for c in pool.costs.last.values())
     assert len(killed) == 2 and caplog.text.count("a Ray worker died under unit") == 2
     assert pickle.dumps(hit) == pickle.dumps(calm)
 
