@@ -24,7 +24,7 @@ def _imports(path: Path) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("path", sorted(DSL.glob("*.py")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(DSL.rglob("*.py")), ids=lambda p: str(p.relative_to(DSL)))
 def test_language_never_imports_the_interpreter(path):
     bad = [m for m in _imports(path) if "interpreter" in m or m.startswith("..front")
            or m.startswith("molc.front")]
@@ -33,7 +33,7 @@ def test_language_never_imports_the_interpreter(path):
 
 def test_compiler_and_mutator_do_not_import_the_checker():
     root = DSL.parent
-    for path in (root / "interpreter" / "compiler.py", DSL / "mutate.py"):
+    for path in (root / "interpreter" / "compiler.py", *sorted((DSL / "mutate").glob("*.py"))):
         assert not [m for m in _imports(path) if m.endswith("checker")], path
 
 

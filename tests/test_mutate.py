@@ -12,11 +12,13 @@ from hypothesis import strategies as st
 
 from molc.dsl import nodes as n
 from molc.dsl.checker import check
-from molc.dsl import mutate as mutate_module
 from molc.dsl.checker import MAX_ATOMS_PER_MOLECULE
 from molc.dsl.mutate import OPERATORS, Env, NotApplicable, TooLarge, molecule_id, mutate
+from molc.dsl.mutate import keys as mutate_keys
+from molc.dsl.mutate import size as mutate_size
 from molc.dsl.parser import parse
 from molc.dsl.printer import print_module
+from molc.dsl.shapes import compatible
 from molc.interpreter.bodies.nao_spec import nao_body_spec
 from molc.stdlib_atoms import standard_registry
 
@@ -282,7 +284,7 @@ def _lineage(module: n.Module, env: Env, steps: int, seed: int) -> tuple[n.Modul
             module = mutate(module, rng, None, env).module
         except TooLarge:
             refused += 1
-        assert len(print_module(module).encode()) <= mutate_module.MAX_MUTANT_BYTES
+        assert len(print_module(module).encode()) <= mutate_size.MAX_MUTANT_BYTES
     return module, refused
 
 
@@ -290,7 +292,7 @@ def _lineage(module: n.Module, env: Env, steps: int, seed: int) -> tuple[n.Modul
 def test_a_long_lineage_stays_under_the_file_limit(env: Env, monkeypatch) -> None:
     """300 successive mutants against a budget the lineage reaches early (the real one is the
     same code path, 7/8 of E0009's 1 MiB): every mutant fits, checks and round-trips."""
-    monkeypatch.setattr(mutate_module, "MAX_MUTANT_BYTES", 6_000)
+    monkeypatch.setattr(mutate_size, "MAX_MUTANT_BYTES", 6_000)
     module, refused = _lineage(_fig4(env), env, 320, seed=11)
     assert refused > 0  # the budget was reached and held
     _closed(module, env)
@@ -313,16 +315,16 @@ def test_no_operator_writes_a_file_check_refuses_for_its_size(env: Env) -> None:
             n.replace(a, outputs=(n.replace(a.outputs[0], key=f"big{k}/{a.name}"),))
             for a in big.atoms))
     one = len(print_module(n.replace(small, molecules=(molecule(0),))).encode())
-    count = mutate_module.MAX_MUTANT_BYTES // one
+    count = mutate_size.MAX_MUTANT_BYTES // one
     module = n.replace(small, molecules=tuple(map(molecule, range(count))) + (game,))
     size = len(print_module(module).encode())
-    assert mutate_module.MAX_MUTANT_BYTES - one < size <= mutate_module.MAX_MUTANT_BYTES
+    assert mutate_size.MAX_MUTANT_BYTES - one < size <= mutate_size.MAX_MUTANT_BYTES
     assert not [d for d in check(module, env.registry, env.body) if d.is_error]
     with pytest.raises(TooLarge, match="bytes"):
         mutate(module, np.random.default_rng(0), "duplicate", env, molecule="big3")
     # with no operator named, a refused one gives way to one that fits (a deletion or a copy)
     m = mutate(module, np.random.default_rng(0), None, env, attempts=50)
-    assert len(print_module(m.module).encode()) <= mutate_module.MAX_MUTANT_BYTES
+    assert len(print_module(m.module).encode()) <= mutate_size.MAX_MUTANT_BYTES
 
 
 def test_no_operator_makes_a_molecule_of_too_many_atoms(env: Env) -> None:
@@ -339,20 +341,20 @@ def test_a_sensor_is_rebound_to_any_sensor_its_port_takes(env: Env) -> None:
     """The key mutation's preferred pool (session 6): sensors of every family whose shape the
     reading port takes, not only those of the old key's family and exact shape."""
     body, none = env.body, set()
-    scalars = sorted(k for k, s in body.sensors.items() if mutate_module.compatible(
+    scalars = sorted(k for k, s in body.sensors.items() if compatible(
         tuple(s.shape), ()))
-    assert mutate_module._sensor_pool("sense/LElbowRoll", env, none, ((),)) == scalars
+    assert mutate_keys._sensor_pool("sense/LElbowRoll", env, none, ((),)) == scalars
     assert any(k.startswith("vision/") for k in scalars)      # a ball's visibility, too
-    assert mutate_module._sensor_pool("sense/com", env, none, None) == sorted(body.sensors)
+    assert mutate_keys._sensor_pool("sense/com", env, none, None) == sorted(body.sensors)
     # an expr atom (its result shape follows its inputs): the old key's shape, any family
-    same = mutate_module._sensor_pool("vision/red_ball", env, {"vision/red_ball"}, ())
+    same = mutate_keys._sensor_pool("vision/red_ball", env, {"vision/red_ball"}, ())
     assert same and all(tuple(body.sensors[k].shape) == (2,) for k in same)
     # what the types say: accumulate measures any vector, a hill climber's reward is one number
     games = parse((Path(__file__).parent.parent / "molecules" / "innate_games.mol").read_text())
     moved = games.molecule("cog_motion").atom("moved")
-    assert mutate_module._accepted_shapes(moved, "x", env) is None
+    assert mutate_keys.accepted_shapes(moved, "x", env) is None
     expr_atom = games.molecule("arm_motion").atom("angles")
-    assert mutate_module._accepted_shapes(expr_atom, "pitch", env) == ()
+    assert mutate_keys.accepted_shapes(expr_atom, "pitch", env) == ()
 
 
 def test_the_cog_game_reaches_the_papers_adjacent_games_in_one_step(env: Env) -> None:
