@@ -26,7 +26,7 @@ def _imports(path: Path) -> list[str]:
 
 @pytest.mark.parametrize("path", sorted(DSL.rglob("*.py")), ids=lambda p: str(p.relative_to(DSL)))
 def test_language_never_imports_the_interpreter(path):
-    bad = [m for m in _imports(path) if "interpreter" in m or m.startswith("..front")
+    bad = [m for m in _imports(path) if "interpreter" in m or m.lstrip(".").startswith("front")
            or m.startswith("molc.front")]
     assert bad == []
 
