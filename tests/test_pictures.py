@@ -14,6 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 from molc import pictures as P
+from molc.pictures import graph_drawing
 from molc.api import build, load_strict
 from molc.cli import cli
 
@@ -291,14 +292,14 @@ def test_graph_layers_follow_the_data_flow() -> None:
     and a cycle (error -> climb -> model -> error in Fig. 4) still gets columns."""
     program = build(load_strict(WAVE, "wave.mol", body="arm").module, "arm")
     model = P.graph_model(program)
-    layer = P._graph_layers(model)
+    layer = graph_drawing._graph_layers(model)
     assert layer["key:sense/time"] == 0 and layer["key:sense/hand"] == 0
     assert layer["atom:wave.drive"] == 1 and layer["atom:wave.slow"] == 2
     assert layer["atom:wave.shoulder"] == 3 == layer["atom:wave.elbow"] + 1
     assert layer["key:motor/Shoulder"] == layer["key:motor/Elbow"] == 4
     assert layer["fitness:hand_path"] == layer["atom:hand_path.moved"] + 1
     fig4 = P.graph_model(build(load_strict(FIG4.read_bytes(), str(FIG4)).module, "nao"))
-    layer = P._graph_layers(fig4)
+    layer = graph_drawing._graph_layers(fig4)
     for src, dst, *_ in fig4.edges:
         if fig4.nodes[dst].role == "motor" or fig4.nodes[src].role == "sensor":
             assert layer[dst] > layer[src], (src, dst)
