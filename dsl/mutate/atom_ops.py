@@ -206,6 +206,8 @@ def op_atom_specific(module: n.Module, rng: np.random.Generator, env: Env,
 
 
 def gp_operator(name: str):
+    """The A-type operator of GP function ``name``: copy an ``expr`` atom that has a site for it
+    and apply it to the copy's expression."""
     fn = GP_OPS[name]
 
     def apply(module: n.Module, rng: np.random.Generator, env: Env, target: Target = Target()):

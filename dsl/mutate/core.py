@@ -43,6 +43,9 @@ class Target:
 
 @dataclass(frozen=True)
 class Mutant:
+    """A one-step mutant: the new module, the operator that made it, what it changed, and the
+    molecule that carries the lineage."""
+
     module: n.Module
     op: str
     description: str
@@ -62,6 +65,9 @@ class Env:
 
 @dataclass(frozen=True)
 class Operator:
+    """A row of the operator table: its name, family and doc (``molc mutants --list-ops``), and the
+    function that makes the change."""
+
     name: str
     family: str  # "A-type", "M-type", "deletion"
     doc: str
@@ -69,23 +75,29 @@ class Operator:
 
 
 def pick(rng: np.random.Generator, items: Sequence):
+    """One of ``items`` drawn uniformly; :class:`NotApplicable` when there is none (the
+    operator has no site)."""
     if not items:
         raise NotApplicable("nothing to choose from")
     return items[int(rng.integers(len(items)))]
 
 
 def mutable_molecules(module: n.Module, target: Target = Target()) -> list[n.Molecule]:
+    """The molecules an operator may change: not frozen, and the targeted one if any."""
     return [m for m in module.molecules if "frozen" not in m.tags
             and (target.molecule is None or m.name == target.molecule)]
 
 
 def atom_sites(module: n.Module, pred: Callable[[n.Molecule, n.Atom], bool] = lambda m, a: True,
                target: Target = Target()):
+    """(molecule, atom) pairs an operator may act on: in a mutable molecule, the targeted atom if
+    any, and ``pred`` true."""
     return [(m, a) for m in mutable_molecules(module, target) for a in m.atoms
             if (target.atom is None or a.name == target.atom) and pred(m, a)]
 
 
 def set_molecule(module: n.Module, old: n.Molecule, new: n.Molecule) -> n.Module:
+    """``module`` with molecule ``old`` (by identity) replaced by ``new``."""
     return n.replace(module, molecules=tuple(new if m is old else m for m in module.molecules),
                      span=module.span)
 

@@ -18,10 +18,12 @@ from .core import REDRAWS, NotApplicable, pick
 
 
 def atom_scope(atom: n.Atom) -> list[str]:
+    """The names an expression of ``atom`` may use: its inputs, its registers and ``t``."""
     return sorted({i.name for i in atom.inputs} | {r.name for r in atom.registers} | {"t"})
 
 
 def expr_paths(e: n.Expr, path: tuple[int, ...] = ()) -> list[tuple[tuple[int, ...], n.Expr]]:
+    """Every subexpression of ``e`` with its path (child indices from the root)."""
     out = [(path, e)]
     for i, c in enumerate(_kids(e)):
         out.extend(expr_paths(c, path + (i,)))
@@ -65,6 +67,7 @@ def _with_kids(e: n.Expr, kids: list[n.Expr]) -> n.Expr:
 
 
 def replace_at(e: n.Expr, path: tuple[int, ...], new: n.Expr) -> n.Expr:
+    """``e`` with the subexpression at ``path`` replaced by ``new``."""
     if not path:
         return new
     kids = _kids(e)

@@ -20,6 +20,7 @@ from .core import Env, pick
 
 
 def all_keys(module: n.Module, env: Env) -> set[str]:
+    """Every key the module and the body name (a fresh key must be none of them)."""
     keys = set(env.body.sensors) | set(env.body.motors) | set(env.body.aliases)
     for mol in module.molecules:
         for atom in mol.atoms:
