@@ -86,6 +86,7 @@ from __future__ import annotations
 
 import gc
 import math
+import mmap
 import os
 import reprlib
 import sys
@@ -246,7 +247,7 @@ class Runner:
         self.memory_budget = int(memory_budget) if memory_budget is not None else \
             _default_memory_budget()
         self._build = build_trial  # the tick loop's builder (benchmarks/ swap in others)
-        self._reserve: bytearray | None = None  # held during trials (module doc)
+        self._reserve: mmap.mmap | None = None  # held during trials (module doc)
         self._rss_start = self._rss_sized = _rss()
         self._statm: int | None = None  # /proc/self/statm during a trial
         self._sweep = 0  # the atom whose state the budgets size next
@@ -496,11 +497,11 @@ class Runner:
         self._rss_sized = self._rss()
 
     def _take_reserve(self) -> None:
-        """Hold :data:`RESERVE_BYTES` back again, if memory allows."""
+        """Hold :data:`RESERVE_BYTES` back again, if memory allows (:func:`_reserve`)."""
         if self._reserve is None:
             try:
-                self._reserve = bytearray(RESERVE_BYTES)
-            except MemoryError:
+                self._reserve = _reserve()
+            except (MemoryError, OSError):
                 pass
 
     def _rss(self) -> int:
@@ -786,6 +787,15 @@ class Runner:
                 for ci in p.atoms[i].inputs:
                     stack.extend(ci.slots)
         return sorted(found)
+
+
+def _reserve() -> mmap.mmap:
+    """:data:`RESERVE_BYTES` of address space, mapped private and never touched. A
+    ``MemoryError`` comes from an allocation the limits refuse (``RLIMIT_AS``, or the commit
+    limit under strict overcommit), and both count a mapping from the moment it is made, so
+    unmapping it gives the handler that much room; zero-filling it (a ``bytearray``: ~2.5 ms
+    of page faults per trial's unit) would only make it resident."""
+    return mmap.mmap(-1, RESERVE_BYTES, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
 
 
 def _rss() -> int:
