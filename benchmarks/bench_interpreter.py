@@ -18,7 +18,8 @@ Every row is timed in CPU seconds of this process (the machine is shared: wall t
 the other processes' time slices), from tick 50 to the end of the trial: the trial's body reset
 (a rebuild of the PyBullet world, reported on its own) and setup are not per-tick costs. Then
 ``build_cost`` reports what the two loops cost to build for one trial, on the Fig. 4 molecule
-and on chains of 100 and 1,000 expr atoms (the generated source compiled afresh each time).
+and on chains of 100 and 1,000 expr atoms (the generated code compiled afresh each time, and
+found compiled: the code a worker keeps across units and generations).
 
     python benchmarks/bench_interpreter.py [--seconds 10] [--repeats 3] [--json]
     python benchmarks/bench_interpreter.py --population   # per tick against 1..64 molecules
@@ -265,22 +266,30 @@ def _chain(n: int) -> str:
 
 
 def build_cost(repeats: int) -> dict[str, dict[str, float]]:
-    """Milliseconds to build one trial's tick loop (the generated source compiled afresh, or
-    the closures made), for the Fig. 4 molecule and for chains of expr atoms on the arm."""
+    """Milliseconds to build one trial's tick loop (the generated code compiled afresh, the
+    generated code found compiled in a :class:`~molc.interpreter.tickcode.TrialCodes` that
+    outlived the Runner, as an evolution worker's does, or the closures made), for the Fig. 4
+    molecule and for chains of expr atoms on the arm."""
     registry = standard_registry(plugins=False)
     spec = get_body_spec("arm")
     fig4 = resources.files("molc.molecules").joinpath("reacting_to_resistance.mol").read_text()
     programs = {"Fig. 4 molecule, its 2 games": fig4.replace("LElbowRoll", "Elbow"),
                 **{f"{n} chained expr atoms": _chain(n) for n in (100, 1000)}}
+    engines = {"generated": ("generated", False), "generated, code kept": ("generated", True),
+               "closures": ("closures", False)}
     out: dict[str, dict[str, float]] = {}
     for label, text in programs.items():
         program = build(load_strict(text, registry=registry, body=spec).module, spec, registry)
         body = make_body("arm")
-        for engine, builder in BUILDERS.items():
+        kept = tickcode.TrialCodes()
+        for engine, (name, keep) in engines.items():
+            builder = BUILDERS[name]
             best = math.inf
+            if keep:  # what a run before compiled
+                Runner(program, body, seed=0, codes=kept).run(1, 0.05)
             for _ in range(repeats):
-                tickcode._CODES = tickcode._Codes()  # compile afresh
-                runner = Runner(program, body, seed=0)
+                # a fresh Runner compiles afresh, unless given the codes a run before kept
+                runner = Runner(program, body, seed=0, codes=kept if keep else None)
                 timings: list[float] = []
 
                 def timed_build(*args: Any, builder: Any = builder) -> Any:

@@ -71,6 +71,7 @@ import numpy as np
 from molc.dsl import nodes
 from molc.dsl.params import written_keys
 from molc.interpreter.runtime import AtomFault, Runner, TrialResult
+from molc.interpreter.tickcode import TrialCodes
 
 __all__ = ["Settings", "Unit", "UnitResult", "AssessError", "BackendError", "Backend", "Pool",
            "InProcess", "make_pool", "units", "assess", "ATTEMPTS"]
@@ -119,7 +120,7 @@ class Settings:
             raise ValueError(f"budget must be None or an int >= 0, not {self.budget!r}")
         if not self.rel_sem >= 0:
             raise ValueError(f"rel_sem must be >= 0, not {self.rel_sem!r}")
-        taken = sorted({"initiators", "seed", "trace", "progress"} & set(self.runner))
+        taken = sorted({"initiators", "seed", "trace", "progress", "codes"} & set(self.runner))
         if taken:
             raise ValueError(f"runner options may not set {', '.join(taken)} (the unit, the "
                              "generation and assess do)")
@@ -227,11 +228,14 @@ class _Job:
 
 
 class _Worker:
-    """What a worker keeps between units: built programs by text hash, bodies by options."""
+    """What a worker keeps between units: built programs by text hash, bodies by options, and
+    the compiled tick code (an atom that survives a generation is compiled once, not again in
+    every unit and generation: :class:`~molc.interpreter.tickcode.TrialCodes`)."""
 
     def __init__(self) -> None:
         self.programs: OrderedDict[tuple[str, str], Any] = OrderedDict()
         self.bodies: dict[tuple[str, str], Any] = {}
+        self.codes = TrialCodes()
         self._registry = None
 
     def program(self, text: str, body: str, parsed: bytes | None = None) -> Any:
@@ -324,7 +328,7 @@ def _run_unit(job: _Job, worker: _Worker,
     program = worker.program(job.text, settings.body, job.parsed)
     body = worker.body(settings.body, settings.body_options)
     runner = Runner(program, body, seed=job.seed, initiators=unit.molecules,
-                    **dict(settings.runner))
+                    codes=worker.codes, **dict(settings.runner))
     frozen = [m.name for m in program.module.molecules
               if m.kind == "actor" and "frozen" in m.tags]
     for name in (*unit.molecules, *frozen):

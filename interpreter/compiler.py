@@ -131,10 +131,11 @@ class Program:
     #: actor molecule -> the slots that may be written in its trials (no other is: a source
     #: outside this set is never a candidate of a competing input in them)
     visible: Mapping[str | None, frozenset[int]] = field(default_factory=dict)
-    #: the trial loops' generated sources, by what a trial specialises them to: a function of
-    #: this graph alone, so every run of it (every unit of a generation) writes each once
-    trial_sources: dict[tuple[Any, ...], str] = field(default_factory=dict, compare=False,
-                                                      repr=False)
+    #: the trial loops' generated code (:func:`~.tickcode.trial_pieces`), by what a trial
+    #: specialises it to: a function of this graph alone, so every run of it (every unit of a
+    #: generation) writes each once
+    trial_sources: dict[tuple[Any, ...], tuple[Any, ...]] = field(default_factory=dict,
+                                                                  compare=False, repr=False)
 
     def atom(self, atom_id: str) -> CompiledAtom:
         return next(a for a in self.atoms if a.id == atom_id)

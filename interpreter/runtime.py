@@ -106,7 +106,7 @@ from .bodies.protocol import Body, sensor_reader
 from ..stdlib_atoms.contract import AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY, NO_WRITER
-from .tickcode import TickState, build_trial, output_ports
+from .tickcode import TickState, TrialCodes, build_trial, output_ports
 from .trace import as_writer
 
 NAN = math.nan
@@ -223,7 +223,8 @@ class Runner:
                  progress: Callable[[int], None] | None = None, episode: int = 50,
                  min_strength: float = 0.02, step_budget: float = STEP_BUDGET,
                  state_budget: int = STATE_BUDGET, memory_budget: int | None = None,
-                 initiators: Collection[str] | None = None) -> None:
+                 initiators: Collection[str] | None = None,
+                 codes: TrialCodes | None = None) -> None:
         #: the immutable program graph, and this run's state on it (memory, instances,
         #: strengths): ``seed`` (default: the program's) is the root of the run's seed tree
         self.program = program
@@ -247,6 +248,9 @@ class Runner:
         self.memory_budget = int(memory_budget) if memory_budget is not None else \
             _default_memory_budget()
         self._build = build_trial  # the tick loop's builder (benchmarks/ swap in others)
+        #: the compiled tick code (:class:`~.tickcode.TrialCodes`): give one that outlives the
+        #: Runner (as evolution's workers do) to compile code that recurs only once
+        self.codes = TrialCodes() if codes is None else codes
         self._reserve: mmap.mmap | None = None  # held during trials (module doc)
         self._rss_start = self._rss_sized = _rss()
         self._statm: int | None = None  # /proc/self/statm during a trial
@@ -669,7 +673,7 @@ class Runner:
                    "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
                    "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress,
-                   "order": self._order}
+                   "order": self._order, "codes": self.codes}
         if trace is not None:  # the schema is :mod:`.trace`'s
             record = trace.recorder(trial, sensor_keys, body, self.seed)
 

@@ -3,19 +3,27 @@
 The interpreter must cost little beside the physics it drives (a fixed-torso NAO tick is ~80 µs
 of PyBullet), and a generic loop pays per atom for what never changes during a trial: which
 slots an atom reads, which ports it writes, who reads them, whether it has a condition, is a
-motor writer, ends the trial. So, per trial, :func:`trial_source` writes the loop as Python, one
-function per actor atom (gather its inputs, test its condition, step it, check and write its
-outputs, trigger the readers) and a ``run`` with the starters and the games inline, every slot,
-writer id and reader a literal, conditions over floats inlined as arithmetic; it is compiled
-once per distinct source, with code only for the actor atoms the trial can fire (:func:`reachable`).
-This is the only engine. ``benchmarks/bench_interpreter.py`` measures it beside a plain loop over
-per-atom closures (``benchmarks/closure_loop.py``): the closures cost nothing to build, but each
-tick costs more (README, "What the interpreter costs").
+motor writer, ends the trial. So, per trial, :func:`trial_pieces` writes the loop as Python, one
+function per atom the trial can fire (gather its inputs, test its condition, step it, check and
+write its outputs, trigger the readers: the starters, the actor atoms they reach
+(:func:`reachable`), the games' atoms) and a ``run`` that calls the starters and the games every
+tick and the others through the breadth-first queue, conditions over floats inlined as
+arithmetic. This is the only engine. ``benchmarks/bench_interpreter.py`` measures it beside a
+plain loop over per-atom closures (``benchmarks/closure_loop.py``): the closures cost nothing to
+build, but each tick costs more (README, "What the interpreter costs").
 
-The source is registered with :mod:`linecache` under ``<molc trial HASH>``, so a traceback
-through it shows the generated lines; each atom's block starts with a comment naming the atom,
-its type and its ``.mol`` position (``# m.model = forward_model  at .mol 4:3``), and so does
-the line that calls its step.
+Each function is a *piece*: a factory ``make(...)`` whose text names none of what differs
+between programs (slot numbers, writer ids, atom indexes and ids, key names and ``.mol``
+positions are its arguments, :class:`_Binder`), so an atom's code has the same text wherever the
+atom sits in the population. A :class:`TrialCodes` compiles each text once: an evolution worker
+keeps one across units and generations, and an atom that survives a generation is not compiled
+again (compiling is most of what building a trial costs: ~9 µs per generated line). Binding a
+trial is executing the compiled factories with its arguments.
+
+Each piece is registered with :mod:`linecache` under ``<molc trial HASH>``, with the lines of
+the program at hand, so a traceback through it shows the generated lines; each atom's code
+starts with a comment naming the atom, its type and its ``.mol`` position
+(``# m.model = forward_model  at .mol 4:3``), and so does the line that calls its step.
 
 The fault boundary (module doc of :mod:`.runtime`): everything an atom does in a tick (its
 condition, its step, the checks of what it returned, the writes) runs inside one ``try``; any
@@ -25,12 +33,13 @@ array, wider than the width cap, a shape the body key does not take) goes to ``p
 anything is written. When a tick takes longer than the step budget, the next ticks time every
 step (``timed``) until a tick is under budget again, so the usual tick pays for one clock call.
 
-What is generated is only our own code: slot numbers and writer ids are ints, ports, names and
-keys enter as ``repr`` string literals, the conditions' arithmetic comes from
-:func:`molc.dsl.expressions.scalar_source`, and everything else (the atoms, memory's lists, the
-Runner's callbacks) is an object in the namespace of the ``exec``. The semantics are exactly
-those of the module doc of :mod:`.runtime`; the per-tick flags are tick stamps
-(``fired_at[i] == tick``), not lists rebuilt every tick.
+What is generated is only our own code: the generated text holds no value but its structure
+(names of ports and inputs as ``repr`` string literals, motor keys, the conditions' arithmetic
+from :func:`molc.dsl.expressions.scalar_source`); slot numbers, ids and everything else (the
+atoms, memory's lists, the Runner's callbacks) are arguments of the factories or objects in the
+namespace of the ``exec``. The semantics are exactly those of the module doc of
+:mod:`.runtime`; the per-tick flags are tick stamps (``fired_at[i] == tick``), not lists
+rebuilt every tick.
 """
 from __future__ import annotations
 
@@ -75,12 +84,59 @@ def reachable(p: Program, starters: list[int]) -> set[int]:
     return seen
 
 
-def _lines_read(k: int, slot: int) -> list[str]:
+class _Binder:
+    """The names a piece's text uses for what varies between programs of the same shape (slot
+    numbers, writer ids, atom indexes, atom ids, key names): each distinct value of a kind
+    gets the next name, and the piece's factory takes the values as its arguments. So the text
+    of an atom's code is the same wherever the atom sits in the population, and is compiled
+    once (:class:`TrialCodes`)."""
+
+    def __init__(self) -> None:
+        self._names: dict[tuple[str, Any], str] = {}
+        self.values: list[Any] = []
+
+    def __call__(self, kind: str, value: Any) -> str:
+        name = self._names.get((kind, value))
+        if name is None:
+            name = self._names[(kind, value)] = f"{kind}{len(self.values)}"
+            self.values.append(value)
+        return name
+
+    @property
+    def names(self) -> list[str]:
+        return [f"{kind}{j}" for j, (kind, _) in enumerate(self._names)]
+
+
+@dataclass(frozen=True)
+class _Ref:
+    """A factory argument that is another piece's function (by its position in the trial)."""
+    piece: int
+
+
+@dataclass(frozen=True)
+class Piece:
+    """One compiled unit of a trial's code: ``text`` defines ``make(*args)``, which returns
+    the function; ``atom`` (None for the loop) gives its ATOM, STEP, COND, REGS and PORTS;
+    ``values`` the rest of its arguments (:class:`_Binder`; a :class:`_Ref` is a function of
+    an earlier piece, an ``("order", atom, k)`` a game input's order of sources); ``shown``:
+    the lines linecache shows for it (the text with its atom's name and ``.mol`` position)."""
+    text: str
+    atom: int | None
+    values: tuple[Any, ...]
+    shown: tuple[str, ...]
+
+
+#: what an atom piece's comments say in the compiled text; the lines shown say who and where
+_WHO = "@atom@"
+_ATOM_ARGS = "ATOM, STEP, COND, REGS, PORTS"
+
+
+def _lines_read(k: int, slot: str) -> list[str]:
     """Input ``k`` into its local ``x{k}`` from ``slot`` (NaN while unwritten)."""
     return [f"x{k} = values[{slot}]", f"if x{k} is None:", f"    x{k} = NAN"]
 
 
-def _lines_write(slot: int, wid: int, v: str, pad: str) -> list[str]:
+def _lines_write(slot: str, wid: str, v: str, pad: str) -> list[str]:
     """Store ``v`` in ``slot`` with its provenance (as WorkingMemory.write_slot does)."""
     return [f"{pad}values[{slot}] = {v}",
             f"{pad}if last_writer[{slot}] != {wid}:",
@@ -111,20 +167,22 @@ def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[list[int], str
 
 
 def _port_write(a: CompiledAtom, p: Program, port: str, s: int, starters: set[int],
-                trace: bool) -> list[str]:
+                trace: bool, b: _Binder) -> list[str]:
     """Write ``v``, the value of ``a``'s output ``port``, to slot ``s``: provenance, trace,
     motor command, and the readers it triggers."""
-    lines = _lines_write(s, a.writer, "v", "")
+    lines = _lines_write(b("SL", s), b("WR", a.writer), "v", "")
     if trace:
-        lines.append(f"writes.append([{p.memory.key_of(s)!r}, jsonable(v), {a.id!r}])")
+        lines.append(f"writes.append([{b('KY', p.memory.key_of(s))}, jsonable(v), "
+                     f"{b('ID', a.id)}])")
     if a.kind != "actor":
         return lines
     motor = p.motor_slots.get(s)
     if motor is not None:
-        lines += [f"motors[{motor!r}] = float(v)", f"motor_writers.add({a.id!r})"]
+        lines += [f"motors[{motor!r}] = float(v)", f"motor_writers.add({b('ID', a.id)})"]
     for r in p.readers.get(s, ()):
         if r in starters:
             continue
+        r = b("AX", r)
         if a.index in starters:  # the starters fire first: no reader has fired yet this tick
             lines += [f"if not disabled[{r}] and queued_at[{r}] != tick:",
                       f"    queue.append({r})",
@@ -142,17 +200,16 @@ def _port_write(a: CompiledAtom, p: Program, port: str, s: int, starters: set[in
 
 
 def _where(a: CompiledAtom) -> str:
-    """``# molecule.atom = type  at .mol line:col``: the comment heading an atom's code."""
-    return f"# {a.id} = {a.type_name}  at .mol {a.where}"
+    """``molecule.atom = type  at .mol line:col``: what an atom's comments name."""
+    return f"{a.id} = {a.type_name}  at .mol {a.where}"
 
 
 def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
-                pad: str) -> list[str]:
+                b: _Binder) -> list[str]:
     """Fire atom ``a``, leaving in ``out`` its outputs mapping (or None), or SKIP if it did not
     fire: gather its inputs (a condition inlined over floats first reads only its own), test
     its condition, step it, check its outputs can be written, write them with their
     provenance, trigger their readers; all inside the fault boundary."""
-    i = a.index
     out: list[str] = []
     names = [ci.name for ci in a.inputs]
     inline = None
@@ -162,37 +219,37 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
         inline = _inline_condition(a, names) if a.condition is not None else None
         first = inline[0] if inline is not None else list(range(len(a.inputs)))
         for k in first:
-            out += _lines_read(k, a.inputs[k].slots[0])
+            out += _lines_read(k, b("SL", a.inputs[k].slots[0]))
         env = "{" + ", ".join(f"{name!r}: x{k}" for k, name in enumerate(names)) + "}"
     elif a.kind != "actor":  # a game's competing input: its strongest written source, in the
-        for k, ci in enumerate(a.inputs):  # trial's order (ORDER{i}_{k}, the Runner's plan)
+        for k, ci in enumerate(a.inputs):  # trial's order (the Runner's plan)
             if len(ci.slots) == 1:
-                out += _lines_read(k, ci.slots[0])
+                out += _lines_read(k, b("SL", ci.slots[0]))
             else:
                 out += [f"x{k} = NAN",
-                        f"for s in ORDER{i}_{k}:",
+                        f"for s in {b('OR', ('order', a.index, k))}:",
                         "    if last_writer[s] != -1:",
                         f"        x{k} = values[s]",
                         "        break"]
         env = "{" + ", ".join(f"{name!r}: x{k}" for k, name in enumerate(names)) + "}"
     else:  # an actor's competing input: drawn by strength, held per episode (Runner._inputs)
-        out.append(f"env = inputs(A{i}, True)")
+        out.append("env = inputs(ATOM, True)")
         env = "env"
     body: list[str] = []  # what runs when the condition holds
     if env != "env":
         body.append(f"env = {env}")
     body += ["if timing:",
-             f"    out = timed(A{i}, tick, STEP{i}, env, t)",
+             "    out = timed(ATOM, tick, STEP, env, t)",
              "else:",
-             f"    out = STEP{i}(env, t)  {_where(a)}",
+             f"    out = STEP(env, t)  # {_WHO}",
              "if type(out) is not dict and out is not None:",
-             f"    out = mapping(A{i}, tick, out)",
+             "    out = mapping(ATOM, tick, out)",
              "if out and out is not SKIP:"]
     general = ["for port, v in out.items():",
-               f"    if type(v) is not float or v - v != 0.0 or port not in PORTS{i}:",
-               f"        bad = problem(A{i}, port, v)",
+               "    if type(v) is not float or v - v != 0.0 or port not in PORTS:",
+               "        bad = problem(ATOM, port, v)",
                "        if bad is not None:",
-               f"            out = fault(A{i}, tick, bad)",
+               "            out = fault(ATOM, tick, bad)",
                "            break"]
     if a.out_slots:
         general += ["else:", "    for port, v in out.items():"]
@@ -200,14 +257,15 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
     for port, s in a.out_slots.items():
         general.append(f"        {'if' if first else 'elif'} port == {port!r}:")
         first = False
-        general += ["            " + line for line in _port_write(a, p, port, s, starters, trace)]
+        general += ["            " + line
+                    for line in _port_write(a, p, port, s, starters, trace, b)]
     ports = output_ports(a)
     if len(ports) == 1 and len(a.out_slots) == 1 and set(a.out_slots) == ports:
         # the common case, one port and a finite float on it: no loop over the mapping
         (port, s), = a.out_slots.items()
         body += [f"    if len(out) == 1 and type(v := out.get({port!r})) is float and "
                  "v - v == 0.0:",
-                 *("        " + line for line in _port_write(a, p, port, s, starters, trace)),
+                 *("        " + line for line in _port_write(a, p, port, s, starters, trace, b)),
                  "    else:", *("        " + line for line in general)]
     else:
         body += ["    " + line for line in general]
@@ -219,9 +277,9 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
         if env != "env" and not a.registers and "t" not in names:
             cenv = env[:-1] + (", " if names else "") + "'t': t}"
         else:
-            regs = f"**REGS{i}, " if a.registers else ""
+            regs = "**REGS, " if a.registers else ""
             cenv = f"{{'t': t, {regs}**{env}}}"
-        call = f"COND{i}({cenv})"
+        call = f"COND({cenv})"
         test = ["if not (c != 0.0 and c == c if type(c) is float else holds(c)):",
                 "    out = SKIP"]
         if inline is None:
@@ -229,7 +287,7 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
         else:  # the inline value is a finite float: the condition holds unless it is 0
             first, guard, lines = inline
             rest = [line for k in range(len(names)) if k not in first
-                    for line in _lines_read(k, a.inputs[k].slots[0])]
+                    for line in _lines_read(k, b("SL", a.inputs[k].slots[0]))]
             out += [f"if {guard}:", *("    " + line for line in lines),
                     "else:", *("    " + line for line in rest), f"    c = {call}",
                     "    c = 1.0 if (c != 0.0 and c == c if type(c) is float else holds(c)) "
@@ -237,38 +295,53 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                     "if c == 0.0:", "    out = SKIP",
                     "else:", *("    " + line for line in rest),
                     *("    " + line for line in body)]
-    out = [_where(a), "try:", *("    " + line for line in out),
-           "except BaseException as exc:",
-           f"    out = raised(A{i}, tick, exc)"]
-    return [pad + line for line in out]
+    return [f"# {_WHO}", "try:", *("    " + line for line in out),
+            "except BaseException as exc:",
+            "    out = raised(ATOM, tick, exc)"]
 
 
-def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
-                 trace: bool, episodes: bool, progress: bool) -> str:
-    """The source of ``run(ticks) -> (the last tick, the id of the atom that ended the trial or
-    None)``: the trial's tick loop, with these starters (fired first, inline, every tick), and
-    the calls for tracing, path-evolution episodes and progress only when wanted."""
+def _factory(b: _Binder, first: str, inner: list[str]) -> str:
+    """``def make(first, the binder's names): <inner>; return <the function>``."""
+    args = ", ".join(x for x in (first, *b.names) if x)
+    return "\n".join([f"def make({args}):", *("    " + line for line in inner)]) + "\n"
+
+
+def _atom_piece(a: CompiledAtom, p: Program, starters: set[int], trace: bool) -> Piece:
+    """The function ``fire(tick, t) -> out`` of atom ``a`` in a trial with these starters."""
+    b = _Binder()
+    block = _atom_block(a, p, starters, trace, b)
+    text = _factory(b, _ATOM_ARGS, ["def fire(tick, t):", *("    " + line for line in block),
+                                    "    return out", "return fire"])
+    return Piece(text, a.index, tuple(b.values),
+                 tuple(text.replace(_WHO, _where(a)).splitlines(True)))
+
+
+def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
+                 trace: bool, episodes: bool, progress: bool) -> tuple[Piece, ...]:
+    """The trial's tick loop as pieces (the last, ``run(ticks) -> (the last tick, the id of the
+    atom that ended the trial or None)``, calls the others): with these starters (fired first,
+    every tick), and the calls for tracing, path-evolution episodes and progress only when
+    wanted. Before it: a function per starter, per actor atom the starters can reach
+    (:func:`reachable`, what the breadth-first propagation calls through ``FIRE``) and per
+    game atom."""
     starter_set = set(starters)
     reach = reachable(p, starters) - starter_set
-    lines: list[str] = []
-    for i in sorted(reach):  # what the breadth-first propagation calls
-        lines += [f"def f{i}(tick, t):",
-                  *_atom_block(p.atoms[i], p, starter_set, trace, "    "), "    return out"]
-    fire = ", ".join(f"f{a.index}" if a.index in reach else "None" for a in p.atoms)
-    lines += [f"FIRE = [{fire}]",
-              "def run(ticks):",
-              "    global timing",
-              "    tick = 0",
-              "    end = None",
-              "    acts = 0  # the trial's activations, counted in a local",
-              "    last = clock()",
-              "    for tick in range(ticks):",
-              "        t = body.time",
-              "        readings = read()",
-              "        with lock:"]
+    pieces = [_atom_piece(p.atoms[i], p, starter_set, trace) for i in sorted(reach)]
+    b = _Binder()
+    lines = ["def run(ticks):",
+             "    global timing",
+             "    tick = 0",
+             "    end = None",
+             "    acts = 0  # the trial's activations, counted in a local",
+             "    last = clock()",
+             "    for tick in range(ticks):",
+             "        t = body.time",
+             "        readings = read()",
+             "        with lock:"]
     pad = "            "
+    wid = b("WR", body_writer)
     for k, s in enumerate(sensor_slots):
-        lines += _lines_write(s, body_writer, f"readings[{k}]", pad)
+        lines += _lines_write(b("SL", s), wid, f"readings[{k}]", pad)
     # the queue: atoms triggered last tick after they had fired (index order), then the
     # readers of what the starters write, in the order written
     lines += [f"{pad}queue.clear()",
@@ -280,14 +353,16 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
               f"{pad}budget = MAX_ACTIVATIONS"]
     for i in starters:
         a = p.atoms[i]
-        lines += [f"{pad}if not disabled[{i}] and budget > 0:",
+        fire = b("FN", _Ref(len(pieces)))
+        pieces.append(_atom_piece(a, p, starter_set, trace))
+        lines += [f"{pad}if not disabled[{b('AX', i)}] and budget > 0:",
                   f"{pad}    budget -= 1",
-                  *_atom_block(a, p, starter_set, trace, pad + "    "),
+                  f"{pad}    out = {fire}(tick, t)",
                   f"{pad}    if out is not SKIP:",
                   f"{pad}        acts += 1"]
         if a.ends_trial:
             lines += [f"{pad}        if out is not None:",
-                      f"{pad}            end = {a.id!r}"]
+                      f"{pad}            end = {b('ID', a.id)}"]
     # (iterating over the queue sees what the atoms it calls append to it)
     lines += [f"{pad}for i in queue:",
               f"{pad}    if budget <= 0:",
@@ -310,11 +385,13 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
     for g in p.games:
         for gi in g.atoms:
             ga = p.atoms[gi]
-            lines += [f"{pad}if not disabled[{gi}]:",
-                      *_atom_block(ga, p, starter_set, trace, pad + "    ")]
+            fire = b("FN", _Ref(len(pieces)))
+            pieces.append(_atom_piece(ga, p, starter_set, trace))
+            lines += [f"{pad}if not disabled[{b('AX', gi)}]:",
+                      f"{pad}    out = {fire}(tick, t)"]
             if ga.ends_trial:
                 lines += [f"{pad}    if out is not SKIP and out is not None:",
-                          f"{pad}        end = {ga.id!r}"]
+                          f"{pad}        end = {b('ID', ga.id)}"]
     pad = "        "
     lines += [f"{pad}if notify:",
               f"{pad}    mem_notify(notify)",
@@ -338,52 +415,60 @@ def trial_source(p: Program, starters: list[int], sensor_slots: list[int], body_
               f"{pad}if end is not None:",
               f"{pad}    break",
               "    activations[0] += acts",
-              "    return tick, end"]
-    return "\n".join(lines) + "\n"
+              "    return tick, end",
+              "return run"]
+    text = _factory(b, "", lines)
+    pieces.append(Piece(text, None, tuple(b.values), tuple(text.splitlines(True))))
+    return tuple(pieces)
 
 
-class _Codes:
-    """The compiled trial loops by source, the most recent :data:`KEPT` of them, each with its
-    source in :mod:`linecache` (removed with it, so evolving programs do not pile up)."""
+class TrialCodes:
+    """Compiled pieces of trial code by their text, the most recent :attr:`kept` of them, each
+    under a file name of its own in :mod:`linecache` (removed with it, so evolving programs do
+    not pile up). A piece's text does not name what it is bound to (:class:`_Binder`), so it is
+    compiled once for every program it recurs in: keep one across runs (a worker of
+    :mod:`molc.evolve.assess` keeps one across units and generations) to compile an atom that
+    survives a generation once, not once per unit per generation."""
 
-    KEPT = 64
-
-    def __init__(self) -> None:
+    def __init__(self, kept: int = 1024) -> None:
+        self.kept = kept
         self._codes: OrderedDict[str, Any] = OrderedDict()
+        #: how many pieces were compiled, and how many found compiled (benchmarks/ read them)
+        self.compiled = self.found = 0
 
-    def get(self, source: str) -> Any:
-        code = self._codes.get(source)
+    def get(self, piece: Piece) -> Any:
+        """The code of ``piece``'s text (compiled if not among the recent), with the lines
+        linecache shows for it made ``piece``'s (its atom's name and position)."""
+        code = self._codes.get(piece.text)
         if code is not None:
-            self._codes.move_to_end(source)
-            return code
-        name = f"<molc trial {hashlib.blake2b(source.encode(), digest_size=6).hexdigest()}>"
-        code = compile(source, name, "exec")
-        linecache.cache[name] = (len(source), None, source.splitlines(True), name)
-        self._codes[source] = code
-        while len(self._codes) > self.KEPT:
-            _, old = self._codes.popitem(last=False)
-            linecache.cache.pop(old.co_filename, None)
+            self._codes.move_to_end(piece.text)
+            self.found += 1
+        else:
+            digest = hashlib.blake2b(piece.text.encode(), digest_size=6).hexdigest()
+            code = compile(piece.text, f"<molc trial {digest}>", "exec")
+            self._codes[piece.text] = code
+            self.compiled += 1
+            while len(self._codes) > self.kept:
+                _, old = self._codes.popitem(last=False)
+                linecache.cache.pop(old.co_filename, None)
+        shown = linecache.cache.get(code.co_filename)
+        if shown is None or shown[2] is not piece.shown:
+            linecache.cache[code.co_filename] = (len(piece.text), None, piece.shown,
+                                                 code.co_filename)
         return code
-
-
-_CODES = _Codes()
-
-
-def _code(source: str) -> Any:
-    """The compiled trial loop of ``source`` (compiled once while it is among the recent)."""
-    return _CODES.get(source)
 
 
 def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
                 state: TickState, helpers: dict[str, Any], trace: bool, episodes: bool,
                 progress: bool) -> Callable[[int], tuple[int, str | None]]:
-    """Compile (cached by source; the source itself kept by the program, see
-    :attr:`Program.trial_sources`) and bind the tick loop of one trial. ``helpers`` gives the
-    Runner's objects and callbacks: ``body``, ``read``, ``inputs``, ``raised``, ``fault``,
-    ``mapping``, ``problem``, ``timed``, ``budgets``, ``holds``, ``jsonable``, ``saw``,
-    ``disabled``, ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``, ``STEP_BUDGET``, ``order`` (a game
-    atom's competing input -> its sources' slots in the order it reads them), and as wanted
-    ``path_tick``, ``trace_tick``, ``progress``."""
+    """Bind the tick loop of one trial: its pieces (:func:`trial_pieces`, written once per
+    program and kept by it, see :attr:`Program.trial_sources`), compiled through
+    ``helpers["codes"]`` (a :class:`TrialCodes`). ``helpers`` gives the Runner's objects and
+    callbacks: ``body``, ``read``, ``inputs``, ``raised``, ``fault``, ``mapping``,
+    ``problem``, ``timed``, ``budgets``, ``holds``, ``jsonable``, ``saw``, ``disabled``,
+    ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``, ``STEP_BUDGET``, ``order`` (a game atom's competing
+    input -> its sources' slots in the order it reads them), and as wanted ``path_tick``,
+    ``trace_tick``, ``progress``."""
     mem = p.memory
     body = helpers["body"]
     values, last_writer, last_tick, seen, subs = mem.tick_lists()
@@ -399,20 +484,33 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         "timing": False, "A": p.atoms, "ENDS": [a.ends_trial for a in p.atoms],
         "fired_at": [-1] * n, "queued_at": [-1] * n, "pending_at": [-1] * n,
         "queue": [], "pending": [], "next_pending": [], **SCALAR_HELPERS, **helpers}
-    for a in p.atoms:  # per-atom names: a global lookup is cheaper than a subscript
-        ns.update({f"A{a.index}": a, f"STEP{a.index}": a.instance.step,
-                   f"COND{a.index}": a.condition, f"REGS{a.index}": dict(a.registers),
-                   f"PORTS{a.index}": output_ports(a)})
-    order = helpers["order"]
-    for g in p.games:  # the trial's order of each competing game input's sources
-        for gi in g.atoms:
-            for k, ci in enumerate(p.atoms[gi].inputs):
-                if len(ci.slots) > 1:
-                    ns[f"ORDER{gi}_{k}"] = order(p.atoms[gi], k)
     key = (tuple(starters), p.games, tuple(sensor_slots), body_writer, trace, episodes, progress)
-    source = p.trial_sources.get(key)
-    if source is None:
-        source = p.trial_sources[key] = trial_source(p, starters, sensor_slots, body_writer,
+    pieces = p.trial_sources.get(key)
+    if pieces is None:
+        pieces = p.trial_sources[key] = trial_pieces(p, starters, sensor_slots, body_writer,
                                                      trace, episodes, progress)
-    exec(_code(source), ns)
-    return ns["run"]
+    codes, order = helpers["codes"], helpers["order"]
+    made: list[Any] = []
+    fire: list[Any] = [None] * n
+    for piece in pieces:
+        args: list[Any] = []
+        if piece.atom is not None:
+            a = p.atoms[piece.atom]
+            args += [a, a.instance.step, a.condition, dict(a.registers), output_ports(a)]
+        for v in piece.values:
+            if type(v) is _Ref:
+                v = made[v.piece]
+            elif type(v) is tuple:  # ("order", game atom, input)
+                v = order(p.atoms[v[1]], v[2])
+            args.append(v)
+        exec(codes.get(piece), ns)
+        made.append(ns.pop("make")(*args))
+        if piece.atom is not None:
+            fire[piece.atom] = made[-1]
+    for i in starters:  # the queue fires only the reachable non-starters
+        fire[i] = None
+    for g in p.games:
+        for gi in g.atoms:
+            fire[gi] = None
+    ns["FIRE"] = fire
+    return made[-1]

@@ -413,19 +413,48 @@ def test_tracing_does_not_change_a_run(case):
 
 
 def test_generated_tick_code_is_in_tracebacks():
-    """The trial loop's source is in linecache under its file name, and names every atom's
-    .mol position, so a traceback through it shows readable lines."""
+    """Every piece of the trial loop's code is in linecache under its file name, as it was
+    written for this program: the lines shown name every atom and its .mol position, so a
+    traceback through it shows readable lines."""
     import linecache
 
     from molc.interpreter import tickcode
 
     prog = _program(ARM_MOL)
-    source = tickcode.trial_source(prog, prog.initiators, [], 0, False, False, False)
-    code = tickcode._code(source)
-    lines = linecache.getlines(code.co_filename)
-    assert code.co_filename.startswith("<molc trial ") and "".join(lines) == source
+    pieces = tickcode.trial_pieces(prog, prog.initiators, [], 0, False, False, False)
+    codes = tickcode.TrialCodes()
+    shown = []
+    for piece in pieces:
+        code = codes.get(piece)
+        lines = linecache.getlines(code.co_filename)
+        assert code.co_filename.startswith("<molc trial ") and tuple(lines) == piece.shown
+        shown.append("".join(lines))
     for a in prog.atoms:
-        assert f"# {a.id} = {a.type_name}  at .mol {a.where}" in source
+        assert any(f"# {a.id} = {a.type_name}  at .mol {a.where}" in text for text in shown)
+
+
+def test_tick_code_is_compiled_once_wherever_its_atoms_sit():
+    """The text of an atom's code names no slot, writer, index or position: a molecule moved
+    down the file by another one before it is compiled again only for what is new, and the
+    same pieces are found compiled."""
+    from molc.interpreter import tickcode
+
+    prog = _program(ARM_MOL)
+    moved = _program(ARM_MOL.replace("actor ", "actor other {\n  atom s = expr x * 2.0 {\n"
+                                     "    in x <- sense/Elbow\n    out value -> o/x\n  }\n}\n"
+                                     "actor ", 1))
+    assert len(moved.atoms) == len(prog.atoms) + 1
+    codes = tickcode.TrialCodes()
+    first = tickcode.trial_pieces(prog, prog.initiators, [], 0, False, False, False)
+    for piece in first:
+        codes.get(piece)
+    assert codes.compiled == len(first)
+    starters = [i + 1 for i in prog.initiators]  # the same initiators, one atom further down
+    again = tickcode.trial_pieces(moved, starters, [], 0, False, False, False)
+    assert [p.values for p in again] != [p.values for p in first]  # other slots and indexes
+    for piece in again:
+        codes.get(piece)
+    assert codes.compiled == len(first) and codes.found == len(again)
 
 
 def test_an_error_outside_the_atoms_has_a_readable_traceback():
