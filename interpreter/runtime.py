@@ -52,7 +52,9 @@ Semantics chosen (where the paper leaves room):
   the attributes a type names in ``AtomType.transient``, i.e. what describes the trial under
   way, such as a delay line's samples, an accumulator, the windows of the information
   measures, a value held over NaN, a model's last regressors): nothing of the previous
-  trial's world leaks into the first ticks of the next, whose world was reset. Game atoms are
+  trial's world leaks into the first ticks of the next, whose world was reset (an atom that
+  cannot have changed since its last ``start_trial``, as it could not step in the trials
+  between and its state was not set, is not called again: that would change nothing). Game atoms are
   reset entirely at the start of every trial they step in. Per type, ``molc atoms TYPE`` says
   what it keeps and what starts afresh (``AtomType.keeps`` and ``afresh``). All of this per-run state (memory, instances, strengths) is the Runner's
   :class:`~.compiler.LiveProgram`; the :class:`~.compiler.Program` is never changed by a run.
@@ -106,7 +108,7 @@ from .bodies.protocol import Body, sensor_reader
 from ..stdlib_atoms.contract import AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY, NO_WRITER
-from .tickcode import TickState, TrialCodes, build_trial, output_ports
+from .tickcode import TickState, TrialCodes, build_trial, output_ports, reachable
 from .trace import as_writer
 
 NAN = math.nan
@@ -256,6 +258,10 @@ class Runner:
         self._statm: int | None = None  # /proc/self/statm during a trial
         self._sweep = 0  # the atom whose state the budgets size next
         self.disabled = [False] * len(program.atoms)
+        #: the actor atoms whose transient state is as ``start_trial`` left it: none of them has
+        #: stepped or been set since, so calling it again would change nothing (it gives the
+        #: transient attributes what ``reset`` gives them), and a trial's start skips them
+        self._afresh: set[int] = set()
         self._index = {a.id: a.index for a in self.p.atoms}
         self._actor_ids = {self.p.atoms[i].id: i for i in program.actors}
         self._trial_games: list[int] = []  # indexes into program.games of the trial's games
@@ -371,6 +377,7 @@ class Runner:
         """``method(*args)`` of an atom inside the fault boundary: what it returned, or None
         (_SKIP when it takes arguments) if it raised or was already disabled."""
         a = self.p.atom(atom_id)
+        self._afresh.discard(a.index)  # (a call may change it)
         failed = _SKIP if args else None
         if self.disabled[a.index]:
             return failed
@@ -645,12 +652,15 @@ class Runner:
                 p.atoms[gi].instance.reset()
             except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
                 self._raised(p.atoms[gi], 0, exc, "reset")
-        for ai in (i for i in self.program.actors if not self.disabled[i]):
+        afresh = self._afresh
+        for ai in (i for i in self.program.actors if not self.disabled[i] and i not in afresh):
             try:  # the actors' transient state starts afresh (module doc, "Learning across trials")
                 p.atoms[ai].instance.start_trial()
+                afresh.add(ai)
             except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
                 self._raised(p.atoms[ai], 0, exc, "start_trial")
         starters = [i for i in live if p.atoms[i].molecule == molecule]
+        afresh -= reachable(p, starters)  # the atoms that may step in this trial
         for i in starters:
             self.activation_counts[i] += 1
         ticks = int(round(seconds / p.spec.tick_seconds))
