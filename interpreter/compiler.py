@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from functools import cached_property
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
@@ -179,7 +180,20 @@ class LiveAtom:
         self.__dict__.update(desc.__dict__)
         self.desc = desc
         self.inputs = [LiveInput(ci) for ci in desc.inputs]
-        self.instance = desc.build(seed)
+        self._seed = seed
+
+    @cached_property
+    def instance(self) -> AtomType:
+        """This run's instance (learned state included), built when first wanted: a run of
+        one unit of a population uses a few of its molecules' atoms (building every atom cost
+        a unit ~6 ms), and the instance is the same whenever it is built (its generator is
+        keyed by the atom's name, its constructor gives the state ``reset`` gives)."""
+        return self.desc.build(self._seed)
+
+    @property
+    def built(self) -> bool:
+        """Whether :attr:`instance` was built (an atom not yet built has never stepped)."""
+        return "instance" in self.__dict__
 
     @property
     def where(self) -> str:

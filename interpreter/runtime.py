@@ -97,7 +97,6 @@ import traceback
 from collections import deque
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any, Callable
 
 import numpy as np
@@ -234,9 +233,8 @@ class Runner:
         self.p = program.bind(self.seed)
         self.body = body
         self.mem = self.p.memory
-        #: atom id -> its live instance (learned state included)
-        self.instances: Mapping[str, AtomType] = MappingProxyType(
-            {a.id: a.instance for a in self.p.atoms})
+        #: atom id -> its live instance (learned state included; built when first looked up)
+        self.instances: Mapping[str, AtomType] = _Instances(self.p.atoms)
         self.eta = eta
         self.episode = max(1, int(episode))
         self.min_strength = float(min_strength)
@@ -652,8 +650,9 @@ class Runner:
                 p.atoms[gi].instance.reset()
             except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
                 self._raised(p.atoms[gi], 0, exc, "reset")
-        afresh = self._afresh
-        for ai in (i for i in self.program.actors if not self.disabled[i] and i not in afresh):
+        afresh = self._afresh  # (an atom not built yet is as reset, so start_trial, leaves it)
+        for ai in (i for i in self.program.actors if not self.disabled[i] and i not in afresh
+                   and p.atoms[i].built):
             try:  # the actors' transient state starts afresh (module doc, "Learning across trials")
                 p.atoms[ai].instance.start_trial()
                 afresh.add(ai)
@@ -810,6 +809,25 @@ def _reserve() -> mmap.mmap:
     unmapping it gives the handler that much room; zero-filling it (a ``bytearray``: ~2.5 ms
     of page faults per trial's unit) would only make it resident."""
     return mmap.mmap(-1, RESERVE_BYTES, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+
+
+class _Instances(Mapping[str, AtomType]):
+    """Atom id -> the run's live instance, built when first looked up (:class:`LiveAtom`)."""
+
+    def __init__(self, atoms: list[LiveAtom]) -> None:
+        self._atoms = {a.id: a for a in atoms}
+
+    def __getitem__(self, atom_id: str) -> AtomType:
+        return self._atoms[atom_id].instance
+
+    def __contains__(self, atom_id: object) -> bool:
+        return atom_id in self._atoms
+
+    def __iter__(self) -> Any:
+        return iter(self._atoms)
+
+    def __len__(self) -> int:
+        return len(self._atoms)
 
 
 def _rss() -> int:
