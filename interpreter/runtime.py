@@ -704,6 +704,7 @@ class Runner:
             self.progress(done % 50 if ended_by == "time" else ticks - (done - done % 50))
         scores: dict[str, float] = {}
         credited: dict[str, list[str]] = {}
+        writers = self._writers(state.motor_writers)
         for g in games:
             v, w, _ = mem.slot_entry(g.fitness_slot)
             score = NAN
@@ -715,7 +716,7 @@ class Runner:
                 if g.goal == "min":
                     score = -score
             scores[g.name] = score
-            ids = self._responsible(g.observed, state.motor_writers)
+            ids = self._responsible(g.observed, writers)
             credited[g.name] = ids
             if math.isfinite(score):
                 for aid in ids:
@@ -779,10 +780,12 @@ class Runner:
         w = np.maximum(w, self.min_strength)
         ci.strengths = w / w.sum()
 
-    def _responsible(self, observed: list[int], motor_writers: set[str]) -> list[str]:
-        p, mem = self.p, self.mem
-        actor_ids = self._actor_ids
-        found: list[str] = []
+    def _responsible(self, observed: list[int], writers: Callable[[int], set[str]]) -> list[str]:
+        """The actor atoms responsible for the slots ``observed`` (module doc, "Games"): their
+        writers seen in the trial (``writers``), followed upstream through those atoms'
+        inputs; sorted."""
+        actor_ids, atoms = self._actor_ids, self.p.atoms
+        found: set[str] = set()
         seen_slots: set[int] = set()
         stack = list(observed)
         while stack:
@@ -790,16 +793,29 @@ class Runner:
             if s in seen_slots:
                 continue
             seen_slots.add(s)
-            writers = motor_writers if s in p.body_slots and s not in p.motor_slots else \
-                mem.slot_writers(s)
-            for w in sorted(writers):
+            for w in writers(s):
                 i = actor_ids.get(w)
                 if i is None or w in found:
                     continue
-                found.append(w)
-                for ci in p.atoms[i].inputs:
+                found.add(w)
+                for ci in atoms[i].inputs:
                     stack.extend(ci.slots)
         return sorted(found)
+
+    def _writers(self, motor_writers: set[str]) -> Callable[[int], set[str]]:
+        """Slot -> the writers seen of it in the trial that just ended (a body key that is not
+        a motor key: the actor atoms that wrote motor commands), each looked up once for all
+        the trial's games."""
+        p, mem = self.p, self.mem
+        known: dict[int, set[str]] = {}
+
+        def writers(s: int) -> set[str]:
+            got = known.get(s)
+            if got is None:
+                got = known[s] = motor_writers if s in p.body_slots and \
+                    s not in p.motor_slots else mem.slot_writers(s)
+            return got
+        return writers
 
 
 def _reserve() -> mmap.mmap:
