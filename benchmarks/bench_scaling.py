@@ -18,12 +18,19 @@ and workers, and the scheduling overhead per unit of work, side by side in one r
    this process, against the wall time per unit on each pool of 1 worker; the overhead is the
    difference (submitting, pickling the job and the result, the round trip), median over the
    repeats.
+6. *Fixed cost of a trial* (``--fixed`` runs only this): generations 1 and later of a run at
+   8 actors with short trials (``--fixed-seconds``, default 0.1 s), one worker kept across
+   generations as a run keeps it: every trial's CPU less its tick loop's (the ``run`` the
+   Runner's builder returns), i.e. the body's reset, the books and building the loop, of which
+   the build on its own; and the Runner's construction per unit. Means and medians (a mean
+   carries the rare costs: a compile, a garbage collection).
 5. *Model*: a generation's wall time on W cores, simulated from the measured unit times of 1
    (list scheduling in the pools' order, longest trial share first, and LPT by measured time)
    with the measured per-unit overhead added to each unit, plus the serial rest (rules,
    variation, store) that no worker shares. Checked against 3's measured speed-up.
 
     python benchmarks/bench_scaling.py [--quick] [--json] [--seconds 1] [--repeats 3]
+    python benchmarks/bench_scaling.py --fixed [--fixed-seconds 0.1] [--json]
 """
 from __future__ import annotations
 
@@ -120,6 +127,81 @@ def fit_length(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
         return {"setup": float("nan"), "per_second": float("nan")}
     per_second, setup = np.polyfit(x, y, 1)
     return {"setup": float(setup), "per_second": float(per_second)}
+
+
+def fixed_cost(directory: Path, seconds: float, generations: int = 4) -> dict[str, Any]:
+    """Item 6: per trial, its CPU outside the tick loop (and the loop's build); per unit, the
+    Runner's construction; generations 1 to ``generations - 1`` of a run in this process."""
+    from molc.interpreter import runtime
+    trials: list[float] = []
+    loops: list[float] = []
+    builds: list[float] = []
+    inits: list[float] = []
+    on = [False]
+    build, run_trial, init = runtime.build_trial, runtime.Runner.run_trial, runtime.Runner.__init__
+
+    def timed_build(*args: Any) -> Any:
+        t = time.process_time()
+        run = build(*args)
+        took = time.process_time() - t
+
+        def timed_run(ticks: int) -> Any:
+            t = time.process_time()
+            out = run(ticks)
+            if on[0]:
+                loops.append(time.process_time() - t)
+                builds.append(took)
+            return out
+        return timed_run
+
+    def timed_trial(self: Any, s: float) -> Any:
+        t = time.process_time()
+        out = run_trial(self, s)
+        if on[0]:
+            trials.append(time.process_time() - t)
+        return out
+
+    def timed_init(self: Any, *args: Any, **kw: Any) -> None:
+        t = time.process_time()
+        init(self, *args, **kw)
+        self._build = timed_build
+        if on[0]:
+            inits.append(time.process_time() - t)
+    runtime.Runner.run_trial, runtime.Runner.__init__ = timed_trial, timed_init
+    try:
+        _start(directory, 8, seconds)
+        with RunStore.open(directory) as store:
+            run = loop.Evolution(store, workers=1)
+            try:
+                for g in range(generations):
+                    on[0] = g > 0
+                    run.step()
+            finally:
+                run.close()
+    finally:
+        runtime.Runner.run_trial, runtime.Runner.__init__ = run_trial, init
+    outside = [t - x for t, x in zip(trials, loops)]
+    ms = 1e3
+    return {"seconds": seconds, "generations": generations - 1, "trials": len(outside),
+            "units": len(inits),
+            "outside_mean_ms": ms * statistics.fmean(outside),
+            "outside_median_ms": ms * statistics.median(outside),
+            "build_mean_ms": ms * statistics.fmean(builds),
+            "build_median_ms": ms * statistics.median(builds),
+            "loop_median_ms": ms * statistics.median(loops),
+            "runner_mean_ms": ms * statistics.fmean(inits),
+            "runner_median_ms": ms * statistics.median(inits),
+            "per_trial_ms": ms * (sum(outside) + sum(inits)) / len(outside)}
+
+
+def _report_fixed(f: dict[str, Any]) -> None:
+    print(f"fixed cost of a trial ({f['seconds']:g} s trials, {f['trials']} trials and "
+          f"{f['units']} units in {f['generations']} generations, CPU ms, mean / median):")
+    print(f"  outside the tick loop {f['outside_mean_ms']:.2f} / {f['outside_median_ms']:.2f}"
+          f" (building the loop {f['build_mean_ms']:.2f} / {f['build_median_ms']:.2f}); "
+          f"the loop {f['loop_median_ms']:.2f}")
+    print(f"  the Runner per unit {f['runner_mean_ms']:.2f} / {f['runner_median_ms']:.2f}; "
+          f"both per trial {f['per_trial_ms']:.2f}")
 
 
 def _pools() -> tuple[dict[str, Callable[[int], Any]], list[str], Callable[[], None]]:
@@ -299,8 +381,18 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--sizes", default=None, help="actors of 1 (default 8,16,32,64)")
     ap.add_argument("--lengths", default=None, help="trial lengths of 2 (default 0.25,0.5,1,2)")
     ap.add_argument("--repeats", type=int, default=None, help="of 3 and 4 (default 3 and 15)")
+    ap.add_argument("--fixed", action="store_true", help="only the fixed cost of a trial (6)")
+    ap.add_argument("--fixed-seconds", type=float, default=0.1, help="trial length of 6")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.fixed:
+        with tempfile.TemporaryDirectory(prefix="bench-scaling-") as tmp:
+            fixed = fixed_cost(Path(tmp) / "fixed", args.fixed_seconds)
+        if args.json:
+            print(json.dumps(fixed, indent=2))
+        else:
+            _report_fixed(fixed)
+        return {"fixed": fixed}
     seconds = args.seconds or (0.25 if args.quick else 1.0)
     sizes = [int(x) for x in (args.sizes or ("8,16" if args.quick else "8,16,32,64")).split(",")]
     lengths = [float(x) for x in (args.lengths or ("0.25,0.5" if args.quick else
@@ -315,6 +407,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         out["population"] = [generation(root / f"n{n}", n, seconds) for n in sizes]
         out["length"] = [generation(root / f"len{s}", 8, s) for s in lengths]
         out["length_fit"] = fit_length(out["length"])
+        out["fixed"] = fixed_cost(root / "fixed", 0.25 if args.quick else 0.1,
+                                  2 if args.quick else 4)
         speed_n = 16 if 16 in sizes else sizes[0]
         try:
             out["workers"] = speedup(root / f"n{speed_n}", speed_n, seconds, repeats, makers)
@@ -367,6 +461,7 @@ def report(out: dict[str, Any]) -> None:
     f = out["length_fit"]
     print(f"CPU per trial = {f['setup'] * 1e3:.1f} ms + {f['per_second'] * 1e3:.1f} ms per "
           "simulated second (fit over the trial lengths)")
+    _report_fixed(out["fixed"])
     w = out["workers"]
     print(f"\nassessment of {w['actors']} actors ({w['units']} units, {w['seconds']} s trials), "
           f"wall, best of the repeats: here {w['wall']['here']:.2f} s")
