@@ -35,8 +35,9 @@ Workers: ``workers`` 1 runs in this process; more run on a ``spawn`` process poo
 the call or kept across generations (:class:`Pool`: a worker starts in ~1-3 s, which a
 generation should not pay again). Each worker keeps the built program of the last texts (by
 BLAKE2b of the text; built from the caller's parse when it gives one, so that a new
-generation costs a worker a check and a build, not a parse) and one body per (body, options),
-reused across units (the Runner resets the body at every trial). Units go to the pool longest
+generation costs a worker a check and a build, not a parse), one body per (body, options),
+reused across units (the Runner resets the body at every trial), and the compiled tick code
+(an atom's code is compiled once per worker, not again in every unit and generation). Units go to the pool longest
 first: by the CPU seconds their molecules took a worker the call before (the last
 generation), else by trial share; the order never changes a result. A worker that dies (``BrokenProcessPool``) is replaced with a new
 pool, and the units that had not come back are run again (at most :data:`ATTEMPTS` times each).

@@ -17,7 +17,7 @@ between programs (slot numbers, writer ids, atom indexes and ids, key names and 
 positions are its arguments, :class:`_Binder`), so an atom's code has the same text wherever the
 atom sits in the population. A :class:`TrialCodes` compiles each text once: an evolution worker
 keeps one across units and generations, and an atom that survives a generation is not compiled
-again (compiling is most of what building a trial costs: ~9 µs per generated line). Binding a
+again (compiling is most of what building a trial costs: ~10 µs per generated line). Binding a
 trial is executing the compiled factories with its arguments.
 
 Each piece is registered with :mod:`linecache` under ``<molc trial HASH>``, with the lines of
