@@ -119,11 +119,22 @@ class Piece:
     the function; ``atom`` (None for the loop) gives its ATOM, STEP, COND, REGS and PORTS;
     ``values`` the rest of its arguments (:class:`_Binder`; a :class:`_Ref` is a function of
     an earlier piece, an ``("order", atom, k)`` a game input's order of sources); ``shown``:
-    the lines linecache shows for it (the text with its atom's name and ``.mol`` position)."""
+    the lines linecache shows for it (the text with its atom's name and ``.mol`` position),
+    under ``filename`` (``<molc trial HASH>``, HASH of those lines: two atoms of one text have
+    code of their own name, so a traceback shows the lines of the atom that raised)."""
     text: str
     atom: int | None
     values: tuple[Any, ...]
     shown: tuple[str, ...]
+
+    @classmethod
+    def of(cls, text: str, atom: int | None, values: tuple[Any, ...], shown: str) -> "Piece":
+        return cls(text, atom, values, tuple(shown.splitlines(True)))
+
+    @property
+    def filename(self) -> str:
+        digest = hashlib.blake2b("".join(self.shown).encode(), digest_size=6).hexdigest()
+        return f"<molc trial {digest}>"
 
 
 #: what an atom piece's comments say in the compiled text; the lines shown say who and where
@@ -312,8 +323,7 @@ def _atom_piece(a: CompiledAtom, p: Program, starters: set[int], trace: bool) ->
     block = _atom_block(a, p, starters, trace, b)
     text = _factory(b, _ATOM_ARGS, ["def fire(tick, t):", *("    " + line for line in block),
                                     "    return out", "return fire"])
-    return Piece(text, a.index, tuple(b.values),
-                 tuple(text.replace(_WHO, _where(a)).splitlines(True)))
+    return Piece.of(text, a.index, tuple(b.values), text.replace(_WHO, _where(a)))
 
 
 def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
@@ -418,44 +428,71 @@ def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_
               "    return tick, end",
               "return run"]
     text = _factory(b, "", lines)
-    pieces.append(Piece(text, None, tuple(b.values), tuple(text.splitlines(True))))
+    pieces.append(Piece.of(text, None, tuple(b.values), text))
     return tuple(pieces)
 
 
 class TrialCodes:
-    """Compiled pieces of trial code by their text, the most recent :attr:`kept` of them, each
-    under a file name of its own in :mod:`linecache` (removed with it, so evolving programs do
-    not pile up). A piece's text does not name what it is bound to (:class:`_Binder`), so it is
-    compiled once for every program it recurs in: keep one across runs (a worker of
-    :mod:`molc.evolve.assess` keeps one across units and generations) to compile an atom that
-    survives a generation once, not once per unit per generation."""
+    """Compiled pieces of trial code: each text compiled once (the most recent :attr:`kept`
+    texts), and given each listing it is shown with its own file name in :mod:`linecache`
+    (a copy of the code under :attr:`Piece.filename`; the most recent :attr:`kept` names, each
+    removed from linecache with it, so evolving programs do not pile up). A piece's text does
+    not name what it is bound to (:class:`_Binder`), so it is compiled once for every program
+    it recurs in: keep one across runs (a worker of :mod:`molc.evolve.assess` keeps one
+    across units and generations) to compile an atom that survives a generation once, not
+    once per unit per generation."""
 
     def __init__(self, kept: int = 1024) -> None:
         self.kept = kept
-        self._codes: OrderedDict[str, Any] = OrderedDict()
-        #: how many pieces were compiled, and how many found compiled (benchmarks/ read them)
+        self._texts: OrderedDict[str, Any] = OrderedDict()
+        self._names: OrderedDict[tuple[str, tuple[str, ...]], Any] = OrderedDict()
+        #: how many texts were compiled, and how many pieces found compiled (benchmarks/ and
+        #: the tests read them)
         self.compiled = self.found = 0
 
     def get(self, piece: Piece) -> Any:
-        """The code of ``piece``'s text (compiled if not among the recent), with the lines
-        linecache shows for it made ``piece``'s (its atom's name and position)."""
-        code = self._codes.get(piece.text)
+        """The code of ``piece``, under its file name, with its lines in linecache."""
+        key = (piece.text, piece.shown)
+        code = self._names.get(key)
         if code is not None:
-            self._codes.move_to_end(piece.text)
+            self._names.move_to_end(key)
             self.found += 1
-        else:
-            digest = hashlib.blake2b(piece.text.encode(), digest_size=6).hexdigest()
-            code = compile(piece.text, f"<molc trial {digest}>", "exec")
-            self._codes[piece.text] = code
+            if code.co_filename not in linecache.cache:  # (linecache.clearcache() was called)
+                self._show(code.co_filename, piece)
+            return code
+        base = self._texts.get(piece.text)
+        if base is None:
+            base = self._texts[piece.text] = compile(piece.text, piece.filename, "exec")
             self.compiled += 1
-            while len(self._codes) > self.kept:
-                _, old = self._codes.popitem(last=False)
-                linecache.cache.pop(old.co_filename, None)
-        shown = linecache.cache.get(code.co_filename)
-        if shown is None or shown[2] is not piece.shown:
-            linecache.cache[code.co_filename] = (len(piece.text), None, piece.shown,
-                                                 code.co_filename)
+            _trim(self._texts, self.kept)
+        else:
+            self._texts.move_to_end(piece.text)
+            self.found += 1
+        name = piece.filename
+        code = self._names[key] = base if base.co_filename == name else _renamed(base, name)
+        self._show(name, piece)
+        for old in _trim(self._names, self.kept):  # (a name is its listing's: one per key)
+            linecache.cache.pop(old.co_filename, None)
         return code
+
+    @staticmethod
+    def _show(name: str, piece: Piece) -> None:
+        linecache.cache[name] = (len(piece.text), None, list(piece.shown), name)
+
+
+def _trim(cache: OrderedDict[Any, Any], kept: int) -> list[Any]:
+    """Drop the oldest entries of ``cache`` over ``kept``; what was dropped."""
+    dropped = []
+    while len(cache) > kept:
+        dropped.append(cache.popitem(last=False)[1])
+    return dropped
+
+
+def _renamed(code: Any, name: str) -> Any:
+    """``code`` and the code objects it defines, under the file name ``name``."""
+    consts = tuple(_renamed(c, name) if isinstance(c, type(code)) else c
+                   for c in code.co_consts)
+    return code.replace(co_filename=name, co_consts=consts)
 
 
 def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,

@@ -433,6 +433,34 @@ def test_generated_tick_code_is_in_tracebacks():
         assert any(f"# {a.id} = {a.type_name}  at .mol {a.where}" in text for text in shown)
 
 
+def test_atoms_of_one_code_text_each_show_their_own_lines():
+    """Two atoms whose code has the same text (a chain of the same expr) share one compile,
+    but each has code of its own file name, so a traceback through either shows its lines."""
+    import linecache
+
+    from molc.interpreter import tickcode
+
+    prog = _program(ARM_MOL.replace("  atom climb", "  atom again = expr (s - 0.5) ** 2 {\n"
+                                    "    in s <- sense/Elbow\n    out value -> w/again\n  }\n"
+                                    "  atom use = expr x {\n    in x <- w/again\n"
+                                    "    out value -> w/use\n  }\n  atom climb", 1))
+    pieces = tickcode.trial_pieces(prog, prog.initiators, [], 0, False, False, False)
+    codes = tickcode.TrialCodes()
+    err, again = (next(p for p in pieces if p.atom == prog.atom(f"wiggle.{n}").index)
+                  for n in ("err", "again"))
+    assert err.text == again.text and err.shown != again.shown
+    for piece in pieces:  # all bound, as a trial binds them before its first tick
+        codes.get(piece)
+    assert codes.compiled == len({p.text for p in pieces})
+    for piece, name in ((err, "err"), (again, "again")):
+        code = codes.get(piece)
+        inner = next(c for c in code.co_consts if hasattr(c, "co_consts"))  # make
+        fire = next(c for c in inner.co_consts if hasattr(c, "co_consts"))
+        assert fire.co_filename == code.co_filename
+        shown = "".join(linecache.getlines(code.co_filename))
+        assert f"# wiggle.{name} = expr  at .mol" in shown
+
+
 def test_tick_code_is_compiled_once_wherever_its_atoms_sit():
     """The text of an atom's code names no slot, writer, index or position: a molecule moved
     down the file by another one before it is compiled again only for what is new, and the
