@@ -52,7 +52,9 @@ Semantics chosen (where the paper leaves room):
   the attributes a type names in ``AtomType.transient``, i.e. what describes the trial under
   way, such as a delay line's samples, an accumulator, the windows of the information
   measures, a value held over NaN, a model's last regressors): nothing of the previous
-  trial's world leaks into the first ticks of the next, whose world was reset. Game atoms are
+  trial's world leaks into the first ticks of the next, whose world was reset (an atom that
+  cannot have changed since its last ``start_trial``, as it could not step in the trials
+  between and its state was not set, is not called again: that would change nothing). Game atoms are
   reset entirely at the start of every trial they step in. Per type, ``molc atoms TYPE`` says
   what it keeps and what starts afresh (``AtomType.keeps`` and ``afresh``). All of this per-run state (memory, instances, strengths) is the Runner's
   :class:`~.compiler.LiveProgram`; the :class:`~.compiler.Program` is never changed by a run.
@@ -86,6 +88,7 @@ from __future__ import annotations
 
 import gc
 import math
+import mmap
 import os
 import reprlib
 import sys
@@ -94,7 +97,6 @@ import traceback
 from collections import deque
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any, Callable
 
 import numpy as np
@@ -105,7 +107,7 @@ from .bodies.protocol import Body, sensor_reader
 from ..stdlib_atoms.contract import AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY, NO_WRITER
-from .tickcode import TickState, build_trial, output_ports
+from .tickcode import TickState, TrialCodes, build_trial, output_ports, reachable
 from .trace import as_writer
 
 NAN = math.nan
@@ -222,7 +224,8 @@ class Runner:
                  progress: Callable[[int], None] | None = None, episode: int = 50,
                  min_strength: float = 0.02, step_budget: float = STEP_BUDGET,
                  state_budget: int = STATE_BUDGET, memory_budget: int | None = None,
-                 initiators: Collection[str] | None = None) -> None:
+                 initiators: Collection[str] | None = None,
+                 codes: TrialCodes | None = None) -> None:
         #: the immutable program graph, and this run's state on it (memory, instances,
         #: strengths): ``seed`` (default: the program's) is the root of the run's seed tree
         self.program = program
@@ -230,9 +233,8 @@ class Runner:
         self.p = program.bind(self.seed)
         self.body = body
         self.mem = self.p.memory
-        #: atom id -> its live instance (learned state included)
-        self.instances: Mapping[str, AtomType] = MappingProxyType(
-            {a.id: a.instance for a in self.p.atoms})
+        #: atom id -> its live instance (learned state included; built when first looked up)
+        self.instances: Mapping[str, AtomType] = _Instances(self.p.atoms)
         self.eta = eta
         self.episode = max(1, int(episode))
         self.min_strength = float(min_strength)
@@ -246,11 +248,18 @@ class Runner:
         self.memory_budget = int(memory_budget) if memory_budget is not None else \
             _default_memory_budget()
         self._build = build_trial  # the tick loop's builder (benchmarks/ swap in others)
-        self._reserve: bytearray | None = None  # held during trials (module doc)
+        #: the compiled tick code (:class:`~.tickcode.TrialCodes`): give one that outlives the
+        #: Runner (as evolution's workers do) to compile code that recurs only once
+        self.codes = TrialCodes() if codes is None else codes
+        self._reserve: mmap.mmap | None = None  # held during trials (module doc)
         self._rss_start = self._rss_sized = _rss()
         self._statm: int | None = None  # /proc/self/statm during a trial
         self._sweep = 0  # the atom whose state the budgets size next
         self.disabled = [False] * len(program.atoms)
+        #: the actor atoms whose transient state is as ``start_trial`` left it: none of them has
+        #: stepped or been set since, so calling it again would change nothing (it gives the
+        #: transient attributes what ``reset`` gives them), and a trial's start skips them
+        self._afresh: set[int] = set()
         self._index = {a.id: a.index for a in self.p.atoms}
         self._actor_ids = {self.p.atoms[i].id: i for i in program.actors}
         self._trial_games: list[int] = []  # indexes into program.games of the trial's games
@@ -366,6 +375,7 @@ class Runner:
         """``method(*args)`` of an atom inside the fault boundary: what it returned, or None
         (_SKIP when it takes arguments) if it raised or was already disabled."""
         a = self.p.atom(atom_id)
+        self._afresh.discard(a.index)  # (a call may change it)
         failed = _SKIP if args else None
         if self.disabled[a.index]:
             return failed
@@ -496,11 +506,11 @@ class Runner:
         self._rss_sized = self._rss()
 
     def _take_reserve(self) -> None:
-        """Hold :data:`RESERVE_BYTES` back again, if memory allows."""
+        """Hold :data:`RESERVE_BYTES` back again, if memory allows (:func:`_reserve`)."""
         if self._reserve is None:
             try:
-                self._reserve = bytearray(RESERVE_BYTES)
-            except MemoryError:
+                self._reserve = _reserve()
+            except (MemoryError, OSError):
                 pass
 
     def _rss(self) -> int:
@@ -640,12 +650,16 @@ class Runner:
                 p.atoms[gi].instance.reset()
             except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
                 self._raised(p.atoms[gi], 0, exc, "reset")
-        for ai in (i for i in self.program.actors if not self.disabled[i]):
+        afresh = self._afresh  # (an atom not built yet is as reset, so start_trial, leaves it)
+        for ai in (i for i in self.program.actors if not self.disabled[i] and i not in afresh
+                   and p.atoms[i].built):
             try:  # the actors' transient state starts afresh (module doc, "Learning across trials")
                 p.atoms[ai].instance.start_trial()
+                afresh.add(ai)
             except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
                 self._raised(p.atoms[ai], 0, exc, "start_trial")
         starters = [i for i in live if p.atoms[i].molecule == molecule]
+        afresh -= reachable(p, starters)  # the atoms that may step in this trial
         for i in starters:
             self.activation_counts[i] += 1
         ticks = int(round(seconds / p.spec.tick_seconds))
@@ -668,7 +682,7 @@ class Runner:
                    "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
                    "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress,
-                   "order": self._order}
+                   "order": self._order, "codes": self.codes}
         if trace is not None:  # the schema is :mod:`.trace`'s
             record = trace.recorder(trial, sensor_keys, body, self.seed)
 
@@ -690,6 +704,7 @@ class Runner:
             self.progress(done % 50 if ended_by == "time" else ticks - (done - done % 50))
         scores: dict[str, float] = {}
         credited: dict[str, list[str]] = {}
+        writers = self._writers(state.motor_writers)
         for g in games:
             v, w, _ = mem.slot_entry(g.fitness_slot)
             score = NAN
@@ -701,7 +716,7 @@ class Runner:
                 if g.goal == "min":
                     score = -score
             scores[g.name] = score
-            ids = self._responsible(g.observed, state.motor_writers)
+            ids = self._responsible(g.observed, writers)
             credited[g.name] = ids
             if math.isfinite(score):
                 for aid in ids:
@@ -765,10 +780,12 @@ class Runner:
         w = np.maximum(w, self.min_strength)
         ci.strengths = w / w.sum()
 
-    def _responsible(self, observed: list[int], motor_writers: set[str]) -> list[str]:
-        p, mem = self.p, self.mem
-        actor_ids = self._actor_ids
-        found: list[str] = []
+    def _responsible(self, observed: list[int], writers: Callable[[int], set[str]]) -> list[str]:
+        """The actor atoms responsible for the slots ``observed`` (module doc, "Games"): their
+        writers seen in the trial (``writers``), followed upstream through those atoms'
+        inputs; sorted."""
+        actor_ids, atoms = self._actor_ids, self.p.atoms
+        found: set[str] = set()
         seen_slots: set[int] = set()
         stack = list(observed)
         while stack:
@@ -776,16 +793,57 @@ class Runner:
             if s in seen_slots:
                 continue
             seen_slots.add(s)
-            writers = motor_writers if s in p.body_slots and s not in p.motor_slots else \
-                mem.slot_writers(s)
-            for w in sorted(writers):
+            for w in writers(s):
                 i = actor_ids.get(w)
                 if i is None or w in found:
                     continue
-                found.append(w)
-                for ci in p.atoms[i].inputs:
+                found.add(w)
+                for ci in atoms[i].inputs:
                     stack.extend(ci.slots)
         return sorted(found)
+
+    def _writers(self, motor_writers: set[str]) -> Callable[[int], set[str]]:
+        """Slot -> the writers seen of it in the trial that just ended (a body key that is not
+        a motor key: the actor atoms that wrote motor commands), each looked up once for all
+        the trial's games."""
+        p, mem = self.p, self.mem
+        known: dict[int, set[str]] = {}
+
+        def writers(s: int) -> set[str]:
+            got = known.get(s)
+            if got is None:
+                got = known[s] = motor_writers if s in p.body_slots and \
+                    s not in p.motor_slots else mem.slot_writers(s)
+            return got
+        return writers
+
+
+def _reserve() -> mmap.mmap:
+    """:data:`RESERVE_BYTES` of address space, mapped private and never touched. A
+    ``MemoryError`` comes from an allocation the limits refuse (``RLIMIT_AS``, or the commit
+    limit under strict overcommit), and both count a mapping from the moment it is made, so
+    unmapping it gives the handler that much room; zero-filling it (a ``bytearray``: ~2.5 ms
+    of page faults per trial's unit) would only make it resident."""
+    return mmap.mmap(-1, RESERVE_BYTES, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+
+
+class _Instances(Mapping[str, AtomType]):
+    """Atom id -> the run's live instance, built when first looked up (:class:`LiveAtom`)."""
+
+    def __init__(self, atoms: list[LiveAtom]) -> None:
+        self._atoms = {a.id: a for a in atoms}
+
+    def __getitem__(self, atom_id: str) -> AtomType:
+        return self._atoms[atom_id].instance
+
+    def __contains__(self, atom_id: object) -> bool:
+        return atom_id in self._atoms
+
+    def __iter__(self) -> Any:
+        return iter(self._atoms)
+
+    def __len__(self) -> int:
+        return len(self._atoms)
 
 
 def _rss() -> int:
