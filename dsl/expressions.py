@@ -275,13 +275,15 @@ def compile_expr(e: n.Expr) -> Compiled:
 
     Unknown names evaluate to 0 (an input not yet written); the checker rejects names that are
     not in scope, so this only happens at run time before a first write. The function's ``fast``
-    is the scalar fast path it tries first (None if ``e`` has none, e.g. it holds a vector)."""
+    is the scalar fast path it tries first (None if ``e`` has none, e.g. it holds a vector); a
+    vector literal of such scalars, e.g. ``[pitch, roll, elbow]``, has one of its own."""
     inner = _compile(e)
     fast = _fast_path(e)
+    quick = fast or _vector_fast_path(e)
 
     def run(env: Env) -> Value:
-        if fast is not None:
-            v = fast(env)
+        if quick is not None:
+            v = quick(env)
             if v is not _NOT_FLOAT:
                 return v
         with np.errstate(all="ignore"):
@@ -371,8 +373,10 @@ _HELPERS: dict[str, Any] = {
     "_NO": _NOT_FLOAT, "_INF": math.inf, "_NAN": math.nan, "_type": type, "_float": float,
     "_abs": abs, "_sqrt": math.sqrt, "_log": math.log, "_tanh": math.tanh, "_sin": math.sin,
     "_cos": math.cos, "_atan2": math.atan2, "_fmod": math.fmod, "_exp": _exp_f, "_pow": _pow,
-    "_clip": _clip_f,
+    "_clip": _clip_f, "_array": np.array,
 }
+#: the functions whose fast path (``math``) may differ from NumPy's in the last place
+INEXACT = frozenset({"exp", "log", "tanh", "sigmoid", "sin", "cos", "atan2"})
 #: the namespace :func:`scalar_source`'s code needs (every name starts with an underscore)
 SCALAR_HELPERS = _HELPERS
 _E = repr(_EPS)
@@ -526,6 +530,26 @@ def _fast_path(e: n.Expr) -> Callable[[Env], Any] | None:
         return None
     lines = ["def fast(env):", *("    " + line for line in w.head + w.body),
              f"    r = {result}", f"    return {_finite_source('r')}"]
+    return _build("\n".join(lines))
+
+
+def _vector_fast_path(e: n.Expr) -> Callable[[Env], Any] | None:
+    """The fast path of a vector literal whose items all have a scalar fast path that is the
+    NumPy path's bit for bit (no function of :data:`INEXACT`): each item made finite (what
+    ``finite`` of the NumPy path's vector does elementwise), as one array; ``_NOT_FLOAT`` when
+    a name holds no Python float. None for anything else."""
+    if not isinstance(e, n.Vector) or not e.items or any(
+            isinstance(x, n.Call) and x.func in INEXACT for x in e.walk()):
+        return None
+    w = _Writer()
+    try:
+        items = [_write(x, w) for x in e.items]
+    except _NoFastPath:  # a vector inside
+        return None
+    lines = ["def fast(env):", *("    " + line for line in w.head + w.body)]
+    for i, x in enumerate(items):
+        lines += [f"    r{i} = {x}", f"    r{i} = {_finite_source(f'r{i}')}"]
+    lines.append(f"    return _array([{', '.join(f'r{i}' for i in range(len(items)))}])")
     return _build("\n".join(lines))
 
 

@@ -169,7 +169,7 @@ class CompressionProgress(AtomType):
     keeps = 'nothing (a game atom: reset at every trial)'
     afresh = 'everything'
     transient = ALL_STATE
-    config_attrs = ("_compress",)  # a closure made from the params by reset
+    config_attrs = ("_compress", "_window", "_bins")  # made from the params by reset
 
     #: bytes per second each compressor reaches on quantised series (measured, worst case:
     #: uniformly random symbols) and the working memory it allocates at the levels used here
@@ -188,34 +188,59 @@ class CompressionProgress(AtomType):
                     STEP_SECONDS + read / cls.SPEED[name])
 
     def reset(self) -> None:
-        w = int(self.p["window"])
+        w = self._window = int(self.p["window"])
+        self._bins = int(self.p["bins"])
         self._record: deque[bytes] = deque(maxlen=(HISTORY_WINDOWS + 1) * w)
-        self._lo: np.ndarray | None = None
-        self._hi: np.ndarray | None = None
+        # the range seen so far: floats for a 1-wide series (the per-tick case), else arrays
+        self._lo: float | np.ndarray | None = None
+        self._hi: float | np.ndarray | None = None
         self._count = 0
         self._prev_cost: int | None = None
         self._last = 0.0
         self._compress = _compressor(self.p["compressor"])
 
-    def _symbol(self, x: np.ndarray) -> bytes:
-        if self._lo is None or self._lo.size != x.size:
-            self._lo, self._hi = x.copy(), x.copy()
-            self._record.clear()
-            self._count, self._prev_cost = 0, None
+    def _restart(self, x: float | np.ndarray) -> None:
+        """A series of a new width starts with ``x``: its range and record start afresh."""
+        self._lo, self._hi = (x, x) if type(x) is float else (x.copy(), x.copy())
+        self._record.clear()
+        self._count, self._prev_cost = 0, None
+
+    def _symbol(self, x: float | np.ndarray) -> bytes:
+        """``x``'s cell per component in the range seen so far (``x`` included). A float
+        (a 1-wide series) is binned in Python floats: the same IEEE operations as the array
+        path, and its cell is the same integer (a zero's sign, which np.minimum may choose
+        otherwise, cannot change a cell: it only signs a zero numerator)."""
+        if type(x) is float:
+            if type(self._lo) is not float:
+                self._restart(x)
+            lo, hi = self._lo, self._hi
+            lo = self._lo = lo if lo < x else x
+            hi = self._hi = hi if hi > x else x
+            bins = self._bins
+            # x is within [lo, hi], so the ratio is within [0, 1]: the cell is finite
+            cell = math.floor((x - lo) / (hi - lo if hi > lo else 1.0) * bins)
+            return _BYTE[0 if cell < 0 else bins - 1 if cell >= bins else cell]
+        if not isinstance(self._lo, np.ndarray) or self._lo.size != x.size:
+            self._restart(x)
         self._lo = np.minimum(self._lo, x)
         self._hi = np.maximum(self._hi, x)
-        bins = int(self.p["bins"])
+        bins = self._bins
         width = np.where(self._hi > self._lo, self._hi - self._lo, 1.0)
         cells = np.clip(np.floor((x - self._lo) / width * bins), 0, bins - 1)
         return bytes(int(c) for c in cells)
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         raw = inputs.get("x", math.nan)
-        if is_bad(raw):
+        if type(raw) is float and -BIG <= raw <= BIG:  # the common case: a finite float
+            x: float | np.ndarray = raw
+        elif is_bad(raw):
             return {"value": self._last}
-        self._record.append(self._symbol(vector(raw)))
+        else:
+            v = vector(raw)
+            x = float(v[0]) if v.size == 1 else v
+        self._record.append(self._symbol(x))
         self._count += 1
-        w = int(self.p["window"])
+        w = self._window
         if self._count % w == 0:
             symbols = list(self._record)
             past, latest = b"".join(symbols[:-w]), b"".join(symbols[-w:])
@@ -225,6 +250,10 @@ class CompressionProgress(AtomType):
                     self._last = float(self._prev_cost - cost)
                 self._prev_cost = cost
         return {"value": self._last}
+
+
+#: the one-byte symbols, made once
+_BYTE = tuple(bytes((i,)) for i in range(256))
 
 
 GAME_TYPES = (PredictionError, LearningProgress, CompressionProgress)

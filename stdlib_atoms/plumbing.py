@@ -14,8 +14,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ._values import (BIG, FloatWindow, clipped, is_bad, like, norm, ordered_extras, out, scalar,
-                      shaped, value, vector)
+from ._values import (BIG, FloatWindow, clipped, fits, is_bad, like, norm, ordered_extras, out,
+                      scalar, shaped, value, vector)
 from .contract import (ALL_STATE, AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
                        RegisterSpec, _show, floats, perturb)
 from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS,
@@ -79,7 +79,11 @@ class Expr(AtomType):
             result = self.evaluate(env)  # molc.dsl's compiled expressions silence FP warnings
         except (ArithmeticError, ValueError, TypeError):
             result = self._last
-        if not (type(result) is float and -BIG < result < BIG):  # else out() would return it
+        if type(result) is float:  # else out() would return it
+            if not -BIG < result < BIG:
+                result = self._last if is_bad(result) else out(result)
+        elif not (type(result) is np.ndarray and result.ndim == 1 and
+                  result.dtype == np.float64 and fits(result)):  # else it passes as it is
             result = self._last if is_bad(result) else out(result)
         self._last = result
         return dict.fromkeys(self._names, result)
@@ -484,6 +488,13 @@ class Accumulate(AtomType):
                 self._restart(1)
             if self._w == 0:
                 return {"value": self._add_float(x, t)}
+        elif type(raw) is np.ndarray and raw.ndim == 1 and raw.dtype == np.float64 and fits(raw):
+            # a finite vector in range (a 3-D position per tick): what is_bad passes and
+            # value() returns as it is, tested once
+            self._scalar = False
+            if self._dim != raw.size:
+                self._restart(raw.size)
+            x = float(raw[0]) if raw.size == 1 else raw.copy()
         else:
             if is_bad(raw):
                 return {"value": self._result()} if self._n > 0 else None

@@ -54,6 +54,8 @@ import math
 import os
 import sys
 import tempfile
+from itertools import chain
+from operator import itemgetter
 from typing import Any, Callable, Collection, Iterator, Mapping, Sequence
 
 import numpy as np
@@ -76,6 +78,7 @@ FSR_XY = {
 }
 ACCEL_XYZ = (-0.008, 0.00606, 0.027)  # accelerometer in the torso frame, nao_facts §5
 FALL_TILT = math.radians(45.0)
+_COM_OF = itemgetter(0)  # a link state's first field: its centre of mass, world frame
 FALL_HEIGHT = 0.18
 #: The soles' contact (the NAO's rubber pads): compliant rather than rigid, and anchored
 #: friction. Rigid soles with sliding friction under 10 solver iterations leave the two-footed
@@ -192,8 +195,9 @@ class NaoBody:
         self._closed = False
         self._builds = 0  # worlds built so far: readers re-resolve body and joint ids on change
         self._saved: int | None = None  # the saved state of the world as built, see reset
-        #: fixed mode's CoM rows: (build, the rows array, moving links, their rows); see _com
-        self._com_rows: tuple[int, np.ndarray, list[int], list[int]] | None = None
+        #: fixed mode's CoM rows: (build, the rows array, moving links, where their
+        #: coordinates are in the flattened array, that flat view); see _com
+        self._com_rows: tuple[int, np.ndarray, list[int], np.ndarray, np.ndarray] | None = None
         self.reset(seed)
 
     # -- world construction -------------------------------------------------------------------
@@ -489,11 +493,16 @@ class NaoBody:
             return self._masses @ self._com_array() / self.total_mass
         if self._com_rows is None or self._com_rows[0] != self._builds:
             moving = [i for i in self._all_links if self._moves(i)]
-            self._com_rows = (self._builds, self._com_array(), moving, [i + 1 for i in moving])
+            coms = self._com_array()
+            # the moving rows' elements in the flattened array (a view of it): one assignment
+            # of the flat coordinates is a third of the cost of assigning the rows' tuples
+            where = np.array([3 * (i + 1) + k for i in moving for k in range(3)], dtype=np.intp)
+            self._com_rows = (self._builds, coms, moving, where, coms.reshape(-1))
         else:
-            _, coms, moving, rows = self._com_rows
-            coms[rows] = [s[0] for s in self._pb.getLinkStates(self.robot, moving,
-                                                               computeForwardKinematics=1)]
+            _, coms, moving, where, flat = self._com_rows
+            states = self._pb.getLinkStates(self.robot, moving, computeForwardKinematics=1)
+            flat[where] = np.fromiter(chain.from_iterable(map(_COM_OF, states)), np.float64,
+                                      where.size)
         return self._masses @ self._com_rows[1] / self.total_mass
 
     def _com_array(self) -> np.ndarray:
