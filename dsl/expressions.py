@@ -549,7 +549,8 @@ def _vector_fast_path(e: n.Expr) -> Callable[[Env], Any] | None:
     lines = ["def fast(env):", *("    " + line for line in w.head + w.body)]
     for i, x in enumerate(items):
         lines += [f"    r{i} = {x}", f"    r{i} = {_finite_source(f'r{i}')}"]
-    lines.append(f"    return _array([{', '.join(f'r{i}' for i in range(len(items)))}])")
+    # (a tuple: NumPy reads one faster than a list)
+    lines.append(f"    return _array(({''.join(f'r{i}, ' for i in range(len(items)))}))")
     return _build("\n".join(lines))
 
 
