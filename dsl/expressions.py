@@ -14,6 +14,9 @@ float (or a named constant for inf and NaN), and operators and functions only as
 or calls of this module's helpers. Its values are the NumPy path's, bit for bit (``exp``, ``log``,
 ``tanh``, ``sigmoid``, ``sin``, ``cos`` and ``atan2`` are ``math``'s and may differ in the last
 place); whenever a name holds anything else (an array, an int, ``np.float64``) the NumPy path runs.
+A vector literal of such scalars (``[pitch, roll, elbow]``) gets one too, made of its items' fast
+paths, when none of them calls one of those ``math`` functions: it is then the NumPy path's
+vector bit for bit.
 """
 from __future__ import annotations
 
