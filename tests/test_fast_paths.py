@@ -147,3 +147,20 @@ def test_accumulate_of_a_vector_is_the_general_path_bit_for_bit(rows, op, window
         assert (a is None) == (b is None)
         if a is not None:
             assert bits(a["value"]) == bits(b["value"]), (op, i, row, a, b)
+
+
+# ---------------------------------------------------------------- the NAO's centre of mass
+
+def test_the_mass_weighted_sum_by_dot_is_matmul_bit_for_bit():
+    """``sense/com`` takes ``masses.dot(rows)``, which is ``masses @ rows`` (the definition
+    tests/test_bodies.py keeps) bit for bit: the same BLAS product without the ufunc's dispatch,
+    on rows of every scale, signed zeros and non-finite values included."""
+    rng = np.random.default_rng(0)
+    masses = rng.uniform(0.0, 2.0, 27)
+    for i in range(3000):
+        rows = rng.normal(scale=10.0 ** rng.integers(-12, 12), size=(27, 3))
+        if i % 10 == 0:
+            rows.ravel()[rng.integers(0, 81, 3)] = rng.choice(EDGES, 3)
+        with np.errstate(all="ignore"):  # the non-finite rows
+            want, got = masses @ rows, masses.dot(rows)
+        assert got.tobytes() == want.tobytes(), i

@@ -489,8 +489,8 @@ class NaoBody:
         are read once per world built and only the links below a revolute joint are asked for
         (the query's cost grows with the links it reports); the rows go into the same array
         the full query fills, so the value is bitwise the one of a full query (tested)."""
-        if not self._fixed:
-            return self._masses @ self._com_array() / self.total_mass
+        if not self._fixed:  # ndarray.dot: matmul's BLAS product without the ufunc's dispatch
+            return self._masses.dot(self._com_array()) / self.total_mass
         if self._com_rows is None or self._com_rows[0] != self._builds:
             moving = [i for i in self._all_links if self._moves(i)]
             coms = self._com_array()
@@ -503,7 +503,7 @@ class NaoBody:
             states = self._pb.getLinkStates(self.robot, moving, computeForwardKinematics=1)
             flat[where] = np.fromiter(chain.from_iterable(map(_COM_OF, states)), np.float64,
                                       where.size)
-        return self._masses @ self._com_rows[1] / self.total_mass
+        return self._masses.dot(self._com_rows[1]) / self.total_mass
 
     def _com_array(self) -> np.ndarray:
         """The CoMs of the base and of every link (world), one row each."""
