@@ -78,8 +78,8 @@ FSR_XY = {
 }
 ACCEL_XYZ = (-0.008, 0.00606, 0.027)  # accelerometer in the torso frame, nao_facts §5
 FALL_TILT = math.radians(45.0)
-_COM_OF = itemgetter(0)  # a link state's first field: its centre of mass, world frame
 FALL_HEIGHT = 0.18
+_COM_OF = itemgetter(0)  # a link state's first field: its centre of mass, world frame
 #: The soles' contact (the NAO's rubber pads): compliant rather than rigid, and anchored
 #: friction. Rigid soles with sliding friction under 10 solver iterations leave the two-footed
 #: stance (a closed loop through the floor) rocking by ~0.1 rad for ever, so a robot that is
