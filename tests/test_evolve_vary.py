@@ -17,7 +17,7 @@ from molc.dsl.checker import check
 from molc.dsl.mutate import Env, NotApplicable, diverge, remove_molecule, replicate
 from molc.dsl.params import written_keys
 from molc.dsl.parser import parse
-from molc.dsl.printer import print_module, print_molecule, transfer_text
+from molc.dsl.printer import print_module, transfer_text
 from molc.evolve.vary import MAX_ATTEMPTS, VaryParams, fill, own_bytes, population, vary
 from molc.interpreter.bodies import get_body_spec
 from molc.stdlib_atoms import standard_registry
