@@ -15,9 +15,12 @@ import numpy as np
 BIG = 1e12
 
 
-def fits(x: np.ndarray) -> bool:
-    """Whether a 1-D float64 array is non-empty, finite and within +-BIG: what :func:`value`
-    passes on as it is (a short one is tested in Python floats: cheaper than two ufuncs)."""
+def fits(x: Any) -> bool:
+    """Whether ``x`` is a non-empty 1-D float64 array, finite and within +-BIG: what
+    :func:`value` passes on as it is (a short one is tested in Python floats: cheaper than two
+    ufuncs)."""
+    if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64):
+        return False
     if x.size <= 8:
         for v in x.tolist():
             if not -BIG <= v <= BIG:  # NaN fails too
@@ -41,7 +44,7 @@ def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
         if x != x:
             return float(fallback)
         return min(BIG, max(-BIG, x))
-    if type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64 and fits(x):
+    if fits(x):
         return x  # finite and in range: the common case, no copy
     try:
         arr = np.asarray(x, dtype=float)
@@ -60,7 +63,7 @@ def is_bad(x: Any) -> bool:
     """Whether ``x`` holds any NaN or inf (or is not numeric at all)."""
     if isinstance(x, float):
         return not math.isfinite(x)
-    if type(x) is np.ndarray and x.ndim == 1 and x.dtype == np.float64 and fits(x):
+    if fits(x):
         return False
     try:
         arr = np.asarray(x, dtype=float)
@@ -104,7 +107,7 @@ def shaped(v: np.ndarray, as_scalar: bool) -> float | np.ndarray:
     """``v`` (1-D) as a float when ``as_scalar`` and it has one element, else a finite copy."""
     if as_scalar and getattr(v, "size", 0) == 1:  # the per-tick common case: no array work
         return clipped(float(v.reshape(-1)[0]) if isinstance(v, np.ndarray) else float(v))
-    if type(v) is np.ndarray and v.ndim == 1 and v.dtype == np.float64 and fits(v):
+    if fits(v):
         return v.copy()  # what the clipping below gives a finite in-range vector
     v = np.clip(np.nan_to_num(np.asarray(v, dtype=float).ravel(), nan=0.0, posinf=BIG,
                               neginf=-BIG), -BIG, BIG)

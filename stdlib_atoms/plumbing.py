@@ -79,11 +79,8 @@ class Expr(AtomType):
             result = self.evaluate(env)  # molc.dsl's compiled expressions silence FP warnings
         except (ArithmeticError, ValueError, TypeError):
             result = self._last
-        if type(result) is float:  # else out() would return it
-            if not -BIG < result < BIG:
-                result = self._last if is_bad(result) else out(result)
-        elif not (type(result) is np.ndarray and result.ndim == 1 and
-                  result.dtype == np.float64 and fits(result)):  # else it passes as it is
+        # a float in range and a finite vector in range pass as they are (out() returns them)
+        if not (type(result) is float and -BIG < result < BIG) and not fits(result):
             result = self._last if is_bad(result) else out(result)
         self._last = result
         return dict.fromkeys(self._names, result)
@@ -488,7 +485,7 @@ class Accumulate(AtomType):
                 self._restart(1)
             if self._w == 0:
                 return {"value": self._add_float(x, t)}
-        elif type(raw) is np.ndarray and raw.ndim == 1 and raw.dtype == np.float64 and fits(raw):
+        elif fits(raw):
             # a finite vector in range (a 3-D position per tick): what is_bad passes and
             # value() returns as it is, tested once
             self._scalar = False
