@@ -11,6 +11,11 @@ type's ``step`` are wrapped to sum the physics, the body's sensor queries (joint
 link states behind the centre of mass) and the atoms' own work inside ``assess``. The interpreter is what ``assess`` spends beside those (the
 tick loop, trial setup, programs built per generation, learned state set and taken).
 
+With only the physics timed, the same generations run again (the wrappers above cost CPU
+themselves, so that split overstates what is not physics), and the sensor reads those trials
+asked for are timed on a bare fixed NAO: the floor any interpreter has while reads count as not
+physics.
+
 Then the same population's assessment of one generation runs in this process and on a pool of
 2 workers (started beforehand, as a run keeps its pool across generations), side by side,
 ``--repeats`` times each, the text new to the workers each time as a new generation's is (wall
@@ -29,6 +34,7 @@ import shutil
 import tempfile
 import time
 from importlib import resources
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -80,28 +86,34 @@ def _timed_reads(cls: type, spent: dict[str, float]) -> Any:
     return undo
 
 
-def _timed_work() -> tuple[dict[str, float], Any]:
-    """Sum the NAO's step (physics), its sensor reads and every atom type's step (the atoms'
-    own work); returns the counters and an undo. The two clock calls per wrapped step (about
-    0.2 us each) are counted in the atoms' share, so that share is an upper bound."""
+def _timed_work(detail: bool = True) -> tuple[dict[str, float], Any]:
+    """Sum the NAO's step (physics), and with ``detail`` its sensor reads and every atom type's
+    step (the atoms' own work); returns the counters and an undo. The two clock calls per
+    wrapped step (about 0.2 us each, and the wrapper's own call) are counted in the shares they
+    wrap or in the interpreter's, so with ``detail`` the split overstates what is not physics:
+    ``detail=False`` times the body's step alone, once a tick, for the undistorted share."""
     from molc.interpreter.bodies.nao import NaoBody
     from molc.stdlib_atoms import standard_registry
     spent = {"physics": 0.0, "physics calls": 0, "atoms": 0.0, "atoms calls": 0,
              "body reads": 0.0, "body reads calls": 0}
-    undo = [_timed(NaoBody, "physics", spent), _timed_reads(NaoBody, spent)]
-    registry = standard_registry()
-    for name in registry.names():
-        cls = registry[name]
-        if "step" in cls.__dict__:
-            undo.append(_timed(cls, "atoms", spent))
+    undo = [_timed(NaoBody, "physics", spent)]
+    if detail:
+        undo.append(_timed_reads(NaoBody, spent))
+        registry = standard_registry()
+        for name in registry.names():
+            cls = registry[name]
+            if "step" in cls.__dict__:
+                undo.append(_timed(cls, "atoms", spent))
     return spent, lambda: [u() for u in reversed(undo)]
 
 
-def generations(directory: Path, count: int) -> list[dict[str, float]]:
+def generations(directory: Path, count: int, detail: bool = True) -> list[dict[str, float]]:
+    """``count`` generations of a new run of the default in ``directory``, each split into its
+    phases (CPU seconds); with ``detail`` False only the physics is timed (see _timed_work)."""
     sources = [(f, resources.files("molc.molecules").joinpath(f).read_bytes())
                for f in loop.DEFAULT_SOURCES]
     loop.start(directory, loop.Options(sources=loop.DEFAULT_SOURCES), sources).close()
-    spent, undo = _timed_work()
+    spent, undo = _timed_work(detail)
     wall = loop.time.perf_counter
     loop.time.perf_counter = time.process_time  # the loop's phase timings in CPU seconds
     rows = []
@@ -133,6 +145,57 @@ def generations(directory: Path, count: int) -> list[dict[str, float]]:
         loop.time.perf_counter = wall
         undo()
     return rows
+
+
+def _recorded_readers() -> tuple[Counter[tuple[str, ...]], Any]:
+    """Count the key lists the interpreter asks the NAO's reader for (one reader per trial's
+    program, valid across its trials); returns the counter and an undo."""
+    from molc.interpreter.bodies.nao import NaoBody
+    reader = NaoBody.__dict__["reader"]
+    seen: Counter[tuple[str, ...]] = Counter()
+
+    def recording(self: Any, keys: Any) -> Any:
+        seen[tuple(keys)] += 1
+        return reader(self, keys)
+    NaoBody.reader = recording
+    return seen, lambda: setattr(NaoBody, "reader", reader)
+
+
+def floor(readers: Counter[tuple[str, ...]], ticks: int = 2000, repeats: int = 5
+          ) -> dict[str, float]:
+    """What no interpreter can avoid beside the physics: the fixed NAO stepping alone against
+    stepping and reading, each tick, the keys the run's trials read (each key list weighted by
+    how often the run asked for it), CPU per tick, the median of ``repeats`` alternated runs.
+    The reads' share of such a tick is the least that a generation's "not physics" can be while
+    the reads count as not physics."""
+    import contextlib
+    import io
+    import statistics
+
+    from molc.interpreter.bodies import make_body
+    with contextlib.redirect_stdout(io.StringIO()):
+        body = make_body("nao", mode="fixed")
+    try:
+        step, costs = body.step, []
+        for keys, n in readers.items():
+            read = body.reader(keys)
+            runs: dict[str, list[float]] = {"step": [], "step + read": []}
+            for r in range(repeats):
+                for name, tick in (("step", step), ("step + read", lambda: (read(), step()))):
+                    body.reset(r)
+                    c = time.process_time()
+                    for _ in range(ticks):
+                        tick()
+                    runs[name].append((time.process_time() - c) / ticks)
+            costs.append((n, statistics.median(runs["step"]), statistics.median(runs["step + read"])))
+    finally:
+        body.close()
+    n = sum(c[0] for c in costs)
+    bare = sum(c[0] * c[1] for c in costs) / n
+    read = sum(c[0] * c[2] for c in costs) / n
+    return {"us per tick, step": bare * 1e6, "us per tick, step + read": read * 1e6,
+            "read share": (read - bare) / read, "key lists": len(costs),
+            "keys": sorted({k for keys in readers for k in keys})}
 
 
 def _cpu(pid: int) -> float:
@@ -202,11 +265,20 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench-evolve-"))
     try:
         rows = generations(tmp / "run", args.generations)
+        readers, undo = _recorded_readers()
+        try:  # the same generations, only the physics timed: the share undistorted
+            plain = generations(tmp / "plain", args.generations, detail=False)
+        finally:
+            undo()
+        least = floor(readers)
         speed = pool(tmp / "run", args.repeats)
     finally:
         shutil.rmtree(tmp)
+    plain_share = 1 - sum(r["physics"] for r in plain) / sum(r["total"] for r in plain)
     if args.json:
-        print(json.dumps({"generations": rows, "pool": speed}, indent=2))
+        print(json.dumps({"generations": rows, "plain generations": plain,
+                          "not physics, plain": plain_share, "floor": least, "pool": speed},
+                         indent=2))
         return
     keys = ("physics", "body reads", "atoms", "interpreter", "mutation + check",
             "rules + LTM", "store + dumps")
@@ -222,6 +294,11 @@ def main() -> None:
           f"the atoms' steps {100 * tot['atoms'] / tot['total']:.1f} %, the interpreter "
           f"{100 * tot['interpreter'] / tot['total']:.1f} %, the rest "
           f"{100 * rest / tot['total']:.1f} %)")
+    print(f"the same generations with only the physics timed (CPU {sum(r['total'] for r in plain):.2f} s, "
+          f"{sum(r['trials'] for r in plain)} trials): not physics {100 * plain_share:.1f} %")
+    print(f"floor: the fixed NAO stepping {least['us per tick, step']:.1f} us a tick, stepping and "
+          f"reading the trials' keys {least['us per tick, step + read']:.1f} us: the reads are "
+          f"{100 * least['read share']:.1f} % of such a tick ({', '.join(least['keys'])})")
     print(f"assessment of {speed['units']} units, wall: 1 worker {speed['wall_1']:.2f} s, "
           f"2 workers {speed['wall_2']:.2f} s: x{speed['speedup']:.2f}; CPU: 1 worker "
           f"{speed['cpu_1']:.2f} s, the busier of 2 workers {speed['worker_cpu_max']:.2f} s "
