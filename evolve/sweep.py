@@ -39,7 +39,8 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from .assess import BackendError
 from .loop import DEFAULT_SOURCES, Options
-from .store import FILENAME, RunStore, StoreError, _differences, canonical_json
+from .store import FILENAME, RunStore, StoreError, canonical_json
+from .store.opening import option_differences
 
 __all__ = ["RunSpec", "RunSummary", "SweepError", "BackendError", "grid", "parse_seeds", "sweep",
            "summaries", "SWEEP_FILE", "BACKENDS"]
@@ -257,7 +258,7 @@ def _merge(root: Path, recorded: Sequence[Mapping[str, Any]],
             continue
         o = json.loads(canonical_json(old[rec["name"]]))
         n = json.loads(canonical_json(rec))
-        diffs = _differences(o["options"], n["options"])
+        diffs = option_differences(o["options"], n["options"])
         for key, what in (("sources", "innate molecules"), ("ltm", "LTM file")):
             if o[key] != n[key]:
                 diffs.append(f"its {what} ({key}: names and SHA-256) are not the same")
