@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from ..dsl.expressions import SCALAR_HELPERS, names_used, scalar_source
+from ..stdlib_atoms.contract import TickKernel
 from .compiler import CompiledAtom, Program
 
 
@@ -102,9 +103,15 @@ class _Binder:
             self.values.append(value)
         return name
 
+    def named(self, name: str, value: Any) -> str:
+        """``value`` under a name of its own (an object a kernel's source calls by name)."""
+        self._names[("", name)] = name
+        self.values.append(value)
+        return name
+
     @property
     def names(self) -> list[str]:
-        return [f"{kind}{j}" for j, (kind, _) in enumerate(self._names)]
+        return list(self._names.values())
 
 
 @dataclass(frozen=True)
@@ -114,11 +121,19 @@ class _Ref:
 
 
 @dataclass(frozen=True)
+class _Order:
+    """A factory argument that is a game atom's competing input's order of sources (its
+    slots, in the order the Runner's plan for the trial reads them)."""
+    atom: int
+    input: int
+
+
+@dataclass(frozen=True)
 class Piece:
     """One compiled unit of a trial's code: ``text`` defines ``make(*args)``, which returns
     the function; ``atom`` (None for the loop) gives its ATOM, STEP, COND, REGS and PORTS;
     ``values`` the rest of its arguments (:class:`_Binder`; a :class:`_Ref` is a function of
-    an earlier piece, an ``("order", atom, k)`` a game input's order of sources); ``shown``:
+    an earlier piece, an :class:`_Order` a game input's order of sources); ``shown``:
     the lines linecache shows for it (the text with its atom's name and ``.mol`` position),
     under ``filename`` (``<molc trial HASH>``, HASH of those lines: two atoms of one text have
     code of their own name, so a traceback shows the lines of the atom that raised)."""
@@ -178,18 +193,18 @@ def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[list[int], str
 
 
 def _port_write(a: CompiledAtom, p: Program, port: str, s: int, starters: set[int],
-                trace: bool, b: _Binder) -> list[str]:
-    """Write ``v``, the value of ``a``'s output ``port``, to slot ``s``: provenance, trace,
-    motor command, and the readers it triggers."""
-    lines = _lines_write(b("SL", s), b("WR", a.writer), "v", "")
+                trace: bool, b: _Binder, v: str = "v") -> list[str]:
+    """Write the local ``v``, the value of ``a``'s output ``port``, to slot ``s``: provenance,
+    trace, motor command, and the readers it triggers."""
+    lines = _lines_write(b("SL", s), b("WR", a.writer), v, "")
     if trace:
-        lines.append(f"writes.append([{b('KY', p.memory.key_of(s))}, jsonable(v), "
+        lines.append(f"writes.append([{b('KY', p.memory.key_of(s))}, jsonable({v}), "
                      f"{b('ID', a.id)}])")
     if a.kind != "actor":
         return lines
     motor = p.motor_slots.get(s)
     if motor is not None:
-        lines += [f"motors[{motor!r}] = float(v)", f"motor_writers.add({b('ID', a.id)})"]
+        lines += [f"motors[{motor!r}] = float({v})", f"motor_writers.add({b('ID', a.id)})"]
     for r in p.readers.get(s, ()):
         if r in starters:
             continue
@@ -215,12 +230,25 @@ def _where(a: CompiledAtom) -> str:
     return f"{a.id} = {a.type_name}  at .mol {a.where}"
 
 
+def _kernel(a: CompiledAtom, names: list[str]) -> TickKernel | None:
+    """The tick kernel ``a``'s type offers for its params and its inputs in ``x0``... (see
+    :class:`~molc.stdlib_atoms.contract.TickKernel`), or None."""
+    kernel = a.cls.tick_kernel(a.params, {name: f"x{k}" for k, name in enumerate(names)})
+    if kernel is not None:
+        bad = [k for k in kernel.names if not k.startswith("k_")]
+        if bad or not {port for port, _ in kernel.outputs} <= {o.name for o in a.cls.outputs}:
+            raise ValueError(f"`{a.type_name}`: a tick kernel's names begin with k_ and its "
+                             f"outputs are the type's ({bad or kernel.outputs})")
+    return kernel
+
+
 def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
-                b: _Binder) -> list[str]:
-    """Fire atom ``a``, leaving in ``out`` its outputs mapping (or None), or SKIP if it did not
-    fire: gather its inputs (a condition inlined over floats first reads only its own), test
-    its condition, step it, check its outputs can be written, write them with their
-    provenance, trigger their readers; all inside the fault boundary."""
+                b: _Binder, kernel: TickKernel | None) -> list[str]:
+    """Fire atom ``a``, leaving in ``out`` its outputs mapping (True from its ``kernel``, or
+    None), or SKIP if it did not fire: gather its inputs (a condition inlined over floats first
+    reads only its own), test its condition, step it (or run its kernel when the kernel's guard
+    holds), check its outputs can be written, write them with their provenance, trigger their
+    readers; all inside the fault boundary."""
     out: list[str] = []
     names = [ci.name for ci in a.inputs]
     inline = None
@@ -238,7 +266,7 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                 out += _lines_read(k, b("SL", ci.slots[0]))
             else:
                 out += [f"x{k} = NAN",
-                        f"for s in {b('OR', ('order', a.index, k))}:",
+                        f"for s in {b('OR', _Order(a.index, k))}:",
                         "    if last_writer[s] != -1:",
                         f"        x{k} = values[s]",
                         "        break"]
@@ -280,6 +308,13 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                  "    else:", *("        " + line for line in general)]
     else:
         body += ["    " + line for line in general]
+    if kernel is not None and env != "env":  # (the timed steps are the protocol's)
+        fast = list(kernel.lines)
+        for port, v in kernel.outputs:
+            if port in a.out_slots:
+                fast += _port_write(a, p, port, a.out_slots[port], starters, trace, b, v)
+        body = [f"if not timing and {kernel.guard}:", *("    " + line for line in fast),
+                "    out = True", "else:", *("    " + line for line in body)]
     if a.condition is None:
         out += body
     else:
@@ -320,8 +355,15 @@ def _factory(b: _Binder, first: str, inner: list[str]) -> str:
 def _atom_piece(a: CompiledAtom, p: Program, starters: set[int], trace: bool) -> Piece:
     """The function ``fire(tick, t) -> out`` of atom ``a`` in a trial with these starters."""
     b = _Binder()
-    block = _atom_block(a, p, starters, trace, b)
-    text = _factory(b, _ATOM_ARGS, ["def fire(tick, t):", *("    " + line for line in block),
+    kernel = _kernel(a, [ci.name for ci in a.inputs])
+    block = _atom_block(a, p, starters, trace, b, kernel)
+    setup: list[str] = []
+    if kernel is not None:
+        setup = ["self = ATOM.instance  # (the tick kernel's)", *kernel.setup]
+        for name, value in kernel.names.items():
+            b.named(name, value)
+    text = _factory(b, _ATOM_ARGS, [*setup, "def fire(tick, t):",
+                                    *("    " + line for line in block),
                                     "    return out", "return fire"])
     return Piece.of(text, a.index, tuple(b.values), text.replace(_WHO, _where(a)))
 
@@ -537,8 +579,8 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         for v in piece.values:
             if type(v) is _Ref:
                 v = made[v.piece]
-            elif type(v) is tuple:  # ("order", game atom, input)
-                v = order(p.atoms[v[1]], v[2])
+            elif type(v) is _Order:
+                v = order(p.atoms[v.atom], v.input)
             args.append(v)
         exec(codes.get(piece), ns)
         made.append(ns.pop("make")(*args))
