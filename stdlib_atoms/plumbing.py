@@ -527,15 +527,17 @@ class Accumulate(AtomType):
     def tick_kernel(cls, params: Mapping[str, Any],
                     inputs: Mapping[str, str]) -> TickKernel | None:
         """A float within +-BIG over the whole trial (window 0), for the elementwise ops and
-        ``last``, once the stream has started (``t0`` set, width 1) and while its ``seconds``
-        (if any) run: :meth:`step`'s call of :meth:`_add_float`, written out for the op."""
+        ``last``, once the stream has started (width 1, so ``t0`` is set) at a finite time and
+        while its ``seconds`` (if any) run: :meth:`step`'s call of :meth:`_add_float`, written
+        out for the op."""
         x, op = inputs.get("x"), params["op"]
         if x is None or int(params["window"]) != 0 or op not in _STATS | {"last"}:
             return None
-        guard = (f"type({x}) is float and {-BIG!r} <= {x} <= {BIG!r} and type(t) is float "
-                 "and t - t == 0.0 and self._dim == 1 and self._t0 is not None")
-        if float(params["seconds"]) > 0.0:
-            guard += " and not (self._secs > 0.0 and t - self._t0 >= self._secs and self._n > 0)"
+        guard = f"type({x}) is float and {-BIG!r} <= {x} <= {BIG!r} and self._dim == 1 and "
+        if float(params["seconds"]) > 0.0:  # (t finite and not frozen: t - t0 < seconds)
+            guard += "type(t) is float and 0.0 <= t - self._t0 < self._secs"
+        else:
+            guard += "type(t) is float and t - t == 0.0"
         lines = ["self._scalar = True",
                  "k_n = self._n = self._n + 1" if op in ("mean", "variance") else "self._n += 1",
                  "if self._first is None:",
@@ -549,13 +551,14 @@ class Accumulate(AtomType):
             if op == "variance":
                 lines += [f"self._m2 = self._m2 + k_d * ({x} - k_v)",
                           "k_v = self._m2 / k_n"]
-        elif op in ("min", "max"):
+        elif op in ("min", "max"):  # (a sample within +-BIG: clipped() gives it back)
             lines += [f"k_m = self._{op}",
                       f"k_v = self._{op} = k_m if k_m {'<' if op == 'min' else '>'} {x} else {x}"]
         else:
             lines += [f"k_v = {x}"]
-        lines += [f"if not {-BIG!r} < k_v < {BIG!r}:",
-                  "    k_v = k_clipped(k_v)"]
+        if op in ("sum", "mean", "variance"):
+            lines += [f"if not {-BIG!r} < k_v < {BIG!r}:",
+                      "    k_v = k_clipped(k_v)"]
         return TickKernel(guard, tuple(lines), (("value", "k_v"),), (), {"k_clipped": clipped})
 
     def _add_float(self, x: float, t: float) -> float:
