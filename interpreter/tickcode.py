@@ -33,9 +33,19 @@ array, wider than the width cap, a shape the body key does not take) goes to ``p
 anything is written. When a tick takes longer than the step budget, the next ticks time every
 step (``timed``) until a tick is under budget again, so the usual tick pays for one clock call.
 
+An atom type may offer a *tick kernel* for its params (:meth:`AtomType.tick_kernel`, a
+:class:`~molc.stdlib_atoms.contract.TickKernel`): its step's per-tick common case as source, which
+the atom's function runs in place of the protocol (the inputs dict, the step call, the outputs
+dict and its checks) when the kernel's guard holds and no step is being timed, on the same
+instance (its state is the step's, so ``get_state``, dumps and ``start_trial`` see no
+difference), inside the same fault boundary; otherwise the step runs as without it. The sensor
+and the trial-long accumulator, which fire every tick, offer one (``tests/test_kernels.py``
+holds every kernel to the protocol bit for bit).
+
 What is generated is only our own code: the generated text holds no value but its structure
 (names of ports and inputs as ``repr`` string literals, motor keys, the conditions' arithmetic
-from :func:`molc.dsl.expressions.scalar_source`); slot numbers, ids and everything else (the
+from :func:`molc.dsl.expressions.scalar_source`, the kernels the atom types write from their
+params' structure, never from the values); slot numbers, ids and everything else (the
 atoms, memory's lists, the Runner's callbacks) are arguments of the factories or objects in the
 namespace of the ``exec``. The semantics are exactly those of the module doc of
 :mod:`.runtime`; the per-tick flags are tick stamps (``fired_at[i] == tick``), not lists

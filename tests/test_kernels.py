@@ -1,11 +1,12 @@
 """Tick kernels (:class:`molc.stdlib_atoms.contract.TickKernel`) give bit for bit what the
 protocol gives: for every atom type that offers one, the same molecules run through the real
 tick code with the kernels and with them withdrawn (``tick_kernel`` -> None), on a scripted
-body whose readings mix ordinary floats with NaN, +-inf, +-BIG and beyond, signed zeros,
-subnormals, NumPy scalars, ints and vectors (and a key never written), and whose clock goes NaN and inf on some
-ticks; an atom's state is also broken on purpose mid-trial (a fault). Compared: the trace
-(every write of every tick), every slot of working memory with its writer and tick, every
-atom's full state, the faults and the trial results."""
+body whose readings mix ordinary floats with NaN, +-inf, +-BIG and beyond, signed zeros (ties
+of a running min or max), subnormals, NumPy scalars, ints and vectors (and a key never
+written), and whose clock goes NaN and inf on some ticks; an atom's state is also broken on
+purpose mid-trial (a fault). Compared: the trace (every write of every tick), every slot of
+working memory with its writer and tick, every atom's full state, the commands, the faults and
+the trial results; and the kernels answered (fewer steps were called)."""
 from __future__ import annotations
 
 import io
@@ -231,11 +232,13 @@ def test_kernel_is_the_protocol_bit_for_bit(name, params, monkeypatch):
             want, protocol = _run(text, seed, traced, break_at, calls)
         for k in want:
             assert got[k] == want[k], (k, traced)
-        for atom in ("a.k", "g.k", "g.unwritten"):  # the kernel answered the float readings
-            if offers and atom != "g.unwritten":  # (most of them unless only the first
-                limit = 1.0 if params.get("seconds") else 0.5  # seconds count)
+        # a kernel answers the ordinary floats (most ticks, unless only the trial's first
+        # seconds count) and leaves the rest to step (an unwritten input: every tick)
+        for atom in ("a.k", "g.k", "g.unwritten"):
+            if offers and atom != "g.unwritten":
+                limit = 1.0 if params.get("seconds") else 0.5
                 assert with_kernel[atom] < protocol[atom] * limit, (atom, with_kernel, protocol)
-            else:  # (NaN: the protocol)
+            else:
                 assert with_kernel[atom] == protocol[atom] > 0, (atom, with_kernel, protocol)
     if params.get("op") == "sum" and params["window"] == 0 and params["seconds"] != 0.05:
-        assert [f for f in got["faults"] if f[:2] == ("a", "k")], got["faults"]
+        assert [f for f in got["faults"] if f[:2] == ("a", "k")], got["faults"]  # the break
