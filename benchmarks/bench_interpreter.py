@@ -12,8 +12,7 @@ rounds, the best of each row kept: this machine is shared and noisy):
 * ``interpreter``: ``molc run``'s Runner on a freshly compiled program with the same seed, so it
   sends the same commands: with the molecule's own game (the paper's), with both games of its
   file, and, with its game, on the alternative the engine was chosen against: a plain loop over
-  per-atom closures (``closure_loop.py``) instead of the generated loop, and with the atom
-  types' tick kernels withdrawn (every atom through the protocol: what the kernels save).
+  per-atom closures (``closure_loop.py``) instead of the generated loop.
 
 Every row is timed in CPU seconds of this process (the machine is shared: wall time would count
 the other processes' time slices), from tick 50 to the end of the trial: the trial's body reset
@@ -44,7 +43,7 @@ from molc.interpreter.runtime import Runner
 
 import closure_loop
 from molc.interpreter.bodies import get_body_spec, make_body, sensor_reader
-from molc.stdlib_atoms import STDLIB_ATOM_TYPES, standard_registry
+from molc.stdlib_atoms import standard_registry
 
 SKIP = 50  # ticks not timed at the start of each trial (as the Runner's progress reports)
 #: the molecule with its game (the paper's: "the prediction error ... is maximized"), and with
@@ -54,26 +53,9 @@ GAMES = ("elbow_surprise",)
 #: no C compiler built it)
 WORKLOADS = {"interpreter, its game": (GAMES, "generated"),
              "interpreter, 2 games": (("elbow_surprise", "elbow_learning_progress"), "generated"),
-             "its game, closure loop": (GAMES, "closures"),
-             "its game, no kernels": (GAMES, "no kernels")}
-
-
-def _without_kernels(*args: Any) -> Any:
-    """The generated loop with every atom type's tick kernel withdrawn while it is written."""
-    kernels = {cls: cls.__dict__["tick_kernel"] for cls in STDLIB_ATOM_TYPES
-               if "tick_kernel" in cls.__dict__}
-    try:
-        for cls in kernels:
-            cls.tick_kernel = classmethod(lambda cls, params, inputs: None)
-        return tickcode.build_trial(*args)
-    finally:
-        for cls, kernel in kernels.items():
-            setattr(cls, "tick_kernel", kernel)
-
-
-#: the ways to write the tick loop that were measured against each other
-BUILDERS = {"generated": tickcode.build_trial, "closures": closure_loop.build_trial,
-            "no kernels": _without_kernels}
+             "its game, closure loop": (GAMES, "closures")}
+#: the two ways to write the tick loop that were measured against each other
+BUILDERS = {"generated": tickcode.build_trial, "closures": closure_loop.build_trial}
 #: what is timed: the process's CPU time (the machine is shared; wall time would count others)
 CLOCK = time.process_time
 

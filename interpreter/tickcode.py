@@ -33,19 +33,9 @@ array, wider than the width cap, a shape the body key does not take) goes to ``p
 anything is written. When a tick takes longer than the step budget, the next ticks time every
 step (``timed``) until a tick is under budget again, so the usual tick pays for one clock call.
 
-An atom type may offer a *tick kernel* for its params (:meth:`AtomType.tick_kernel`, a
-:class:`~molc.stdlib_atoms.contract.TickKernel`): its step's per-tick common case as source, which
-the atom's function runs in place of the protocol (the inputs dict, the step call, the outputs
-dict and its checks) when the kernel's guard holds and no step is being timed, on the same
-instance (its state is the step's, so ``get_state``, dumps and ``start_trial`` see no
-difference), inside the same fault boundary; otherwise the step runs as without it. The sensor
-and the trial-long accumulator, which fire every tick, offer one (``tests/test_kernels.py``
-holds every kernel to the protocol bit for bit).
-
 What is generated is only our own code: the generated text holds no value but its structure
 (names of ports and inputs as ``repr`` string literals, motor keys, the conditions' arithmetic
-from :func:`molc.dsl.expressions.scalar_source`, the kernels the atom types write from their
-params' structure, never from the values); slot numbers, ids and everything else (the
+from :func:`molc.dsl.expressions.scalar_source`); slot numbers, ids and everything else (the
 atoms, memory's lists, the Runner's callbacks) are arguments of the factories or objects in the
 namespace of the ``exec``. The semantics are exactly those of the module doc of
 :mod:`.runtime`; the per-tick flags are tick stamps (``fired_at[i] == tick``), not lists
@@ -61,7 +51,6 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from ..dsl.expressions import SCALAR_HELPERS, names_used, scalar_source
-from ..stdlib_atoms.contract import TickKernel
 from .compiler import CompiledAtom, Program
 
 
@@ -113,15 +102,9 @@ class _Binder:
             self.values.append(value)
         return name
 
-    def named(self, name: str, value: Any) -> str:
-        """``value`` under a name of its own (an object a kernel's source calls by name)."""
-        self._names[("", name)] = name
-        self.values.append(value)
-        return name
-
     @property
     def names(self) -> list[str]:
-        return list(self._names.values())
+        return [f"{kind}{j}" for j, (kind, _) in enumerate(self._names)]
 
 
 @dataclass(frozen=True)
@@ -131,19 +114,11 @@ class _Ref:
 
 
 @dataclass(frozen=True)
-class _Order:
-    """A factory argument that is a game atom's competing input's order of sources (its
-    slots, in the order the Runner's plan for the trial reads them)."""
-    atom: int
-    input: int
-
-
-@dataclass(frozen=True)
 class Piece:
     """One compiled unit of a trial's code: ``text`` defines ``make(*args)``, which returns
     the function; ``atom`` (None for the loop) gives its ATOM, STEP, COND, REGS and PORTS;
     ``values`` the rest of its arguments (:class:`_Binder`; a :class:`_Ref` is a function of
-    an earlier piece, an :class:`_Order` a game input's order of sources); ``shown``:
+    an earlier piece, an ``("order", atom, k)`` a game input's order of sources); ``shown``:
     the lines linecache shows for it (the text with its atom's name and ``.mol`` position),
     under ``filename`` (``<molc trial HASH>``, HASH of those lines: two atoms of one text have
     code of their own name, so a traceback shows the lines of the atom that raised)."""
@@ -203,18 +178,18 @@ def _inline_condition(a: CompiledAtom, names: list[str]) -> tuple[list[int], str
 
 
 def _port_write(a: CompiledAtom, p: Program, port: str, s: int, starters: set[int],
-                trace: bool, b: _Binder, v: str = "v") -> list[str]:
-    """Write the local ``v``, the value of ``a``'s output ``port``, to slot ``s``: provenance,
-    trace, motor command, and the readers it triggers."""
-    lines = _lines_write(b("SL", s), b("WR", a.writer), v, "")
+                trace: bool, b: _Binder) -> list[str]:
+    """Write ``v``, the value of ``a``'s output ``port``, to slot ``s``: provenance, trace,
+    motor command, and the readers it triggers."""
+    lines = _lines_write(b("SL", s), b("WR", a.writer), "v", "")
     if trace:
-        lines.append(f"writes.append([{b('KY', p.memory.key_of(s))}, jsonable({v}), "
+        lines.append(f"writes.append([{b('KY', p.memory.key_of(s))}, jsonable(v), "
                      f"{b('ID', a.id)}])")
     if a.kind != "actor":
         return lines
     motor = p.motor_slots.get(s)
     if motor is not None:
-        lines += [f"motors[{motor!r}] = float({v})", f"motor_writers.add({b('ID', a.id)})"]
+        lines += [f"motors[{motor!r}] = float(v)", f"motor_writers.add({b('ID', a.id)})"]
     for r in p.readers.get(s, ()):
         if r in starters:
             continue
@@ -240,25 +215,12 @@ def _where(a: CompiledAtom) -> str:
     return f"{a.id} = {a.type_name}  at .mol {a.where}"
 
 
-def _kernel(a: CompiledAtom, names: list[str]) -> TickKernel | None:
-    """The tick kernel ``a``'s type offers for its params and its inputs in ``x0``... (see
-    :class:`~molc.stdlib_atoms.contract.TickKernel`), or None."""
-    kernel = a.cls.tick_kernel(a.params, {name: f"x{k}" for k, name in enumerate(names)})
-    if kernel is not None:
-        bad = [k for k in kernel.names if not k.startswith("k_")]
-        if bad or not {port for port, _ in kernel.outputs} <= {o.name for o in a.cls.outputs}:
-            raise ValueError(f"`{a.type_name}`: a tick kernel's names begin with k_ and its "
-                             f"outputs are the type's ({bad or kernel.outputs})")
-    return kernel
-
-
 def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
-                b: _Binder, kernel: TickKernel | None) -> list[str]:
-    """Fire atom ``a``, leaving in ``out`` its outputs mapping (True from its ``kernel``, or
-    None), or SKIP if it did not fire: gather its inputs (a condition inlined over floats first
-    reads only its own), test its condition, step it (or run its kernel when the kernel's guard
-    holds), check its outputs can be written, write them with their provenance, trigger their
-    readers; all inside the fault boundary."""
+                b: _Binder) -> list[str]:
+    """Fire atom ``a``, leaving in ``out`` its outputs mapping (or None), or SKIP if it did not
+    fire: gather its inputs (a condition inlined over floats first reads only its own), test
+    its condition, step it, check its outputs can be written, write them with their
+    provenance, trigger their readers; all inside the fault boundary."""
     out: list[str] = []
     names = [ci.name for ci in a.inputs]
     inline = None
@@ -276,7 +238,7 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                 out += _lines_read(k, b("SL", ci.slots[0]))
             else:
                 out += [f"x{k} = NAN",
-                        f"for s in {b('OR', _Order(a.index, k))}:",
+                        f"for s in {b('OR', ('order', a.index, k))}:",
                         "    if last_writer[s] != -1:",
                         f"        x{k} = values[s]",
                         "        break"]
@@ -318,13 +280,6 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                  "    else:", *("        " + line for line in general)]
     else:
         body += ["    " + line for line in general]
-    if kernel is not None and env != "env":  # (the timed steps are the protocol's)
-        fast = list(kernel.lines)
-        for port, v in kernel.outputs:
-            if port in a.out_slots:
-                fast += _port_write(a, p, port, a.out_slots[port], starters, trace, b, v)
-        body = [f"if not timing and {kernel.guard}:", *("    " + line for line in fast),
-                "    out = True", "else:", *("    " + line for line in body)]
     if a.condition is None:
         out += body
     else:
@@ -365,15 +320,8 @@ def _factory(b: _Binder, first: str, inner: list[str]) -> str:
 def _atom_piece(a: CompiledAtom, p: Program, starters: set[int], trace: bool) -> Piece:
     """The function ``fire(tick, t) -> out`` of atom ``a`` in a trial with these starters."""
     b = _Binder()
-    kernel = _kernel(a, [ci.name for ci in a.inputs])
-    block = _atom_block(a, p, starters, trace, b, kernel)
-    setup: list[str] = []
-    if kernel is not None:
-        setup = ["self = ATOM.instance  # (the tick kernel's)", *kernel.setup]
-        for name, value in kernel.names.items():
-            b.named(name, value)
-    text = _factory(b, _ATOM_ARGS, [*setup, "def fire(tick, t):",
-                                    *("    " + line for line in block),
+    block = _atom_block(a, p, starters, trace, b)
+    text = _factory(b, _ATOM_ARGS, ["def fire(tick, t):", *("    " + line for line in block),
                                     "    return out", "return fire"])
     return Piece.of(text, a.index, tuple(b.values), text.replace(_WHO, _where(a)))
 
@@ -589,8 +537,8 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         for v in piece.values:
             if type(v) is _Ref:
                 v = made[v.piece]
-            elif type(v) is _Order:
-                v = order(p.atoms[v.atom], v.input)
+            elif type(v) is tuple:  # ("order", game atom, input)
+                v = order(p.atoms[v[1]], v[2])
             args.append(v)
         exec(codes.get(piece), ns)
         made.append(ns.pop("make")(*args))

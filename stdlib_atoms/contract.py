@@ -202,31 +202,6 @@ class Mutation:
 
 
 @dataclass(frozen=True)
-class TickKernel:
-    """A type's :meth:`~AtomType.step` for its per-tick common case, as Python source that the
-    tick code (:mod:`molc.interpreter.tickcode`) inlines in place of the protocol (an inputs
-    dict built, ``step`` called, an outputs dict returned, checked and written).
-
-    When ``guard`` holds, ``lines`` must do to the instance exactly what ``step`` does and leave
-    each output's value in the local ``outputs`` names for it (in the order ``step`` returns
-    them): a finite float within +-BIG, written as it is, unchecked. Otherwise ``step`` runs as
-    usual: the guard admits only the case a fast path was made for, and everything else keeps
-    the one general path. Free names of the
-    source: the locals holding the inputs (the names the hook was given; NaN while unwritten),
-    ``t`` (the tick's time, as ``step`` gets it), ``self`` (the instance), and names beginning
-    with ``k_``: those the source assigns, those of ``names`` (objects it calls), and those
-    ``setup`` assigns (run once per trial, when the code is bound: configuration read from
-    ``self``, never state). It runs inside the atom's fault boundary, as ``step`` does.
-    ``tests/test_kernels.py`` holds every kernel of the registry to ``step`` bit for bit."""
-
-    guard: str
-    lines: tuple[str, ...]
-    outputs: tuple[tuple[str, str], ...]   # (output port, the local holding its value)
-    setup: tuple[str, ...] = ()
-    names: Mapping[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
 class AtomContext:
     """What an atom instance may know of its surroundings when built."""
 
@@ -393,15 +368,6 @@ class AtomType(abc.ABC):
     @abc.abstractmethod
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         """Compute the outputs for this tick from the current inputs (see the class doc)."""
-
-    @classmethod
-    def tick_kernel(cls, params: Mapping[str, Any],
-                    inputs: Mapping[str, str]) -> TickKernel | None:
-        """The inline form of :meth:`step` for these parameters (defaults filled in), with the
-        bound inputs held in these locals (port -> name), or None: the default, and the right
-        answer for all but the few atoms that fire every tick, where the protocol around a
-        small step costs more than the step (README, "How a tick runs")."""
-        return None
 
     # -- learned state ----------------------------------------------------------------------
     #: instance attributes that are configuration, not state: set by the constructor or

@@ -17,7 +17,7 @@ import numpy as np
 from ._values import (BIG, FloatWindow, clipped, fits, is_bad, like, norm, ordered_extras, out,
                       scalar, shaped, value, vector)
 from .contract import (ALL_STATE, AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
-                       RegisterSpec, TickKernel, _show, floats, perturb)
+                       RegisterSpec, _show, floats, perturb)
 from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS,
                        Cost, size_shape, value_bytes)
 
@@ -168,25 +168,6 @@ class Sensor(AtomType):
         x = self._last = float(v[0])
         y = clipped(self._normalise(x))  # as shaped() makes a 1-element array
         return {"value": y if as_scalar else np.array([y])}
-
-    @classmethod
-    def tick_kernel(cls, params: Mapping[str, Any],
-                    inputs: Mapping[str, str]) -> TickKernel | None:
-        """raw and scale on a float reading within +-BIG (what a body's sensor key gives):
-        the first branch of :meth:`step`, without its hold over NaN or its clip."""
-        x = inputs.get("x")
-        if x is None or params["mode"] not in ("raw", "scale"):
-            return None
-        guard = f"type({x}) is float and {-BIG!r} < {x} < {BIG!r}"
-        if params["mode"] == "raw":
-            return TickKernel(guard, (f"self._last = {x}",), (("value", x),))
-        return TickKernel(guard, (f"self._last = {x}",
-                                  f"k_y = k_scale * {x} + k_offset",
-                                  f"if not {-BIG!r} < k_y < {BIG!r}:",
-                                  "    k_y = k_clipped(k_y)"),
-                          (("value", "k_y"),),
-                          ('k_scale, k_offset = self.p["scale"], self.p["offset"]',),
-                          {"k_clipped": clipped})
 
     def _normalise(self, x: float | np.ndarray) -> float | np.ndarray:
         """x by the mode, elementwise; zscore by Welford's online mean and variance."""
@@ -522,44 +503,6 @@ class Accumulate(AtomType):
             x = float(v if self._scalar else v[0]) if size == 1 else v.copy()
         self._add(x, t)
         return {"value": self._result()}
-
-    @classmethod
-    def tick_kernel(cls, params: Mapping[str, Any],
-                    inputs: Mapping[str, str]) -> TickKernel | None:
-        """A float within +-BIG over the whole trial (window 0), for the elementwise ops and
-        ``last``, once the stream has started (width 1, so ``t0`` is set) at a finite time and
-        while its ``seconds`` (if any) run: :meth:`step`'s call of :meth:`_add_float`, written
-        out for the op."""
-        x, op = inputs.get("x"), params["op"]
-        if x is None or int(params["window"]) != 0 or op not in _STATS | {"last"}:
-            return None
-        guard = f"type({x}) is float and {-BIG!r} <= {x} <= {BIG!r} and self._dim == 1 and "
-        if float(params["seconds"]) > 0.0:  # (t finite and not frozen: t - t0 < seconds)
-            guard += "type(t) is float and 0.0 <= t - self._t0 < self._secs"
-        else:
-            guard += "type(t) is float and t - t == 0.0"
-        lines = ["self._scalar = True",
-                 "k_n = self._n = self._n + 1" if op in ("mean", "variance") else "self._n += 1",
-                 "if self._first is None:",
-                 f"    self._first, self._t_first = {x}, t",
-                 f"self._prev, self._t_last = {x}, t"]
-        if op == "sum":
-            lines += [f"k_v = self._sum = self._sum + {x}"]
-        elif op in ("mean", "variance"):
-            lines += [f"k_d = {x} - self._mean",
-                      "k_v = self._mean = self._mean + k_d / k_n"]
-            if op == "variance":
-                lines += [f"self._m2 = self._m2 + k_d * ({x} - k_v)",
-                          "k_v = self._m2 / k_n"]
-        elif op in ("min", "max"):  # (a sample within +-BIG: clipped() gives it back)
-            lines += [f"k_m = self._{op}",
-                      f"k_v = self._{op} = k_m if k_m {'<' if op == 'min' else '>'} {x} else {x}"]
-        else:
-            lines += [f"k_v = {x}"]
-        if op in ("sum", "mean", "variance"):
-            lines += [f"if not {-BIG!r} < k_v < {BIG!r}:",
-                      "    k_v = k_clipped(k_v)"]
-        return TickKernel(guard, tuple(lines), (("value", "k_v"),), (), {"k_clipped": clipped})
 
     def _add_float(self, x: float, t: float) -> float:
         """:meth:`_add` then :meth:`_result` for a float over the whole trial (window 0), in
