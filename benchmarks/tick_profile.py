@@ -22,6 +22,7 @@ import argparse
 import contextlib
 import io
 import json
+import linecache
 import sys
 import time
 from collections import Counter
@@ -106,15 +107,32 @@ def cpu_per_tick(body: ReplayBody, sent: Any, seconds: float) -> float:
     return (stamps[-2] - stamps[0]) / ticks * 1e6
 
 
+def _label(code: Any) -> str:
+    """``file:qualified name``; a function of the generated loop by the atom it fires (the
+    comment that heads its code), so that two atoms' pieces, or two types' ``step``, are not
+    counted as one."""
+    if not code.co_filename.startswith("<molc trial"):
+        return f"{code.co_filename.rsplit('/', 1)[-1]}:{code.co_qualname}"
+    heads = [ln.strip()[2:] for ln in linecache.getlines(code.co_filename)
+             if ln.strip().startswith("# ")]
+    if code.co_name == "fire" and heads:
+        return f"<generated> {heads[0]}"
+    return f"<generated tick loop>:{code.co_name}"
+
+
 def bytecodes(body: ReplayBody, sent: Any, seconds: float) -> Counter[str]:
-    """Bytecodes executed from tick 50 to the end, by function (file:name)."""
+    """Bytecodes executed from tick 50 to the end, by function (:func:`_label`)."""
     counts: Counter[str] = Counter()
+    labels: dict[Any, str] = {}
     on = [False]
 
     def local(frame: Any, event: str, arg: Any) -> Any:
         if event == "opcode" and on[0]:
             code = frame.f_code
-            counts[f"{code.co_filename.rsplit('/', 1)[-1]}:{code.co_name}"] += 1
+            label = labels.get(code)
+            if label is None:
+                label = labels[code] = _label(code)
+            counts[label] += 1
         return local
 
     def trace(frame: Any, event: str, arg: Any) -> Any:
@@ -140,10 +158,8 @@ def main() -> None:
     counts = bytecodes(body, sent, args.seconds)
     ticks = int(round(args.seconds / body.spec.tick_seconds)) - bench.SKIP
     per = {k: v / ticks for k, v in counts.most_common()}
-    name = {k: ("<generated tick loop>:" + k.split(":")[1]) if k.startswith("<molc trial")
-            else k for k in per}
     result = {"us per tick": best, "bytecodes per tick": sum(per.values()),
-              "by function": {name[k]: round(v, 1) for k, v in list(per.items())[:args.top]}}
+              "by function": {k: round(v, 1) for k, v in list(per.items())[:args.top]}}
     if args.json:
         print(json.dumps(result, indent=2))
         return
