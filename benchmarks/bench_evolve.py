@@ -32,6 +32,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from molc.dsl.parser import parse
 from molc.evolve import assess, loop
 from molc.evolve.store import RunStore
 
@@ -154,7 +155,7 @@ def pool(directory: Path, repeats: int) -> dict[str, Any]:
     store = RunStore.open(directory)
     try:
         run = loop.Evolution(store, workers=1)
-        module = loop.parse(run.text, "<population>")
+        module = parse(run.text, "<population>")
         units = assess.units(module, run.registry, run.spec)
         settings = run.options.settings()
         states = {m.name: loop.pickle.loads(run.states[loop._id(m)])
@@ -169,14 +170,14 @@ def pool(directory: Path, repeats: int) -> dict[str, Any]:
 
     with assess.Pool(2) as two:
         # start its workers on the previous generation, whose costs order this one's units
-        assess.assess(before, assess.units(loop.parse(before, "<population>"), run.registry,
+        assess.assess(before, assess.units(parse(before, "<population>"), run.registry,
                                            run.spec), {}, settings, 1, pool=two)
         costs = dict(two.costs.last)  # each repeat starts from them, as a run would
         pids = [p.pid for p in multiprocessing.active_children()]  # the pool's: CPU read
         for r in range(repeats):
             two.costs.last = dict(costs)
             text = f"{run.text}# repeat {r}\n"
-            parsed = loop.parse(text, "<population>")  # the loop's own parse, given to assess
+            parsed = parse(text, "<population>")  # the loop's own parse, given to assess
             t, c = time.perf_counter(), time.process_time()
             assess.assess(text, units, states, settings, 1, parsed=parsed)
             keep("wall_1", time.perf_counter() - t)

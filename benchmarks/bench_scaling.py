@@ -49,6 +49,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from molc.dsl.parser import parse
 from molc.evolve import assess, loop
 from molc.evolve.store import RunStore
 
@@ -77,7 +78,7 @@ def _population_input(directory: Path) -> tuple[str, list[assess.Unit], dict, as
     settings), as :meth:`molc.evolve.loop.Evolution.step` builds it."""
     with RunStore.open(directory) as store:
         run = loop.Evolution(store, workers=1)
-        module = loop.parse(run.text, "<population>")
+        module = parse(run.text, "<population>")
         units = assess.units(module, run.registry, run.spec)
         states = {m.name: loop.pickle.loads(run.states[loop._id(m)])
                   for m in module.molecules if loop._id(m) in run.states}

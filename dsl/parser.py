@@ -115,6 +115,95 @@ def parse(source: str | bytes, filename: str = "<string>") -> n.Module:
     return _attach_comments(module, text)
 
 
+class ParseCache:
+    """:func:`parse` of texts that share most of their molecules (a run's population, one
+    generation after another), each molecule parsed once: the text is cut at its blank lines
+    into a ``language`` header and one molecule per chunk (the layout the printer writes), each
+    chunk's tree is kept by its text with spans counted from the chunk's first line, and the
+    module is assembled from them with the spans moved to where each chunk stands. The result
+    is :func:`parse`'s, spans and comments included (tested); a text laid out otherwise
+    (comments before the header or after the last molecule, a chunk that is not exactly one
+    molecule, an error anywhere) is parsed whole. Only the last text's chunks are kept."""
+
+    def __init__(self) -> None:
+        #: chunk text -> (its tree, spans from the chunk's line 1; {line offset: tree moved})
+        self._chunks: dict[str, tuple[n.Module, dict[int, n.Molecule]]] = {}
+        #: chunks parsed, and chunks found parsed (the tests read them)
+        self.parsed = self.found = 0
+
+    def parse(self, source: str | bytes, filename: str = "<string>") -> n.Module:
+        """:func:`parse` of ``source`` (the same tree, and the same errors)."""
+        module = self._assemble(decode(source, filename), filename)
+        return parse(source, filename) if module is None else module
+
+    def _chunk(self, chunk: str, filename: str,
+               kept: dict[str, tuple[n.Module, dict[int, n.Molecule]]]) -> n.Module | None:
+        """The tree of one chunk (kept in ``kept``), or None if it cannot stand on its own."""
+        entry = kept.get(chunk) or self._chunks.get(chunk)
+        if entry is None:
+            try:
+                tree = parse(chunk, filename)
+            except MolError:
+                return None
+            entry = (tree, {})
+            self.parsed += 1
+        else:
+            self.found += 1
+        kept[chunk] = (entry[0], {}) if chunk not in kept else kept[chunk]
+        return entry[0]
+
+    def _assemble(self, text: str, filename: str) -> n.Module | None:
+        chunks = text.split("\n\n")
+        if len(chunks) < 2 or not chunks[0].startswith("language") or "#" in chunks[0]:
+            return None  # (comments before the header go to the module, not a molecule)
+        kept: dict[str, tuple[n.Module, dict[int, n.Molecule]]] = {}
+        header = self._chunk(chunks[0], filename, kept)
+        if header is None or header.molecules or header.footer:
+            return None
+        molecules = []
+        line = chunks[0].count("\n") + 3
+        for chunk in chunks[1:]:
+            if not chunk.startswith(("actor", "game", "#")):
+                return None  # a second header, blank lines: what the printer never writes
+            tree = self._chunk(chunk, filename, kept)
+            if tree is None or len(tree.molecules) != 1 or tree.comments or tree.footer:
+                return None
+            moved = kept[chunk][1]
+            old = self._chunks.get(chunk)
+            mol = moved.get(line - 1) or (old[1].get(line - 1) if old else None) or \
+                _moved(tree.molecules[0], line - 1)
+            moved[line - 1] = mol
+            molecules.append(mol)
+            line += chunk.count("\n") + 2
+        self._chunks = kept
+        last = molecules[-1].span
+        if header.span is None or last is None:
+            return None
+        return n.Module(tuple(molecules), header.version,
+                        span=n.Span(header.span.line, header.span.col, last.end_line,
+                                    last.end_col))
+
+
+def _moved(node: Any, lines: int) -> Any:
+    """``node`` with every span ``lines`` lines further down (a tree, a tuple, or a value)."""
+    if isinstance(node, n.Node):
+        new = object.__new__(type(node))
+        fields = new.__dict__
+        for k, v in node.__dict__.items():
+            if k == "span":
+                fields[k] = None if v is None else \
+                    n.Span(v.line + lines, v.col, v.end_line + lines, v.end_col)
+            elif type(v) is tuple or isinstance(v, n.Node):
+                fields[k] = _moved(v, lines)
+            else:
+                fields[k] = v
+        return new
+    if type(node) is tuple and node and (isinstance(node[0], (n.Node, tuple)) or
+                                          any(isinstance(x, (n.Node, tuple)) for x in node)):
+        return tuple(_moved(x, lines) for x in node)
+    return node
+
+
 def parse_file(path: str) -> n.Module:
     """Read and parse a file (``OSError`` if it cannot be read: a usage error, not a text one)."""
     return parse(read_source(path), path)

@@ -37,7 +37,7 @@ import numpy as np
 from molc.dsl import nodes as n
 from molc.dsl.diagnostics import MolError
 from molc.dsl.mutate import Env, molecule_id
-from molc.dsl.parser import parse
+from molc.dsl.parser import ParseCache
 from molc.dsl.printer import print_module, print_molecule
 from molc.interpreter import seeds
 
@@ -258,6 +258,8 @@ class Evolution:
         self.pool = _assess.make_pool(backend, self.workers, address, unit_timeout)
         #: molecule text -> parsed molecule (the dumps' parse cache)
         self._parsed: dict[str, n.Molecule] = {}
+        #: the population's molecules parsed once each, not again every generation
+        self._parse = ParseCache()
         self.registry, self.spec, self.env = _env(self.options.body)
         last = store.last_generation()
         self.next = 0 if last is None else last + 1
@@ -281,7 +283,7 @@ class Evolution:
         """Run generation ``self.next`` and commit it."""
         g, o = self.next, self.options
         t0 = time.perf_counter()
-        module = parse(self.text, "<population>")
+        module = self._parse.parse(self.text, "<population>")
         frozen = [m for m in module.molecules if "frozen" in m.tags]
         actors = [m for m in module.molecules if m.kind == "actor" and "frozen" not in m.tags]
         games = [m for m in module.molecules if m.kind == "game" and "frozen" not in m.tags]
