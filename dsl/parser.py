@@ -121,9 +121,9 @@ class ParseCache:
     into a ``language`` header and one molecule per chunk (the layout the printer writes), each
     chunk's tree is kept by its text with spans counted from the chunk's first line, and the
     module is assembled from them with the spans moved to where each chunk stands. The result
-    is :func:`parse`'s, spans and comments included (tested); a text laid out otherwise
-    (comments before the header or after the last molecule, a chunk that is not exactly one
-    molecule, an error anywhere) is parsed whole. Only the last text's chunks are kept."""
+    is :func:`parse`'s, spans and comments included (tested); a text laid out otherwise (no
+    header, comments after the last molecule, a chunk that is not exactly one molecule, an
+    error anywhere) is parsed whole. Only the last text's chunks are kept."""
 
     def __init__(self) -> None:
         #: chunk text -> (its tree, spans from the chunk's line 1; {line offset: tree moved})
@@ -154,8 +154,8 @@ class ParseCache:
 
     def _assemble(self, text: str, filename: str) -> n.Module | None:
         chunks = text.split("\n\n")
-        if len(chunks) < 2 or not chunks[0].startswith("language") or "#" in chunks[0]:
-            return None  # (comments before the header go to the module, not a molecule)
+        if len(chunks) < 2 or not chunks[0].startswith(("language", "#")):
+            return None
         kept: dict[str, tuple[n.Module, dict[int, n.Molecule]]] = {}
         header = self._chunk(chunks[0], filename, kept)
         if header is None or header.molecules or header.footer:
@@ -179,7 +179,7 @@ class ParseCache:
         last = molecules[-1].span
         if header.span is None or last is None:
             return None
-        return n.Module(tuple(molecules), header.version,
+        return n.Module(tuple(molecules), header.version, comments=header.comments,
                         span=n.Span(header.span.line, header.span.col, last.end_line,
                                     last.end_col))
 
