@@ -7,6 +7,7 @@ every variation operator builds a new tree (``dataclasses.replace``). Each node 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, TypeVar, Union
 
@@ -26,6 +27,13 @@ class Span:
 _SPAN = field(default=None, compare=False, repr=False, kw_only=True)
 
 
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    """The names of a node class's fields, in order (``dataclasses.fields`` builds them anew
+    on every call, and every walk of a tree asks at every node)."""
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
 @dataclass(frozen=True)
 class Node:
     span: Span | None = _SPAN
@@ -35,8 +43,8 @@ class Node:
     trailing: tuple[str, ...] = field(default=(), compare=False, repr=False, kw_only=True)
 
     def children(self) -> Iterator["Node"]:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
+        for name in _field_names(type(self)):
+            value = getattr(self, name)
             if isinstance(value, Node):
                 yield value
             elif isinstance(value, tuple):
@@ -338,13 +346,13 @@ def transform(node: N, fn: Callable[[Node], Node]) -> N:
     This is the one transformer protocol of the project: the checker, the printer and the
     variation operators all see trees through ``walk``/``transform`` (or a ``Visitor``)."""
     changes = {}
-    for f in dataclasses.fields(node):
-        if f.name == "span":
+    for name in _field_names(type(node)):
+        if name == "span":
             continue
-        value = getattr(node, f.name)
+        value = getattr(node, name)
         new = _transform_value(value, fn)
         if new is not value:
-            changes[f.name] = new
+            changes[name] = new
     rebuilt = dataclasses.replace(node, **changes) if changes else node
     return fn(rebuilt)  # type: ignore[return-value]
 

@@ -131,6 +131,12 @@ class ParseCache:
         #: chunks parsed, and chunks found parsed (the tests read them)
         self.parsed = self.found = 0
 
+    def molecules(self) -> dict[str, n.Molecule]:
+        """The molecules of the last text cut into chunks, by chunk: each ``parse(chunk)``'s
+        one molecule (spans from the chunk's first line), for a cache of molecule texts."""
+        return {chunk: tree.molecules[0] for chunk, (tree, _) in self._chunks.items()
+                if len(tree.molecules) == 1}
+
     def parse(self, source: str | bytes, filename: str = "<string>") -> n.Module:
         """:func:`parse` of ``source`` (the same tree, and the same errors)."""
         module = self._assemble(decode(source, filename), filename)

@@ -219,8 +219,9 @@ def units(module: nodes.Module, registry, spec) -> list[Unit]:
 @dataclass(frozen=True)
 class _Job:
     text: str
-    #: ``text`` parsed, pickled (the caller's parse; None: the worker parses ``text``)
-    parsed: bytes | None
+    #: ``text`` parsed (the caller's parse), pickled for a worker in another process, the tree
+    #: itself for one in this process; None: the worker parses ``text``
+    parsed: bytes | nodes.Module | None
     unit: Unit
     states: Mapping[str, Mapping[str, Any]]
     settings: Settings
@@ -239,10 +240,10 @@ class _Worker:
         self.codes = TrialCodes()
         self._registry = None
 
-    def program(self, text: str, body: str, parsed: bytes | None = None) -> Any:
-        """The built program of ``text`` on ``body``; ``parsed``: ``text`` parsed and pickled,
-        which saves the parse (most of a new text's cost: ~30 ms of the ~40 ms of a
-        population of 14 molecules), not the check."""
+    def program(self, text: str, body: str, parsed: bytes | nodes.Module | None = None) -> Any:
+        """The built program of ``text`` on ``body``; ``parsed``: ``text`` parsed (pickled, or
+        the tree), which saves the parse (most of a new text's cost: ~30 ms of the ~40 ms of
+        a population of 14 molecules), not the check."""
         from molc.api import Loaded, build, check, load_strict
         from molc.interpreter.bodies import get_body_spec
         key = (hashlib.blake2b(text.encode("utf-8"), digest_size=16).hexdigest(), body)
@@ -255,7 +256,7 @@ class _Worker:
             if parsed is None:
                 module = load_strict(text, _FILENAME, self._registry, spec).module
             else:
-                module = pickle.loads(parsed)
+                module = pickle.loads(parsed) if isinstance(parsed, bytes) else parsed
                 Loaded(_FILENAME, text, module,
                        tuple(check(module, self._registry, spec, _FILENAME))).raise_for_errors()
             program = self.programs[key] = build(module, spec, self._registry)
@@ -450,12 +451,16 @@ def make_pool(backend: str = "process", workers: int = 1, address: str | None = 
 
 
 def _jobs(text: str, unit_list: Sequence[Unit], states: Mapping[str, Mapping[str, Any]],
-          settings: Settings, seed: int, parsed: nodes.Module | None = None) -> list[_Job]:
+          settings: Settings, seed: int, parsed: nodes.Module | None = None,
+          pack: bool = True) -> list[_Job]:
+    """The units' jobs; ``pack``: the parse pickled once for them all (for workers in other
+    processes), else the tree itself (a worker in this process: the tree is immutable)."""
     total = sum(len(u.molecules) for u in unit_list)
     budget = settings.max_trials * total if settings.budget is None else settings.budget
     named = {m for u in unit_list for m in u.molecules}
     shared = {k: v for k, v in states.items() if k not in named}  # LTM molecules' (and others')
-    packed = None if parsed is None else pickle.dumps(parsed, protocol=pickle.HIGHEST_PROTOCOL)
+    packed = pickle.dumps(parsed, protocol=pickle.HIGHEST_PROTOCOL) \
+        if parsed is not None and pack else parsed
     jobs = []
     for u in unit_list:
         size = len(u.molecules)
@@ -486,10 +491,9 @@ def assess(text: str, units: Sequence[Unit], states: Mapping[str, Mapping[str, A
         return pool.assess(text, units, states, settings, seed, progress, parsed)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an int >= 1, not {workers!r}")
-    jobs = _jobs(text, tuple(units), states, settings, seed, parsed)
-    with (InProcess() if workers == 1 or len(jobs) <= 1
-          else Pool(min(workers, len(jobs)))) as temporary:
-        return temporary._run(jobs, progress)
+    with (InProcess() if workers == 1 or len(units) <= 1
+          else Pool(min(workers, len(units)))) as temporary:
+        return temporary.assess(text, units, states, settings, seed, progress, parsed)
 
 
 class Backend:
@@ -497,6 +501,9 @@ class Backend:
     :class:`~molc.evolve.ray_pool.RayPool`): :meth:`assess` of a population, kept across calls
     (generations) until :meth:`close`; a context manager. Subclasses give ``_run`` and
     ``close``."""
+
+    #: whether the jobs carry the parse pickled (their worker is in another process)
+    packs = True
 
     def __enter__(self):
         return self
@@ -511,7 +518,8 @@ class Backend:
                settings: Settings, seed: int, progress: Callable[[int], None] | None = None,
                parsed: nodes.Module | None = None) -> list[UnitResult]:
         """:func:`assess` on this backend."""
-        return self._run(_jobs(text, tuple(units), states, settings, seed, parsed), progress)
+        return self._run(_jobs(text, tuple(units), states, settings, seed, parsed, self.packs),
+                         progress)
 
     def _run(self, jobs: Sequence[_Job],
              progress: Callable[[int], None] | None) -> list[UnitResult]:
@@ -524,6 +532,7 @@ class InProcess(Backend):
     limit. The same methods as :class:`Pool`."""
 
     workers = 1
+    packs = False
 
     def __init__(self) -> None:
         self._worker: _Worker | None = None

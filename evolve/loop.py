@@ -399,6 +399,8 @@ class Evolution:
             best=best,
             text=text)
         self.store.record(rec)
+        # the dumps parse the molecules of the population just assessed: its chunks are parsed
+        self._parsed.update(self._parse.molecules())
         write_dumps(self.store, self.store.directory, self._parsed)
         self.text = text
         self.next = g + 1

@@ -88,7 +88,7 @@ class CompiledAtom:
     def build(self, seed: int | np.random.SeedSequence) -> AtomType:
         """A fresh instance on the stream ``("atom", molecule, atom)`` of ``seed``'s tree."""
         rng = seeds.generator(seeds.stream(seed, "atom", self.molecule, self.name))
-        params, registers = copy.deepcopy(dict(self.params)), copy.deepcopy(dict(self.registers))
+        params, registers = _copied(self.params), _copied(self.registers)
         try:
             if self.evaluate is not None:
                 return self.cls(params, rng, self.context, registers, evaluate=self.evaluate)
@@ -97,6 +97,20 @@ class CompiledAtom:
             raise
         except BaseException as exc:  # noqa: BLE001 - a bad binding is the molecule's problem
             raise CompileError(f"{self.id}: cannot build `{self.cls.name}`: {exc}") from exc
+
+
+_ATOMIC = (int, float, str, bool, type(None))
+
+
+def _copied(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``copy.deepcopy(dict(values))``, without deepcopy's walk when every value is immutable
+    (numbers, strings, tuples of them: deepcopy returns those as they are), as a typed atom's
+    parameters nearly always are."""
+    for v in values.values():
+        if type(v) not in _ATOMIC and not (type(v) is tuple and
+                                           all(type(x) in _ATOMIC for x in v)):
+            return copy.deepcopy(dict(values))
+    return dict(values)
 
 
 @dataclass(frozen=True)
@@ -137,22 +151,20 @@ class Program:
     #: generation) writes each once
     trial_sources: dict[tuple[Any, ...], tuple[Any, ...]] = field(default_factory=dict,
                                                                   compare=False, repr=False)
+    #: what every run of this graph derives from it alone (the Runner's lookups), by name:
+    #: worked out by the first run, not again by each unit of a generation
+    derived: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def atom(self, atom_id: str) -> CompiledAtom:
         return next(a for a in self.atoms if a.id == atom_id)
 
     def new_memory(self) -> WorkingMemory:
         """An empty working memory with this program's slots and writer ids."""
-        mem = WorkingMemory(self.spec)
-        for k in self.slot_keys:
-            mem.slot(k)
-        for w in self.writer_names:
-            mem.writer_id(w)
-        return mem
+        return WorkingMemory.laid_out(self.spec, self.slot_keys, self.writer_names)
 
-    def bind(self, seed: int | None = None) -> "LiveProgram":
+    def bind(self, seed: int | np.random.SeedSequence | None = None) -> "LiveProgram":
         """One run's state on this graph: fresh memory and atom instances seeded by ``seed``'s
-        tree (default :attr:`seed`), the initial strengths."""
+        tree (an int, or its root; default :attr:`seed`), the initial strengths."""
         return LiveProgram(self, self.seed if seed is None else seed)
 
     def __reduce__(self) -> tuple[Any, ...]:

@@ -53,8 +53,38 @@ class WorkingMemory:
         self._writer_names: list[str] = []
         self.writer_id(BODY)
         if spec is not None:
-            for key in (*spec.sensors, *spec.motors):
-                self.slot(key)
+            self._extend((*spec.sensors, *spec.motors), ())
+
+    @classmethod
+    def laid_out(cls, spec: BodySpec | None, slot_keys: Iterable[str],
+                 writer_names: Iterable[str]) -> "WorkingMemory":
+        """``WorkingMemory(spec)``, then :meth:`slot` of every key and :meth:`writer_id` of
+        every writer, in order, made in one go (a program's memory, which every run of it
+        gets: a key at a time, each under the lock, it was most of a run's setup)."""
+        mem = cls(spec)
+        mem._extend(slot_keys, writer_names)
+        return mem
+
+    def _extend(self, keys: Iterable[str], writers: Iterable[str]) -> None:
+        """:meth:`slot` of each of ``keys`` and :meth:`writer_id` of each of ``writers``, for
+        a memory no other thread sees yet."""
+        slots, names = self._slots, self._names
+        for key in keys:
+            k = self._aliases.get(key, key)
+            if k not in slots:
+                slots[k] = len(names)
+                names.append(k)
+        ids, known = self._writer_ids, self._writer_names
+        for w in writers:
+            if w not in ids:
+                ids[w] = len(known)
+                known.append(w)
+        grown = len(names) - len(self._values)
+        self._values += [None] * grown
+        self._writer += [NO_WRITER] * grown
+        self._tick += [-1] * grown
+        self._seen += [None] * grown
+        self._subs += [None] * grown
 
     # ------------------------------------------------------------- naming
     def resolve(self, key: str) -> str:

@@ -165,9 +165,9 @@ class TrialResult:
                 "activations": self.activations}
 
 
-def body_seed(seed: int, trial: int) -> int:
-    """The int the body of trial ``trial`` of a run seeded ``seed`` is reset with: 63 bits of
-    the stream ``("body", "trial", trial)`` of the run's seed tree."""
+def body_seed(seed: int | np.random.SeedSequence, trial: int) -> int:
+    """The int the body of trial ``trial`` of a run seeded ``seed`` (or the root of its tree)
+    is reset with: 63 bits of the stream ``("body", "trial", trial)`` of the run's seed tree."""
     word = seeds.stream(seed, "body", "trial", trial).generate_state(1, np.uint64)[0]
     return int(word) >> 1
 
@@ -230,7 +230,9 @@ class Runner:
         #: strengths): ``seed`` (default: the program's) is the root of the run's seed tree
         self.program = program
         self.seed = program.seed if seed is None else seed
-        self.p = program.bind(self.seed)
+        #: the root of the run's tree, made once: every stream of the run is a child of it
+        self._root = seeds.root(self.seed)
+        self.p = program.bind(self._root)
         self.body = body
         self.mem = self.p.memory
         #: atom id -> its live instance (learned state included; built when first looked up)
@@ -260,23 +262,22 @@ class Runner:
         #: stepped or been set since, so calling it again would change nothing (it gives the
         #: transient attributes what ``reset`` gives them), and a trial's start skips them
         self._afresh: set[int] = set()
-        self._index = {a.id: a.index for a in self.p.atoms}
-        self._actor_ids = {self.p.atoms[i].id: i for i in program.actors}
+        facts = program.derived.get("runner")
+        if facts is None:
+            facts = program.derived["runner"] = _Facts.of(program)
+        self._index, self._actor_ids = facts.index, facts.actor_ids
         self._trial_games: list[int] = []  # indexes into program.games of the trial's games
         self._reward_games: dict[int, list[int]] = {}  # atom -> positions in _trial_games
         self._visible: frozenset[int] = frozenset()  # slots the trial may write
         self._plans: dict[int, list[tuple[str, int, Any]]] = {}  # atom -> its inputs' plan
         self._read, self._written = self.mem.read_slot, self.mem.slot_written
         self._scores_fresh = False
-        actor_written = {s for i in program.actors for s in program.atoms[i].out_slots.values()}
-        self._lazy_scores = not any(g.fitness_slot in actor_written or
-                                    g.fitness_slot in program.body_slots for g in program.games)
+        self._lazy_scores = facts.lazy_scores
         #: positions in _trial_games of the games some route's reward reads (the only scores
         #: path evolution computes each tick)
         self._scored: list[int] = []
         #: molecules with an actor atom that has a competing input (routes path evolution moves)
-        self._routed = {program.atoms[i].molecule for i in program.actors
-                        if any(len(ci.slots) > 1 for ci in program.atoms[i].inputs)}
+        self._routed = facts.routed
         self.faults: list[AtomFault] = []
         self.activation_counts = {i: 0 for i in program.initiators}
         self.initiators = initiators
@@ -284,7 +285,7 @@ class Runner:
         self.atom_scores: dict[tuple[str, str], list[float]] = {}
         self.trials: list[TrialResult] = []
         # path evolution: the Runner's own stream of the run's seed tree
-        self._rng = seeds.generator(seeds.stream(self.seed, "path"))
+        self._rng = seeds.generator(seeds.stream(self._root, "path"))
         #: (atom index, input index) -> [source used, game scores at its start, ticks, fired]
         self._episodes: dict[tuple[int, int], list[Any]] = {}
         self._baselines: dict[tuple[int, int], list[float]] = {}  # -> [b, s]
@@ -293,15 +294,13 @@ class Runner:
         self.path_episodes: list[tuple[int, str, str, str, int, float]] = []
         # only the sensor keys some atom reads are read from the body and written to memory
         # each tick: a NAO read of every key costs more than its physics step
-        read = {s for a in program.atoms for ci in a.inputs for s in ci.slots}
-        self._sensor_slots = [(k, s) for k, s in program.sensor_slots if s in read]
+        self._sensor_slots = list(facts.sensor_slots)
         self._sensor_keys = [k for k, _ in self._sensor_slots]
         self._reader: tuple[Body, Callable[[], list[Any]]] | None = None  # (body, its reader)
         self._slot_lists = self.mem.tick_lists()[:2]  # memory's values and writers (a trial's)
-        self._competing = any(len(ci.slots) > 1 for a in program.atoms for ci in a.inputs)
+        self._competing = facts.competing
         #: slot -> the body's spec of its key, for the shape an output into it must have
-        self._body_keys = {self.mem.slot(k): ks for k, ks in
-                           (*program.spec.sensors.items(), *program.spec.motors.items())}
+        self._body_keys = facts.body_keys
 
     # ------------------------------------------------------------- public
     @property
@@ -627,7 +626,7 @@ class Runner:
     def _run_trial(self, seconds: float) -> TrialResult:
         p, mem, body = self.p, self.mem, self.body
         trial = len(self.trials)
-        body.reset(body_seed(self.seed, trial))
+        body.reset(body_seed(self._root, trial))
         mem.clear()
         mem.clear_provenance()
         self._slot_lists = mem.tick_lists()[:2]  # valid until the next clear
@@ -816,6 +815,41 @@ class Runner:
                     s not in p.motor_slots else mem.slot_writers(s)
             return got
         return writers
+
+
+@dataclass(frozen=True)
+class _Facts:
+    """What a :class:`Runner` looks up in its program, worked out once per program
+    (:attr:`~.compiler.Program.derived`): every unit of a generation runs the same one."""
+
+    index: Mapping[str, int]         # atom id -> index
+    actor_ids: Mapping[str, int]     # actor atom id -> index
+    #: no actor atom and no body key can write a fitness key (path evolution reads the scores
+    #: only when an episode starts or ends)
+    lazy_scores: bool
+    routed: frozenset[str]           # molecules with an actor atom that has a competing input
+    sensor_slots: tuple[tuple[str, int], ...]  # the sensor keys some atom reads, and slots
+    competing: bool                  # some atom has a competing input
+    body_keys: Mapping[int, Any]     # slot -> the body's spec of its key
+
+    @classmethod
+    def of(cls, program: Program) -> "_Facts":
+        actor_written = {s for i in program.actors
+                         for s in program.atoms[i].out_slots.values()}
+        read = {s for a in program.atoms for ci in a.inputs for s in ci.slots}
+        slot = dict(zip(program.slot_keys, range(len(program.slot_keys))))
+        spec = program.spec
+        return cls(
+            {a.id: a.index for a in program.atoms},
+            {program.atoms[i].id: i for i in program.actors},
+            not any(g.fitness_slot in actor_written or g.fitness_slot in program.body_slots
+                    for g in program.games),
+            frozenset(program.atoms[i].molecule for i in program.actors
+                      if any(len(ci.slots) > 1 for ci in program.atoms[i].inputs)),
+            tuple((k, s) for k, s in program.sensor_slots if s in read),
+            any(len(ci.slots) > 1 for a in program.atoms for ci in a.inputs),
+            {slot[spec.resolve(k)]: ks for k, ks in (*spec.sensors.items(),
+                                                     *spec.motors.items())})
 
 
 def _reserve() -> mmap.mmap:

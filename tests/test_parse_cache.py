@@ -65,6 +65,8 @@ def test_a_population_over_generations_reuses_its_molecules() -> None:
         same(parse(t, "<population>"), cache.parse(t, "<population>"))
         if step:
             assert cache.parsed == parsed_before  # none new: every molecule found
+        for chunk, mol in cache.molecules().items():  # what the dumps' cache is given
+            same(parse(chunk).molecules[0], mol)
     assert cache.found >= 5 * len(core)
 
 
