@@ -198,6 +198,10 @@ class NaoBody:
         #: fixed mode's CoM rows: (build, the rows array, moving links, where their
         #: coordinates are in the flattened array, that flat view); see _com
         self._com_rows: tuple[int, np.ndarray, list[int], np.ndarray, np.ndarray] | None = None
+        #: joint -> the target its position motor holds in this world (see _apply)
+        self._applied: dict[str, float] = {}
+        #: the readers made, by their canonical keys (see reader)
+        self._readers: dict[tuple[str, ...], Callable[[], list[Value]]] = {}
         self.reset(seed)
 
     # -- world construction -------------------------------------------------------------------
@@ -205,6 +209,7 @@ class NaoBody:
         """Build robot and scene from scratch, the balls at their nominal places."""
         c, p = self._pb, self._p
         self._builds += 1
+        self._applied = {}  # a new world: its motors are set below
         c.resetSimulation()
         c.setGravity(0.0, 0.0, -GRAVITY)
         # Substeps are explicit stepSimulation calls: with PyBullet's numSubSteps the reported
@@ -299,6 +304,12 @@ class NaoBody:
         # (measured: 0.4 rad of ElbowRoll path in 10 s with the arm raised, free mode); aimed
         # LIMIT_MARGIN inside, it rests.
         target = min(max(target, f["lower"] + LIMIT_MARGIN), f["upper"] - LIMIT_MARGIN)
+        # A motor already holding this target is left alone: setting it again changes nothing
+        # (restoreState restores positions and velocities, not motors), and a trial's reset
+        # then sets only the few motors the trial moved, not all of them (~3.5 µs a call).
+        if self._applied.get(joint) == target:
+            return
+        self._applied[joint] = target
         self._pb.setJointMotorControl2(
             self.robot, self._joint_index[joint], self._p.POSITION_CONTROL, targetPosition=target,
             maxVelocity=float(f["velocity"]), force=float(f["effort"]), positionGain=self.position_gain)
@@ -586,7 +597,10 @@ class NaoBody:
         computed by one ``read`` of just those keys per call. It stays valid across ``reset`` (body and joint ids are looked up
         again after a rebuild) and raises like ``read`` once the body is closed.
         """
-        canon = sensor_keys(self.spec, keys)
+        canon = tuple(sensor_keys(self.spec, keys))
+        made = self._readers.get(canon)  # a reader holds no state: every run shares one
+        if made is not None:
+            return made
         current: list[Callable[[], list[Value]]] = []  # the function for the latest world
 
         def again() -> list[Value]:
@@ -598,6 +612,7 @@ class NaoBody:
             return current[0]()
 
         current.append(self._compile_reader(canon, again))
+        self._readers[canon] = current[0]
         return current[0]
 
     def _compile_reader(self, canon: Sequence[str], again: Callable[[], list[Value]]
