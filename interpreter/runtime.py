@@ -352,7 +352,7 @@ class Runner:
     def strengths(self, atom_id: str) -> dict[str, dict[str, float]]:
         """The current strengths of the competing sources of ``atom_id``'s inputs (path
         evolution): input name -> {source key: strength}; inputs with one source are left out."""
-        a = self.p.atom(atom_id)
+        a = self.p.atoms[self._index[atom_id]]
         return {ci.name: {k: float(w) for k, w in zip(ci.keys, ci.strengths)}
                 for ci in a.inputs if len(ci.slots) > 1}
 
@@ -373,7 +373,7 @@ class Runner:
     def _call(self, atom_id: str, method: str, *args: Any) -> Any:
         """``method(*args)`` of an atom inside the fault boundary: what it returned, or None
         (_SKIP when it takes arguments) if it raised or was already disabled."""
-        a = self.p.atom(atom_id)
+        a = self.p.atoms[self._index[atom_id]]
         self._afresh.discard(a.index)  # (a call may change it)
         failed = _SKIP if args else None
         if self.disabled[a.index]:
