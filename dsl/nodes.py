@@ -34,6 +34,29 @@ def _field_names(cls: type) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls))
 
 
+@functools.cache
+def _plain(cls: type) -> bool:
+    """Whether ``dataclasses.replace`` of a ``cls`` only sets fields: every field is an
+    ``__init__`` argument, nothing runs after ``__init__``, the fields live in ``__dict__``."""
+    return (all(f.init for f in dataclasses.fields(cls)) and not hasattr(cls, "__post_init__")
+            and not hasattr(cls, "__slots__") and cls.__init__ is not object.__init__)
+
+
+def _replaced(node: Any, changes: dict[str, Any]) -> Any:
+    """``dataclasses.replace(node, **changes)``, made by copying its fields when its class is
+    plain (:func:`_plain`): a tree's transforms replace every node, and ``replace`` calls the
+    frozen ``__init__``, a ``setattr`` per field."""
+    cls = type(node)
+    names = _field_names(cls)
+    if not _plain(cls) or len(node.__dict__) != len(names) or not changes.keys() <= set(names):
+        return dataclasses.replace(node, **changes)
+    new = object.__new__(cls)
+    fields = new.__dict__
+    fields.update(node.__dict__)
+    fields.update(changes)
+    return new
+
+
 @dataclass(frozen=True)
 class Node:
     span: Span | None = _SPAN
@@ -274,7 +297,7 @@ N = TypeVar("N", bound=Node)
 def replace(node: N, **changes: Any) -> N:
     """A copy of ``node`` with ``changes``; the span is dropped (the text no longer exists)."""
     changes.setdefault("span", None)
-    return dataclasses.replace(node, **changes)
+    return _replaced(node, changes)
 
 
 def meta_get(entries: tuple[MetaEntry, ...], key: str) -> Literal | None:
@@ -337,7 +360,7 @@ def normalize(node: N) -> N:
 
 def strip_spans(node: N) -> N:
     """The same tree with every span removed (for debugging and hashing by structure)."""
-    return transform(node, lambda n: dataclasses.replace(n, span=None))
+    return transform(node, lambda n: _replaced(n, {"span": None}))
 
 
 def transform(node: N, fn: Callable[[Node], Node]) -> N:
@@ -353,7 +376,7 @@ def transform(node: N, fn: Callable[[Node], Node]) -> N:
         new = _transform_value(value, fn)
         if new is not value:
             changes[name] = new
-    rebuilt = dataclasses.replace(node, **changes) if changes else node
+    rebuilt = _replaced(node, changes) if changes else node
     return fn(rebuilt)  # type: ignore[return-value]
 
 

@@ -143,3 +143,18 @@ def test_random_modules(module: n.Module) -> None:
     head, *rest = chunks(text)
     shuffled = "\n\n".join([head, *reversed(rest)])  # the same molecules, moved
     same(parse(shuffled), cache.parse(shuffled))
+
+
+@pytest.mark.parametrize("path", MOLECULES, ids=lambda p: p.name)
+def test_transforms_copy_nodes_as_dataclasses_replace_does(path: Path) -> None:
+    """Transforms (and ``nodes.replace``) copy a node's fields instead of calling the frozen
+    ``__init__``: the same node as ``dataclasses.replace`` gives, for every node class."""
+    module = parse(path.read_text())
+    for x in module.walk():
+        for changes in ({"span": None}, {"comments": ("# c",)}):
+            want, got = dataclasses.replace(x, **changes), n._replaced(x, dict(changes))
+            assert type(got) is type(want) and got.__dict__ == want.__dict__
+            assert list(got.__dict__) == list(want.__dict__)
+        with pytest.raises(TypeError):
+            n._replaced(x, {"no_such_field": 1})
+    same(n.strip_spans(module), n.transform(module, lambda x: dataclasses.replace(x, span=None)))
