@@ -373,9 +373,10 @@ def transform(node: N, fn: Callable[[Node], Node]) -> N:
         if name == "span":
             continue
         value = getattr(node, name)
-        new = _transform_value(value, fn)
-        if new is not value:
-            changes[name] = new
+        if isinstance(value, (Node, tuple)):  # (a name, a number: nothing to rebuild)
+            new = _transform_value(value, fn)
+            if new is not value:
+                changes[name] = new
     rebuilt = _replaced(node, changes) if changes else node
     return fn(rebuilt)  # type: ignore[return-value]
 
@@ -384,8 +385,15 @@ def _transform_value(value: Any, fn: Callable[[Node], Node]) -> Any:
     if isinstance(value, Node):
         return transform(value, fn)
     if isinstance(value, tuple):
-        items = tuple(_transform_value(v, fn) for v in value)
-        return items if any(a is not b for a, b in zip(items, value)) else value
+        items = []
+        changed = False
+        for v in value:
+            if isinstance(v, (Node, tuple)):
+                new = _transform_value(v, fn)
+                changed = changed or new is not v
+                v = new
+            items.append(v)
+        return tuple(items) if changed else value
     return value
 
 

@@ -52,6 +52,7 @@ backend can change a result. :func:`make_pool` chooses the backend (this module'
 """
 from __future__ import annotations
 
+import gc
 import hashlib
 import json
 import logging
@@ -386,9 +387,19 @@ _STARTED: Any = None
 
 
 def _init_worker(started: Any = None) -> None:
+    """A pool process's start: its :class:`_Worker`; what every unit uses loaded now (the
+    pipeline, the bodies, the atom registry) and, with the modules, moved out of the cyclic
+    collector's sight (``gc.freeze``: in the pool's own processes only, the caller's is not ours
+    to tune). A worker's full collections then walk what its units made, not every module:
+    they took ~0.1 s of each worker's CPU in 8 generations of the default at 0.1 s trials."""
     global _WORKER, _STARTED
     _WORKER = _Worker()
     _STARTED = started
+    import molc.api  # noqa: F401 - loaded before the freeze
+    from molc.interpreter.bodies import make_body  # noqa: F401
+    from molc.stdlib_atoms import standard_registry
+    _WORKER._registry = standard_registry()
+    gc.freeze()
     if started is not None:
         started.put(("pid", os.getpid()))
 

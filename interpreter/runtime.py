@@ -269,7 +269,10 @@ class Runner:
         self._trial_games: list[int] = []  # indexes into program.games of the trial's games
         self._reward_games: dict[int, list[int]] = {}  # atom -> positions in _trial_games
         self._visible: frozenset[int] = frozenset()  # slots the trial may write
-        self._plans: dict[int, list[tuple[str, int, Any]]] = {}  # atom -> its inputs' plan
+        #: (trial's molecule, atom) -> its inputs' plan (a function of the slots a trial of
+        #: that molecule may write, and of game strengths, which never move): made once
+        self._plans: dict[tuple[str | None, int], list[tuple[str, int, Any]]] = {}
+        self._molecule: str | None = None  # the trial's molecule
         self._read, self._written = self.mem.read_slot, self.mem.slot_written
         self._scores_fresh = False
         self._lazy_scores = facts.lazy_scores
@@ -528,9 +531,9 @@ class Runner:
         sources"), by a plan made once per trial: only the sources the trial may write are
         candidates (the others stay unwritten). A game atom's are read by the tick loop itself,
         in the order :meth:`_order` gives."""
-        plan = self._plans.get(a.index)
+        plan = self._plans.get((self._molecule, a.index))
         if plan is None:
-            plan = self._plans[a.index] = self._plan(a, learn)
+            plan = self._plans[(self._molecule, a.index)] = self._plan(a, learn)
         values, writers = self._slot_lists  # memory's, read as read_slot and slot_written do
         env: dict[str, Any] = {}
         for name, kind, what in plan:
@@ -551,7 +554,10 @@ class Runner:
     def _order(self, a: LiveAtom, k: int) -> tuple[int, ...]:
         """The slots game atom ``a``'s competing input ``k`` reads in this trial, in the order
         it prefers them (the tick loop reads the first written)."""
-        return tuple(self._plan(a, False)[k][2])
+        plan = self._plans.get((self._molecule, a.index))
+        if plan is None:
+            plan = self._plans[(self._molecule, a.index)] = self._plan(a, False)
+        return tuple(plan[k][2])
 
     def _plan(self, a: LiveAtom, learn: bool) -> list[tuple[str, int, Any]]:
         plan: list[tuple[str, int, Any]] = []
@@ -641,7 +647,7 @@ class Runner:
         games = tuple(p.games[k] for k in self._trial_games)
         self._reward_games = {}
         self._visible = p.visible[molecule]
-        self._plans = {}
+        self._molecule = molecule
         routed_observers = {g for m in self._routed for g in p.observers[m]}
         self._scored = [pos for pos, g in enumerate(self._trial_games) if g in routed_observers]
         for gi in (i for g in games for i in g.atoms if not self.disabled[i]):
