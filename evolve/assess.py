@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import gc
 import hashlib
+import importlib
 import json
 import logging
 import math
@@ -395,8 +396,8 @@ def _init_worker(started: Any = None) -> None:
     global _WORKER, _STARTED
     _WORKER = _Worker()
     _STARTED = started
-    import molc.api  # noqa: F401 - loaded before the freeze
-    from molc.interpreter.bodies import make_body  # noqa: F401
+    for name in ("molc.api", "molc.interpreter.bodies.nao"):  # loaded before the freeze
+        importlib.import_module(name)
     from molc.stdlib_atoms import standard_registry
     _WORKER._registry = standard_registry()
     gc.freeze()
