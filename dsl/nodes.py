@@ -7,6 +7,7 @@ every variation operator builds a new tree (``dataclasses.replace``). Each node 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator, TypeVar, Union
 
@@ -26,6 +27,36 @@ class Span:
 _SPAN = field(default=None, compare=False, repr=False, kw_only=True)
 
 
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    """The names of a node class's fields, in order (``dataclasses.fields`` builds them anew
+    on every call, and every walk of a tree asks at every node)."""
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+@functools.cache
+def _plain(cls: type) -> bool:
+    """Whether ``dataclasses.replace`` of a ``cls`` only sets fields: every field is an
+    ``__init__`` argument, nothing runs after ``__init__``, the fields live in ``__dict__``."""
+    return (all(f.init for f in dataclasses.fields(cls)) and not hasattr(cls, "__post_init__")
+            and not hasattr(cls, "__slots__") and cls.__init__ is not object.__init__)
+
+
+def _replaced(node: Any, changes: dict[str, Any]) -> Any:
+    """``dataclasses.replace(node, **changes)``, made by copying its fields when its class is
+    plain (:func:`_plain`): a tree's transforms replace every node, and ``replace`` calls the
+    frozen ``__init__``, a ``setattr`` per field."""
+    cls = type(node)
+    names = _field_names(cls)
+    if not _plain(cls) or len(node.__dict__) != len(names) or not changes.keys() <= set(names):
+        return dataclasses.replace(node, **changes)
+    new = object.__new__(cls)
+    fields = new.__dict__
+    fields.update(node.__dict__)
+    fields.update(changes)
+    return new
+
+
 @dataclass(frozen=True)
 class Node:
     span: Span | None = _SPAN
@@ -35,8 +66,8 @@ class Node:
     trailing: tuple[str, ...] = field(default=(), compare=False, repr=False, kw_only=True)
 
     def children(self) -> Iterator["Node"]:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
+        for name in _field_names(type(self)):
+            value = getattr(self, name)
             if isinstance(value, Node):
                 yield value
             elif isinstance(value, tuple):
@@ -266,7 +297,7 @@ N = TypeVar("N", bound=Node)
 def replace(node: N, **changes: Any) -> N:
     """A copy of ``node`` with ``changes``; the span is dropped (the text no longer exists)."""
     changes.setdefault("span", None)
-    return dataclasses.replace(node, **changes)
+    return _replaced(node, changes)
 
 
 def meta_get(entries: tuple[MetaEntry, ...], key: str) -> Literal | None:
@@ -329,7 +360,7 @@ def normalize(node: N) -> N:
 
 def strip_spans(node: N) -> N:
     """The same tree with every span removed (for debugging and hashing by structure)."""
-    return transform(node, lambda n: dataclasses.replace(n, span=None))
+    return transform(node, lambda n: _replaced(n, {"span": None}))
 
 
 def transform(node: N, fn: Callable[[Node], Node]) -> N:
@@ -338,14 +369,15 @@ def transform(node: N, fn: Callable[[Node], Node]) -> N:
     This is the one transformer protocol of the project: the checker, the printer and the
     variation operators all see trees through ``walk``/``transform`` (or a ``Visitor``)."""
     changes = {}
-    for f in dataclasses.fields(node):
-        if f.name == "span":
+    for name in _field_names(type(node)):
+        if name == "span":
             continue
-        value = getattr(node, f.name)
-        new = _transform_value(value, fn)
-        if new is not value:
-            changes[f.name] = new
-    rebuilt = dataclasses.replace(node, **changes) if changes else node
+        value = getattr(node, name)
+        if isinstance(value, (Node, tuple)):  # (a name, a number: nothing to rebuild)
+            new = _transform_value(value, fn)
+            if new is not value:
+                changes[name] = new
+    rebuilt = _replaced(node, changes) if changes else node
     return fn(rebuilt)  # type: ignore[return-value]
 
 
@@ -353,8 +385,15 @@ def _transform_value(value: Any, fn: Callable[[Node], Node]) -> Any:
     if isinstance(value, Node):
         return transform(value, fn)
     if isinstance(value, tuple):
-        items = tuple(_transform_value(v, fn) for v in value)
-        return items if any(a is not b for a, b in zip(items, value)) else value
+        items = []
+        changed = False
+        for v in value:
+            if isinstance(v, (Node, tuple)):
+                new = _transform_value(v, fn)
+                changed = changed or new is not v
+                v = new
+            items.append(v)
+        return tuple(items) if changed else value
     return value
 
 
