@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Iterator, Mapping
+from typing import TYPE_CHECKING, Any, Container, Iterator, Mapping
 
 from . import nodes as n
 from .diagnostics import Diagnostic
@@ -178,7 +178,9 @@ class ShapeInfo:
 
 def infer(ctx: "Context") -> ShapeInfo:
     """Propagate shapes over the key graph until nothing changes (a worklist: a key's shape
-    only moves from unset to a shape to unknown, so it ends)."""
+    only moves from unset to a shape to unknown, so it ends). With a memo, a module that
+    shares most of its molecules with one inferred before is composed from per-molecule
+    results where that gives the worklist's own result (:func:`_compose`)."""
     where = list(ctx.atoms())
     memo = ctx.usable_memo
     if memo is None:
@@ -186,12 +188,21 @@ def infer(ctx: "Context") -> ShapeInfo:
     atoms = tuple(w.atom for w in where)   # the result is a function of these, in this order
     info = memo.get_group("shapes", atoms)
     if info is None:
-        info = _infer(ctx, where)
+        info = _compose(ctx, memo, atoms)
+        if info is None:
+            info = _infer(ctx, where)
         memo.put_group("shapes", atoms, info)
     return info
 
 
 def _infer(ctx: "Context", where: list) -> ShapeInfo:
+    return _run(ctx, where, ctx.writers)[0]
+
+
+def _run(ctx: "Context", where: list, written: Container[str]) -> tuple[ShapeInfo, set[str]]:
+    """The worklist over the atoms ``where`` (``written``: the keys some atom of the module
+    writes, so that a key read and not in it is unknown): the shapes, and the keys whose shape
+    changed after it was first set (for :func:`_compose`)."""
     body = ctx.body
     keys: dict[str, Shape | None] = {k: tuple(s.shape) for k, s in
                                      (*body.sensors.items(), *body.motors.items())}
@@ -201,11 +212,12 @@ def _infer(ctx: "Context", where: list) -> ShapeInfo:
             for s in inp.sources:
                 readers.setdefault(body.resolve(s.key), []).append(i)
     for key in readers:
-        if key not in keys and key not in ctx.writers:
+        if key not in keys and key not in written:
             keys[key] = UNKNOWN  # read but never written: reported by E0108
     result: dict[int, AtomShapes] = {}
     done: set[int] = set()
     queue = deque(range(len(where)))
+    moved: set[str] = set()
 
     def ready(i: int) -> bool:
         return all(body.resolve(s.key) in keys for inp in where[i].atom.inputs
@@ -215,7 +227,7 @@ def _infer(ctx: "Context", where: list) -> ShapeInfo:
 
     def run(i: int) -> None:
         done.add(i)
-        for key in _update(ctx, where[i].atom, keys, result, body_keys):
+        for key in _update(ctx, where[i].atom, keys, result, body_keys, moved):
             queue.extend(readers.get(key, ()))
 
     while True:
@@ -227,13 +239,161 @@ def _infer(ctx: "Context", where: list) -> ShapeInfo:
         if waiting is None:
             break
         run(waiting)  # in a cycle: its unset inputs count as unknown
+    return ShapeInfo(keys, result), moved
+
+
+@dataclass(frozen=True)
+class _Ports:
+    """What a molecule's atoms read and write, keys resolved, the body's keys left out."""
+
+    reads: frozenset[str]
+    writes: frozenset[str]          # with the keys its types write implicitly
+    outputs: tuple[tuple[int, str], ...]   # (atom index in the molecule, key) of `out` lines
+
+
+def _ports(ctx: "Context", memo: Memo, mol: n.Molecule, body_keys: set[str]) -> _Ports:
+    got = memo.get_group("shape_ports", mol.atoms)
+    if got is None:
+        from .params import written_keys
+        res = ctx.body.resolve
+        got = _Ports(
+            frozenset(k for a in mol.atoms for i in a.inputs for s in i.sources
+                      if (k := res(s.key)) not in body_keys),
+            frozenset(k for a in mol.atoms for w in written_keys(a, ctx.registry, memo)
+                      if (k := res(w)) not in body_keys),
+            tuple((j, k) for j, a in enumerate(mol.atoms) for o in a.outputs
+                  if (k := res(o.key)) not in body_keys))
+        memo.put_group("shape_ports", mol.atoms, got)
+    return got
+
+
+def _alone(ctx: "Context", memo: Memo, group: list[n.Molecule],
+           writes: set[str]) -> tuple[dict[str, Shape | None], dict[int, AtomShapes], set[str]]:
+    """The worklist on the atoms of ``group`` alone (``writes``: the keys they write): their
+    keys (the body's left out), their atoms' shapes and the keys that changed once set."""
+    atoms = tuple(a for m in group for a in m.atoms)
+    got = memo.get_group("shapes_alone", atoms)
+    if got is None:
+        from .checker import Where
+        info, moved = _run(ctx, [Where(m, a) for m in group for a in m.atoms], writes)
+        body = ctx.body
+        own = {k: v for k, v in info.keys.items() if k not in body.sensors and k not in body.motors}
+        got = (own, info.atoms, moved)
+        memo.put_group("shapes_alone", atoms, got)
+    return got
+
+
+#: the most molecules upstream of one (itself included) for which :func:`_compose` keeps the
+#: worklist's result on them alone; a molecule with more (a game observing every actor) is
+#: evaluated atom by atom instead
+MAX_UPSTREAM = 8
+
+
+def _upstream(i: int, ports: list[_Ports], writers: dict[str, set[int]]) -> list[int] | None:
+    """Molecule ``i`` and every molecule that writes what one of them reads or writes, in
+    module order; None past :data:`MAX_UPSTREAM`."""
+    seen, todo = {i}, [i]
+    while todo:
+        p = ports[todo.pop()]
+        for k in (*p.reads, *p.writes):
+            for j in writers.get(k, ()):
+                if j not in seen:
+                    seen.add(j)
+                    if len(seen) > MAX_UPSTREAM:
+                        return None
+                    todo.append(j)
+    return sorted(seen)
+
+
+def _compose(ctx: "Context", memo: Memo, atoms: tuple[n.Atom, ...]) -> ShapeInfo | None:
+    """The worklist's result for the whole module, composed from results kept per group of
+    molecules, or None where this cannot be shown to be the same.
+
+    Why it is the same: a set of molecules that nothing outside it writes into (every writer
+    of a key it reads or writes is in it) is *upstream-closed*; the worklist's steps on its
+    atoms, in their order, are those it takes on the set alone (nothing outside changes its
+    keys or queues its atoms, and a pick of a waiting atom picks its lowest waiting atom
+    whenever it picks one of its atoms). So a molecule's shapes are those of the worklist on
+    its upstream molecules alone, kept per group. The molecules with many upstream (games that
+    observe every actor) are evaluated once per atom in module order on final shapes, which is
+    what the worklist gives when each of their atoms comes after every writer of what it reads,
+    each key they write has one `out` line, and the other keys they read never change once set:
+    each atom then first runs when all its inputs hold their final shapes, is never picked while
+    waiting (a writer before it is waiting too), and every later run sees the same inputs.
+    Anything else (an atom node twice in the module, a read of a key only a type writes
+    implicitly) falls back to the worklist."""
+    if len(set(map(id, atoms))) != len(atoms):
+        return None
+    body = ctx.body
+    body_keys = body.sensors.keys() | body.motors.keys()
+    mols = ctx.module.molecules
+    ports = [_ports(ctx, memo, m, body_keys) for m in mols]
+    writers: dict[str, set[int]] = {}
+    outputs: dict[str, list[int]] = {}   # key -> global atom indexes of its `out` lines
+    start = 0
+    starts = []
+    for i, (m, p) in enumerate(zip(mols, ports)):
+        starts.append(start)
+        for k in p.writes:
+            writers.setdefault(k, set()).add(i)
+        for j, k in p.outputs:
+            outputs.setdefault(k, []).append(start + j)
+        start += len(m.atoms)
+    keys: dict[str, Shape | None] = {k: tuple(s.shape) for k, s in
+                                     (*body.sensors.items(), *body.motors.items())}
+    result: dict[int, AtomShapes] = {}
+    moved: set[str] = set()
+    many: list[int] = []
+    for i, p in enumerate(ports):
+        for k in p.reads:
+            if k not in writers:
+                keys[k] = UNKNOWN
+        up = _upstream(i, ports, writers)
+        if up is None:
+            many.append(i)
+            continue
+        own, shapes, changed = _alone(ctx, memo, [mols[j] for j in up],
+                                      set().union(*(ports[j].writes for j in up)))
+        keys.update(own)
+        result.update({id(a): shapes[id(a)] for a in mols[i].atoms})
+        moved |= changed
+    res = body.resolve
+    for i in many:
+        for j, atom in enumerate(mols[i].atoms):
+            at = starts[i] + j
+            ins: dict[str, Shape | None] = {}
+            for inp in atom.inputs:
+                shape: Shape | None = ()
+                for q, s in enumerate(inp.sources):
+                    k = res(s.key)
+                    if k not in body_keys and k in writers:
+                        written = outputs.get(k)
+                        if not written or max(written) >= at or k in moved:
+                            return None   # implicit only, written later, or not final
+                    got = keys.get(k, UNKNOWN)
+                    shape = got if q == 0 else join(shape, got)
+                ins[inp.name] = shape
+            seen = tuple(ins.items())
+            known = memo.get("shapes", atom, seen)
+            if known is None:
+                known = _atom_shapes(ctx, atom, ins)
+                memo.put("shapes", atom, known, seen)
+            outs = dict(known[0])
+            result[id(atom)] = AtomShapes(ins, outs, known[1], list(known[2]))
+            for o in atom.outputs:
+                k = res(o.key)
+                if k in body_keys:
+                    continue
+                if len(outputs[k]) != 1:
+                    return None
+                keys[k] = outs.get(o.name, UNKNOWN)
     return ShapeInfo(keys, result)
 
 
 def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
-            result: dict[int, AtomShapes], body_keys: set[str]) -> list[str]:
+            result: dict[int, AtomShapes], body_keys: set[str], moved: set[str]) -> list[str]:
     """(Re)compute one atom's shapes; the keys whose shape changed (``body_keys``: the body's
-    sensors and motors, whose shapes are the body's)."""
+    sensors and motors, whose shapes are the body's; ``moved`` gets those that had one)."""
     body = ctx.body
     ins: dict[str, Shape | None] = {}
     for inp in atom.inputs:
@@ -263,6 +423,8 @@ def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
         if key in keys:  # another writer, or this one before
             shape = join(keys[key], shape)
         if key not in keys or keys[key] != shape:
+            if key in keys:
+                moved.add(key)
             keys[key] = shape
             changed.append(key)
     return changed
