@@ -1,6 +1,7 @@
 """How variation's serial cost grows with the population (issue 10, session 6): one generation's
 :func:`molc.evolve.vary.vary` (removal, offspring, every offspring checked) on the fixed NAO's
-innate molecules filled to 8, 16, 32, 64 actors (``--quick``: 8, 16), as
+innate molecules filled to 8, 16, 32, 64 actors (``--quick``: 8, 16; ``--sizes 8,...,128`` for
+others), as
 :meth:`molc.evolve.loop.Evolution.step` calls it (the population parsed from its text, random
 seeded fitness), in CPU seconds of this process, with the generation's memo
 (:class:`molc.dsl.memo.Memo`, the default) and without it (a memo for another body, which every
@@ -8,7 +9,7 @@ caller ignores), interleaved, best of ``--repeats``. Both give the same offsprin
 printed module and the counts). The growth exponent is the slope of log time on log N between
 the two largest sizes.
 
-    python benchmarks/bench_vary.py [--quick] [--json] [--repeats 3]
+    python benchmarks/bench_vary.py [--quick] [--json] [--repeats 3] [--sizes 8,16,32,64,128]
 """
 from __future__ import annotations
 
@@ -56,13 +57,25 @@ def one(module: Any, env: Any, params: Any, memo: bool) -> tuple[float, str, dic
     return time.process_time() - t, print_module(out.module), out.counts
 
 
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        sizes = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a list of whole numbers") from None
+    if len(sizes) < 2 or min(sizes) < 1:
+        raise argparse.ArgumentTypeError("give at least two sizes, each >= 1")
+    return sizes
+
+
 def main(argv: list[str]) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--sizes", type=_sizes, default=None,
+                    help="actors per run, comma-separated (default 8,16,32,64)")
     args = ap.parse_args(argv)
-    sizes = (8, 16) if args.quick else (8, 16, 32, 64)
+    sizes = args.sizes or ((8, 16) if args.quick else (8, 16, 32, 64))
     rows = []
     for actors in sizes:
         module, env, params = population(actors)

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterator
+from typing import TYPE_CHECKING, Any, Iterator
 
 from ..stdlib_atoms.contract import Cost
 from . import nodes as n
@@ -73,25 +73,41 @@ class AtomCost:
 
 
 def atom_costs(ctx: "Context") -> list[AtomCost]:
-    """The estimated cost of every atom whose type and parameters are valid."""
-    out = []
-    for w in ctx.atoms():
-        cls = ctx.atom_type(w.atom)
-        got = ctx.shapes.atoms.get(id(w.atom))
-        if cls is None or got is None:
+    """The estimated cost of every atom whose type and parameters are valid (with a memo, kept
+    per molecule while its atoms' shapes are the same objects)."""
+    memo = ctx.usable_memo
+    out: list[AtomCost] = []
+    info = ctx.shapes
+    for mol in ctx.module.molecules:
+        shapes = tuple(info.atoms.get(id(a)) for a in mol.atoms)
+        kept = memo.get_group("costs", mol.atoms) if memo is not None else None
+        if kept is not None and kept[0] == mol.name and all(
+                a is b for a, b in zip(kept[1], shapes)):
+            out.extend(kept[2])
             continue
-        params = got.params if got.params is not None else \
-            (cls.with_defaults({}) if isinstance(w.atom.transfer, n.ExprTransfer) else None)
-        if params is None:
-            continue
-        sizes = {k: 1 if v is None else size(v) for k, v in got.inputs.items()}
-        sizes.update({k: 1 if v is None else size(v) for k, v in got.outputs.items()})
-        try:
-            cost = cls.cost(params, sizes)
-        except Exception:  # noqa: BLE001 - a cost model that trips costs nothing known
-            continue
-        out.append(AtomCost(w.molecule.name, w.atom, cls.name, cost))
+        costs = [c for a, got in zip(mol.atoms, shapes)
+                 if (c := _atom_cost(ctx, mol, a, got)) is not None]
+        if memo is not None:
+            memo.put_group("costs", mol.atoms, (mol.name, shapes, costs))
+        out.extend(costs)
     return out
+
+
+def _atom_cost(ctx: "Context", mol: n.Molecule, atom: n.Atom, got: Any) -> AtomCost | None:
+    cls = ctx.atom_type(atom)
+    if cls is None or got is None:
+        return None
+    params = got.params if got.params is not None else \
+        (cls.with_defaults({}) if isinstance(atom.transfer, n.ExprTransfer) else None)
+    if params is None:
+        return None
+    sizes = {k: 1 if v is None else size(v) for k, v in got.inputs.items()}
+    sizes.update({k: 1 if v is None else size(v) for k, v in got.outputs.items()})
+    try:
+        cost = cls.cost(params, sizes)
+    except Exception:  # noqa: BLE001 - a cost model that trips costs nothing known
+        return None
+    return AtomCost(mol.name, atom, cls.name, cost)
 
 
 def total(costs: list[AtomCost]) -> Cost:

@@ -105,9 +105,16 @@ class Context:
     def writers(self) -> dict[str, list[Where]]:
         """Each key written in the module, with the atoms that write it."""
         out: dict[str, list[Where]] = {}
-        for w in self.atoms():
-            for key in written_keys(w.atom, self.registry, self.memo):
-                out.setdefault(self.body.resolve(key), []).append(w)
+        memo = self.usable_memo
+        for mol in self.module.molecules:
+            pairs = memo.get("writers", mol) if memo is not None else None
+            if pairs is None:
+                pairs = [(self.body.resolve(key), Where(mol, a)) for a in mol.atoms
+                         for key in written_keys(a, self.registry, self.memo)]
+                if memo is not None:
+                    memo.put("writers", mol, pairs)
+            for key, w in pairs:
+                out.setdefault(key, []).append(w)
         return out
 
     @cached_property
@@ -199,19 +206,47 @@ def _suggest(word: str, candidates: Iterable[str] | _Nearby) -> str | None:
 # ---------------------------------------------------------------- rules
 
 def _per_atom(ctx: Context, table: str, rule_of: Callable[[Context, Where], Iterable[Diagnostic]],
-              key: Callable[[Where], Any] = lambda w: None) -> Iterator[Diagnostic]:
-    """A rule that is a function of each atom (and ``key``) alone, run on every atom of the
-    module but those the context's memo has seen it find nothing in (a batch of mutants shares
-    almost all its atoms: :class:`~molc.dsl.memo.Memo`)."""
+              key: Callable[[n.Molecule], Any] = lambda m: None) -> Iterator[Diagnostic]:
+    """A rule that is a function of each atom (and ``key`` of its molecule) alone. With a memo,
+    what it asks ``diag`` for is recorded once per molecule's atoms and replayed through this
+    context's ``diag`` (so the counts, the cap and the did-you-mean are as if found anew): a
+    batch of mutants shares almost all its molecules (:class:`~molc.dsl.memo.Memo`)."""
     memo = ctx.usable_memo
-    for w in ctx.atoms():
-        k = key(w)
-        if memo is not None and memo.get(table, w.atom, k):
+    for mol in ctx.module.molecules:
+        if memo is None:
+            for atom in mol.atoms:
+                yield from rule_of(ctx, Where(mol, atom))
             continue
-        found = list(rule_of(ctx, w))
-        if memo is not None and not found:
-            memo.put(table, w.atom, True, k)
-        yield from found
+        name = f"{table}/{key(mol)}"
+        calls = memo.get_group(name, mol.atoms)
+        if calls is None:
+            rec = _Recorder(ctx)
+            for atom in mol.atoms:
+                for _ in rule_of(rec, Where(mol, atom)):  # type: ignore[arg-type]
+                    pass
+            calls = rec.calls
+            memo.put_group(name, mol.atoms, calls)
+        for args, kwargs in calls:
+            yield ctx.diag(*args, **kwargs)
+
+
+class _Recorder:
+    """A context whose ``diag`` records what it is asked (for :func:`_per_atom`); the rest is
+    the context's own (registry, body, atom types). A did-you-mean is worked out at once: it
+    is a function of the atom, and its closure may name a loop variable that moves on."""
+
+    def __init__(self, ctx: Context) -> None:
+        self._ctx = ctx
+        self.calls: list[tuple[tuple, dict]] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._ctx, name)
+
+    def diag(self, *args: Any, **kwargs: Any) -> Diagnostic:
+        if callable(kwargs.get("help")):
+            kwargs["help"] = kwargs["help"]() or None
+        self.calls.append((args, kwargs))
+        return _HIDDEN
 
 
 Rule = Callable[[Context], Iterable[Diagnostic]]
@@ -308,7 +343,7 @@ def metadata(ctx: Context) -> Iterator[Diagnostic]:
 @rule
 def atom_types_and_params(ctx: Context) -> Iterator[Diagnostic]:
     # a function of the atom and its molecule's kind (the types' roles)
-    yield from _per_atom(ctx, "types_and_params", _types_and_params, lambda w: w.molecule.kind)
+    yield from _per_atom(ctx, "types_and_params", _types_and_params, lambda m: m.kind)
 
 
 def _types_and_params(ctx: Context, w: Where) -> Iterator[Diagnostic]:
