@@ -43,8 +43,8 @@ class Memo:
         """The result stored for exactly these node objects in this order (e.g. the shapes of
         a module's atoms, which a mutant and its stamped offspring share), or None."""
         held = self._groups.get(table, {}).get(tuple(map(id, nodes)))
-        return held[1] if held is not None and all(
-            a is b for a, b in zip(held[0], nodes)) else None
+        # the nodes held keep their ids: no other live node has one of them
+        return held[1] if held is not None else None
 
     def put_group(self, table: str, nodes: tuple[n.Node, ...], value: Any) -> None:
         self._groups.setdefault(table, {})[tuple(map(id, nodes))] = (nodes, value)

@@ -468,6 +468,21 @@ def shape_problems(ctx: "Context") -> Iterator[Diagnostic]:
     """E0122 writes whose shape the key does not have, E0123 inputs of the wrong shape, E0124
     vector fitness keys, E0125 constant indexes out of bounds."""
     info = ctx.shapes
+    memo = ctx.usable_memo
+    if memo is not None:  # a module whose atoms, fitness lines and shapes were found clean
+        nodes = (*(w.atom for w in ctx.atoms()),
+                 *(m.fitness for m in ctx.module.molecules if m.fitness is not None))
+        if memo.get_group("shapes_clean", nodes) is info:
+            return
+    found = False
+    for d in _shape_problems(ctx, info, memo):
+        found = True
+        yield d
+    if memo is not None and not found:
+        memo.put_group("shapes_clean", nodes, info)
+
+
+def _shape_problems(ctx: "Context", info: ShapeInfo, memo: Memo | None) -> Iterator[Diagnostic]:
     body = ctx.body
     for w in ctx.atoms():
         atom = w.atom
@@ -490,10 +505,14 @@ def shape_problems(ctx: "Context") -> Iterator[Diagnostic]:
         cls = ctx.atom_type(atom)
         if cls is not None and got.params is not None and \
                 not isinstance(atom.transfer, n.ExprTransfer):
-            try:
-                accepted = cls.input_shapes(got.params)
-            except Exception:  # noqa: BLE001 - a hook that trips accepts anything
-                accepted = {}
+            accepted = memo.get("accepted", atom) if memo is not None else None
+            if accepted is None:  # a function of the atom (its parameters) alone
+                try:
+                    accepted = cls.input_shapes(got.params)
+                except Exception:  # noqa: BLE001 - a hook that trips accepts anything
+                    accepted = {}
+                if memo is not None:
+                    memo.put("accepted", atom, accepted)
             for inp in atom.inputs:
                 want = accepted.get(inp.name)
                 if not want:

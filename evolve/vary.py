@@ -72,6 +72,7 @@ from ..dsl import nodes as n
 from ..dsl.checker import check
 from ..dsl.mutate import (OPERATORS, Env, NotApplicable, TooLarge, diverge, mutate,
                           remove_molecule, replicate, stamp_offspring)
+from ..dsl.mutate.lineage import canonical
 from ..dsl.params import written_keys
 from ..dsl.printer import print_molecule, transfer_text
 from ..dsl.memo import Memo
@@ -324,12 +325,15 @@ def _offspring(module: n.Module, parent: str, rng: np.random.Generator, env: Env
     return out, Offspring(child, parent, op, change, *_inherited(mol, parent_mol))
 
 
-def _batch(env: Env) -> Env:
+def _batch(module: n.Module, env: Env) -> tuple[n.Module, Env]:
     """``env`` with a shape memo for one generation's variation: each offspring is checked in
     a module that shares all but a molecule or two with the last, so the shapes of the atoms
-    not changed are not inferred again (the same results, a fraction of the work)."""
-    return env if env.memo is not None else \
-        dataclasses.replace(env, memo=Memo(env.registry, env.body))
+    not changed are not inferred again (the same results, a fraction of the work). The module
+    comes canonical (the first offspring's mutant would make it so): a parsed molecule that a
+    copy's wiring changes would otherwise be walked whole again at every offspring."""
+    if env.memo is None:
+        env = dataclasses.replace(env, memo=Memo(env.registry, env.body))
+    return canonical(module, module, env.memo), env
 
 
 def _breed(module: n.Module, kind: str, parents: Sequence[str] | None,
@@ -366,7 +370,7 @@ def vary(module: n.Module, actor_fitness: Mapping[str, float], game_fitness: Map
     molecule name -> penalised fitness, higher is better (NaN or absent: unassessed, ranks
     last). Deterministic for a generator state."""
     counts = _counts()
-    env = _batch(env)
+    module, env = _batch(module, env)
     fitness = {"actor": actor_fitness, "game": game_fitness}
     removed: list[str] = []
     for kind in params.kinds():
@@ -384,7 +388,7 @@ def fill(module: n.Module, rng: np.random.Generator, env: Env, params: VaryParam
     varied as in :func:`vary`) of its innate molecules, round-robin in module order. Nothing is
     removed; a population at or above its size is left as it is."""
     counts = _counts()
-    env = _batch(env)
+    module, env = _batch(module, env)
     born: list[Offspring] = []
     for kind in params.kinds():
         innate = [m.name for m in population(module, kind)]

@@ -9,6 +9,7 @@ stamp molecules the same way.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 
 from .. import nodes as n
@@ -72,11 +73,44 @@ def canonical(module: n.Module, parent: n.Module, memo: Memo | None = None) -> n
 
 
 def _clean_molecule(mol: n.Molecule, memo: Memo | None) -> n.Molecule:
-    """``n.transform(mol, _clean)``, kept in ``memo`` (a parsed population's molecules carry
-    spans, and each mutant of it would walk every one of them again)."""
-    clean = memo.get("canonical", mol) if memo is not None else None
+    """``n.transform(mol, _clean)``, kept in ``memo`` per molecule and per atom (a parsed
+    population's molecules carry spans, and each mutant of it would walk every one of them
+    again; a reader rewired to a copy's keys is a new molecule of mostly the same atoms)."""
+    if memo is None:
+        return n.transform(mol, _clean)
+    clean = memo.get("canonical", mol)
     if clean is None:
-        clean = n.transform(mol, _clean)
-        if memo is not None:
-            memo.put("canonical", mol, clean)
+        atoms = tuple(_clean_atom(a, memo) for a in mol.atoms)
+        shell = dataclasses.replace(mol, atoms=())
+        if all(a is b for a, b in zip(atoms, mol.atoms)) and _is_clean(shell):
+            clean = mol
+        else:
+            clean = dataclasses.replace(n.transform(shell, _clean), atoms=atoms)
+        memo.put("canonical", mol, clean)
     return clean
+
+
+def _clean_atom(atom: n.Atom, memo: Memo) -> n.Atom:
+    clean = memo.get("canonical", atom)
+    if clean is None:
+        clean = atom if _is_clean(atom) else n.transform(atom, _clean)
+        memo.put("canonical", atom, clean)
+    return clean
+
+
+def _is_clean(node: n.Node) -> bool:
+    """Whether ``transform(node, _clean)`` is ``node`` itself: no span and no negated number
+    anywhere (the sources of an input, hundreds for a game observing a population, are only
+    looked at for a span)."""
+    stack = [node]
+    while stack:
+        x = stack.pop()
+        if x.span is not None or isinstance(x, n.Unary) and x.op == "-" and \
+                isinstance(x.operand, n.Num):
+            return False
+        if isinstance(x, n.Input):
+            if any(s.span is not None for s in x.sources):
+                return False
+            continue
+        stack.extend(x.children())
+    return True
