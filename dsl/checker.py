@@ -94,9 +94,17 @@ class Context:
                           self.filename, notes)
 
     def atoms(self) -> Iterator[Where]:
+        memo = self.usable_memo
         for mol in self.module.molecules:
-            for atom in mol.atoms:
-                yield Where(mol, atom)
+            if memo is None:
+                for atom in mol.atoms:
+                    yield Where(mol, atom)
+                continue
+            where = memo.get("where", mol)
+            if where is None:
+                where = [Where(mol, atom) for atom in mol.atoms]
+                memo.put("where", mol, where)
+            yield from where
 
     def atom_type(self, atom: n.Atom) -> type[AtomType] | None:
         return self.registry.get(atom.transfer.type_name)
@@ -119,8 +127,16 @@ class Context:
 
     @cached_property
     def readers(self) -> set[str]:
-        keys = {self.body.resolve(s.key) for w in self.atoms() for i in w.atom.inputs
-                for s in i.sources}
+        memo = self.usable_memo
+        keys: set[str] = set()
+        for mol in self.module.molecules:
+            reads = memo.get("reads", mol) if memo is not None else None
+            if reads is None:
+                reads = frozenset(self.body.resolve(s.key) for a in mol.atoms for i in a.inputs
+                                  for s in i.sources)
+                if memo is not None:
+                    memo.put("reads", mol, reads)
+            keys |= reads
         keys |= {self.body.resolve(m.fitness.key) for m in self.module.molecules if m.fitness}
         return keys
 
@@ -334,10 +350,27 @@ def _meta_problems(ctx: Context, entries: tuple[n.MetaEntry, ...]) -> Iterator[D
 
 @rule
 def metadata(ctx: Context) -> Iterator[Diagnostic]:
+    memo = ctx.usable_memo
     for mol in ctx.module.molecules:
-        yield from _meta_problems(ctx, mol.meta)
-        for atom in mol.atoms:
-            yield from _meta_problems(ctx, atom.meta)
+        if memo is None:
+            yield from _molecule_meta(ctx, mol)
+            continue
+        nodes = (*mol.meta, *mol.atoms)   # what the rule reads of the molecule, by identity
+        calls = memo.get_group("metadata", nodes)
+        if calls is None:
+            rec = _Recorder(ctx)
+            for _ in _molecule_meta(rec, mol):  # type: ignore[arg-type]
+                pass
+            calls = rec.calls
+            memo.put_group("metadata", nodes, calls)
+        for args, kwargs in calls:
+            yield ctx.diag(*args, **kwargs)
+
+
+def _molecule_meta(ctx: Context, mol: n.Molecule) -> Iterator[Diagnostic]:
+    yield from _meta_problems(ctx, mol.meta)
+    for atom in mol.atoms:
+        yield from _meta_problems(ctx, atom.meta)
 
 
 @rule
@@ -462,54 +495,82 @@ def _ports(ctx: Context, w: Where) -> Iterator[Diagnostic]:
 
 @rule
 def sources_and_keys(ctx: Context) -> Iterator[Diagnostic]:
+    memo = ctx.usable_memo
+    for mol in ctx.module.molecules:
+        if memo is None:
+            for atom in mol.atoms:
+                yield from _sources_of(ctx, atom)
+            continue
+        # a molecule found clean stays clean while every key it reads is still written (the
+        # rest of what its atoms are checked for is a function of them alone)
+        reads = memo.get_group("sources_clean", mol.atoms)
+        if reads is not None and reads <= ctx.writers.keys():
+            continue
+        found = False
+        for atom in mol.atoms:
+            for d in _sources_of(ctx, atom):
+                found = True
+                yield d
+        if not found:
+            body = ctx.body
+            memo.put_group("sources_clean", mol.atoms, frozenset(
+                k for a in mol.atoms for i in a.inputs for s in i.sources
+                if (k := body.resolve(s.key)) not in body.sensors and k not in body.motors))
+    yield from _several_writers_and_unread(ctx)
+
+
+def _sources_of(ctx: Context, atom: n.Atom) -> Iterator[Diagnostic]:
+    """The sources, strengths and output keys of one atom."""
     body = ctx.body
-    for w in ctx.atoms():
-        atom = w.atom
-        for inp in atom.inputs:
-            strengths = [s.strength for s in inp.sources]
-            given = [s for s in strengths if s is not None]
-            if given and len(given) != len(strengths):
-                yield ctx.diag("E0114", f"input `{inp.name}` gives strengths to some competing "
-                               "sources but not to all", inp,
-                               help="write `@ STRENGTH` after every source, or after none")
-            elif any(not math.isfinite(s) or s < 0 for s in given):
-                bad = next(s for s in inp.sources if s.strength is not None and
-                           (not math.isfinite(s.strength) or s.strength < 0))
-                yield ctx.diag("E0114", f"strength {bad.strength} of source `{bad.key}` is "
-                               "negative", bad, help="strengths are non-negative weights")
-            elif given and sum(given) <= 0:
-                yield ctx.diag("E0114", f"the strengths of input `{inp.name}` add up to zero",
-                               inp, help="give at least one source a positive strength")
-            keys_seen = set()
-            for s in inp.sources:
-                if s.key in keys_seen:
-                    yield ctx.diag("W0205", f"source `{s.key}` is listed twice in input "
-                                   f"`{inp.name}`", s, severity=WARNING)
-                keys_seen.add(s.key)
-                if ctx.readable(s.key):
-                    continue
-                k = body.resolve(s.key)
-                if k.startswith("motor/"):
-                    yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", s,
-                                   help=lambda: _suggest(k, body.motors))
-                else:
-                    what = "it is no sensor of the " + body.name if ctx.owns(k) else \
-                        f"no atom writes it and it is not a sensor of the {body.name}"
-                    yield ctx.diag("E0108", f"input `{inp.name}` reads `{s.key}`: {what}", s,
-                                   help=lambda: _suggest(s.key, ctx.key_index))
-        for out in atom.outputs:
-            k = body.resolve(out.key)
-            if k in body.sensors:
-                yield ctx.diag("E0109", f"atom `{atom.name}` writes to the sensor key `{out.key}`",
-                               out, help="sensor keys are written by the body only; write to a "
-                               "key of your own, e.g. `" + atom.name + "/" + out.name + "`")
-            elif k.startswith("motor/") and k not in body.motors:
-                yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", out,
+    for inp in atom.inputs:
+        strengths = [s.strength for s in inp.sources]
+        given = [s for s in strengths if s is not None]
+        if given and len(given) != len(strengths):
+            yield ctx.diag("E0114", f"input `{inp.name}` gives strengths to some competing "
+                           "sources but not to all", inp,
+                           help="write `@ STRENGTH` after every source, or after none")
+        elif any(not math.isfinite(s) or s < 0 for s in given):
+            bad = next(s for s in inp.sources if s.strength is not None and
+                       (not math.isfinite(s.strength) or s.strength < 0))
+            yield ctx.diag("E0114", f"strength {bad.strength} of source `{bad.key}` is "
+                           "negative", bad, help="strengths are non-negative weights")
+        elif given and sum(given) <= 0:
+            yield ctx.diag("E0114", f"the strengths of input `{inp.name}` add up to zero",
+                           inp, help="give at least one source a positive strength")
+        keys_seen = set()
+        for s in inp.sources:
+            if s.key in keys_seen:
+                yield ctx.diag("W0205", f"source `{s.key}` is listed twice in input "
+                               f"`{inp.name}`", s, severity=WARNING)
+            keys_seen.add(s.key)
+            if ctx.readable(s.key):
+                continue
+            k = body.resolve(s.key)
+            if k.startswith("motor/"):
+                yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", s,
                                help=lambda: _suggest(k, body.motors))
-            elif ctx.owns(k) and k not in body.motors:
-                yield ctx.diag("E0109", f"`{out.key}` lies in the {body.name}'s sensor "
-                               "namespace", out, help="choose a key outside " +
-                               ", ".join(p for p in body.reserved_prefixes if p != "motor/"))
+            else:
+                what = "it is no sensor of the " + body.name if ctx.owns(k) else \
+                    f"no atom writes it and it is not a sensor of the {body.name}"
+                yield ctx.diag("E0108", f"input `{inp.name}` reads `{s.key}`: {what}", s,
+                               help=lambda: _suggest(s.key, ctx.key_index))
+    for out in atom.outputs:
+        k = body.resolve(out.key)
+        if k in body.sensors:
+            yield ctx.diag("E0109", f"atom `{atom.name}` writes to the sensor key `{out.key}`",
+                           out, help="sensor keys are written by the body only; write to a "
+                           "key of your own, e.g. `" + atom.name + "/" + out.name + "`")
+        elif k.startswith("motor/") and k not in body.motors:
+            yield ctx.diag("E0110", f"the {body.name} has no motor `{k}`", out,
+                           help=lambda: _suggest(k, body.motors))
+        elif ctx.owns(k) and k not in body.motors:
+            yield ctx.diag("E0109", f"`{out.key}` lies in the {body.name}'s sensor "
+                           "namespace", out, help="choose a key outside " +
+                           ", ".join(p for p in body.reserved_prefixes if p != "motor/"))
+
+
+def _several_writers_and_unread(ctx: Context) -> Iterator[Diagnostic]:
+    body = ctx.body
     for key, ws in ctx.writers.items():
         if len(ws) > 1:
             names = ", ".join(f"{x.molecule.name}.{x.atom.name}" for x in ws[:MAX_LISTED])

@@ -483,55 +483,75 @@ def shape_problems(ctx: "Context") -> Iterator[Diagnostic]:
 
 
 def _shape_problems(ctx: "Context", info: ShapeInfo, memo: Memo | None) -> Iterator[Diagnostic]:
+    for mol in ctx.module.molecules:
+        got = tuple(info.atoms.get(id(a)) for a in mol.atoms)
+        if memo is not None:
+            # the same shape objects come from the same run on the same upstream-closed
+            # molecules (:func:`_compose`), so the keys the molecule reads hold the same shapes
+            clean = memo.get_group("shapes_clean_molecule", mol.atoms)
+            if clean is not None and all(a is b for a, b in zip(clean, got)):
+                continue
+        found = False
+        for atom, atom_got in zip(mol.atoms, got):
+            if atom_got is not None:
+                for d in _atom_shape_problems(ctx, info, memo, atom, atom_got):
+                    found = True
+                    yield d
+        if memo is not None and not found:
+            memo.put_group("shapes_clean_molecule", mol.atoms, got)
+    yield from _fitness_shapes(ctx, info)
+
+
+def _atom_shape_problems(ctx: "Context", info: ShapeInfo, memo: Memo | None, atom: n.Atom,
+                         got: AtomShapes) -> Iterator[Diagnostic]:
     body = ctx.body
-    for w in ctx.atoms():
-        atom = w.atom
-        got = info.atoms.get(id(atom))
-        if got is None:
-            continue
-        for o in atom.outputs:
-            key = body.resolve(o.key)
-            spec = body.sensors.get(key) or body.motors.get(key)
-            shape = got.outputs.get(o.name)
-            if spec is not None and not compatible(shape, tuple(spec.shape)):
-                fix = ("write one number: index the vector (`v[0]`) or reduce it (`mean(v)`, "
-                       "`norm(v)`); to command several joints, write the vector to a key of "
-                       "your own and bind it to a `motor` atom's `command`"
-                       if size(tuple(spec.shape)) == 1 else
-                       f"write {show(tuple(spec.shape))}, e.g. a vector literal `[a, b]`")
-                yield ctx.diag("E0122", f"atom `{atom.name}` writes {show(shape)} to `{o.key}`, "
-                               f"which holds {show(tuple(spec.shape))} on the {body.name}", o,
-                               help=fix)
-        cls = ctx.atom_type(atom)
-        if cls is not None and got.params is not None and \
-                not isinstance(atom.transfer, n.ExprTransfer):
-            accepted = memo.get("accepted", atom) if memo is not None else None
-            if accepted is None:  # a function of the atom (its parameters) alone
-                try:
-                    accepted = cls.input_shapes(got.params)
-                except Exception:  # noqa: BLE001 - a hook that trips accepts anything
-                    accepted = {}
-                if memo is not None:
-                    memo.put("accepted", atom, accepted)
-            for inp in atom.inputs:
-                want = accepted.get(inp.name)
-                if not want:
-                    continue
-                for s in inp.sources:
-                    shape = info.keys.get(body.resolve(s.key))
-                    if shape is not None and not any(compatible(shape, x) for x in want):
-                        wants = " or ".join(show(x) for x in want)
-                        yield ctx.diag("E0123", f"input `{inp.name}` of `{atom.name}` "
-                                       f"({cls.name}) expects {wants}, but `{s.key}` holds "
-                                       f"{show(shape)}", s,
-                                       help="reduce or pick with an `expr` atom in between, e.g. "
-                                       "`expr mean(v)` or `expr v[0]`" if size(want[0]) == 1
-                                       else f"feed it a key that holds {wants}")
-        for p in got.index_problems:
-            yield ctx.diag("E0125", f"index {p.index} is out of bounds for {show((p.length,))} "
-                           f"in atom `{atom.name}`", p.node,
-                           help=f"valid indexes are 0 to {p.length - 1}; the evaluator would "
-                           "clamp it silently")
+    for o in atom.outputs:
+        key = body.resolve(o.key)
+        spec = body.sensors.get(key) or body.motors.get(key)
+        shape = got.outputs.get(o.name)
+        if spec is not None and not compatible(shape, tuple(spec.shape)):
+            fix = ("write one number: index the vector (`v[0]`) or reduce it (`mean(v)`, "
+                   "`norm(v)`); to command several joints, write the vector to a key of "
+                   "your own and bind it to a `motor` atom's `command`"
+                   if size(tuple(spec.shape)) == 1 else
+                   f"write {show(tuple(spec.shape))}, e.g. a vector literal `[a, b]`")
+            yield ctx.diag("E0122", f"atom `{atom.name}` writes {show(shape)} to `{o.key}`, "
+                           f"which holds {show(tuple(spec.shape))} on the {body.name}", o,
+                           help=fix)
+    cls = ctx.atom_type(atom)
+    if cls is not None and got.params is not None and \
+            not isinstance(atom.transfer, n.ExprTransfer):
+        accepted = memo.get("accepted", atom) if memo is not None else None
+        if accepted is None:  # a function of the atom (its parameters) alone
+            try:
+                accepted = cls.input_shapes(got.params)
+            except Exception:  # noqa: BLE001 - a hook that trips accepts anything
+                accepted = {}
+            if memo is not None:
+                memo.put("accepted", atom, accepted)
+        for inp in atom.inputs:
+            want = accepted.get(inp.name)
+            if not want:
+                continue
+            for s in inp.sources:
+                shape = info.keys.get(body.resolve(s.key))
+                if shape is not None and not any(compatible(shape, x) for x in want):
+                    wants = " or ".join(show(x) for x in want)
+                    yield ctx.diag("E0123", f"input `{inp.name}` of `{atom.name}` "
+                                   f"({cls.name}) expects {wants}, but `{s.key}` holds "
+                                   f"{show(shape)}", s,
+                                   help="reduce or pick with an `expr` atom in between, e.g. "
+                                   "`expr mean(v)` or `expr v[0]`" if size(want[0]) == 1
+                                   else f"feed it a key that holds {wants}")
+    for p in got.index_problems:
+        yield ctx.diag("E0125", f"index {p.index} is out of bounds for {show((p.length,))} "
+                       f"in atom `{atom.name}`", p.node,
+                       help=f"valid indexes are 0 to {p.length - 1}; the evaluator would "
+                       "clamp it silently")
+
+
+def _fitness_shapes(ctx: "Context", info: ShapeInfo) -> Iterator[Diagnostic]:
+    body = ctx.body
     for mol in ctx.module.molecules:
         if mol.fitness is None:
             continue
