@@ -72,8 +72,8 @@ from ..dsl import nodes as n
 from ..dsl.checker import check
 from ..dsl.mutate import (OPERATORS, Env, NotApplicable, TooLarge, diverge, mutate,
                           remove_molecule, replicate, stamp_offspring)
+from ..dsl.mutate.keys import molecule_keys
 from ..dsl.mutate.lineage import canonical
-from ..dsl.params import written_keys
 from ..dsl.printer import print_molecule, transfer_text
 from ..dsl.memo import Memo
 from ..dsl.printer import source as source_text
@@ -213,8 +213,7 @@ def _tournament(pool: Sequence[str], fitness: Mapping[str, float], rng: np.rando
 
 
 def _other_written(module: n.Module, name: str, env: Env) -> set[str]:
-    return {env.body.resolve(k) for m in module.molecules if m.name != name for a in m.atoms
-            for k in written_keys(a, env.registry, env.memo)}
+    return set().union(*(molecule_keys(m, env)[1] for m in module.molecules if m.name != name))
 
 
 def _bloat(module: n.Module, mol: n.Molecule, env: Env, params: VaryParams) -> str | None:

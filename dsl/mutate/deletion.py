@@ -15,6 +15,7 @@ import numpy as np
 from .. import nodes as n
 from ..params import written_keys
 from .core import Env, NotApplicable, Target, finish, mutable_molecules, pick, set_molecule
+from .keys import molecule_keys
 
 
 def op_delete(module: n.Module, rng: np.random.Generator, env: Env,
@@ -66,13 +67,20 @@ def _removable(module: n.Module, env: Env, atoms: Sequence[n.Atom]) -> bool:
     keys keeps another readable source, and no fitness line loses its key."""
     gone = {id(a) for a in atoms}
     lost = _keys_of(atoms)
-    still = {env.body.resolve(k) for m in module.molecules for a in m.atoms if id(a) not in gone
-             for k in written_keys(a, env.registry, env.memo)}
+    still: set[str] = set()
+    for m in module.molecules:   # what the atoms that stay write (kept per molecule)
+        if any(id(a) in gone for a in m.atoms):
+            still.update(env.body.resolve(k) for a in m.atoms if id(a) not in gone
+                         for k in written_keys(a, env.registry, env.memo))
+        else:
+            still |= molecule_keys(m, env)[1]
     lost -= still
     if not lost:
         return True
     readable = still | set(env.body.sensors)  # a motor key nothing writes holds a constant
     for m in module.molecules:
+        if lost.isdisjoint(molecule_keys(m, env)[0]):
+            continue   # it neither reads nor scores what is lost
         if m.fitness and m.fitness.key in lost and not all(id(a) in gone for a in m.atoms):
             return False
         for a in m.atoms:

@@ -19,15 +19,30 @@ from ..shapes import Shape, compatible, typed_params
 from .core import Env, pick
 
 
+def molecule_keys(mol: n.Molecule, env: Env) -> tuple[frozenset[str], frozenset[str]]:
+    """The keys ``mol`` names (written, read, scored: as written) and the keys it writes
+    (resolved), kept in the env's memo per molecule: a population's module is scanned for them
+    at every offspring, and all but a molecule or two are the last one's."""
+    memo = env.memo if env.memo is not None and env.memo.serves(env.registry, env.body) \
+        else None
+    got = memo.get("mutate_keys", mol) if memo is not None else None
+    if got is None:
+        written = [k for atom in mol.atoms for k in written_keys(atom, env.registry, env.memo)]
+        names = set(written)
+        names.update(s.key for atom in mol.atoms for i in atom.inputs for s in i.sources)
+        if mol.fitness:
+            names.add(mol.fitness.key)
+        got = (frozenset(names), frozenset(env.body.resolve(k) for k in written))
+        if memo is not None:
+            memo.put("mutate_keys", mol, got)
+    return got
+
+
 def all_keys(module: n.Module, env: Env) -> set[str]:
     """Every key the module and the body name (a fresh key must be none of them)."""
     keys = set(env.body.sensors) | set(env.body.motors) | set(env.body.aliases)
     for mol in module.molecules:
-        for atom in mol.atoms:
-            keys.update(written_keys(atom, env.registry, env.memo))
-            keys.update(s.key for i in atom.inputs for s in i.sources)
-        if mol.fitness:
-            keys.add(mol.fitness.key)
+        keys |= molecule_keys(mol, env)[0]
     return keys
 
 
@@ -49,8 +64,7 @@ def fresh(base: str, taken: set[str], tag: str) -> str:
 
 
 def _written(module: n.Module, env: Env) -> set[str]:
-    return {env.body.resolve(k) for mol in module.molecules for atom in mol.atoms
-            for k in written_keys(atom, env.registry, env.memo)}
+    return set().union(*(molecule_keys(mol, env)[1] for mol in module.molecules))
 
 
 def readable_keys(module: n.Module, env: Env, exclude: Iterable[str] = ()) -> list[str]:
