@@ -353,24 +353,25 @@ def metadata(ctx: Context) -> Iterator[Diagnostic]:
     memo = ctx.usable_memo
     for mol in ctx.module.molecules:
         if memo is None:
-            yield from _molecule_meta(ctx, mol)
+            yield from _meta_problems(ctx, mol.meta)
+            for atom in mol.atoms:
+                yield from _meta_problems(ctx, atom.meta)
             continue
-        nodes = (*mol.meta, *mol.atoms)   # what the rule reads of the molecule, by identity
-        calls = memo.get_group("metadata", nodes)
-        if calls is None:
-            rec = _Recorder(ctx)
-            for _ in _molecule_meta(rec, mol):  # type: ignore[arg-type]
-                pass
-            calls = rec.calls
-            memo.put_group("metadata", nodes, calls)
-        for args, kwargs in calls:
-            yield ctx.diag(*args, **kwargs)
-
-
-def _molecule_meta(ctx: Context, mol: n.Molecule) -> Iterator[Diagnostic]:
-    yield from _meta_problems(ctx, mol.meta)
-    for atom in mol.atoms:
-        yield from _meta_problems(ctx, atom.meta)
+        # the molecule's entries, then its atoms' (kept apart: a reader rewired to a copy's
+        # keys keeps its meta, a stamped offspring its parent's atoms)
+        for table, nodes, entries in (("metadata", mol.meta, lambda: [mol.meta]),
+                                      ("atom_metadata", mol.atoms,
+                                       lambda: [a.meta for a in mol.atoms])):
+            calls = memo.get_group(table, nodes)
+            if calls is None:
+                rec = _Recorder(ctx)
+                for meta in entries():
+                    for _ in _meta_problems(rec, meta):  # type: ignore[arg-type]
+                        pass
+                calls = rec.calls
+                memo.put_group(table, nodes, calls)
+            for args, kwargs in calls:
+                yield ctx.diag(*args, **kwargs)
 
 
 @rule

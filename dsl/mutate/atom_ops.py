@@ -147,7 +147,7 @@ def _copy_atom(module: n.Module, mol: n.Molecule, atom: n.Atom, env: Env, tag: s
 
 
 def _insert_copy(module: n.Module, mol: n.Molecule, parent: n.Atom, copy: n.Atom,
-                 renames: dict[str, str]) -> tuple[n.Module, n.Molecule]:
+                 renames: dict[str, str], env: Env) -> tuple[n.Module, n.Molecule]:
     atoms = []
     for a in mol.atoms:
         atoms.append(a)
@@ -155,7 +155,7 @@ def _insert_copy(module: n.Module, mol: n.Molecule, parent: n.Atom, copy: n.Atom
             atoms.append(copy)
     new_mol = n.replace(mol, atoms=tuple(atoms))
     module = set_molecule(module, mol, new_mol)
-    module = wire_copy(module, renames)
+    module = wire_copy(module, renames, env)
     return module, next(m for m in module.molecules if m.name == mol.name)
 
 
@@ -166,7 +166,7 @@ def op_atom_copy(module: n.Module, rng: np.random.Generator, env: Env,
     mol, atom = pick(rng, atom_sites(module, target=target))
     copy, renames = _copy_atom(module, mol, atom, env, "c", f"atom_copy of {atom.name}")
     copy, what = generic_mutation(copy, module, env, rng, renames.values())
-    module, mol = _insert_copy(module, mol, atom, copy, renames)
+    module, mol = _insert_copy(module, mol, atom, copy, renames, env)
     return finish(module, mol.name,
                   f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}")
 
@@ -200,7 +200,7 @@ def op_atom_specific(module: n.Module, rng: np.random.Generator, env: Env,
     copy, renames = _copy_atom(module, mol, atom, env, "c", f"atom_specific of {atom.name}")
     transfer, what = specific_mutation(atom, env, rng)
     copy = n.replace(copy, transfer=transfer)
-    module, mol = _insert_copy(module, mol, atom, copy, renames)
+    module, mol = _insert_copy(module, mol, atom, copy, renames, env)
     return finish(module, mol.name,
                   f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}")
 
@@ -223,7 +223,7 @@ def gp_operator(name: str):
         copy, renames = _copy_atom(module, mol, atom, env, "c", f"{name} of {atom.name}")
         new_expr, what = fn(atom.transfer.expr, atom_scope(atom), rng)
         copy = n.replace(copy, transfer=n.ExprTransfer(new_expr))
-        module, mol = _insert_copy(module, mol, atom, copy, renames)
+        module, mol = _insert_copy(module, mol, atom, copy, renames, env)
         return finish(module, mol.name,
                       f"copied atom {atom.name} of {mol.name} as {copy.name}; {what}")
     apply.__doc__ = fn.__doc__
@@ -266,7 +266,7 @@ def op_crossover(module: n.Module, rng: np.random.Generator, env: Env,
         mixed = dict(pa) | {k: fb[k] for k in taken}
         copy = n.replace(copy, transfer=_with_params(a.transfer, t, mixed))
         what = f"parameters {', '.join(taken)} from {b.name}"
-    module, mol = _insert_copy(module, mol, a, copy, renames)
+    module, mol = _insert_copy(module, mol, a, copy, renames, env)
     return finish(module, mol.name,
                   f"crossed atom {a.name} of {mol.name} with {b.name} as {copy.name}; {what}")
 

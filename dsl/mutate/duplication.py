@@ -71,7 +71,7 @@ def _replicate(module: n.Module, mol: n.Molecule,
                                      else n.String(mol.name)))
     # what the original reads from itself stays inside the copy; readers elsewhere get both
     others = wire_copy(n.replace(module, molecules=tuple(m for m in module.molecules
-                                                         if m is not mol)), renames)
+                                                         if m is not mol)), renames, env)
     index = module.molecules.index(mol)
     mols = list(others.molecules)
     mols.insert(index, mol)

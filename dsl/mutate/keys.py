@@ -124,10 +124,12 @@ def accepted_shapes(atom: n.Atom, name: str, env: Env) -> tuple[Shape, ...] | No
     return accepted[name] if name in accepted else ()
 
 
-def wire_copy(module: n.Module, renames: dict[str, str]) -> n.Module:
+def wire_copy(module: n.Module, renames: dict[str, str],
+              env: Env | None = None) -> n.Module:
     """Every reader of a parent key also gets the copy's key as a competing source (games too:
     "game atoms that observe the memory location of the parent actor atom must also be modified
-    to observe the memory location of the offspring")."""
+    to observe the memory location of the offspring"). With ``env``, the molecules that name
+    none of the parent keys are passed over by their kept keys (:func:`molecule_keys`)."""
     if not renames:
         return module
 
@@ -141,7 +143,8 @@ def wire_copy(module: n.Module, renames: dict[str, str]) -> n.Module:
 
     mols = []
     for mol in module.molecules:
-        if "frozen" in mol.tags:
+        if "frozen" in mol.tags or env is not None and \
+                renames.keys().isdisjoint(molecule_keys(mol, env)[0]):
             mols.append(mol)
             continue
         atoms = tuple(n.replace(a, inputs=tuple(add_sources(i) for i in a.inputs))
