@@ -95,21 +95,32 @@ def _removable(module: n.Module, env: Env, atoms: Sequence[n.Atom]) -> bool:
 
 
 def _drop_sources(node: n.Module | n.Molecule, lost: set[str]) -> n.Module | n.Molecule:
-    def fix(x: n.Node) -> n.Node:
-        if isinstance(x, n.Input) and any(s.key in lost for s in x.sources):
-            kept = tuple(s for s in x.sources if s.key not in lost)
-            return n.replace(x, sources=kept or x.sources)
-        return x
     if not isinstance(node, n.Module):
-        return n.transform(node, fix)
+        return _drop_in(node, lost)
     # only the molecules that read a lost key change (the same tree as transforming the whole
     # module, without walking every molecule of a population)
-    mols = tuple(n.transform(m, fix) if any(s.key in lost for a in m.atoms for i in a.inputs
-                                            for s in i.sources) else m
+    mols = tuple(_drop_in(m, lost) if any(s.key in lost for a in m.atoms for i in a.inputs
+                                          for s in i.sources) else m
                  for m in node.molecules)
     if all(a is b for a, b in zip(mols, node.molecules)):
         return node
     return dataclasses.replace(node, molecules=mols)
+
+
+def _drop_in(mol: n.Molecule, lost: set[str]) -> n.Molecule:
+    """``mol`` without the sources that read ``lost`` keys (an input keeps them if they are all
+    it has): ``n.transform`` of its inputs, rebuilding only the atoms and inputs that change
+    (a game's input observing a population has hundreds of sources)."""
+    atoms = []
+    for a in mol.atoms:
+        inputs = tuple(n.replace(i, sources=tuple(s for s in i.sources if s.key not in lost)
+                                 or i.sources)
+                       if any(s.key in lost for s in i.sources) else i for i in a.inputs)
+        changed = any(x is not y for x, y in zip(inputs, a.inputs))
+        atoms.append(dataclasses.replace(a, inputs=inputs) if changed else a)
+    if all(x is y for x, y in zip(atoms, mol.atoms)):
+        return mol
+    return dataclasses.replace(mol, atoms=tuple(atoms))
 
 
 def remove_molecule(module: n.Module, name: str, env: Env) -> n.Module:
@@ -132,7 +143,6 @@ def remove_molecule(module: n.Module, name: str, env: Env) -> n.Module:
     if innate:  # a reflex never loses what is innate (its atoms' first sources)
         raise NotApplicable(f"molecule {name} writes an innate source of reflex {innate[0]}")
     # only the readers are rebuilt (a population's module is large, its readers are few)
-    others = tuple(_drop_sources(m, lost) if any(s.key in lost for a in m.atoms
-                                                 for i in a.inputs for s in i.sources) else m
+    others = tuple(m if lost.isdisjoint(molecule_keys(m, env)[0]) else _drop_sources(m, lost)
                    for m in module.molecules if m is not mol)
     return n.replace(module, molecules=others)
