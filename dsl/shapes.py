@@ -268,10 +268,10 @@ def _ports(ctx: "Context", memo: Memo, mol: n.Molecule, body_keys: set[str]) -> 
 
 
 def _alone(ctx: "Context", memo: Memo, group: list[n.Molecule],
-           writes: set[str]) -> tuple[dict[str, Shape | None], dict[int, AtomShapes], set[str]]:
+           writes: Container[str]) -> tuple[dict[str, Shape | None], dict[int, AtomShapes], set[str]]:
     """The worklist on the atoms of ``group`` alone (``writes``: the keys they write): their
     keys (the body's left out), their atoms' shapes and the keys that changed once set."""
-    atoms = tuple(a for m in group for a in m.atoms)
+    atoms = group[0].atoms if len(group) == 1 else tuple(a for m in group for a in m.atoms)
     got = memo.get_group("shapes_alone", atoms)
     if got is None:
         from .checker import Where
@@ -352,7 +352,8 @@ def _compose(ctx: "Context", memo: Memo, atoms: tuple[n.Atom, ...]) -> ShapeInfo
         if up is None:
             many.append(i)
             continue
-        own, shapes, changed = _alone(ctx, memo, [mols[j] for j in up],
+        own, shapes, changed = _alone(ctx, memo, [mols[j] for j in up], ports[i].writes
+                                      if len(up) == 1 else
                                       set().union(*(ports[j].writes for j in up)))
         keys.update(own)
         result.update({id(a): shapes[id(a)] for a in mols[i].atoms})
