@@ -233,17 +233,23 @@ def _per_atom(ctx: Context, table: str, rule_of: Callable[[Context, Where], Iter
             for atom in mol.atoms:
                 yield from rule_of(ctx, Where(mol, atom))
             continue
-        name = f"{table}/{key(mol)}"
-        calls = memo.get_group(name, mol.atoms)
-        if calls is None:
-            rec = _Recorder(ctx)
-            for atom in mol.atoms:
-                for _ in rule_of(rec, Where(mol, atom)):  # type: ignore[arg-type]
-                    pass
-            calls = rec.calls
-            memo.put_group(name, mol.atoms, calls)
-        for args, kwargs in calls:
-            yield ctx.diag(*args, **kwargs)
+        yield from _replayed(ctx, memo, f"{table}/{key(mol)}", mol.atoms, lambda c, m=mol: (
+            d for atom in m.atoms for d in rule_of(c, Where(m, atom))))
+
+
+def _replayed(ctx: Context, memo: Memo, table: str, nodes: tuple[n.Node, ...],
+              found: Callable[[Context], Iterable[Diagnostic]]) -> Iterator[Diagnostic]:
+    """What ``found`` (a function of ``nodes`` alone) asks ``diag`` for, recorded once in the
+    memo and replayed through this context's ``diag``."""
+    calls = memo.get_group(table, nodes)
+    if calls is None:
+        rec = _Recorder(ctx)
+        for _ in found(rec):  # type: ignore[arg-type]
+            pass
+        calls = rec.calls
+        memo.put_group(table, nodes, calls)
+    for args, kwargs in calls:
+        yield ctx.diag(*args, **kwargs)
 
 
 class _Recorder:
@@ -359,19 +365,10 @@ def metadata(ctx: Context) -> Iterator[Diagnostic]:
             continue
         # the molecule's entries, then its atoms' (kept apart: a reader rewired to a copy's
         # keys keeps its meta, a stamped offspring its parent's atoms)
-        for table, nodes, entries in (("metadata", mol.meta, lambda: [mol.meta]),
-                                      ("atom_metadata", mol.atoms,
-                                       lambda: [a.meta for a in mol.atoms])):
-            calls = memo.get_group(table, nodes)
-            if calls is None:
-                rec = _Recorder(ctx)
-                for meta in entries():
-                    for _ in _meta_problems(rec, meta):  # type: ignore[arg-type]
-                        pass
-                calls = rec.calls
-                memo.put_group(table, nodes, calls)
-            for args, kwargs in calls:
-                yield ctx.diag(*args, **kwargs)
+        yield from _replayed(ctx, memo, "metadata", mol.meta,
+                             lambda c, m=mol: _meta_problems(c, m.meta))
+        yield from _replayed(ctx, memo, "atom_metadata", mol.atoms, lambda c, m=mol: (
+            d for a in m.atoms for d in _meta_problems(c, a.meta)))
 
 
 @rule
