@@ -218,3 +218,17 @@ def test_a_reader_before_its_writer_is_not_evaluated_on_final_shapes(upstream: i
         expr("go", n.Var("t"), (("t", "sense/time"),), "tick")))
     module = n.Module((game, actor), n.LANGUAGE_VERSION)
     _same(module, Env(registry, body), Memo(registry, body))
+
+
+def test_a_constant_next_to_the_largest_float_is_never_moved_past_it() -> None:
+    """Found by the property above: a Gaussian step (or the rounding to 4 digits) from
+    1.7976e308 overflowed to inf, which the mutant's description could not print."""
+    from molc.dsl.mutate import gp_constant
+    e = n.Binary("*", n.Var("b"), n.Num(1.7976e308))
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        try:
+            new, _ = gp_constant(e, ["b"], rng)
+        except NotApplicable:
+            continue
+        assert all(np.isfinite(x.value) for x in new.walk() if isinstance(x, n.Num))

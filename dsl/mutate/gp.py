@@ -7,6 +7,8 @@ operators and crossover use them on a copy's expression.
 """
 from __future__ import annotations
 
+import math
+
 from typing import Sequence
 
 import numpy as np
@@ -123,12 +125,13 @@ def gp_subtree(e: n.Expr, scope: Sequence[str], rng: np.random.Generator) -> tup
 
 
 def gp_constant(e: n.Expr, scope: Sequence[str], rng: np.random.Generator) -> tuple[n.Expr, str]:
-    """Constant perturbation: one number (never an index) moved by a Gaussian step."""
+    """Constant perturbation: one number (never an index) moved by a Gaussian step (redrawn if
+    it would leave the finite numbers: a step from near the largest float can overflow)."""
     sites = [(p, x) for p, x in value_paths(e) if isinstance(x, n.Num)]
     path, node = pick(rng, sites)
     for _ in range(REDRAWS):
         value = _round(node.value + float(rng.normal(0.0, 0.1 * abs(node.value) + 0.1)))
-        if value != node.value:
+        if value != node.value and math.isfinite(value):
             new = n.Num(value)
             return replace_at(e, path, new), f"constant: {expr_text(node)} -> {expr_text(new)}"
     raise NotApplicable(f"the constant {expr_text(node)} does not move")
