@@ -12,8 +12,9 @@ from . import nodes as n
 
 
 class Memo:
-    """Per-node results by table (``"shapes"``, ``"expressions"``, ``"bytes"``), keyed by the
-    node's identity (the node is held, so its id is not reused while the memo lives) and an
+    """Per-node results by table (``"shapes"``, ``"bytes"``, ``"canonical"``, ...), and per
+    group of nodes (a module's or a molecule's atoms: composed shapes, recorded diagnostics),
+    keyed by the node's identity (the node is held, so its id is not reused while the memo lives) and an
     optional key. A result must be a function of the node, the key, the registry and the body
     only, so a memo serves one registry and body (:meth:`serves`; callers ignore it for others)
     and never changes a result, only how often it is computed. Made per batch and dropped with
