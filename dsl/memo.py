@@ -12,8 +12,9 @@ from . import nodes as n
 
 
 class Memo:
-    """Per-node results by table (``"shapes"``, ``"expressions"``, ``"bytes"``), keyed by the
-    node's identity (the node is held, so its id is not reused while the memo lives) and an
+    """Per-node results by table (``"shapes"``, ``"bytes"``, ``"canonical"``, ...), and per
+    group of nodes (a module's or a molecule's atoms: composed shapes, recorded diagnostics),
+    keyed by the node's identity (the node is held, so its id is not reused while the memo lives) and an
     optional key. A result must be a function of the node, the key, the registry and the body
     only, so a memo serves one registry and body (:meth:`serves`; callers ignore it for others)
     and never changes a result, only how often it is computed. Made per batch and dropped with
@@ -43,8 +44,8 @@ class Memo:
         """The result stored for exactly these node objects in this order (e.g. the shapes of
         a module's atoms, which a mutant and its stamped offspring share), or None."""
         held = self._groups.get(table, {}).get(tuple(map(id, nodes)))
-        return held[1] if held is not None and all(
-            a is b for a, b in zip(held[0], nodes)) else None
+        # the nodes held keep their ids: no other live node has one of them
+        return held[1] if held is not None else None
 
     def put_group(self, table: str, nodes: tuple[n.Node, ...], value: Any) -> None:
         self._groups.setdefault(table, {})[tuple(map(id, nodes))] = (nodes, value)
