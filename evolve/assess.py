@@ -648,8 +648,14 @@ class Pool(Backend):
                 return [r for r in results if r is not None]
             lost = [jobs[i].unit.key for i in pending if attempts[i] >= ATTEMPTS]
             if lost:
+                hint = ""
+                if all(r is None for r in results):  # no unit ever came back: the start failed?
+                    hint = ("; no unit came back, so the workers may have died as they started: "
+                            "a script that runs a pool must guard its entry point with `if "
+                            "__name__ == \"__main__\":`, since each worker is a new process "
+                            "that imports the script's module (multiprocessing's spawn)")
                 raise AssessError(f"workers died {ATTEMPTS} times while assessing unit(s) "
-                                  f"{', '.join(lost)}")
+                                  f"{', '.join(lost)}{hint}")
             for i in pending:
                 attempts[i] += 1
             pool = self._pool()

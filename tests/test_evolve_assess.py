@@ -586,3 +586,30 @@ def test_a_unit_past_its_limit_has_its_workers_killed() -> None:
                 break
             time.sleep(0.05)
         assert not left
+
+
+@pytest.mark.slow
+def test_a_script_without_a_main_guard_is_told_why_its_workers_die(tmp_path) -> None:
+    """Each pool worker is spawned and imports the script that made the pool: unguarded, it
+    tries to start a pool of its own and dies at once. The error says what to do."""
+    import subprocess
+    import sys
+    import textwrap
+    script = tmp_path / "unguarded.py"
+    population = print_module(_population(duplicates=1))
+    script.write_text(textwrap.dedent(f"""
+        from molc.api import load_strict
+        from molc.evolve import assess
+        from molc.interpreter.bodies import get_body_spec
+        from molc.stdlib_atoms import standard_registry
+        registry = standard_registry(plugins=False)
+        text = {population!r}
+        module = load_strict(text, body="arm", registry=registry).module
+        units = assess.units(module, registry, get_body_spec("arm"))
+        settings = assess.Settings(body="arm", body_options={{}}, seconds=0.05, max_trials=3)
+        assess.assess(text, units, {{}}, settings, 0, workers=2)
+    """))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode != 0, "the script had one unit: no pool was made"
+    assert "AssessError" in done.stderr and 'if __name__ == "__main__":' in done.stderr
