@@ -155,7 +155,7 @@ class ParseCache:
             self.parsed += 1
         else:
             self.found += 1
-        kept[chunk] = (entry[0], {}) if chunk not in kept else kept[chunk]
+        kept.setdefault(chunk, (entry[0], {}))  # its moved trees: those of this text
         return entry[0]
 
     def _assemble(self, text: str, filename: str) -> n.Module | None:
@@ -204,8 +204,7 @@ def _moved(node: Any, lines: int) -> Any:
             else:
                 fields[k] = v
         return new
-    if type(node) is tuple and node and (isinstance(node[0], (n.Node, tuple)) or
-                                          any(isinstance(x, (n.Node, tuple)) for x in node)):
+    if type(node) is tuple and any(isinstance(x, (n.Node, tuple)) for x in node):
         return tuple(_moved(x, lines) for x in node)
     return node
 

@@ -362,23 +362,15 @@ def _compose(ctx: "Context", memo: Memo, atoms: tuple[n.Atom, ...]) -> ShapeInfo
     for i in many:
         for j, atom in enumerate(mols[i].atoms):
             at = starts[i] + j
-            ins: dict[str, Shape | None] = {}
             for inp in atom.inputs:
-                shape: Shape | None = ()
-                for q, s in enumerate(inp.sources):
+                for s in inp.sources:
                     k = res(s.key)
                     if k not in body_keys and k in writers:
                         written = outputs.get(k)
                         if not written or max(written) >= at or k in moved:
                             return None   # implicit only, written later, or not final
-                    got = keys.get(k, UNKNOWN)
-                    shape = got if q == 0 else join(shape, got)
-                ins[inp.name] = shape
-            seen = tuple(ins.items())
-            known = memo.get("shapes", atom, seen)
-            if known is None:
-                known = _atom_shapes(ctx, atom, ins)
-                memo.put("shapes", atom, known, seen)
+            ins = _input_shapes(atom, keys, res)
+            known = _known_shapes(ctx, memo, atom, ins)
             outs = dict(known[0])
             result[id(atom)] = AtomShapes(ins, outs, known[1], list(known[2]))
             for o in atom.outputs:
@@ -391,25 +383,38 @@ def _compose(ctx: "Context", memo: Memo, atoms: tuple[n.Atom, ...]) -> ShapeInfo
     return ShapeInfo(keys, result)
 
 
-def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
-            result: dict[int, AtomShapes], body_keys: set[str], moved: set[str]) -> list[str]:
-    """(Re)compute one atom's shapes; the keys whose shape changed (``body_keys``: the body's
-    sensors and motors, whose shapes are the body's; ``moved`` gets those that had one)."""
-    body = ctx.body
+def _input_shapes(atom: n.Atom, keys: Mapping[str, Shape | None],
+                  resolve: Any) -> dict[str, Shape | None]:
+    """Each input's shape: the join of its sources' keys' shapes (an unset key is unknown)."""
     ins: dict[str, Shape | None] = {}
     for inp in atom.inputs:
         shape: Shape | None = ()
         for k, s in enumerate(inp.sources):
-            got = keys.get(body.resolve(s.key), UNKNOWN)
+            got = keys.get(resolve(s.key), UNKNOWN)
             shape = got if k == 0 else join(shape, got)
         ins[inp.name] = shape
-    memo = ctx.usable_memo
+    return ins
+
+
+def _known_shapes(ctx: "Context", memo: Memo | None, atom: n.Atom,
+                  ins: dict[str, Shape | None]) -> tuple:
+    """:func:`_atom_shapes`, kept in ``memo`` by the atom and its input shapes."""
     seen = tuple(ins.items())
     known = memo.get("shapes", atom, seen) if memo is not None else None
     if known is None:
         known = _atom_shapes(ctx, atom, ins)
         if memo is not None:
             memo.put("shapes", atom, known, seen)
+    return known
+
+
+def _update(ctx: "Context", atom: n.Atom, keys: dict[str, Shape | None],
+            result: dict[int, AtomShapes], body_keys: set[str], moved: set[str]) -> list[str]:
+    """(Re)compute one atom's shapes; the keys whose shape changed (``body_keys``: the body's
+    sensors and motors, whose shapes are the body's; ``moved`` gets those that had one)."""
+    body = ctx.body
+    ins = _input_shapes(atom, keys, body.resolve)
+    known = _known_shapes(ctx, ctx.usable_memo, atom, ins)
     outs, params, problems = dict(known[0]), known[1], list(known[2])
     old = result.get(id(atom))
     if old is not None:  # monotone: a recomputation can only make an output less known

@@ -531,9 +531,7 @@ class Runner:
         sources"), by a plan made once per trial: only the sources the trial may write are
         candidates (the others stay unwritten). A game atom's are read by the tick loop itself,
         in the order :meth:`_order` gives."""
-        plan = self._plans.get((self._molecule, a.index))
-        if plan is None:
-            plan = self._plans[(self._molecule, a.index)] = self._plan(a, learn)
+        plan = self._plan_of(a, learn)
         values, writers = self._slot_lists  # memory's, read as read_slot and slot_written do
         env: dict[str, Any] = {}
         for name, kind, what in plan:
@@ -554,10 +552,16 @@ class Runner:
     def _order(self, a: LiveAtom, k: int) -> tuple[int, ...]:
         """The slots game atom ``a``'s competing input ``k`` reads in this trial, in the order
         it prefers them (the tick loop reads the first written)."""
-        plan = self._plans.get((self._molecule, a.index))
+        return tuple(self._plan_of(a, False)[k][2])
+
+    def _plan_of(self, a: LiveAtom, learn: bool) -> list[tuple[str, int, Any]]:
+        """:meth:`_plan`, made once per trial's molecule and atom (``learn``: an actor atom's,
+        whose competing sources are drawn; a game atom's are read strongest first)."""
+        key = (self._molecule, a.index)
+        plan = self._plans.get(key)
         if plan is None:
-            plan = self._plans[(self._molecule, a.index)] = self._plan(a, False)
-        return tuple(plan[k][2])
+            plan = self._plans[key] = self._plan(a, learn)
+        return plan
 
     def _plan(self, a: LiveAtom, learn: bool) -> list[tuple[str, int, Any]]:
         plan: list[tuple[str, int, Any]] = []

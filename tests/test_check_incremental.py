@@ -171,6 +171,12 @@ class _Flip(AtomType):
         return {"value": 0.0}
 
 
+def _expr(name, e, ins, out):
+    """An expression atom ``name`` = ``e`` reading (input, key) pairs ``ins``, writing ``out``."""
+    return n.Atom(name, n.ExprTransfer(e), tuple(n.Input(i, (n.Source(k),)) for i, k in ins),
+                  (n.Output("value", out),))
+
+
 def test_a_key_that_changes_once_set_is_not_taken_as_final(upstream: int) -> None:
     """``k`` is first a scalar, then (a second writer in a cycle) unknown; the game's `flip`
     ran on both, so the worklist joins a scalar and a 2-vector: unknown. Its shape on the final
@@ -178,18 +184,15 @@ def test_a_key_that_changes_once_set_is_not_taken_as_final(upstream: int) -> Non
     registry = AtomRegistry([*standard_registry(plugins=False), _Flip])
     body = nao_body_spec()
 
-    def expr(name, e, ins, out):
-        return n.Atom(name, n.ExprTransfer(e), tuple(n.Input(i, (n.Source(k),)) for i, k in ins),
-                      (n.Output("value", out),))
     actor = n.Molecule("actor", "a", (
-        expr("w1", n.Num(1.0), (), "k"),
-        expr("w2", n.Vector((n.Var("y"), n.Num(1.0))), (("y", "k2"),), "k"),
-        expr("w3", n.Var("z"), (("z", "k"),), "k2"),
-        expr("go", n.Var("t"), (("t", "sense/time"),), "tick")))
+        _expr("w1", n.Num(1.0), (), "k"),
+        _expr("w2", n.Vector((n.Var("y"), n.Num(1.0))), (("y", "k2"),), "k"),
+        _expr("w3", n.Var("z"), (("z", "k"),), "k2"),
+        _expr("go", n.Var("t"), (("t", "sense/time"),), "tick")))
     game = n.Molecule("game", "g", (
         n.Atom("f", n.TypedTransfer("flip"), (n.Input("x", (n.Source("k"),)),),
                (n.Output("value", "g/f"),)),
-        expr("s", n.Call("sum", (n.Var("v"),)), (("v", "g/f"),), "g/s")),
+        _expr("s", n.Call("sum", (n.Var("v"),)), (("v", "g/f"),), "g/s")),
         fitness=n.Fitness("max", "g/s"))
     module = n.Module((actor, game), n.LANGUAGE_VERSION)
     full = Context(module, registry, body).shapes
@@ -204,18 +207,15 @@ def test_a_reader_before_its_writer_is_not_evaluated_on_final_shapes(upstream: i
     registry = AtomRegistry([*standard_registry(plugins=False), _Flip])
     body = nao_body_spec()
 
-    def expr(name, e, ins, out):
-        return n.Atom(name, n.ExprTransfer(e), tuple(n.Input(i, (n.Source(k),)) for i, k in ins),
-                      (n.Output("value", out),))
     game = n.Molecule("game", "g", (
         n.Atom("f", n.TypedTransfer("flip"), (n.Input("x", (n.Source("k"),)),),
                (n.Output("value", "g/f"),)),
-        expr("s", n.Call("sum", (n.Var("v"),)), (("v", "g/f"),), "g/s")),
+        _expr("s", n.Call("sum", (n.Var("v"),)), (("v", "g/f"),), "g/s")),
         fitness=n.Fitness("max", "g/s"))
     actor = n.Molecule("actor", "a", (
-        expr("w1", n.Call("sum", (n.Var("y"),)), (("y", "k2"),), "k"),
-        expr("w2", n.Var("z"), (("z", "k"),), "k2"),
-        expr("go", n.Var("t"), (("t", "sense/time"),), "tick")))
+        _expr("w1", n.Call("sum", (n.Var("y"),)), (("y", "k2"),), "k"),
+        _expr("w2", n.Var("z"), (("z", "k"),), "k2"),
+        _expr("go", n.Var("t"), (("t", "sense/time"),), "tick")))
     module = n.Module((game, actor), n.LANGUAGE_VERSION)
     _same(module, Env(registry, body), Memo(registry, body))
 
