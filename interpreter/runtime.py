@@ -107,7 +107,8 @@ from .bodies.protocol import Body, sensor_reader
 from ..stdlib_atoms.contract import AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY, NO_WRITER
-from .tickcode import TickState, TrialCodes, build_trial, output_ports, reachable
+from .tickcode import (Deferred, TickState, TrialCodes, build_trial, deferred_games,
+                       output_ports, reachable)
 from .trace import as_writer
 
 NAN = math.nan
@@ -208,6 +209,16 @@ def _saw(seen: list[set[int] | None], s: int, wid: int) -> None:
         got.add(wid)
 
 
+def _write(lists: tuple[Any, ...], s: int, v: Any, wid: int, tick: int) -> None:
+    """Store ``v`` in slot ``s`` with its provenance, as the tick code writes (:mod:`.tickcode`)."""
+    values, last_writer, last_tick, seen = lists[:4]
+    values[s] = v
+    if last_writer[s] != wid:
+        _saw(seen, s, wid)
+        last_writer[s] = wid
+    last_tick[s] = tick
+
+
 def _jsonable(v: Any) -> Any:
     if isinstance(v, np.ndarray):
         return [float(x) for x in v.ravel()]
@@ -272,6 +283,13 @@ class Runner:
         #: (trial's molecule, atom) -> its inputs' plan (a function of the slots a trial of
         #: that molecule may write, and of game strengths, which never move): made once
         self._plans: dict[tuple[str | None, int], list[tuple[str, int, Any]]] = {}
+        #: the deferred game atoms per trial's molecule (:meth:`_deferred_plan`), and the
+        #: trial's: its plan, rows and tick state (:meth:`_replay`)
+        self._deferred_plans: dict[tuple[Any, ...], Deferred] = {}
+        self._deferred = Deferred()
+        self._rows: list[tuple[Any, ...]] = []
+        self._rows_tick = 0
+        self._tick_state = TickState()
         self._molecule: str | None = None  # the trial's molecule
         self._read, self._written = self.mem.read_slot, self.mem.slot_written
         self._scores_fresh = False
@@ -485,6 +503,11 @@ class Runner:
                     self._fault(a, tick, f"its state holds {size / 2**20:.1f} MiB, over the "
                                          f"budget of {self.state_budget / 2**20:g} MiB")
                     _free_state(a)
+        self._grown(tick)
+
+    def _grown(self, tick: int) -> None:
+        """The memory budgets' check of the process's growth (:meth:`_budgets`): every atom's
+        state sized, and the over-budget ones faulted, when it grew."""
         rss = self._rss()
         if rss - self._rss_sized < self.state_budget and \
                 rss - self._rss_start <= self.memory_budget:
@@ -677,11 +700,15 @@ class Runner:
         mem.write_slots(((s, commands[k]) for s, k in p.motor_slots.items() if k in commands),
                         body_w, -1)
         self._episodes.clear()
+        self._rows: list[tuple[Any, ...]] = []  # the deferred games' rows not yet replayed
+        self._rows_tick = 0  # the tick of the first
         self._scores_now, self._scores_fresh = self._game_scores(), True
         ended_by = "time"
         sensor_keys = self._sensor_keys
         trace = self.trace
-        state = TickState()
+        state = self._tick_state = TickState()
+        deferred = self._deferred = Deferred() if trace is not None else \
+            self._deferred_plan(molecule, games)
         if self._reader is None or self._reader[0] is not body:  # valid across resets
             self._reader = (body, sensor_reader(body, sensor_keys))
         helpers = {"body": body, "read": self._reader[1],
@@ -691,7 +718,8 @@ class Runner:
                    "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
                    "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress,
-                   "order": self._order, "codes": self.codes}
+                   "order": self._order, "codes": self.codes, "rows": self._rows,
+                   "replay": self._replay}
         if trace is not None:  # the schema is :mod:`.trace`'s
             record = trace.recorder(trial, sensor_keys, body, self.seed)
 
@@ -700,8 +728,9 @@ class Runner:
             helpers["trace_tick"] = trace_tick
         run = self._build(p.with_games(games), starters, [s for _, s in self._sensor_slots],
                           body_w, state, helpers, trace is not None, self._competing,
-                          self.progress is not None)
+                          self.progress is not None, deferred)
         tick, end = run(ticks)
+        self._replay()
         if end is not None:
             ended_by = end
         done = tick + 1 if ticks else 0
@@ -740,6 +769,8 @@ class Runner:
     def _game_scores(self) -> list[float]:
         """The trial's games' signed fitness values now, in the order of ``_trial_games``
         (NaN while unwritten or not finite, and for the games no route's reward reads)."""
+        if self._rows:
+            self._replay()
         out = [NAN] * len(self._trial_games)
         games = self.p.games
         for pos in self._scored:
@@ -753,6 +784,141 @@ class Runner:
                     x = NAN
             out[pos] = -x if g.goal == "min" else x
         return out
+
+    def _deferred_plan(self, molecule: str | None, games: tuple[Any, ...]) -> Deferred:
+        """The trial's deferred game atoms (:func:`~.tickcode.deferred_games`), made once per
+        molecule while its games' atoms stay enabled and their keys unsubscribed."""
+        subs = self.mem.tick_lists()[4]
+        atoms = [i for g in games for i in g.atoms]
+        key = (molecule, tuple(i for i in atoms if self.disabled[i]),
+               tuple(s for i in atoms for s in self.p.atoms[i].out_slots.values() if subs[s]))
+        plan = self._deferred_plans.get(key)
+        if plan is None:
+            plan = self._deferred_plans[key] = deferred_games(
+                self.p, games, self.disabled, lambda s: bool(subs[s]))
+        return plan
+
+    def _replay(self) -> None:
+        """Step the deferred game atoms over the rows recorded since the last replay (module
+        doc, "Games"), atom by atom in the games' order: a whole series at once where the
+        atom's type batches it (``AtomType.step_series``, for an atom without a condition),
+        else row by row through its own code, as the live loop would have called it."""
+        rows = self._rows
+        if not rows:
+            return
+        tick0, n = self._rows_tick, len(rows)
+        state, deferred = self._tick_state, self._deferred
+        ns = state.namespace
+        timing = ns.get("timing", False)
+        values = self.mem.tick_lists()[0]
+        times: list[float] | None = None
+        columns: dict[int, list[Any]] = {}
+        held: dict[int, list[Any]] = {}  # slot -> what it held after each row (later readers)
+        needed = {s for i in deferred.atoms for ci in self.p.atoms[i].inputs for s in ci.slots}
+        for i in deferred.atoms:
+            if self.disabled[i]:
+                continue
+            a = self.p.atoms[i]
+            outs = [s for s in a.out_slots.values() if s in needed]
+            if a.condition is None and type(a.instance).step_series is not \
+                    AtomType.step_series:
+                if times is None:
+                    times = [row[0] for row in rows]
+                if self._batched(a, tick0, rows, times, columns, held, outs, values):
+                    continue
+            self._row_by_row(a, state.deferred[i], tick0, rows, held, outs, values, ns)
+        ns["timing"] = timing
+        rows.clear()
+        self._rows_tick = tick0 + n
+
+    def _batched(self, a: LiveAtom, tick0: int, rows: list[tuple[Any, ...]],
+                 times: list[float], columns: dict[int, list[Any]],
+                 held: dict[int, list[Any]], outs: list[int], values: list[Any]) -> bool:
+        """Deferred atom ``a`` over the rows by its type's ``step_series``; False if the type
+        declined (nothing changed). Its outputs are checked row by row as a step's are, and a
+        row that cannot be written faults the atom there (the rows before it are written)."""
+        series: dict[str, list[Any]] = {}
+        mine = self._deferred.columns(a.index)
+        for k, ci in enumerate(a.inputs):
+            j = mine.get(k)
+            if j is None:  # from the deferred atom before it that writes it
+                col = [NAN if v is None else v for v in held[ci.slots[0]]]
+            else:
+                col = columns.get(j)
+                if col is None:
+                    col = columns[j] = [NAN if (v := row[j]) is None else v for row in rows]
+            series[ci.name] = col
+        try:
+            got = a.instance.step_series(series, times)
+        except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
+            self._raised(a, tick0, exc)
+            return True
+        if got is None:
+            return False
+        n = len(rows)
+        ports = output_ports(a)
+        stop, why = n, None  # the first row that cannot be written
+        for port, vs in got.items():
+            if port not in ports or len(vs) != n:
+                stop, why = 0, (f"step_series gave {len(vs)} values on {port!r} for {n} rows"
+                                if port in ports else self._problem(a, port, 0.0))
+                break
+            for r in range(stop):
+                v = vs[r]
+                if v is not None and (type(v) is not float or v - v != 0.0):
+                    bad = self._problem(a, port, v)
+                    if bad is not None:
+                        stop, why = r, bad
+                        break
+        lists = self.mem.tick_lists()
+        wid = a.writer
+        for port, s in a.out_slots.items():
+            vs = got.get(port)
+            if vs is None:
+                continue
+            last = next((r for r in range(stop - 1, -1, -1) if vs[r] is not None), None)
+            if s in outs:
+                h, v = [], values[s]
+                for r in range(n):
+                    if r < stop and vs[r] is not None:
+                        v = vs[r]
+                    h.append(v)
+                held[s] = h
+            if last is not None:
+                _write(lists, s, vs[last], wid, tick0 + last)
+        if why is not None:
+            self._fault(a, tick0 + stop, why)
+        for s in outs:
+            held.setdefault(s, [values[s]] * n)
+        return True
+
+    def _row_by_row(self, a: LiveAtom, fire: Callable[..., Any], tick0: int,
+                    rows: list[tuple[Any, ...]], held: dict[int, list[Any]], outs: list[int],
+                    values: list[Any], ns: dict[str, Any]) -> None:
+        """Deferred atom ``a`` over the rows through its generated ``fire``: the slots it reads
+        from the deferred atoms before it set, row by row, to what they held; a row whose
+        call takes longer than the step budget makes the next ones time the step, as a slow
+        tick does in the live loop; the memory budgets looked at every 50 rows."""
+        mine = self._deferred.columns(a.index)
+        inner = [(ci.slots[0], held[ci.slots[0]]) for k, ci in enumerate(a.inputs)
+                 if k not in mine and ci.slots[0] in held]
+        caps = [(s, []) for s in outs]
+        disabled, i = self.disabled, a.index
+        clock, budget = time.perf_counter, self.step_budget
+        last = clock()
+        for r, row in enumerate(rows):
+            if not disabled[i]:
+                for s, h in inner:
+                    values[s] = h[r]
+                fire(tick0 + r, row[0], row)
+                now = clock()
+                ns["timing"] = now - last > budget
+                last = now
+                if r % 50 == 49:
+                    self._grown(tick0 + r)
+            for s, c in caps:
+                c.append(values[s])
+        held.update(caps)
 
     def _close_episode(self, key: tuple[int, int], trial: int) -> None:
         """End the episode of competing input ``key``; Oja's rule on its strengths."""

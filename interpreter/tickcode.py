@@ -62,6 +62,10 @@ class TickState:
     writes: list[list[Any]] = field(default_factory=list)         # this tick's writes (trace)
     motor_writers: set[str] = field(default_factory=set)
     activations: list[int] = field(default_factory=lambda: [0])
+    #: the deferred game atoms' functions ``fire(tick, t, row)`` (:class:`Deferred`), and the
+    #: namespace the trial's code runs in (its ``timing`` flag)
+    deferred: dict[int, Callable[..., Any]] = field(default_factory=dict)
+    namespace: dict[str, Any] = field(default_factory=dict)
 
 
 def output_ports(a: CompiledAtom) -> frozenset[str]:
@@ -82,6 +86,88 @@ def reachable(p: Program, starters: list[int]) -> set[int]:
                     seen.add(r)
                     stack.append(r)
     return seen
+
+
+#: rows the tick loop records before it asks for the deferred games' replay (a 2 s trial's
+#: 200 are replayed at its end in one go; a long trial's memory stays bounded)
+CHUNK = 256
+
+
+@dataclass(frozen=True)
+class Deferred:
+    """The game atoms of a trial that run over recorded rows instead of live (module doc of
+    :mod:`.runtime`, "Games"): nothing that steps live reads what they write, so when they step
+    cannot change the trial. Each tick the loop records a row: ``t``, then the value of each of
+    :attr:`sources` as the games would read it after the actors fired (a slot, or
+    ``("order", atom, k)``: a game atom's competing input, its strongest written source);
+    :attr:`reads` gives, per atom, its inputs read from the row (input k -> column)."""
+    atoms: tuple[int, ...] = ()
+    sources: tuple[Any, ...] = ()
+    reads: tuple[tuple[int, tuple[tuple[int, int], ...]], ...] = ()
+
+    def columns(self, atom: int) -> dict[int, int]:
+        return dict(dict(self.reads).get(atom, ()))
+
+
+def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
+                   subscribed: Callable[[int], bool]) -> Deferred:
+    """The game atoms of ``games`` that can be deferred: not disabled, not ending the trial,
+    writing keys that only they write, that no actor or body and no subscriber reads, and that
+    no live game atom reads; reading no live game atom's key, another deferred atom's only
+    through a one-source input and only from an atom before them in the games' order (or
+    itself), as they are then replayed atom by atom in that order."""
+    order = [gi for g in games for gi in g.atoms]
+    pos = {gi: k for k, gi in enumerate(order)}
+    writers: dict[int, list[int]] = {}
+    readers: dict[int, list[int]] = {}
+    for i in (*p.actors, *order):
+        for s in p.atoms[i].out_slots.values():
+            writers.setdefault(s, []).append(i)
+        for ci in p.atoms[i].inputs:
+            for s in ci.slots:
+                readers.setdefault(s, []).append(i)
+    deferred = set()
+    for gi in order:
+        a = p.atoms[gi]
+        if disabled[gi] or a.ends_trial:
+            continue
+        if all(s not in p.body_slots and not subscribed(s) and writers[s] == [gi] and
+               all(p.atoms[r].kind != "actor" for r in readers.get(s, ()))
+               for s in a.out_slots.values()):
+            deferred.add(gi)
+    changed = True
+    while changed:
+        changed = False
+        for gi in order:
+            if gi not in deferred:
+                continue
+            a = p.atoms[gi]
+            ok = all(r in deferred for s in a.out_slots.values() for r in readers.get(s, ()))
+            for ci in a.inputs:
+                for s in ci.slots:
+                    ws = [w for w in writers.get(s, ()) if w in pos]
+                    if any(w not in deferred for w in ws) or \
+                            (ws and (len(ci.slots) > 1 or pos[ws[0]] > pos[gi])):
+                        ok = False
+            if not ok:
+                deferred.discard(gi)
+                changed = True
+    atoms = tuple(gi for gi in order if gi in deferred)
+    sources: list[Any] = []
+    column: dict[Any, int] = {}
+    reads = []
+    for gi in atoms:
+        mine = []
+        for k, ci in enumerate(p.atoms[gi].inputs):
+            if len(ci.slots) == 1 and any(w in deferred for w in writers.get(ci.slots[0], ())):
+                continue  # read from memory, where the deferred writer before it left it
+            src = ci.slots[0] if len(ci.slots) == 1 else ("order", gi, k)
+            if src not in column:
+                sources.append(src)
+                column[src] = len(sources)
+            mine.append((k, column[src]))
+        reads.append((gi, tuple(mine)))
+    return Deferred(atoms, tuple(sources), tuple(reads))
 
 
 class _Binder:
@@ -216,21 +302,28 @@ def _where(a: CompiledAtom) -> str:
 
 
 def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
-                b: _Binder) -> list[str]:
+                b: _Binder, row: dict[int, int] | None = None) -> list[str]:
     """Fire atom ``a``, leaving in ``out`` its outputs mapping (or None), or SKIP if it did not
     fire: gather its inputs (a condition inlined over floats first reads only its own), test
     its condition, step it, check its outputs can be written, write them with their
-    provenance, trigger their readers; all inside the fault boundary."""
+    provenance, trigger their readers; all inside the fault boundary. A deferred game atom
+    reads input k from column ``row[k]`` of the recorded ``row`` (:class:`Deferred`)."""
     out: list[str] = []
     names = [ci.name for ci in a.inputs]
+    row = row or {}
+
+    def read(k: int) -> list[str]:
+        if k in row:
+            return [f"x{k} = row[{row[k]}]", f"if x{k} is None:", f"    x{k} = NAN"]
+        return _lines_read(k, b("SL", a.inputs[k].slots[0]))
     inline = None
-    if all(len(ci.slots) == 1 for ci in a.inputs):
+    if all(len(ci.slots) == 1 or k in row for k, ci in enumerate(a.inputs)):
         # a condition inlined over floats reads its own inputs first: the others are read
         # only when it holds (a gated atom's condition fails on most ticks)
         inline = _inline_condition(a, names) if a.condition is not None else None
         first = inline[0] if inline is not None else list(range(len(a.inputs)))
         for k in first:
-            out += _lines_read(k, b("SL", a.inputs[k].slots[0]))
+            out += read(k)
         env = "{" + ", ".join(f"{name!r}: x{k}" for k, name in enumerate(names)) + "}"
     elif a.kind != "actor":  # a game's competing input: its strongest written source, in the
         for k, ci in enumerate(a.inputs):  # trial's order (the Runner's plan)
@@ -297,8 +390,7 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
             out += [f"c = {call}", *test, "else:", *("    " + line for line in body)]
         else:  # the inline value is a finite float: the condition holds unless it is 0
             first, guard, lines = inline
-            rest = [line for k in range(len(names)) if k not in first
-                    for line in _lines_read(k, b("SL", a.inputs[k].slots[0]))]
+            rest = [line for k in range(len(names)) if k not in first for line in read(k)]
             out += [f"if {guard}:", *("    " + line for line in lines),
                     "else:", *("    " + line for line in rest), f"    c = {call}",
                     "    c = 1.0 if (c != 0.0 and c == c if type(c) is float else holds(c)) "
@@ -317,23 +409,28 @@ def _factory(b: _Binder, first: str, inner: list[str]) -> str:
     return "\n".join([f"def make({args}):", *("    " + line for line in inner)]) + "\n"
 
 
-def _atom_piece(a: CompiledAtom, p: Program, starters: set[int], trace: bool) -> Piece:
-    """The function ``fire(tick, t) -> out`` of atom ``a`` in a trial with these starters."""
+def _atom_piece(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
+                row: dict[int, int] | None = None) -> Piece:
+    """The function ``fire(tick, t) -> out`` of atom ``a`` in a trial with these starters
+    (a deferred game atom's: ``fire(tick, t, row)``, reading the columns ``row`` gives)."""
     b = _Binder()
-    block = _atom_block(a, p, starters, trace, b)
-    text = _factory(b, _ATOM_ARGS, ["def fire(tick, t):", *("    " + line for line in block),
+    block = _atom_block(a, p, starters, trace, b, row)
+    head = "def fire(tick, t):" if row is None else "def fire(tick, t, row):"
+    text = _factory(b, _ATOM_ARGS, [head, *("    " + line for line in block),
                                     "    return out", "return fire"])
     return Piece.of(text, a.index, tuple(b.values), text.replace(_WHO, _where(a)))
 
 
 def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
-                 trace: bool, episodes: bool, progress: bool) -> tuple[Piece, ...]:
+                 trace: bool, episodes: bool, progress: bool,
+                 deferred: Deferred = Deferred()) -> tuple[Piece, ...]:
     """The trial's tick loop as pieces (the last, ``run(ticks) -> (the last tick, the id of the
     atom that ended the trial or None)``, calls the others): with these starters (fired first,
     every tick), and the calls for tracing, path-evolution episodes and progress only when
     wanted. Before it: a function per starter, per actor atom the starters can reach
     (:func:`reachable`, what the breadth-first propagation calls through ``FIRE``) and per
-    game atom."""
+    game atom (a deferred one's is called by the Runner's replay: the loop records its row,
+    and asks for a replay when :data:`CHUNK` rows are in)."""
     starter_set = set(starters)
     reach = reachable(p, starters) - starter_set
     pieces = [_atom_piece(p.atoms[i], p, starter_set, trace) for i in sorted(reach)]
@@ -392,9 +489,25 @@ def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_
               f"{pad}    pending.extend(next_pending)",
               f"{pad}    next_pending.clear()",
               f"{pad}# the games observe memory"]
+    later = set(deferred.atoms)
+    if later:  # the row of the deferred games: what they would read now
+        cells = ["t"]
+        for j, src in enumerate(deferred.sources, 1):
+            if type(src) is int:
+                cells.append(f"values[{b('SL', src)}]")
+                continue
+            lines += [f"{pad}r{j} = None",
+                      f"{pad}for s in {b('OR', src)}:",
+                      f"{pad}    if last_writer[s] != -1:",
+                      f"{pad}        r{j} = values[s]",
+                      f"{pad}        break"]
+            cells.append(f"r{j}")
+        lines.append(f"{pad}rows.append(({', '.join(cells)},))")
     for g in p.games:
         for gi in g.atoms:
             ga = p.atoms[gi]
+            if gi in later:
+                continue
             fire = b("FN", _Ref(len(pieces)))
             pieces.append(_atom_piece(ga, p, starter_set, trace))
             lines += [f"{pad}if not disabled[{b('AX', gi)}]:",
@@ -410,6 +523,12 @@ def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_
               f"{pad}    body_write(motors)",
               f"{pad}    motors.clear()",
               f"{pad}body_step()"]
+    if later:
+        for gi in deferred.atoms:
+            pieces.append(_atom_piece(p.atoms[gi], p, starter_set, trace,
+                                      deferred.columns(gi)))
+        lines += [f"{pad}if len(rows) >= CHUNK:",
+                  f"{pad}    replay()"]
     if episodes:
         lines.append(f"{pad}path_tick()")
     if trace:
@@ -497,7 +616,8 @@ def _renamed(code: Any, name: str) -> Any:
 
 def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
                 state: TickState, helpers: dict[str, Any], trace: bool, episodes: bool,
-                progress: bool) -> Callable[[int], tuple[int, str | None]]:
+                progress: bool, deferred: Deferred = Deferred()
+                ) -> Callable[[int], tuple[int, str | None]]:
     """Bind the tick loop of one trial: its pieces (:func:`trial_pieces`, written once per
     program and kept by it, see :attr:`Program.trial_sources`), compiled through
     ``helpers["codes"]`` (a :class:`TrialCodes`). ``helpers`` gives the Runner's objects and
@@ -505,7 +625,8 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
     ``problem``, ``timed``, ``budgets``, ``holds``, ``jsonable``, ``saw``, ``disabled``,
     ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``, ``STEP_BUDGET``, ``order`` (a game atom's competing
     input -> its sources' slots in the order it reads them), and as wanted ``path_tick``,
-    ``trace_tick``, ``progress``."""
+    ``trace_tick``, ``progress``; with ``deferred`` game atoms, ``rows`` (the list the loop
+    records their rows in) and ``replay``. Their functions go to ``state.deferred``."""
     mem = p.memory
     body = helpers["body"]
     values, last_writer, last_tick, seen, subs = mem.tick_lists()
@@ -520,12 +641,14 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         "body_write": body.write, "body_step": body.step, "clock": time.perf_counter,
         "timing": False, "A": p.atoms, "ENDS": [a.ends_trial for a in p.atoms],
         "fired_at": [-1] * n, "queued_at": [-1] * n, "pending_at": [-1] * n,
-        "queue": [], "pending": [], "next_pending": [], **SCALAR_HELPERS, **helpers}
-    key = (tuple(starters), p.games, tuple(sensor_slots), body_writer, trace, episodes, progress)
+        "queue": [], "pending": [], "next_pending": [], "CHUNK": CHUNK, **SCALAR_HELPERS,
+        **helpers}
+    key = (tuple(starters), p.games, tuple(sensor_slots), body_writer, trace, episodes, progress,
+           deferred)
     pieces = p.trial_sources.get(key)
     if pieces is None:
         pieces = p.trial_sources[key] = trial_pieces(p, starters, sensor_slots, body_writer,
-                                                     trace, episodes, progress)
+                                                     trace, episodes, progress, deferred)
     codes, order = helpers["codes"], helpers["order"]
     made: list[Any] = []
     fire: list[Any] = [None] * n
@@ -550,4 +673,7 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         for gi in g.atoms:
             fire[gi] = None
     ns["FIRE"] = fire
+    state.deferred = {i: made[k] for k, piece in enumerate(pieces)
+                      if (i := piece.atom) is not None and i in deferred.atoms}
+    state.namespace = ns
     return made[-1]

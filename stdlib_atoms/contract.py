@@ -369,6 +369,19 @@ class AtomType(abc.ABC):
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         """Compute the outputs for this tick from the current inputs (see the class doc)."""
 
+    def step_series(self, inputs: Mapping[str, Sequence[Any]], times: Sequence[float]
+                    ) -> dict[str, list[Any]] | None:
+        """n ticks at once, for a game atom the runtime replays over recorded rows (module doc
+        of :mod:`molc.interpreter.runtime`, "Games"): ``inputs[name][r]`` and ``times[r]`` are
+        what :meth:`step`'s inputs and ``t`` would be at row r (a NaN float where unwritten).
+        Returns, per output port, the n values ``step`` would have returned on it (None where
+        it returned None or left the port out), leaving the atom in exactly the state n calls
+        of ``step`` leave it in; or None, having changed nothing, when it does not batch these
+        rows (the runtime then steps them one by one). A batch holds only values the runtime
+        writes without complaint (finite floats, finite arrays within the width cap). Only
+        atoms without a condition are given a series. The default batches nothing."""
+        return None
+
     # -- learned state ----------------------------------------------------------------------
     #: instance attributes that are configuration, not state: set by the constructor or
     #: rebuilt by ``reset`` from the params alone, left out of :meth:`get_state` (closures that
