@@ -39,6 +39,7 @@ from typing import Any, Callable
 
 from molc.api import build, evaluate, load_strict
 from molc.interpreter import tickcode
+from molc.interpreter.tickcode import Deferred
 from molc.interpreter.runtime import Runner
 
 import closure_loop
@@ -79,6 +80,8 @@ def _runner(body_name: str, body: Any, games: tuple[str, ...],
     generated loop molc runs, or the closure loop it was measured against)."""
     runner = Runner(_program(body_name, games), body, seed=0)
     runner._build = BUILDERS[engine]
+    if engine == "closures":  # it steps every game live, as the generated loop once did
+        runner._deferred_plan = lambda molecule, games: Deferred()
     return runner
 
 
@@ -221,7 +224,8 @@ def measure_population(build: Callable[[int], Any], sizes: tuple[int, ...], seco
                 if n == 50:
                     stamps.append(t)
                     continue
-                per_tick.append((stamps[-1] - stamps[0]) / (50 * (len(stamps) - 1)))
+                # to the trial's end call, after its deferred games' replay and its books
+                per_tick.append((t - stamps[0]) / (50 * (len(stamps) - 1) + n))
                 stamps = []
             best[k] = min(best.get(k, math.inf), sum(per_tick) / len(per_tick))
     body.close()
@@ -290,6 +294,8 @@ def build_cost(repeats: int) -> dict[str, dict[str, float]]:
             for _ in range(repeats):
                 # a fresh Runner compiles afresh, unless given the codes a run before kept
                 runner = Runner(program, body, seed=0, codes=kept if keep else None)
+                if engine == "closures":
+                    runner._deferred_plan = lambda molecule, games: Deferred()
                 timings: list[float] = []
 
                 def timed_build(*args: Any, builder: Any = builder) -> Any:

@@ -8,13 +8,17 @@ import time
 from typing import Any, Callable
 
 from molc.interpreter.compiler import CompiledAtom, Program
-from molc.interpreter.tickcode import TickState, output_ports
+from molc.interpreter.tickcode import Deferred, TickState, output_ports
 
 
 def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
                 state: TickState, helpers: dict[str, Any], trace: bool, episodes: bool,
-                progress: bool) -> Callable[[int], tuple[int, str | None]]:
-    """The same contract as :func:`.tickcode.build_trial`."""
+                progress: bool, deferred: Deferred = Deferred()
+                ) -> Callable[[int], tuple[int, str | None]]:
+    """The same contract as :func:`.tickcode.build_trial`, but every game steps live (a
+    Runner given this loop must defer none: ``bench_interpreter`` sees to it)."""
+    if deferred.atoms:
+        raise ValueError("the closure loop steps every game live: defer none")
     mem = p.memory
     body = helpers["body"]
     values, last_writer, last_tick, seen, subs = mem.tick_lists()

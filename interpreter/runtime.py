@@ -290,6 +290,8 @@ class Runner:
         self._rows: list[tuple[Any, ...]] = []
         self._rows_tick = 0
         self._tick_state = TickState()
+        self._replaying = False
+        self._trial_faults = 0  # faults before the trial under way
         self._molecule: str | None = None  # the trial's molecule
         self._read, self._written = self.mem.read_slot, self.mem.slot_written
         self._scores_fresh = False
@@ -418,8 +420,12 @@ class Runner:
         """Report ``a`` and disable it for the rest of the run; the tick code's SKIP."""
         self.disabled[a.index] = True
         s = a.node.span
-        self.faults.append(AtomFault(a.molecule, a.name, s.line if s else None,
-                                     s.col if s else None, tick, message, tb))
+        k = len(self.faults)
+        if self._replaying:  # among the trial's faults by its tick, where live stepping puts it
+            while k > self._trial_faults and self.faults[k - 1].tick > tick:
+                k -= 1
+        self.faults.insert(k, AtomFault(a.molecule, a.name, s.line if s else None,
+                                        s.col if s else None, tick, message, tb))
         return _SKIP
 
     def _raised(self, a: LiveAtom, tick: int, exc: BaseException, call: str = "step") -> Any:
@@ -659,6 +665,7 @@ class Runner:
     def _run_trial(self, seconds: float) -> TrialResult:
         p, mem, body = self.p, self.mem, self.body
         trial = len(self.trials)
+        self._trial_faults = len(self.faults)
         body.reset(body_seed(self._root, trial))
         mem.clear()
         mem.clear_provenance()
@@ -815,21 +822,26 @@ class Runner:
         columns: dict[int, list[Any]] = {}
         held: dict[int, list[Any]] = {}  # slot -> what it held after each row (later readers)
         needed = {s for i in deferred.atoms for ci in self.p.atoms[i].inputs for s in ci.slots}
-        for i in deferred.atoms:
-            if self.disabled[i]:
-                continue
-            a = self.p.atoms[i]
-            outs = [s for s in a.out_slots.values() if s in needed]
-            if a.condition is None and type(a.instance).step_series is not \
-                    AtomType.step_series:
-                if times is None:
-                    times = [row[0] for row in rows]
-                if self._batched(a, tick0, rows, times, columns, held, outs, values):
+        self._replaying = True
+        try:
+            for i in deferred.atoms:
+                a = self.p.atoms[i]
+                outs = [s for s in a.out_slots.values() if s in needed]
+                if self.disabled[i]:  # it writes nothing: its keys hold what they held
+                    held.update((s, [values[s]] * n) for s in outs)
                     continue
-            self._row_by_row(a, state.deferred[i], tick0, rows, held, outs, values, ns)
-        ns["timing"] = timing
-        rows.clear()
-        self._rows_tick = tick0 + n
+                if a.condition is None and type(a.instance).step_series is not \
+                        AtomType.step_series:
+                    if times is None:
+                        times = [row[0] for row in rows]
+                    if self._batched(a, tick0, rows, times, columns, held, outs, values):
+                        continue
+                self._row_by_row(a, state.deferred[i], tick0, rows, held, outs, values, ns)
+        finally:
+            self._replaying = False
+            ns["timing"] = timing
+            rows.clear()
+            self._rows_tick = tick0 + n
 
     def _batched(self, a: LiveAtom, tick0: int, rows: list[tuple[Any, ...]],
                  times: list[float], columns: dict[int, list[Any]],

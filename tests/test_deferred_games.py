@@ -1,0 +1,290 @@
+"""Deferred games (interpreter/runtime.py module doc, "Games"): the game atoms that no live atom
+reads run over the rows the tick loop recorded, at the end of the trial or when path evolution
+asks for a score, instead of tick by tick. Nothing may tell the two apart: each case runs the
+same program twice on the planar arm, deferred and with deferral turned off, and compares
+every book the run keeps (trials, scores, faults in order, path episodes and strengths, every
+atom's state, memory at the end)."""
+from __future__ import annotations
+
+import math
+import pickle
+
+import pytest
+
+import molc.interpreter.runtime as rt
+from molc.api import build, load_strict
+from molc.interpreter.bodies import get_body_spec, make_body
+from molc.interpreter.tickcode import Deferred
+from molc.stdlib_atoms import AtomType, PortSpec, standard_registry
+
+
+class Breaks(AtomType):
+    """A game atom that raises at its 37th step (a fault in the middle of a replay)."""
+    name = "breaks"
+    inputs = (PortSpec("x", ()),)
+    outputs = (PortSpec("value", ()),)
+
+    def reset(self) -> None:
+        self.n = 0
+
+    def step(self, inputs, t):
+        self.n += 1
+        if self.n == 37:
+            raise RuntimeError("broken on purpose")
+        return {"value": float(self.n)}
+
+
+class GoesNan(Breaks):
+    """A game atom whose output turns non-finite at its 50th step (an output fault)."""
+    name = "goes_nan"
+
+    def step(self, inputs, t):
+        self.n += 1
+        return {"value": math.nan if self.n >= 50 else inputs["x"]}
+
+
+ACTOR = """language 1
+actor sweep {
+  atom clock = expr 0.3 * t {
+    in t <- sense/time
+    out value -> sweep/command
+  }
+  atom drive = motor(joints=[Shoulder]) {
+    in command <- sweep/command
+  }
+  atom err = expr (s - 0.2) ** 2 {
+    in s <- sense/Shoulder
+    out value -> sweep/err
+  }
+}
+"""
+
+CHAIN = ACTOR + """
+game first {
+  atom angles = expr [s, e] {
+    in s <- sense/Shoulder
+    in e <- sense/Elbow
+    out value -> first/angles
+  }
+  atom moved = accumulate(op=path) {
+    in x <- first/angles
+    out value -> first/path
+  }
+  fitness max <- first/path
+}
+game second {
+  atom most = accumulate(op=max) {
+    in x <- first/path
+    out value -> second/most
+  }
+  atom late = accumulate(op=mean) {
+    in x <- third/sum
+    out value -> second/late
+  }
+  fitness max <- second/most
+}
+game third {
+  atom sum = accumulate(op=sum) {
+    in x <- sweep/err
+    out value -> third/sum
+  }
+  fitness min <- third/sum
+}
+"""
+
+GATED = ACTOR + """
+game gated {
+  atom big = expr x * 2 {
+    in x <- sweep/err
+    out value -> gated/big
+    when x > 0.01
+  }
+  atom total = accumulate(op=sum) {
+    in x <- gated/big
+    out value -> gated/total
+  }
+  atom progress = learning_progress(window=20) {
+    in error <- sweep/err
+    out value -> gated/progress
+  }
+  fitness max <- gated/total
+}
+"""
+
+FAULTS = ACTOR + """
+game breaking {
+  atom n = goes_nan() {
+    in x <- sense/Elbow
+    out value -> breaking/n
+  }
+  atom b = breaks() {
+    in x <- sweep/err
+    out value -> breaking/b
+  }
+  atom total = accumulate(op=sum) {
+    in x <- breaking/n
+    out value -> breaking/total
+  }
+  fitness max <- breaking/total
+}
+"""
+
+COMPETING = ACTOR + """
+actor other {
+  atom c = constant(value=[0.7]) {
+    out value -> other/c
+  }
+}
+game either {
+  atom e = accumulate(op=sum) {
+    in x <- other/c @ 0.3 | sweep/err @ 0.7
+    out value -> either/sum
+  }
+  fitness max <- either/sum
+}
+"""
+
+#: an actor reads a game's key, and a game ends the trial: those stay live
+LIVE = ACTOR + """
+actor reader {
+  atom r = expr y {
+    in y <- watched/sum
+    out value -> reader/y
+  }
+}
+game watched {
+  atom sum = accumulate(op=sum) {
+    in x <- sweep/err
+    out value -> watched/sum
+  }
+  fitness max <- watched/sum
+}
+game free {
+  atom sum = accumulate(op=sum) {
+    in x <- sweep/err
+    out value -> free/sum
+  }
+  fitness max <- free/sum
+}
+"""
+
+#: path evolution: competing routes, episodes that read the game's score mid-trial
+ROUTES = """language 1
+actor routes {
+  atom good = constant(value=[0.5]) {
+    out value -> r/good
+  }
+  atom bad = constant(value=[2.0]) {
+    out value -> r/bad
+  }
+  atom drive = motor(joints=[Elbow], mode=absolute) {
+    in command <- r/bad @ 0.5 | r/good @ 0.5
+  }
+  atom err = expr abs(s - 0.5) {
+    in s <- sense/Elbow
+    out value -> r/err
+  }
+}
+game near {
+  atom e = expr x {
+    in x <- r/err
+    out value -> near/err
+  }
+  fitness min <- near/err
+}
+"""
+
+
+def _registry():
+    registry = standard_registry(plugins=False)
+    registry.register(Breaks)
+    registry.register(GoesNan)
+    return registry
+
+
+def _run(text: str, deferred: bool, monkeypatch, trials: int = 3, seconds: float = 1.5,
+         seed: int = 3, **kw):
+    monkeypatch.setattr(rt, "deferred_games", _REAL if deferred else
+                        (lambda *a, **k: Deferred()))
+    registry, spec = _registry(), get_body_spec("arm")
+    module = load_strict(text, "t.mol", registry=registry, body=spec).module
+    program = build(module, spec, registry, seed=seed)
+    body = make_body("arm", seed=seed)
+    seen: list[tuple[str, ...]] = []
+    try:
+        runner = rt.Runner(program, body, seed=seed, **kw)
+        for _ in range(trials):
+            runner.run_trial(seconds)
+            seen.append(tuple(runner.p.atoms[i].id for i in runner._deferred.atoms))
+    finally:
+        body.close()
+    return runner, seen
+
+
+_REAL = rt.deferred_games
+
+
+def _books(r) -> bytes:
+    mem = r.mem
+    states = {aid: r.atom_state(aid) for aid in sorted(r.instances)}
+    strengths = {a.id: r.strengths(a.id) for a in r.p.atoms
+                 if any(len(ci.slots) > 1 for ci in a.inputs)}
+    memory = [(mem.read_slot(s), mem.slot_writers(s)) for s in range(len(r.p.slot_keys))]
+    return pickle.dumps((r.trials, r.fitness_scores(), [(f.atom, f.tick, f.message)
+                                                          for f in r.faults],
+                         r.path_episodes, strengths, states, memory))
+
+
+def _same(text: str, monkeypatch, **kw) -> tuple[list[tuple[str, ...]], object]:
+    a, seen = _run(text, True, monkeypatch, **kw)
+    b, none = _run(text, False, monkeypatch, **kw)
+    assert all(not s for s in none)
+    assert _books(a) == _books(b)
+    return seen, a
+
+
+def test_games_that_read_each_other_are_deferred_in_order(monkeypatch):
+    seen, _ = _same(CHAIN, monkeypatch)
+    # `second.late` reads `third/sum`, written after it in the games' order: it stays live,
+    # and so do the atoms it reads from
+    assert set(seen[0]) == {"first.angles", "first.moved", "second.most"}
+
+
+def test_a_condition_and_the_learning_progress_game(monkeypatch):
+    seen, _ = _same(GATED, monkeypatch)
+    assert set(seen[0]) == {"gated.big", "gated.total", "gated.progress"}
+
+
+def test_faults_during_a_replay_keep_their_ticks_and_their_order(monkeypatch):
+    seen, r = _same(FAULTS, monkeypatch, trials=2)
+    # replayed atom by atom, `n` (first in the games' order) faults before `b` does, but at
+    # a later tick: the books keep the order of the ticks
+    assert [(f.atom, f.tick) for f in r.faults] == [("b", 36), ("n", 49)]
+    assert "breaking.total" in seen[0]
+
+
+def test_a_game_input_with_competing_sources(monkeypatch):
+    seen, _ = _same(COMPETING, monkeypatch)
+    assert any("either.e" in s for s in seen)
+
+
+def test_what_an_actor_reads_stays_live(monkeypatch):
+    seen, _ = _same(LIVE, monkeypatch)
+    assert all("watched.sum" not in s for s in seen)
+    assert "free.sum" in seen[0]
+
+
+def test_path_evolution_reads_the_scores_mid_trial(monkeypatch):
+    seen, r = _same(ROUTES, monkeypatch, trials=4, seconds=2.0)
+    assert seen[0] == ("near.e",) and len(r.path_episodes) > 4
+
+
+@pytest.mark.parametrize("seconds", [0.3, 6.0])  # one replay; several (over CHUNK rows)
+def test_long_and_short_trials(monkeypatch, seconds):
+    _same(CHAIN, monkeypatch, trials=2, seconds=seconds)
+
+
+def test_a_trace_runs_the_games_live(monkeypatch):
+    import io
+    _, seen = _run(CHAIN, True, monkeypatch, trials=1, trace=io.StringIO())
+    assert seen == [()]
