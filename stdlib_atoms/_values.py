@@ -35,6 +35,49 @@ def norm(x: np.ndarray) -> float:
     return math.sqrt(float(x.dot(x)))
 
 
+def row_norms(d: np.ndarray) -> np.ndarray:
+    """:func:`norm` of each row of a 2-D float64 array, bit for bit: ``np.vecdot`` runs the
+    dot kernel ``x.dot(x)`` runs (BLAS ``ddot`` on the same elements, in the same order), and
+    both square roots are correctly rounded. Before NumPy 2 (no ``vecdot``) a row at a time."""
+    vecdot = getattr(np, "vecdot", None)
+    if vecdot is None:  # pragma: no cover - NumPy < 2
+        return np.sqrt(np.array([x.dot(x) for x in d], dtype=float))
+    return np.sqrt(vecdot(d, d))
+
+
+def series(inputs: Mapping[str, Any], name: str, n: int) -> list[Any] | None:
+    """The ``n`` recorded values of input ``name`` given to a series step, as a list (NaN
+    floats when the input is not given; a 1-D float array gives Python floats, a 2-D array
+    its rows), or None when they are not ``n`` values in one of these forms."""
+    col = inputs.get(name)
+    if col is None:
+        return [math.nan] * n
+    if isinstance(col, np.ndarray):
+        if col.ndim == 1 and col.dtype == np.float64:
+            col = col.tolist()
+        elif col.ndim == 2:
+            col = list(col)
+        else:
+            return None
+    else:
+        col = list(col)
+    return col if len(col) == n else None
+
+
+def clock(times: Sequence[float]) -> list[float] | None:
+    """The times given to a series step as Python floats, or None unless they are finite and
+    never decrease (what a batch may assume of them)."""
+    try:
+        ts = [float(t) for t in (times.tolist() if isinstance(times, np.ndarray) else times)]
+    except (TypeError, ValueError):
+        return None
+    if ts and not (math.isfinite(ts[0]) and math.isfinite(ts[-1])):
+        return None
+    if not all(a <= b for a, b in zip(ts, ts[1:])):  # NaN fails too
+        return None
+    return ts
+
+
 def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
     """``x`` as a finite float (0-d) or finite 1-D float array: NaN -> ``fallback``,
     +-inf -> +-BIG. Anything that is not numeric becomes ``fallback``."""

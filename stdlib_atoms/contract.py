@@ -369,6 +369,23 @@ class AtomType(abc.ABC):
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any] | None:
         """Compute the outputs for this tick from the current inputs (see the class doc)."""
 
+    def step_series(self, inputs: Mapping[str, Sequence[Any]], times: Sequence[float]
+                    ) -> dict[str, list[Any]] | None:
+        """n ticks at once: ``inputs[name][r]`` and ``times[r]`` are what ``step``'s inputs
+        mapping and ``t`` would be at row r (every input the atom's step would get, a NaN float
+        where unwritten). Returns, per output port, the n values ``step`` would have returned on
+        it (None at a row where step returned None or left the port out), having left the atom in
+        exactly the state n calls of ``step`` leave it in (bit for bit: outputs and get_state()).
+        Returns None, having changed nothing, when these rows are not a case it batches (the
+        runtime then calls ``step`` row by row). A batch may only hold values the runtime writes
+        without complaint: finite Python floats, or finite 1-D float64 arrays within the width cap
+        (so a case that could emit anything else is declined, not batched).
+
+        The runtime replays the game atoms no actor reads this way (games only observe), so a
+        type that dominates a generation's atom steps overrides it; the default batches
+        nothing."""
+        return None
+
     # -- learned state ----------------------------------------------------------------------
     #: instance attributes that are configuration, not state: set by the constructor or
     #: rebuilt by ``reset`` from the params alone, left out of :meth:`get_state` (closures that

@@ -8,14 +8,15 @@ selector through which Fig. 7's hill climber chooses a sensor-motor pair.
 """
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ._values import (BIG, FloatWindow, clipped, fits, is_bad, like, norm, ordered_extras, out,
-                      scalar, shaped, value, vector)
+from ._values import (BIG, FloatWindow, clipped, clock, fits, is_bad, like, norm, ordered_extras,
+                      out, row_norms, scalar, series, shaped, value, vector)
 from .contract import (ALL_STATE, AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
                        RegisterSpec, _show, floats, perturb)
 from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS,
@@ -504,6 +505,187 @@ class Accumulate(AtomType):
         self._add(x, t)
         return {"value": self._result()}
 
+    def step_series(self, inputs: Mapping[str, Sequence[Any]], times: Sequence[float]
+                    ) -> dict[str, list[Any]] | None:
+        """A whole trial of the game accumulator at once (window 0, as every innate game has
+        it), on floats or on vectors of one width: the same operations in the same order as
+        :meth:`step` (a Python loop over floats, or NumPy's sequential accumulation and the
+        dot kernel of :func:`norm`). Declines a window, vector min/max, 1-element arrays, a
+        value past BIG, a width other than the one accumulated, and times that go back."""
+        ts = clock(times)
+        xs = None if ts is None or self._w > 0 else series(inputs, "x", len(ts))
+        if xs is None:
+            return None
+        n = len(xs)
+        found = _samples(xs)
+        if found is None:
+            return None
+        width, good, vals = found
+        t0 = ts[0] if self._t0 is None else self._t0
+        cut = n  # rows from `cut` on return the value frozen after the first `seconds`
+        if self._secs > 0.0 and n:
+            end = next((r for r, t in enumerate(ts) if t - t0 >= self._secs), n)
+            if end < n:
+                if self._n > 0 or (good and good[0] < end):
+                    cut = end
+                elif good:  # nothing in yet: the first sample still counts, then it freezes
+                    cut = good[0] + 1
+        k = bisect.bisect_left(good, cut)
+        before = self._result() if self._n > 0 else None
+        if k:
+            fresh = self._dim is None
+            if width == 1:
+                if not (fresh or (self._dim == 1 and self._scalar)):
+                    return None
+                done = self._float_series(vals[:k], [ts[r] for r in good[:k]], fresh)
+            else:
+                if not (fresh or self._dim == width) or self._op in ("min", "max"):
+                    return None
+                done = self._vector_series(vals[:k], [ts[r] for r in good[:k]], fresh)
+            if done is None:
+                return None
+            got, state = done
+            if fresh:
+                self._restart(width)
+            vars(self).update(state)
+            self._scalar = width == 1
+        self._t0 = t0
+        if k == cut:
+            column = got if k else [before] * cut
+        else:
+            column, j, now = [], 0, before
+            for r in range(cut):
+                if j < k and good[j] == r:
+                    now, j = got[j], j + 1
+                column.append(now)
+        if cut < n:
+            if self._frozen is None:
+                self._frozen = self._result()
+            column.extend([self._frozen] * (n - cut))
+        return {"value": column}
+
+    def _float_series(self, xs: list[float], ts: list[float], fresh: bool
+                      ) -> tuple[list[float], dict[str, Any]]:
+        """What :meth:`_add_float` returns for each of ``xs`` in turn, and the attributes it
+        leaves (from :meth:`_restart`'s values when ``fresh``), without setting them."""
+        op, n = self._op, 0 if fresh else self._n
+        first, t_first = (None, 0.0) if fresh else (self._first, self._t_first)
+        if first is None:
+            first, t_first = xs[0], ts[0]
+        state: dict[str, Any] = {"_n": n + len(xs), "_first": first, "_t_first": t_first,
+                                 "_prev": xs[-1], "_t_last": ts[-1]}
+        got: list[float] = []
+        put = got.append
+        if op == "sum":
+            v = 0.0 if fresh else self._sum
+            for x in xs:
+                v = v + x
+                put(v if -BIG < v < BIG else clipped(v))
+            state["_sum"] = v
+        elif op == "mean" or op == "variance":
+            m, m2 = (0.0, 0.0) if fresh else (self._mean, self._m2)
+            var = op == "variance"
+            for x in xs:
+                n += 1
+                d = x - m
+                v = m = m + d / n
+                if var:
+                    m2 = m2 + d * (x - v)
+                    v = m2 / n
+                put(v if -BIG < v < BIG else clipped(v))
+            state["_mean"] = m
+            if var:
+                state["_m2"] = m2
+        elif op == "min":
+            v = math.inf if fresh else self._min
+            for x in xs:
+                v = v if v < x else x
+                put(v if -BIG < v < BIG else clipped(v))
+            state["_min"] = v
+        elif op == "max":
+            v = -math.inf if fresh else self._max
+            for x in xs:
+                v = v if v > x else x
+                put(v if -BIG < v < BIG else clipped(v))
+            state["_max"] = v
+        elif op == "last":
+            got = [x if -BIG < x < BIG else clipped(x) for x in xs]
+        elif op == "path":
+            v, prev = (0.0, None) if fresh else (self._path, self._prev)
+            for x in xs:
+                if prev is not None:
+                    v += abs(x - prev)
+                prev = x
+                put(v if v < BIG else clipped(v))
+            state["_path"] = v
+        else:  # delta, rate: out() of the float difference (over the time between)
+            for x, t in zip(xs, ts):
+                d = x - first
+                if op == "rate":
+                    dt = t - t_first
+                    d = d / dt if dt > 0 else 0.0
+                put(d if -BIG < d < BIG else clipped(d))
+        return got, state
+
+    def _vector_series(self, x: np.ndarray, ts: list[float], fresh: bool
+                       ) -> tuple[list[Any], dict[str, Any]] | None:
+        """:meth:`_float_series` for rows of one width (``x``: k by width, a fresh array), or
+        None where an output would not fit (a statistic past BIG)."""
+        op, n = self._op, 0 if fresh else self._n
+        first, t_first = (None, 0.0) if fresh else (self._first, self._t_first)
+        if first is None:  # step keeps one copy of the first sample as first and prev
+            first, t_first = x[0].copy(), ts[0]
+        prev = first if len(x) == 1 and self._first is None else x[-1].copy()
+        state: dict[str, Any] = {"_n": n + len(x), "_first": first, "_t_first": t_first,
+                                 "_prev": prev, "_t_last": ts[-1]}
+        got: list[Any]
+        if op == "path":
+            start = 0.0 if fresh else self._path
+            if fresh or self._prev is None:
+                steps = row_norms(x[1:] - x[:-1])
+            else:
+                steps = row_norms(x - np.concatenate([self._prev[None], x[:-1]]))
+            got = np.add.accumulate(np.concatenate([[start], steps])).tolist()
+            if not (fresh or self._prev is None):
+                del got[0]
+            state["_path"] = got[-1]
+            return [v if v < BIG else clipped(v) for v in got], state
+        if op in ("delta", "rate"):
+            got = row_norms(x - first).tolist()
+            if op == "rate":
+                got = [d / (t - t_first) if t - t_first > 0 else 0.0 for d, t in zip(got, ts)]
+            return [v if -BIG < v < BIG else clipped(v) for v in got], state
+        if op == "sum":
+            start = np.zeros(x.shape[1]) if fresh else self._sum
+            stats = np.add.accumulate(np.concatenate([start[None], x]), axis=0)[1:]
+            state["_sum"] = stats[-1].copy()
+        elif op in ("mean", "variance"):
+            var, cols, ends = op == "variance", [], []
+            m0 = [0.0] * x.shape[1] if fresh else self._mean.tolist()
+            q0 = [0.0] * x.shape[1] if fresh else self._m2.tolist()
+            for col, m, m2 in zip(x.T.tolist(), m0, q0):  # elementwise: floats, column by column
+                i, vs = n, []
+                for v in col:
+                    i += 1
+                    d = v - m
+                    m = m + d / i
+                    if var:
+                        m2 = m2 + d * (v - m)
+                        vs.append(m2 / i)
+                    else:
+                        vs.append(m)
+                cols.append(vs)
+                ends.append((m, m2))
+            state["_mean"] = np.array([e[0] for e in ends])
+            if var:
+                state["_m2"] = np.array([e[1] for e in ends])
+            stats = np.ascontiguousarray(np.array(cols).T)
+        else:  # last: a copy of each sample
+            stats = x
+        if not float(np.abs(stats).max()) <= BIG:
+            return None
+        return list(stats), state
+
     def _add_float(self, x: float, t: float) -> float:
         """:meth:`_add` then :meth:`_result` for a float over the whole trial (window 0), in
         one call: the per-tick case of a game's accumulator (a third of the bytecodes)."""
@@ -634,6 +816,41 @@ class Accumulate(AtomType):
 
 #: the ops of ``accumulate`` that are an elementwise statistic of the samples
 _STATS = frozenset({"sum", "mean", "min", "max", "variance"})
+
+
+def _samples(xs: list[Any]) -> tuple[int, list[int], Any] | None:
+    """The rows of a series that :meth:`Accumulate.step` adds as samples: their width, their
+    row indices, and the floats or a fresh k-by-width array of them (every other row is NaN or
+    inf, which step skips). None when a row is anything else: a value past BIG, a finite float
+    among vectors, vectors of several widths or of one element, arrays other than 1-D
+    float64, values of other types."""
+    kinds = set(map(type, xs))
+    if kinds <= {float}:
+        good = [r for r, x in enumerate(xs) if -BIG <= x <= BIG]
+        if len(good) == len(xs):
+            return 1, good, xs
+        if any(math.isfinite(x) for x in xs if not -BIG <= x <= BIG):
+            return None
+        return 1, good, [xs[r] for r in good]
+    if not kinds <= {float, np.ndarray}:
+        return None
+    rows = [r for r, x in enumerate(xs) if type(x) is np.ndarray]
+    if len(rows) < len(xs) and any(math.isfinite(x) for x in xs if type(x) is float):
+        return None
+    forms = {(xs[r].dtype, xs[r].shape) for r in rows}
+    if len(forms) != 1:
+        return None
+    ((dtype, shape),) = forms
+    if dtype != np.float64 or len(shape) != 1 or shape[0] < 2:
+        return None
+    arr = np.array([xs[r] for r in rows])
+    ok = (np.abs(arr) <= BIG).all(axis=1)  # NaN fails too
+    if not ok.all():
+        if (np.isfinite(arr).all(axis=1) & ~ok).any():
+            return None
+        rows = [r for r, keep in zip(rows, ok.tolist()) if keep]
+        arr = arr[ok]
+    return shape[0], rows, arr
 
 
 class Delay(AtomType):
