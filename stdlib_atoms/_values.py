@@ -7,6 +7,7 @@ zero in an expression atom); the contract is that they never raise for it and ne
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -67,15 +68,18 @@ def series(inputs: Mapping[str, Any], name: str, n: int) -> list[Any] | None:
 def clock(times: Sequence[float]) -> list[float] | None:
     """The times given to a series step as Python floats, or None unless they are finite and
     never decrease (what a batch may assume of them)."""
-    try:
-        ts = [float(t) for t in (times.tolist() if isinstance(times, np.ndarray) else times)]
-    except (TypeError, ValueError):
-        return None
+    if isinstance(times, np.ndarray):
+        times = times.tolist()
+    if type(times) is list and set(map(type, times)) <= {float}:
+        ts = times  # the runtime's recording: read, never changed
+    else:
+        try:
+            ts = [float(t) for t in times]
+        except (TypeError, ValueError):
+            return None
     if ts and not (math.isfinite(ts[0]) and math.isfinite(ts[-1])):
         return None
-    if not all(a <= b for a, b in zip(ts, ts[1:])):  # NaN fails too
-        return None
-    return ts
+    return ts if all(map(operator.le, ts, ts[1:])) else None  # NaN fails too
 
 
 def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ._values import BIG, is_bad, scalar, vector
+from ._values import BIG, is_bad, scalar, series, vector
 from .contract import ALL_STATE, AtomType, ParamKind, ParamSpec, PortSpec
 from .contract import ATOM_BYTES, PYFLOAT_BYTES, STEP_SECONDS, Cost
 from .plumbing import squared_difference
@@ -81,6 +81,52 @@ class LearningProgress(AtomType):
             half, start = n // 2, end - n
             self._last = (sums.fsum(start, start + half) - sums.fsum(end - half, end)) / half
         return {"value": self._last}
+
+    def step_series(self, inputs: Mapping[str, Sequence[Any]], times: Sequence[float]
+                    ) -> dict[str, list[Any]] | None:
+        """A whole trial of errors at once: :meth:`step`'s arithmetic in one loop over the
+        floats, with no per-row mapping. Declines any row that is not a float, and a finite
+        float past BIG (step would take its mean-of-a-vector path)."""
+        xs = series(inputs, "error", len(times))
+        if xs is None or not set(map(type, xs)) <= {float}:
+            return None
+        if any(math.isfinite(x) for x in xs if not -BIG <= x <= BIG):
+            return None
+        sums, span, last = self._sums, self._span, self._last
+        # ExactSums.append's common case and its fsum, inlined (its method when x needs a
+        # finer scale)
+        p, e, scale, keep, count = sums._p, sums._e, sums._scale, sums._keep, sums.count
+        fast, ldexp = ExactSums.FAST_E, math.ldexp
+        got: list[float] = []
+        put = got.append
+        for x in xs:
+            if -BIG <= x <= BIG:  # NaN and inf are skipped: the value held
+                f = x * scale
+                if f.is_integer():
+                    p.append(p[-1] + int(f))
+                    count += 1
+                    if count > 2 * keep:
+                        del p[:-(keep + 1)]
+                        count = keep
+                else:
+                    sums.count = count
+                    sums.append(x)
+                    p, e, scale, count = sums._p, sums._e, sums._scale, sums.count
+                n = count if count < span else span
+                if n >= 2:
+                    half, start = n // 2, count - n
+                    a, b = p[start + half] - p[start], p[count] - p[count - half]
+                    if e <= fast:
+                        a = ldexp(float(a), -e) if a else 0.0
+                        b = ldexp(float(b), -e) if b else 0.0
+                    else:
+                        a = a / (1 << e) if a else 0.0
+                        b = b / (1 << e) if b else 0.0
+                    last = (a - b) / half
+            put(last)
+        sums.count = count
+        self._last = last
+        return {"value": got}
 
 
 class ExactSums:

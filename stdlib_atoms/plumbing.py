@@ -510,20 +510,22 @@ class Accumulate(AtomType):
         """A whole trial of the game accumulator at once (window 0, as every innate game has
         it), on floats or on vectors of one width: the same operations in the same order as
         :meth:`step` (a Python loop over floats, or NumPy's sequential accumulation and the
-        dot kernel of :func:`norm`). Declines a window, vector min/max, 1-element arrays, a
-        value past BIG, a width other than the one accumulated, and times that go back."""
+        dot kernel of :func:`norm`). Declines a window, 1-element arrays, a value past BIG, a
+        width other than the one accumulated, and times that go back."""
         ts = clock(times)
         xs = None if ts is None or self._w > 0 else series(inputs, "x", len(ts))
         if xs is None:
             return None
         n = len(xs)
+        if not n:
+            return {"value": []}
         found = _samples(xs)
         if found is None:
             return None
         width, good, vals = found
         t0 = ts[0] if self._t0 is None else self._t0
         cut = n  # rows from `cut` on return the value frozen after the first `seconds`
-        if self._secs > 0.0 and n:
+        if self._secs > 0.0:
             end = next((r for r, t in enumerate(ts) if t - t0 >= self._secs), n)
             if end < n:
                 if self._n > 0 or (good and good[0] < end):
@@ -534,14 +536,15 @@ class Accumulate(AtomType):
         before = self._result() if self._n > 0 else None
         if k:
             fresh = self._dim is None
+            tk = ts[:k] if type(good) is range else [ts[r] for r in good[:k]]
             if width == 1:
                 if not (fresh or (self._dim == 1 and self._scalar)):
                     return None
-                done = self._float_series(vals[:k], [ts[r] for r in good[:k]], fresh)
+                done = self._float_series(vals[:k], tk, fresh)
             else:
-                if not (fresh or self._dim == width) or self._op in ("min", "max"):
+                if not (fresh or self._dim == width):
                     return None
-                done = self._vector_series(vals[:k], [ts[r] for r in good[:k]], fresh)
+                done = self._vector_series(vals[:k], tk, fresh)
             if done is None:
                 return None
             got, state = done
@@ -576,12 +579,10 @@ class Accumulate(AtomType):
                                  "_prev": xs[-1], "_t_last": ts[-1]}
         got: list[float] = []
         put = got.append
-        if op == "sum":
-            v = 0.0 if fresh else self._sum
-            for x in xs:
-                v = v + x
-                put(v if -BIG < v < BIG else clipped(v))
-            state["_sum"] = v
+        if op == "sum":  # NumPy's accumulation adds in sequence, as `+` a row at a time
+            acc = np.add.accumulate(np.array([0.0 if fresh else self._sum, *xs]))
+            state["_sum"] = float(acc[-1])
+            got = acc[1:].tolist()
         elif op == "mean" or op == "variance":
             m, m2 = (0.0, 0.0) if fresh else (self._mean, self._m2)
             var = op == "variance"
@@ -611,13 +612,11 @@ class Accumulate(AtomType):
         elif op == "last":
             got = [x if -BIG < x < BIG else clipped(x) for x in xs]
         elif op == "path":
-            v, prev = (0.0, None) if fresh else (self._path, self._prev)
-            for x in xs:
-                if prev is not None:
-                    v += abs(x - prev)
-                prev = x
-                put(v if v < BIG else clipped(v))
-            state["_path"] = v
+            arr = np.array(xs if fresh else [self._prev, *xs])
+            acc = np.add.accumulate(np.concatenate(
+                ([0.0 if fresh else self._path], np.abs(arr[1:] - arr[:-1]))))
+            state["_path"] = float(acc[-1])
+            got = acc.tolist() if fresh else acc[1:].tolist()
         else:  # delta, rate: out() of the float difference (over the time between)
             for x, t in zip(xs, ts):
                 d = x - first
@@ -625,6 +624,8 @@ class Accumulate(AtomType):
                     dt = t - t_first
                     d = d / dt if dt > 0 else 0.0
                 put(d if -BIG < d < BIG else clipped(d))
+        if op in ("sum", "path") and not float(np.abs(acc).max()) < BIG:
+            got = [clipped(v) for v in got]
         return got, state
 
     def _vector_series(self, x: np.ndarray, ts: list[float], fresh: bool
@@ -680,6 +681,16 @@ class Accumulate(AtomType):
             if var:
                 state["_m2"] = np.array([e[1] for e in ends])
             stats = np.ascontiguousarray(np.array(cols).T)
+        elif op in ("min", "max"):  # NumPy's own choice between equal values, a row at a time
+            pick, name = (np.minimum, "_min") if op == "min" else (np.maximum, "_max")
+            m = np.full(x.shape[1], math.inf if op == "min" else -math.inf) if fresh \
+                else getattr(self, name)
+            stats = []
+            for row in x:
+                m = pick(m, row)
+                stats.append(m)
+            state[name] = m
+            stats = np.array(stats)  # the outputs share nothing with the state
         else:  # last: a copy of each sample
             stats = x
         if not float(np.abs(stats).max()) <= BIG:
@@ -826,24 +837,29 @@ def _samples(xs: list[Any]) -> tuple[int, list[int], Any] | None:
     float64, values of other types."""
     kinds = set(map(type, xs))
     if kinds <= {float}:
-        good = [r for r, x in enumerate(xs) if -BIG <= x <= BIG]
-        if len(good) == len(xs):
-            return 1, good, xs
-        if any(math.isfinite(x) for x in xs if not -BIG <= x <= BIG):
+        arr = np.array(xs, dtype=float)
+        ok = np.abs(arr) <= BIG  # NaN fails too
+        if ok.all():
+            return 1, range(len(xs)), xs
+        if (np.isfinite(arr) & ~ok).any():
             return None
-        return 1, good, [xs[r] for r in good]
-    if not kinds <= {float, np.ndarray}:
+        rows = np.flatnonzero(ok).tolist()
+        return 1, rows, [xs[r] for r in rows]
+    if kinds == {np.ndarray}:
+        rows = range(len(xs))
+    elif kinds == {float, np.ndarray}:
+        rows = [r for r, x in enumerate(xs) if type(x) is np.ndarray]
+        if any(math.isfinite(x) for x in xs if type(x) is float):
+            return None
+    else:
         return None
-    rows = [r for r, x in enumerate(xs) if type(x) is np.ndarray]
-    if len(rows) < len(xs) and any(math.isfinite(x) for x in xs if type(x) is float):
+    try:  # other numeric dtypes are upcast, as step's value() casts them
+        arr = np.array([xs[r] for r in rows] if type(rows) is list else xs, dtype=float)
+    except (TypeError, ValueError):  # rows of several shapes, or not numbers
         return None
-    forms = {(xs[r].dtype, xs[r].shape) for r in rows}
-    if len(forms) != 1:
+    if arr.ndim != 2 or arr.shape[1] < 2:
         return None
-    ((dtype, shape),) = forms
-    if dtype != np.float64 or len(shape) != 1 or shape[0] < 2:
-        return None
-    arr = np.array([xs[r] for r in rows])
+    shape = arr.shape[1:]
     ok = (np.abs(arr) <= BIG).all(axis=1)  # NaN fails too
     if not ok.all():
         if (np.isfinite(arr).all(axis=1) & ~ok).any():

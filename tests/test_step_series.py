@@ -1,0 +1,297 @@
+"""Series steps (``AtomType.step_series``) give bit for bit what ``step`` gives row by row: the
+runtime replays the game atoms no actor reads over a trial's recorded rows, so a batch must leave
+the same outputs and the same state, or decline having changed nothing. Each type is checked
+on twins, one stepped row by row and one given the same rows in random chunks, on random series
+with NaN, inf, values past BIG, signed zeros, repeats, vectors and times that cross ``seconds``.
+"""
+from __future__ import annotations
+
+import math
+import pickle
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from molc.stdlib_atoms import standard_registry
+from molc.stdlib_atoms.contract import AtomContext, AtomType
+
+PROPERTY = settings(derandomize=True, deadline=None, database=None, max_examples=200,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+R = standard_registry(plugins=False)
+NAN, INF, BIG = math.nan, math.inf, 1e12
+#: values a series step takes in its stride: NaN and inf are skipped, +-BIG is in range
+EDGES = [0.0, -0.0, 5e-324, -1e-13, 0.1, -1.5, 2.0, BIG, -BIG, INF, -INF, NAN]
+#: mostly ordinary values, some edges, some repeats of a few values
+FLOATS = st.one_of(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.sampled_from([0.5, -0.0, 1.0]),
+                   st.sampled_from(EDGES))
+CALM = st.one_of(st.floats(-3.0, 3.0), st.sampled_from([0.5, -0.0, 0.0, 1.0]))
+#: finite values past BIG (step clips them: a series step declines them)
+HUGE = st.one_of(st.sampled_from([1e13, -1e13, 1e308]), st.floats(allow_nan=True,
+                                                                   allow_infinity=True))
+
+
+@st.composite
+def spoiled(draw, xs: list, odd: st.SearchStrategy) -> list:
+    """``xs``, or (one time in four) with a few rows replaced by ``odd`` values."""
+    if xs and draw(st.integers(0, 3)) == 0:
+        for _ in range(draw(st.integers(1, 2))):
+            xs[draw(st.integers(0, len(xs) - 1))] = draw(odd)
+    return xs
+
+def bits(v) -> bytes:
+    """A value's type, shape and bytes: equal only when bit for bit the same."""
+    if v is None:
+        return b"None"
+    if type(v) is float:
+        return b"float" + struct.pack("<d", v)
+    a = np.asarray(v)
+    return type(v).__name__.encode() + a.dtype.str.encode() + str(a.shape).encode() + a.tobytes()
+
+
+def state(atom: AtomType) -> bytes:
+    return pickle.dumps(atom.get_state())
+
+
+def writable(v) -> bool:
+    """What the runtime writes without complaint: a finite float or a finite 1-D float64 array."""
+    if type(v) is float:
+        return math.isfinite(v)
+    return (type(v) is np.ndarray and v.ndim == 1 and v.dtype == np.float64 and v.size > 0
+            and bool(np.isfinite(v).all()))
+
+
+def make(name: str, **params) -> AtomType:
+    cls = R[name]
+    ctx = AtomContext(input_names=tuple(p.name for p in cls.inputs),
+                      output_names=tuple(p.name for p in cls.outputs))
+    return cls(cls.with_defaults(params), np.random.default_rng(0), ctx)
+
+
+def twins(name: str, params: dict, columns: dict[str, list], times: list[float],
+          cuts: list[int], as_arrays: bool = False) -> tuple[int, int]:
+    """Steps one atom row by row and its twin by ``step_series`` over the chunks between
+    ``cuts`` (row by row where a chunk is declined, as the runtime does), and asserts equal
+    outputs and states. Returns (rows batched, rows declined)."""
+    one, other = make(name, **params), make(name, **params)
+    ports = [p.name for p in type(one).outputs]
+    n = len(times)
+    rows = [{k: col[r] for k, col in columns.items()} for r in range(n)]
+    want = {p: [] for p in ports}
+    for row, t in zip(rows, times):
+        got = one.step(row, t) or {}
+        for p in ports:
+            want[p].append(got.get(p))
+    have = {p: [] for p in ports}
+    batched = declined = 0
+    edges = [0, *sorted(set(c for c in cuts if 0 < c < n)), n]
+    for a, b in zip(edges, edges[1:]):
+        chunk = {k: col[a:b] for k, col in columns.items()}
+        ts = times[a:b]
+        if as_arrays:
+            chunk = {k: _as_array(v) for k, v in chunk.items()}
+            ts = np.array(ts)
+        before = state(other)
+        out = other.step_series(chunk, ts)
+        if out is None:
+            assert state(other) == before, "a decline changed the state"
+            declined += b - a
+            for row, t in zip(rows[a:b], times[a:b]):
+                got = other.step(row, t) or {}
+                for p in ports:
+                    have[p].append(got.get(p))
+            continue
+        batched += b - a
+        assert set(out) <= set(ports)
+        for p in ports:
+            col = out.get(p, [None] * (b - a))
+            assert len(col) == b - a
+            assert all(v is None or writable(v) for v in col), col
+            have[p].extend(col)
+    for p in ports:
+        assert [bits(v) for v in have[p]] == [bits(v) for v in want[p]], p
+    assert state(other) == state(one)
+    return batched, declined
+
+
+def _as_array(col: list):
+    """The rows as one NumPy array where they make one (1-D of floats, 2-D of equal vectors)."""
+    if all(type(v) is float for v in col):
+        return np.array(col)
+    if col and all(type(v) is np.ndarray and v.shape == col[0].shape for v in col):
+        return np.array(col)
+    return col
+
+
+@st.composite
+def clocks(draw, n: int) -> list[float]:
+    """Times that start anywhere and increase (by a tick, by nothing, by a random step)."""
+    t = draw(st.floats(-5.0, 5.0))
+    out = []
+    for _ in range(n):
+        out.append(t)
+        t += draw(st.sampled_from([0.01, 0.01, 0.01, 0.0, 0.37]))
+    return out
+
+
+@st.composite
+def cuts(draw, n: int) -> list[int]:
+    return draw(st.lists(st.integers(0, n), max_size=4))
+
+
+@st.composite
+def accumulate_series(draw):
+    """(params, x rows, times, cuts): floats, or vectors of one width with unwritten rows
+    (a NaN float) and bad elements, and now and then an odd row (a width change, a 1-element
+    array, a float among vectors, an integer or float32 array)."""
+    params = {"op": draw(st.sampled_from(["sum", "mean", "min", "max", "delta", "variance",
+                                          "rate", "path", "last"])),
+              "window": draw(st.sampled_from([0, 0, 0, 0, 1, 3])),
+              "seconds": draw(st.sampled_from([0.0, 0.0, 0.05, 0.3, 10.0]))}
+    n = draw(st.integers(0, 60))
+    kind = draw(st.sampled_from(["floats", "calm floats", "vectors", "calm vectors"]))
+    if kind.endswith("floats"):
+        xs = draw(st.lists(CALM if kind == "calm floats" else FLOATS, min_size=n, max_size=n))
+        xs = draw(spoiled(xs, st.one_of(HUGE, st.just(np.ones(2)))))
+    else:
+        width = draw(st.integers(2, 4))
+        element = CALM if kind == "calm vectors" else FLOATS
+        vector = st.lists(element, min_size=width, max_size=width).map(np.array)
+        rows = st.one_of(vector, vector, vector, st.just(NAN))
+        xs = draw(st.lists(rows, min_size=n, max_size=n))
+        xs = draw(spoiled(xs, st.one_of(
+            st.sampled_from([np.zeros(width + 1), np.array([1.0]), 0.5, np.arange(width),
+                             np.ones(width, dtype=np.float32)]),
+            st.lists(HUGE, min_size=width, max_size=width).map(np.array))))
+    return params, xs, draw(clocks(n)), draw(cuts(n)), draw(st.booleans())
+
+
+@PROPERTY
+@given(accumulate_series())
+def test_accumulate_series_is_step_row_by_row(case):
+    params, xs, times, at, as_arrays = case
+    twins("accumulate", params, {"x": xs}, times, at, as_arrays)
+
+
+@st.composite
+def errors(draw) -> tuple[list, list[int]]:
+    """Errors as a prediction_error writes them (squares, with edges and values that need a
+    finer scale of the exact sums), and now and then a value past BIG or a vector."""
+    n = draw(st.integers(0, 120))
+    value = draw(st.sampled_from([  # calm ones stay on the exact sums' coarse scale
+        CALM, CALM.map(lambda v: v * v), st.one_of(FLOATS, st.floats(0.0, 1.0), st.just(5e-324))]))
+    xs = draw(st.lists(value, min_size=n, max_size=n))
+    return draw(spoiled(xs, st.one_of(HUGE, st.just(np.ones(2))))), draw(cuts(n))
+
+
+@PROPERTY
+@given(st.sampled_from([2, 3, 5, 50]), errors(), st.booleans())
+def test_learning_progress_series_is_step_row_by_row(window, case, as_arrays):
+    errors, at = case
+    twins("learning_progress", {"window": window}, {"error": errors},
+          [0.01 * i for i in range(len(errors))], at, as_arrays)
+
+
+# ------------------------------------------------------------------ what batches, what not
+
+def _sense(n: int, seed: int = 0) -> tuple[list, list, list[float]]:
+    rng = np.random.default_rng(seed)
+    vectors = [rng.normal(size=3) for _ in range(n)]
+    floats = [float(v) for v in rng.normal(size=n) ** 2]
+    return vectors, floats, [0.01 * i for i in range(n)]
+
+
+@pytest.mark.parametrize("params, which", [
+    ({"op": "path", "seconds": 10.0}, "vectors"),   # cog_motion, arm_motion
+    ({"op": "path", "seconds": 10.0}, "floats"),
+    ({"op": "sum", "seconds": 10.0}, "floats"),     # elbow_surprise
+    ({"op": "sum"}, "floats"),                      # compression progress total
+    ({"op": "mean"}, "floats"),                     # learning progress mean
+    ({"op": "max"}, "vectors"), ({"op": "variance"}, "vectors"), ({"op": "rate"}, "floats"),
+    ({"op": "sum", "seconds": 0.5}, "vectors"),     # frozen after half a second
+])
+def test_the_innate_games_accumulators_batch(params, which):
+    vectors, floats, times = _sense(200)
+    xs = vectors if which == "vectors" else floats
+    xs[:3] = [NAN] * 3  # unwritten at the start of the trial
+    batched, declined = twins("accumulate", params, {"x": xs}, times, [70, 140])
+    assert (batched, declined) == (200, 0)
+
+
+@pytest.mark.parametrize("unwritten", [0, 4, 5, 6, 30])
+def test_the_first_sample_after_seconds_still_counts(unwritten):
+    """A key first written after ``seconds``: step adds that one sample, then freezes."""
+    vectors, floats, times = _sense(40)
+    for xs in (vectors, floats):
+        xs[:unwritten] = [NAN] * unwritten
+        assert twins("accumulate", {"op": "sum", "seconds": 0.05}, {"x": xs}, times,
+                     [2, 20]) == (40, 0)
+
+
+@pytest.mark.parametrize("window", [2, 5, 50])
+def test_learning_progress_batches_a_trial_of_errors(window):
+    _, floats, times = _sense(200)
+    floats[10] = NAN
+    assert twins("learning_progress", {"window": window}, {"error": floats}, times,
+                 [50]) == (200, 0)
+
+
+@pytest.mark.parametrize("params, xs, times", [
+    ({"op": "sum", "window": 3}, [1.0, 2.0], [0.0, 0.01]),          # a window
+    ({"op": "sum"}, [1.0, 1e13], [0.0, 0.01]),                      # past BIG
+    ({"op": "sum"}, [np.ones(3), np.ones(2)], [0.0, 0.01]),         # a width change
+    ({"op": "sum"}, [np.ones(3), 2.0], [0.0, 0.01]),                # a float among vectors
+    ({"op": "path"}, [np.ones(1), np.ones(1)], [0.0, 0.01]),        # 1-element arrays
+    ({"op": "sum"}, [1.0, 2.0], [0.01, 0.0]),                       # time going back
+    ({"op": "sum"}, [1.0, 2.0], [0.0, NAN]),
+    ({"op": "sum"}, [1.0, "2"], [0.0, 0.01]),
+])
+def test_accumulate_declines_what_it_does_not_batch(params, xs, times):
+    atom = make("accumulate", **params)
+    atom.step({"x": 0.5}, -1.0)
+    before = state(atom)
+    assert atom.step_series({"x": xs}, times) is None
+    assert state(atom) == before
+
+
+def test_accumulate_declines_a_width_other_than_the_one_accumulated():
+    atom = make("accumulate", op="sum")
+    atom.step({"x": np.ones(3)}, 0.0)
+    before = state(atom)
+    assert atom.step_series({"x": [0.5, 1.5]}, [0.01, 0.02]) is None
+    assert state(atom) == before
+
+
+def test_a_missing_input_is_unwritten_rows():
+    """No recorded ``x``: every row is NaN, so nothing is added and nothing written."""
+    atom, twin = make("accumulate", op="sum"), make("accumulate", op="sum")
+    assert atom.step_series({}, [0.0, 0.01]) == {"value": [None, None]}
+    for t in (0.0, 0.01):
+        assert twin.step({}, t) is None
+    assert state(atom) == state(twin)
+
+
+# ------------------------------------------------------------------ conformance over the registry
+
+def _overrides(cls: type[AtomType]) -> bool:
+    return cls.step_series is not AtomType.step_series
+
+
+SERIES_TYPES = [cls for cls in R if _overrides(cls) and cls.name != "expr"]
+
+
+def test_the_hot_game_types_have_series_steps():
+    assert {"accumulate", "learning_progress"} <= {cls.name for cls in SERIES_TYPES}
+
+
+@pytest.mark.parametrize("cls", SERIES_TYPES, ids=lambda c: c.name)
+def test_every_series_step_is_its_step_on_generic_inputs(cls):
+    """Every registered type with a series step, with its defaults, on seeded inputs of its
+    declared shapes (a float for a scalar port, a 3-vector for any shape), in three chunks."""
+    rng = np.random.default_rng(7)
+    n = 200
+    columns = {p.name: [float(v) for v in rng.normal(size=n)] if p.shape == () else
+               [rng.normal(size=3) for _ in range(n)] for p in cls.inputs}
+    twins(cls.name, {}, columns, [0.01 * i for i in range(n)], [1, 90])
