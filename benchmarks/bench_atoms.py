@@ -11,6 +11,12 @@ tick.
     python benchmarks/bench_atoms.py --json     # machine-readable
     python benchmarks/bench_atoms.py --steps 5000 --only hill_climber,forward_model
     python benchmarks/bench_atoms.py --scalar --only accumulate,sensor,motor,forward_model
+    python benchmarks/bench_atoms.py --series   # step_series against step, per row
+
+``--series`` times the series steps (``AtomType.step_series``: a deferred game atom replayed
+over a trial's recorded rows) against ``step`` row by row on the same rows, side by side in
+one run, in CPU time: the innate games' accumulators and learning progress at 200 rows (a 2 s
+trial), on fresh atoms as every trial has them.
 """
 from __future__ import annotations
 
@@ -75,6 +81,73 @@ def bench(cls: type[AtomType], steps: int, scalar: bool = False) -> float:
     return (time.perf_counter() - t0) / steps * 1e6
 
 
+#: (type, params, rows): the series cases of the default generation's hot game atoms; an
+#: expr's params are its expression and its inputs
+SERIES_CASES: tuple[tuple[str, dict[str, Any], str], ...] = (
+    ("accumulate", {"op": "path", "seconds": 10.0}, "3-vectors"),  # cog_motion, arm_motion
+    ("accumulate", {"op": "path", "seconds": 10.0}, "floats"),
+    ("accumulate", {"op": "sum", "seconds": 10.0}, "floats"),      # elbow_surprise
+    ("accumulate", {"op": "sum"}, "floats"),                       # compression progress total
+    ("accumulate", {"op": "mean"}, "floats"),                      # learning progress mean
+    ("learning_progress", {"window": 50}, "floats"),
+    ("expr", {"expr": "[pitch, roll, elbow]", "in": ("pitch", "roll", "elbow")}, "floats"),
+    ("expr", {"expr": "(actual - predicted) ** 2", "in": ("actual", "predicted")}, "floats"),
+)
+
+
+def _series_atom(cls: type[AtomType], params: dict[str, Any]) -> AtomType:
+    """A fresh atom of a series case (an expr compiled from its text, as the compiler does)."""
+    if cls.name != "expr":
+        return cls(cls.with_defaults(params), np.random.default_rng(0))
+    from molc.dsl.expressions import compile_expr
+    from molc.dsl.parser import parse
+    module = parse(f"actor a {{\n  atom e = expr {params['expr']} {{}}\n}}\n")
+    evaluate = compile_expr(module.molecules[0].atoms[0].transfer.expr)
+    return cls({}, np.random.default_rng(0), AtomContext(input_names=params["in"]),
+               evaluate=evaluate)
+
+
+def bench_series(rows: int = 200, atoms: int = 200, rounds: int = 5
+                 ) -> list[dict[str, Any]]:
+    """Microseconds of CPU per row of ``step`` (one call a row, its input mapping made
+    beforehand: a lower bound of the runtime's row by row replay) and of ``step_series`` (one
+    call for the ``rows``), each on ``atoms`` fresh atoms, alternated over ``rounds`` rounds:
+    the median round of each."""
+    registry = standard_registry(plugins=False)
+    out = []
+    for name, params, kind in SERIES_CASES:
+        cls = registry[name]
+        ports = params["in"] if name == "expr" else (cls.inputs[0].name,)
+        rng = np.random.default_rng(0)
+        columns: dict[str, list[Any]] = {
+            port: [rng.normal(size=3) for _ in range(rows)] if kind == "3-vectors" else
+            [float(v) for v in rng.normal(size=rows) ** 2] for port in ports}
+        times = [0.01 * i for i in range(rows)]
+        dicts = [{port: columns[port][r] for port in ports} for r in range(rows)]
+        figures: dict[str, list[float]] = {"step": [], "step_series": []}
+        for _ in range(rounds):
+            fresh = [_series_atom(cls, params) for _ in range(atoms)]
+            start = time.process_time()
+            for atom in fresh:
+                step = atom.step
+                for d, t in zip(dicts, times):
+                    step(d, t)
+            figures["step"].append(time.process_time() - start)
+            fresh = [_series_atom(cls, params) for _ in range(atoms)]
+            start = time.process_time()
+            for atom in fresh:
+                if atom.step_series(columns, times) is None:
+                    raise RuntimeError(f"{name} {params} declined its own benchmark rows")
+            figures["step_series"].append(time.process_time() - start)
+        us = {k: sorted(v)[len(v) // 2] / (atoms * rows) * 1e6 for k, v in figures.items()}
+        shown = {"expr": params["expr"]} if name == "expr" else params
+        out.append({"type": name, "params": shown, "rows": kind,
+                    "step_us_per_row": round(us["step"], 3),
+                    "series_us_per_row": round(us["step_series"], 3),
+                    "ratio": round(us["step"] / us["step_series"], 1)})
+    return out
+
+
 def bare_physics_us(steps: int) -> dict[str, float]:
     """Microseconds of one 10 ms control tick of bare PyBullet stepping of the project's NAO,
     measured in the same run as the atoms (fixed torso: 1 step at 100 Hz; free-standing: 2
@@ -106,7 +179,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print JSON")
     ap.add_argument("--scalar", action="store_true",
                     help="floats, not 3-vectors, for the ports of any shape")
+    ap.add_argument("--series", action="store_true",
+                    help="step_series against step, per row, at --rows rows")
+    ap.add_argument("--rows", type=int, default=200, help="rows per series call (--series)")
     args = ap.parse_args(argv)
+    if args.series:
+        got = bench_series(args.rows)
+        if args.json:
+            print(json.dumps({"unit": "us/row (CPU)", "rows": args.rows, "results": got},
+                             indent=2))
+            return 0
+        print(f"{'atom type':<19}{'params':<32}{'rows':<11}{'step':>8}{'series':>8}{'ratio':>7}")
+        for r in got:
+            params = ",".join(f"{k}={v}" for k, v in r["params"].items())
+            print(f"{r['type']:<19}{params:<32}{r['rows']:<11}{r['step_us_per_row']:>8.3f}"
+                  f"{r['series_us_per_row']:>8.3f}{r['ratio']:>7.1f}")
+        print(f"(us of CPU per row, {args.rows} rows a call; python {sys.version.split()[0]}, "
+              f"numpy {np.__version__})")
+        return 0
     registry = standard_registry(plugins=False)
     wanted = [n for n in args.only.split(",") if n] or registry.names()
     results = {name: round(bench(registry[name], args.steps, args.scalar), 2) for name in wanted}

@@ -21,6 +21,10 @@ import numpy as np
 Value = "float | np.ndarray"
 
 
+#: the most elements a value may have where the runtime writes it (``interpreter.runtime``'s
+#: width cap); a series step declines a batch that would emit a wider one
+WIDTH_CAP = 1 << 16
+
 #: :attr:`AtomType.transient` of a type whose whole state starts afresh at every trial
 ALL_STATE: tuple[str, ...] = ("*",)
 

@@ -19,7 +19,7 @@ from ._values import (BIG, FloatWindow, clipped, clock, fits, is_bad, like, norm
                       out, row_norms, scalar, series, shaped, value, vector)
 from .contract import (ALL_STATE, AtomContext, AtomType, Mutation, ParamKind, ParamSpec, PortSpec,
                        RegisterSpec, _show, floats, perturb)
-from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS,
+from .contract import (ATOM_BYTES, FLOAT_BYTES, FLOP_SECONDS, STEP_SECONDS, WIDTH_CAP,
                        Cost, size_shape, value_bytes)
 
 F, I, B, E = ParamKind.FLOAT, ParamKind.INT, ParamKind.BOOL, ParamKind.ENUM
@@ -85,6 +85,49 @@ class Expr(AtomType):
             result = self._last if is_bad(result) else out(result)
         self._last = result
         return dict.fromkeys(self._names, result)
+
+    def step_series(self, inputs: Mapping[str, Sequence[Any]], times: Sequence[float]
+                    ) -> dict[str, list[Any]] | None:
+        """The expression on each row in turn, as :meth:`step` computes it, in one environment
+        updated in place (step copies the registers into a fresh one every tick) and without
+        an output mapping a row. Declines, having kept nothing, when a result is one the
+        runtime would not write: an empty array, one past :data:`WIDTH_CAP`, not a float."""
+        try:
+            ts = [float(t) for t in times]
+        except (TypeError, ValueError):
+            return None
+        n = len(ts)
+        names, cols = list(inputs), []
+        for k in names:
+            col = series(inputs, k, n)
+            if col is None:
+                return None
+            # what step puts in the environment: a finite float as it is, else value() of it
+            cols.append([v if type(v) is float and -BIG < v < BIG else value(v) for v in col])
+        if "t" not in self._vars and "t" not in inputs:  # the built-in name, unless shadowed
+            names.append("t")
+            cols.append(ts)
+        env = dict(self._vars)  # registers, then the inputs (an input shadows a register)
+        evaluate, last = self.evaluate, self._last
+        got: list[Any] = []
+        pairs = list(zip(names, cols))
+        for r in range(n):
+            for k, col in pairs:
+                env[k] = col[r]
+            try:
+                result = evaluate(env)
+            except (ArithmeticError, ValueError, TypeError):
+                result = last
+            if not (type(result) is float and -BIG < result < BIG):
+                if not fits(result):
+                    result = last if is_bad(result) else out(result)
+                if type(result) is not float and not (
+                        type(result) is np.ndarray and 0 < result.size <= WIDTH_CAP):
+                    return None
+            last = result
+            got.append(result)
+        self._last = last
+        return {name: got if i == 0 else list(got) for i, name in enumerate(self._names)}
 
     def learned_registers(self) -> dict[str, Any]:
         """Nothing: the expression never changes the registers it reads, so a dump keeps them
@@ -526,7 +569,9 @@ class Accumulate(AtomType):
         t0 = ts[0] if self._t0 is None else self._t0
         cut = n  # rows from `cut` on return the value frozen after the first `seconds`
         if self._secs > 0.0:
-            end = next((r for r, t in enumerate(ts) if t - t0 >= self._secs), n)
+            secs = self._secs  # t - t0 never decreases: the first row past it, by bisection
+            end = n if ts[-1] - t0 < secs else \
+                bisect.bisect_left(ts, True, key=lambda t: t - t0 >= secs)
             if end < n:
                 if self._n > 0 or (good and good[0] < end):
                     cut = end

@@ -9,14 +9,22 @@ from __future__ import annotations
 import math
 import pickle
 import struct
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from molc.dsl.expressions import compile_expr
+from molc.dsl.parser import parse
+from molc.interpreter import runtime
 from molc.stdlib_atoms import standard_registry
-from molc.stdlib_atoms.contract import AtomContext, AtomType
+from molc.stdlib_atoms.contract import WIDTH_CAP, AtomContext, AtomType
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import strategies as S  # noqa: E402
 
 PROPERTY = settings(derandomize=True, deadline=None, database=None, max_examples=200,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -70,13 +78,28 @@ def make(name: str, **params) -> AtomType:
     return cls(cls.with_defaults(params), np.random.default_rng(0), ctx)
 
 
+def make_expr(text: str, inputs: tuple[str, ...], outputs: tuple[str, ...] = ("value",),
+              registers: dict | None = None) -> AtomType:
+    """An expr atom as the compiler builds it, from the expression's ``.mol`` text."""
+    module = parse(f"actor a {{\n  atom e = expr {text} {{}}\n}}\n")
+    return expr_atom(module.molecules[0].atoms[0].transfer.expr, inputs, outputs, registers)
+
+
+def expr_atom(e, inputs, outputs=("value",), registers=None) -> AtomType:
+    return R["expr"]({}, np.random.default_rng(0), AtomContext(
+        input_names=inputs, output_names=outputs), registers, evaluate=compile_expr(e))
+
+
 def twins(name: str, params: dict, columns: dict[str, list], times: list[float],
-          cuts: list[int], as_arrays: bool = False) -> tuple[int, int]:
+          cuts: list[int], as_arrays: bool = False, build=None) -> tuple[int, int]:
     """Steps one atom row by row and its twin by ``step_series`` over the chunks between
     ``cuts`` (row by row where a chunk is declined, as the runtime does), and asserts equal
-    outputs and states. Returns (rows batched, rows declined)."""
-    one, other = make(name, **params), make(name, **params)
-    ports = [p.name for p in type(one).outputs]
+    outputs and states. ``build`` makes the atoms (default: ``name`` with ``params``).
+    Returns (rows batched, rows declined)."""
+    build = build or (lambda: make(name, **params))
+    one, other = build(), build()
+    ports = list(one.context.output_names) if name == "expr" else \
+        [p.name for p in type(one).outputs]
     n = len(times)
     rows = [{k: col[r] for k, col in columns.items()} for r in range(n)]
     want = {p: [] for p in ports}
@@ -194,7 +217,48 @@ def test_learning_progress_series_is_step_row_by_row(window, case, as_arrays):
           [0.01 * i for i in range(len(errors))], at, as_arrays)
 
 
+@st.composite
+def expr_series(draw):
+    """A random expression over inputs x, y, a register r and t, on rows of floats and
+    vectors (widths 2 and 3) with edges, in random chunks."""
+    e = draw(S.exprs(st.sampled_from(["x", "y", "r", "t", "pi", "unbound"]), valid_calls=True,
+                     max_leaves=8))
+    n = draw(st.integers(0, 40))
+    value = st.one_of(FLOATS, FLOATS, st.lists(CALM, min_size=2, max_size=3).map(np.array),
+                      st.just(NAN), HUGE)
+    columns = {k: draw(st.lists(value, min_size=n, max_size=n))
+               for k in draw(st.sampled_from([("x",), ("x", "y"), ("x", "t")]))}
+    registers = draw(st.sampled_from([{}, {"r": 0.5}, {"r": (1.0, -2.0)}, {"x": 3.0}]))
+    outputs = draw(st.sampled_from([("value",), ("speed", "copy")]))
+    return e, columns, registers, outputs, draw(clocks(n)), draw(cuts(n))
+
+
+@settings(PROPERTY, max_examples=150)
+@given(expr_series())
+def test_expr_series_is_step_row_by_row(case):
+    e, columns, registers, outputs, times, at = case
+    twins("expr", {}, columns, times, at,
+          build=lambda: expr_atom(e, tuple(columns), outputs, registers))
+
+
 # ------------------------------------------------------------------ what batches, what not
+
+@pytest.mark.parametrize("text, names", [("[pitch, roll, elbow]", ("pitch", "roll", "elbow")),
+                                         ("(actual - predicted) ** 2", ("actual", "predicted"))])
+def test_the_games_expressions_batch(text, names):
+    rng = np.random.default_rng(3)
+    columns = {k: [float(v) for v in rng.normal(size=200)] for k in names}
+    assert twins("expr", {}, columns, [0.01 * i for i in range(200)], [100],
+                 build=lambda: make_expr(text, names)) == (200, 0)
+
+
+def test_expr_declines_a_result_past_the_width_cap():
+    atom = make_expr("x * 2", ("x",))
+    assert atom.step_series({"x": [1.0, np.ones(WIDTH_CAP + 1)]}, [0.0, 0.01]) is None
+    assert atom.get_state()["attrs"]["_last"] == 0.0
+    assert runtime.MAX_WIDTH == WIDTH_CAP  # the runtime's cap is the one the atoms know
+
+
 
 def _sense(n: int, seed: int = 0) -> tuple[list, list, list[float]]:
     rng = np.random.default_rng(seed)
@@ -279,11 +343,13 @@ def _overrides(cls: type[AtomType]) -> bool:
     return cls.step_series is not AtomType.step_series
 
 
+#: expr is built with its compiled expression: its own tests above
 SERIES_TYPES = [cls for cls in R if _overrides(cls) and cls.name != "expr"]
 
 
 def test_the_hot_game_types_have_series_steps():
     assert {"accumulate", "learning_progress"} <= {cls.name for cls in SERIES_TYPES}
+    assert _overrides(R["expr"])
 
 
 @pytest.mark.parametrize("cls", SERIES_TYPES, ids=lambda c: c.name)
