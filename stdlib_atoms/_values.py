@@ -7,6 +7,7 @@ zero in an expression atom); the contract is that they never raise for it and ne
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -33,6 +34,52 @@ def norm(x: np.ndarray) -> float:
     """``float(np.linalg.norm(x))`` of a 1-D float64 array, bit for bit (it is the square root
     of ``x.dot(x)``), without its dispatch."""
     return math.sqrt(float(x.dot(x)))
+
+
+def row_norms(d: np.ndarray) -> np.ndarray:
+    """:func:`norm` of each row of a 2-D float64 array, bit for bit: ``np.vecdot`` runs the
+    dot kernel ``x.dot(x)`` runs (BLAS ``ddot`` on the same elements, in the same order), and
+    both square roots are correctly rounded. Before NumPy 2 (no ``vecdot``) a row at a time."""
+    vecdot = getattr(np, "vecdot", None)
+    if vecdot is None:  # pragma: no cover - NumPy < 2
+        return np.sqrt(np.array([x.dot(x) for x in d], dtype=float))
+    return np.sqrt(vecdot(d, d))
+
+
+def series(inputs: Mapping[str, Any], name: str, n: int) -> list[Any] | None:
+    """The ``n`` recorded values of input ``name`` given to a series step, as a list (NaN
+    floats when the input is not given; a 1-D float array gives Python floats, a 2-D array
+    its rows), or None when they are not ``n`` values in one of these forms."""
+    col = inputs.get(name)
+    if col is None:
+        return [math.nan] * n
+    if isinstance(col, np.ndarray):
+        if col.ndim == 1 and col.dtype == np.float64:
+            col = col.tolist()
+        elif col.ndim == 2:
+            col = list(col)
+        else:
+            return None
+    else:
+        col = list(col)
+    return col if len(col) == n else None
+
+
+def clock(times: Sequence[float]) -> list[float] | None:
+    """The times given to a series step as Python floats, or None unless they are finite and
+    never decrease (what a batch may assume of them)."""
+    if isinstance(times, np.ndarray):
+        times = times.tolist()
+    if type(times) is list and set(map(type, times)) <= {float}:
+        ts = times  # the runtime's recording: read, never changed
+    else:
+        try:
+            ts = [float(t) for t in times]
+        except (TypeError, ValueError):
+            return None
+    if ts and not (math.isfinite(ts[0]) and math.isfinite(ts[-1])):
+        return None
+    return ts if all(map(operator.le, ts, ts[1:])) else None  # NaN fails too
 
 
 def value(x: Any, fallback: float = 0.0) -> float | np.ndarray:
