@@ -822,6 +822,14 @@ class Runner:
         columns: dict[int, list[Any]] = {}
         held: dict[int, list[Any]] = {}  # slot -> what it held after each row (later readers)
         needed = {s for i in deferred.atoms for ci in self.p.atoms[i].inputs for s in ci.slots}
+        # a key read by an atom before its writer in the games' order: what it held before
+        lagged = set(deferred.lagged)
+        start = {s: values[s] for _, s in lagged}
+
+        def held_for(a: LiveAtom, s: int) -> list[Any]:
+            """What ``a`` reads of deferred key ``s`` row by row (the tick before's, lagged)."""
+            h = held[s]
+            return [start[s], *h[:-1]] if (a.index, s) in lagged else h
         self._replaying = True
         try:
             for i in deferred.atoms:
@@ -830,13 +838,17 @@ class Runner:
                 if self.disabled[i]:  # it writes nothing: its keys hold what they held
                     held.update((s, [values[s]] * n) for s in outs)
                     continue
+                own = set(a.out_slots.values())
                 if a.condition is None and type(a.instance).step_series is not \
-                        AtomType.step_series:
+                        AtomType.step_series and \
+                        not any(s in own for ci in a.inputs for s in ci.slots):
                     if times is None:
                         times = [row[0] for row in rows]
-                    if self._batched(a, tick0, rows, times, columns, held, outs, values):
+                    if self._batched(a, tick0, rows, times, columns, held, held_for, outs,
+                                     values):
                         continue
-                self._row_by_row(a, state.deferred[i], tick0, rows, held, outs, values, ns)
+                self._row_by_row(a, state.deferred[i], tick0, rows, held, held_for, outs,
+                                 values, ns)
         finally:
             self._replaying = False
             ns["timing"] = timing
@@ -845,7 +857,8 @@ class Runner:
 
     def _batched(self, a: LiveAtom, tick0: int, rows: list[tuple[Any, ...]],
                  times: list[float], columns: dict[int, list[Any]],
-                 held: dict[int, list[Any]], outs: list[int], values: list[Any]) -> bool:
+                 held: dict[int, list[Any]], held_for: Callable[[LiveAtom, int], list[Any]],
+                 outs: list[int], values: list[Any]) -> bool:
         """Deferred atom ``a`` over the rows by its type's ``step_series``; False if the type
         declined (nothing changed). Its outputs are checked row by row as a step's are, and a
         row that cannot be written faults the atom there (the rows before it are written)."""
@@ -853,8 +866,13 @@ class Runner:
         mine = self._deferred.columns(a.index)
         for k, ci in enumerate(a.inputs):
             j = mine.get(k)
-            if j is None:  # from the deferred atom before it that writes it
-                col = [NAN if v is None else v for v in held[ci.slots[0]]]
+            if j is None:  # from the deferred atom that writes it, replayed before it
+                col = [NAN if v is None else v for v in held_for(a, ci.slots[0])]
+            elif j == 0:  # its strongest source written by then, recorded or deferred
+                srcs = [held_for(a, s) if c == 0 else [row[c] for row in rows]
+                        for s, c in self._deferred.sources_of(self._order(a, k))]
+                col = [next((v for v in vs if v is not None), NAN) for vs in zip(*srcs)] \
+                    if srcs else [NAN] * len(rows)
             else:
                 col = columns.get(j)
                 if col is None:
@@ -905,15 +923,16 @@ class Runner:
         return True
 
     def _row_by_row(self, a: LiveAtom, fire: Callable[..., Any], tick0: int,
-                    rows: list[tuple[Any, ...]], held: dict[int, list[Any]], outs: list[int],
+                    rows: list[tuple[Any, ...]], held: dict[int, list[Any]],
+                    held_for: Callable[[LiveAtom, int], list[Any]], outs: list[int],
                     values: list[Any], ns: dict[str, Any]) -> None:
         """Deferred atom ``a`` over the rows through its generated ``fire``: the slots it reads
         from the deferred atoms before it set, row by row, to what they held; a row whose
         call takes longer than the step budget makes the next ones time the step, as a slow
         tick does in the live loop; the memory budgets looked at every 50 rows."""
         mine = self._deferred.columns(a.index)
-        inner = [(ci.slots[0], held[ci.slots[0]]) for k, ci in enumerate(a.inputs)
-                 if k not in mine and ci.slots[0] in held]
+        inner = [(s, held_for(a, s)) for k, ci in enumerate(a.inputs) if not mine.get(k)
+                 for s in ci.slots if s in held]
         caps = [(s, []) for s in outs]
         disabled, i = self.disabled, a.index
         clock, budget = time.perf_counter, self.step_budget
@@ -930,6 +949,8 @@ class Runner:
                     self._grown(tick0 + r)
             for s, c in caps:
                 c.append(values[s])
+        for s, _ in inner:  # (a lagged key was set to its rows shifted by one)
+            values[s] = held[s][-1]
         held.update(caps)
 
     def _close_episode(self, key: tuple[int, int], trial: int) -> None:

@@ -44,6 +44,7 @@ rebuilt every tick.
 from __future__ import annotations
 
 import hashlib
+import heapq
 import linecache
 import time
 from collections import OrderedDict
@@ -100,22 +101,35 @@ class Deferred:
     cannot change the trial. Each tick the loop records a row: ``t``, then the value of each of
     :attr:`sources` as the games would read it after the actors fired (a slot, or
     ``("order", atom, k)``: a game atom's competing input, its strongest written source);
-    :attr:`reads` gives, per atom, its inputs read from the row (input k -> column)."""
+    :attr:`reads` gives, per atom, its inputs read from the row (input k -> column).
+    :attr:`atoms` are in the order they are replayed: every writer of a key before its
+    readers."""
     atoms: tuple[int, ...] = ()
     sources: tuple[Any, ...] = ()
     reads: tuple[tuple[int, tuple[tuple[int, int], ...]], ...] = ()
+    #: (atom, slot): a deferred key it reads that an atom after it in the games' order writes
+    #: (live, it reads the value of the tick before: replayed, the writer's rows shifted by one)
+    lagged: tuple[tuple[int, int], ...] = ()
 
     def columns(self, atom: int) -> dict[int, int]:
+        """Input k -> its column in the row; 0: a competing input with deferred sources, whose
+        sources are resolved row by row (:meth:`sources_of`)."""
         return dict(dict(self.reads).get(atom, ()))
+
+    def sources_of(self, order: tuple[int, ...]) -> tuple[tuple[int, int], ...]:
+        """A competing input's sources in the order it prefers them, each with its column (0:
+        a deferred atom's key, read from memory)."""
+        column = {s: j for j, s in enumerate(self.sources, 1) if type(s) is int}
+        return tuple((s, column.get(s, 0)) for s in order)
 
 
 def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
                    subscribed: Callable[[int], bool]) -> Deferred:
     """The game atoms of ``games`` that can be deferred: not disabled, not ending the trial,
     writing keys that only they write, that no actor or body and no subscriber reads, and that
-    no live game atom reads; reading no live game atom's key, another deferred atom's only
-    through a one-source input and only from an atom before them in the games' order (or
-    itself), as they are then replayed atom by atom in that order."""
+    no live game atom reads; reading no live game atom's key, and another deferred atom's only
+    from an atom before them in the games' order (or, through a one-source input, itself), as
+    they are replayed atom by atom in that order."""
     order = [gi for g in games for gi in g.atoms]
     pos = {gi: k for k, gi in enumerate(order)}
     writers: dict[int, list[int]] = {}
@@ -126,48 +140,82 @@ def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
         for ci in p.atoms[i].inputs:
             for s in ci.slots:
                 readers.setdefault(s, []).append(i)
+
+    def games_writing(s: int) -> list[int]:
+        return [w for w in writers.get(s, ()) if w in pos]
     deferred = set()
     for gi in order:
         a = p.atoms[gi]
         if disabled[gi] or a.ends_trial:
             continue
-        if all(s not in p.body_slots and not subscribed(s) and writers[s] == [gi] and
-               all(p.atoms[r].kind != "actor" for r in readers.get(s, ()))
+        if any(s in p.body_slots or subscribed(s) or writers[s] != [gi] or
+               any(p.atoms[r].kind == "actor" for r in readers.get(s, ()))
                for s in a.out_slots.values()):
-            deferred.add(gi)
-    changed = True
-    while changed:
-        changed = False
-        for gi in order:
-            if gi not in deferred:
-                continue
-            a = p.atoms[gi]
-            ok = all(r in deferred for s in a.out_slots.values() for r in readers.get(s, ()))
-            for ci in a.inputs:
-                for s in ci.slots:
-                    ws = [w for w in writers.get(s, ()) if w in pos]
-                    if any(w not in deferred for w in ws) or \
-                            (ws and (len(ci.slots) > 1 or pos[ws[0]] > pos[gi])):
-                        ok = False
-            if not ok:
-                deferred.discard(gi)
-                changed = True
-    atoms = tuple(gi for gi in order if gi in deferred)
+            continue
+        if any(w == gi for ci in a.inputs if len(ci.slots) > 1 for s in ci.slots
+               for w in games_writing(s)):
+            continue  # its own key among competing sources
+        deferred.add(gi)
+
+    def demote(queue: list[int]) -> None:
+        """What a live game atom reads or writes keeps its game writers and readers live."""
+        while queue:
+            a = p.atoms[queue.pop()]
+            touched = [r for s in a.out_slots.values() for r in readers.get(s, ())]
+            touched += [w for ci in a.inputs for s in ci.slots for w in games_writing(s)]
+            for j in touched:
+                if j in deferred:
+                    deferred.discard(j)
+                    queue.append(j)
+    demote([gi for gi in order if gi not in deferred])
+    while True:  # replayed writers first (the games' order among the ready); a cycle is live
+        after = {gi: {w for ci in p.atoms[gi].inputs for s in ci.slots
+                      for w in games_writing(s) if w != gi} for gi in deferred}
+        before: dict[int, list[int]] = {}
+        for r, ws in after.items():
+            for w in ws:
+                before.setdefault(w, []).append(r)
+        ready = [pos[gi] for gi in deferred if not after[gi]]
+        heapq.heapify(ready)
+        atoms_: list[int] = []
+        while ready:
+            gi = order[heapq.heappop(ready)]
+            atoms_.append(gi)
+            for r in before.get(gi, ()):
+                after[r].discard(gi)
+                if not after[r]:
+                    heapq.heappush(ready, pos[r])
+        stuck = [gi for gi in order if gi in deferred and gi not in atoms_]
+        if not stuck:
+            break
+        deferred.difference_update(stuck)
+        demote(stuck)
+    atoms = tuple(atoms_)
+    lagged = tuple((gi, s) for gi in atoms for ci in p.atoms[gi].inputs for s in ci.slots
+                   if any(pos[w] > pos[gi] for w in games_writing(s)))
     sources: list[Any] = []
     column: dict[Any, int] = {}
+
+    def col(src: Any) -> int:
+        if src not in column:
+            sources.append(src)
+            column[src] = len(sources)
+        return column[src]
     reads = []
     for gi in atoms:
         mine = []
         for k, ci in enumerate(p.atoms[gi].inputs):
-            if len(ci.slots) == 1 and any(w in deferred for w in writers.get(ci.slots[0], ())):
-                continue  # read from memory, where the deferred writer before it left it
-            src = ci.slots[0] if len(ci.slots) == 1 else ("order", gi, k)
-            if src not in column:
-                sources.append(src)
-                column[src] = len(sources)
-            mine.append((k, column[src]))
+            inner = [s for s in ci.slots if games_writing(s)]
+            if not inner:
+                mine.append((k, col(ci.slots[0] if len(ci.slots) == 1 else ("order", gi, k))))
+            elif len(ci.slots) > 1:  # column 0: its sources' own, resolved row by row
+                for s in ci.slots:
+                    if s not in inner:
+                        col(s)
+                mine.append((k, 0))
+            # (else: one source, a deferred atom's: read from memory, where it was left)
         reads.append((gi, tuple(mine)))
-    return Deferred(atoms, tuple(sources), tuple(reads))
+    return Deferred(atoms, tuple(sources), tuple(reads), lagged)
 
 
 class _Binder:
@@ -313,8 +361,15 @@ def _atom_block(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
     row = row or {}
 
     def read(k: int) -> list[str]:
-        if k in row:
+        if k in row and row[k]:
             return [f"x{k} = row[{row[k]}]", f"if x{k} is None:", f"    x{k} = NAN"]
+        if k in row:  # its strongest source written by now: a recorded one, or a deferred one's
+            return [f"x{k} = NAN",
+                    f"for s, c in {b('MX', ('mixed', a.index, k))}:",
+                    "    y = row[c] if c else values[s]",
+                    "    if y is not None:",
+                    f"        x{k} = y",
+                    "        break"]
         return _lines_read(k, b("SL", a.inputs[k].slots[0]))
     inline = None
     if all(len(ci.slots) == 1 or k in row for k, ci in enumerate(a.inputs)):
@@ -660,8 +715,9 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         for v in piece.values:
             if type(v) is _Ref:
                 v = made[v.piece]
-            elif type(v) is tuple:  # ("order", game atom, input)
-                v = order(p.atoms[v[1]], v[2])
+            elif type(v) is tuple:  # ("order" or "mixed", game atom, input)
+                v = order(p.atoms[v[1]], v[2]) if v[0] == "order" else \
+                    deferred.sources_of(order(p.atoms[v[1]], v[2]))
             args.append(v)
         exec(codes.get(piece), ns)
         made.append(ns.pop("make")(*args))

@@ -90,6 +90,18 @@ game third {
   }
   fitness min <- third/sum
 }
+game cycle {
+  atom p = accumulate(op=sum) {
+    in x <- cycle/q
+    out value -> cycle/p
+  }
+  atom q = expr x + 0.5 * y {
+    in x <- cycle/p
+    in y <- sweep/err
+    out value -> cycle/q
+  }
+  fitness max <- cycle/p
+}
 """
 
 GATED = ACTOR + """
@@ -245,9 +257,12 @@ def _same(text: str, monkeypatch, **kw) -> tuple[list[tuple[str, ...]], object]:
 
 def test_games_that_read_each_other_are_deferred_in_order(monkeypatch):
     seen, _ = _same(CHAIN, monkeypatch)
-    # `second.late` reads `third/sum`, written after it in the games' order: it stays live,
-    # and so do the atoms it reads from
-    assert set(seen[0]) == {"first.angles", "first.moved", "second.most"}
+    # `second.late` reads `third/sum`, written after it in the games' order (live, the tick
+    # before's value): `third.sum` is replayed first, and `second.late` reads its rows shifted
+    # by one. `cycle.p` and `cycle.q` read each other: they stay live
+    assert set(seen[0]) == {"first.angles", "first.moved", "second.most", "second.late",
+                            "third.sum"}
+    assert seen[0].index("third.sum") < seen[0].index("second.late")
 
 
 def test_a_condition_and_the_learning_progress_game(monkeypatch):
@@ -288,3 +303,37 @@ def test_a_trace_runs_the_games_live(monkeypatch):
     import io
     _, seen = _run(CHAIN, True, monkeypatch, trials=1, trace=io.StringIO())
     assert seen == [()]
+
+
+def test_a_population_grown_by_duplicate(monkeypatch):
+    """The case deferral is for: copies of the Fig. 4 molecule and its games made by the
+    `duplicate` operator on the fixed NAO, whose games read competing sources (the copies'
+    keys, some written by other games, before or after them in the games' order)."""
+    import numpy as np
+    from importlib import resources
+
+    from molc.dsl.mutate import Env, mutate
+
+    registry, spec = standard_registry(plugins=False), get_body_spec("nao")
+    text = resources.files("molc.molecules").joinpath("reacting_to_resistance.mol").read_text()
+    module = load_strict(text, registry=registry, body=spec).module
+    rng = np.random.default_rng(7)
+    while sum(m.kind == "actor" for m in module.molecules) < 12:
+        module = mutate(module, rng, "duplicate", Env(registry, spec)).module
+    program = build(module, spec, registry, seed=1)
+    books, seen = [], []
+    for deferred in (True, False):
+        monkeypatch.setattr(rt, "deferred_games", _REAL if deferred else
+                            (lambda *a, **k: Deferred()))
+        body = make_body("nao", mode="fixed", obstacle=True, seed=1)
+        try:
+            runner = rt.Runner(program, body, seed=1)
+            for _ in range(4):
+                runner.run_trial(0.6)
+                seen.append(runner._deferred)
+        finally:
+            body.close()
+        books.append(_books(runner))
+    assert books[0] == books[1]
+    assert any(d.lagged for d in seen[:4]) and any(0 in dict(r).values() for d in seen[:4]
+                                                   for _, r in d.reads)
