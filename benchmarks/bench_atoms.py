@@ -89,6 +89,7 @@ SERIES_CASES: tuple[tuple[str, dict[str, Any], str], ...] = (
     ("accumulate", {"op": "sum", "seconds": 10.0}, "floats"),      # elbow_surprise
     ("accumulate", {"op": "sum"}, "floats"),                       # compression progress total
     ("accumulate", {"op": "mean"}, "floats"),                      # learning progress mean
+    ("accumulate", {"op": "sum", "window": 1}, "floats"),          # a mutant's window
     ("learning_progress", {"window": 50}, "floats"),
     ("expr", {"expr": "[pitch, roll, elbow]", "in": ("pitch", "roll", "elbow")}, "floats"),
     ("expr", {"expr": "(actual - predicted) ** 2", "in": ("actual", "predicted")}, "floats"),

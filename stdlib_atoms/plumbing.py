@@ -550,13 +550,13 @@ class Accumulate(AtomType):
 
     def step_series(self, inputs: Mapping[str, Sequence[Any]], times: Sequence[float]
                     ) -> dict[str, list[Any]] | None:
-        """A whole trial of the game accumulator at once (window 0, as every innate game has
-        it), on floats or on vectors of one width: the same operations in the same order as
-        :meth:`step` (a Python loop over floats, or NumPy's sequential accumulation and the
-        dot kernel of :func:`norm`). Declines a window, 1-element arrays, a value past BIG, a
-        width other than the one accumulated, and times that go back."""
+        """A whole trial of the game accumulator at once, on floats or on vectors of one
+        width: the same operations in the same order as :meth:`step` (a Python loop over
+        floats, or NumPy's sequential accumulation and the dot kernel of :func:`norm`; a
+        window with step's own methods, a row at a time). Declines 1-element arrays, a value
+        past BIG, a width other than the one accumulated, and times that go back."""
         ts = clock(times)
-        xs = None if ts is None or self._w > 0 else series(inputs, "x", len(ts))
+        xs = None if ts is None else series(inputs, "x", len(ts))
         if xs is None:
             return None
         n = len(xs)
@@ -582,21 +582,20 @@ class Accumulate(AtomType):
         if k:
             fresh = self._dim is None
             tk = ts[:k] if type(good) is range else [ts[r] for r in good[:k]]
-            if width == 1:
-                if not (fresh or (self._dim == 1 and self._scalar)):
-                    return None
-                done = self._float_series(vals[:k], tk, fresh)
-            else:
-                if not (fresh or self._dim == width):
-                    return None
-                done = self._vector_series(vals[:k], tk, fresh)
-            if done is None:
+            if not (fresh or self._dim == width) or (width == 1 and not self._scalar):
                 return None
-            got, state = done
-            if fresh:
-                self._restart(width)
-            vars(self).update(state)
-            self._scalar = width == 1
+            if self._w > 0:
+                got = self._window_series(vals[:k], tk, width)
+            else:
+                done = (self._float_series if width == 1 else self._vector_series)(
+                    vals[:k], tk, fresh)
+                if done is None:
+                    return None
+                got, state = done
+                if fresh:
+                    self._restart(width)
+                vars(self).update(state)
+                self._scalar = width == 1
         self._t0 = t0
         if k == cut:
             column = got if k else [before] * cut
@@ -611,6 +610,19 @@ class Accumulate(AtomType):
                 self._frozen = self._result()
             column.extend([self._frozen] * (n - cut))
         return {"value": column}
+
+    def _window_series(self, xs: Any, ts: list[float], width: int) -> list[Any]:
+        """A window's statistic after each sample: step's own :meth:`_add` and
+        :meth:`_result` a row at a time (its reductions of the window are NumPy's pairwise
+        ones, and ``path`` sums its steps with the builtin ``sum``), without its checks."""
+        if self._dim is None:
+            self._restart(width)
+        self._scalar = width == 1
+        add, result, got = self._add, self._result, []
+        for x, t in zip(xs if width == 1 else [row.copy() for row in xs], ts):
+            add(x, t)
+            got.append(result())
+        return got
 
     def _float_series(self, xs: list[float], ts: list[float], fresh: bool
                       ) -> tuple[list[float], dict[str, Any]]:

@@ -275,6 +275,8 @@ def _sense(n: int, seed: int = 0) -> tuple[list, list, list[float]]:
     ({"op": "mean"}, "floats"),                     # learning progress mean
     ({"op": "max"}, "vectors"), ({"op": "variance"}, "vectors"), ({"op": "rate"}, "floats"),
     ({"op": "sum", "seconds": 0.5}, "vectors"),     # frozen after half a second
+    ({"op": "sum", "window": 1}, "floats"),         # windows, as mutation makes them
+    ({"op": "path", "window": 5}, "vectors"), ({"op": "variance", "window": 20}, "floats"),
 ])
 def test_the_innate_games_accumulators_batch(params, which):
     vectors, floats, times = _sense(200)
@@ -303,7 +305,6 @@ def test_learning_progress_batches_a_trial_of_errors(window):
 
 
 @pytest.mark.parametrize("params, xs, times", [
-    ({"op": "sum", "window": 3}, [1.0, 2.0], [0.0, 0.01]),          # a window
     ({"op": "sum"}, [1.0, 1e13], [0.0, 0.01]),                      # past BIG
     ({"op": "sum"}, [np.ones(3), np.ones(2)], [0.0, 0.01]),         # a width change
     ({"op": "sum"}, [np.ones(3), 2.0], [0.0, 0.01]),                # a float among vectors
