@@ -91,6 +91,7 @@ SERIES_CASES: tuple[tuple[str, dict[str, Any], str], ...] = (
     ("accumulate", {"op": "mean"}, "floats"),                      # learning progress mean
     ("accumulate", {"op": "sum", "window": 1}, "floats"),          # a mutant's window
     ("learning_progress", {"window": 50}, "floats"),
+    ("compression_progress", {"window": 100}, "floats"),           # elbow compression
     ("expr", {"expr": "[pitch, roll, elbow]", "in": ("pitch", "roll", "elbow")}, "floats"),
     ("expr", {"expr": "(actual - predicted) ** 2", "in": ("actual", "predicted")}, "floats"),
 )

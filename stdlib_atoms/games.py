@@ -286,16 +286,49 @@ class CompressionProgress(AtomType):
             x = float(v[0]) if v.size == 1 else v
         self._record.append(self._symbol(x))
         self._count += 1
-        w = self._window
-        if self._count % w == 0:
-            symbols = list(self._record)
-            past, latest = b"".join(symbols[:-w]), b"".join(symbols[-w:])
-            if past:  # the first window primes the compressor (see the class doc)
-                cost = len(self._compress(past + latest)) - len(self._compress(past))
-                if self._prev_cost is not None:
-                    self._last = float(self._prev_cost - cost)
-                self._prev_cost = cost
+        if self._count % self._window == 0:
+            self._close_window()
         return {"value": self._last}
+
+    def _close_window(self) -> None:
+        """A window is in: its conditional compressed size, and the progress since the last."""
+        w = self._window
+        symbols = list(self._record)
+        past, latest = b"".join(symbols[:-w]), b"".join(symbols[-w:])
+        if past:  # the first window primes the compressor (see the class doc)
+            cost = len(self._compress(past + latest)) - len(self._compress(past))
+            if self._prev_cost is not None:
+                self._last = float(self._prev_cost - cost)
+            self._prev_cost = cost
+
+    def step_series(self, inputs: Mapping[str, Sequence[Any]], times: Sequence[float]
+                    ) -> dict[str, list[Any]] | None:
+        """A 1-wide series at once: :meth:`_symbol`'s binning of a float inlined in one loop,
+        the compressor at each window's end as :meth:`step` runs it. Declines any row that is
+        not a float, and a finite float past BIG (step's vector path)."""
+        xs = series(inputs, "x", len(times))
+        if xs is None or not set(map(type, xs)) <= {float}:
+            return None
+        if any(math.isfinite(x) for x in xs if not -BIG <= x <= BIG):
+            return None
+        if type(self._lo) is not float and any(-BIG <= x <= BIG for x in xs):
+            self._restart(next(x for x in xs if -BIG <= x <= BIG))  # as _symbol does first
+        lo, hi, count, record = self._lo, self._hi, self._count, self._record
+        bins, w, floor, byte = self._bins, self._window, math.floor, _BYTE
+        got: list[float] = []
+        put = got.append
+        for x in xs:
+            if -BIG <= x <= BIG:  # NaN and inf are skipped: the value held
+                lo = lo if lo < x else x
+                hi = hi if hi > x else x
+                cell = floor((x - lo) / (hi - lo if hi > lo else 1.0) * bins)
+                record.append(byte[0 if cell < 0 else bins - 1 if cell >= bins else cell])
+                count += 1
+                if count % w == 0:
+                    self._close_window()
+            put(self._last)
+        self._lo, self._hi, self._count = lo, hi, count
+        return {"value": got}
 
 
 #: the one-byte symbols, made once

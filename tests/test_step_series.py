@@ -218,6 +218,27 @@ def test_learning_progress_series_is_step_row_by_row(window, case, as_arrays):
 
 
 @st.composite
+def compression_series(draw):
+    """A compression game's params and a 1-wide series (edges, runs of one value), now and
+    then with a value past BIG or a vector row."""
+    params = {"window": draw(st.sampled_from([2, 3, 7])), "bins": draw(st.sampled_from([2, 16])),
+              "compressor": draw(st.sampled_from(["zlib", "zlib", "bz2", "lzma"]))}
+    n = draw(st.integers(0, 80))
+    xs = draw(st.lists(st.one_of(FLOATS, st.sampled_from([0.25, 0.25, 0.25])),
+                       min_size=n, max_size=n))
+    xs = draw(spoiled(xs, st.one_of(HUGE, st.just(np.ones(2)))))
+    return params, xs, draw(cuts(n)), draw(st.booleans())
+
+
+@settings(PROPERTY, max_examples=100)
+@given(compression_series())
+def test_compression_progress_series_is_step_row_by_row(case):
+    params, xs, at, as_arrays = case
+    twins("compression_progress", params, {"x": xs}, [0.01 * i for i in range(len(xs))], at,
+          as_arrays)
+
+
+@st.composite
 def expr_series(draw):
     """A random expression over inputs x, y, a register r and t, on rows of floats and
     vectors (widths 2 and 3) with edges, in random chunks."""
@@ -242,6 +263,35 @@ def test_expr_series_is_step_row_by_row(case):
 
 
 # ------------------------------------------------------------------ what batches, what not
+
+@pytest.mark.parametrize("name, params", [
+    ("accumulate", {"op": "min"}), ("accumulate", {"op": "max"}),
+    ("accumulate", {"op": "sum"}), ("accumulate", {"op": "path"}),
+    ("compression_progress", {"window": 2}), ("learning_progress", {"window": 2})])
+@pytest.mark.parametrize("zeros", [[0.0, -0.0], [-0.0, 0.0], [0.0, -0.0, -0.0]])
+@pytest.mark.parametrize("other", [0.5, -0.5])
+def test_ties_of_signed_zeros_are_steps(name, params, zeros, other):
+    """Equal values of other signs: which one a running min, max or range keeps shows in the
+    state (and in a sum's or a range's sign)."""
+    xs = [*zeros, other, *zeros, other / 2, *zeros]
+    port = R[name].inputs[0].name
+    for vectors in (False, True) if name == "accumulate" else (False,):
+        rows = [np.array([x, -x]) for x in xs] if vectors else xs
+        assert twins(name, params, {port: rows}, [0.01 * i for i in range(len(xs))],
+                     [2]) == (len(xs), 0)
+
+
+def test_compression_progress_batches_an_angle_series():
+    """elbow_compression_progress: the elbow's angle over four windows of 100 (the first
+    primes, the second gives a size, the third and fourth a progress) and a bit."""
+    rng = np.random.default_rng(5)
+    angles = [float(v) for v in np.cumsum(rng.normal(0.0, 0.01, size=420))]
+    atom = make("compression_progress", window=100)
+    assert twins("compression_progress", {"window": 100}, {"x": angles},
+                 [0.01 * i for i in range(420)], [60, 130, 300]) == (420, 0)
+    got = atom.step_series({"x": angles}, [0.01 * i for i in range(420)])["value"]
+    assert got[298] == 0.0 and got[299] != 0.0 and got[399] != got[299]
+
 
 @pytest.mark.parametrize("text, names", [("[pitch, roll, elbow]", ("pitch", "roll", "elbow")),
                                          ("(actual - predicted) ** 2", ("actual", "predicted"))])
@@ -349,7 +399,8 @@ SERIES_TYPES = [cls for cls in R if _overrides(cls) and cls.name != "expr"]
 
 
 def test_the_hot_game_types_have_series_steps():
-    assert {"accumulate", "learning_progress"} <= {cls.name for cls in SERIES_TYPES}
+    assert {"accumulate", "learning_progress", "compression_progress"} <= {
+        cls.name for cls in SERIES_TYPES}
     assert _overrides(R["expr"])
 
 
