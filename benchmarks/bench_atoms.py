@@ -191,10 +191,10 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps({"unit": "us/row (CPU)", "rows": args.rows, "results": got},
                              indent=2))
             return 0
-        print(f"{'atom type':<19}{'params':<32}{'rows':<11}{'step':>8}{'series':>8}{'ratio':>7}")
+        print(f"{'atom type':<22}{'params':<32}{'rows':<11}{'step':>8}{'series':>8}{'ratio':>7}")
         for r in got:
             params = ",".join(f"{k}={v}" for k, v in r["params"].items())
-            print(f"{r['type']:<19}{params:<32}{r['rows']:<11}{r['step_us_per_row']:>8.3f}"
+            print(f"{r['type']:<22}{params:<32}{r['rows']:<11}{r['step_us_per_row']:>8.3f}"
                   f"{r['series_us_per_row']:>8.3f}{r['ratio']:>7.1f}")
         print(f"(us of CPU per row, {args.rows} rows a call; python {sys.version.split()[0]}, "
               f"numpy {np.__version__})")

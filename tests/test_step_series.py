@@ -404,12 +404,14 @@ def test_the_hot_game_types_have_series_steps():
     assert _overrides(R["expr"])
 
 
+@pytest.mark.parametrize("wide", [True, False], ids=["vectors", "floats"])
 @pytest.mark.parametrize("cls", SERIES_TYPES, ids=lambda c: c.name)
-def test_every_series_step_is_its_step_on_generic_inputs(cls):
+def test_every_series_step_is_its_step_on_generic_inputs(cls, wide):
     """Every registered type with a series step, with its defaults, on seeded inputs of its
-    declared shapes (a float for a scalar port, a 3-vector for any shape), in three chunks."""
+    declared shapes (a float for a scalar port; a 3-vector, or a float, for any shape), in
+    three chunks."""
     rng = np.random.default_rng(7)
     n = 200
-    columns = {p.name: [float(v) for v in rng.normal(size=n)] if p.shape == () else
-               [rng.normal(size=3) for _ in range(n)] for p in cls.inputs}
+    columns = {p.name: [rng.normal(size=3) for _ in range(n)] if p.shape is None and wide else
+               [float(v) for v in rng.normal(size=n)] for p in cls.inputs}
     twins(cls.name, {}, columns, [0.01 * i for i in range(n)], [1, 90])
