@@ -218,6 +218,27 @@ def test_learning_progress_series_is_step_row_by_row(window, case, as_arrays):
 
 
 @st.composite
+def compression_series(draw):
+    """A compression game's params and a 1-wide series (edges, runs of one value), now and
+    then with a value past BIG or a vector row."""
+    params = {"window": draw(st.sampled_from([2, 3, 7])), "bins": draw(st.sampled_from([2, 16])),
+              "compressor": draw(st.sampled_from(["zlib", "zlib", "bz2", "lzma"]))}
+    n = draw(st.integers(0, 80))
+    xs = draw(st.lists(st.one_of(FLOATS, st.sampled_from([0.25, 0.25, 0.25])),
+                       min_size=n, max_size=n))
+    xs = draw(spoiled(xs, st.one_of(HUGE, st.just(np.ones(2)))))
+    return params, xs, draw(cuts(n)), draw(st.booleans())
+
+
+@settings(PROPERTY, max_examples=100)
+@given(compression_series())
+def test_compression_progress_series_is_step_row_by_row(case):
+    params, xs, at, as_arrays = case
+    twins("compression_progress", params, {"x": xs}, [0.01 * i for i in range(len(xs))], at,
+          as_arrays)
+
+
+@st.composite
 def expr_series(draw):
     """A random expression over inputs x, y, a register r and t, on rows of floats and
     vectors (widths 2 and 3) with edges, in random chunks."""
@@ -242,6 +263,35 @@ def test_expr_series_is_step_row_by_row(case):
 
 
 # ------------------------------------------------------------------ what batches, what not
+
+@pytest.mark.parametrize("name, params", [
+    ("accumulate", {"op": "min"}), ("accumulate", {"op": "max"}),
+    ("accumulate", {"op": "sum"}), ("accumulate", {"op": "path"}),
+    ("compression_progress", {"window": 2}), ("learning_progress", {"window": 2})])
+@pytest.mark.parametrize("zeros", [[0.0, -0.0], [-0.0, 0.0], [0.0, -0.0, -0.0]])
+@pytest.mark.parametrize("other", [0.5, -0.5])
+def test_ties_of_signed_zeros_are_steps(name, params, zeros, other):
+    """Equal values of other signs: which one a running min, max or range keeps shows in the
+    state (and in a sum's or a range's sign)."""
+    xs = [*zeros, other, *zeros, other / 2, *zeros]
+    port = R[name].inputs[0].name
+    for vectors in (False, True) if name == "accumulate" else (False,):
+        rows = [np.array([x, -x]) for x in xs] if vectors else xs
+        assert twins(name, params, {port: rows}, [0.01 * i for i in range(len(xs))],
+                     [2]) == (len(xs), 0)
+
+
+def test_compression_progress_batches_an_angle_series():
+    """elbow_compression_progress: the elbow's angle over four windows of 100 (the first
+    primes, the second gives a size, the third and fourth a progress) and a bit."""
+    rng = np.random.default_rng(5)
+    angles = [float(v) for v in np.cumsum(rng.normal(0.0, 0.01, size=420))]
+    atom = make("compression_progress", window=100)
+    assert twins("compression_progress", {"window": 100}, {"x": angles},
+                 [0.01 * i for i in range(420)], [60, 130, 300]) == (420, 0)
+    got = atom.step_series({"x": angles}, [0.01 * i for i in range(420)])["value"]
+    assert got[298] == 0.0 and got[299] != 0.0 and got[399] != got[299]
+
 
 @pytest.mark.parametrize("text, names", [("[pitch, roll, elbow]", ("pitch", "roll", "elbow")),
                                          ("(actual - predicted) ** 2", ("actual", "predicted"))])
@@ -275,6 +325,8 @@ def _sense(n: int, seed: int = 0) -> tuple[list, list, list[float]]:
     ({"op": "mean"}, "floats"),                     # learning progress mean
     ({"op": "max"}, "vectors"), ({"op": "variance"}, "vectors"), ({"op": "rate"}, "floats"),
     ({"op": "sum", "seconds": 0.5}, "vectors"),     # frozen after half a second
+    ({"op": "sum", "window": 1}, "floats"),         # windows, as mutation makes them
+    ({"op": "path", "window": 5}, "vectors"), ({"op": "variance", "window": 20}, "floats"),
 ])
 def test_the_innate_games_accumulators_batch(params, which):
     vectors, floats, times = _sense(200)
@@ -303,7 +355,6 @@ def test_learning_progress_batches_a_trial_of_errors(window):
 
 
 @pytest.mark.parametrize("params, xs, times", [
-    ({"op": "sum", "window": 3}, [1.0, 2.0], [0.0, 0.01]),          # a window
     ({"op": "sum"}, [1.0, 1e13], [0.0, 0.01]),                      # past BIG
     ({"op": "sum"}, [np.ones(3), np.ones(2)], [0.0, 0.01]),         # a width change
     ({"op": "sum"}, [np.ones(3), 2.0], [0.0, 0.01]),                # a float among vectors
@@ -348,16 +399,19 @@ SERIES_TYPES = [cls for cls in R if _overrides(cls) and cls.name != "expr"]
 
 
 def test_the_hot_game_types_have_series_steps():
-    assert {"accumulate", "learning_progress"} <= {cls.name for cls in SERIES_TYPES}
+    assert {"accumulate", "learning_progress", "compression_progress"} <= {
+        cls.name for cls in SERIES_TYPES}
     assert _overrides(R["expr"])
 
 
+@pytest.mark.parametrize("wide", [True, False], ids=["vectors", "floats"])
 @pytest.mark.parametrize("cls", SERIES_TYPES, ids=lambda c: c.name)
-def test_every_series_step_is_its_step_on_generic_inputs(cls):
+def test_every_series_step_is_its_step_on_generic_inputs(cls, wide):
     """Every registered type with a series step, with its defaults, on seeded inputs of its
-    declared shapes (a float for a scalar port, a 3-vector for any shape), in three chunks."""
+    declared shapes (a float for a scalar port; a 3-vector, or a float, for any shape), in
+    three chunks."""
     rng = np.random.default_rng(7)
     n = 200
-    columns = {p.name: [float(v) for v in rng.normal(size=n)] if p.shape == () else
-               [rng.normal(size=3) for _ in range(n)] for p in cls.inputs}
+    columns = {p.name: [rng.normal(size=3) for _ in range(n)] if p.shape is None and wide else
+               [float(v) for v in rng.normal(size=n)] for p in cls.inputs}
     twins(cls.name, {}, columns, [0.01 * i for i in range(n)], [1, 90])
