@@ -209,6 +209,16 @@ def _saw(seen: list[set[int] | None], s: int, wid: int) -> None:
         got.add(wid)
 
 
+def _finite_floats(vs: list[Any]) -> bool:
+    """Whether every value is a finite Python float (C loops: a batch's usual check)."""
+    if not vs or set(map(type, vs)) != {float}:
+        return False
+    try:
+        return math.isfinite(math.fsum(vs))
+    except OverflowError:  # finite values whose exact sum overflows
+        return True
+
+
 def _write(lists: tuple[Any, ...], s: int, v: Any, wid: int, tick: int) -> None:
     """Store ``v`` in slot ``s`` with its provenance, as the tick code writes (:mod:`.tickcode`)."""
     values, last_writer, last_tick, seen = lists[:4]
@@ -893,6 +903,8 @@ class Runner:
                 stop, why = 0, (f"step_series gave {len(vs)} values on {port!r} for {n} rows"
                                 if port in ports else self._problem(a, port, 0.0))
                 break
+            if _finite_floats(vs):  # the common case, tested in C
+                continue
             for r in range(stop):
                 v = vs[r]
                 if v is not None and (type(v) is not float or v - v != 0.0):
@@ -906,13 +918,18 @@ class Runner:
             vs = got.get(port)
             if vs is None:
                 continue
-            last = next((r for r in range(stop - 1, -1, -1) if vs[r] is not None), None)
+            full = stop == n and type(None) not in set(map(type, vs))
+            last = n - 1 if full else \
+                next((r for r in range(stop - 1, -1, -1) if vs[r] is not None), None)
             if s in outs:
-                h, v = [], values[s]
-                for r in range(n):
-                    if r < stop and vs[r] is not None:
-                        v = vs[r]
-                    h.append(v)
+                if full:
+                    h = list(vs)
+                else:
+                    h, v = [], values[s]
+                    for r in range(n):
+                        if r < stop and vs[r] is not None:
+                            v = vs[r]
+                        h.append(v)
                 held[s] = h
             if last is not None:
                 _write(lists, s, vs[last], wid, tick0 + last)

@@ -111,15 +111,20 @@ class Deferred:
     #: (live, it reads the value of the tick before: replayed, the writer's rows shifted by one)
     lagged: tuple[tuple[int, int], ...] = ()
 
+    def __post_init__(self) -> None:  # (lookups made once: a replay asks per atom)
+        object.__setattr__(self, "_columns", {gi: dict(r) for gi, r in self.reads})
+        object.__setattr__(self, "_slot_columns", {s: j for j, s in enumerate(self.sources, 1)
+                                                   if type(s) is int})
+
     def columns(self, atom: int) -> dict[int, int]:
         """Input k -> its column in the row; 0: a competing input with deferred sources, whose
         sources are resolved row by row (:meth:`sources_of`)."""
-        return dict(dict(self.reads).get(atom, ()))
+        return self._columns.get(atom, {})  # type: ignore[attr-defined]
 
     def sources_of(self, order: tuple[int, ...]) -> tuple[tuple[int, int], ...]:
         """A competing input's sources in the order it prefers them, each with its column (0:
         a deferred atom's key, read from memory)."""
-        column = {s: j for j, s in enumerate(self.sources, 1) if type(s) is int}
+        column = self._slot_columns  # type: ignore[attr-defined]
         return tuple((s, column.get(s, 0)) for s in order)
 
 
@@ -132,45 +137,43 @@ def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
     they are replayed atom by atom in that order."""
     order = [gi for g in games for gi in g.atoms]
     pos = {gi: k for k, gi in enumerate(order)}
-    writers: dict[int, list[int]] = {}
-    readers: dict[int, list[int]] = {}
-    for i in (*p.actors, *order):
-        for s in p.atoms[i].out_slots.values():
-            writers.setdefault(s, []).append(i)
-        for ci in p.atoms[i].inputs:
-            for s in ci.slots:
-                readers.setdefault(s, []).append(i)
-
-    def games_writing(s: int) -> list[int]:
-        return [w for w in writers.get(s, ()) if w in pos]
+    links = p.derived.get("slot links")  # every atom's, made once per program
+    if links is None:
+        links = p.derived["slot links"] = _slot_links(p)
+    writers, readers, game_fed = links
+    # atom -> (input, slot, the trial's game atoms writing it), for the slots they write
+    fed: dict[int, list[tuple[int, int, list[int]]]] = {}
+    for gi in order:
+        fed[gi] = [(k, s, ws) for k, s in game_fed.get(gi, ())
+                   if (ws := [w for w in writers[s] if w in pos])]
     deferred = set()
     for gi in order:
         a = p.atoms[gi]
         if disabled[gi] or a.ends_trial:
             continue
-        if any(s in p.body_slots or subscribed(s) or writers[s] != [gi] or
+        if any(s in p.body_slots or subscribed(s) or
+               any(w != gi and (w in pos or p.atoms[w].kind == "actor")
+                   for w in writers[s]) or
                any(p.atoms[r].kind == "actor" for r in readers.get(s, ()))
                for s in a.out_slots.values()):
             continue
-        if any(w == gi for ci in a.inputs if len(ci.slots) > 1 for s in ci.slots
-               for w in games_writing(s)):
+        if any(gi in ws and len(a.inputs[k].slots) > 1 for k, _, ws in fed[gi]):
             continue  # its own key among competing sources
         deferred.add(gi)
 
     def demote(queue: list[int]) -> None:
         """What a live game atom reads or writes keeps its game writers and readers live."""
         while queue:
-            a = p.atoms[queue.pop()]
-            touched = [r for s in a.out_slots.values() for r in readers.get(s, ())]
-            touched += [w for ci in a.inputs for s in ci.slots for w in games_writing(s)]
+            gi = queue.pop()
+            touched = [r for s in p.atoms[gi].out_slots.values() for r in readers.get(s, ())]
+            touched += [w for _, _, ws in fed[gi] for w in ws]
             for j in touched:
                 if j in deferred:
                     deferred.discard(j)
                     queue.append(j)
     demote([gi for gi in order if gi not in deferred])
     while True:  # replayed writers first (the games' order among the ready); a cycle is live
-        after = {gi: {w for ci in p.atoms[gi].inputs for s in ci.slots
-                      for w in games_writing(s) if w != gi} for gi in deferred}
+        after = {gi: {w for _, _, ws in fed[gi] for w in ws if w != gi} for gi in deferred}
         before: dict[int, list[int]] = {}
         for r, ws in after.items():
             for w in ws:
@@ -191,8 +194,8 @@ def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
         deferred.difference_update(stuck)
         demote(stuck)
     atoms = tuple(atoms_)
-    lagged = tuple((gi, s) for gi in atoms for ci in p.atoms[gi].inputs for s in ci.slots
-                   if any(pos[w] > pos[gi] for w in games_writing(s)))
+    lagged = tuple((gi, s) for gi in atoms for _, s, ws in fed[gi]
+                   if any(pos[w] > pos[gi] for w in ws))
     sources: list[Any] = []
     column: dict[Any, int] = {}
 
@@ -204,8 +207,9 @@ def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
     reads = []
     for gi in atoms:
         mine = []
+        fed_by = {k for k, _, _ in fed[gi]}
         for k, ci in enumerate(p.atoms[gi].inputs):
-            inner = [s for s in ci.slots if games_writing(s)]
+            inner = {s for j, s, _ in fed[gi] if j == k} if k in fed_by else ()
             if not inner:
                 mine.append((k, col(ci.slots[0] if len(ci.slots) == 1 else ("order", gi, k))))
             elif len(ci.slots) > 1:  # column 0: its sources' own, resolved row by row
@@ -216,6 +220,24 @@ def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
             # (else: one source, a deferred atom's: read from memory, where it was left)
         reads.append((gi, tuple(mine)))
     return Deferred(atoms, tuple(sources), tuple(reads), lagged)
+
+
+def _slot_links(p: Program) -> tuple[dict[int, list[int]], dict[int, list[int]],
+                                      dict[int, list[tuple[int, int]]]]:
+    """Slot -> the atoms that write it; slot -> the atoms that read it (any source); game
+    atom -> (input, slot) for each of its sources some game atom writes."""
+    writers: dict[int, list[int]] = {}
+    readers: dict[int, list[int]] = {}
+    for a in p.atoms:
+        for s in a.out_slots.values():
+            writers.setdefault(s, []).append(a.index)
+        for ci in a.inputs:
+            for s in ci.slots:
+                readers.setdefault(s, []).append(a.index)
+    by_games = {s for s, ws in writers.items() if any(p.atoms[w].kind == "game" for w in ws)}
+    game_fed = {a.index: [(k, s) for k, ci in enumerate(a.inputs) for s in ci.slots
+                          if s in by_games] for a in p.atoms if a.kind == "game"}
+    return writers, readers, game_fed
 
 
 class _Binder:
