@@ -538,9 +538,12 @@ class NaoBody:
         current simulator state. Asking only for what a program reads is the interpreter's fast
         path: joint angles cost one query, the link-state query behind the centre of mass, the
         hands and the camera is paid only when one of those is wanted."""
+        return self._read(_Groups(keys))
+
+    def _read(self, want: "_Groups") -> Readings:
+        """:meth:`read` of the key families ``want`` names (a reader makes its own once)."""
         self._check_open()
         c, out = self._pb, {}
-        want = _Groups(keys)
         if want.joints:
             states = c.getJointStates(self.robot, self._rev_idx)
             measured = {n: st for n, st in zip(self._revolute, states)}
@@ -672,8 +675,8 @@ class NaoBody:
         lines.append("    return [" + ", ".join(items) + "]")
         ns: dict[str, Any] = {"__builtins__": {}, "body": self, "TICK": TICK, "rid": rid,
                               "query": pb.getJointState if single else pb.getJointStates,
-                              "arg": wanted[0] if single else wanted, "read": self.read,
-                              "slow": slow, "com": self._com, "WORLD": self._builds,
+                              "arg": wanted[0] if single else wanted, "read": self._read,
+                              "slow": _Groups(slow), "com": self._com, "WORLD": self._builds,
                               "again": again, **consts}
         exec(compile("\n".join(lines) + "\n", "<molc nao reader>", "exec"), ns)
         run: Callable[[], list[Value]] = ns["run"]
