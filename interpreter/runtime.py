@@ -41,7 +41,22 @@ Semantics chosen (where the paper leaves room):
   static reachability from its writes over the key graph, body keys counted) step every tick
   (module order) after the actors, on memory; the others cannot see anything written in the
   trial, do not step, and are left out of the trial's scores and credits, so a trial costs
-  what its molecule and its games cost, not what the whole population does. At the
+  what its molecule and its games cost, not what the whole population does.
+  **Deferred games**: games only observe, so a game atom whose keys nothing stepping live reads
+  (no actor atom, no game atom that steps live, no subscriber; it does not end the trial; it
+  writes no body key and no key another atom writes) steps over recorded rows instead of in
+  the tick (:func:`~.tickcode.deferred_games`): each tick the loop records what such atoms
+  would read after the actors fired, and they step over those rows at the end of the trial,
+  when path evolution reads a score mid-trial, or every :data:`~.tickcode.CHUNK` rows
+  (:meth:`Runner._replay`), atom by atom, every writer of a key before its readers (a key read
+  before its writer in the games' order is read, as live, as the tick before left it; atoms
+  that read each other in a cycle step live). A type may step the whole series at once
+  (``AtomType.step_series``, bit for bit its steps); an atom with a condition, or whose type
+  declines the rows, steps row by row through its own tick code. What they read, write, learn
+  and report (faults at their tick, among the trial's in tick order) is what stepping live
+  gives; what differs is when their code runs: the memory budgets see a deferred atom's state
+  when it replays, and a slow row makes its next rows time the step. A traced run steps every
+  game live (the trace is written tick by tick). At the
   trial's end a game's score is its fitness key's value (negated for ``min``). It is credited to
   the actor atoms responsible for the keys the game observed: the writers of those keys seen in
   the trial, followed upstream through their inputs' writers; a body key's responsible atoms

@@ -8,7 +8,9 @@ function per atom the trial can fire (gather its inputs, test its condition, ste
 write its outputs, trigger the readers: the starters, the actor atoms they reach
 (:func:`reachable`), the games' atoms) and a ``run`` that calls the starters and the games every
 tick and the others through the breadth-first queue, conditions over floats inlined as
-arithmetic. This is the only engine. ``benchmarks/bench_interpreter.py`` measures it beside a
+arithmetic; the game atoms the Runner defers (:class:`Deferred`) get a function of their own,
+``fire(tick, t, row)``, which the Runner's replay calls over the rows the loop records for
+them. This is the only engine. ``benchmarks/bench_interpreter.py`` measures it beside a
 plain loop over per-atom closures (``benchmarks/closure_loop.py``): the closures cost nothing to
 build, but each tick costs more (README, "What the interpreter costs").
 
