@@ -119,7 +119,7 @@ import numpy as np
 from ..dsl.expressions import holds
 from . import seeds
 from .bodies.protocol import Body, sensor_reader
-from ..stdlib_atoms.contract import AtomType
+from ..stdlib_atoms.contract import WIDTH_CAP, AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY, NO_WRITER
 from .tickcode import (Deferred, TickState, TrialCodes, build_trial, deferred_games,
@@ -129,7 +129,7 @@ from .trace import as_writer
 NAN = math.nan
 _SKIP = object()  # an atom that did not fire (its condition failed, or it faulted)
 #: the width cap: the most elements one output value may have (a NAO key has at most 4)
-MAX_WIDTH = 1 << 16
+MAX_WIDTH = WIDTH_CAP
 #: default per-step budget, seconds of CPU (a tick is 10 ms of simulated time)
 STEP_BUDGET = 0.25
 #: default most bytes one atom's state may hold
