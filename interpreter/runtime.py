@@ -832,9 +832,11 @@ class Runner:
 
     def _replay(self) -> None:
         """Step the deferred game atoms over the rows recorded since the last replay (module
-        doc, "Games"), atom by atom in the games' order: a whole series at once where the
-        atom's type batches it (``AtomType.step_series``, for an atom without a condition),
-        else row by row through its own code, as the live loop would have called it."""
+        doc, "Games"), atom by atom, writers before readers (:class:`~.tickcode.Deferred`): a
+        whole series at once where the atom's type batches it (``AtomType.step_series``, for
+        an atom without a condition that does not read its own keys), else row by row through
+        its own code, as the live loop would have called it. A series step that raises faults
+        the atom at the first row's tick."""
         rows = self._rows
         if not rows:
             return
