@@ -846,7 +846,7 @@ class Runner:
         timing = ns.get("timing", False)
         values = self.mem.tick_lists()[0]
         times: list[float] | None = None
-        columns: dict[int, list[Any]] = {}
+        columns: dict[Any, Any] = {}  # the recorded columns (_batched)
         held: dict[int, list[Any]] = {}  # slot -> what it held after each row (later readers)
         needed = {s for i in deferred.atoms for ci in self.p.atoms[i].inputs for s in ci.slots}
         # a key read by an atom before its writer in the games' order: what it held before
@@ -883,7 +883,7 @@ class Runner:
             self._rows_tick = tick0 + n
 
     def _batched(self, a: LiveAtom, tick0: int, rows: list[tuple[Any, ...]],
-                 times: list[float], columns: dict[int, list[Any]],
+                 times: list[float], columns: dict[Any, Any],
                  held: dict[int, list[Any]], held_for: Callable[[LiveAtom, int], list[Any]],
                  outs: list[int], values: list[Any]) -> bool:
         """Deferred atom ``a`` over the rows by its type's ``step_series``; False if the type
@@ -891,19 +891,31 @@ class Runner:
         row that cannot be written faults the atom there (the rows before it are written)."""
         series: dict[str, list[Any]] = {}
         mine = self._deferred.columns(a.index)
+        if not columns:  # every recorded column (the rows transposed), once per replay
+            columns.update(enumerate(zip(*rows)))
         for k, ci in enumerate(a.inputs):
             j = mine.get(k)
             if j is None:  # from the deferred atom that writes it, replayed before it
                 col = [NAN if v is None else v for v in held_for(a, ci.slots[0])]
             elif j == 0:  # its strongest source written by then, recorded or deferred
-                srcs = [held_for(a, s) if c == 0 else [row[c] for row in rows]
-                        for s, c in self._deferred.sources_of(self._order(a, k))]
-                col = [next((v for v in vs if v is not None), NAN) for vs in zip(*srcs)] \
-                    if srcs else [NAN] * len(rows)
-            else:
-                col = columns.get(j)
+                col, missing = [NAN] * len(rows), range(len(rows))
+                for s, c in self._deferred.sources_of(self._order(a, k)):
+                    src, still = held_for(a, s) if c == 0 else columns[c], []
+                    for r in missing:
+                        v = src[r]
+                        if v is None:
+                            still.append(r)
+                        else:
+                            col[r] = v
+                    missing = still
+                    if not missing:
+                        break
+            else:  # (as a list, NaN where unwritten: made once, beside the column as recorded)
+                col = columns.get(("nan", j))
                 if col is None:
-                    col = columns[j] = [NAN if (v := row[j]) is None else v for row in rows]
+                    raw = columns[j]
+                    col = columns[("nan", j)] = [NAN if v is None else v for v in raw] \
+                        if type(None) in set(map(type, raw)) else list(raw)
             series[ci.name] = col
         try:
             got = a.instance.step_series(series, times)

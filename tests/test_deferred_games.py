@@ -154,6 +154,29 @@ game either {
   }
   fitness max <- either/sum
 }
+actor late {
+  atom l = expr 2 * x {
+    in x <- sense/Elbow
+    in time <- sense/time
+    out value -> late/x
+    when time > 0.5
+  }
+}
+game mix {
+  atom lone = accumulate(op=sum) {
+    in x <- late/x
+    out value -> mix/lone
+  }
+  atom inner = accumulate(op=sum) {
+    in x <- sense/Shoulder
+    out value -> mix/inner
+  }
+  atom both = accumulate(op=max) {
+    in x <- late/x @ 0.9 | mix/inner @ 0.1
+    out value -> mix/both
+  }
+  fitness max <- mix/both
+}
 """
 
 #: an actor reads a game's key, and a game ends the trial: those stay live
@@ -279,8 +302,11 @@ def test_faults_during_a_replay_keep_their_ticks_and_their_order(monkeypatch):
 
 
 def test_a_game_input_with_competing_sources(monkeypatch):
-    seen, _ = _same(COMPETING, monkeypatch)
+    # `mix.both` prefers `late/x`, unwritten for the first half second of a trial of `late`,
+    # and falls back to a deferred atom's key meanwhile (`lone` reads `late/x` alone)
+    seen, _ = _same(COMPETING, monkeypatch, trials=6)
     assert any("either.e" in s for s in seen)
+    assert any({"mix.lone", "mix.inner", "mix.both"} <= set(s) for s in seen)
 
 
 def test_what_an_actor_reads_stays_live(monkeypatch):
