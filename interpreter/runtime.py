@@ -836,7 +836,8 @@ class Runner:
         whole series at once where the atom's type batches it (``AtomType.step_series``, for
         an atom without a condition that does not read its own keys), else row by row through
         its own code, as the live loop would have called it. A series step that raises faults
-        the atom at the first row's tick."""
+        the atom at the first row's tick; one that takes more CPU than the step budget times
+        its rows, at the last row's tick, with nothing of it written."""
         rows = self._rows
         if not rows:
             return
@@ -917,6 +918,8 @@ class Runner:
                     col = columns[("nan", j)] = [NAN if v is None else v for v in raw] \
                         if type(None) in set(map(type, raw)) else list(raw)
             series[ci.name] = col
+        n = len(rows)
+        c0 = time.process_time()
         try:
             got = a.instance.step_series(series, times)
         except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
@@ -924,7 +927,13 @@ class Runner:
             return True
         if got is None:
             return False
-        n = len(rows)
+        took = time.process_time() - c0
+        if took > self.step_budget * n:  # slower a row than a step may be: nothing written
+            self._fault(a, tick0 + n - 1, f"a series step of {n} rows took {took:.3g} s of "
+                                          f"CPU, over the per-step budget of "
+                                          f"{self.step_budget:g} s a row")
+            held.update((s, [values[s]] * n) for s in outs)
+            return True
         ports = output_ports(a)
         stop, why = n, None  # the first row that cannot be written
         for port, vs in got.items():

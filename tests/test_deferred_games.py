@@ -363,3 +363,45 @@ def test_a_population_grown_by_duplicate(monkeypatch):
     assert books[0] == books[1]
     assert any(d.lagged for d in seen[:4]) and any(0 in dict(r).values() for d in seen[:4]
                                                    for _, r in d.reads)
+
+
+class SlowSeries(Breaks):
+    """A game atom whose series step burns more CPU a row than the step budget allows."""
+    name = "slow_series"
+
+    def step(self, inputs, t):
+        self.n += 1
+        return {"value": float(self.n)}
+
+    def step_series(self, inputs, times):
+        import time
+        c0 = time.process_time()
+        while time.process_time() - c0 < 0.02 * len(times):
+            pass
+        self.n += len(times)
+        return {"value": [float(k) for k in range(len(times))]}
+
+
+def test_a_series_step_over_the_step_budget_is_faulted(monkeypatch):
+    registry, spec = _registry(), get_body_spec("arm")
+    registry.register(SlowSeries)
+    text = ACTOR + """
+game slow {
+  atom s = slow_series() {
+    in x <- sweep/err
+    out value -> slow/s
+  }
+  fitness max <- slow/s
+}
+"""
+    module = load_strict(text, "t.mol", registry=registry, body=spec).module
+    program = build(module, spec, registry, seed=0)
+    body = make_body("arm", seed=0)
+    try:
+        runner = rt.Runner(program, body, seed=0, step_budget=0.01)
+        runner.run(2, 0.2)
+    finally:
+        body.close()
+    assert [(f.atom, f.tick) for f in runner.faults] == [("s", 19)]
+    assert "series step of 20 rows" in runner.faults[0].message
+    assert runner.trials[0].scores["slow"] != runner.trials[0].scores["slow"]  # NaN: unwritten
