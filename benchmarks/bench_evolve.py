@@ -7,9 +7,11 @@ phase is timed in CPU seconds of this process (the machine is shared: wall time 
 other processes' slices): the loop's own phase timings (``assess``, ``rules``, ``vary``,
 ``record`` with the dumps) are read with ``time.process_time`` instead of the wall clock, and
 the body's ``step``, its sensor reads (``read`` and the per-tick reader) and every atom
-type's ``step`` and ``step_series`` (a deferred game's rows at once) are wrapped to sum the physics, the body's sensor queries (joint states, the
-link states behind the centre of mass) and the atoms' own work inside ``assess``. The interpreter is what ``assess`` spends beside those (the
-tick loop, trial setup, programs built per generation, learned state set and taken).
+type's ``step`` and ``step_series`` (a deferred game's rows at once) are wrapped to sum the
+physics, the body's sensor queries (joint states, the link states behind the centre of mass)
+and the atoms' own work inside ``assess``. The interpreter is what ``assess`` spends beside
+those (the tick loop, the deferred games' replay around their steps, trial setup, programs
+built per generation, learned state set and taken).
 
 With only the physics timed, the same generations run again (the wrappers above cost CPU
 themselves, so that split overstates what is not physics), and the sensor reads those trials
@@ -89,10 +91,11 @@ def _timed_reads(cls: type, spent: dict[str, float]) -> Any:
 
 def _timed_work(detail: bool = True) -> tuple[dict[str, float], Any]:
     """Sum the NAO's step (physics), and with ``detail`` its sensor reads and every atom type's
-    step and series step (the atoms' own work); returns the counters and an undo. The two clock calls per
-    wrapped step (about 0.2 us each, and the wrapper's own call) are counted in the shares they
-    wrap or in the interpreter's, so with ``detail`` the split overstates what is not physics:
-    ``detail=False`` times the body's step alone, once a tick, for the undistorted share."""
+    step and series step (the atoms' own work); returns the counters and an undo. The two
+    clock calls per wrapped step (about 0.2 us each, and the wrapper's own call) are counted in
+    the shares they wrap or in the interpreter's, so with ``detail`` the split overstates what
+    is not physics: ``detail=False`` times the body's step alone, once a tick, for the
+    undistorted share."""
     from molc.interpreter.bodies.nao import NaoBody
     from molc.stdlib_atoms import standard_registry
     spent = {"physics": 0.0, "physics calls": 0, "atoms": 0.0, "atoms calls": 0,
