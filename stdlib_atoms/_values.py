@@ -251,6 +251,26 @@ class FloatWindow:
         if self.count < self.capacity:
             self.count += 1
 
+    def extend(self, xs: np.ndarray) -> None:
+        """:meth:`append` of each of ``xs`` (1-D floats) in turn, in two slice copies: the
+        same buffer afterwards, its stale part past the window included. ``data[:end]`` is
+        always the end of the stream appended so far (the buffer's own contents before it);
+        after the last move, ``m`` appends wrote ``data[c-1:c-1+m]`` and the rest of the
+        buffer holds what the move left: the 2c values before it."""
+        c, data, end, k = self.capacity, self._data, self._end, len(xs)
+        self.count = min(c, self.count + k)
+        room = data.size - end
+        if k <= room:
+            data[end:end + k] = xs
+            self._end = end + k
+            return
+        m = (k - room - 1) % (c + 1) + 1  # appends after the last move: 1..c+1
+        tail = xs[-2 * c:] if k >= 2 * c else np.concatenate((data[end - (2 * c - k):end], xs))
+        end = c - 1 + m
+        data[:end] = tail[2 * c - end:]
+        data[end:] = tail[c - 1:2 * c - m]
+        self._end = end
+
     def view(self) -> np.ndarray:
         """The window, oldest first (a view: valid until the next append)."""
         return self._data[self._end - self.count:self._end]

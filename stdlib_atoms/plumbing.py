@@ -14,6 +14,7 @@ from collections import deque
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from ._values import (BIG, FloatWindow, clipped, clock, fits, is_bad, like, norm, ordered_extras,
                       out, row_norms, scalar, series, shaped, value, vector)
@@ -612,16 +613,68 @@ class Accumulate(AtomType):
         return {"value": column}
 
     def _window_series(self, xs: Any, ts: list[float], width: int) -> list[Any]:
-        """A window's statistic after each sample: step's own :meth:`_add` and
-        :meth:`_result` a row at a time (its reductions of the window are NumPy's pairwise
-        ones, and ``path`` sums its steps with the builtin ``sum``), without its checks."""
+        """A window's statistic after each sample: on floats in bulk
+        (:meth:`_float_window_series`); on vectors step's own :meth:`_add` and :meth:`_result`
+        a row at a time (the reductions of a stack of rows), without its checks."""
         if self._dim is None:
             self._restart(width)
         self._scalar = width == 1
+        if width == 1:
+            return self._float_window_series(xs, ts)
         add, result, got = self._add, self._result, []
-        for x, t in zip(xs if width == 1 else [row.copy() for row in xs], ts):
+        for x, t in zip([row.copy() for row in xs], ts):
             add(x, t)
             got.append(result())
+        return got
+
+    def _float_window_series(self, xs: list[float], ts: list[float]) -> list[float]:
+        """What :meth:`_add` then :meth:`_result` give for each float of ``xs`` in a window of
+        ``w``, and the state they leave (the samples, their times or steps as the op keeps
+        them, the :class:`FloatWindow`), in bulk. The stream is the window before the chunk
+        followed by ``xs``; sample j's window is its last ``min(w, j + 1)`` values. The first
+        w - 1 samples of a trial see partial windows, reduced one by one as step does; full
+        windows are the rows of a ``sliding_window_view``, reduced along its last axis: NumPy
+        then runs, for each row (contiguous, as a window's view is), the same inner loop it
+        runs on one window (pairwise summation; the SIMD min/max loops, whose choice between
+        0.0 and -0.0 depends on the values and their count, not on the row's address), which
+        ``tests/test_step_series.py`` checks bit for bit. ``path`` sums a window's steps with
+        the builtin ``sum``, as step does, on lists. A window of 1 is the identity for
+        sum/min/max/last (0 for variance, delta, rate and path) through the same code."""
+        op, w, buf = self._op, self._w, self._buf
+        p, k = len(buf), len(xs)
+        stream = np.array([*buf, *xs] if p else xs)
+        first = max(0, w - 1 - p)  # the first of xs whose window is full
+        starts = np.arange(p + 1 - w, p + k + 1 - w)  # of each sample's window in the stream
+        np.maximum(starts, 0, out=starts)
+        if op in _STATS:
+            got = [_window_stat(op, stream[:p + i + 1]) for i in range(min(first, k))]
+            rows = sliding_window_view(stream[p + first + 1 - w:], w) if first < k else None
+            for a in range(0, k - first, max(1, _ROW_BLOCK // w)):
+                got.extend(_window_stat(op, rows[a:a + max(1, _ROW_BLOCK // w)]))
+            vals = np.array(got)
+            assert self._window is not None
+            self._window.extend(stream[p:])
+        elif op == "last":
+            vals = stream[p:]
+        elif op == "path":
+            steps = np.diff(stream)
+            np.sqrt(np.square(steps, out=steps), out=steps)  # sqrt(d*d): step's norm of a float
+            todo = steps.tolist()
+            vals = np.array([sum(todo[max(0, j - w + 1):j]) for j in range(p, p + k)], dtype=float)
+            self._steps.extend(todo[max(0, p - 1):])
+        else:
+            vals = stream[p:] - stream[starts]
+            if op == "rate":
+                clock = np.array([*self._times, *ts])
+                dt = clock[p:] - clock[starts]
+                with np.errstate(over="ignore"):  # past BIG: out() makes it BIG
+                    vals = np.divide(vals, dt, out=np.zeros(k), where=dt > 0)
+                self._times.extend(ts)
+        buf.extend(xs)
+        self._n = len(buf)
+        got = vals.tolist()
+        if not (np.abs(vals) < BIG).all():
+            got = [clipped(v) for v in got]
         return got
 
     def _float_series(self, xs: list[float], ts: list[float], fresh: bool
@@ -852,20 +905,7 @@ class Accumulate(AtomType):
                 return arr.var(axis=0, ddof=0)
             return getattr(arr, op)(axis=0)
         assert self._window is not None
-        v = self._window.view()  # the reductions ndarray.sum/mean/... make of the (n, 1) stack
-        if op == "min":
-            return float(np.minimum.reduce(v))
-        if op == "max":
-            return float(np.maximum.reduce(v))
-        total = float(np.add.reduce(v))
-        if op == "sum":
-            return total
-        mean = total / len(v)
-        if op == "mean":
-            return mean
-        dev = v - mean  # ndarray.var: the squared deviations from the mean, summed, over n
-        np.square(dev, out=dev)
-        return float(np.add.reduce(dev)) / len(v)
+        return float(_window_stat(op, self._window.view()))
 
     def _motion(self) -> float:
         """delta, rate or path: a float whatever the width."""
@@ -884,6 +924,29 @@ class Accumulate(AtomType):
 
 #: the ops of ``accumulate`` that are an elementwise statistic of the samples
 _STATS = frozenset({"sum", "mean", "min", "max", "variance"})
+#: windows reduced at once (rows times window): a bound on a variance's deviations
+_ROW_BLOCK = 1 << 16
+
+
+def _window_stat(op: str, v: np.ndarray) -> np.ndarray:
+    """The statistic of each window of floats along ``v``'s last axis (a 1-D window, or the
+    rows of a 2-D stack of windows of one length): the reductions ndarray.sum/mean/min/max/var
+    make of a window stacked from 1-element arrays (pairwise summation; variance the squared
+    deviations from the mean, summed, over n)."""
+    if op == "min":
+        return np.minimum.reduce(v, axis=-1)
+    if op == "max":
+        return np.maximum.reduce(v, axis=-1)
+    total = np.add.reduce(v, axis=-1)
+    if op == "sum":
+        return total
+    n = v.shape[-1]
+    mean = total / n
+    if op == "mean":
+        return mean
+    dev = v - mean[..., None]
+    np.square(dev, out=dev)
+    return np.add.reduce(dev, axis=-1) / n
 
 
 def _samples(xs: list[Any]) -> tuple[int, list[int], Any] | None:

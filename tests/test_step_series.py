@@ -21,6 +21,7 @@ from molc.dsl.expressions import compile_expr
 from molc.dsl.parser import parse
 from molc.interpreter import runtime
 from molc.stdlib_atoms import standard_registry
+from molc.stdlib_atoms._values import FloatWindow
 from molc.stdlib_atoms.contract import WIDTH_CAP, AtomContext, AtomType
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -196,6 +197,79 @@ def accumulate_series(draw):
 def test_accumulate_series_is_step_row_by_row(case):
     params, xs, times, at, as_arrays = case
     twins("accumulate", params, {"x": xs}, times, at, as_arrays)
+
+
+#: floats of mixed magnitude (a window's pairwise sums round differently from sequential ones)
+MIXED = st.builds(lambda m, e: m * 10.0 ** e, st.floats(-1.0, 1.0), st.integers(-12, 11))
+
+
+WINDOW_OPS = ("sum", "mean", "min", "max", "delta", "variance", "rate", "path", "last")
+
+
+@st.composite
+def window_series(draw, ops: tuple[str, ...] = WINDOW_OPS,
+                  kinds: tuple[str, ...] = ("mixed", "zeros", "edges")):
+    """(params, x rows, times, cuts): a windowed accumulator (windows 1..300, the small ones
+    most often) on floats of mixed magnitude, runs of signed zeros (min/max ties) or edges,
+    with NaN and inf rows, over enough rows to fill the window and slide it, in random
+    chunks. The values come from a drawn seed (long series stay small for hypothesis)."""
+    window = draw(st.one_of(st.sampled_from([1, 1, 2, 2, 3, 7, 8, 9, 16, 17, 50, 129]),
+                            st.integers(1, 300)))
+    params = {"op": draw(st.sampled_from(ops)), "window": window, "seconds": draw(st.sampled_from([0.0, 0.0, 0.0, 0.3, 2.0]))}
+    n = draw(st.integers(0, window + 80))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32)))
+    mixed = rng.uniform(-1.0, 1.0, n) * 10.0 ** rng.integers(-12, 12, n)
+    kind = draw(st.sampled_from(kinds))
+    if kind == "zeros":
+        xs = rng.choice([0.0, -0.0, 0.0, -0.0, draw(st.sampled_from([1.0, -1.0]))], n)
+    elif kind == "edges":
+        xs = np.where(rng.random(n) < 0.2, rng.choice(EDGES[:-3], n), mixed)
+    else:
+        xs = mixed
+    xs = xs.tolist()
+    if xs and draw(st.booleans()):  # unwritten or held rows
+        for _ in range(draw(st.integers(1, 3))):
+            xs[draw(st.integers(0, n - 1))] = draw(st.sampled_from([NAN, INF, -INF]))
+    return params, xs, draw(clocks(n)), draw(cuts(n)), draw(st.booleans())
+
+
+@settings(PROPERTY, max_examples=300)
+@given(window_series())
+def test_windowed_accumulate_series_is_step_row_by_row(case):
+    """The bulk windows on floats: partial windows, full ones, chunks that start mid-window,
+    the freeze after ``seconds``, and the state left behind (samples, steps, times, the
+    FloatWindow's whole buffer) bit for bit; every row batched."""
+    params, xs, times, at, as_arrays = case
+    batched, declined = twins("accumulate", params, {"x": xs}, times, at, as_arrays)
+    assert declined == 0
+
+
+@settings(PROPERTY, max_examples=150)
+@given(window_series(("min", "max"), ("zeros",)))
+def test_windowed_min_max_keep_steps_choice_of_signed_zeros(case):
+    """Windows of 0.0 and -0.0 (and one sign of 1): which zero a window's min or max is
+    depends on how NumPy's loop pairs them; the rows of a sliding view pair them as one
+    window does."""
+    params, xs, times, at, as_arrays = case
+    assert twins("accumulate", params, {"x": xs}, times, at, as_arrays)[1] == 0
+
+
+@PROPERTY
+@given(st.integers(1, 12), st.lists(st.tuples(st.booleans(), st.lists(MIXED, max_size=40)),
+                                    max_size=6))
+def test_float_window_extend_is_append_in_turn(capacity, chunks):
+    """FloatWindow.extend leaves the buffer (its stale part too) as appends one by one do."""
+    one, other = FloatWindow(capacity), FloatWindow(capacity)
+    for clear, xs in chunks:
+        if clear:
+            one.clear()
+            other.clear()
+        for x in xs:
+            one.append(x)
+        other.extend(np.array(xs, dtype=float))
+        assert (one._end, one.count) == (other._end, other.count)
+        assert one._data.tobytes() == other._data.tobytes()
+        assert one.view().tobytes() == other.view().tobytes()
 
 
 @st.composite
