@@ -90,6 +90,13 @@ SERIES_CASES: tuple[tuple[str, dict[str, Any], str], ...] = (
     ("accumulate", {"op": "sum"}, "floats"),                       # compression progress total
     ("accumulate", {"op": "mean"}, "floats"),                      # learning progress mean
     ("accumulate", {"op": "sum", "window": 1}, "floats"),          # a mutant's window
+    ("accumulate", {"op": "sum", "window": 1, "seconds": 10.0}, "floats"),  # most of them
+    ("accumulate", {"op": "max", "window": 1, "seconds": 10.0}, "floats"),
+    ("accumulate", {"op": "mean", "window": 2}, "floats"),
+    ("accumulate", {"op": "sum", "window": 50}, "floats"),
+    ("accumulate", {"op": "variance", "window": 50}, "floats"),
+    ("accumulate", {"op": "path", "window": 50}, "floats"),
+    ("accumulate", {"op": "sum", "window": 2}, "3-vectors"),       # still a row at a time
     ("learning_progress", {"window": 50}, "floats"),
     ("compression_progress", {"window": 100}, "floats"),           # elbow compression
     ("expr", {"expr": "[pitch, roll, elbow]", "in": ("pitch", "roll", "elbow")}, "floats"),

@@ -613,69 +613,69 @@ class Accumulate(AtomType):
         return {"value": column}
 
     def _window_series(self, xs: Any, ts: list[float], width: int) -> list[Any]:
-        """A window's statistic after each sample: on floats in bulk
-        (:meth:`_float_window_series`); on vectors step's own :meth:`_add` and :meth:`_result`
-        a row at a time (the reductions of a stack of rows), without its checks."""
+        """What :meth:`_add` then :meth:`_result` give for each sample (floats, or a k by
+        width array of vectors) in a window of ``w``, and the state they leave (the samples,
+        their times or steps as the op keeps them, the :class:`FloatWindow` of floats), in
+        bulk. The stream is the window before the chunk followed by the samples; sample j's
+        window is the stream's last ``min(w, j + 1)`` rows. The first w - 1 samples of a
+        trial see partial windows, reduced one by one as step reduces its window; the full
+        ones are the rows of a ``sliding_window_view``, reduced along the window's axis. NumPy
+        then runs for each row the loop it runs on one window (contiguous, as a window's view
+        and a stack of vectors are): pairwise summation along a window of floats, sequential
+        elementwise accumulation down a stack of vectors, and SIMD min/max loops whose choice
+        between 0.0 and -0.0 depends on the values and their count, not on the address;
+        ``tests/test_step_series.py`` checks this bit for bit. ``path`` sums a window's steps
+        with the builtin ``sum``, as step does. A window of 1 is the identity for
+        sum/mean/min/max/last (0 for variance, delta, rate and path) through the same code."""
         if self._dim is None:
             self._restart(width)
-        self._scalar = width == 1
-        if width == 1:
-            return self._float_window_series(xs, ts)
-        add, result, got = self._add, self._result, []
-        for x, t in zip([row.copy() for row in xs], ts):
-            add(x, t)
-            got.append(result())
-        return got
-
-    def _float_window_series(self, xs: list[float], ts: list[float]) -> list[float]:
-        """What :meth:`_add` then :meth:`_result` give for each float of ``xs`` in a window of
-        ``w``, and the state they leave (the samples, their times or steps as the op keeps
-        them, the :class:`FloatWindow`), in bulk. The stream is the window before the chunk
-        followed by ``xs``; sample j's window is its last ``min(w, j + 1)`` values. The first
-        w - 1 samples of a trial see partial windows, reduced one by one as step does; full
-        windows are the rows of a ``sliding_window_view``, reduced along its last axis: NumPy
-        then runs, for each row (contiguous, as a window's view is), the same inner loop it
-        runs on one window (pairwise summation; the SIMD min/max loops, whose choice between
-        0.0 and -0.0 depends on the values and their count, not on the row's address), which
-        ``tests/test_step_series.py`` checks bit for bit. ``path`` sums a window's steps with
-        the builtin ``sum``, as step does, on lists. A window of 1 is the identity for
-        sum/min/max/last (0 for variance, delta, rate and path) through the same code."""
+        self._scalar = one = width == 1
         op, w, buf = self._op, self._w, self._buf
         p, k = len(buf), len(xs)
-        stream = np.array([*buf, *xs] if p else xs)
-        first = max(0, w - 1 - p)  # the first of xs whose window is full
-        starts = np.arange(p + 1 - w, p + k + 1 - w)  # of each sample's window in the stream
-        np.maximum(starts, 0, out=starts)
+        if one:
+            stream = np.array([*buf, *xs] if p else xs)
+        else:
+            stream = np.concatenate((np.array(buf), xs)) if p else xs
         if op in _STATS:
-            got = [_window_stat(op, stream[:p + i + 1]) for i in range(min(first, k))]
-            rows = sliding_window_view(stream[p + first + 1 - w:], w) if first < k else None
-            for a in range(0, k - first, max(1, _ROW_BLOCK // w)):
-                got.extend(_window_stat(op, rows[a:a + max(1, _ROW_BLOCK // w)]))
+            axis = -1 if one else -2  # the window's axis
+            first = max(0, w - 1 - p)  # the first sample whose window is full
+            got = [_window_stat(op, stream[:p + i + 1], axis) for i in range(min(first, k))]
+            if first < k:
+                rows = sliding_window_view(stream[p + first + 1 - w:], w, axis=0)
+                rows = rows if one else rows.transpose(0, 2, 1)  # windows of rows, as stacked
+                block = max(1, _ROW_BLOCK // (w * width))
+                for a in range(0, k - first, block):
+                    got.extend(_window_stat(op, rows[a:a + block], axis))
             vals = np.array(got)
-            assert self._window is not None
-            self._window.extend(stream[p:])
+            if one:
+                assert self._window is not None
+                self._window.extend(stream[p:])
         elif op == "last":
             vals = stream[p:]
         elif op == "path":
-            steps = np.diff(stream)
-            np.sqrt(np.square(steps, out=steps), out=steps)  # sqrt(d*d): step's norm of a float
-            todo = steps.tolist()
-            vals = np.array([sum(todo[max(0, j - w + 1):j]) for j in range(p, p + k)], dtype=float)
+            d = np.diff(stream, axis=0)
+            steps = row_norms(d) if not one else np.sqrt(np.square(d, out=d), out=d)
+            todo = steps.tolist()  # sqrt(d*d) is step's norm of a float difference
+            vals = np.array([sum(todo[max(0, j - w + 1):j]) for j in range(p, p + k)],
+                            dtype=float)
             self._steps.extend(todo[max(0, p - 1):])
         else:
-            vals = stream[p:] - stream[starts]
+            starts = np.arange(p + 1 - w, p + k + 1 - w)  # of each sample's window
+            np.maximum(starts, 0, out=starts)
+            diff = stream[p:] - stream[starts]
+            vals = diff if one else row_norms(diff)
             if op == "rate":
                 clock = np.array([*self._times, *ts])
                 dt = clock[p:] - clock[starts]
                 with np.errstate(over="ignore"):  # past BIG: out() makes it BIG
                     vals = np.divide(vals, dt, out=np.zeros(k), where=dt > 0)
                 self._times.extend(ts)
-        buf.extend(xs)
+        buf.extend(xs if one else [row.copy() for row in xs])
         self._n = len(buf)
+        if vals.ndim == 2:  # vectors: shaped() of each row, a copy within +-BIG
+            return list(vals if (np.abs(vals) <= BIG).all() else np.clip(vals, -BIG, BIG))
         got = vals.tolist()
-        if not (np.abs(vals) < BIG).all():
-            got = [clipped(v) for v in got]
-        return got
+        return got if (np.abs(vals) < BIG).all() else [clipped(v) for v in got]
 
     def _float_series(self, xs: list[float], ts: list[float], fresh: bool
                       ) -> tuple[list[float], dict[str, Any]]:
@@ -900,10 +900,7 @@ class Accumulate(AtomType):
                 return self._m2 / self._n
             return self._min if op == "min" else self._max
         if self._dim != 1:
-            arr = np.array(self._buf)
-            if op == "variance":
-                return arr.var(axis=0, ddof=0)
-            return getattr(arr, op)(axis=0)
+            return _window_stat(op, np.array(self._buf), axis=-2)
         assert self._window is not None
         return float(_window_stat(op, self._window.view()))
 
@@ -928,25 +925,25 @@ _STATS = frozenset({"sum", "mean", "min", "max", "variance"})
 _ROW_BLOCK = 1 << 16
 
 
-def _window_stat(op: str, v: np.ndarray) -> np.ndarray:
-    """The statistic of each window of floats along ``v``'s last axis (a 1-D window, or the
-    rows of a 2-D stack of windows of one length): the reductions ndarray.sum/mean/min/max/var
-    make of a window stacked from 1-element arrays (pairwise summation; variance the squared
-    deviations from the mean, summed, over n)."""
+def _window_stat(op: str, v: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The statistic of a window along ``axis`` of ``v``: of floats along the last axis (one
+    window, or the rows of a 2-D stack of windows), of vectors down axis -2 (a stack of
+    rows, or a 3-D stack of such windows): what ndarray.sum/mean/min/max/var(axis, ddof=0)
+    give (variance: the squared deviations from the mean, summed, over n)."""
     if op == "min":
-        return np.minimum.reduce(v, axis=-1)
+        return np.minimum.reduce(v, axis=axis)
     if op == "max":
-        return np.maximum.reduce(v, axis=-1)
-    total = np.add.reduce(v, axis=-1)
+        return np.maximum.reduce(v, axis=axis)
+    total = np.add.reduce(v, axis=axis)
     if op == "sum":
         return total
-    n = v.shape[-1]
+    n = v.shape[axis]
     mean = total / n
     if op == "mean":
         return mean
-    dev = v - mean[..., None]
+    dev = v - np.expand_dims(mean, axis)
     np.square(dev, out=dev)
-    return np.add.reduce(dev, axis=-1) / n
+    return np.add.reduce(dev, axis=axis) / n
 
 
 def _samples(xs: list[Any]) -> tuple[int, list[int], Any] | None:

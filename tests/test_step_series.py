@@ -210,35 +210,45 @@ WINDOW_OPS = ("sum", "mean", "min", "max", "delta", "variance", "rate", "path", 
 def window_series(draw, ops: tuple[str, ...] = WINDOW_OPS,
                   kinds: tuple[str, ...] = ("mixed", "zeros", "edges")):
     """(params, x rows, times, cuts): a windowed accumulator (windows 1..300, the small ones
-    most often) on floats of mixed magnitude, runs of signed zeros (min/max ties) or edges,
-    with NaN and inf rows, over enough rows to fill the window and slide it, in random
-    chunks. The values come from a drawn seed (long series stay small for hypothesis)."""
+    most often) on floats or vectors of one width, of mixed magnitude, runs of signed zeros
+    (min/max ties) or edges, with unwritten (NaN) and held (an inf element) rows, over enough
+    rows to fill the window and slide it, in random chunks. The values come from a drawn
+    seed (long series stay small for hypothesis)."""
     window = draw(st.one_of(st.sampled_from([1, 1, 2, 2, 3, 7, 8, 9, 16, 17, 50, 129]),
                             st.integers(1, 300)))
-    params = {"op": draw(st.sampled_from(ops)), "window": window, "seconds": draw(st.sampled_from([0.0, 0.0, 0.0, 0.3, 2.0]))}
-    n = draw(st.integers(0, window + 80))
+    params = {"op": draw(st.sampled_from(ops)), "window": window, "seconds": draw(
+        st.sampled_from([0.0, 0.0, 0.0, 0.3, 2.0]))}
+    extra = draw(st.integers(0, 80))  # rows past the first full window, most often
+    n = extra if draw(st.integers(0, 3)) == 0 else window - 1 + extra
+    width = draw(st.sampled_from([1, 1, 2, 3, 4]))
     rng = np.random.default_rng(draw(st.integers(0, 2**32)))
-    mixed = rng.uniform(-1.0, 1.0, n) * 10.0 ** rng.integers(-12, 12, n)
+    mixed = rng.uniform(-1.0, 1.0, (n, width)) * 10.0 ** rng.integers(-12, 12, (n, width))
     kind = draw(st.sampled_from(kinds))
     if kind == "zeros":
-        xs = rng.choice([0.0, -0.0, 0.0, -0.0, draw(st.sampled_from([1.0, -1.0]))], n)
+        one = draw(st.sampled_from([1.0, -1.0]))
+        x = rng.choice([0.0, -0.0, 0.0, -0.0, one], (n, width))
     elif kind == "edges":
-        xs = np.where(rng.random(n) < 0.2, rng.choice(EDGES[:-3], n), mixed)
+        x = np.where(rng.random((n, width)) < 0.2, rng.choice(EDGES[:-3], (n, width)), mixed)
     else:
-        xs = mixed
-    xs = xs.tolist()
+        x = mixed
+    xs = x[:, 0].tolist() if width == 1 else list(x)
     if xs and draw(st.booleans()):  # unwritten or held rows
         for _ in range(draw(st.integers(1, 3))):
-            xs[draw(st.integers(0, n - 1))] = draw(st.sampled_from([NAN, INF, -INF]))
+            r, bad = draw(st.integers(0, n - 1)), draw(st.sampled_from([NAN, INF, -INF]))
+            if width == 1 or bad != bad or type(xs[r]) is float:
+                xs[r] = bad
+            else:
+                xs[r] = xs[r].copy()
+                xs[r][draw(st.integers(0, width - 1))] = bad
     return params, xs, draw(clocks(n)), draw(cuts(n)), draw(st.booleans())
 
 
-@settings(PROPERTY, max_examples=300)
+@settings(PROPERTY, max_examples=400)
 @given(window_series())
 def test_windowed_accumulate_series_is_step_row_by_row(case):
-    """The bulk windows on floats: partial windows, full ones, chunks that start mid-window,
-    the freeze after ``seconds``, and the state left behind (samples, steps, times, the
-    FloatWindow's whole buffer) bit for bit; every row batched."""
+    """The bulk windows on floats and vectors: partial windows, full ones, chunks that start
+    mid-window, the freeze after ``seconds``, and the state left behind (samples, steps,
+    times, the FloatWindow's whole buffer) bit for bit; every row batched."""
     params, xs, times, at, as_arrays = case
     batched, declined = twins("accumulate", params, {"x": xs}, times, at, as_arrays)
     assert declined == 0
@@ -248,8 +258,8 @@ def test_windowed_accumulate_series_is_step_row_by_row(case):
 @given(window_series(("min", "max"), ("zeros",)))
 def test_windowed_min_max_keep_steps_choice_of_signed_zeros(case):
     """Windows of 0.0 and -0.0 (and one sign of 1): which zero a window's min or max is
-    depends on how NumPy's loop pairs them; the rows of a sliding view pair them as one
-    window does."""
+    depends on how NumPy's loop pairs them (or, for vectors, on np.minimum's choice down
+    the stack); the rows of a sliding view pair them as one window does."""
     params, xs, times, at, as_arrays = case
     assert twins("accumulate", params, {"x": xs}, times, at, as_arrays)[1] == 0
 
