@@ -639,14 +639,15 @@ class Accumulate(AtomType):
         if op in _STATS:
             axis = -1 if one else -2  # the window's axis
             first = max(0, w - 1 - p)  # the first sample whose window is full
-            got = [_window_stat(op, stream[:p + i + 1], axis) for i in range(min(first, k))]
+            parts = [np.array([_window_stat(op, stream[:p + i + 1], axis)
+                               for i in range(min(first, k))]).reshape(-1, *stream.shape[1:])]
             if first < k:
                 rows = sliding_window_view(stream[p + first + 1 - w:], w, axis=0)
                 rows = rows if one else rows.transpose(0, 2, 1)  # windows of rows, as stacked
                 block = max(1, _ROW_BLOCK // (w * width))
-                for a in range(0, k - first, block):
-                    got.extend(_window_stat(op, rows[a:a + block], axis))
-            vals = np.array(got)
+                parts.extend(_window_stat(op, rows[a:a + block], axis)
+                             for a in range(0, k - first, block))
+            vals = np.concatenate(parts) if len(parts) > 1 else parts[0]
             if one:
                 assert self._window is not None
                 self._window.extend(stream[p:])
@@ -658,7 +659,7 @@ class Accumulate(AtomType):
             todo = steps.tolist()  # sqrt(d*d) is step's norm of a float difference
             vals = np.array([sum(todo[max(0, j - w + 1):j]) for j in range(p, p + k)],
                             dtype=float)
-            self._steps.extend(todo[max(0, p - 1):])
+            self._steps.extend(todo[max(0, p - 1, len(todo) - w):])
         else:
             starts = np.arange(p + 1 - w, p + k + 1 - w)  # of each sample's window
             np.maximum(starts, 0, out=starts)
@@ -669,8 +670,8 @@ class Accumulate(AtomType):
                 dt = clock[p:] - clock[starts]
                 with np.errstate(over="ignore"):  # past BIG: out() makes it BIG
                     vals = np.divide(vals, dt, out=np.zeros(k), where=dt > 0)
-                self._times.extend(ts)
-        buf.extend(xs if one else [row.copy() for row in xs])
+                self._times.extend(ts[-w:])
+        buf.extend(xs[-w:] if one else [row.copy() for row in xs[-w:]])  # what the deque keeps
         self._n = len(buf)
         if vals.ndim == 2:  # vectors: shaped() of each row, a copy within +-BIG
             return list(vals if (np.abs(vals) <= BIG).all() else np.clip(vals, -BIG, BIG))
@@ -941,7 +942,7 @@ def _window_stat(op: str, v: np.ndarray, axis: int = -1) -> np.ndarray:
     mean = total / n
     if op == "mean":
         return mean
-    dev = v - np.expand_dims(mean, axis)
+    dev = v - (mean[..., None] if axis == -1 else mean[..., None, :])
     np.square(dev, out=dev)
     return np.add.reduce(dev, axis=axis) / n
 
