@@ -96,7 +96,7 @@ SERIES_CASES: tuple[tuple[str, dict[str, Any], str], ...] = (
     ("accumulate", {"op": "sum", "window": 50}, "floats"),
     ("accumulate", {"op": "variance", "window": 50}, "floats"),
     ("accumulate", {"op": "path", "window": 50}, "floats"),
-    ("accumulate", {"op": "sum", "window": 2}, "3-vectors"),       # still a row at a time
+    ("accumulate", {"op": "sum", "window": 2}, "3-vectors"),
     ("learning_progress", {"window": 50}, "floats"),
     ("compression_progress", {"window": 100}, "floats"),           # elbow compression
     ("expr", {"expr": "[pitch, roll, elbow]", "in": ("pitch", "roll", "elbow")}, "floats"),

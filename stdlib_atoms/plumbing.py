@@ -554,8 +554,9 @@ class Accumulate(AtomType):
         """A whole trial of the game accumulator at once, on floats or on vectors of one
         width: the same operations in the same order as :meth:`step` (a Python loop over
         floats, or NumPy's sequential accumulation and the dot kernel of :func:`norm`; a
-        window with step's own methods, a row at a time). Declines 1-element arrays, a value
-        past BIG, a width other than the one accumulated, and times that go back."""
+        window as step reduces it, on sliding windows: :meth:`_window_series`). Declines
+        1-element arrays, a value past BIG, a width other than the one accumulated, and times
+        that go back."""
         ts = clock(times)
         xs = None if ts is None else series(inputs, "x", len(ts))
         if xs is None:
@@ -625,8 +626,9 @@ class Accumulate(AtomType):
         elementwise accumulation down a stack of vectors, and SIMD min/max loops whose choice
         between 0.0 and -0.0 depends on the values and their count, not on the address;
         ``tests/test_step_series.py`` checks this bit for bit. ``path`` sums a window's steps
-        with the builtin ``sum``, as step does. A window of 1 is the identity for
-        sum/mean/min/max/last (0 for variance, delta, rate and path) through the same code."""
+        with the builtin ``sum``, as step does. A window of 1 is the identity for min, max
+        and last, and for sum and mean but for -0.0 (NumPy's sum of [-0.0] is 0.0); variance,
+        delta, rate and path are 0.0: all through the same code."""
         if self._dim is None:
             self._restart(width)
         self._scalar = one = width == 1
