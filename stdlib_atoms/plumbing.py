@@ -14,6 +14,7 @@ from collections import deque
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from ._values import (BIG, FloatWindow, clipped, clock, fits, is_bad, like, norm, ordered_extras,
                       out, row_norms, scalar, series, shaped, value, vector)
@@ -553,8 +554,9 @@ class Accumulate(AtomType):
         """A whole trial of the game accumulator at once, on floats or on vectors of one
         width: the same operations in the same order as :meth:`step` (a Python loop over
         floats, or NumPy's sequential accumulation and the dot kernel of :func:`norm`; a
-        window with step's own methods, a row at a time). Declines 1-element arrays, a value
-        past BIG, a width other than the one accumulated, and times that go back."""
+        window as step reduces it, on sliding windows: :meth:`_window_series`). Declines
+        1-element arrays, a value past BIG, a width other than the one accumulated, and times
+        that go back."""
         ts = clock(times)
         xs = None if ts is None else series(inputs, "x", len(ts))
         if xs is None:
@@ -612,17 +614,71 @@ class Accumulate(AtomType):
         return {"value": column}
 
     def _window_series(self, xs: Any, ts: list[float], width: int) -> list[Any]:
-        """A window's statistic after each sample: step's own :meth:`_add` and
-        :meth:`_result` a row at a time (its reductions of the window are NumPy's pairwise
-        ones, and ``path`` sums its steps with the builtin ``sum``), without its checks."""
+        """What :meth:`_add` then :meth:`_result` give for each sample (floats, or a k by
+        width array of vectors) in a window of ``w``, and the state they leave (the samples,
+        their times or steps as the op keeps them, the :class:`FloatWindow` of floats), in
+        bulk. The stream is the window before the chunk followed by the samples; sample j's
+        window is the stream's last ``min(w, j + 1)`` rows. The first w - 1 samples of a
+        trial see partial windows, reduced one by one as step reduces its window; the full
+        ones are the rows of a ``sliding_window_view``, reduced along the window's axis. NumPy
+        then runs for each row the loop it runs on one window (contiguous, as a window's view
+        and a stack of vectors are): pairwise summation along a window of floats, sequential
+        elementwise accumulation down a stack of vectors, and SIMD min/max loops whose choice
+        between 0.0 and -0.0 depends on the values and their count, not on the address;
+        ``tests/test_step_series.py`` checks this bit for bit. ``path`` sums a window's steps
+        with the builtin ``sum``, as step does. A window of 1 is the identity for min, max
+        and last, and for sum and mean but for -0.0 (NumPy's sum of [-0.0] is 0.0); variance,
+        delta, rate and path are 0.0: all through the same code."""
         if self._dim is None:
             self._restart(width)
-        self._scalar = width == 1
-        add, result, got = self._add, self._result, []
-        for x, t in zip(xs if width == 1 else [row.copy() for row in xs], ts):
-            add(x, t)
-            got.append(result())
-        return got
+        self._scalar = one = width == 1
+        op, w, buf = self._op, self._w, self._buf
+        p, k = len(buf), len(xs)
+        if one:
+            stream = np.array([*buf, *xs] if p else xs)
+        else:
+            stream = np.concatenate((np.array(buf), xs)) if p else xs
+        if op in _STATS:
+            axis = -1 if one else -2  # the window's axis
+            first = max(0, w - 1 - p)  # the first sample whose window is full
+            parts = [np.array([_window_stat(op, stream[:p + i + 1], axis)
+                               for i in range(min(first, k))]).reshape(-1, *stream.shape[1:])]
+            if first < k:
+                rows = sliding_window_view(stream[p + first + 1 - w:], w, axis=0)
+                rows = rows if one else rows.transpose(0, 2, 1)  # windows of rows, as stacked
+                block = max(1, _ROW_BLOCK // (w * width))
+                parts.extend(_window_stat(op, rows[a:a + block], axis)
+                             for a in range(0, k - first, block))
+            vals = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            if one:
+                assert self._window is not None
+                self._window.extend(stream[p:])
+        elif op == "last":
+            vals = stream[p:]
+        elif op == "path":
+            d = np.diff(stream, axis=0)
+            steps = row_norms(d) if not one else np.sqrt(np.square(d, out=d), out=d)
+            todo = steps.tolist()  # sqrt(d*d) is step's norm of a float difference
+            vals = np.array([sum(todo[max(0, j - w + 1):j]) for j in range(p, p + k)],
+                            dtype=float)
+            self._steps.extend(todo[max(0, p - 1, len(todo) - w):])
+        else:
+            starts = np.arange(p + 1 - w, p + k + 1 - w)  # of each sample's window
+            np.maximum(starts, 0, out=starts)
+            diff = stream[p:] - stream[starts]
+            vals = diff if one else row_norms(diff)
+            if op == "rate":
+                clock = np.array([*self._times, *ts])
+                dt = clock[p:] - clock[starts]
+                with np.errstate(over="ignore"):  # past BIG: out() makes it BIG
+                    vals = np.divide(vals, dt, out=np.zeros(k), where=dt > 0)
+                self._times.extend(ts[-w:])
+        buf.extend(xs[-w:] if one else [row.copy() for row in xs[-w:]])  # what the deque keeps
+        self._n = len(buf)
+        if vals.ndim == 2:  # vectors: shaped() of each row, a copy within +-BIG
+            return list(vals if (np.abs(vals) <= BIG).all() else np.clip(vals, -BIG, BIG))
+        got = vals.tolist()
+        return got if (np.abs(vals) < BIG).all() else [clipped(v) for v in got]
 
     def _float_series(self, xs: list[float], ts: list[float], fresh: bool
                       ) -> tuple[list[float], dict[str, Any]]:
@@ -847,25 +903,9 @@ class Accumulate(AtomType):
                 return self._m2 / self._n
             return self._min if op == "min" else self._max
         if self._dim != 1:
-            arr = np.array(self._buf)
-            if op == "variance":
-                return arr.var(axis=0, ddof=0)
-            return getattr(arr, op)(axis=0)
+            return _window_stat(op, np.array(self._buf), axis=-2)
         assert self._window is not None
-        v = self._window.view()  # the reductions ndarray.sum/mean/... make of the (n, 1) stack
-        if op == "min":
-            return float(np.minimum.reduce(v))
-        if op == "max":
-            return float(np.maximum.reduce(v))
-        total = float(np.add.reduce(v))
-        if op == "sum":
-            return total
-        mean = total / len(v)
-        if op == "mean":
-            return mean
-        dev = v - mean  # ndarray.var: the squared deviations from the mean, summed, over n
-        np.square(dev, out=dev)
-        return float(np.add.reduce(dev)) / len(v)
+        return float(_window_stat(op, self._window.view()))
 
     def _motion(self) -> float:
         """delta, rate or path: a float whatever the width."""
@@ -884,6 +924,29 @@ class Accumulate(AtomType):
 
 #: the ops of ``accumulate`` that are an elementwise statistic of the samples
 _STATS = frozenset({"sum", "mean", "min", "max", "variance"})
+#: windows reduced at once (rows times window): a bound on a variance's deviations
+_ROW_BLOCK = 1 << 16
+
+
+def _window_stat(op: str, v: np.ndarray, axis: int = -1) -> np.ndarray:
+    """The statistic of a window along ``axis`` of ``v``: of floats along the last axis (one
+    window, or the rows of a 2-D stack of windows), of vectors down axis -2 (a stack of
+    rows, or a 3-D stack of such windows): what ndarray.sum/mean/min/max/var(axis, ddof=0)
+    give (variance: the squared deviations from the mean, summed, over n)."""
+    if op == "min":
+        return np.minimum.reduce(v, axis=axis)
+    if op == "max":
+        return np.maximum.reduce(v, axis=axis)
+    total = np.add.reduce(v, axis=axis)
+    if op == "sum":
+        return total
+    n = v.shape[axis]
+    mean = total / n
+    if op == "mean":
+        return mean
+    dev = v - (mean[..., None] if axis == -1 else mean[..., None, :])
+    np.square(dev, out=dev)
+    return np.add.reduce(dev, axis=axis) / n
 
 
 def _samples(xs: list[Any]) -> tuple[int, list[int], Any] | None:
