@@ -317,6 +317,7 @@ class Runner:
         self._tick_state = TickState()
         self._replaying = False
         self._trial_faults = 0  # faults before the trial under way
+        self._ports: dict[int, frozenset[str]] = {}  # atom -> the ports it may write
         self._molecule: str | None = None  # the trial's molecule
         self._read, self._written = self.mem.read_slot, self.mem.slot_written
         self._scores_fresh = False
@@ -900,7 +901,11 @@ class Runner:
                 col = [NAN if v is None else v for v in held_for(a, ci.slots[0])]
             elif j == 0:  # its strongest source written by then, recorded or deferred
                 col, missing = [NAN] * len(rows), range(len(rows))
-                for s, c in self._deferred.sources_of(self._order(a, k)):
+                mixed = self._deferred.mixed  # (its columns are this plan's)
+                order = mixed.get((a.index, k))
+                if order is None:
+                    order = mixed[(a.index, k)] = self._deferred.sources_of(self._order(a, k))
+                for s, c in order:
                     src, still = held_for(a, s) if c == 0 else columns[c], []
                     for r in missing:
                         v = src[r]
@@ -934,14 +939,18 @@ class Runner:
                                           f"{self.step_budget:g} s a row")
             held.update((s, [values[s]] * n) for s in outs)
             return True
-        ports = output_ports(a)
+        ports = self._ports.get(a.index)
+        if ports is None:
+            ports = self._ports[a.index] = output_ports(a)
         stop, why = n, None  # the first row that cannot be written
+        full: set[str] = set()  # the ports with a finite float on every row
         for port, vs in got.items():
             if port not in ports or len(vs) != n:
                 stop, why = 0, (f"step_series gave {len(vs)} values on {port!r} for {n} rows"
                                 if port in ports else self._problem(a, port, 0.0))
                 break
             if _finite_floats(vs):  # the common case, tested in C
+                full.add(port)
                 continue
             for r in range(stop):
                 v = vs[r]
@@ -956,11 +965,11 @@ class Runner:
             vs = got.get(port)
             if vs is None:
                 continue
-            full = stop == n and type(None) not in set(map(type, vs))
-            last = n - 1 if full else \
+            every = stop == n and (port in full or type(None) not in set(map(type, vs)))
+            last = n - 1 if every else \
                 next((r for r in range(stop - 1, -1, -1) if vs[r] is not None), None)
             if s in outs:
-                if full:
+                if every:
                     h = list(vs)
                 else:
                     h, v = [], values[s]

@@ -117,6 +117,9 @@ class Deferred:
         object.__setattr__(self, "_columns", {gi: dict(r) for gi, r in self.reads})
         object.__setattr__(self, "_slot_columns", {s: j for j, s in enumerate(self.sources, 1)
                                                    if type(s) is int})
+        #: (atom, input) -> :meth:`sources_of` its order, kept by the Runner's replays of a
+        #: trial's molecule (a plan is made per molecule)
+        object.__setattr__(self, "mixed", {})
 
     def columns(self, atom: int) -> dict[int, int]:
         """Input k -> its column in the row; 0: a competing input with deferred sources, whose
