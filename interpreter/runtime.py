@@ -224,14 +224,24 @@ def _saw(seen: list[set[int] | None], s: int, wid: int) -> None:
         got.add(wid)
 
 
-def _finite_floats(vs: list[Any]) -> bool:
-    """Whether every value is a finite Python float (C loops: a batch's usual check)."""
-    if not vs or set(map(type, vs)) != {float}:
-        return False
-    try:
-        return math.isfinite(math.fsum(vs))
-    except OverflowError:  # finite values whose exact sum overflows
-        return True
+def _writable(vs: list[Any]) -> bool:
+    """Whether every value is a finite Python float, or every one a finite float64 vector of
+    one width within the cap: what a batch holds as a rule, tested in C loops (else each
+    value is looked at as a step's outputs are)."""
+    kinds = set(map(type, vs)) if vs else None
+    if kinds == {float}:
+        try:
+            return math.isfinite(math.fsum(vs))
+        except OverflowError:  # finite values whose exact sum overflows
+            return True
+    if kinds == {np.ndarray}:
+        try:
+            stack = np.stack(vs)
+        except ValueError:  # shapes that differ
+            return False
+        return stack.dtype == np.float64 and stack.ndim == 2 and \
+            stack.shape[1] <= MAX_WIDTH and bool(np.isfinite(stack).all())
+    return False
 
 
 def _write(lists: tuple[Any, ...], s: int, v: Any, wid: int, tick: int) -> None:
@@ -943,13 +953,13 @@ class Runner:
         if ports is None:
             ports = self._ports[a.index] = output_ports(a)
         stop, why = n, None  # the first row that cannot be written
-        full: set[str] = set()  # the ports with a finite float on every row
+        full: set[str] = set()  # the ports with a writable value on every row
         for port, vs in got.items():
             if port not in ports or len(vs) != n:
                 stop, why = 0, (f"step_series gave {len(vs)} values on {port!r} for {n} rows"
                                 if port in ports else self._problem(a, port, 0.0))
                 break
-            if _finite_floats(vs):  # the common case, tested in C
+            if _writable(vs):  # the common case, tested in C
                 full.add(port)
                 continue
             for r in range(stop):
