@@ -47,8 +47,8 @@ Semantics chosen (where the paper leaves room):
   writes no body key and no key another atom writes) steps over recorded rows instead of in
   the tick (:func:`~.tickcode.deferred_games`): each tick the loop records what such atoms
   would read after the actors fired, and they step over those rows at the end of the trial,
-  when path evolution reads a score mid-trial, or every :data:`~.tickcode.CHUNK` rows
-  (:meth:`Runner._replay`), atom by atom, every writer of a key before its readers (a key read
+  when path evolution reads a score mid-trial, or every :data:`~.tickcode.CHUNK` rows (fewer
+  when the rows hold wide vectors: :data:`~.tickcode.ROWS_BYTES`) (:meth:`Runner._replay`), atom by atom, every writer of a key before its readers (a key read
   before its writer in the games' order is read, as live, as the tick before left it; atoms
   that read each other in a cycle step live). A type may step the whole series at once
   (``AtomType.step_series``, bit for bit its steps); an atom with a condition, or whose type
@@ -122,8 +122,8 @@ from .bodies.protocol import Body, sensor_reader
 from ..stdlib_atoms.contract import WIDTH_CAP, AtomType
 from .compiler import LiveAtom, Program
 from .memory import BODY, NO_WRITER
-from .tickcode import (Deferred, TickState, TrialCodes, build_trial, deferred_games,
-                       output_ports, reachable)
+from .tickcode import (CHUNK, ROWS_BYTES, Deferred, TickState, TrialCodes, build_trial,
+                       deferred_games, output_ports, reachable)
 from .trace import as_writer
 
 NAN = math.nan
@@ -324,6 +324,7 @@ class Runner:
         self._deferred = Deferred()
         self._rows: list[tuple[Any, ...]] = []
         self._rows_tick = 0
+        self._chunk = [CHUNK]  # rows that make a replay (fewer when they hold wide vectors)
         self._tick_state = TickState()
         self._replaying = False
         self._trial_faults = 0  # faults before the trial under way
@@ -535,6 +536,8 @@ class Runner:
         (every atom is sized when it grew); every 250 ticks one atom's state is sized in turn
         (10-40 µs each)."""
         self._take_reserve()
+        if self._rows:
+            self._size_rows()
         atoms = self.p.atoms
         if atoms and tick % 250 == 249:
             a = atoms[self._sweep % len(atoms)]
@@ -745,6 +748,7 @@ class Runner:
         self._episodes.clear()
         self._rows: list[tuple[Any, ...]] = []  # the deferred games' rows not yet replayed
         self._rows_tick = 0  # the tick of the first
+        self._chunk[0] = CHUNK
         self._scores_now, self._scores_fresh = self._game_scores(), True
         ended_by = "time"
         sensor_keys = self._sensor_keys
@@ -762,7 +766,7 @@ class Runner:
                    "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress,
                    "order": self._order, "codes": self.codes, "rows": self._rows,
-                   "replay": self._replay}
+                   "replay": self._replay, "chunk": self._chunk, "size_rows": self._size_rows}
         if trace is not None:  # the schema is :mod:`.trace`'s
             record = trace.recorder(trial, sensor_keys, body, self.seed)
 
@@ -840,6 +844,14 @@ class Runner:
             plan = self._deferred_plans[key] = deferred_games(
                 self.p, games, self.disabled, lambda s: bool(subs[s]))
         return plan
+
+    def _size_rows(self) -> None:
+        """Fewer rows to a replay while the latest holds wide vectors: about
+        :data:`~.tickcode.ROWS_BYTES` recorded at most (a vector per tick read by a deferred
+        game is held until its replay)."""
+        row = self._rows[-1]
+        size = 8 * len(row) + sum(v.nbytes for v in row if type(v) is np.ndarray)
+        self._chunk[0] = max(1, min(CHUNK, ROWS_BYTES // size))
 
     def _replay(self) -> None:
         """Step the deferred game atoms over the rows recorded since the last replay (module

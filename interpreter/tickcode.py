@@ -91,9 +91,12 @@ def reachable(p: Program, starters: list[int]) -> set[int]:
     return seen
 
 
-#: rows the tick loop records before it asks for the deferred games' replay (a 2 s trial's
-#: 200 are replayed at its end in one go; a long trial's memory stays bounded)
+#: the most rows the tick loop records before it asks for the deferred games' replay (a 2 s
+#: trial's 200 are replayed at its end in one go; a long trial's memory stays bounded, and
+#: the Runner asks sooner when the rows hold wide vectors: ``chunk``, :data:`ROWS_BYTES`)
 CHUNK = 256
+#: about the most bytes the recorded rows may hold before they are replayed
+ROWS_BYTES = 32 << 20
 
 
 @dataclass(frozen=True)
@@ -512,7 +515,7 @@ def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_
     wanted. Before it: a function per starter, per actor atom the starters can reach
     (:func:`reachable`, what the breadth-first propagation calls through ``FIRE``) and per
     game atom (a deferred one's is called by the Runner's replay: the loop records its row,
-    and asks for a replay when :data:`CHUNK` rows are in)."""
+    and asks for a replay when ``chunk[0]`` rows are in, at most :data:`CHUNK`)."""
     starter_set = set(starters)
     reach = reachable(p, starters) - starter_set
     pieces = [_atom_piece(p.atoms[i], p, starter_set, trace) for i in sorted(reach)]
@@ -609,8 +612,10 @@ def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_
         for gi in deferred.atoms:
             pieces.append(_atom_piece(p.atoms[gi], p, starter_set, trace,
                                       deferred.columns(gi)))
-        lines += [f"{pad}if len(rows) >= CHUNK:",
-                  f"{pad}    replay()"]
+        lines += [f"{pad}if len(rows) >= chunk[0]:",
+                  f"{pad}    replay()",
+                  f"{pad}elif tick == 0:",  # the rows' size, then every 50 ticks (budgets)
+                  f"{pad}    size_rows()"]
     if episodes:
         lines.append(f"{pad}path_tick()")
     if trace:
@@ -708,7 +713,8 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
     ``SKIP``, ``NAN``, ``MAX_ACTIVATIONS``, ``STEP_BUDGET``, ``order`` (a game atom's competing
     input -> its sources' slots in the order it reads them), and as wanted ``path_tick``,
     ``trace_tick``, ``progress``; with ``deferred`` game atoms, ``rows`` (the list the loop
-    records their rows in) and ``replay``. Their functions go to ``state.deferred``."""
+    records their rows in), ``replay``, ``chunk`` (a one-element list: the rows that make a
+    replay) and ``size_rows``. Their functions go to ``state.deferred``."""
     mem = p.memory
     body = helpers["body"]
     values, last_writer, last_tick, seen, subs = mem.tick_lists()
@@ -723,8 +729,7 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         "body_write": body.write, "body_step": body.step, "clock": time.perf_counter,
         "timing": False, "A": p.atoms, "ENDS": [a.ends_trial for a in p.atoms],
         "fired_at": [-1] * n, "queued_at": [-1] * n, "pending_at": [-1] * n,
-        "queue": [], "pending": [], "next_pending": [], "CHUNK": CHUNK, **SCALAR_HELPERS,
-        **helpers}
+        "queue": [], "pending": [], "next_pending": [], **SCALAR_HELPERS, **helpers}
     key = (tuple(starters), p.games, tuple(sensor_slots), body_writer, trace, episodes, progress,
            deferred)
     pieces = p.trial_sources.get(key)

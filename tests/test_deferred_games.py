@@ -405,3 +405,27 @@ game slow {
     assert [(f.atom, f.tick) for f in runner.faults] == [("s", 19)]
     assert "series step of 20 rows" in runner.faults[0].message
     assert runner.trials[0].scores["slow"] != runner.trials[0].scores["slow"]  # NaN: unwritten
+
+
+def test_rows_that_hold_much_are_replayed_sooner(monkeypatch):
+    """The recorded rows hold what the deferred games read until they are replayed: with a
+    byte bound of a few rows' worth (`sense/hand` is a vector), replays come every few ticks,
+    and the books are still those of stepping live."""
+    text = ACTOR + """
+game hand {
+  atom moved = accumulate(op=path) {
+    in x <- sense/hand
+    out value -> hand/path
+  }
+  fitness max <- hand/path
+}
+"""
+    monkeypatch.setattr(rt, "ROWS_BYTES", 200)
+    calls = []
+    replay = rt.Runner._replay
+    monkeypatch.setattr(rt.Runner, "_replay",
+                        lambda self: (calls.append(len(self._rows)), replay(self))[1])
+    seen, _ = _same(text, monkeypatch, trials=1, seconds=1.0)
+    assert "hand.moved" in seen[0]
+    sizes = [n for n in calls if n]
+    assert max(sizes) <= 200 // (8 * 2 + 16) and len(sizes) > 10  # a row: (t, hand)
