@@ -140,9 +140,10 @@ def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
                    subscribed: Callable[[int], bool]) -> Deferred:
     """The game atoms of ``games`` that can be deferred: not disabled, not ending the trial,
     writing keys that only they write, that no actor or body and no subscriber reads, and that
-    no live game atom reads; reading no live game atom's key, and another deferred atom's only
-    from an atom before them in the games' order (or, through a one-source input, itself), as
-    they are replayed atom by atom in that order."""
+    no live game atom reads; reading no live game atom's key, and not their own among competing
+    sources. They are replayed atom by atom, so a writer before its readers (the games' order
+    among those ready); atoms that read each other in a cycle stay live, and so, then, does
+    what they read or write."""
     order = [gi for g in games for gi in g.atoms]
     pos = {gi: k for k, gi in enumerate(order)}
     links = p.derived.get("slot links")  # every atom's, made once per program
