@@ -99,12 +99,12 @@ def replayed(body: ReplayBody, sent: list[tuple[int, dict[str, float]]], seconds
 
 
 def cpu_per_tick(body: ReplayBody, sent: Any, seconds: float) -> float:
-    """CPU µs per tick of the replayed trial, from the progress call after tick 49 to the last
-    one of the loop (after its last tick)."""
+    """CPU µs per tick of the replayed trial, from the progress call after tick 49 to the
+    trial's last one (after its deferred games' replay, which their per-tick cost includes)."""
     stamps: list[float] = []
     replayed(body, sent, seconds, lambda n: stamps.append(time.process_time()))
     ticks = int(round(seconds / body.spec.tick_seconds)) - bench.SKIP
-    return (stamps[-2] - stamps[0]) / ticks * 1e6
+    return (stamps[-1] - stamps[0]) / ticks * 1e6
 
 
 def _label(code: Any) -> str:
