@@ -81,7 +81,7 @@ def _runner(body_name: str, body: Any, games: tuple[str, ...],
     runner = Runner(_program(body_name, games), body, seed=0)
     runner._build = BUILDERS[engine]
     if engine == "closures":  # it steps every game live, as the generated loop once did
-        runner._deferred_plan = lambda molecule, games: Deferred()
+        runner._replays.plan_for = lambda molecule, games: Deferred()
     return runner
 
 
@@ -295,7 +295,7 @@ def build_cost(repeats: int) -> dict[str, dict[str, float]]:
                 # a fresh Runner compiles afresh, unless given the codes a run before kept
                 runner = Runner(program, body, seed=0, codes=kept if keep else None)
                 if engine == "closures":
-                    runner._deferred_plan = lambda molecule, games: Deferred()
+                    runner._replays.plan_for = lambda molecule, games: Deferred()
                 timings: list[float] = []
 
                 def timed_build(*args: Any, builder: Any = builder) -> Any:

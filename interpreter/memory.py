@@ -29,6 +29,16 @@ BODY = "body"
 NO_WRITER = -1
 
 
+def saw(seen: list[set[int] | None], s: int, wid: int) -> None:
+    """Record ``wid`` among the writers seen of slot ``s`` in the seen list of
+    :meth:`WorkingMemory.tick_lists` (what a direct writer does beside the value)."""
+    got = seen[s]
+    if got is None:
+        seen[s] = {wid}
+    else:
+        got.add(wid)
+
+
 class Entry(NamedTuple):
     value: Any
     writer: str | None  # atom id ("molecule.atom"), "body", or None if never written

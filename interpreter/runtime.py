@@ -48,7 +48,8 @@ Semantics chosen (where the paper leaves room):
   the tick (:func:`~.tickcode.deferred_games`): each tick the loop records what such atoms
   would read after the actors fired, and they step over those rows at the end of the trial,
   when path evolution reads a score mid-trial, or every :data:`~.tickcode.CHUNK` rows (fewer
-  when the rows hold wide vectors: :data:`~.tickcode.ROWS_BYTES`) (:meth:`Runner._replay`), atom by atom, every writer of a key before its readers (a key read
+  when the rows hold wide vectors: :data:`~.tickcode.ROWS_BYTES`) (:mod:`.replay`), atom by
+  atom, every writer of a key before its readers (a key read
   before its writer in the games' order is read, as live, as the tick before left it; atoms
   that read each other in a cycle step live). A type may step the whole series at once
   (``AtomType.step_series``, bit for bit its steps); an atom with a condition, or whose type
@@ -121,9 +122,9 @@ from . import seeds
 from .bodies.protocol import Body, sensor_reader
 from ..stdlib_atoms.contract import WIDTH_CAP, AtomType
 from .compiler import LiveAtom, Program
-from .memory import BODY, NO_WRITER
-from .tickcode import (CHUNK, ROWS_BYTES, Deferred, TickState, TrialCodes, build_trial,
-                       deferred_games, output_ports, reachable)
+from .memory import BODY, NO_WRITER, saw
+from .replay import Replays
+from .tickcode import TickState, TrialCodes, build_trial, output_ports, reachable
 from .trace import as_writer
 
 NAN = math.nan
@@ -215,45 +216,6 @@ def _finite(v: Any) -> bool:
         return False
 
 
-def _saw(seen: list[set[int] | None], s: int, wid: int) -> None:
-    """Record ``wid`` among the writers seen of slot ``s`` (memory's provenance)."""
-    got = seen[s]
-    if got is None:
-        seen[s] = {wid}
-    else:
-        got.add(wid)
-
-
-def _writable(vs: list[Any]) -> bool:
-    """Whether every value is a finite Python float, or every one a finite float64 vector of
-    one width within the cap: what a batch holds as a rule, tested in C loops (else each
-    value is looked at as a step's outputs are)."""
-    kinds = set(map(type, vs)) if vs else None
-    if kinds == {float}:
-        try:
-            return math.isfinite(math.fsum(vs))
-        except OverflowError:  # finite values whose exact sum overflows
-            return True
-    if kinds == {np.ndarray}:
-        try:
-            stack = np.stack(vs)
-        except ValueError:  # shapes that differ
-            return False
-        return stack.dtype == np.float64 and stack.ndim == 2 and \
-            stack.shape[1] <= MAX_WIDTH and bool(np.isfinite(stack).all())
-    return False
-
-
-def _write(lists: tuple[Any, ...], s: int, v: Any, wid: int, tick: int) -> None:
-    """Store ``v`` in slot ``s`` with its provenance, as the tick code writes (:mod:`.tickcode`)."""
-    values, last_writer, last_tick, seen = lists[:4]
-    values[s] = v
-    if last_writer[s] != wid:
-        _saw(seen, s, wid)
-        last_writer[s] = wid
-    last_tick[s] = tick
-
-
 def _jsonable(v: Any) -> Any:
     if isinstance(v, np.ndarray):
         return [float(x) for x in v.ravel()]
@@ -318,17 +280,9 @@ class Runner:
         #: (trial's molecule, atom) -> its inputs' plan (a function of the slots a trial of
         #: that molecule may write, and of game strengths, which never move): made once
         self._plans: dict[tuple[str | None, int], list[tuple[str, int, Any]]] = {}
-        #: the deferred game atoms per trial's molecule (:meth:`_deferred_plan`), and the
-        #: trial's: its plan, rows and tick state (:meth:`_replay`)
-        self._deferred_plans: dict[tuple[Any, ...], Deferred] = {}
-        self._deferred = Deferred()
-        self._rows: list[tuple[Any, ...]] = []
-        self._rows_tick = 0
-        self._chunk = [CHUNK]  # rows that make a replay (fewer when they hold wide vectors)
-        self._tick_state = TickState()
-        self._replaying = False
+        #: the deferred games: their plan per trial's molecule, the trial's rows, the replay
+        self._replays = Replays(self)
         self._trial_faults = 0  # faults before the trial under way
-        self._ports: dict[int, frozenset[str]] = {}  # atom -> the ports it may write
         self._molecule: str | None = None  # the trial's molecule
         self._read, self._written = self.mem.read_slot, self.mem.slot_written
         self._scores_fresh = False
@@ -458,7 +412,7 @@ class Runner:
         self.disabled[a.index] = True
         s = a.node.span
         k = len(self.faults)
-        if self._replaying:  # among the trial's faults by its tick, where live stepping puts it
+        if self._replays.active:  # among the trial's faults by its tick, as live stepping has it
             while k > self._trial_faults and self.faults[k - 1].tick > tick:
                 k -= 1
         self.faults.insert(k, AtomFault(a.molecule, a.name, s.line if s else None,
@@ -536,8 +490,8 @@ class Runner:
         (every atom is sized when it grew); every 250 ticks one atom's state is sized in turn
         (10-40 µs each)."""
         self._take_reserve()
-        if self._rows:
-            self._size_rows()
+        if self._replays.rows:
+            self._replays.size_rows()
         atoms = self.p.atoms
         if atoms and tick % 250 == 249:
             a = atoms[self._sweep % len(atoms)]
@@ -746,27 +700,24 @@ class Runner:
         mem.write_slots(((s, commands[k]) for s, k in p.motor_slots.items() if k in commands),
                         body_w, -1)
         self._episodes.clear()
-        self._rows: list[tuple[Any, ...]] = []  # the deferred games' rows not yet replayed
-        self._rows_tick = 0  # the tick of the first
-        self._chunk[0] = CHUNK
         self._scores_now, self._scores_fresh = self._game_scores(), True
         ended_by = "time"
         sensor_keys = self._sensor_keys
         trace = self.trace
-        state = self._tick_state = TickState()
-        deferred = self._deferred = Deferred() if trace is not None else \
-            self._deferred_plan(molecule, games)
+        state = TickState()
+        replays = self._replays
+        deferred = replays.start(molecule, games, trace is not None, state)
         if self._reader is None or self._reader[0] is not body:  # valid across resets
             self._reader = (body, sensor_reader(body, sensor_keys))
         helpers = {"body": body, "read": self._reader[1],
                    "inputs": self._inputs, "raised": self._raised, "fault": self._fault,
                    "mapping": self._mapping, "problem": self._problem, "timed": self._timed,
-                   "budgets": self._budgets, "holds": holds, "jsonable": _jsonable, "saw": _saw,
+                   "budgets": self._budgets, "holds": holds, "jsonable": _jsonable, "saw": saw,
                    "disabled": self.disabled, "SKIP": _SKIP, "NAN": NAN,
                    "MAX_ACTIVATIONS": self.max_activations, "STEP_BUDGET": self.step_budget,
                    "path_tick": lambda: self._path_tick(trial), "progress": self.progress,
-                   "order": self._order, "codes": self.codes, "rows": self._rows,
-                   "replay": self._replay, "chunk": self._chunk, "size_rows": self._size_rows}
+                   "order": self._order, "codes": self.codes, "rows": replays.rows,
+                   "replay": replays, "chunk": replays.chunk, "size_rows": replays.size_rows}
         if trace is not None:  # the schema is :mod:`.trace`'s
             record = trace.recorder(trial, sensor_keys, body, self.seed)
 
@@ -777,7 +728,7 @@ class Runner:
                           body_w, state, helpers, trace is not None, self._competing,
                           self.progress is not None, deferred)
         tick, end = run(ticks)
-        self._replay()
+        replays()
         if end is not None:
             ended_by = end
         done = tick + 1 if ticks else 0
@@ -816,8 +767,8 @@ class Runner:
     def _game_scores(self) -> list[float]:
         """The trial's games' signed fitness values now, in the order of ``_trial_games``
         (NaN while unwritten or not finite, and for the games no route's reward reads)."""
-        if self._rows:
-            self._replay()
+        if self._replays.rows:
+            self._replays()
         out = [NAN] * len(self._trial_games)
         games = self.p.games
         for pos in self._scored:
@@ -831,213 +782,6 @@ class Runner:
                     x = NAN
             out[pos] = -x if g.goal == "min" else x
         return out
-
-    def _deferred_plan(self, molecule: str | None, games: tuple[Any, ...]) -> Deferred:
-        """The trial's deferred game atoms (:func:`~.tickcode.deferred_games`), made once per
-        molecule while its games' atoms stay enabled and their keys unsubscribed."""
-        subs = self.mem.tick_lists()[4]
-        atoms = [i for g in games for i in g.atoms]
-        key = (molecule, tuple(i for i in atoms if self.disabled[i]),
-               tuple(s for i in atoms for s in self.p.atoms[i].out_slots.values() if subs[s]))
-        plan = self._deferred_plans.get(key)
-        if plan is None:
-            plan = self._deferred_plans[key] = deferred_games(
-                self.p, games, self.disabled, lambda s: bool(subs[s]))
-        return plan
-
-    def _size_rows(self) -> None:
-        """Fewer rows to a replay while the latest holds wide vectors: about
-        :data:`~.tickcode.ROWS_BYTES` recorded at most (a vector per tick read by a deferred
-        game is held until its replay)."""
-        row = self._rows[-1]
-        size = 8 * len(row) + sum(v.nbytes for v in row if type(v) is np.ndarray)
-        self._chunk[0] = max(1, min(CHUNK, ROWS_BYTES // size))
-
-    def _replay(self) -> None:
-        """Step the deferred game atoms over the rows recorded since the last replay (module
-        doc, "Games"), atom by atom, writers before readers (:class:`~.tickcode.Deferred`): a
-        whole series at once where the atom's type batches it (``AtomType.step_series``, for
-        an atom without a condition that does not read its own keys), else row by row through
-        its own code, as the live loop would have called it. A series step that raises faults
-        the atom at the first row's tick; one that takes more CPU than the step budget times
-        its rows, at the last row's tick, with nothing of it written."""
-        rows = self._rows
-        if not rows:
-            return
-        tick0, n = self._rows_tick, len(rows)
-        state, deferred = self._tick_state, self._deferred
-        ns = state.namespace
-        timing = ns.get("timing", False)
-        values = self.mem.tick_lists()[0]
-        times: list[float] | None = None
-        columns: dict[Any, Any] = {}  # the recorded columns (_batched)
-        held: dict[int, list[Any]] = {}  # slot -> what it held after each row (later readers)
-        needed = {s for i in deferred.atoms for ci in self.p.atoms[i].inputs for s in ci.slots}
-        # a key read by an atom before its writer in the games' order: what it held before
-        lagged = set(deferred.lagged)
-        start = {s: values[s] for _, s in lagged}
-
-        def held_for(a: LiveAtom, s: int) -> list[Any]:
-            """What ``a`` reads of deferred key ``s`` row by row (the tick before's, lagged)."""
-            h = held[s]
-            return [start[s], *h[:-1]] if (a.index, s) in lagged else h
-        self._replaying = True
-        try:
-            for i in deferred.atoms:
-                a = self.p.atoms[i]
-                outs = [s for s in a.out_slots.values() if s in needed]
-                if self.disabled[i]:  # it writes nothing: its keys hold what they held
-                    held.update((s, [values[s]] * n) for s in outs)
-                    continue
-                own = set(a.out_slots.values())
-                if a.condition is None and type(a.instance).step_series is not \
-                        AtomType.step_series and \
-                        not any(s in own for ci in a.inputs for s in ci.slots):
-                    if times is None:
-                        times = [row[0] for row in rows]
-                    if self._batched(a, tick0, rows, times, columns, held, held_for, outs,
-                                     values):
-                        continue
-                self._row_by_row(a, state.deferred[i], tick0, rows, held, held_for, outs,
-                                 values, ns)
-        finally:
-            self._replaying = False
-            ns["timing"] = timing
-            rows.clear()
-            self._rows_tick = tick0 + n
-
-    def _batched(self, a: LiveAtom, tick0: int, rows: list[tuple[Any, ...]],
-                 times: list[float], columns: dict[Any, Any],
-                 held: dict[int, list[Any]], held_for: Callable[[LiveAtom, int], list[Any]],
-                 outs: list[int], values: list[Any]) -> bool:
-        """Deferred atom ``a`` over the rows by its type's ``step_series``; False if the type
-        declined (nothing changed). Its outputs are checked row by row as a step's are, and a
-        row that cannot be written faults the atom there (the rows before it are written)."""
-        series: dict[str, list[Any]] = {}
-        mine = self._deferred.columns(a.index)
-        if not columns:  # every recorded column (the rows transposed), once per replay
-            columns.update(enumerate(zip(*rows)))
-        for k, ci in enumerate(a.inputs):
-            j = mine.get(k)
-            if j is None:  # from the deferred atom that writes it, replayed before it
-                col = [NAN if v is None else v for v in held_for(a, ci.slots[0])]
-            elif j == 0:  # its strongest source written by then, recorded or deferred
-                col, missing = [NAN] * len(rows), range(len(rows))
-                mixed = self._deferred.mixed  # (its columns are this plan's)
-                order = mixed.get((a.index, k))
-                if order is None:
-                    order = mixed[(a.index, k)] = self._deferred.sources_of(self._order(a, k))
-                for s, c in order:
-                    src, still = held_for(a, s) if c == 0 else columns[c], []
-                    for r in missing:
-                        v = src[r]
-                        if v is None:
-                            still.append(r)
-                        else:
-                            col[r] = v
-                    missing = still
-                    if not missing:
-                        break
-            else:  # (as a list, NaN where unwritten: made once, beside the column as recorded)
-                col = columns.get(("nan", j))
-                if col is None:
-                    raw = columns[j]
-                    col = columns[("nan", j)] = [NAN if v is None else v for v in raw] \
-                        if type(None) in set(map(type, raw)) else list(raw)
-            series[ci.name] = col
-        n = len(rows)
-        c0 = time.process_time()
-        try:
-            got = a.instance.step_series(series, times)
-        except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
-            self._raised(a, tick0, exc)
-            return True
-        if got is None:
-            return False
-        took = time.process_time() - c0
-        if took > self.step_budget * n:  # slower a row than a step may be: nothing written
-            self._fault(a, tick0 + n - 1, f"a series step of {n} rows took {took:.3g} s of "
-                                          f"CPU, over the per-step budget of "
-                                          f"{self.step_budget:g} s a row")
-            held.update((s, [values[s]] * n) for s in outs)
-            return True
-        ports = self._ports.get(a.index)
-        if ports is None:
-            ports = self._ports[a.index] = output_ports(a)
-        stop, why = n, None  # the first row that cannot be written
-        full: set[str] = set()  # the ports with a writable value on every row
-        for port, vs in got.items():
-            if port not in ports or len(vs) != n:
-                stop, why = 0, (f"step_series gave {len(vs)} values on {port!r} for {n} rows"
-                                if port in ports else self._problem(a, port, 0.0))
-                break
-            if _writable(vs):  # the common case, tested in C
-                full.add(port)
-                continue
-            for r in range(stop):
-                v = vs[r]
-                if v is not None and (type(v) is not float or v - v != 0.0):
-                    bad = self._problem(a, port, v)
-                    if bad is not None:
-                        stop, why = r, bad
-                        break
-        lists = self.mem.tick_lists()
-        wid = a.writer
-        for port, s in a.out_slots.items():
-            vs = got.get(port)
-            if vs is None:
-                continue
-            every = stop == n and (port in full or type(None) not in set(map(type, vs)))
-            last = n - 1 if every else \
-                next((r for r in range(stop - 1, -1, -1) if vs[r] is not None), None)
-            if s in outs:
-                if every:
-                    h = list(vs)
-                else:
-                    h, v = [], values[s]
-                    for r in range(n):
-                        if r < stop and vs[r] is not None:
-                            v = vs[r]
-                        h.append(v)
-                held[s] = h
-            if last is not None:
-                _write(lists, s, vs[last], wid, tick0 + last)
-        if why is not None:
-            self._fault(a, tick0 + stop, why)
-        for s in outs:
-            held.setdefault(s, [values[s]] * n)
-        return True
-
-    def _row_by_row(self, a: LiveAtom, fire: Callable[..., Any], tick0: int,
-                    rows: list[tuple[Any, ...]], held: dict[int, list[Any]],
-                    held_for: Callable[[LiveAtom, int], list[Any]], outs: list[int],
-                    values: list[Any], ns: dict[str, Any]) -> None:
-        """Deferred atom ``a`` over the rows through its generated ``fire``: the slots it reads
-        from the deferred atoms before it set, row by row, to what they held; a row whose
-        call takes longer than the step budget makes the next ones time the step, as a slow
-        tick does in the live loop; the memory budgets looked at every 50 rows."""
-        mine = self._deferred.columns(a.index)
-        inner = [(s, held_for(a, s)) for k, ci in enumerate(a.inputs) if not mine.get(k)
-                 for s in ci.slots if s in held]
-        caps = [(s, []) for s in outs]
-        disabled, i = self.disabled, a.index
-        clock, budget = time.perf_counter, self.step_budget
-        last = clock()
-        for r, row in enumerate(rows):
-            if not disabled[i]:
-                for s, h in inner:
-                    values[s] = h[r]
-                fire(tick0 + r, row[0], row)
-                now = clock()
-                ns["timing"] = now - last > budget
-                last = now
-                if r % 50 == 49:
-                    self._grown(tick0 + r)
-            for s, c in caps:
-                c.append(values[s])
-        for s, _ in inner:  # (a lagged key was set to its rows shifted by one)
-            values[s] = held[s][-1]
-        held.update(caps)
 
     def _close_episode(self, key: tuple[int, int], trial: int) -> None:
         """End the episode of competing input ``key``; Oja's rule on its strengths."""

@@ -11,6 +11,7 @@ import pickle
 
 import pytest
 
+import molc.interpreter.replay as replay
 import molc.interpreter.runtime as rt
 from molc.api import build, load_strict
 from molc.interpreter.bodies import get_body_spec, make_body
@@ -239,7 +240,7 @@ def _registry():
 
 def _run(text: str, deferred: bool, monkeypatch, trials: int = 3, seconds: float = 1.5,
          seed: int = 3, **kw):
-    monkeypatch.setattr(rt, "deferred_games", _REAL if deferred else
+    monkeypatch.setattr(replay, "deferred_games", _REAL if deferred else
                         (lambda *a, **k: Deferred()))
     registry, spec = _registry(), get_body_spec("arm")
     module = load_strict(text, "t.mol", registry=registry, body=spec).module
@@ -250,13 +251,13 @@ def _run(text: str, deferred: bool, monkeypatch, trials: int = 3, seconds: float
         runner = rt.Runner(program, body, seed=seed, **kw)
         for _ in range(trials):
             runner.run_trial(seconds)
-            seen.append(tuple(runner.p.atoms[i].id for i in runner._deferred.atoms))
+            seen.append(tuple(runner.p.atoms[i].id for i in runner._replays.plan.atoms))
     finally:
         body.close()
     return runner, seen
 
 
-_REAL = rt.deferred_games
+_REAL = replay.deferred_games
 
 
 def _books(r) -> bytes:
@@ -349,14 +350,14 @@ def test_a_population_grown_by_duplicate(monkeypatch):
     program = build(module, spec, registry, seed=1)
     books, seen = [], []
     for deferred in (True, False):
-        monkeypatch.setattr(rt, "deferred_games", _REAL if deferred else
+        monkeypatch.setattr(replay, "deferred_games", _REAL if deferred else
                             (lambda *a, **k: Deferred()))
         body = make_body("nao", mode="fixed", obstacle=True, seed=1)
         try:
             runner = rt.Runner(program, body, seed=1)
             for _ in range(4):
                 runner.run_trial(0.6)
-                seen.append(runner._deferred)
+                seen.append(runner._replays.plan)
         finally:
             body.close()
         books.append(_books(runner))
@@ -420,11 +421,11 @@ game hand {
   fitness max <- hand/path
 }
 """
-    monkeypatch.setattr(rt, "ROWS_BYTES", 200)
+    monkeypatch.setattr(replay, "ROWS_BYTES", 200)
     calls = []
-    replay = rt.Runner._replay
-    monkeypatch.setattr(rt.Runner, "_replay",
-                        lambda self: (calls.append(len(self._rows)), replay(self))[1])
+    call = replay.Replays.__call__
+    monkeypatch.setattr(replay.Replays, "__call__",
+                        lambda self: (calls.append(len(self.rows)), call(self))[1])
     seen, _ = _same(text, monkeypatch, trials=1, seconds=1.0)
     assert "hand.moved" in seen[0]
     sizes = [n for n in calls if n]
