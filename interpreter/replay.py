@@ -46,14 +46,18 @@ def _writable(vs: list[Any]) -> bool:
     return False
 
 
-def _write(lists: tuple[Any, ...], s: int, v: Any, wid: int, tick: int) -> None:
-    """Store ``v`` in slot ``s`` with its provenance, as the tick code writes (:mod:`.tickcode`)."""
-    values, last_writer, last_tick, seen = lists[:4]
+def _write(lists: tuple[Any, ...], s: int, v: Any, wid: int, tick: int,
+           notify: list[tuple[int, Any]]) -> None:
+    """Store ``v`` in slot ``s`` with its provenance, as the tick code writes (:mod:`.tickcode`),
+    and queue it for the key's subscribers, if any."""
+    values, last_writer, last_tick, seen, subs = lists
     values[s] = v
     if last_writer[s] != wid:
         saw(seen, s, wid)
         last_writer[s] = wid
     last_tick[s] = tick
+    if subs[s]:
+        notify.append((s, v))
 
 
 class Replays:
@@ -253,7 +257,7 @@ class Replays:
                         h.append(v)
                 held[s] = h
             if last is not None:
-                _write(lists, s, vs[last], wid, tick0 + last)
+                _write(lists, s, vs[last], wid, tick0 + last, self.state.notify)
         if why is not None:
             self.runner._fault(a, tick0 + stop, why)
         for s in outs:

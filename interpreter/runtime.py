@@ -56,8 +56,10 @@ Semantics chosen (where the paper leaves room):
   declines the rows, steps row by row through its own tick code. What they read, write, learn
   and report (faults at their tick, among the trial's in tick order) is what stepping live
   gives; what differs is when their code runs: the memory budgets see a deferred atom's state
-  when it replays, and a slow row makes its next rows time the step. A traced run steps every
-  game live (the trace is written tick by tick). At the
+  when it replays, and a slow row makes its next rows time the step; a subscriber to a key
+  that came during the trial hears its value when it replays (from the next trial on, every
+  tick: a subscribed key is not deferred). A traced run steps every game live (the trace is
+  written tick by tick). At the
   trial's end a game's score is its fitness key's value (negated for ``min``). It is credited to
   the actor atoms responsible for the keys the game observed: the writers of those keys seen in
   the trial, followed upstream through their inputs' writers; a body key's responsible atoms
@@ -729,6 +731,9 @@ class Runner:
                           self.progress is not None, deferred)
         tick, end = run(ticks)
         replays()
+        if state.notify:  # what the replay wrote for a subscriber who came during the trial
+            mem.notify(state.notify)
+            state.notify.clear()
         if end is not None:
             ended_by = end
         done = tick + 1 if ticks else 0

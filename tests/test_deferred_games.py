@@ -430,3 +430,44 @@ game hand {
     assert "hand.moved" in seen[0]
     sizes = [n for n in calls if n]
     assert max(sizes) <= 200 // (8 * 2 + 16) and len(sizes) > 10  # a row: (t, hand)
+
+
+def test_a_subscriber_who_comes_during_a_trial_hears_the_replay(monkeypatch):
+    """A key is deferred only while nobody subscribes to it; someone who subscribes during a
+    trial hears the deferred game's value when it replays, at the trial's end (nothing left
+    over for the next trial), and from the next trial on every tick, live."""
+    text = ACTOR + """
+game hand {
+  atom moved = accumulate(op=path) {
+    in x <- sense/hand
+    out value -> hand/path
+  }
+  fitness max <- hand/path
+}
+"""
+    registry, spec = _registry(), get_body_spec("arm")
+    module = load_strict(text, "t.mol", registry=registry, body=spec).module
+    program = build(module, spec, registry, seed=0)
+    body = make_body("arm", seed=0)
+    heard: list[tuple[int, float]] = []
+    subscribed: list[bool] = []
+
+    def progress(n: int) -> None:  # (after tick 49: during the trial)
+        if not subscribed:
+            subscribed.append(True)
+            runner.mem.subscribe("hand/path",
+                                 lambda key, v: heard.append((len(runner.trials), v)))
+    try:
+        runner = rt.Runner(program, body, seed=0)
+        runner.progress = progress
+        runner.run_trial(1.0)
+        assert runner._replays.plan.atoms  # deferred: nobody had subscribed at its start
+        first = [v for trial, v in heard if trial == 0]
+        assert first == [runner.mem.read_slot(runner.p.memory.slot("hand/path"))]
+        runner.progress = None
+        runner.run_trial(1.0)
+        assert not runner._replays.plan.atoms  # live, now that someone listens
+        second = [v for trial, v in heard if trial == 1]
+        assert len(second) == 100 and len(heard) == 101  # a value a tick, none left over
+    finally:
+        body.close()
