@@ -126,8 +126,6 @@ class Replays:
         times: list[float] | None = None
         columns: dict[Any, Any] = {}  # the recorded columns (_batched)
         held: dict[int, list[Any]] = {}  # slot -> what it held after each row (later readers)
-        needed = {s for i in deferred.atoms for ci in runner.p.atoms[i].inputs
-                  for s in ci.slots}
         # a key read by an atom before its writer in the games' order: what it held before
         lagged = set(deferred.lagged)
         start = {s: values[s] for _, s in lagged}
@@ -140,14 +138,12 @@ class Replays:
         try:
             for i in deferred.atoms:
                 a = runner.p.atoms[i]
-                outs = [s for s in a.out_slots.values() if s in needed]
+                outs = [s for s in a.out_slots.values() if s in deferred.read]
                 if runner.disabled[i]:  # it writes nothing: its keys hold what they held
                     held.update((s, [values[s]] * n) for s in outs)
                     continue
-                own = set(a.out_slots.values())
-                if a.condition is None and type(a.instance).step_series is not \
-                        AtomType.step_series and \
-                        not any(s in own for ci in a.inputs for s in ci.slots):
+                if a.condition is None and i not in deferred.self_reading and \
+                        type(a.instance).step_series is not AtomType.step_series:
                     if times is None:
                         times = [row[0] for row in rows]
                     if self._batched(a, tick0, rows, times, columns, held, held_for, outs,

@@ -115,6 +115,10 @@ class Deferred:
     #: (atom, slot): a deferred key it reads that an atom after it in the games' order writes
     #: (live, it reads the value of the tick before: replayed, the writer's rows shifted by one)
     lagged: tuple[tuple[int, int], ...] = ()
+    #: the slots the deferred atoms read (their writers keep what they held row by row), and
+    #: the atoms that read a key of their own (stepped row by row, never as a series)
+    read: frozenset[int] = frozenset()
+    self_reading: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:  # (lookups made once: a replay asks per atom)
         object.__setattr__(self, "_columns", {gi: dict(r) for gi, r in self.reads})
@@ -228,7 +232,9 @@ def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
                 mine.append((k, 0))
             # (else: one source, a deferred atom's: read from memory, where it was left)
         reads.append((gi, tuple(mine)))
-    return Deferred(atoms, tuple(sources), tuple(reads), lagged)
+    read = frozenset(s for gi in atoms for ci in p.atoms[gi].inputs for s in ci.slots)
+    self_reading = frozenset(gi for gi in atoms if any(gi in ws for _, _, ws in fed[gi]))
+    return Deferred(atoms, tuple(sources), tuple(reads), lagged, read, self_reading)
 
 
 def _slot_links(p: Program) -> tuple[dict[int, list[int]], dict[int, list[int]],

@@ -204,6 +204,17 @@ game free {
 }
 """
 
+#: the hand's path, a vector read every tick
+HAND = ACTOR + """
+game hand {
+  atom moved = accumulate(op=path) {
+    in x <- sense/hand
+    out value -> hand/path
+  }
+  fitness max <- hand/path
+}
+"""
+
 #: path evolution: competing routes, episodes that read the game's score mid-trial
 ROUTES = """language 1
 actor routes {
@@ -238,13 +249,23 @@ def _registry():
     return registry
 
 
-def _run(text: str, deferred: bool, monkeypatch, trials: int = 3, seconds: float = 1.5,
-         seed: int = 3, **kw):
+def _program(text: str, seed: int, registry=None):
+    """``text`` built for the arm with the test's atom types."""
+    registry, spec = registry or _registry(), get_body_spec("arm")
+    module = load_strict(text, "t.mol", registry=registry, body=spec).module
+    return build(module, spec, registry, seed=seed)
+
+
+def _defer(monkeypatch, deferred: bool) -> None:
+    """Deferral as the runtime does it, or turned off (every game steps live)."""
     monkeypatch.setattr(replay, "deferred_games", _REAL if deferred else
                         (lambda *a, **k: Deferred()))
-    registry, spec = _registry(), get_body_spec("arm")
-    module = load_strict(text, "t.mol", registry=registry, body=spec).module
-    program = build(module, spec, registry, seed=seed)
+
+
+def _run(text: str, deferred: bool, monkeypatch, trials: int = 3, seconds: float = 1.5,
+         seed: int = 3, **kw):
+    _defer(monkeypatch, deferred)
+    program = _program(text, seed)
     body = make_body("arm", seed=seed)
     seen: list[tuple[str, ...]] = []
     try:
@@ -350,8 +371,7 @@ def test_a_population_grown_by_duplicate(monkeypatch):
     program = build(module, spec, registry, seed=1)
     books, seen = [], []
     for deferred in (True, False):
-        monkeypatch.setattr(replay, "deferred_games", _REAL if deferred else
-                            (lambda *a, **k: Deferred()))
+        _defer(monkeypatch, deferred)
         body = make_body("nao", mode="fixed", obstacle=True, seed=1)
         try:
             runner = rt.Runner(program, body, seed=1)
@@ -384,9 +404,9 @@ class SlowSeries(Breaks):
 
 
 def test_a_series_step_over_the_step_budget_is_faulted(monkeypatch):
-    registry, spec = _registry(), get_body_spec("arm")
+    registry = _registry()
     registry.register(SlowSeries)
-    text = ACTOR + """
+    program = _program(ACTOR + """
 game slow {
   atom s = slow_series() {
     in x <- sweep/err
@@ -394,9 +414,7 @@ game slow {
   }
   fitness max <- slow/s
 }
-"""
-    module = load_strict(text, "t.mol", registry=registry, body=spec).module
-    program = build(module, spec, registry, seed=0)
+""", 0, registry)
     body = make_body("arm", seed=0)
     try:
         runner = rt.Runner(program, body, seed=0, step_budget=0.01)
@@ -412,21 +430,12 @@ def test_rows_that_hold_much_are_replayed_sooner(monkeypatch):
     """The recorded rows hold what the deferred games read until they are replayed: with a
     byte bound of a few rows' worth (`sense/hand` is a vector), replays come every few ticks,
     and the books are still those of stepping live."""
-    text = ACTOR + """
-game hand {
-  atom moved = accumulate(op=path) {
-    in x <- sense/hand
-    out value -> hand/path
-  }
-  fitness max <- hand/path
-}
-"""
     monkeypatch.setattr(replay, "ROWS_BYTES", 200)
     calls = []
     call = replay.Replays.__call__
     monkeypatch.setattr(replay.Replays, "__call__",
                         lambda self: (calls.append(len(self.rows)), call(self))[1])
-    seen, _ = _same(text, monkeypatch, trials=1, seconds=1.0)
+    seen, _ = _same(HAND, monkeypatch, trials=1, seconds=1.0)
     assert "hand.moved" in seen[0]
     sizes = [n for n in calls if n]
     assert max(sizes) <= 200 // (8 * 2 + 16) and len(sizes) > 10  # a row: (t, hand)
@@ -436,18 +445,7 @@ def test_a_subscriber_who_comes_during_a_trial_hears_the_replay(monkeypatch):
     """A key is deferred only while nobody subscribes to it; someone who subscribes during a
     trial hears the deferred game's value when it replays, at the trial's end (nothing left
     over for the next trial), and from the next trial on every tick, live."""
-    text = ACTOR + """
-game hand {
-  atom moved = accumulate(op=path) {
-    in x <- sense/hand
-    out value -> hand/path
-  }
-  fitness max <- hand/path
-}
-"""
-    registry, spec = _registry(), get_body_spec("arm")
-    module = load_strict(text, "t.mol", registry=registry, body=spec).module
-    program = build(module, spec, registry, seed=0)
+    program = _program(HAND, 0)
     body = make_body("arm", seed=0)
     heard: list[tuple[int, float]] = []
     subscribed: list[bool] = []
