@@ -6,6 +6,12 @@ enough rows are in, atom by atom, every writer of a key before its readers: a wh
 once where the atom's type batches it (``AtomType.step_series``), else row by row through the
 atom's own tick code (``fire(tick, t, row)``, :mod:`.tickcode`). Inputs, outputs, faults and
 learned state are those of stepping live (``tests/test_deferred_games.py``).
+
+Twins: deferred atoms of a deterministic type (``AtomType.deterministic``) built alike (type,
+params, registers, context, expression), in the same state and given the very same input
+values (the same objects, so the same bits) would step to the same outputs and the same state:
+the first of them steps and the others write its outputs as their own (:class:`Twins`). A
+population that grew by duplication holds many such copies of its games.
 """
 from __future__ import annotations
 
@@ -60,6 +66,86 @@ def _write(lists: tuple[Any, ...], s: int, v: Any, wid: int, tick: int,
         notify.append((s, v))
 
 
+class Twins:
+    """Deferred game atoms stepped once for several (the module doc, "Twins"). A twin's own
+    instance is left behind while the atom that stepped in its place stands for it; it is
+    brought up to date (``set_state`` of that atom's state, its own generator kept) only when
+    it must step alone or something looks at it: :meth:`touch` before anyone else uses an
+    instance, :meth:`stepping` before it steps."""
+
+    def __init__(self, atoms: list[LiveAtom]) -> None:
+        self.atoms = atoms
+        self.of: dict[int, int] = {}  # a twin -> the atom that stepped in its place
+        self.twins: dict[int, set[int]] = {}  # that atom -> its twins
+        #: an atom with twins that stepped in this replay -> its state before (theirs, until
+        #: they follow it again or step alone)
+        self.before: dict[int, dict[str, Any]] = {}
+        self.followed: set[int] = set()  # the twins that followed again in this replay
+
+    def follow(self, i: int, rep: int) -> None:
+        """Atom ``i`` took ``rep``'s outputs as its own: it is in ``rep``'s state now."""
+        old = self.of.get(i)
+        if old is not None and old != rep:
+            self.twins[old].discard(i)
+        self.of[i] = rep
+        self.twins.setdefault(rep, set()).add(i)
+        self.followed.add(i)
+
+    def stepping(self, i: int) -> None:
+        """Atom ``i`` steps (alone, or for its twins): its own state first, and the state its
+        twins stand for kept until they follow it again or step alone."""
+        self.settle(i)
+        if self.twins.get(i) and i not in self.before:
+            self.before[i] = self.atoms[i].instance.get_state()
+
+    def settle(self, i: int) -> None:
+        """Twin ``i`` brought up to the state it stands for (no twin: nothing to do)."""
+        rep = self.of.pop(i, None)
+        if rep is None:
+            return
+        self.twins[rep].discard(i)
+        self.followed.discard(i)
+        state = self.before.get(rep)
+        if state is None:
+            state = self.atoms[rep].instance.get_state()
+        own = self.atoms[i].instance
+        # as stepping alone would have left it, sharing nothing with the other atom (a deep
+        # copy passes strings and tuples of numbers on as they are, and a pickle of several
+        # states tells shared objects apart): what it holds already where unchanged (an op's
+        # name from its own params), a tuple of its own otherwise
+        attrs, mine = dict(state["attrs"]), vars(own)
+        for k, v in attrs.items():
+            if type(v) in (str, tuple) and type(mine.get(k)) is type(v) and mine[k] == v:
+                attrs[k] = mine[k]
+            elif type(v) is tuple:
+                attrs[k] = tuple(list(v))
+        own.set_state({**state, "attrs": attrs, "rng": own.rng.bit_generator.state})
+
+    def touch(self, i: int) -> None:
+        """Before atom ``i``'s instance is looked at or changed outside its replay: itself and
+        its twins settled."""
+        self.settle(i)
+        for d in list(self.twins.get(i, ())):
+            self.settle(d)
+
+    def end_replay(self) -> None:
+        """A replay is over: a twin that neither followed the atom it stood for again nor
+        stepped alone (it was not replayed) is settled to that atom's state before."""
+        for d in [d for d, r in self.of.items() if r in self.before and d not in self.followed]:
+            self.settle(d)
+        self.before.clear()
+        self.followed.clear()
+
+    def new_trial(self, reset: set[int]) -> None:
+        """A trial starts and the atoms ``reset`` are about to be reset: the other twins are
+        settled (a reset gives a twin the state it would have had anyway)."""
+        for d in list(self.of):
+            if d in reset:
+                self.twins[self.of.pop(d)].discard(d)
+            else:
+                self.settle(d)
+
+
 class Replays:
     """A Runner's deferred games: the plan of each trial's molecule, and the trial's rows (the
     list the tick loop appends to), replayed by calling it. It acts on the Runner's books
@@ -75,6 +161,12 @@ class Replays:
         self.state = TickState()  # the trial's (its deferred atoms' functions, its namespace)
         self.active = False  # a replay under way (its faults go among the trial's by tick)
         self.ports: dict[int, frozenset[str]] = {}  # atom -> the ports it may write
+        self.twins = Twins(runner.p.atoms)
+        #: atom -> what its state is in this trial, for the twins: how it was built while it
+        #: stands as reset, then the stepping that put it where it is (no entry: never a twin)
+        self.token: dict[int, Any] = {}
+        self.kinds: dict[int, Any] = {}  # atom -> how it was built (None: not deterministic)
+        self.replayed = 0  # replays so far (the tokens of their steps)
 
     def start(self, molecule: str | None, games: tuple[Any, ...], traced: bool,
               state: TickState) -> Deferred:
@@ -83,7 +175,20 @@ class Replays:
         self.rows, self.first, self.state = [], 0, state
         self.chunk[0] = CHUNK
         self.plan = Deferred() if traced else self.plan_for(molecule, games)
+        # the trial's games were just reset: atoms built alike stand in the same state
+        self.token = {i: k for i in self.plan.atoms if (k := self._kind(i)) is not None}
         return self.plan
+
+    def _kind(self, i: int) -> Any:
+        """How atom ``i`` was built, if its type is deterministic: what two atoms in the same
+        state must share to step alike (None: never a twin)."""
+        if i not in self.kinds:
+            a = self.runner.p.atoms[i]
+            cls = type(a.instance)
+            self.kinds[i] = (cls, repr(sorted(a.params.items())),
+                             repr(sorted(a.registers.items())), repr(a.context),
+                             a.evaluate) if cls.deterministic else None
+        return self.kinds[i]
 
     def plan_for(self, molecule: str | None, games: tuple[Any, ...]) -> Deferred:
         """The trial's deferred game atoms (:func:`~.tickcode.deferred_games`), made once per
@@ -95,8 +200,9 @@ class Replays:
                tuple(s for i in atoms for s in r.p.atoms[i].out_slots.values() if subs[s]))
         plan = self.plans.get(key)
         if plan is None:
-            plan = self.plans[key] = deferred_games(r.p, games, r.disabled,
-                                                    lambda s: bool(subs[s]))
+            plan = self.plans[key] = deferred_games(
+                r.p, games, r.disabled, lambda s: bool(subs[s]),
+                lambda gi, k: r._order(r.p.atoms[gi], k))
         return plan
 
     def size_rows(self) -> None:
@@ -134,7 +240,9 @@ class Replays:
             """What ``a`` reads of deferred key ``s`` row by row (the tick before's, lagged)."""
             h = held[s]
             return [start[s], *h[:-1]] if (a.index, s) in lagged else h
+        groups: dict[Any, tuple[int, dict[str, list[Any]], set[str]]] = {}  # twins (_batched)
         self.active = True
+        self.replayed += 1
         try:
             for i in deferred.atoms:
                 a = runner.p.atoms[i]
@@ -147,12 +255,15 @@ class Replays:
                     if times is None:
                         times = [row[0] for row in rows]
                     if self._batched(a, tick0, rows, times, columns, held, held_for, outs,
-                                     values):
+                                     values, groups):
                         continue
+                self.token.pop(i, None)
+                self.twins.stepping(i)
                 self._row_by_row(a, state.deferred[i], tick0, rows, held, held_for, outs,
                                  values, ns)
         finally:
             self.active = False
+            self.twins.end_replay()
             ns["timing"] = timing
             rows.clear()
             self.first = tick0 + n
@@ -160,10 +271,74 @@ class Replays:
     def _batched(self, a: LiveAtom, tick0: int, rows: list[tuple[Any, ...]],
                  times: list[float], columns: dict[Any, Any],
                  held: dict[int, list[Any]], held_for: Callable[[LiveAtom, int], list[Any]],
-                 outs: list[int], values: list[Any]) -> bool:
+                 outs: list[int], values: list[Any],
+                 groups: dict[Any, tuple[int, dict[str, list[Any]], set[str]]]) -> bool:
         """Deferred atom ``a`` over the rows by its type's ``step_series``; False if the type
         declined (nothing changed). Its outputs are checked row by row as a step's are, and a
-        row that cannot be written faults the atom there (the rows before it are written)."""
+        row that cannot be written faults the atom there (the rows before it are written). A
+        twin of an atom that stepped cleanly in this replay (same token, the same input
+        values) writes that atom's outputs instead of stepping (``groups``)."""
+        series = self._series(a, rows, columns, held_for)
+        n, i = len(rows), a.index
+        token = self.token.get(i)
+        key = None
+        if token is not None:
+            key = (token, tuple((k, tuple(map(id, v))) for k, v in series.items()))
+            group = groups.get(key)
+            if group is not None:
+                rep, got, full = group
+                self.twins.follow(i, rep)
+                self.token[i] = self.token[rep]
+                self._put(a, got, n, n, None, full, tick0, held, outs, values)
+                return True
+        self.twins.stepping(i)
+        c0 = time.process_time()
+        try:
+            got = a.instance.step_series(series, times)
+        except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
+            self.token.pop(i, None)
+            self.runner._raised(a, tick0, exc)
+            held.update((s, [values[s]] * n) for s in outs)  # its keys hold what they held
+            return True
+        if got is None:
+            return False
+        took = time.process_time() - c0
+        self.token.pop(i, None)  # (stepped: a twin again only if cleanly, below)
+        if took > self.runner.step_budget * n:  # slower a row than a step may be: nothing written
+            self.runner._fault(a, tick0 + n - 1, f"a series step of {n} rows took {took:.3g} s of "
+                                          f"CPU, over the per-step budget of "
+                                          f"{self.runner.step_budget:g} s a row")
+            held.update((s, [values[s]] * n) for s in outs)
+            return True
+        ports = self.ports.get(i)
+        if ports is None:
+            ports = self.ports[i] = output_ports(a)
+        stop, why = n, None  # the first row that cannot be written
+        full: set[str] = set()  # the ports with a writable value on every row
+        for port, vs in got.items():
+            if port not in ports or len(vs) != n:
+                stop, why = 0, (f"step_series gave {len(vs)} values on {port!r} for {n} rows"
+                                if port in ports else self.runner._problem(a, port, 0.0))
+                break
+            if _writable(vs):  # the common case, tested in C
+                full.add(port)
+                continue
+            for r in range(stop):
+                v = vs[r]
+                if v is not None and (type(v) is not float or v - v != 0.0):
+                    bad = self.runner._problem(a, port, v)
+                    if bad is not None:
+                        stop, why = r, bad
+                        break
+        if key is not None and why is None:
+            self.token[i] = (i, self.replayed)
+            groups[key] = (i, got, full)
+        self._put(a, got, n, stop, why, full, tick0, held, outs, values)
+        return True
+
+    def _series(self, a: LiveAtom, rows: list[tuple[Any, ...]], columns: dict[Any, Any],
+                held_for: Callable[[LiveAtom, int], list[Any]]) -> dict[str, list[Any]]:
+        """Deferred atom ``a``'s inputs over the rows, a list each (NaN where unwritten)."""
         series: dict[str, list[Any]] = {}
         mine = self.plan.columns(a.index)
         if not columns:  # every recorded column (the rows transposed), once per replay
@@ -197,42 +372,15 @@ class Replays:
                     col = columns[("nan", j)] = [NAN if v is None else v for v in raw] \
                         if type(None) in set(map(type, raw)) else list(raw)
             series[ci.name] = col
-        n = len(rows)
-        c0 = time.process_time()
-        try:
-            got = a.instance.step_series(series, times)
-        except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
-            self.runner._raised(a, tick0, exc)
-            return True
-        if got is None:
-            return False
-        took = time.process_time() - c0
-        if took > self.runner.step_budget * n:  # slower a row than a step may be: nothing written
-            self.runner._fault(a, tick0 + n - 1, f"a series step of {n} rows took {took:.3g} s of "
-                                          f"CPU, over the per-step budget of "
-                                          f"{self.runner.step_budget:g} s a row")
-            held.update((s, [values[s]] * n) for s in outs)
-            return True
-        ports = self.ports.get(a.index)
-        if ports is None:
-            ports = self.ports[a.index] = output_ports(a)
-        stop, why = n, None  # the first row that cannot be written
-        full: set[str] = set()  # the ports with a writable value on every row
-        for port, vs in got.items():
-            if port not in ports or len(vs) != n:
-                stop, why = 0, (f"step_series gave {len(vs)} values on {port!r} for {n} rows"
-                                if port in ports else self.runner._problem(a, port, 0.0))
-                break
-            if _writable(vs):  # the common case, tested in C
-                full.add(port)
-                continue
-            for r in range(stop):
-                v = vs[r]
-                if v is not None and (type(v) is not float or v - v != 0.0):
-                    bad = self.runner._problem(a, port, v)
-                    if bad is not None:
-                        stop, why = r, bad
-                        break
+        return series
+
+    def _put(self, a: LiveAtom, got: dict[str, list[Any]], n: int, stop: int, why: str | None,
+             full: set[str], tick0: int, held: dict[int, list[Any]], outs: list[int],
+             values: list[Any]) -> None:
+        """Write a series step's outputs over ``n`` rows as ``a``'s: the rows before ``stop``
+        (``full``: the ports writable on every row), each key's last value with its provenance,
+        and what the keys later deferred atoms read held after each row; ``why`` faults ``a``
+        at ``stop``."""
         lists = self.runner.mem.tick_lists()
         wid = a.writer
         for port, s in a.out_slots.items():
@@ -258,7 +406,6 @@ class Replays:
             self.runner._fault(a, tick0 + stop, why)
         for s in outs:
             held.setdefault(s, [values[s]] * n)
-        return True
 
     def _row_by_row(self, a: LiveAtom, fire: Callable[..., Any], tick0: int,
                     rows: list[tuple[Any, ...]], held: dict[int, list[Any]],

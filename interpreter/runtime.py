@@ -245,8 +245,6 @@ class Runner:
         self.p = program.bind(self._root)
         self.body = body
         self.mem = self.p.memory
-        #: atom id -> its live instance (learned state included; built when first looked up)
-        self.instances: Mapping[str, AtomType] = _Instances(self.p.atoms)
         self.eta = eta
         self.episode = max(1, int(episode))
         self.min_strength = float(min_strength)
@@ -284,6 +282,9 @@ class Runner:
         self._plans: dict[tuple[str | None, int], list[tuple[str, int, Any]]] = {}
         #: the deferred games: their plan per trial's molecule, the trial's rows, the replay
         self._replays = Replays(self)
+        #: atom id -> its live instance (learned state included; built when first looked up)
+        self.instances: Mapping[str, AtomType] = _Instances(self.p.atoms,
+                                                            self._replays.twins.touch)
         self._trial_faults = 0  # faults before the trial under way
         self._molecule: str | None = None  # the trial's molecule
         self._read, self._written = self.mem.read_slot, self.mem.slot_written
@@ -391,6 +392,7 @@ class Runner:
         (_SKIP when it takes arguments) if it raised or was already disabled."""
         a = self.p.atoms[self._index[atom_id]]
         self._afresh.discard(a.index)  # (a call may change it)
+        self._replays.twins.touch(a.index)
         failed = _SKIP if args else None
         if self.disabled[a.index]:
             return failed
@@ -411,6 +413,7 @@ class Runner:
     # ------------------------------------------------------------- a trial
     def _fault(self, a: LiveAtom, tick: int, message: str, tb: str = "") -> Any:
         """Report ``a`` and disable it for the rest of the run; the tick code's SKIP."""
+        self._replays.twins.touch(a.index)  # (its twins go on from where it was)
         self.disabled[a.index] = True
         s = a.node.span
         k = len(self.faults)
@@ -428,6 +431,7 @@ class Runner:
             raise exc
         if isinstance(exc, MemoryError):
             self._reserve = None  # room for the report; taken back when memory allows
+            self._replays.twins.touch(a.index)
             _free_state(a)
             gc.collect()
         try:
@@ -499,6 +503,7 @@ class Runner:
             a = atoms[self._sweep % len(atoms)]
             self._sweep += 1
             if not self.disabled[a.index]:
+                self._replays.twins.settle(a.index)
                 size = _state_bytes(a.instance)
                 if size > self.state_budget:
                     self._fault(a, tick, f"its state holds {size / 2**20:.1f} MiB, over the "
@@ -513,6 +518,8 @@ class Runner:
         if rss - self._rss_sized < self.state_budget and \
                 rss - self._rss_start <= self.memory_budget:
             return
+        for d in list(self._replays.twins.of):
+            self._replays.twins.settle(d)
         sizes = sorted(((_state_bytes(a.instance), a.index) for a in self.p.atoms
                         if not self.disabled[a.index]), reverse=True)
         over = rss - self._rss_start - self.memory_budget
@@ -679,7 +686,9 @@ class Runner:
         self._molecule = molecule
         routed_observers = {g for m in self._routed for g in p.observers[m]}
         self._scored = [pos for pos, g in enumerate(self._trial_games) if g in routed_observers]
-        for gi in (i for g in games for i in g.atoms if not self.disabled[i]):
+        reset = [i for g in games for i in g.atoms if not self.disabled[i]]
+        self._replays.twins.new_trial(set(reset))
+        for gi in reset:
             try:
                 p.atoms[gi].instance.reset()
             except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
@@ -908,11 +917,14 @@ def _reserve() -> mmap.mmap:
 class _Instances(Mapping[str, AtomType]):
     """Atom id -> the run's live instance, built when first looked up (:class:`LiveAtom`)."""
 
-    def __init__(self, atoms: list[LiveAtom]) -> None:
+    def __init__(self, atoms: list[LiveAtom], touch: Callable[[int], None]) -> None:
         self._atoms = {a.id: a for a in atoms}
+        self._touch = touch  # (a deferred game's twin is brought up to date first)
 
     def __getitem__(self, atom_id: str) -> AtomType:
-        return self._atoms[atom_id].instance
+        a = self._atoms[atom_id]
+        self._touch(a.index)
+        return a.instance
 
     def __contains__(self, atom_id: object) -> bool:
         return atom_id in self._atoms

@@ -105,7 +105,8 @@ class Deferred:
     :mod:`.runtime`, "Games"): nothing that steps live reads what they write, so when they step
     cannot change the trial. Each tick the loop records a row: ``t``, then the value of each of
     :attr:`sources` as the games would read it after the actors fired (a slot, or
-    ``("order", atom, k)``: a game atom's competing input, its strongest written source);
+    ``("slots", (s, ...))``: a game atom's competing input, its strongest written source among
+    those slots, the trial's order of them; one column for every input that has that order);
     :attr:`reads` gives, per atom, its inputs read from the row (input k -> column).
     :attr:`atoms` are in the order they are replayed: every writer of a key before its
     readers."""
@@ -141,13 +142,16 @@ class Deferred:
 
 
 def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
-                   subscribed: Callable[[int], bool]) -> Deferred:
+                   subscribed: Callable[[int], bool],
+                   order_of: Callable[[int, int], tuple[int, ...]]) -> Deferred:
     """The game atoms of ``games`` that can be deferred: not disabled, not ending the trial,
     writing keys that only they write, that no actor or body and no subscriber reads, and that
     no live game atom reads; reading no live game atom's key, and not their own among competing
     sources. They are replayed atom by atom, so a writer before its readers (the games' order
     among those ready); atoms that read each other in a cycle stay live, and so, then, does
-    what they read or write."""
+    what they read or write. ``order_of(atom, k)``: the slots a game atom's competing input reads
+    in the trial, in the order it prefers them (the Runner's, fixed for a trial's molecule);
+    the inputs with the same order share a column of the rows, and one slot is that slot's."""
     order = [gi for g in games for gi in g.atoms]
     pos = {gi: k for k, gi in enumerate(order)}
     links = p.derived.get("slot links")  # every atom's, made once per program
@@ -223,8 +227,9 @@ def deferred_games(p: Program, games: tuple[Any, ...], disabled: list[bool],
         fed_by = {k for k, _, _ in fed[gi]}
         for k, ci in enumerate(p.atoms[gi].inputs):
             inner = {s for j, s, _ in fed[gi] if j == k} if k in fed_by else ()
-            if not inner:
-                mine.append((k, col(ci.slots[0] if len(ci.slots) == 1 else ("order", gi, k))))
+            if not inner:  # (the strongest written of one slot: its value, None unwritten)
+                slots = ci.slots if len(ci.slots) == 1 else tuple(order_of(gi, k))
+                mine.append((k, col(slots[0] if len(slots) == 1 else ("slots", slots))))
             elif len(ci.slots) > 1:  # column 0: its sources' own, resolved row by row
                 for s in ci.slots:
                     if s not in inner:
@@ -754,6 +759,8 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         for v in piece.values:
             if type(v) is _Ref:
                 v = made[v.piece]
+            elif type(v) is tuple and v[0] == "slots":  # (a deferred input's order)
+                v = v[1]
             elif type(v) is tuple:  # ("order" or "mixed", game atom, input)
                 v = order(p.atoms[v[1]], v[2]) if v[0] == "order" else \
                     deferred.sources_of(order(p.atoms[v[1]], v[2]))

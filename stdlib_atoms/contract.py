@@ -258,6 +258,13 @@ class AtomType(abc.ABC):
     keeps: ClassVar[str] = "nothing: it learns nothing"
     afresh: ClassVar[str] = "nothing: it holds no state"
     transient: ClassVar[tuple[str, ...]] = ()
+    #: what a step gives depends on the params, registers, context, state and inputs alone:
+    #: the type never draws from its generator nor looks at anything else (a clock, a file),
+    #: and ``reset`` gives the same state whatever came before. Two atoms of such a type built
+    #: alike, in the same state and given the same inputs, give the same outputs and end in the
+    #: same state, so the deferred games' replay steps them once (``interpreter/replay.py``,
+    #: "twins"). A type says so itself; the conformance test over the registry checks it.
+    deterministic: ClassVar[bool] = False
 
     def __init__(self, params: Mapping[str, Any], rng: np.random.Generator,
                  context: AtomContext | None = None,

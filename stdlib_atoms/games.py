@@ -32,6 +32,7 @@ class PredictionError(AtomType):
     outputs = (PortSpec("value", (), doc="squared error"),)
     roles = GAME
     summary = "squared prediction error (accumulable)"
+    deterministic = True
 
     def step(self, inputs: Mapping[str, Any], t: float) -> Mapping[str, Any]:
         return {"value": squared_difference(inputs.get("actual", 0.0),
@@ -54,6 +55,7 @@ class LearningProgress(AtomType):
     keeps = 'nothing (a game atom: reset at every trial)'
     afresh = 'everything'
     transient = ALL_STATE
+    deterministic = True
 
     @classmethod
     def cost(cls, params, sizes):
@@ -212,6 +214,7 @@ class CompressionProgress(AtomType):
     outputs = (PortSpec("value", (), doc="bytes saved by the latest window vs the previous"),)
     roles = GAME
     summary = "improvement in compressed size of the recorded series (Schmidhuber 2006)"
+    deterministic = True
     keeps = 'nothing (a game atom: reset at every trial)'
     afresh = 'everything'
     transient = ALL_STATE

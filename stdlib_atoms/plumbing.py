@@ -48,6 +48,7 @@ class Expr(AtomType):
     keeps = 'its registers as written (it learns nothing)'
     afresh = 'the last value, held when the expression fails'
     transient = ("_last",)
+    deterministic = True
 
     def __init__(self, params: Mapping[str, Any], rng: np.random.Generator,
                  context: AtomContext | None = None,
@@ -462,6 +463,7 @@ class Accumulate(AtomType):
     keeps = 'nothing: it describes one trial'
     afresh = 'everything: the statistic, its window and the time its `seconds` count from'
     transient = ALL_STATE
+    deterministic = True
 
     @classmethod
     def output_shapes(cls, params, inputs):

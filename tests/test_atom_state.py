@@ -118,6 +118,40 @@ def test_a_taken_state_is_independent_of_the_atom(cls: type[AtomType], extra: di
     assert _same_runs(T.run(two, rest, t0=BEFORE), T.run(again, rest, t0=BEFORE))
 
 
+DETERMINISTIC = [c for c in CASES if c.values[0].deterministic]
+
+
+def _without_generator(state: dict) -> bytes:
+    return pickle.dumps({k: v for k, v in state.items() if k != "rng"})
+
+
+@pytest.mark.parametrize(("cls", "extra"), DETERMINISTIC)
+def test_a_deterministic_type_steps_alike_whatever_its_generator(cls: type[AtomType],
+                                                                extra: dict) -> None:
+    """``AtomType.deterministic``: what the deferred games' twins rest on. Two atoms built
+    alike on different seeds, given the same inputs, give the same outputs and end in the same
+    state; neither draws from its generator; and ``reset`` after any history gives the state
+    a fresh atom has."""
+    stream = _stream(cls, BEFORE + AFTER, seed=17)
+    one, two = _make(cls, extra, 1), _make(cls, extra, 2)
+    fresh = _without_generator(one.get_state())
+    drawn = two.rng.bit_generator.state
+    assert _same_runs(T.run(one, stream), T.run(two, stream))
+    assert _without_generator(one.get_state()) == _without_generator(two.get_state())
+    assert two.rng.bit_generator.state == drawn
+    one.reset()
+    assert _without_generator(one.get_state()) == fresh
+
+
+def test_deterministic_types_are_the_ones_that_say_so() -> None:
+    """The deferred games' twins need a type's word: a type whose steps draw from the
+    generator (an oscillator's noise) must not give it."""
+    assert {c.values[0].name for c in DETERMINISTIC} >= {"accumulate", "learning_progress",
+                                                         "compression_progress", "expr"}
+    assert not T.REGISTRY["oscillator"].deterministic
+    assert not AtomType.deterministic
+
+
 def test_a_state_of_another_type_is_refused() -> None:
     sensor = T.make(T.REGISTRY["sensor"], np.random.default_rng(0))
     delay = T.make(T.REGISTRY["delay"], np.random.default_rng(0))

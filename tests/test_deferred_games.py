@@ -242,6 +242,66 @@ game near {
 """
 
 
+#: games built alike over the same values (twins, stepped once), one that parts from them at
+#: 3 s (its preferred source is written from then on: after the first replay, at 256 rows),
+#: and games of another molecule that a trial of `sweep` leaves as they were
+TWINS = ACTOR[:-len("}\n")] + """  atom late = expr 3 * s {
+    in s <- sense/Shoulder
+    in time <- sense/time
+    out value -> sweep/late
+    when time > 3.0
+  }
+}
+actor idle {
+  atom k = expr 0.1 * e {
+    in e <- sense/Elbow
+    out value -> idle/k
+  }
+}
+game copies {
+  atom a = accumulate(op=sum) {
+    in x <- sweep/err
+    out value -> copies/a
+  }
+  atom b = accumulate(op=sum) {
+    in x <- sweep/err
+    out value -> copies/b
+  }
+  atom c = accumulate(op=mean) {
+    in x <- sweep/err
+    out value -> copies/c
+  }
+  atom pa = learning_progress(window=20) {
+    in error <- copies/a
+    out value -> copies/pa
+  }
+  atom pb = learning_progress(window=20) {
+    in error <- copies/b
+    out value -> copies/pb
+  }
+  fitness max <- copies/pa
+}
+game parted {
+  atom d = accumulate(op=sum) {
+    in x <- sweep/late @ 0.9 | sweep/err @ 0.1
+    out value -> parted/d
+  }
+  fitness max <- parted/d
+}
+game still {
+  atom e = accumulate(op=max) {
+    in x <- idle/k
+    out value -> still/e
+  }
+  atom f = accumulate(op=max) {
+    in x <- idle/k
+    out value -> still/f
+  }
+  fitness max <- still/e
+}
+"""
+
+
 def _registry():
     registry = standard_registry(plugins=False)
     registry.register(Breaks)
@@ -469,3 +529,34 @@ def test_a_subscriber_who_comes_during_a_trial_hears_the_replay(monkeypatch):
         assert len(second) == 100 and len(heard) == 101  # a value a tick, none left over
     finally:
         body.close()
+
+
+def test_twins_step_once_and_part_when_their_inputs_do(monkeypatch):
+    """Deferred atoms built alike, in the same state, over the very same values step once
+    (replay.Twins): `copies.b` and `parted.d` follow `copies.a`, `copies.pb` follows
+    `copies.pa`, `still.f` follows `still.e`. `parted.d` parts at 3 s, in the second replay
+    of a 5 s trial: it steps alone from the state `copies.a` had before that replay. The
+    twins of `still`, left as they were by a trial of `sweep`, are brought up to date when
+    the trial starts; the others when their states are read (the books). Every book is the
+    one of stepping live."""
+    followed, settled = [], []
+    follow, settle = replay.Twins.follow, replay.Twins.settle
+
+    def spy_follow(self, i, rep):
+        followed.append((self.atoms[i].id, self.atoms[rep].id))
+        follow(self, i, rep)
+
+    def spy_settle(self, i):
+        if i in self.of:
+            settled.append((self.atoms[i].id, bool(self.before)))
+        settle(self, i)
+    monkeypatch.setattr(replay.Twins, "follow", spy_follow)
+    monkeypatch.setattr(replay.Twins, "settle", spy_settle)
+    seen, r = _same(TWINS, monkeypatch, trials=4, seconds=5.0)
+    assert {("copies.b", "copies.a"), ("parted.d", "copies.a"), ("copies.pb", "copies.pa"),
+            ("still.f", "still.e")} <= set(followed)
+    assert not any(twin == "copies.c" or rep == "copies.c" for twin, rep in followed)
+    assert ("parted.d", True) in settled  # parted during a replay, from the state before
+    assert ("still.f", False) in settled  # (a trial of `sweep` or the books)
+    assert {"copies.a", "copies.b", "parted.d", "still.e", "still.f"} <= {
+        i for s in seen for i in s}
