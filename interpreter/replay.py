@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
@@ -166,6 +167,7 @@ class Replays:
         #: stands as reset, then the stepping that put it where it is (no entry: never a twin)
         self.token: dict[int, Any] = {}
         self.kinds: dict[int, Any] = {}  # atom -> how it was built (None: not deterministic)
+        self.alike: dict[Deferred, dict[int, Any]] = {}  # plan -> its atoms built alike, kinds
         self.replayed = 0  # replays so far (the tokens of their steps)
 
     def start(self, molecule: str | None, games: tuple[Any, ...], traced: bool,
@@ -175,8 +177,14 @@ class Replays:
         self.rows, self.first, self.state = [], 0, state
         self.chunk[0] = CHUNK
         self.plan = Deferred() if traced else self.plan_for(molecule, games)
-        # the trial's games were just reset: atoms built alike stand in the same state
-        self.token = {i: k for i in self.plan.atoms if (k := self._kind(i)) is not None}
+        # the trial's games were just reset: atoms built alike stand in the same state (an atom
+        # built as no other is never a twin)
+        alike = self.alike.get(self.plan)
+        if alike is None:
+            kinds = [(i, k) for i in self.plan.atoms if (k := self._kind(i)) is not None]
+            count = Counter(k for _, k in kinds)
+            alike = self.alike[self.plan] = {i: k for i, k in kinds if count[k] > 1}
+        self.token = dict(alike)
         return self.plan
 
     def _kind(self, i: int) -> Any:
