@@ -201,7 +201,7 @@ def test_accumulate_one_call_per_float_is_add_then_result(op: str, seconds: floa
     """The per-tick path of a whole-trial accumulator on floats (``_add_float``) against the
     general one it shortcuts (``_add``, then ``_result``): the same outputs and state, bit for
     bit, NaN inputs and vectors in between included."""
-    from molc.stdlib_atoms import plumbing
+    from molc.stdlib_atoms.accumulate import Accumulate
     xs: list = awkward_floats(400, seed=3)
     xs[50], xs[51], xs[200] = math.nan, math.inf, np.array([1.0, 2.0])
     zeros = [[0.0, -0.0, 1.0][i] for i in np.random.default_rng(4).integers(0, 3, 100)]
@@ -214,7 +214,7 @@ def test_accumulate_one_call_per_float_is_add_then_result(op: str, seconds: floa
             states.append(acc.get_state())
         return [None if o is None else bits(o["value"]) for o in outs], states
     fast = run()
-    monkeypatch.setattr(plumbing.Accumulate, "_add_float",
+    monkeypatch.setattr(Accumulate, "_add_float",
                         lambda self, x, t: (self._add(x, t), self._result())[1])
     slow = run()
     assert fast[0] == slow[0]
