@@ -147,6 +147,33 @@ class Twins:
                 self.settle(d)
 
 
+class _Pass:
+    """One replay's rows and what it made of them so far: the columns (made once for all the
+    atoms that read the same), what each deferred key held after each row, the twins' groups."""
+
+    def __init__(self, rows: list[tuple[Any, ...]], tick0: int, values: list[Any],
+                 lagged: set[tuple[int, int]]) -> None:
+        self.rows, self.tick0, self.n, self.values = rows, tick0, len(rows), values
+        self.times: list[float] | None = None
+        self.columns: dict[Any, Any] = {}
+        self.held: dict[int, list[Any]] = {}  # slot -> what it held after each row
+        # a key read by an atom before its writer in the games' order: what it held before
+        self.lagged = lagged
+        self.start = {s: values[s] for _, s in lagged}
+        #: twins: (token, the input values' ids) -> (the atom that stepped, its outputs, the
+        #: ports writable on every row, the lists it held or None)
+        self.groups: dict[Any, tuple[int, dict[str, list[Any]], set[str], Any]] = {}
+
+    def held_for(self, a: LiveAtom, s: int) -> list[Any]:
+        """What ``a`` reads of deferred key ``s`` row by row (the tick before's, lagged)."""
+        h = self.held[s]
+        return [self.start[s], *h[:-1]] if (a.index, s) in self.lagged else h
+
+    def hold(self, outs: list[int]) -> None:
+        """The keys ``outs`` hold what they held, every row (their atom wrote nothing)."""
+        self.held.update((s, [self.values[s]] * self.n) for s in outs)
+
+
 class Replays:
     """A Runner's deferred games: the plan of each trial's molecule, and the trial's rows (the
     list the tick loop appends to), replayed by calling it. It acts on the Runner's books
@@ -232,23 +259,10 @@ class Replays:
         rows, runner = self.rows, self.runner
         if not rows:
             return
-        tick0, n = self.first, len(rows)
         state, deferred = self.state, self.plan
         ns = state.namespace
         timing = ns.get("timing", False)
-        values = runner.mem.tick_lists()[0]
-        times: list[float] | None = None
-        columns: dict[Any, Any] = {}  # the recorded columns (_batched)
-        held: dict[int, list[Any]] = {}  # slot -> what it held after each row (later readers)
-        # a key read by an atom before its writer in the games' order: what it held before
-        lagged = set(deferred.lagged)
-        start = {s: values[s] for _, s in lagged}
-
-        def held_for(a: LiveAtom, s: int) -> list[Any]:
-            """What ``a`` reads of deferred key ``s`` row by row (the tick before's, lagged)."""
-            h = held[s]
-            return [start[s], *h[:-1]] if (a.index, s) in lagged else h
-        groups: dict[Any, tuple[int, dict[str, list[Any]], set[str]]] = {}  # twins (_batched)
+        now = _Pass(rows, self.first, runner.mem.tick_lists()[0], set(deferred.lagged))
         self.active = True
         self.replayed += 1
         try:
@@ -256,57 +270,61 @@ class Replays:
                 a = runner.p.atoms[i]
                 outs = [s for s in a.out_slots.values() if s in deferred.read]
                 if runner.disabled[i]:  # it writes nothing: its keys hold what they held
-                    held.update((s, [values[s]] * n) for s in outs)
+                    now.hold(outs)
                     continue
                 if a.condition is None and i not in deferred.self_reading and \
                         type(a.instance).step_series is not AtomType.step_series:
-                    if times is None:
-                        times = [row[0] for row in rows]
-                    if self._batched(a, tick0, rows, times, columns, held, held_for, outs,
-                                     values, groups):
+                    if self._batched(a, now, outs):
                         continue
                 self.token.pop(i, None)
                 self.twins.stepping(i)
-                self._row_by_row(a, state.deferred[i], tick0, rows, held, held_for, outs,
-                                 values, ns)
+                self._row_by_row(a, state.deferred[i], now, outs, ns)
         finally:
             self.active = False
             self.twins.end_replay()
             ns["timing"] = timing
             rows.clear()
-            self.first = tick0 + n
+            self.first = now.tick0 + now.n
 
-    def _batched(self, a: LiveAtom, tick0: int, rows: list[tuple[Any, ...]],
-                 times: list[float], columns: dict[Any, Any],
-                 held: dict[int, list[Any]], held_for: Callable[[LiveAtom, int], list[Any]],
-                 outs: list[int], values: list[Any],
-                 groups: dict[Any, tuple[int, dict[str, list[Any]], set[str]]]) -> bool:
+    def _batched(self, a: LiveAtom, now: _Pass, outs: list[int]) -> bool:
         """Deferred atom ``a`` over the rows by its type's ``step_series``; False if the type
         declined (nothing changed). Its outputs are checked row by row as a step's are, and a
         row that cannot be written faults the atom there (the rows before it are written). A
         twin of an atom that stepped cleanly in this replay (same token, the same input
-        values) writes that atom's outputs instead of stepping (``groups``)."""
-        series = self._series(a, rows, columns, held_for)
-        n, i = len(rows), a.index
+        values) writes that atom's outputs instead of stepping (``now.groups``)."""
+        series = self._series(a, now)
+        n, i, tick0 = now.n, a.index, now.tick0
         token = self.token.get(i)
         key = None
         if token is not None:
             key = (token, tuple((k, tuple(map(id, v))) for k, v in series.items()))
-            group = groups.get(key)
+            group = now.groups.get(key)
             if group is not None:
-                rep, got, full = group
+                rep, got, full, kept = group
                 self.twins.follow(i, rep)
                 self.token[i] = self.token[rep]
-                self._put(a, got, n, n, None, full, tick0, held, outs, values)
+                if kept is None:  # (a row without a value: each holds its own)
+                    self._put(a, got, now, n, None, full, outs)
+                    return True
+                lists = self.runner.mem.tick_lists()  # a value every row: the lists it held
+                for port, s in a.out_slots.items():
+                    vs = got.get(port)
+                    if vs is not None:
+                        if s in outs:
+                            now.held[s] = kept[port]
+                        _write(lists, s, vs[-1], a.writer, tick0 + n - 1, self.state.notify)
+                now.hold([s for s in outs if s not in now.held])
                 return True
         self.twins.stepping(i)
+        if now.times is None:
+            now.times = [row[0] for row in now.rows]
         c0 = time.process_time()
         try:
-            got = a.instance.step_series(series, times)
+            got = a.instance.step_series(series, now.times)
         except BaseException as exc:  # the fault boundary: KeyboardInterrupt goes on
             self.token.pop(i, None)
             self.runner._raised(a, tick0, exc)
-            held.update((s, [values[s]] * n) for s in outs)  # its keys hold what they held
+            now.hold(outs)  # its keys hold what they held
             return True
         if got is None:
             return False
@@ -316,7 +334,7 @@ class Replays:
             self.runner._fault(a, tick0 + n - 1, f"a series step of {n} rows took {took:.3g} s of "
                                           f"CPU, over the per-step budget of "
                                           f"{self.runner.step_budget:g} s a row")
-            held.update((s, [values[s]] * n) for s in outs)
+            now.hold(outs)
             return True
         ports = self.ports.get(i)
         if ports is None:
@@ -338,41 +356,52 @@ class Replays:
                     if bad is not None:
                         stop, why = r, bad
                         break
+        kept = self._put(a, got, now, stop, why, full, outs)
         if key is not None and why is None:
             self.token[i] = (i, self.replayed)
-            groups[key] = (i, got, full)
-        self._put(a, got, n, stop, why, full, tick0, held, outs, values)
+            now.groups[key] = (i, got, full, kept)
         return True
 
-    def _series(self, a: LiveAtom, rows: list[tuple[Any, ...]], columns: dict[Any, Any],
-                held_for: Callable[[LiveAtom, int], list[Any]]) -> dict[str, list[Any]]:
-        """Deferred atom ``a``'s inputs over the rows, a list each (NaN where unwritten)."""
+    def _series(self, a: LiveAtom, now: _Pass) -> dict[str, list[Any]]:
+        """Deferred atom ``a``'s inputs over the rows, a list each (NaN where unwritten), each
+        made once per replay (``now.columns``) for all the atoms that read the same."""
         series: dict[str, list[Any]] = {}
         mine = self.plan.columns(a.index)
+        columns, n = now.columns, now.n
         if not columns:  # every recorded column (the rows transposed), once per replay
-            columns.update(enumerate(zip(*rows)))
+            columns.update(enumerate(zip(*now.rows)))
         for k, ci in enumerate(a.inputs):
             j = mine.get(k)
-            if j is None:  # from the deferred atom that writes it, replayed before it
-                col = [NAN if v is None else v for v in held_for(a, ci.slots[0])]
+            if j is None:  # from the deferred atom that writes it, replayed before it (once
+                h = now.held_for(a, ci.slots[0])  # per list: twins hold the same lists)
+                col = columns.get(("held", id(h)))
+                if col is None:
+                    col = columns[("held", id(h))] = [NAN if v is None else v for v in h]
+                    columns[("kept", id(h))] = h  # (alive while its id is a key)
             elif j == 0:  # its strongest source written by then, recorded or deferred
-                col, missing = [NAN] * len(rows), range(len(rows))
                 mixed = self.plan.mixed  # (its columns are this plan's)
                 order = mixed.get((a.index, k))
                 if order is None:
                     order = mixed[(a.index, k)] = self.plan.sources_of(
                         self.runner._order(a, k))
-                for s, c in order:
-                    src, still = held_for(a, s) if c == 0 else columns[c], []
-                    for r in missing:
-                        v = src[r]
-                        if v is None:
-                            still.append(r)
-                        else:
-                            col[r] = v
-                    missing = still
-                    if not missing:
-                        break
+                # (the same for every input with that order and its deferred sources as lagged)
+                same = ("mixed", order,
+                        tuple((a.index, s) in now.lagged for s, c in order if not c))
+                col = columns.get(same)
+                if col is None:
+                    col = columns[same] = [NAN] * n
+                    missing = range(n)
+                    for s, c in order:
+                        src, still = now.held_for(a, s) if c == 0 else columns[c], []
+                        for r in missing:
+                            v = src[r]
+                            if v is None:
+                                still.append(r)
+                            else:
+                                col[r] = v
+                        missing = still
+                        if not missing:
+                            break
             else:  # (as a list, NaN where unwritten: made once, beside the column as recorded)
                 col = columns.get(("nan", j))
                 if col is None:
@@ -382,15 +411,15 @@ class Replays:
             series[ci.name] = col
         return series
 
-    def _put(self, a: LiveAtom, got: dict[str, list[Any]], n: int, stop: int, why: str | None,
-             full: set[str], tick0: int, held: dict[int, list[Any]], outs: list[int],
-             values: list[Any]) -> None:
-        """Write a series step's outputs over ``n`` rows as ``a``'s: the rows before ``stop``
-        (``full``: the ports writable on every row), each key's last value with its provenance,
-        and what the keys later deferred atoms read held after each row; ``why`` faults ``a``
-        at ``stop``."""
+    def _put(self, a: LiveAtom, got: dict[str, list[Any]], now: _Pass, stop: int,
+             why: str | None, full: set[str], outs: list[int]) -> dict[str, list[Any]] | None:
+        """Write a series step's outputs as ``a``'s: the rows before ``stop`` (``full``: the
+        ports writable on every row), each key's last value with its provenance, and what the
+        keys later deferred atoms read held after each row; ``why`` faults ``a`` at ``stop``.
+        Returns, when every port wrote every row, what each held (for twins)."""
         lists = self.runner.mem.tick_lists()
-        wid = a.writer
+        n, values, wid = now.n, now.values, a.writer
+        kept: dict[str, list[Any]] | None = {}
         for port, s in a.out_slots.items():
             vs = got.get(port)
             if vs is None:
@@ -398,46 +427,49 @@ class Replays:
             every = stop == n and (port in full or type(None) not in set(map(type, vs)))
             last = n - 1 if every else \
                 next((r for r in range(stop - 1, -1, -1) if vs[r] is not None), None)
+            if every and kept is not None:
+                kept[port] = list(vs)
+            else:
+                kept = None
             if s in outs:
                 if every:
-                    h = list(vs)
+                    h = list(vs) if kept is None else kept[port]
                 else:
                     h, v = [], values[s]
                     for r in range(n):
                         if r < stop and vs[r] is not None:
                             v = vs[r]
                         h.append(v)
-                held[s] = h
+                now.held[s] = h
             if last is not None:
-                _write(lists, s, vs[last], wid, tick0 + last, self.state.notify)
+                _write(lists, s, vs[last], wid, now.tick0 + last, self.state.notify)
         if why is not None:
-            self.runner._fault(a, tick0 + stop, why)
-        for s in outs:
-            held.setdefault(s, [values[s]] * n)
+            self.runner._fault(a, now.tick0 + stop, why)
+        now.hold([s for s in outs if s not in now.held])
+        return kept
 
-    def _row_by_row(self, a: LiveAtom, fire: Callable[..., Any], tick0: int,
-                    rows: list[tuple[Any, ...]], held: dict[int, list[Any]],
-                    held_for: Callable[[LiveAtom, int], list[Any]], outs: list[int],
-                    values: list[Any], ns: dict[str, Any]) -> None:
+    def _row_by_row(self, a: LiveAtom, fire: Callable[..., Any], now: _Pass, outs: list[int],
+                    ns: dict[str, Any]) -> None:
         """Deferred atom ``a`` over the rows through its generated ``fire``: the slots it reads
         from the deferred atoms before it set, row by row, to what they held; a row whose
         call takes longer than the step budget makes the next ones time the step, as a slow
         tick does in the live loop; the memory budgets looked at every 50 rows."""
         mine = self.plan.columns(a.index)
-        inner = [(s, held_for(a, s)) for k, ci in enumerate(a.inputs) if not mine.get(k)
+        held, values, tick0 = now.held, now.values, now.tick0
+        inner = [(s, now.held_for(a, s)) for k, ci in enumerate(a.inputs) if not mine.get(k)
                  for s in ci.slots if s in held]
         caps = [(s, []) for s in outs]
         disabled, i = self.runner.disabled, a.index
         clock, budget = time.perf_counter, self.runner.step_budget
         last = clock()
-        for r, row in enumerate(rows):
+        for r, row in enumerate(now.rows):
             if not disabled[i]:
                 for s, h in inner:
                     values[s] = h[r]
                 fire(tick0 + r, row[0], row)
-                now = clock()
-                ns["timing"] = now - last > budget
-                last = now
+                t = clock()
+                ns["timing"] = t - last > budget
+                last = t
                 if r % 50 == 49:
                     self.runner._grown(tick0 + r)
             for s, c in caps:
