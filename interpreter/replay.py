@@ -129,6 +129,11 @@ class Twins:
         for d in list(self.twins.get(i, ())):
             self.settle(d)
 
+    def settle_all(self) -> None:
+        """Every twin brought up to date (before every atom's state is sized)."""
+        for d in list(self.of):
+            self.settle(d)
+
     def end_replay(self) -> None:
         """A replay is over: a twin that neither followed the atom it stood for again nor
         stepped alone (it was not replayed) is settled to that atom's state before."""

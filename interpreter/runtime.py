@@ -518,8 +518,7 @@ class Runner:
         if rss - self._rss_sized < self.state_budget and \
                 rss - self._rss_start <= self.memory_budget:
             return
-        for d in list(self._replays.twins.of):
-            self._replays.twins.settle(d)
+        self._replays.twins.settle_all()
         sizes = sorted(((_state_bytes(a.instance), a.index) for a in self.p.atoms
                         if not self.disabled[a.index]), reverse=True)
         over = rss - self._rss_start - self.memory_budget
