@@ -176,3 +176,44 @@ def test_the_comparison_sees_one_ulp():
             moved[i] = change
             with pytest.raises(AssertionError):
                 assert_same(moved, values, "moved")
+
+
+def test_fsr_arithmetic_on_random_contacts():
+    """The soles' contacts in a trajectory sit mostly at the box corners, outside the cells
+    (where the shares clamp to 0 and 1): here both bodies are given the same random contacts
+    anywhere around each foot (positions, forces, 0-6 at a time), 600 draws, on the same
+    tilted stance, and the FSR values must agree bit for bit."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        new = make_body("nao", mode="free")
+        ref = ReferenceNao(mode="free")
+    rng = np.random.default_rng(11)
+    keys = key_families(new.spec)["fsr"]
+    try:
+        for body in (new, ref):
+            body.write({"motor/LAnkleRoll": 0.2, "motor/RAnklePitch": -0.3})
+            for _ in range(30):
+                body.step()
+        ankles = {new._ankles[f]: np.array(new._pb.getLinkState(new.robot, new._ankles[f])[4])
+                  for f in ("LFoot", "RFoot")}
+        interior = 0
+        for draw in range(600):
+            contacts = {}
+            for link, at in ankles.items():
+                rows = []
+                for _ in range(rng.integers(0, 7)):
+                    p = at + rng.uniform(-0.09, 0.12, 3) * (1, 1, 0.2)
+                    rows.append((0, 0, 0, link, -1, tuple(p.tolist()), (), (), 0.0,
+                                 float(rng.uniform(0.0, 40.0))))
+                contacts[link] = tuple(rows)
+            for body in (new, ref):
+                body._pb.getContactPoints = (lambda bodyA, linkIndexA, physicsClientId=None,
+                                             _c=contacts: _c[linkIndexA])
+            got, want = new.reader(keys)(), ref.reader(keys)()
+            assert_same(got, want, f"draw {draw}")
+            assert_same(new.read(keys), ref.read(keys), f"read, draw {draw}")
+            # all four cells loaded: some contact's shares were strictly between 0 and 1
+            interior += all(v > 0 for v in got[2:6]) + all(v > 0 for v in got[8:12])
+        assert interior > 200, interior
+    finally:
+        new.close()
+        ref.close()

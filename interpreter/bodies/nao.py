@@ -52,6 +52,7 @@ import contextlib
 import functools
 import math
 import os
+import struct
 import sys
 import tempfile
 from itertools import chain
@@ -96,6 +97,29 @@ SETTLE_TICKS = {"fixed": 50, "free": 500}
 #: How far inside its limits a joint's servo is aimed (rad): below what the NAO's 12-bit joint
 #: encoders resolve (0.1 deg = 1.7e-3 rad), so a command at a limit still reads as the limit.
 LIMIT_MARGIN = 1.0e-3
+
+
+#: The keys of the families a read computes together, in the order their functions give them.
+_IMU_KEYS = tuple(k for v in ("angle", "accel", "gyro")
+                  for k in (f"sense/imu/{v}", *(f"sense/imu/{v}/{a}" for a in "xyz")))
+_FEET = ("LFoot", "RFoot")
+_FSR_KEYS = tuple(k for foot in _FEET for k in (f"sense/fsr/{foot}", f"sense/fsr/{foot}/total",
+                                                *(f"sense/fsr/{foot}/{c}" for c in FSR_CELLS)))
+_SEEN = ("red_ball", "blue_ball", "green_ball", "LHand", "RHand")  # what vision/* projects
+_VISION_KEYS = (*(k for n in _SEEN for k in (f"vision/{n}", f"vision/{n}/visible")),
+                "vision/salient", "vision/salient/visible")
+_UP_G = np.array([0.0, 0.0, GRAVITY])  # the accelerometer's reading of gravity (world)
+#: the bytes of PyBullet's answers a kept value was computed from: equal floats are not
+#: enough (0.0 == -0.0), equal bytes are
+_PACK_BASE = struct.Struct("10d").pack  # base position, orientation, angular velocity
+_PACK_LINK = struct.Struct("7d").pack  # a link frame's position and orientation
+
+
+def _fresh(imu: list[Value]) -> list[Value]:
+    """The IMU values with their three arrays copied (a reading's arrays are its own)."""
+    out = list(imu)
+    out[0], out[4], out[8] = out[0].copy(), out[4].copy(), out[8].copy()
+    return out
 
 
 @contextlib.contextmanager
@@ -198,6 +222,10 @@ class NaoBody:
         #: fixed mode's CoM rows: (build, the rows array, moving links, where their
         #: coordinates are in the flattened array, that flat view); see _com
         self._com_rows: tuple[int, np.ndarray, list[int], np.ndarray, np.ndarray] | None = None
+        #: fixed mode's IMU values and the bytes of what they were computed from (see _imu)
+        self._imu_kept: tuple[tuple[int, bytes, bytes], list[Value]] | None = None
+        #: the camera pose and the bytes of the head's link state it is of (see _camera)
+        self._camera_kept: tuple[bytes, np.ndarray, np.ndarray] | None = None
         #: joint -> the target its position motor holds in this world (see _apply)
         self._applied: dict[str, float] = {}
         #: the readers made, by their canonical keys (see reader)
@@ -477,44 +505,96 @@ class NaoBody:
             out[f"{hand}Hand"] = np.array(c.getLinkState(self.robot, idx, computeForwardKinematics=1)[4])
         return out
 
-    def _fsr(self, foot: str) -> np.ndarray:
+    def _fsr(self, foot: str, ankle: Any = None) -> np.ndarray:
+        """One foot's four cells; ``ankle``: its link state when a shared query has it. The
+        cells accumulate in Python floats: each is the sum, contact by contact, of the same
+        IEEE products the array expression ``cells += f * [s t, ...]`` made (elementwise ops
+        round alike); the frame change stays NumPy's (a matrix-vector product by hand can
+        differ in the last bit)."""
         c = self._pb
-        cells = np.zeros(4)
         contacts = c.getContactPoints(bodyA=self.robot, linkIndexA=self._ankles[foot])
         if not contacts:
-            return cells
-        st = c.getLinkState(self.robot, self._ankles[foot], computeForwardKinematics=1)
+            return np.zeros(4)
+        st = ankle or c.getLinkState(self.robot, self._ankles[foot], computeForwardKinematics=1)
         pos, rot = np.array(st[4]), np.array(c.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+        rt = rot.T
         (xf, yl), (_, yr), (xr, _), _ = FSR_XY[foot]
+        fl = fr = rl = rr = 0.0
         for cp in contacts:
-            x, y, _ = rot.T @ (np.array(cp[5]) - pos)
+            x, y, _ = (rt @ (np.array(cp[5]) - pos)).tolist()
             s = min(max((x - xr) / (xf - xr), 0.0), 1.0)
             t = min(max((y - yr) / (yl - yr), 0.0), 1.0)
             f = cp[9] / GRAVITY
-            cells += f * np.array([s * t, s * (1 - t), (1 - s) * t, (1 - s) * (1 - t)])
-        return cells
+            fl += f * (s * t)
+            fr += f * (s * (1 - t))
+            rl += f * ((1 - s) * t)
+            rr += f * ((1 - s) * (1 - t))
+        return np.array([fl, fr, rl, rr])
 
-    def _com(self) -> np.ndarray:
-        """``sense/com``: the mass-weighted mean of the base's and every link's CoM. In fixed
-        mode the base and the links that only fixed joints tie to it never move, so their rows
-        are read once per world built and only the links below a revolute joint are asked for
-        (the query's cost grows with the links it reports); the rows go into the same array
-        the full query fills, so the value is bitwise the one of a full query (tested)."""
-        if not self._fixed:  # ndarray.dot: matmul's BLAS product without the ufunc's dispatch
-            return self._masses.dot(self._com_array()) / self.total_mass
+    def _fsr_values(self, states: Sequence[Any] | None = None,
+                    ankles: tuple[int, int] | None = None) -> list[Value]:
+        """The FSR keys' values (``_FSR_KEYS`` order); ``ankles``: where the feet's link states
+        are in ``states``, a query made for other keys."""
+        out: list[Value] = []
+        for k, foot in enumerate(_FEET):
+            cells = self._fsr(foot, states[ankles[k]] if ankles else None)
+            out += (cells, float(cells.sum()), *cells.tolist())
+        return out
+
+    def _imu(self) -> list[Value]:
+        """The IMU keys' values (``_IMU_KEYS`` order). They depend only on the base's pose and
+        spin and the last tick's acceleration: in fixed mode (a base that never moves) they are
+        kept and given again while those inputs are the same bytes (fresh arrays each time)."""
+        c, rid = self._pb, self.robot
+        bpos, born = c.getBasePositionAndOrientation(rid)
+        spin = c.getBaseVelocity(rid)[1]
+        if self._fixed:
+            key = (self._builds, _PACK_BASE(*bpos, *born, *spin), self._acc.tobytes())
+            kept = self._imu_kept
+            if kept is not None and kept[0] == key:
+                return _fresh(kept[1])
+        rot = np.array(c.getMatrixFromQuaternion(born)).reshape(3, 3) @ self._r_inv  # torso_pose's
+        (r00, _, _), (r10, _, _), (r20, r21, r22) = rot.tolist()
+        roll = math.atan2(r21, r22)
+        pitch = -math.asin(max(-1.0, min(1.0, r20)))
+        yaw = math.atan2(r10, r00)
+        accel = rot.T @ (self._acc + _UP_G)
+        gyro = rot.T @ np.array(spin)
+        out = [np.array([roll, pitch, yaw]), roll, pitch, yaw,
+               accel, *accel.tolist(), gyro, *gyro.tolist()]
+        if self._fixed:
+            self._imu_kept = (key, _fresh(out))
+        return out
+
+    def _com_plan(self) -> tuple[int, np.ndarray, list[int], np.ndarray, np.ndarray]:
+        """This world's centre-of-mass rows: (build, the rows array, the links read per tick,
+        where their coordinates are in the flattened array, that flat view). In fixed mode the
+        base and the links that only fixed joints tie to it never move, so their rows are read
+        once per world built and only the links below a revolute joint are asked for (the
+        query's cost grows with the links it reports)."""
         if self._com_rows is None or self._com_rows[0] != self._builds:
-            moving = [i for i in self._all_links if self._moves(i)]
+            links = [i for i in self._all_links if self._moves(i)] if self._fixed \
+                else list(self._all_links)
             coms = self._com_array()
             # the moving rows' elements in the flattened array (a view of it): one assignment
             # of the flat coordinates is a third of the cost of assigning the rows' tuples
-            where = np.array([3 * (i + 1) + k for i in moving for k in range(3)], dtype=np.intp)
-            self._com_rows = (self._builds, coms, moving, where, coms.reshape(-1))
-        else:
-            _, coms, moving, where, flat = self._com_rows
-            states = self._pb.getLinkStates(self.robot, moving, computeForwardKinematics=1)
-            flat[where] = np.fromiter(chain.from_iterable(map(_COM_OF, states)), np.float64,
-                                      where.size)
-        return self._masses.dot(self._com_rows[1]) / self.total_mass
+            where = np.array([3 * (i + 1) + k for i in links for k in range(3)], dtype=np.intp)
+            self._com_rows = (self._builds, coms, links, where, coms.reshape(-1))
+        return self._com_rows
+
+    def _com(self, states: Sequence[Any] | None = None) -> np.ndarray:
+        """``sense/com``: the mass-weighted mean of the base's and every link's CoM, from
+        ``states`` (a query that begins with :meth:`_com_plan`'s links) or a query of its own.
+        The rows go into the same array a full query fills, so the value is bitwise the one of
+        a full query (tested)."""
+        _, coms, links, where, flat = self._com_plan()
+        if states is None:
+            states = self._pb.getLinkStates(self.robot, links, computeForwardKinematics=1)
+        if not self._fixed:  # ndarray.dot: matmul's BLAS product without the ufunc's dispatch
+            flat[:3] = self._pb.getBasePositionAndOrientation(self.robot)[0]
+        flat[where] = np.fromiter(chain.from_iterable(map(_COM_OF, states)), np.float64,
+                                  where.size)
+        return self._masses.dot(coms) / self.total_mass
 
     def _com_array(self) -> np.ndarray:
         """The CoMs of the base and of every link (world), one row each."""
@@ -533,15 +613,31 @@ class NaoBody:
             link = info[16]
         return False
 
+    def _links_plan(self, want: "_Groups") -> tuple[list[int], dict[str, int]]:
+        """The one ``getLinkStates`` a read of ``want`` makes (this world's link indices) and
+        where the hands (``L``, ``R``), the head and the ankles (``LFoot``, ``RFoot``) are in
+        its answer: the centre of mass's links first (:meth:`_com`), the hands and the head
+        added. A link's state is the same whichever query reports it (the forward kinematics
+        of the same joint state, tested). No query when only the FSRs want links: they ask
+        for a foot's only when it touches something."""
+        links: list[int] = list(self._com_plan()[2]) if want.com else []
+        if want.hands or want.vision:
+            for link in (self._hands["L"], self._hands["R"]) + ((self._head,) if want.vision else ()):
+                if link not in links:
+                    links.append(link)
+        where = {name: links.index(i) for name, i in (*self._hands.items(), ("head", self._head),
+                                                      *self._ankles.items()) if i in links}
+        return links, where
+
     def read(self, keys: Collection[str] | None = None) -> Readings:
         """Every key of :func:`nao_body_spec` (or, with ``keys``, at least those), from the
         current simulator state. Asking only for what a program reads is the interpreter's fast
         path: joint angles cost one query, the link-state query behind the centre of mass, the
-        hands and the camera is paid only when one of those is wanted."""
+        hands and the camera is paid only when one of those is wanted (and once for them all)."""
         return self._read(_Groups(keys))
 
     def _read(self, want: "_Groups") -> Readings:
-        """:meth:`read` of the key families ``want`` names (a reader makes its own once)."""
+        """:meth:`read` of the key families ``want`` names, from the functions a reader calls."""
         self._check_open()
         c, out = self._pb, {}
         if want.joints:
@@ -552,40 +648,22 @@ class NaoBody:
                 out[f"sense/{n}"] = float(st[0]) if st else self._q0[n]
                 out[f"sense/{n}/velocity"] = float(st[1]) if st else 0.0
         out["sense/time"] = self.time
+        links, where = self._links_plan(want)
+        states = c.getLinkStates(self.robot, links, computeForwardKinematics=1) if links else ()
         if want.com:
-            out["sense/com"] = self._com()
+            out["sense/com"] = self._com(states)
         if want.imu:
-            pos, rot = self.torso_pose()
-            roll = math.atan2(rot[2, 1], rot[2, 2])
-            pitch = -math.asin(max(-1.0, min(1.0, rot[2, 0])))
-            yaw = math.atan2(rot[1, 0], rot[0, 0])
-            gyro = rot.T @ np.array(c.getBaseVelocity(self.robot)[1])
-            accel = rot.T @ (self._acc + np.array([0.0, 0.0, GRAVITY]))
-            for key, vec in (("angle", np.array([roll, pitch, yaw])), ("accel", accel),
-                             ("gyro", gyro)):
-                out[f"sense/imu/{key}"] = vec
-                for axis, v in zip("xyz", vec):
-                    out[f"sense/imu/{key}/{axis}"] = float(v)
+            out.update(zip(_IMU_KEYS, self._imu()))
         if want.fsr:
-            for foot in ("LFoot", "RFoot"):
-                cells = self._fsr(foot)
-                out[f"sense/fsr/{foot}"] = cells
-                out[f"sense/fsr/{foot}/total"] = float(cells.sum())
-                for cell, v in zip(FSR_CELLS, cells):
-                    out[f"sense/fsr/{foot}/{cell}"] = float(v)
+            ankles = (where["LFoot"], where["RFoot"]) if "LFoot" in where else None
+            out.update(zip(_FSR_KEYS, self._fsr_values(states, ankles)))
         out["sense/fall"] = 1.0 if self._fallen else 0.0
-        if want.hands or want.vision:  # only the links wanted: the query costs per link
-            links = c.getLinkStates(self.robot, [self._hands["L"], self._hands["R"], self._head]
-                                    if want.vision else [self._hands["L"], self._hands["R"]],
-                                    computeForwardKinematics=1)
-            objects = {"LHand": np.array(links[0][4]), "RHand": np.array(links[1][4])}
-            out["sense/hand/L"], out["sense/hand/R"] = objects["LHand"], objects["RHand"]
+        if want.hands or want.vision:
+            out["sense/hand/L"] = np.array(states[where["L"]][4])
+            out["sense/hand/R"] = np.array(states[where["R"]][4])
             if want.vision:
-                for name, bid in self.scene.balls.items():
-                    objects[name] = np.array(c.getBasePositionAndOrientation(bid)[0])
-                out.update(self.vision(objects, links[2]))
-                if self.vision_mode == "render":
-                    out.update(self.salient_from_image(self.camera_image(160, 120)))
+                out.update(zip(_VISION_KEYS, self._vision_values(
+                    states[where["L"]][4], states[where["R"]][4], states[where["head"]])))
         return out
 
     def reader(self, keys: Sequence[str]) -> Callable[[], list[Value]]:
@@ -596,8 +674,8 @@ class NaoBody:
         The interpreter reads the same keys every tick, and ``read`` pays ~13 µs for one joint
         (all joint states and a ~50-entry dict): the reader asks PyBullet only for the wanted
         joints (one ``getJointState(s)`` call), ``sense/time`` and ``sense/fall`` cost nothing,
-        ``sense/com`` is read's own function, and every other key (IMU, FSRs, hands, vision) is
-        computed by one ``read`` of just those keys per call. It stays valid across ``reset`` (body and joint ids are looked up
+        and each other family (centre of mass, IMU, FSRs, hands, vision) is computed once per
+        call by the function ``read`` uses, the links they need in one query. It stays valid across ``reset`` (body and joint ids are looked up
         again after a rebuild) and raises like ``read`` once the body is closed.
         """
         canon = tuple(sensor_keys(self.spec, keys))
@@ -626,13 +704,13 @@ class NaoBody:
         revolute = set(self._revolute)
         plan: list[tuple[str, Any, int]] = []  # (kind, joint index / constant / key, column)
         wanted: list[int] = []  # PyBullet indices of the revolute joints read, in query order
-        slow: list[str] = []  # keys left to read(): IMU, FSRs, hands, vision
+        families = {"imu": _IMU_KEYS, "fsr": _FSR_KEYS, "vision": _VISION_KEYS}
         for key in canon:
             name = key[len("sense/"):] if key.startswith("sense/") else ""
             col = 0  # getJointState's column: 0 angle, 1 velocity
             if name.endswith("/velocity"):
                 name, col = name[:-len("/velocity")], 1
-            if key in ("sense/time", "sense/fall"):
+            if key in ("sense/time", "sense/fall", "sense/com", "sense/hand/L", "sense/hand/R"):
                 plan.append((key, None, 0))
             elif name in revolute:
                 j = self._joint_index[name]
@@ -641,11 +719,11 @@ class NaoBody:
                 plan.append(("joint", wanted.index(j), col))
             elif name in self._facts:  # a leg joint made rigid in fixed mode: read's constants
                 plan.append(("const", self._q0[name] if col == 0 else 0.0, 0))
-            elif key == "sense/com":  # read's own function, without read's dict around it
-                plan.append(("com", None, 0))
             else:
-                slow.append(key)
-                plan.append(("slow", key, 0))
+                family = next(f for f, ks in families.items() if key in ks)
+                plan.append((family, families[family].index(key), 0))
+        want = _Groups(canon)
+        links, where = self._links_plan(want)
         # One joint: getJointState's own tuple; several: getJointStates' tuple of tuples. The
         # reading is one list display, generated from the plan (the interpreter calls it every
         # tick): each key is the same expression `read` uses, so the values are bitwise equal.
@@ -659,49 +737,88 @@ class NaoBody:
                 items.append("(1.0 if body._fallen else 0.0)")
             elif kind == "joint":
                 items.append(f"s[{col}]" if single else f"s[{what}][{col}]")
-            elif kind == "com":
-                items.append("com()")
+            elif kind == "sense/com":
+                items.append("m")
+            elif kind in ("sense/hand/L", "sense/hand/R"):
+                items.append(f"array(L[{where[kind[-1]]}][4])")
             elif kind == "const":
                 consts[f"c{len(consts)}"] = what
                 items.append(f"c{len(consts) - 1}")
             else:
-                items.append(f"r[{what!r}]")
+                items.append(f"{kind[0]}[{what}]")
         lines = ["def run():", "    if body._closed or body._builds != WORLD:",
                  "        return again()"]
         if wanted:
             lines.append("    s = query(rid, arg)")
-        if slow:
-            lines.append("    r = read(slow)")
+        if links:
+            lines.append("    L = links(rid, LINKS, computeForwardKinematics=1)")
+        if want.com:
+            lines.append("    m = com(L)")
+        if want.imu:
+            lines.append("    i = imu()")
+        if want.fsr:
+            lines.append("    f = fsr(L, ANKLES)" if "LFoot" in where else "    f = fsr()")
+        if want.vision:
+            lines.append(f"    v = vision(L[{where['L']}][4], L[{where['R']}][4], L[{where['head']}])")
         lines.append("    return [" + ", ".join(items) + "]")
         ns: dict[str, Any] = {"__builtins__": {}, "body": self, "TICK": TICK, "rid": rid,
                               "query": pb.getJointState if single else pb.getJointStates,
-                              "arg": wanted[0] if single else wanted, "read": self._read,
-                              "slow": _Groups(slow), "com": self._com, "WORLD": self._builds,
-                              "again": again, **consts}
+                              "arg": wanted[0] if single else wanted, "links": pb.getLinkStates,
+                              "LINKS": links, "ANKLES": (where.get("LFoot"), where.get("RFoot")),
+                              "com": self._com, "imu": self._imu, "fsr": self._fsr_values,
+                              "vision": self._vision_values, "array": np.array,
+                              "WORLD": self._builds, "again": again, **consts}
         exec(compile("\n".join(lines) + "\n", "<molc nao reader>", "exec"), ns)
         run: Callable[[], list[Value]] = ns["run"]
         run.world = self._builds  # type: ignore[attr-defined]
         return run
 
-    def vision(self, objects: Mapping[str, np.ndarray] | None = None, head_state: Any = None) -> Readings:
-        """``vision/*`` keys by projecting object centres through the top camera (fast path)."""
-        objects = self.object_positions() if objects is None else objects
-        cam_pos, cam_rot = self.camera_pose(head_state)
-        names = [n for n in ("red_ball", "blue_ball", "green_ball", "LHand", "RHand") if n in objects]
+    def _camera(self, head_state: Any) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`camera_pose` of ``head_state``, kept while the head's link state is the same
+        bytes (a still head; nothing outside gets these arrays)."""
+        key = _PACK_LINK(*head_state[4], *head_state[5])
+        kept = self._camera_kept
+        if kept is None or kept[0] != key:
+            kept = self._camera_kept = (key, *self.camera_pose(head_state))
+        return kept[1], kept[2]
+
+    def _vision_values(self, hand_l: Sequence[float], hand_r: Sequence[float],
+                       head_state: Any) -> list[Value]:
+        """The vision keys' values (``_VISION_KEYS`` order) as ``read`` has them, for the hands
+        at ``hand_l``, ``hand_r`` (world) and the head's link state: the projection, and in
+        ``vision="render"`` mode the balls found in the rendered image instead."""
+        where = self._pb.getBasePositionAndOrientation
+        objects = {name: where(bid)[0] for name, bid in self.scene.balls.items()}
+        objects["LHand"], objects["RHand"] = hand_l, hand_r
+        out = self._projected(objects, head_state)
+        if self.vision_mode == "render":
+            found = self.salient_from_image(self.camera_image(160, 120))
+            out = [found.get(k, v) for k, v in zip(_VISION_KEYS, out)]
+        return out
+
+    def _projected(self, objects: Mapping[str, Sequence[float]], head_state: Any) -> list[Value]:
+        """:meth:`vision`'s values, in ``_VISION_KEYS`` order."""
+        cam_pos, cam_rot = self._camera(head_state)
+        names = [n for n in _SEEN if n in objects]
         projected = dict(zip(names, project_many(cam_pos, cam_rot, np.array([objects[n] for n in names]))))
-        out: Readings = {}
-        best: tuple[float, str] | None = None
-        for name in ("red_ball", "blue_ball", "green_ball", "LHand", "RHand"):
+        out: list[Value] = []
+        best: tuple[float, int] | None = None
+        for name in _SEEN:
             uv, vis = projected.get(name, (np.zeros(2), False))
-            out[f"vision/{name}"] = uv
-            out[f"vision/{name}/visible"] = 1.0 if vis else 0.0
+            out += (uv, 1.0 if vis else 0.0)
             if vis and name in BALL_COLOURS:
                 d = float(uv @ uv)
                 if best is None or d < best[0]:
-                    best = (d, name)
-        out["vision/salient"] = np.array(out[f"vision/{best[1]}"]) if best else np.zeros(2)
-        out["vision/salient/visible"] = 1.0 if best else 0.0
+                    best = (d, len(out) - 2)
+        out += (np.array(out[best[1]]), 1.0) if best else (np.zeros(2), 0.0)
         return out
+
+    def vision(self, objects: Mapping[str, np.ndarray] | None = None, head_state: Any = None) -> Readings:
+        """``vision/*`` keys by projecting object centres through the top camera (fast path)."""
+        objects = self.object_positions() if objects is None else objects
+        if head_state is None:
+            head_state = self._pb.getLinkState(self.robot, self._head, computeForwardKinematics=1)
+        return dict(zip(_VISION_KEYS, self._projected(objects, head_state)))
 
     def camera_image(self, width: int = 320, height: int = 240) -> np.ndarray:
         """RGB image (height x width x 3, uint8) from CameraTop, rendered with TinyRenderer.
