@@ -219,9 +219,8 @@ class NaoBody:
         self._closed = False
         self._builds = 0  # worlds built so far: readers re-resolve body and joint ids on change
         self._saved: int | None = None  # the saved state of the world as built, see reset
-        #: fixed mode's CoM rows: (build, the rows array, moving links, where their
-        #: coordinates are in the flattened array, that flat view); see _com
-        self._com_rows: tuple[int, np.ndarray, list[int], np.ndarray, np.ndarray] | None = None
+        #: the centre of mass of the current world: (build, links, function); see _com_plan
+        self._com_rows: tuple[int, list[int], Callable[[Sequence[Any]], np.ndarray]] | None = None
         #: fixed mode's IMU values and the bytes of what they were computed from (see _imu)
         self._imu_kept: tuple[tuple[int, bytes, bytes], list[Value]] | None = None
         #: the camera pose and the bytes of the head's link state it is of (see _camera)
@@ -297,6 +296,7 @@ class NaoBody:
         self._hands = {"L": self._link_index["l_gripper"], "R": self._link_index["r_gripper"]}
         self._head = self._link_index[self._cam_link]
         self._all_links = list(range(n_links))
+        self._balls_seen = [(n, self.scene.balls[n]) for n in _SEEN if n in self.scene.balls]
         for _ in range(SETTLE_TICKS[self.mode] * self.substeps):  # to rest, see SETTLE_TICKS
             self._step_sim()
 
@@ -505,16 +505,17 @@ class NaoBody:
             out[f"{hand}Hand"] = np.array(c.getLinkState(self.robot, idx, computeForwardKinematics=1)[4])
         return out
 
-    def _fsr(self, foot: str, ankle: Any = None) -> np.ndarray:
-        """One foot's four cells; ``ankle``: its link state when a shared query has it. The
+    def _fsr(self, foot: str, ankle: Any = None) -> list[Value]:
+        """One foot's FSR values (its part of ``_FSR_KEYS``: the cells, their total, each cell);
+        ``ankle``: its link state when a shared query has it. The
         cells accumulate in Python floats: each is the sum, contact by contact, of the same
         IEEE products the array expression ``cells += f * [s t, ...]`` made (elementwise ops
         round alike); the frame change stays NumPy's (a matrix-vector product by hand can
         differ in the last bit)."""
         c = self._pb
         contacts = c.getContactPoints(bodyA=self.robot, linkIndexA=self._ankles[foot])
-        if not contacts:
-            return np.zeros(4)
+        if not contacts:  # the sum of four +0.0 is +0.0
+            return [np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0]
         st = ankle or c.getLinkState(self.robot, self._ankles[foot], computeForwardKinematics=1)
         pos, rot = np.array(st[4]), np.array(c.getMatrixFromQuaternion(st[5])).reshape(3, 3)
         rt = rot.T
@@ -529,17 +530,16 @@ class NaoBody:
             fr += f * (s * (1 - t))
             rl += f * ((1 - s) * t)
             rr += f * ((1 - s) * (1 - t))
-        return np.array([fl, fr, rl, rr])
+        cells = np.array([fl, fr, rl, rr])
+        return [cells, float(cells.sum()), fl, fr, rl, rr]
 
     def _fsr_values(self, states: Sequence[Any] | None = None,
                     ankles: tuple[int, int] | None = None) -> list[Value]:
         """The FSR keys' values (``_FSR_KEYS`` order); ``ankles``: where the feet's link states
         are in ``states``, a query made for other keys."""
-        out: list[Value] = []
-        for k, foot in enumerate(_FEET):
-            cells = self._fsr(foot, states[ankles[k]] if ankles else None)
-            out += (cells, float(cells.sum()), *cells.tolist())
-        return out
+        if ankles:
+            return self._fsr("LFoot", states[ankles[0]]) + self._fsr("RFoot", states[ankles[1]])
+        return self._fsr("LFoot") + self._fsr("RFoot")
 
     def _imu(self) -> list[Value]:
         """The IMU keys' values (``_IMU_KEYS`` order). They depend only on the base's pose and
@@ -566,12 +566,13 @@ class NaoBody:
             self._imu_kept = (key, _fresh(out))
         return out
 
-    def _com_plan(self) -> tuple[int, np.ndarray, list[int], np.ndarray, np.ndarray]:
-        """This world's centre-of-mass rows: (build, the rows array, the links read per tick,
-        where their coordinates are in the flattened array, that flat view). In fixed mode the
-        base and the links that only fixed joints tie to it never move, so their rows are read
-        once per world built and only the links below a revolute joint are asked for (the
-        query's cost grows with the links it reports)."""
+    def _com_plan(self) -> tuple[int, list[int], Callable[[Sequence[Any]], np.ndarray]]:
+        """This world's centre of mass: (build, the links read per tick, the function of their
+        states). In fixed mode the base and the links that only fixed joints tie to it never
+        move, so their rows are read once per world built and only the links below a revolute
+        joint are asked for (the query's cost grows with the links it reports). The rows go
+        into the same array a full query fills, so the value is bitwise the one of a full
+        query (tested)."""
         if self._com_rows is None or self._com_rows[0] != self._builds:
             links = [i for i in self._all_links if self._moves(i)] if self._fixed \
                 else list(self._all_links)
@@ -579,22 +580,25 @@ class NaoBody:
             # the moving rows' elements in the flattened array (a view of it): one assignment
             # of the flat coordinates is a third of the cost of assigning the rows' tuples
             where = np.array([3 * (i + 1) + k for i in links for k in range(3)], dtype=np.intp)
-            self._com_rows = (self._builds, coms, links, where, coms.reshape(-1))
+            flat, n, total = coms.reshape(-1), where.size, self.total_mass
+            dot = self._masses.dot  # ndarray.dot: matmul's BLAS product without the ufunc's dispatch
+            base = None if self._fixed else functools.partial(
+                self._pb.getBasePositionAndOrientation, self.robot)
+
+            def com(states: Sequence[Any]) -> np.ndarray:
+                if base is not None:
+                    flat[:3] = base()[0]
+                flat[where] = np.fromiter(chain.from_iterable(map(_COM_OF, states)), np.float64, n)
+                return dot(coms) / total
+            self._com_rows = (self._builds, links, com)
         return self._com_rows
 
     def _com(self, states: Sequence[Any] | None = None) -> np.ndarray:
         """``sense/com``: the mass-weighted mean of the base's and every link's CoM, from
-        ``states`` (a query that begins with :meth:`_com_plan`'s links) or a query of its own.
-        The rows go into the same array a full query fills, so the value is bitwise the one of
-        a full query (tested)."""
-        _, coms, links, where, flat = self._com_plan()
-        if states is None:
-            states = self._pb.getLinkStates(self.robot, links, computeForwardKinematics=1)
-        if not self._fixed:  # ndarray.dot: matmul's BLAS product without the ufunc's dispatch
-            flat[:3] = self._pb.getBasePositionAndOrientation(self.robot)[0]
-        flat[where] = np.fromiter(chain.from_iterable(map(_COM_OF, states)), np.float64,
-                                  where.size)
-        return self._masses.dot(coms) / self.total_mass
+        ``states`` (a query that begins with :meth:`_com_plan`'s links) or a query of its own."""
+        _, links, com = self._com_plan()
+        return com(self._pb.getLinkStates(self.robot, links, computeForwardKinematics=1)
+                   if states is None else states)
 
     def _com_array(self) -> np.ndarray:
         """The CoMs of the base and of every link (world), one row each."""
@@ -620,7 +624,7 @@ class NaoBody:
         added. A link's state is the same whichever query reports it (the forward kinematics
         of the same joint state, tested). No query when only the FSRs want links: they ask
         for a foot's only when it touches something."""
-        links: list[int] = list(self._com_plan()[2]) if want.com else []
+        links: list[int] = list(self._com_plan()[1]) if want.com else []
         if want.hands or want.vision:
             for link in (self._hands["L"], self._hands["R"]) + ((self._head,) if want.vision else ()):
                 if link not in links:
@@ -765,7 +769,7 @@ class NaoBody:
                               "query": pb.getJointState if single else pb.getJointStates,
                               "arg": wanted[0] if single else wanted, "links": pb.getLinkStates,
                               "LINKS": links, "ANKLES": (where.get("LFoot"), where.get("RFoot")),
-                              "com": self._com, "imu": self._imu, "fsr": self._fsr_values,
+                              "com": self._com_plan()[2] if want.com else None, "imu": self._imu, "fsr": self._fsr_values,
                               "vision": self._vision_values, "array": np.array,
                               "WORLD": self._builds, "again": again, **consts}
         exec(compile("\n".join(lines) + "\n", "<molc nao reader>", "exec"), ns)
@@ -788,23 +792,28 @@ class NaoBody:
         at ``hand_l``, ``hand_r`` (world) and the head's link state: the projection, and in
         ``vision="render"`` mode the balls found in the rendered image instead."""
         where = self._pb.getBasePositionAndOrientation
-        objects = {name: where(bid)[0] for name, bid in self.scene.balls.items()}
-        objects["LHand"], objects["RHand"] = hand_l, hand_r
-        out = self._projected(objects, head_state)
+        out = self._projected([(name, where(bid)[0]) for name, bid in self._balls_seen] +
+                              [("LHand", hand_l), ("RHand", hand_r)], head_state)
         if self.vision_mode == "render":
             found = self.salient_from_image(self.camera_image(160, 120))
             out = [found.get(k, v) for k, v in zip(_VISION_KEYS, out)]
         return out
 
-    def _projected(self, objects: Mapping[str, Sequence[float]], head_state: Any) -> list[Value]:
-        """:meth:`vision`'s values, in ``_VISION_KEYS`` order."""
+    def _projected(self, objects: Sequence[tuple[str, Sequence[float]]], head_state: Any
+                   ) -> list[Value]:
+        """:meth:`vision`'s values, in ``_VISION_KEYS`` order, of ``objects`` (name, world
+        position; those that exist, in ``_SEEN`` order)."""
         cam_pos, cam_rot = self._camera(head_state)
-        names = [n for n in _SEEN if n in objects]
-        projected = dict(zip(names, project_many(cam_pos, cam_rot, np.array([objects[n] for n in names]))))
+        projected = project_many(cam_pos, cam_rot, np.array([p for _, p in objects]))
         out: list[Value] = []
         best: tuple[float, int] | None = None
+        k = 0
         for name in _SEEN:
-            uv, vis = projected.get(name, (np.zeros(2), False))
+            if k < len(objects) and objects[k][0] == name:
+                uv, vis = projected[k]
+                k += 1
+            else:
+                uv, vis = np.zeros(2), False
             out += (uv, 1.0 if vis else 0.0)
             if vis and name in BALL_COLOURS:
                 d = float(uv @ uv)
@@ -818,7 +827,8 @@ class NaoBody:
         objects = self.object_positions() if objects is None else objects
         if head_state is None:
             head_state = self._pb.getLinkState(self.robot, self._head, computeForwardKinematics=1)
-        return dict(zip(_VISION_KEYS, self._projected(objects, head_state)))
+        return dict(zip(_VISION_KEYS, self._projected(
+            [(n, objects[n]) for n in _SEEN if n in objects], head_state)))
 
     def camera_image(self, width: int = 320, height: int = 240) -> np.ndarray:
         """RGB image (height x width x 3, uint8) from CameraTop, rendered with TinyRenderer.
