@@ -125,7 +125,7 @@ def bench_reads(mode: str, key_lists: dict[str, Sequence[Sequence[str]] | Sequen
             for tick in range(ticks):
                 cmd = {k: v for k, v in _commands(new, tick).items()
                        if k[len("motor/"):] in new._revolute}
-                for body in (new, ref):
+                for body in ((new, ref) if (tick + r) % 2 else (ref, new)):  # caches alike
                     body.write(cmd)
                     body.step()
                 for n in names:

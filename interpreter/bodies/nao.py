@@ -505,17 +505,16 @@ class NaoBody:
             out[f"{hand}Hand"] = np.array(c.getLinkState(self.robot, idx, computeForwardKinematics=1)[4])
         return out
 
-    def _fsr(self, foot: str, ankle: Any = None) -> list[Value]:
-        """One foot's FSR values (its part of ``_FSR_KEYS``: the cells, their total, each cell);
-        ``ankle``: its link state when a shared query has it. The
-        cells accumulate in Python floats: each is the sum, contact by contact, of the same
-        IEEE products the array expression ``cells += f * [s t, ...]`` made (elementwise ops
-        round alike); the frame change stays NumPy's (a matrix-vector product by hand can
-        differ in the last bit)."""
-        c = self._pb
-        contacts = c.getContactPoints(bodyA=self.robot, linkIndexA=self._ankles[foot])
+    def _fsr(self, foot: str, contacts: Sequence[Any], ankle: Any = None) -> list[Value]:
+        """One foot's FSR values (its part of ``_FSR_KEYS``: the cells, their total, each cell)
+        from its ``contacts``; ``ankle``: its link state when a shared query has it. The cells
+        accumulate in Python floats: each is the sum, contact by contact, of the same IEEE
+        products the array expression ``cells += f * [s t, ...]`` made (elementwise ops round
+        alike); the frame change stays NumPy's (a matrix-vector product by hand can differ in
+        the last bit)."""
         if not contacts:  # the sum of four +0.0 is +0.0
             return [np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0]
+        c = self._pb
         st = ankle or c.getLinkState(self.robot, self._ankles[foot], computeForwardKinematics=1)
         pos, rot = np.array(st[4]), np.array(c.getMatrixFromQuaternion(st[5])).reshape(3, 3)
         rt = rot.T
@@ -536,10 +535,18 @@ class NaoBody:
     def _fsr_values(self, states: Sequence[Any] | None = None,
                     ankles: tuple[int, int] | None = None) -> list[Value]:
         """The FSR keys' values (``_FSR_KEYS`` order); ``ankles``: where the feet's link states
-        are in ``states``, a query made for other keys."""
+        are in ``states``, a query made for other keys. One query of the robot's contacts, each
+        foot's taken from it in its order (the order a query of that foot's gives)."""
+        touching = self._pb.getContactPoints(bodyA=self.robot)
+        if not touching:
+            return self._fsr("LFoot", ()) + self._fsr("RFoot", ())
+        left, right = self._ankles["LFoot"], self._ankles["RFoot"]
+        on_l = [cp for cp in touching if cp[3] == left]
+        on_r = [cp for cp in touching if cp[3] == right]
         if ankles:
-            return self._fsr("LFoot", states[ankles[0]]) + self._fsr("RFoot", states[ankles[1]])
-        return self._fsr("LFoot") + self._fsr("RFoot")
+            return self._fsr("LFoot", on_l, states[ankles[0]]) + \
+                self._fsr("RFoot", on_r, states[ankles[1]])
+        return self._fsr("LFoot", on_l) + self._fsr("RFoot", on_r)
 
     def _imu(self) -> list[Value]:
         """The IMU keys' values (``_IMU_KEYS`` order). They depend only on the base's pose and
