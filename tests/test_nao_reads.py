@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import pickle
 import sys
 from pathlib import Path
 
@@ -219,3 +220,44 @@ def test_fsr_arithmetic_on_random_contacts():
     finally:
         new.close()
         ref.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, options", [
+    ("reacting_to_resistance.mol", {"mode": "fixed", "obstacle": True}),
+    ("orienting_to_objects.mol", {"mode": "fixed"}),
+    ("visual_reaching.mol", {"mode": "fixed", "balls": "fixed"}),
+    ("mutual_information.mol", {"mode": "fixed"}),
+    ("the evolve default", {"mode": "free"}),  # every key: innate_games' games read them
+    ("the evolve default", {"mode": "fixed", "obstacle": True}),
+])
+def test_packaged_molecules_trace_and_books_do_not_move(name, options):
+    """The packaged molecules, run on a NaoBody and on the reference body (two trials, seed 4):
+    the same trace, line for line (every reading a program takes, as JSON's round-trip floats),
+    and the same books and learned state. The evolve default: both its files in one program."""
+    from importlib import resources
+
+    from molc import jsonout
+    from molc.api import build, evaluate
+    from molc.evolve import loop
+
+    if name == "the evolve default":
+        registry, spec, env = loop._env("nao")
+        sources = [(f, resources.files("molc.molecules").joinpath(f).read_text())
+                   for f in loop.DEFAULT_SOURCES]
+        text = build(loop.innate_module(sources, (), env), spec, registry)
+    else:
+        text = resources.files("molc.molecules").joinpath(name).read_text()
+    runs = []
+    for make in (lambda: make_body("nao", seed=4, **options), lambda: ReferenceNao(seed=4, **options)):
+        with contextlib.redirect_stdout(io.StringIO()):
+            body = make()
+        trace = io.StringIO()
+        try:
+            done = evaluate(text, seed=4, trials=2, seconds=1.5, filename=name, trace=trace,
+                            live_body=body)
+        finally:
+            body.close()
+        runs.append((trace.getvalue(), jsonout.dumps(done.to_json()), pickle.dumps(done.learned_state)))
+    assert runs[0][0].count("\n") > 250  # a line a tick, both trials
+    assert runs[0] == runs[1]
