@@ -1,5 +1,5 @@
 """The NAO's sensor reads as main had them before the "reads" task made them cheaper (frozen
-copies of ``NaoBody``'s reading methods and of ``vision.project_many``, session 10): the
+copies of the ``NaoBody`` reading methods it changed and of ``vision.project_many``, session 10): the
 reference ``tests/test_nao_reads.py`` holds the new readers to, bit for bit, and that
 ``benchmarks/bench_physics.py --reads`` times them against. Not to be edited: it is the old
 arithmetic, kept as it was."""
@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import math
 from itertools import chain
-from typing import Any, Callable, Collection, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from molc.interpreter.bodies.nao import _COM_OF, FSR_XY, GRAVITY, TICK, NaoBody
+from molc.interpreter.bodies.nao import _COM_OF, FSR_XY, GRAVITY, TICK, NaoBody, _Groups
 from molc.interpreter.bodies.nao_spec import FSR_CELLS
-from molc.interpreter.bodies.protocol import Readings, Value, sensor_keys
+from molc.interpreter.bodies.protocol import Readings, Value
 from molc.interpreter.bodies.scene import BALL_COLOURS
 from molc.interpreter.bodies.vision import NEAR, TAN_H, TAN_V
 
@@ -37,62 +37,14 @@ def _project_many(cam_pos: np.ndarray, cam_rot: np.ndarray,
     return out
 
 
-class _Groups:
-    """Which families of sensor keys a read must compute (all of them when ``keys`` is None)."""
-
-    __slots__ = ("joints", "com", "imu", "fsr", "hands", "vision")
-
-    def __init__(self, keys: Collection[str] | None) -> None:
-        if keys is None:
-            self.joints = self.com = self.imu = self.fsr = self.hands = self.vision = True
-        else:
-            roots = {k.split("/")[1] if k.startswith("sense/") else k.split("/")[0] for k in keys}
-            self.com = "com" in roots
-            self.imu = "imu" in roots
-            self.fsr = "fsr" in roots
-            self.hands = "hand" in roots
-            self.vision = "vision" in roots
-            self.joints = bool(roots - {"com", "imu", "fsr", "hand", "vision", "time", "fall"})
-
-
 class ReferenceNao(NaoBody):
-    """A :class:`NaoBody` that reads with the old code (same world, same physics)."""
+    """A :class:`NaoBody` that reads with the old code (same world, same physics). What the
+    task left as it was is NaoBody's own: ``read``, ``reader`` (compiling with the
+    old ``_compile_reader``), ``_Groups``, ``torso_pose``, ``camera_pose``, ``object_positions``, ``_com_array``."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self._ref_com_rows: Any = None  # set before the base class's first reset reads
-        self._ref_readers: dict[tuple[str, ...], Callable[[], list[Value]]] = {}
         super().__init__(*args, **kwargs)
-
-    def torso_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """World position and 3x3 rotation of the torso (URDF link) frame."""
-        c = self._pb
-        bpos, born = c.getBasePositionAndOrientation(self.robot)
-        r_in = np.array(c.getMatrixFromQuaternion(born)).reshape(3, 3)
-        return np.array(bpos) + r_in @ self._inv_p, r_in @ self._r_inv
-
-    def link_frame(self, link: str) -> tuple[np.ndarray, np.ndarray]:
-        """World position and rotation of a URDF link frame (``torso`` or any actuated child)."""
-        if link == "torso":
-            return self.torso_pose()
-        st = self._pb.getLinkState(self.robot, self._link_index[link], computeForwardKinematics=1)
-        return np.array(st[4]), np.array(self._pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
-
-    def camera_pose(self, head_state: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """CameraTop world position and rotation (columns: forward x, left y, up z)."""
-        if head_state is None:
-            pos, rot = self.link_frame(self._cam_link)
-        else:
-            pos = np.array(head_state[4])
-            rot = np.array(self._pb.getMatrixFromQuaternion(head_state[5])).reshape(3, 3)
-        return pos + rot @ self._cam_T[:3, 3], rot @ self._cam_T[:3, :3]
-
-    def object_positions(self) -> dict[str, np.ndarray]:
-        """World positions of the vision objects that exist (balls of the scene and both hands)."""
-        c = self._pb
-        out = {name: np.array(c.getBasePositionAndOrientation(bid)[0]) for name, bid in self.scene.balls.items()}
-        for hand, idx in self._hands.items():
-            out[f"{hand}Hand"] = np.array(c.getLinkState(self.robot, idx, computeForwardKinematics=1)[4])
-        return out
 
     def _fsr(self, foot: str) -> np.ndarray:
         c = self._pb
@@ -132,13 +84,6 @@ class ReferenceNao(NaoBody):
             flat[where] = np.fromiter(chain.from_iterable(map(_COM_OF, states)), np.float64,
                                       where.size)
         return self._masses.dot(self._ref_com_rows[1]) / self.total_mass
-
-    def _com_array(self) -> np.ndarray:
-        """The CoMs of the base and of every link (world), one row each."""
-        c = self._pb
-        return np.array([c.getBasePositionAndOrientation(self.robot)[0]] +
-                        [s[0] for s in c.getLinkStates(self.robot, self._all_links,
-                                                       computeForwardKinematics=1)])
 
     def _read(self, want: "_Groups") -> Readings:
         """:meth:`read` of the key families ``want`` names (a reader makes its own once)."""
@@ -187,39 +132,6 @@ class ReferenceNao(NaoBody):
                 if self.vision_mode == "render":
                     out.update(self.salient_from_image(self.camera_image(160, 120)))
         return out
-
-    def read(self, keys: Collection[str] | None = None) -> Readings:
-        return self._read(_Groups(keys))
-
-    def reader(self, keys: Sequence[str]) -> Callable[[], list[Value]]:
-        """A function returning the current values of exactly ``keys``, in order, bitwise equal to
-        ``[read(keys)[k] for k in keys]`` (aliases resolved; an unknown key raises ``ValueError``
-        here, not per call).
-
-        The interpreter reads the same keys every tick, and ``read`` pays ~13 µs for one joint
-        (all joint states and a ~50-entry dict): the reader asks PyBullet only for the wanted
-        joints (one ``getJointState(s)`` call), ``sense/time`` and ``sense/fall`` cost nothing,
-        ``sense/com`` is read's own function, and every other key (IMU, FSRs, hands, vision) is
-        computed by one ``read`` of just those keys per call. It stays valid across ``reset`` (body and joint ids are looked up
-        again after a rebuild) and raises like ``read`` once the body is closed.
-        """
-        canon = tuple(sensor_keys(self.spec, keys))
-        made = self._ref_readers.get(canon)  # a reader holds no state: every run shares one
-        if made is not None:
-            return made
-        current: list[Callable[[], list[Value]]] = []  # the function for the latest world
-
-        def again() -> list[Value]:
-            """A closed body raises; a rebuilt world gets its function (the first one returned
-            keeps coming here, a check more per call, after a rebuild)."""
-            self._check_open()
-            if current[0].world != self._builds:  # type: ignore[attr-defined]
-                current[0] = self._compile_reader(canon, again)
-            return current[0]()
-
-        current.append(self._compile_reader(canon, again))
-        self._ref_readers[canon] = current[0]
-        return current[0]
 
     def _compile_reader(self, canon: Sequence[str], again: Callable[[], list[Value]]
                         ) -> Callable[[], list[Value]]:
