@@ -206,11 +206,9 @@ def test_fsr_arithmetic_on_random_contacts():
                     rows.append((0, 0, 0, link, -1, tuple(p.tolist()), (), (), 0.0,
                                  float(rng.uniform(0.0, 40.0))))
                 contacts[link] = tuple(rows)
-            every = tuple(cp for rows in contacts.values() for cp in rows)
-            for body in (new, ref):  # per foot (as main asked), or all the robot's
-                body._pb.getContactPoints = (lambda bodyA, linkIndexA=None, physicsClientId=None,
-                                             _c=contacts, _e=every: _e if linkIndexA is None
-                                             else _c[linkIndexA])
+            for body in (new, ref):
+                body._pb.getContactPoints = (lambda bodyA, linkIndexA, physicsClientId=None,
+                                             _c=contacts: _c[linkIndexA])
             got, want = new.reader(keys)(), ref.reader(keys)()
             assert_same(got, want, f"draw {draw}")
             assert_same(new.read(keys), ref.read(keys), f"read, draw {draw}")

@@ -535,18 +535,15 @@ class NaoBody:
     def _fsr_values(self, states: Sequence[Any] | None = None,
                     ankles: tuple[int, int] | None = None) -> list[Value]:
         """The FSR keys' values (``_FSR_KEYS`` order); ``ankles``: where the feet's link states
-        are in ``states``, a query made for other keys. One query of the robot's contacts, each
-        foot's taken from it in its order (the order a query of that foot's gives)."""
-        touching = self._pb.getContactPoints(bodyA=self.robot)
-        if not touching:
-            return self._fsr("LFoot", ()) + self._fsr("RFoot", ())
+        are in ``states``, a query made for other keys. Each foot's contacts are a query of
+        their own: one query of all the robot's would build the tuples of every other contact
+        too (the arm on the obstacle, a fallen robot's), which costs more than it saves."""
+        query, rid = self._pb.getContactPoints, self.robot
         left, right = self._ankles["LFoot"], self._ankles["RFoot"]
-        on_l = [cp for cp in touching if cp[3] == left]
-        on_r = [cp for cp in touching if cp[3] == right]
-        if ankles:
-            return self._fsr("LFoot", on_l, states[ankles[0]]) + \
-                self._fsr("RFoot", on_r, states[ankles[1]])
-        return self._fsr("LFoot", on_l) + self._fsr("RFoot", on_r)
+        return self._fsr("LFoot", query(bodyA=rid, linkIndexA=left),
+                         states[ankles[0]] if ankles else None) + \
+            self._fsr("RFoot", query(bodyA=rid, linkIndexA=right),
+                      states[ankles[1]] if ankles else None)
 
     def _imu(self) -> list[Value]:
         """The IMU keys' values (``_IMU_KEYS`` order). They depend only on the base's pose and
