@@ -62,8 +62,8 @@ def _mixed(spec) -> dict[str, list[str]]:
     """Key lists that mix families (the readers share queries between them)."""
     fam = key_families(spec)
     return {
-        "evolve default": ["sense/LElbowRoll", "sense/LElbowYaw/velocity", "sense/LHipPitch/velocity",
-                           "sense/LShoulderPitch", "sense/LShoulderPitch/velocity",
+        "evolve default": ["sense/LElbowRoll", "sense/LElbowYaw/velocity",
+                           "sense/LHipPitch/velocity", "sense/LShoulderPitch", "sense/LShoulderPitch/velocity",
                            "sense/LShoulderRoll", "sense/com", "sense/time"],
         "com + hands": ["sense/hand/R", "sense/com", "sense/fall"],
         "vision + imu": ["vision/salient", "sense/imu/gyro/y", "vision/LHand", "sense/HeadYaw"],
@@ -122,7 +122,8 @@ def _drive(mode: str, ticks: int, **opts) -> dict[str, int]:
                 fsr = full["sense/fsr/LFoot"].tobytes() + full["sense/fsr/RFoot"].tobytes()
                 seen["fsr changes"] += fsr != last_fsr
                 last_fsr = fsr
-                seen["contacts"] += full["sense/fsr/LFoot/total"] + full["sense/fsr/RFoot/total"] > 0
+                load = full["sense/fsr/LFoot/total"] + full["sense/fsr/RFoot/total"]
+                seen["contacts"] += load > 0
                 seen["fallen"] += full["sense/fall"] == 1.0
                 seen["salient"] += full["vision/salient/visible"] == 1.0
                 seen["hand seen"] += full["vision/LHand/visible"] + full["vision/RHand/visible"] > 0
@@ -247,7 +248,8 @@ def test_packaged_molecules_trace_and_books_do_not_move(name, options):
     else:
         text = resources.files("molc.molecules").joinpath(name).read_text()
     runs = []
-    for make in (lambda: make_body("nao", seed=4, **options), lambda: ReferenceNao(seed=4, **options)):
+    for make in (lambda: make_body("nao", seed=4, **options),
+                 lambda: ReferenceNao(seed=4, **options)):
         with contextlib.redirect_stdout(io.StringIO()):
             body = make()
         trace = io.StringIO()
@@ -256,6 +258,7 @@ def test_packaged_molecules_trace_and_books_do_not_move(name, options):
                             live_body=body)
         finally:
             body.close()
-        runs.append((trace.getvalue(), jsonout.dumps(done.to_json()), pickle.dumps(done.learned_state)))
+        runs.append((trace.getvalue(), jsonout.dumps(done.to_json()),
+                     pickle.dumps(done.learned_state)))
     assert runs[0][0].count("\n") > 250  # a line a tick, both trials
     assert runs[0] == runs[1]

@@ -585,7 +585,7 @@ class NaoBody:
             # of the flat coordinates is a third of the cost of assigning the rows' tuples
             where = np.array([3 * (i + 1) + k for i in links for k in range(3)], dtype=np.intp)
             flat, n, total = coms.reshape(-1), where.size, self.total_mass
-            dot = self._masses.dot  # ndarray.dot: matmul's BLAS product without the ufunc's dispatch
+            dot = self._masses.dot  # matmul's BLAS product without the ufunc's dispatch
             base = None if self._fixed else functools.partial(
                 self._pb.getBasePositionAndOrientation, self.robot)
 
@@ -630,7 +630,8 @@ class NaoBody:
         for a foot's only when it touches something."""
         links: list[int] = list(self._com_plan()[1]) if want.com else []
         if want.hands or want.vision:
-            for link in (self._hands["L"], self._hands["R"]) + ((self._head,) if want.vision else ()):
+            seen = (self._hands["L"], self._hands["R"]) + ((self._head,) if want.vision else ())
+            for link in seen:
                 if link not in links:
                     links.append(link)
         where = {name: links.index(i) for name, i in (*self._hands.items(), ("head", self._head),
@@ -683,8 +684,9 @@ class NaoBody:
         (all joint states and a ~50-entry dict): the reader asks PyBullet only for the wanted
         joints (one ``getJointState(s)`` call), ``sense/time`` and ``sense/fall`` cost nothing,
         and each other family (centre of mass, IMU, FSRs, hands, vision) is computed once per
-        call by the function ``read`` uses, the links they need in one query. It stays valid across ``reset`` (body and joint ids are looked up
-        again after a rebuild) and raises like ``read`` once the body is closed.
+        call by the function ``read`` uses, the links they need in one query. It stays valid
+        across ``reset`` (body and joint ids are looked up again after a rebuild) and raises
+        like ``read`` once the body is closed.
         """
         canon = tuple(sensor_keys(self.spec, keys))
         made = self._readers.get(canon)  # a reader holds no state: every run shares one
@@ -767,13 +769,15 @@ class NaoBody:
         if want.fsr:
             lines.append("    f = fsr(L, ANKLES)" if "LFoot" in where else "    f = fsr()")
         if want.vision:
-            lines.append(f"    v = vision(L[{where['L']}][4], L[{where['R']}][4], L[{where['head']}])")
+            lines.append(f"    v = vision(L[{where['L']}][4], L[{where['R']}][4], "
+                         f"L[{where['head']}])")
         lines.append("    return [" + ", ".join(items) + "]")
         ns: dict[str, Any] = {"__builtins__": {}, "body": self, "TICK": TICK, "rid": rid,
                               "query": pb.getJointState if single else pb.getJointStates,
                               "arg": wanted[0] if single else wanted, "links": pb.getLinkStates,
                               "LINKS": links, "ANKLES": (where.get("LFoot"), where.get("RFoot")),
-                              "com": self._com_plan()[2] if want.com else None, "imu": self._imu, "fsr": self._fsr_values,
+                              "com": self._com_plan()[2] if want.com else None,
+                              "imu": self._imu, "fsr": self._fsr_values,
                               "vision": self._vision_values, "array": np.array,
                               "WORLD": self._builds, "again": again, **consts}
         exec(compile("\n".join(lines) + "\n", "<molc nao reader>", "exec"), ns)
