@@ -823,8 +823,8 @@ class NaoBody:
             else:
                 uv, vis = np.zeros(2), False
             out += (uv, 1.0 if vis else 0.0)
-            if vis and name in BALL_COLOURS:
-                d = float(uv @ uv)
+            if vis and name in BALL_COLOURS:  # ndarray.dot: matmul's own ddot for 1-D, no ufunc
+                d = float(uv.dot(uv))
                 if best is None or d < best[0]:
                     best = (d, len(out) - 2)
         out += (np.array(out[best[1]]), 1.0) if best else (np.zeros(2), 0.0)
