@@ -10,7 +10,8 @@ For each configuration it reports steps/s and the real-time factor (simulated s 
 
 ``--reads``: the NAO's sensor reads, the current code against main's before the "reads" task
 (``tests/nao_reads_reference.py``, a frozen copy), side by side in one run: two bodies (one of
-each) driven through the same motion (arms and head swept), each tick one call of each key
+each) driven through the same motion (every joint swept: the free robot falls; fixed, the arm
+meets the obstacle), each tick one call of each key
 list's reader on each (``perf_counter_ns`` around the call; the physics step is not timed), the
 order of the two alternated; µs per read as the median over ``--rounds`` rounds of ``--ticks``
 ticks. Key lists: each family (as a reader built for it alone), every key, the 64-molecule file
@@ -87,6 +88,14 @@ def bench_nao(mode: str, seconds: float) -> list[dict[str, Any]]:
         body.close()
 
 
+def _tests_importable() -> None:
+    """The reference body and the key lists live in ``tests/`` (no package): make them
+    importable."""
+    tests = str(Path(__file__).resolve().parent.parent / "tests")
+    if tests not in sys.path:
+        sys.path.insert(0, tests)
+
+
 def _evolve_key_lists() -> list[tuple[tuple[str, ...], int]]:
     """The key lists one generation of ``molc evolve``'s default asked the NAO's reader for,
     with how often (``bench_evolve``'s recorder)."""
@@ -105,7 +114,7 @@ def bench_reads(mode: str, key_lists: dict[str, Sequence[Sequence[str]] | Sequen
                 weights: dict[str, Sequence[int]], rounds: int, ticks: int) -> list[dict[str, Any]]:
     """µs per read of each key list (or weighted mean over several lists), the current NaoBody
     against the reference, side by side on the same motion (see the module doc)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    _tests_importable()
     from nao_reads_reference import ReferenceNao
     from test_nao_reads import _commands
 
@@ -153,7 +162,7 @@ def bench_reads(mode: str, key_lists: dict[str, Sequence[Sequence[str]] | Sequen
 
 def main_reads(args: argparse.Namespace) -> int:
     """``--reads``: see the module doc."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    _tests_importable()
     import bench_interpreter
     from test_nao_reads import key_families
 
@@ -173,7 +182,8 @@ def main_reads(args: argparse.Namespace) -> int:
                           "rounds": args.rounds, "ticks": args.ticks, "rows": rows,
                           "evolve key lists": [[list(k), n] for k, n in evolve]}, indent=2))
         return 0
-    print(f"{'mode':<6} {'keys':<18} {'n':>3} {'old us/read':>11} {'new us/read':>11} {'new/old':>8}")
+    print(f"{'mode':<6} {'keys':<18} {'n':>3} {'old us/read':>11} {'new us/read':>11} "
+          f"{'new/old':>8}")
     for r in rows:
         print(f"{r['mode']:<6} {r['keys']:<18} {r['n_keys']:>3} {r['us_old']:>11.2f} "
               f"{r['us_new']:>11.2f} {r['ratio']:>8.2f}")

@@ -25,8 +25,8 @@ from nao_reads_reference import ReferenceNao  # noqa: E402
 
 
 def key_families(spec) -> dict[str, list[str]]:
-    """The NAO's sensor keys by family, each family as a reader would ask for it, and the key
-    lists of the interpreter's common programs (shared with ``bench_physics.py --reads``)."""
+    """The NAO's sensor keys by family, each as a reader would ask for it, and every key
+    (shared with ``bench_physics.py --reads``)."""
     keys = list(spec.sensors)
     roots = ("com", "imu", "fsr", "hand", "time", "fall")
     joints = [k for k in keys if k.startswith("sense/") and k.split("/")[1] not in roots]
@@ -63,8 +63,9 @@ def _mixed(spec) -> dict[str, list[str]]:
     fam = key_families(spec)
     return {
         "evolve default": ["sense/LElbowRoll", "sense/LElbowYaw/velocity",
-                           "sense/LHipPitch/velocity", "sense/LShoulderPitch", "sense/LShoulderPitch/velocity",
-                           "sense/LShoulderRoll", "sense/com", "sense/time"],
+                           "sense/LHipPitch/velocity", "sense/LShoulderPitch",
+                           "sense/LShoulderPitch/velocity", "sense/LShoulderRoll", "sense/com",
+                           "sense/time"],
         "com + hands": ["sense/hand/R", "sense/com", "sense/fall"],
         "vision + imu": ["vision/salient", "sense/imu/gyro/y", "vision/LHand", "sense/HeadYaw"],
         "fsr + com": ["sense/fsr/RFoot/total", "sense/com", "sense/fsr/LFoot"],
