@@ -753,7 +753,7 @@ class Runner:
             self.progress(done % 50 if ended_by == "time" else ticks - (done - done % 50))
         scores: dict[str, float] = {}
         credited: dict[str, list[str]] = {}
-        writers = self._writers(state.motor_writers)
+        writers, upstream = self._writers(state.motor_writers), {}
         for g in games:
             v, w, _ = mem.slot_entry(g.fitness_slot)
             score = NAN
@@ -765,7 +765,7 @@ class Runner:
                 if g.goal == "min":
                     score = -score
             scores[g.name] = score
-            ids = self._responsible(g.observed, writers)
+            ids = self._responsible(g.observed, writers, upstream)
             credited[g.name] = ids
             if math.isfinite(score):
                 for aid in ids:
@@ -831,14 +831,29 @@ class Runner:
         w = np.maximum(w, self.min_strength)
         ci.strengths = w / w.sum()
 
-    def _responsible(self, observed: list[int], writers: Callable[[int], set[str]]) -> list[str]:
+    def _responsible(self, observed: tuple[int, ...], writers: Callable[[int], set[str]],
+                     upstream: dict[Any, Any]) -> list[str]:
         """The actor atoms responsible for the slots ``observed`` (module doc, "Games"): their
         writers seen in the trial (``writers``), followed upstream through those atoms'
-        inputs; sorted."""
+        inputs; sorted. ``upstream``: slot -> its own, found once for all the trial's games
+        (the games of a population observe many slots in common, copies of a game the same)."""
+        ids = upstream.get(observed)
+        if ids is None:
+            found: set[str] = set()
+            for s in observed:
+                got = upstream.get(s)
+                if got is None:
+                    got = upstream[s] = self._upstream(s, writers)
+                found |= got
+            ids = upstream[observed] = sorted(found)
+        return list(ids)
+
+    def _upstream(self, slot: int, writers: Callable[[int], set[str]]) -> frozenset[str]:
+        """The actor atoms responsible for ``slot`` (:meth:`_responsible`)."""
         actor_ids, atoms = self._actor_ids, self.p.atoms
         found: set[str] = set()
         seen_slots: set[int] = set()
-        stack = list(observed)
+        stack = [slot]
         while stack:
             s = stack.pop()
             if s in seen_slots:
@@ -851,7 +866,7 @@ class Runner:
                 found.add(w)
                 for ci in atoms[i].inputs:
                     stack.extend(ci.slots)
-        return sorted(found)
+        return frozenset(found)
 
     def _writers(self, motor_writers: set[str]) -> Callable[[int], set[str]]:
         """Slot -> the writers seen of it in the trial that just ended (a body key that is not

@@ -509,13 +509,26 @@ def _factory(b: _Binder, first: str, inner: list[str]) -> str:
 def _atom_piece(a: CompiledAtom, p: Program, starters: set[int], trace: bool,
                 row: dict[int, int] | None = None) -> Piece:
     """The function ``fire(tick, t) -> out`` of atom ``a`` in a trial with these starters
-    (a deferred game atom's: ``fire(tick, t, row)``, reading the columns ``row`` gives)."""
-    b = _Binder()
-    block = _atom_block(a, p, starters, trace, b, row)
-    head = "def fire(tick, t):" if row is None else "def fire(tick, t, row):"
-    text = _factory(b, _ATOM_ARGS, [head, *("    " + line for line in block),
-                                    "    return out", "return fire"])
-    return Piece.of(text, a.index, tuple(b.values), text.replace(_WHO, _where(a)))
+    (a deferred game atom's: ``fire(tick, t, row)``, reading the columns ``row`` gives). Made
+    once per program for all the trials it is the same in: it depends on the starters only
+    through whether the atom and its readers are among them (a game atom's not at all)."""
+    if a.kind == "actor":
+        readers = {r for s in a.out_slots.values() for r in p.readers.get(s, ())}
+        key: tuple[Any, ...] = (a.index, trace, a.index in starters,
+                                frozenset(readers & starters))
+    else:
+        key = (a.index, trace, tuple(sorted(row.items())) if row is not None else None)
+    made = p.derived.setdefault("atom pieces", {})
+    piece = made.get(key)
+    if piece is None:
+        b = _Binder()
+        block = _atom_block(a, p, starters, trace, b, row)
+        head = "def fire(tick, t):" if row is None else "def fire(tick, t, row):"
+        text = _factory(b, _ATOM_ARGS, [head, *("    " + line for line in block),
+                                        "    return out", "return fire"])
+        piece = made[key] = Piece.of(text, a.index, tuple(b.values),
+                                     text.replace(_WHO, _where(a)))
+    return piece
 
 
 def trial_pieces(p: Program, starters: list[int], sensor_slots: list[int], body_writer: int,
@@ -749,13 +762,17 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         pieces = p.trial_sources[key] = trial_pieces(p, starters, sensor_slots, body_writer,
                                                      trace, episodes, progress, deferred)
     codes, order = helpers["codes"], helpers["order"]
+    ports = p.derived.setdefault("output ports", {})  # atom -> output_ports, once per program
     made: list[Any] = []
     fire: list[Any] = [None] * n
     for piece in pieces:
         args: list[Any] = []
         if piece.atom is not None:
             a = p.atoms[piece.atom]
-            args += [a, a.instance.step, a.condition, dict(a.registers), output_ports(a)]
+            out = ports.get(a.index)
+            if out is None:
+                out = ports[a.index] = output_ports(a)
+            args += [a, a.instance.step, a.condition, dict(a.registers), out]
         for v in piece.values:
             if type(v) is _Ref:
                 v = made[v.piece]
