@@ -24,6 +24,7 @@ found compiled: the code a worker keeps across units and generations).
     python benchmarks/bench_interpreter.py [--seconds 10] [--repeats 3] [--json]
     python benchmarks/bench_interpreter.py --population   # per tick against 1..64 molecules
     python benchmarks/bench_interpreter.py --reset        # the NAO's trial reset: restore, rebuild
+    python benchmarks/bench_interpreter.py --trial-cost   # a trial beside its ticks, 64 molecules
 """
 from __future__ import annotations
 
@@ -311,6 +312,45 @@ def build_cost(repeats: int) -> dict[str, dict[str, float]]:
     return out
 
 
+def measure_trial_cost(k: int, warm: int = 8, timed: int = 16, seconds: float = 2.0
+                       ) -> dict[str, float]:
+    """A trial's cost beside its ticks, in a run of the ``k``-molecule file made by
+    ``duplicate``: one Runner, ``warm`` trials, then ``timed`` trials of molecules not run
+    before (each builds its loop), CPU ms per trial: the whole trial, its tick loop (the replays
+    it asks for included), building the loop, and the rest (the end's replay, the crediting,
+    the resets)."""
+    program = population(k)
+    with contextlib.redirect_stdout(io.StringIO()):
+        body = make_body("nao", mode="fixed", obstacle=True)
+    runner = Runner(program, body, seed=0)
+    spent = {"loop": 0.0, "build": 0.0}
+
+    def timed_build(*args: Any) -> Any:
+        t0 = CLOCK()
+        run = tickcode.build_trial(*args)
+        spent["build"] += CLOCK() - t0
+
+        def timed_run(ticks: int) -> Any:
+            t1 = CLOCK()
+            try:
+                return run(ticks)
+            finally:
+                spent["loop"] += CLOCK() - t1
+        return timed_run
+    runner._build = timed_build
+    for _ in range(warm):
+        runner.run_trial(seconds)
+    spent.update(loop=0.0, build=0.0)
+    t0 = CLOCK()
+    for _ in range(timed):
+        runner.run_trial(seconds)
+    total = CLOCK() - t0
+    body.close()
+    ms = {"trial": total, "tick loop": spent["loop"], "build": spent["build"],
+          "rest": total - spent["loop"] - spent["build"]}
+    return {key: v / timed * 1e3 for key, v in ms.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per trial")
@@ -319,7 +359,12 @@ def main() -> None:
     ap.add_argument("--population", action="store_true",
                     help="only the per-tick cost against 1..64 molecules (2 s trials)")
     ap.add_argument("--reset", action="store_true", help="only the NAO's trial reset time")
+    ap.add_argument("--trial-cost", action="store_true",
+                    help="only a trial's cost beside its ticks, 64 molecules (CPU ms a trial)")
     args = ap.parse_args()
+    if args.trial_cost:
+        print(json.dumps(measure_trial_cost(64), indent=2))
+        return
     if args.population or args.reset:
         extra: dict[str, Any] = {}
         if args.reset:
