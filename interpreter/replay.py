@@ -25,7 +25,7 @@ import numpy as np
 from ..stdlib_atoms.contract import WIDTH_CAP, AtomType
 from .compiler import LiveAtom
 from .memory import saw
-from .tickcode import CHUNK, ROWS_BYTES, Deferred, TickState, deferred_games, output_ports
+from .tickcode import CHUNK, ROWS_BYTES, Deferred, TickState, deferred_games, ports_of
 
 if TYPE_CHECKING:
     from .runtime import Runner
@@ -193,7 +193,6 @@ class Replays:
         self.chunk = [CHUNK]  # rows that make a replay (fewer when they hold wide vectors)
         self.state = TickState()  # the trial's (its deferred atoms' functions, its namespace)
         self.active = False  # a replay under way (its faults go among the trial's by tick)
-        self.ports: dict[int, frozenset[str]] = {}  # atom -> the ports it may write
         self.twins = Twins(runner.p.atoms)
         #: atom -> what its state is in this trial, for the twins: how it was built while it
         #: stands as reset, then the stepping that put it where it is (no entry: never a twin)
@@ -308,17 +307,7 @@ class Replays:
                 rep, got, full, kept = group
                 self.twins.follow(i, rep)
                 self.token[i] = self.token[rep]
-                if kept is None:  # (a row without a value: each holds its own)
-                    self._put(a, got, now, n, None, full, outs)
-                    return True
-                lists = self.runner.mem.tick_lists()  # a value every row: the lists it held
-                for port, s in a.out_slots.items():
-                    vs = got.get(port)
-                    if vs is not None:
-                        if s in outs:
-                            now.held[s] = kept[port]
-                        _write(lists, s, vs[-1], a.writer, tick0 + n - 1, self.state.notify)
-                now.hold([s for s in outs if s not in now.held])
+                self._put(a, got, now, n, None, full, outs, kept)  # (kept: the lists it held)
                 return True
         self.twins.stepping(i)
         if now.times is None:
@@ -341,9 +330,7 @@ class Replays:
                                           f"{self.runner.step_budget:g} s a row")
             now.hold(outs)
             return True
-        ports = self.ports.get(i)
-        if ports is None:
-            ports = self.ports[i] = output_ports(a)
+        ports = ports_of(self.runner.p, a)
         stop, why = n, None  # the first row that cannot be written
         full: set[str] = set()  # the ports with a writable value on every row
         for port, vs in got.items():
@@ -417,11 +404,13 @@ class Replays:
         return series
 
     def _put(self, a: LiveAtom, got: dict[str, list[Any]], now: _Pass, stop: int,
-             why: str | None, full: set[str], outs: list[int]) -> dict[str, list[Any]] | None:
+             why: str | None, full: set[str], outs: list[int],
+             shared: dict[str, list[Any]] | None = None) -> dict[str, list[Any]] | None:
         """Write a series step's outputs as ``a``'s: the rows before ``stop`` (``full``: the
         ports writable on every row), each key's last value with its provenance, and what the
         keys later deferred atoms read held after each row; ``why`` faults ``a`` at ``stop``.
-        Returns, when every port wrote every row, what each held (for twins)."""
+        Returns, when every port wrote every row, what each held (for twins, which hold the
+        same lists: ``shared``)."""
         lists = self.runner.mem.tick_lists()
         n, values, wid = now.n, now.values, a.writer
         kept: dict[str, list[Any]] | None = {}
@@ -433,7 +422,7 @@ class Replays:
             last = n - 1 if every else \
                 next((r for r in range(stop - 1, -1, -1) if vs[r] is not None), None)
             if every and kept is not None:
-                kept[port] = list(vs)
+                kept[port] = list(vs) if shared is None else shared[port]
             else:
                 kept = None
             if s in outs:

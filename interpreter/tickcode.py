@@ -77,6 +77,16 @@ def output_ports(a: CompiledAtom) -> frozenset[str]:
     return frozenset(a.out_slots) | {o.name for o in a.cls.outputs}
 
 
+def ports_of(p: Program, a: CompiledAtom) -> frozenset[str]:
+    """:func:`output_ports` of ``a``, worked out once per program (every trial's build and
+    replay asks)."""
+    ports = p.derived.setdefault("output ports", {})
+    got = ports.get(a.index)
+    if got is None:
+        got = ports[a.index] = output_ports(a)
+    return got
+
+
 def reachable(p: Program, starters: list[int]) -> set[int]:
     """The actor atoms a trial with these starters can fire: the starters and, transitively,
     the readers of what they write (only they get code)."""
@@ -762,17 +772,13 @@ def build_trial(p: Program, starters: list[int], sensor_slots: list[int], body_w
         pieces = p.trial_sources[key] = trial_pieces(p, starters, sensor_slots, body_writer,
                                                      trace, episodes, progress, deferred)
     codes, order = helpers["codes"], helpers["order"]
-    ports = p.derived.setdefault("output ports", {})  # atom -> output_ports, once per program
     made: list[Any] = []
     fire: list[Any] = [None] * n
     for piece in pieces:
         args: list[Any] = []
         if piece.atom is not None:
             a = p.atoms[piece.atom]
-            out = ports.get(a.index)
-            if out is None:
-                out = ports[a.index] = output_ports(a)
-            args += [a, a.instance.step, a.condition, dict(a.registers), out]
+            args += [a, a.instance.step, a.condition, dict(a.registers), ports_of(p, a)]
         for v in piece.values:
             if type(v) is _Ref:
                 v = made[v.piece]
